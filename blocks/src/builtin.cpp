@@ -1,0 +1,22 @@
+#include "blockflow/blocks/builtin.hpp"
+
+namespace blockflow {
+namespace builtin {
+void register_sources(Registry&);
+void register_math(Registry&);
+void register_continuous(Registry&);
+void register_delay(Registry&);
+void register_noise(Registry&);
+void register_sinks(Registry&);
+}  // namespace builtin
+
+void register_builtin_blocks(Registry& r) {
+  builtin::register_sources(r);
+  builtin::register_math(r);
+  builtin::register_continuous(r);
+  builtin::register_delay(r);
+  builtin::register_noise(r);
+  builtin::register_sinks(r);
+}
+
+}  // namespace blockflow

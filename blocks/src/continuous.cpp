@@ -1,0 +1,53 @@
+// Continuous blocks: integrator.
+#include "blockflow/block.hpp"
+#include "blockflow/registry.hpp"
+#include "util.hpp"
+
+namespace blockflow::builtin {
+namespace {
+
+/// dx/dt = u, y = x, x(t_start) = x0. No direct feedthrough: it breaks algebraic loops.
+class Integrator final : public Block {
+ public:
+  explicit Integrator(const Params& p) : params_(p), x0_(p.numbers("x0")) {
+    declare_input("u", kInherit, /*feedthrough=*/false);
+    declare_output("y", x0_.size() > 1 ? static_cast<int>(x0_.size()) : kInherit);
+  }
+
+ protected:
+  void do_propagate_widths(std::span<const int> in, std::span<int> out) const override {
+    if (out[0] == 0) out[0] = in[0];
+  }
+  void do_configure(const Configuration& c) override {
+    const auto w = static_cast<std::size_t>(c.output_widths[0]);
+    if (c.input_widths[0] != c.output_widths[0])
+      params_.fail("x0", "has " + std::to_string(w) + " elements but input u has width " +
+                             std::to_string(c.input_widths[0]));
+    x0_ = fit_width(params_, "x0", x0_, w);
+    declare_states(w);
+  }
+  void do_initialize(double, Vec x0) override { std::copy(x0_.begin(), x0_.end(), x0.begin()); }
+  void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
+    std::copy(x.begin(), x.end(), y[0].begin());
+  }
+  void do_derivatives(double, ConstVec, Inputs u, Vec dx) override {
+    std::copy(u[0].begin(), u[0].end(), dx.begin());
+  }
+
+ private:
+  Params params_;
+  std::vector<double> x0_;
+};
+
+}  // namespace
+
+void register_continuous(Registry& r) {
+  r.add({.name = "integrator",
+         .doc = "Integrator: dx/dt = u, y = x, x(t_start) = x0 (a continuous state per element).",
+         .params = {{"x0", 0.0, "initial state: a number, or one per element"}},
+         .inputs = {{"u", "inherited", "the derivative"}},
+         .outputs = {{"y", "as u (or len(x0))", "the integral"}},
+         .factory = [](const Params& p) { return make_block<Integrator>(p); }});
+}
+
+}  // namespace blockflow::builtin

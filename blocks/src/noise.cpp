@@ -1,0 +1,101 @@
+// gaussian_noise: y = u + sigma * w, one draw per element per major step, held over the step.
+//
+// Reproducible everywhere: the uniform stream is std::mt19937_64, whose output the C++ standard
+// fixes, and the normal transform is our own (Marsaglia's polar method, using only sqrt and log),
+// not std::normal_distribution, whose algorithm varies between standard libraries.
+#include <cmath>
+#include <random>
+
+#include "blockflow/block.hpp"
+#include "blockflow/registry.hpp"
+#include "util.hpp"
+
+namespace blockflow::builtin {
+
+/// Standard normal draws from a seeded mt19937_64, identical on every conforming platform.
+class NormalStream {
+ public:
+  void seed(std::uint64_t s) {
+    engine_.seed(s);
+    have_spare_ = false;
+  }
+  double next() {
+    if (have_spare_) {
+      have_spare_ = false;
+      return spare_;
+    }
+    double a, b, r;
+    do {
+      a = 2.0 * uniform() - 1.0;
+      b = 2.0 * uniform() - 1.0;
+      r = a * a + b * b;
+    } while (r >= 1.0 || r == 0.0);
+    const double f = std::sqrt(-2.0 * std::log(r) / r);
+    spare_ = b * f;
+    have_spare_ = true;
+    return a * f;
+  }
+
+ private:
+  double uniform() { return static_cast<double>(engine_() >> 11) * 0x1.0p-53; }  // [0, 1)
+  std::mt19937_64 engine_;
+  double spare_ = 0;
+  bool have_spare_ = false;
+};
+
+namespace {
+
+class GaussianNoise final : public Block {
+ public:
+  explicit GaussianNoise(const Params& p)
+      : params_(p),
+        sigma_(p.numbers("sigma")),
+        seed_(static_cast<std::uint64_t>(p.integer("seed", 0, (std::int64_t{1} << 53)))) {
+    for (std::size_t i = 0; i < sigma_.size(); ++i)
+      if (sigma_[i] < 0) p.fail_at("sigma", "must be >= 0, got " + Params::show(sigma_[i]));
+    declare_input("u");
+    declare_output("y");
+    declare_update();
+  }
+
+ protected:
+  void do_configure(const Configuration& c) override {
+    sigma_ = fit_width(params_, "sigma", sigma_, static_cast<std::size_t>(c.output_widths[0]));
+    w_.assign(sigma_.size(), 0.0);
+  }
+  void do_initialize(double, Vec) override {
+    stream_.seed(seed_);
+    draw();
+  }
+  void do_update(double, ConstVec, Inputs) override { draw(); }
+  void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
+    const double* in = u[0].data();
+    double* out = y[0].data();
+    for (std::size_t i = 0, n = w_.size(); i < n; ++i) out[i] = in[i] + sigma_[i] * w_[i];
+  }
+
+ private:
+  void draw() {
+    for (double& w : w_) w = stream_.next();
+  }
+  Params params_;
+  std::vector<double> sigma_;
+  std::uint64_t seed_;
+  std::vector<double> w_;
+  NormalStream stream_;
+};
+
+}  // namespace
+
+void register_noise(Registry& r) {
+  r.add({.name = "gaussian_noise",
+         .doc = "Additive Gaussian noise: y = u + sigma*w, w ~ N(0,1) drawn once per step and "
+                "held; reproducible from the seed.",
+         .params = {{"sigma", 1.0, "standard deviation: a number or one per element"},
+                    {"seed", 1, "seed of the mt19937_64 stream (integer >= 0)"}},
+         .inputs = {{"u", "inherited", "the clean signal"}},
+         .outputs = {{"y", "as u", "u plus noise"}},
+         .factory = [](const Params& p) { return make_block<GaussianNoise>(p); }});
+}
+
+}  // namespace blockflow::builtin

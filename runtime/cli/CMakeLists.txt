@@ -1,0 +1,3 @@
+add_executable(blockflow main.cpp)
+target_link_libraries(blockflow PRIVATE blockflow::runtime blockflow::blocks CLI11::CLI11
+                      blockflow_warnings)

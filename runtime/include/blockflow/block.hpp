@@ -1,0 +1,184 @@
+// The one stepping interface that every built-in block and every plugin block implements.
+//
+// A block declares named input and output ports (with fixed or inherited widths), which inputs feed
+// through directly to outputs, and its number of continuous states. The runtime calls, in the
+// split of Simulink S-functions and Drake's LeafSystem:
+//
+//   outputs(t, x, u) -> y        at every major step and at every solver stage,
+//   derivatives(t, x, u) -> dx   at every solver stage (blocks with states only),
+//   update(t, x, u)              once at the end of each accepted step (discrete behaviour:
+//                                delay history, noise draws, sink recording).
+//
+// Blocks never integrate their own states: the runtime owns one contiguous state vector for the
+// whole diagram. Public entry points are non-virtual and forward to protected do_* hooks.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "blockflow/error.hpp"
+
+namespace blockflow {
+
+using Vec = std::span<double>;
+using ConstVec = std::span<const double>;
+
+/// Width of a port that takes its width from the signal that drives it.
+inline constexpr int kInherit = 0;
+
+struct PortSpec {
+  std::string name;
+  int width = kInherit;      ///< > 0 fixed; kInherit: decided by width propagation
+  bool feedthrough = true;   ///< inputs only: y depends on this input at the same instant
+};
+
+/// The run's time grid and limits, fixed when the diagram is built.
+struct BuildInfo {
+  double t_start = 0;
+  double t_end = 0;
+  double dt = 0;                              ///< fixed major step, s
+  std::int64_t steps = 0;                     ///< number of major steps, (t_end - t_start) / dt
+  std::filesystem::path output_dir = ".";     ///< where sinks write
+  std::size_t max_buffer_bytes = 1ull << 30;  ///< refuse blocks that would allocate more
+  bool allow_outside_paths = false;           ///< let sinks write outside output_dir
+};
+
+/// What configure() is told about the block's place in the diagram.
+struct Configuration {
+  std::span<const int> input_widths;
+  std::span<const int> output_widths;
+  std::span<const std::string> input_sources;  ///< "<block>.<port>" driving each input
+  const BuildInfo* build = nullptr;
+};
+
+/// Read-only view of a block's inputs: u[i] is the signal driving input port i.
+class Inputs {
+ public:
+  Inputs() = default;
+  Inputs(const ConstVec* ports, std::size_t n) : ports_(ports), n_(n) {}
+  ConstVec operator[](std::size_t i) const { return ports_[i]; }
+  std::size_t size() const { return n_; }
+
+ private:
+  const ConstVec* ports_ = nullptr;
+  std::size_t n_ = 0;
+};
+
+/// Writable view of a block's outputs: y[j] is output port j's slot in the signal buffer.
+class Outputs {
+ public:
+  Outputs() = default;
+  Outputs(const Vec* ports, std::size_t n) : ports_(ports), n_(n) {}
+  Vec operator[](std::size_t i) const { return ports_[i]; }
+  std::size_t size() const { return n_; }
+
+ private:
+  const Vec* ports_ = nullptr;
+  std::size_t n_ = 0;
+};
+
+/// Rows recorded in memory by a sink (row-major: rows() x columns.size()).
+struct Recording {
+  std::vector<std::string> columns;  ///< "t" first, then one per recorded scalar
+  std::vector<double> data;
+  std::size_t rows() const { return columns.empty() ? 0 : data.size() / columns.size(); }
+  double at(std::size_t row, std::size_t col) const { return data[row * columns.size() + col]; }
+  /// Index of a column by name; throws Error when absent.
+  std::size_t column(const std::string& name) const;
+};
+
+enum class RunStatus { kCompleted, kFailed, kInterrupted };
+
+class Block {
+ public:
+  virtual ~Block() = default;
+  Block() = default;
+  Block(const Block&) = delete;
+  Block& operator=(const Block&) = delete;
+
+  // ---- structure, read by the builder -------------------------------------------------------
+  const std::vector<PortSpec>& input_ports() const { return inputs_; }
+  const std::vector<PortSpec>& output_ports() const { return outputs_; }
+  /// Number of continuous states; valid after configure().
+  std::size_t num_states() const { return num_states_; }
+  /// True when update() does something (the runtime skips the call otherwise).
+  bool has_update() const { return has_update_; }
+
+  /// Fills unknown (0) output widths from known ones. Called repeatedly until nothing changes.
+  /// The default: every inherited port of the block shares one width.
+  void propagate_widths(std::span<const int> in, std::span<int> out) const {
+    do_propagate_widths(in, out);
+  }
+  /// Widths are final; size buffers and declare states. @throws GraphError on bad widths.
+  void configure(const Configuration& c) { do_configure(c); }
+
+  // ---- running ------------------------------------------------------------------------------
+  /// Start of a run: write initial continuous states into x0, reset all discrete behaviour.
+  void initialize(double t0, Vec x0) { do_initialize(t0, x0); }
+  void outputs(double t, ConstVec x, Inputs u, Outputs y) { do_outputs(t, x, u, y); }
+  void derivatives(double t, ConstVec x, Inputs u, Vec dx) { do_derivatives(t, x, u, dx); }
+  void update(double t, ConstVec x, Inputs u) { do_update(t, x, u); }
+  /// End of a run; sinks close their files (renamed into place only when completed).
+  void finish(RunStatus status) { do_finish(status); }
+
+  /// Rows recorded in memory, or nullptr when the block records nothing.
+  virtual const Recording* recording() const { return nullptr; }
+  /// Files this block wrote in the last run (sinks), for the run summary.
+  virtual std::vector<std::filesystem::path> output_files() const { return {}; }
+  /// Low-frequency group delay of a linear block in seconds, or a negative value if not linear.
+  virtual double group_delay() const { return -1; }
+
+ protected:
+  std::size_t declare_input(std::string name, int width = kInherit, bool feedthrough = true) {
+    inputs_.push_back({std::move(name), width, feedthrough});
+    return inputs_.size() - 1;
+  }
+  std::size_t declare_output(std::string name, int width = kInherit) {
+    outputs_.push_back({std::move(name), width, true});
+    return outputs_.size() - 1;
+  }
+  void declare_states(std::size_t n) { num_states_ = n; }
+  void declare_update() { has_update_ = true; }
+
+  virtual void do_propagate_widths(std::span<const int> in, std::span<int> out) const;
+  virtual void do_configure(const Configuration&) {}
+  virtual void do_initialize(double /*t0*/, Vec /*x0*/) {}
+  virtual void do_outputs(double t, ConstVec x, Inputs u, Outputs y) = 0;
+  virtual void do_derivatives(double /*t*/, ConstVec /*x*/, Inputs /*u*/, Vec /*dx*/) {}
+  virtual void do_update(double /*t*/, ConstVec /*x*/, Inputs /*u*/) {}
+  virtual void do_finish(RunStatus) {}
+
+ private:
+  std::vector<PortSpec> inputs_, outputs_;
+  std::size_t num_states_ = 0;
+  bool has_update_ = false;
+};
+
+inline void Block::do_propagate_widths(std::span<const int> in, std::span<int> out) const {
+  int w = 0;
+  for (std::size_t i = 0; i < in.size() && w == 0; ++i)
+    if (inputs_[i].width == kInherit) w = in[i];
+  if (w == 0) return;
+  for (std::size_t j = 0; j < out.size(); ++j)
+    if (out[j] == 0 && outputs_[j].width == kInherit) out[j] = w;
+}
+
+/// Owns a block and keeps alive whatever its code lives in (a plugin's shared library): the
+/// block is destroyed first, then the library reference is dropped.
+struct BlockDeleter {
+  std::shared_ptr<const void> keep_alive;
+  void operator()(Block* b) const noexcept { delete b; }
+};
+using BlockPtr = std::unique_ptr<Block, BlockDeleter>;
+
+template <class T, class... Args>
+BlockPtr make_block(Args&&... args) {
+  return BlockPtr(new T(std::forward<Args>(args)...));
+}
+
+}  // namespace blockflow

@@ -1,0 +1,122 @@
+// From a graph (a JSON file or a DiagramBuilder) to a runnable Diagram.
+//
+//   GraphSpec spec = load_graph("g.json");     // parse, check the top-level shape
+//   apply_override(spec, "delay.delay=0.3");   // optional --set
+//   auto d = Diagram::build(spec, registry, {.output_dir = "out"});  // every check happens here
+//   RunSummary s = d->run();
+//
+// Diagram::build is the single validation point: block types and parameters, ports, drivers,
+// widths and algebraic loops are all checked there; after it, the stepping loop trusts its data.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "blockflow/block.hpp"
+#include "blockflow/registry.hpp"
+
+namespace blockflow {
+
+inline constexpr const char* kGraphFormat = "blockflow-graph/1";
+
+/// A parsed graph document and the file it came from (for error messages).
+struct GraphSpec {
+  json doc;
+  std::string file;
+};
+
+/// Parses a graph file. @throws GraphError (with line and column for malformed JSON).
+GraphSpec load_graph(const std::filesystem::path& path);
+/// Parses graph text; `file` names it in errors.
+GraphSpec parse_graph(const std::string& text, const std::string& file);
+/// Applies "<block>.<param>=<json>" or "simulation.<key>=<json>" (a value that is not JSON is
+/// taken as a string). With a registry, an unknown parameter name is refused here.
+/// @throws GraphError.
+void apply_override(GraphSpec& spec, const std::string& assignment,
+                    const Registry* registry = nullptr);
+
+struct BuildOptions {
+  std::filesystem::path output_dir = ".";
+  std::size_t max_buffer_bytes = std::size_t{1} << 30;
+  bool allow_outside_paths = false;
+};
+
+struct RunOptions {
+  /// Polled once per major step; when it becomes true the run stops as interrupted.
+  const std::atomic<bool>* stop = nullptr;
+  /// Called about every `progress_every` major steps with (t, fraction done).
+  std::function<void(double, double)> progress;
+  std::int64_t progress_every = 0;
+};
+
+struct RunSummary {
+  RunStatus status = RunStatus::kCompleted;
+  std::int64_t steps = 0;  ///< major steps taken
+  double t_final = 0;
+  double wall_seconds = 0;
+  std::vector<std::filesystem::path> output_files;
+};
+
+class Solver;
+
+class Diagram {
+ public:
+  /// Builds and validates. @throws GraphError naming the file and JSON location.
+  static std::unique_ptr<Diagram> build(const GraphSpec& spec, const Registry& registry,
+                                        const BuildOptions& options = {});
+  ~Diagram();
+  Diagram(const Diagram&) = delete;
+  Diagram& operator=(const Diagram&) = delete;
+
+  /// Runs from t_start to t_end. Can be called again: every run starts from the initial state.
+  /// @throws RunError on divergence or a failing block (outputs are then marked partial).
+  RunSummary run(const RunOptions& options = {});
+
+  const BuildInfo& info() const { return info_; }
+  const std::string& solver_name() const { return solver_name_; }
+  /// Block ids in evaluation order.
+  std::vector<std::string> schedule() const;
+  std::size_t num_blocks() const { return nodes_.size(); }
+  std::size_t num_states() const { return x_.size(); }
+  std::size_t num_signals() const { return signals_.size(); }
+  /// @throws Error for an unknown id.
+  Block& block(const std::string& id);
+  const std::string& block_type(const std::string& id) const;
+  /// The recording of a sink that keeps one (memory_sink). @throws Error otherwise.
+  const Recording& recording(const std::string& id) const;
+
+ private:
+  struct Node {
+    std::string id, type;
+    BlockPtr block;
+    std::vector<ConstVec> in;
+    std::vector<Vec> out;
+    std::size_t x_offset = 0, nx = 0;
+  };
+  friend class DiagramAssembler;
+  friend class DiagramSystem;
+  Diagram() = default;
+
+  std::size_t index_of(const std::string& id) const;
+  void eval_outputs(double t, const double* x);
+  void eval_derivatives(double t, const double* x, double* dx);
+  void major_step(double t);
+  void check_finite(double t) const;
+
+  BuildInfo info_;
+  std::string solver_name_;
+  std::unique_ptr<Solver> solver_;
+  std::vector<Node> nodes_;                   // in evaluation order
+  std::vector<std::size_t> output_nodes_;     // nodes with outputs, in order
+  std::vector<std::size_t> state_nodes_;      // nodes with continuous states
+  std::vector<std::size_t> update_nodes_;     // nodes with a discrete update
+  std::vector<double> signals_;               // every output port, contiguous
+  std::vector<double> x_;                     // every continuous state, contiguous
+};
+
+}  // namespace blockflow

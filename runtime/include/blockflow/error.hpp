@@ -1,0 +1,65 @@
+// Error types of blockflow. Bad user input (graph files, parameters, command lines) raises
+// GraphError; a fault while a diagram runs raises RunError. The CLI maps them to exit status 2
+// and 1. Internal invariants use BLOCKFLOW_ASSERT (debug builds only).
+#pragma once
+
+#include <cassert>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#define BLOCKFLOW_ASSERT(cond) assert(cond)
+
+namespace blockflow {
+
+/// Root of blockflow's exceptions.
+class Error : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// Bad input: a graph, a parameter or an option. what() is one line:
+/// "<file>: <json pointer>: <message>", the parts that are known.
+class GraphError : public Error {
+ public:
+  GraphError(std::string file, std::string pointer, std::string message)
+      : Error(compose(file, pointer, message)),
+        file_(std::move(file)),
+        pointer_(std::move(pointer)),
+        message_(std::move(message)) {}
+
+  const std::string& file() const { return file_; }
+  const std::string& pointer() const { return pointer_; }
+  const std::string& message() const { return message_; }
+
+ private:
+  static std::string compose(const std::string& file, const std::string& pointer,
+                             const std::string& message) {
+    std::string s;
+    if (!file.empty()) s += file + ": ";
+    if (!pointer.empty()) s += pointer + ": ";
+    return s + message;
+  }
+  std::string file_, pointer_, message_;
+};
+
+/// A fault while running: divergence, a block that throws, an output that cannot be written.
+class RunError : public Error {
+ public:
+  using Error::Error;
+};
+
+/// The candidate closest to `word` by edit distance, or "" when none is reasonably close.
+std::string closest_match(std::string_view word, const std::vector<std::string>& candidates);
+
+/// "a, b, c" for error messages.
+std::string join(const std::vector<std::string>& items, std::string_view sep = ", ");
+
+/// " (did you mean 'x'?)" or "".
+inline std::string did_you_mean(std::string_view word, const std::vector<std::string>& candidates) {
+  std::string m = closest_match(word, candidates);
+  return m.empty() ? std::string() : " (did you mean '" + m + "'?)";
+}
+
+}  // namespace blockflow

@@ -1,0 +1,125 @@
+// Typed, checked access to a block's parameters. The builder has already merged the declared
+// defaults and rejected unknown keys; accessors check types and ranges and throw GraphError naming
+// the parameter's JSON location, e.g. "graph.json: /blocks/delay/params/delay: must be > 0, got -1".
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "blockflow/error.hpp"
+
+namespace blockflow {
+
+using json = nlohmann::json;
+
+class Params {
+ public:
+  Params(json values, std::string file, std::string pointer)
+      : values_(std::move(values)), file_(std::move(file)), pointer_(std::move(pointer)) {}
+
+  bool has(const std::string& key) const { return values_.contains(key) && !values_[key].is_null(); }
+  const json& raw(const std::string& key) const {
+    if (!values_.contains(key)) fail(key, "is required");
+    return values_[key];
+  }
+  const json& values() const { return values_; }
+
+  /// A finite number.
+  double number(const std::string& key) const { return to_number(key, raw(key)); }
+  double positive(const std::string& key) const {
+    double v = number(key);
+    if (!(v > 0)) fail(key, "must be > 0, got " + show(v));
+    return v;
+  }
+  double non_negative(const std::string& key) const {
+    double v = number(key);
+    if (!(v >= 0)) fail(key, "must be >= 0, got " + show(v));
+    return v;
+  }
+  /// An integer in [lo, hi].
+  std::int64_t integer(const std::string& key, std::int64_t lo, std::int64_t hi) const {
+    const json& j = raw(key);
+    double v = to_number(key, j);
+    if (v != std::floor(v)) fail(key, "must be an integer, got " + j.dump());
+    if (v < static_cast<double>(lo) || v > static_cast<double>(hi))
+      fail(key, "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " +
+                    j.dump());
+    return static_cast<std::int64_t>(v);
+  }
+  /// A number or an array of numbers (a vector parameter; a number is a vector of length 1).
+  std::vector<double> numbers(const std::string& key) const {
+    const json& j = raw(key);
+    std::vector<double> out;
+    if (j.is_array()) {
+      if (j.empty()) fail(key, "must not be an empty array");
+      for (std::size_t i = 0; i < j.size(); ++i) out.push_back(to_number(key, j[i], i));
+    } else {
+      out.push_back(to_number(key, j));
+    }
+    return out;
+  }
+  std::string string(const std::string& key) const {
+    const json& j = raw(key);
+    if (!j.is_string()) fail(key, "must be a string, got " + j.dump());
+    return j.get<std::string>();
+  }
+  /// One of `choices`.
+  std::string choice(const std::string& key, const std::vector<std::string>& choices) const {
+    std::string s = string(key);
+    for (const auto& c : choices)
+      if (c == s) return s;
+    fail(key, "must be one of " + join(choices) + ", got '" + s + "'" + did_you_mean(s, choices));
+  }
+  std::vector<std::string> strings(const std::string& key) const {
+    const json& j = raw(key);
+    if (!j.is_array()) fail(key, "must be an array of strings, got " + j.dump());
+    std::vector<std::string> out;
+    for (std::size_t i = 0; i < j.size(); ++i) {
+      if (!j[i].is_string())
+        fail_at(key + "/" + std::to_string(i), "must be a string, got " + j[i].dump());
+      out.push_back(j[i].get<std::string>());
+    }
+    return out;
+  }
+  bool boolean(const std::string& key) const {
+    const json& j = raw(key);
+    if (!j.is_boolean()) fail(key, "must be true or false, got " + j.dump());
+    return j.get<bool>();
+  }
+
+  /// Throws GraphError at this parameter's location.
+  [[noreturn]] void fail(const std::string& key, const std::string& message) const {
+    fail_at(key, message);
+  }
+  /// Throws GraphError at `sub`, a path below this block's params ("k/2").
+  [[noreturn]] void fail_at(const std::string& sub, const std::string& message) const {
+    throw GraphError(file_, pointer_ + "/" + sub, message);
+  }
+  const std::string& file() const { return file_; }
+  const std::string& pointer() const { return pointer_; }
+
+  static std::string show(double v) {
+    json j = v;
+    return std::isfinite(v) ? j.dump() : (std::isnan(v) ? "NaN" : (v > 0 ? "Inf" : "-Inf"));
+  }
+
+ private:
+  double to_number(const std::string& key, const json& j, std::size_t index = npos) const {
+    std::string where = index == npos ? key : key + "/" + std::to_string(index);
+    if (!j.is_number()) fail_at(where, "must be a number, got " + j.dump());
+    double v = j.get<double>();
+    if (!std::isfinite(v)) fail_at(where, "must be finite, got " + j.dump());
+    return v;
+  }
+  static constexpr std::size_t npos = std::numeric_limits<std::size_t>::max();
+
+  json values_;
+  std::string file_, pointer_;
+};
+
+}  // namespace blockflow

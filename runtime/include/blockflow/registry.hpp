@@ -1,0 +1,56 @@
+// The registry of block types. Built-in blocks and plugins register the same way: a function
+// `void register_blocks(Registry&)` that adds BlockType entries.
+#pragma once
+
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "blockflow/block.hpp"
+#include "blockflow/params.hpp"
+
+namespace blockflow {
+
+struct ParamSpec {
+  std::string name;
+  json default_value;  ///< null: the parameter is required
+  std::string doc;
+};
+
+struct PortDoc {
+  std::string name;
+  std::string width;  ///< "1", "n", "inherited", ...
+  std::string doc;
+};
+
+struct BlockType {
+  std::string name;
+  std::string doc;  ///< one line
+  std::vector<ParamSpec> params;
+  std::vector<PortDoc> inputs, outputs;
+  std::function<BlockPtr(const Params&)> factory;
+  std::string origin = "built-in";  ///< "built-in" or the plugin file it came from
+  /// Inputs whose names a block takes from a parameter (csv_sink's "inputs"), shown in docs.
+  std::string variable_ports;
+};
+
+class Registry {
+ public:
+  /// Adds a type. @throws Error when the name is taken.
+  void add(BlockType type);
+  /// nullptr when unknown.
+  const BlockType* find(const std::string& name) const;
+  std::vector<std::string> names() const;
+  const std::map<std::string, BlockType>& types() const { return types_; }
+
+  /// Plugins that could not be loaded, file -> reason (shown by `blockflow blocks`).
+  std::map<std::string, std::string>& failed_plugins() { return failed_; }
+  const std::map<std::string, std::string>& failed_plugins() const { return failed_; }
+
+ private:
+  std::map<std::string, BlockType> types_;
+  std::map<std::string, std::string> failed_;
+};
+
+}  // namespace blockflow

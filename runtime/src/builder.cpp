@@ -1,0 +1,421 @@
+// Diagram::build: the single point where a graph document becomes a runnable diagram. Every
+// check on user input happens here, once; the stepping loop then trusts its data.
+#include <algorithm>
+#include <cmath>
+#include <map>
+
+#include <boost/graph/adjacency_list.hpp>
+#include <boost/graph/strong_components.hpp>
+#include <boost/graph/topological_sort.hpp>
+
+#include "blockflow/diagram.hpp"
+#include "blockflow/solver.hpp"
+
+namespace blockflow {
+
+namespace {
+
+struct Endpoint {
+  std::size_t block = 0;
+  std::size_t port = 0;
+};
+
+struct Connection {
+  Endpoint from, to;
+  std::size_t index = 0;  // position in /connections
+};
+
+std::string pointer_escape(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    if (c == '~')
+      out += "~0";
+    else if (c == '/')
+      out += "~1";
+    else
+      out += c;
+  }
+  return out;
+}
+
+void check_keys(const std::string& file, const std::string& where, const json& obj,
+                const std::vector<std::string>& allowed) {
+  for (const auto& [k, v] : obj.items())
+    if (std::find(allowed.begin(), allowed.end(), k) == allowed.end())
+      throw GraphError(file, where + "/" + pointer_escape(k),
+                       "unknown key '" + k + "' (expected: " + join(allowed) + ")" +
+                           did_you_mean(k, allowed));
+}
+
+}  // namespace
+
+/// Builds a Diagram step by step; a friend of Diagram.
+class DiagramAssembler {
+ public:
+  DiagramAssembler(const GraphSpec& spec, const Registry& registry, const BuildOptions& options)
+      : spec_(spec), file_(spec.file), registry_(registry), options_(options) {}
+
+  std::unique_ptr<Diagram> build() {
+    d_.reset(new Diagram());
+    const json& doc = spec_.doc;
+    if (!doc.is_object()) fail("", "a graph must be a JSON object");
+    check_keys(file_, "", doc, {"$schema", "format", "description", "simulation", "blocks",
+                                "connections"});
+    if (!doc.contains("format"))
+      fail("/format", std::string("is required: \"format\": \"") + kGraphFormat + "\"");
+    if (doc["format"] != kGraphFormat)
+      fail("/format", std::string("must be \"") + kGraphFormat + "\", got " + doc["format"].dump());
+    if (doc.contains("description") && !doc["description"].is_string())
+      fail("/description", "must be a string");
+    read_simulation();
+    read_blocks();
+    read_connections();
+    check_drivers();
+    resolve_widths();
+    configure_blocks();
+    schedule();
+    layout();
+    return std::move(d_);
+  }
+
+ private:
+  [[noreturn]] void fail(const std::string& where, const std::string& message) const {
+    throw GraphError(file_, where, message);
+  }
+
+  double sim_number(const json& sim, const char* key, const json& fallback) {
+    const json& v = sim.contains(key) ? sim[key] : fallback;
+    if (v.is_null()) fail("/simulation", std::string("\"") + key + "\" is required");
+    if (!v.is_number())
+      fail(std::string("/simulation/") + key, "must be a number, got " + v.dump());
+    double x = v.get<double>();
+    if (!std::isfinite(x)) fail(std::string("/simulation/") + key, "must be finite");
+    return x;
+  }
+
+  void read_simulation() {
+    const json& doc = spec_.doc;
+    if (!doc.contains("simulation"))
+      fail("/simulation", "is required: {\"t_end\": ..., \"dt\": ...}");
+    const json& sim = doc["simulation"];
+    if (!sim.is_object()) fail("/simulation", "must be an object");
+    check_keys(file_, "/simulation", sim, {"t_start", "t_end", "dt", "solver"});
+    BuildInfo& info = d_->info_;
+    info.t_start = sim_number(sim, "t_start", 0.0);
+    info.t_end = sim_number(sim, "t_end", nullptr);
+    info.dt = sim_number(sim, "dt", nullptr);
+    if (!(info.t_end > info.t_start))
+      fail("/simulation/t_end", "must be > t_start (" + Params::show(info.t_start) + "), got " +
+                                    Params::show(info.t_end));
+    const double span = info.t_end - info.t_start;
+    if (!(info.dt > 0)) fail("/simulation/dt", "must be > 0, got " + Params::show(info.dt));
+    if (info.dt > span)
+      fail("/simulation/dt", "must be <= t_end - t_start (" + Params::show(span) + "), got " +
+                                 Params::show(info.dt));
+    const double n = std::round(span / info.dt);
+    if (n > 1e12) fail("/simulation/dt", "would need " + Params::show(n) + " steps (limit 1e12)");
+    if (std::abs(n * info.dt - span) > 1e-9 * span)
+      fail("/simulation/dt", "t_end - t_start (" + Params::show(span) +
+                                 ") must be a whole number of steps of dt (" +
+                                 Params::show(info.dt) + ")");
+    info.steps = static_cast<std::int64_t>(n);
+    info.output_dir = options_.output_dir;
+    info.max_buffer_bytes = options_.max_buffer_bytes;
+    info.allow_outside_paths = options_.allow_outside_paths;
+    std::string solver = "rk4";
+    if (sim.contains("solver")) {
+      if (!sim["solver"].is_string()) fail("/simulation/solver", "must be a string");
+      solver = sim["solver"].get<std::string>();
+    }
+    try {
+      d_->solver_ = make_solver(solver);
+    } catch (const Error& e) {
+      fail("/simulation/solver", e.what());
+    }
+    d_->solver_name_ = solver;
+  }
+
+  void read_blocks() {
+    const json& doc = spec_.doc;
+    if (!doc.contains("blocks")) fail("/blocks", "is required: an object of block id -> block");
+    const json& blocks = doc["blocks"];
+    if (!blocks.is_object() || blocks.empty())
+      fail("/blocks", "must be a non-empty object of block id -> {\"type\": ..., \"params\": ...}");
+    for (const auto& [id, entry] : blocks.items()) {
+      const std::string where = "/blocks/" + pointer_escape(id);
+      if (id.empty() || id.find_first_of(". \t=") != std::string::npos)
+        fail(where, "block id '" + id + "' must be non-empty and contain no '.', '=' or spaces");
+      if (!entry.is_object()) fail(where, "must be an object {\"type\": ..., \"params\": ...}");
+      check_keys(file_, where, entry, {"type", "params", "description"});
+      if (!entry.contains("type") || !entry["type"].is_string())
+        fail(where + "/type", "is required: a block type name (see `blockflow blocks`)");
+      const std::string type_name = entry["type"].get<std::string>();
+      const BlockType* type = registry_.find(type_name);
+      if (!type) {
+        std::string msg = "unknown block type '" + type_name + "'" +
+                          did_you_mean(type_name, registry_.names()) +
+                          "; known: " + join(registry_.names());
+        if (!registry_.failed_plugins().empty())
+          msg += "; plugins that failed to load: " +
+                 std::to_string(registry_.failed_plugins().size()) + " (see `blockflow blocks`)";
+        fail(where + "/type", msg);
+      }
+      json given = entry.contains("params") ? entry["params"] : json::object();
+      if (!given.is_object()) fail(where + "/params", "must be an object");
+      json merged = json::object();
+      std::vector<std::string> known;
+      for (const ParamSpec& p : type->params) known.push_back(p.name);
+      for (const auto& [k, v] : given.items())
+        if (std::find(known.begin(), known.end(), k) == known.end())
+          fail(where + "/params/" + pointer_escape(k),
+               "unknown parameter '" + k + "' for " + type_name +
+                   (known.empty() ? " (it takes none)" : " (parameters: " + join(known) + ")") +
+                   did_you_mean(k, known));
+      for (const ParamSpec& p : type->params) {
+        if (given.contains(p.name))
+          merged[p.name] = given[p.name];
+        else if (!p.default_value.is_null())
+          merged[p.name] = p.default_value;
+        else
+          fail(where + "/params", "parameter '" + p.name + "' of " + type_name + " is required (" +
+                                      p.doc + ")");
+      }
+      Params params(std::move(merged), file_, where + "/params");
+      BlockPtr block;
+      try {
+        block = type->factory(params);
+      } catch (const GraphError&) {
+        throw;
+      } catch (const std::exception& e) {
+        fail(where, "block type '" + type_name + "' (" + type->origin +
+                        ") failed to construct: " + e.what());
+      }
+      if (!block) fail(where, "block type '" + type_name + "' (" + type->origin + ") made no block");
+      Diagram::Node node;
+      node.id = id;
+      node.type = type_name;
+      node.block = std::move(block);
+      nodes_.push_back(std::move(node));
+      index_[id] = nodes_.size() - 1;
+      drivers_.emplace_back(nodes_.back().block->input_ports().size());
+    }
+  }
+
+  Endpoint endpoint(const json& conn, const char* key, std::size_t ci, bool input) {
+    const std::string where = "/connections/" + std::to_string(ci) + "/" + key;
+    if (!conn.contains(key) || !conn[key].is_string())
+      fail(where, std::string("is required: \"<block id>.<port>\""));
+    const std::string s = conn[key].get<std::string>();
+    auto dot = s.rfind('.');
+    if (dot == std::string::npos || dot == 0 || dot + 1 == s.size())
+      fail(where, "must be \"<block id>.<port>\", got \"" + s + "\"");
+    const std::string id = s.substr(0, dot), port = s.substr(dot + 1);
+    auto it = index_.find(id);
+    if (it == index_.end()) {
+      std::vector<std::string> ids;
+      for (const auto& n : nodes_) ids.push_back(n.id);
+      fail(where, "no block '" + id + "'" + did_you_mean(id, ids) + " (blocks: " + join(ids) + ")");
+    }
+    const Block& b = *nodes_[it->second].block;
+    const auto& ports = input ? b.input_ports() : b.output_ports();
+    std::vector<std::string> names;
+    for (std::size_t i = 0; i < ports.size(); ++i) {
+      if (ports[i].name == port) return {it->second, i};
+      names.push_back(ports[i].name);
+    }
+    const std::string kind = input ? "input" : "output";
+    fail(where, "block '" + id + "' (" + nodes_[it->second].type + ") has no " + kind +
+                    " port '" + port + "'" + did_you_mean(port, names) + " (" + kind +
+                    "s: " + (names.empty() ? "none" : join(names)) + ")");
+  }
+
+  void read_connections() {
+    const json& doc = spec_.doc;
+    if (!doc.contains("connections")) return;
+    const json& conns = doc["connections"];
+    if (!conns.is_array()) fail("/connections", "must be an array of {\"from\": ..., \"to\": ...}");
+    for (std::size_t ci = 0; ci < conns.size(); ++ci) {
+      const json& c = conns[ci];
+      const std::string where = "/connections/" + std::to_string(ci);
+      if (!c.is_object()) fail(where, "must be an object {\"from\": ..., \"to\": ...}");
+      check_keys(file_, where, c, {"from", "to"});
+      Connection conn{endpoint(c, "from", ci, false), endpoint(c, "to", ci, true), ci};
+      auto& slot = drivers_[conn.to.block][conn.to.port];
+      if (slot) {
+        const Connection& first = connections_[*slot];
+        fail(where + "/to", "input '" + port_name(conn.to, true) +
+                                "' already has a driver: '" + port_name(first.from, false) +
+                                "' (/connections/" + std::to_string(first.index) +
+                                "); an input has exactly one driver");
+      }
+      slot = connections_.size();
+      connections_.push_back(conn);
+    }
+  }
+
+  std::string port_name(Endpoint e, bool input) const {
+    const Block& b = *nodes_[e.block].block;
+    return nodes_[e.block].id + "." +
+           (input ? b.input_ports()[e.port].name : b.output_ports()[e.port].name);
+  }
+
+  void check_drivers() {
+    for (std::size_t b = 0; b < nodes_.size(); ++b)
+      for (std::size_t p = 0; p < drivers_[b].size(); ++p)
+        if (!drivers_[b][p])
+          fail("/connections", "input '" + port_name({b, p}, true) +
+                                   "' has no driver; add {\"from\": \"<block>.<port>\", \"to\": \"" +
+                                   port_name({b, p}, true) + "\"}");
+  }
+
+  void resolve_widths() {
+    const std::size_t n = nodes_.size();
+    in_w_.resize(n);
+    out_w_.resize(n);
+    for (std::size_t b = 0; b < n; ++b) {
+      const Block& blk = *nodes_[b].block;
+      for (const auto& p : blk.input_ports()) in_w_[b].push_back(p.width);
+      for (const auto& p : blk.output_ports()) out_w_[b].push_back(p.width);
+    }
+    // Fixpoint: inherited inputs take their driver's width, then blocks fill their outputs.
+    for (bool changed = true; changed;) {
+      changed = false;
+      for (const Connection& c : connections_) {
+        int& in = in_w_[c.to.block][c.to.port];
+        const int out = out_w_[c.from.block][c.from.port];
+        if (in == kInherit && out > 0 &&
+            nodes_[c.to.block].block->input_ports()[c.to.port].width == kInherit) {
+          in = out;
+          changed = true;
+        }
+      }
+      for (std::size_t b = 0; b < n; ++b) {
+        std::vector<int> before = out_w_[b];
+        nodes_[b].block->propagate_widths(in_w_[b], out_w_[b]);
+        if (before != out_w_[b]) changed = true;
+      }
+    }
+    for (std::size_t b = 0; b < n; ++b)
+      for (std::size_t p = 0; p < out_w_[b].size(); ++p)
+        if (out_w_[b][p] <= 0)
+          fail("/blocks/" + pointer_escape(nodes_[b].id),
+               "cannot infer the width of output '" + port_name({b, p}, false) +
+                   "': nothing upstream fixes it (give a source or an initial value a width)");
+    for (const Connection& c : connections_) {
+      const int in = in_w_[c.to.block][c.to.port];
+      const int out = out_w_[c.from.block][c.from.port];
+      if (in != out)
+        fail("/connections/" + std::to_string(c.index),
+             "output '" + port_name(c.from, false) + "' (width " + std::to_string(out) +
+                 ") cannot drive input '" + port_name(c.to, true) + "' (width " +
+                 std::to_string(in) + ")");
+    }
+  }
+
+  void configure_blocks() {
+    for (std::size_t b = 0; b < nodes_.size(); ++b) {
+      std::vector<std::string> sources;
+      for (const auto& drv : drivers_[b]) sources.push_back(port_name(connections_[*drv].from, false));
+      Configuration c{in_w_[b], out_w_[b], sources, &d_->info_};
+      try {
+        nodes_[b].block->configure(c);
+      } catch (const GraphError&) {
+        throw;
+      } catch (const std::exception& e) {
+        fail("/blocks/" + pointer_escape(nodes_[b].id),
+             "block '" + nodes_[b].id + "' (" + nodes_[b].type + ") cannot be configured: " +
+                 e.what());
+      }
+    }
+  }
+
+  void schedule() {
+    using Graph = boost::adjacency_list<boost::vecS, boost::vecS, boost::directedS>;
+    Graph g(nodes_.size());
+    for (const Connection& c : connections_)
+      if (nodes_[c.to.block].block->input_ports()[c.to.port].feedthrough)
+        boost::add_edge(c.from.block, c.to.block, g);
+    std::vector<std::size_t> reverse_order;
+    try {
+      boost::topological_sort(g, std::back_inserter(reverse_order));
+    } catch (const boost::not_a_dag&) {
+      std::vector<std::size_t> comp(nodes_.size());
+      const std::size_t ncomp = boost::strong_components(
+          g, boost::make_iterator_property_map(comp.begin(), boost::get(boost::vertex_index, g)));
+      std::vector<std::vector<std::string>> members(ncomp);
+      for (std::size_t b = 0; b < nodes_.size(); ++b) members[comp[b]].push_back(nodes_[b].id);
+      std::vector<std::string> loops;
+      for (std::size_t k = 0; k < ncomp; ++k) {
+        bool self = members[k].size() == 1 &&
+                    boost::edge(index_.at(members[k][0]), index_.at(members[k][0]), g).second;
+        if (members[k].size() > 1 || self) loops.push_back(join(members[k]));
+      }
+      fail("/connections", "algebraic loop through blocks " + join(loops, "; and through ") +
+                               ": each feeds its input straight to its output; break the loop "
+                               "with an integrator or a transport_delay");
+    }
+    order_.assign(reverse_order.rbegin(), reverse_order.rend());
+  }
+
+  void layout() {
+    // Nodes move into evaluation order; signals and states are laid out in that order, so a
+    // step walks memory forwards.
+    std::vector<std::size_t> new_index(nodes_.size());
+    for (std::size_t k = 0; k < order_.size(); ++k) new_index[order_[k]] = k;
+    std::vector<std::size_t> out_offset(nodes_.size());
+    std::size_t nsig = 0, nx = 0;
+    for (std::size_t b : order_) {
+      out_offset[b] = nsig;
+      for (int w : out_w_[b]) nsig += static_cast<std::size_t>(w);
+    }
+    d_->signals_.assign(nsig, 0.0);
+    double* sig = d_->signals_.data();
+    auto signal_of = [&](Endpoint e) {
+      std::size_t off = out_offset[e.block];
+      for (std::size_t p = 0; p < e.port; ++p) off += static_cast<std::size_t>(out_w_[e.block][p]);
+      return sig + off;
+    };
+    for (std::size_t b : order_) {
+      Diagram::Node& node = nodes_[b];
+      std::size_t off = out_offset[b];
+      for (int w : out_w_[b]) {
+        node.out.emplace_back(sig + off, static_cast<std::size_t>(w));
+        off += static_cast<std::size_t>(w);
+      }
+      for (std::size_t p = 0; p < drivers_[b].size(); ++p) {
+        const Connection& c = connections_[*drivers_[b][p]];
+        node.in.emplace_back(signal_of(c.from), static_cast<std::size_t>(in_w_[b][p]));
+      }
+      node.x_offset = nx;
+      node.nx = node.block->num_states();
+      nx += node.nx;
+    }
+    d_->x_.assign(nx, 0.0);
+    for (std::size_t b : order_) d_->nodes_.push_back(std::move(nodes_[b]));
+    for (std::size_t k = 0; k < d_->nodes_.size(); ++k) {
+      const Diagram::Node& node = d_->nodes_[k];
+      if (!node.out.empty()) d_->output_nodes_.push_back(k);
+      if (node.nx > 0) d_->state_nodes_.push_back(k);
+      if (node.block->has_update()) d_->update_nodes_.push_back(k);
+    }
+  }
+
+  const GraphSpec& spec_;
+  std::string file_;
+  const Registry& registry_;
+  BuildOptions options_;
+  std::unique_ptr<Diagram> d_;
+  std::vector<Diagram::Node> nodes_;
+  std::map<std::string, std::size_t> index_;
+  std::vector<std::vector<std::optional<std::size_t>>> drivers_;  // per block, per input
+  std::vector<Connection> connections_;
+  std::vector<std::vector<int>> in_w_, out_w_;
+  std::vector<std::size_t> order_;
+};
+
+std::unique_ptr<Diagram> Diagram::build(const GraphSpec& spec, const Registry& registry,
+                                        const BuildOptions& options) {
+  return DiagramAssembler(spec, registry, options).build();
+}
+
+}  // namespace blockflow
