@@ -3,6 +3,7 @@ add_library(blockflow_blocks STATIC
   src/continuous.cpp
   src/delay.cpp
   src/math.cpp
+  src/metrics.cpp
   src/noise.cpp
   src/sinks.cpp
   src/sources.cpp

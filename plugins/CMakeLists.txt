@@ -1,1 +1,16 @@
+include(${PROJECT_SOURCE_DIR}/cmake/BlockflowPlugin.cmake)
+set(BLOCKFLOW_PLUGIN_OUTPUT_DIR ${PROJECT_BINARY_DIR}/${BLOCKFLOW_PLUGIN_SUBDIR})
 
+# The math both differentiators share (header-only).
+add_library(blockflow_differentiator_core INTERFACE)
+add_library(blockflow::differentiator_core ALIAS blockflow_differentiator_core)
+target_include_directories(blockflow_differentiator_core INTERFACE
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/differentiator_core/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(blockflow_differentiator_core INTERFACE Eigen3::Eigen)
+
+foreach(plugin high_gain_differentiator two_step_differentiator)
+  blockflow_add_plugin(${plugin} SOURCES ${plugin}/${plugin}.cpp
+                       LIBRARIES blockflow_differentiator_core blockflow_warnings)
+  install(TARGETS ${plugin} LIBRARY DESTINATION ${BLOCKFLOW_PLUGIN_SUBDIR})
+endforeach()

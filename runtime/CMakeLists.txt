@@ -3,6 +3,7 @@ add_library(blockflow_runtime SHARED
   src/diagram.cpp
   src/error.cpp
   src/graph.cpp
+  src/plugins.cpp
   src/registry.cpp
   src/solver.cpp
 )
@@ -11,9 +12,9 @@ target_include_directories(blockflow_runtime PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(blockflow_runtime
-  PUBLIC nlohmann_json::nlohmann_json
-  PRIVATE Boost::headers blockflow_warnings)
-target_compile_definitions(blockflow_runtime PRIVATE BOOST_DLL_USE_STD_FS)
+  PUBLIC nlohmann_json::nlohmann_json Boost::headers
+  PRIVATE blockflow_warnings ${CMAKE_DL_LIBS})
+target_compile_definitions(blockflow_runtime PUBLIC BOOST_DLL_USE_STD_FS)
 set_target_properties(blockflow_runtime PROPERTIES
   VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
   EXPORT_NAME runtime)

@@ -8,6 +8,7 @@ void register_continuous(Registry&);
 void register_delay(Registry&);
 void register_noise(Registry&);
 void register_sinks(Registry&);
+void register_metrics(Registry&);
 }  // namespace builtin
 
 void register_builtin_blocks(Registry& r) {
@@ -17,6 +18,7 @@ void register_builtin_blocks(Registry& r) {
   builtin::register_delay(r);
   builtin::register_noise(r);
   builtin::register_sinks(r);
+  builtin::register_metrics(r);
 }
 
 }  // namespace blockflow

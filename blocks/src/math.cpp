@@ -67,6 +67,30 @@ class Sum final : public Block {
   std::vector<double> sign_;
 };
 
+/// y = [u0; u1; ...]: stacks its inputs into one vector.
+class Mux final : public Block {
+ public:
+  explicit Mux(const Params& p) {
+    const auto n = p.integer("inputs", 1, 1024);
+    for (std::int64_t i = 0; i < n; ++i) declare_input(std::string("u").append(std::to_string(i)));
+    declare_output("y");
+  }
+
+ protected:
+  void do_propagate_widths(std::span<const int> in, std::span<int> out) const override {
+    int w = 0;
+    for (int v : in) {
+      if (v <= 0) return;
+      w += v;
+    }
+    out[0] = w;
+  }
+  void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
+    double* out = y[0].data();
+    for (std::size_t k = 0; k < u.size(); ++k) out = std::copy(u[k].begin(), u[k].end(), out);
+  }
+};
+
 }  // namespace
 
 void register_math(Registry& r) {
@@ -82,6 +106,12 @@ void register_math(Registry& r) {
          .inputs = {{"u0, u1, ...", "inherited, all equal", "one input per sign"}},
          .outputs = {{"y", "as the inputs", "the signed sum"}},
          .factory = [](const Params& p) { return make_block<Sum>(p); }});
+  r.add({.name = "mux",
+         .doc = "Stacks its inputs into one vector: y = [u0; u1; ...].",
+         .params = {{"inputs", 2, "number of inputs u0, u1, ..."}},
+         .inputs = {{"u0, u1, ...", "inherited", "the parts, in order"}},
+         .outputs = {{"y", "sum of the inputs' widths", "the stacked vector"}},
+         .factory = [](const Params& p) { return make_block<Mux>(p); }});
 }
 
 }  // namespace blockflow::builtin

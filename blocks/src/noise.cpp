@@ -1,4 +1,6 @@
-// gaussian_noise: y = u + sigma * w, one draw per element per major step, held over the step.
+// gaussian_noise: y = u + sigma * w, one draw per element per sample period (default: every
+// major step), held until the next draw. With a period, the draws happen at t_start + j*period
+// whatever dt is, so refining the step does not change the noise realisation.
 //
 // Reproducible everywhere: the uniform stream is std::mt19937_64, whose output the C++ standard
 // fixes, and the normal transform is our own (Marsaglia's polar method, using only sqrt and log),
@@ -50,7 +52,8 @@ class GaussianNoise final : public Block {
   explicit GaussianNoise(const Params& p)
       : params_(p),
         sigma_(p.numbers("sigma")),
-        seed_(static_cast<std::uint64_t>(p.integer("seed", 0, (std::int64_t{1} << 53)))) {
+        seed_(static_cast<std::uint64_t>(p.integer("seed", 0, (std::int64_t{1} << 53)))),
+        period_(p.non_negative("period")) {
     for (std::size_t i = 0; i < sigma_.size(); ++i)
       if (sigma_[i] < 0) p.fail_at("sigma", "must be >= 0, got " + Params::show(sigma_[i]));
     declare_input("u");
@@ -62,12 +65,26 @@ class GaussianNoise final : public Block {
   void do_configure(const Configuration& c) override {
     sigma_ = fit_width(params_, "sigma", sigma_, static_cast<std::size_t>(c.output_widths[0]));
     w_.assign(sigma_.size(), 0.0);
+    const BuildInfo& b = *c.build;
+    if (period_ > 0) {
+      const double ratio = period_ / b.dt;
+      if (std::abs(ratio - std::round(ratio)) > 1e-9 * ratio || ratio < 0.5)
+        params_.fail("period", "must be a whole multiple of dt (" + Params::show(b.dt) +
+                                   "), got " + Params::show(period_));
+      steps_per_draw_ = static_cast<std::int64_t>(std::round(ratio));
+    }
   }
   void do_initialize(double, Vec) override {
     stream_.seed(seed_);
+    step_ = 0;
     draw();
   }
-  void do_update(double, ConstVec, Inputs) override { draw(); }
+  // At major step k the value for the coming step (t_k, t_k+1] is chosen: draw j holds on
+  // (t_start + j*period, t_start + (j+1)*period], draw 0 also at t_start.
+  void do_update(double, ConstVec, Inputs) override {
+    const std::int64_t k = step_++;
+    if (k > 0 && k % steps_per_draw_ == 0) draw();
+  }
   void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
     const double* in = u[0].data();
     double* out = y[0].data();
@@ -81,6 +98,8 @@ class GaussianNoise final : public Block {
   Params params_;
   std::vector<double> sigma_;
   std::uint64_t seed_;
+  double period_;
+  std::int64_t steps_per_draw_ = 1, step_ = 0;
   std::vector<double> w_;
   NormalStream stream_;
 };
@@ -89,10 +108,12 @@ class GaussianNoise final : public Block {
 
 void register_noise(Registry& r) {
   r.add({.name = "gaussian_noise",
-         .doc = "Additive Gaussian noise: y = u + sigma*w, w ~ N(0,1) drawn once per step and "
+         .doc = "Additive Gaussian noise: y = u + sigma*w, w ~ N(0,1) drawn once per period and "
                 "held; reproducible from the seed.",
          .params = {{"sigma", 1.0, "standard deviation: a number or one per element"},
-                    {"seed", 1, "seed of the mt19937_64 stream (integer >= 0)"}},
+                    {"seed", 1, "seed of the mt19937_64 stream (integer >= 0)"},
+                    {"period", 0.0, "sample period of the draws, s: a multiple of dt (0: every "
+                                    "step)"}},
          .inputs = {{"u", "inherited", "the clean signal"}},
          .outputs = {{"y", "as u", "u plus noise"}},
          .factory = [](const Params& p) { return make_block<GaussianNoise>(p); }});

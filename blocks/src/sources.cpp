@@ -23,26 +23,42 @@ class Constant final : public Block {
   std::vector<double> value_;
 };
 
-/// y = amplitude * sin(omega * t + phase) + bias, elementwise for vector parameters.
+/// y = amplitude * sin(omega * t + phase) + bias, elementwise for vector parameters; dy holds the
+/// exact time derivatives 1..m, derivative-major: dy[(d-1)*w + i] = d^d y_i / dt^d.
 class Sine final : public Block {
  public:
-  explicit Sine(const Params& p) {
+  explicit Sine(const Params& p) : m_(static_cast<int>(p.integer("derivatives", 0, 16))) {
     const std::size_t w = common_length(p, {"amplitude", "omega", "phase", "bias"});
     a_ = fit_width(p, "amplitude", p.numbers("amplitude"), w);
     omega_ = fit_width(p, "omega", p.numbers("omega"), w);
     phase_ = fit_width(p, "phase", p.numbers("phase"), w);
     bias_ = fit_width(p, "bias", p.numbers("bias"), w);
     declare_output("y", static_cast<int>(w));
+    if (m_ > 0) declare_output("dy", m_ * static_cast<int>(w));
   }
 
  protected:
   void do_outputs(double t, ConstVec, Inputs, Outputs y) override {
     Vec out = y[0];
-    for (std::size_t i = 0; i < out.size(); ++i)
-      out[i] = a_[i] * std::sin(omega_[i] * t + phase_[i]) + bias_[i];
+    const std::size_t w = out.size();
+    for (std::size_t i = 0; i < w; ++i) {
+      const double arg = omega_[i] * t + phase_[i];
+      const double s = std::sin(arg);
+      out[i] = a_[i] * s + bias_[i];
+      if (m_ == 0) continue;
+      // d^d/dt^d sin(arg) cycles through cos, -sin, -cos, sin, scaled by omega^d.
+      const double c = std::cos(arg);
+      const double cycle[4] = {c, -s, -c, s};
+      double scale = a_[i];
+      for (int d = 1; d <= m_; ++d) {
+        scale *= omega_[i];
+        y[1][static_cast<std::size_t>(d - 1) * w + i] = scale * cycle[(d - 1) % 4];
+      }
+    }
   }
 
  private:
+  int m_;
   std::vector<double> a_, omega_, phase_, bias_;
 };
 
@@ -60,9 +76,11 @@ void register_sources(Registry& r) {
          .params = {{"amplitude", 1.0, "peak amplitude"},
                     {"omega", 1.0, "angular frequency, rad/s"},
                     {"phase", 0.0, "phase at t = 0, rad"},
-                    {"bias", 0.0, "offset added to the wave"}},
+                    {"bias", 0.0, "offset added to the wave"},
+                    {"derivatives", 0, "m: also output the exact derivatives 1..m on dy"}},
          .inputs = {},
-         .outputs = {{"y", "longest parameter", "the wave"}},
+         .outputs = {{"y", "longest parameter (w)", "the wave"},
+                     {"dy", "m*w", "exact derivatives, dy[(d-1)*w + i] = d^d y_i/dt^d (m > 0)"}},
          .factory = [](const Params& p) { return make_block<Sine>(p); }});
 }
 

@@ -3,12 +3,14 @@
 #include <atomic>
 #include <csignal>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
 
 #include <CLI/CLI.hpp>
 
 #include "blockflow/blocks/builtin.hpp"
 #include "blockflow/diagram.hpp"
+#include "blockflow/plugins.hpp"
 
 namespace bf = blockflow;
 
@@ -52,7 +54,8 @@ void print_blocks(const bf::Registry& registry, bool markdown) {
         std::cout << "| output | `" << p.name << "` | " << p.width << " | " << p.doc << " |\n";
       for (const auto& p : t.params)
         std::cout << "| param | `" << p.name << "` | "
-                  << (p.default_value.is_null() ? "required" : "`" + p.default_value.dump() + "`")
+                  << (p.default_value.is_null() ? (p.optional ? "optional" : "required")
+                                                : "`" + p.default_value.dump() + "`")
                   << " | " << p.doc << " |\n";
       std::cout << "\n";
       continue;
@@ -64,12 +67,62 @@ void print_blocks(const bf::Registry& registry, bool markdown) {
       std::cout << "    out  " << p.name << width_text(p.width) << ": " << p.doc << "\n";
     for (const auto& p : t.params)
       std::cout << "    param " << p.name << " = "
-                << (p.default_value.is_null() ? "(required)" : p.default_value.dump()) << ": "
+                << (p.default_value.is_null() ? (p.optional ? "(optional)" : "(required)")
+                                              : p.default_value.dump())
+                << ": "
                 << p.doc << "\n";
   }
   for (const auto& [file, reason] : registry.failed_plugins())
     std::cout << (markdown ? "- not loaded: `" : "not loaded: ") << file << (markdown ? "`" : "")
               << ": " << reason << "\n";
+}
+
+std::string fixed_width(const std::string& s, std::size_t w) {
+  return s.size() >= w ? s + " " : s + std::string(w - s.size(), ' ');
+}
+
+std::string number_text(const bf::json& v) {
+  if (!v.is_number()) return "-";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.3e", v.get<double>());
+  return buf;
+}
+
+/// Prints every metrics report as a table.
+void print_reports(const std::vector<std::pair<std::string, bf::json>>& reports) {
+  for (const auto& [id, r] : reports) {
+    if (r.value("type", "") != "metrics") continue;
+    std::size_t we = 9, wr = 9;
+    for (const auto& e : r["elements"]) {
+      we = std::max(we, e["estimate"].get<std::string>().size() + 2);
+      wr = std::max(wr, e["reference"].get<std::string>().size() + 2);
+    }
+    std::cout << "metrics '" << id << "': t in [" << r["t_from"].dump() << ", "
+              << (r["t_to"].is_string() ? "end" : r["t_to"].dump()) << "], " << r["samples"]
+              << " samples\n  " << fixed_width("estimate", we) << fixed_width("reference", wr)
+              << fixed_width("max|error|", 12) << fixed_width("rmse", 12) << "bias\n";
+    for (const auto& e : r["elements"])
+      std::cout << "  " << fixed_width(e["estimate"], we) << fixed_width(e["reference"], wr)
+                << fixed_width(number_text(e["max_abs_error"]), 12)
+                << fixed_width(number_text(e["rmse"]), 12) << number_text(e["bias"]) << "\n";
+  }
+}
+
+/// Writes every report to <out>/metrics.json (nothing when there are none).
+std::filesystem::path write_reports(const std::filesystem::path& out,
+                                    const std::vector<std::pair<std::string, bf::json>>& reports) {
+  if (reports.empty()) return {};
+  bf::json all = bf::json::object();
+  for (const auto& [id, r] : reports) all[id] = r;
+  const auto path = out / "metrics.json";
+  const auto tmp = out / "metrics.json.partial";
+  {
+    std::ofstream f(tmp);
+    f << all.dump(2) << "\n";
+    if (!f.flush()) throw bf::RunError("cannot write '" + tmp.string() + "'");
+  }
+  std::filesystem::rename(tmp, path);
+  return path;
 }
 
 }  // namespace
@@ -99,6 +152,13 @@ int main(int argc, char** argv) {
   CLI::App* blocks = app.add_subcommand("blocks", "list every block type: ports, parameters, docs");
   blocks->add_flag("--markdown", markdown, "print the list as Markdown (docs/blocks.md)");
 
+  std::vector<std::string> plugin_dirs;
+  for (CLI::App* cmd : {run, validate, blocks})
+    cmd->add_option("--plugin-path", plugin_dirs,
+                    "also load plugins from DIR (repeatable; before BLOCKFLOW_PLUGIN_PATH and "
+                    "the installed plugins)")
+        ->type_name("DIR");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -112,6 +172,7 @@ int main(int argc, char** argv) {
 
   bf::Registry registry;
   bf::register_builtin_blocks(registry);
+  bf::load_plugins(registry, {plugin_dirs.begin(), plugin_dirs.end()});
 
   try {
     if (*blocks) {
@@ -143,9 +204,12 @@ int main(int argc, char** argv) {
     std::signal(SIGINT, on_signal);
     std::signal(SIGTERM, on_signal);
     bf::RunSummary s = d->run({.stop = &g_stop});
+    if (s.status == bf::RunStatus::kCompleted)
+      if (auto m = write_reports(out_dir, s.reports); !m.empty()) s.output_files.push_back(m);
     if (!quiet) {
       std::cout << run_g.graph << ": " << s.steps << " steps of " << d->solver_name() << " to t = "
                 << s.t_final << " in " << s.wall_seconds << " s\n";
+      print_reports(s.reports);
       for (const auto& f : s.output_files) std::cout << "wrote " << f.string() << "\n";
     }
     if (s.status == bf::RunStatus::kInterrupted) {

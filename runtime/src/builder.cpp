@@ -176,6 +176,8 @@ class DiagramAssembler {
           merged[p.name] = given[p.name];
         else if (!p.default_value.is_null())
           merged[p.name] = p.default_value;
+        else if (p.optional)
+          continue;
         else
           fail(where + "/params", "parameter '" + p.name + "' of " + type_name + " is required (" +
                                       p.doc + ")");

@@ -142,8 +142,10 @@ RunSummary Diagram::run(const RunOptions& options) {
   summary.t_final = info.t_start + static_cast<double>(k) * info.dt;
   summary.wall_seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-  for (const Node& n : nodes_)
+  for (const Node& n : nodes_) {
     for (auto& f : n.block->output_files()) summary.output_files.push_back(f);
+    if (json r = n.block->summary(); !r.is_null()) summary.reports.emplace_back(n.id, std::move(r));
+  }
   return summary;
 }
 

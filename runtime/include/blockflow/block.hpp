@@ -21,6 +21,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "blockflow/error.hpp"
 
 namespace blockflow {
@@ -128,6 +130,8 @@ class Block {
 
   /// Rows recorded in memory, or nullptr when the block records nothing.
   virtual const Recording* recording() const { return nullptr; }
+  /// A result to report after the run (metrics), as a JSON object; null for most blocks.
+  virtual nlohmann::json summary() const { return nullptr; }
   /// Files this block wrote in the last run (sinks), for the run summary.
   virtual std::vector<std::filesystem::path> output_files() const { return {}; }
   /// Low-frequency group delay of a linear block in seconds, or a negative value if not linear.

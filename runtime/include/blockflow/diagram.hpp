@@ -60,6 +60,8 @@ struct RunSummary {
   double t_final = 0;
   double wall_seconds = 0;
   std::vector<std::filesystem::path> output_files;
+  /// (block id, Block::summary()) of every block that reports one, in evaluation order.
+  std::vector<std::pair<std::string, json>> reports;
 };
 
 class Solver;

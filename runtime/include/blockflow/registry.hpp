@@ -5,6 +5,7 @@
 #include <functional>
 #include <map>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "blockflow/block.hpp"
@@ -14,8 +15,9 @@ namespace blockflow {
 
 struct ParamSpec {
   std::string name;
-  json default_value;  ///< null: the parameter is required
+  json default_value;  ///< null: the parameter is required (unless optional)
   std::string doc;
+  bool optional = false;  ///< may be absent, with no default (Params::has tells)
 };
 
 struct PortDoc {
@@ -43,6 +45,8 @@ class Registry {
   const BlockType* find(const std::string& name) const;
   std::vector<std::string> names() const;
   const std::map<std::string, BlockType>& types() const { return types_; }
+  /// Moves every type out, leaving the registry empty.
+  std::map<std::string, BlockType> take_types() { return std::exchange(types_, {}); }
 
   /// Plugins that could not be loaded, file -> reason (shown by `blockflow blocks`).
   std::map<std::string, std::string>& failed_plugins() { return failed_; }

@@ -1,0 +1,179 @@
+// The mathematics both differentiator plugins share: an integrator chain driven by the
+// measurement error, its gains as functions of R = 1/eps, the gain schedule of eq. (16), and the
+// closed-form steady-state response from the proof of Theorem 1.
+//
+//   dx_i/dt = x_{i+1} + g_i(R) e,  i = 1..n-1;   dx_n/dt = g_n(R) e;   e = v(t - Delta) - x_{1,1}
+//
+// with the shifted gains  g_i(R) = sum_{j=i}^{n} k_j R^j D^{j-i} / (j-i)!.
+//   D = 0:                 g_i = k_i R^i, the high-gain differentiator, eqs. (1), (3), (19), (20);
+//   D = Delta:             the second step of the two-step differentiator, eqs. (4), (21);
+//   D = Delta + Delta_g:   the corrected second step, eq. (18).
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <complex>
+#include <string>
+#include <vector>
+
+#include <Eigen/Dense>
+
+#include "blockflow/params.hpp"
+#include "blockflow/registry.hpp"
+
+namespace blockflow::differentiator {
+
+inline constexpr int kMaxOrder = 12;
+
+/// R(t) = 1/eps: a constant, or eq. (16): R0 t^p for t <= t_max, R0 after.
+struct GainSchedule {
+  double R0 = 1;
+  double p = 0;
+  double t_max = 0;
+  bool scheduled = false;
+
+  double operator()(double t) const {
+    if (!scheduled || t > t_max) return R0;
+    return R0 * std::pow(std::max(t, 0.0), p);
+  }
+};
+
+/// g(R) for a given k and shift D, evaluated without division: g_i = R^i sum_j a_ij R^(j-i).
+class ShiftedGains {
+ public:
+  ShiftedGains() = default;
+  ShiftedGains(const std::vector<double>& k, double shift) : n_(k.size()), a_(n_ * n_, 0.0) {
+    for (std::size_t i = 0; i < n_; ++i) {
+      double term = 1;  // D^(j-i) / (j-i)!
+      for (std::size_t j = i; j < n_; ++j) {
+        a_[i * n_ + j] = k[j] * term;
+        term *= shift / static_cast<double>(j - i + 1);
+      }
+    }
+  }
+  std::size_t order() const { return n_; }
+
+  /// g[0..n) at R.
+  void evaluate(double R, double* g) const {
+    double Ri = 1;  // R^(i+1)
+    for (std::size_t i = 0; i < n_; ++i) {
+      Ri *= R;
+      double h = 0;  // Horner in R over j = n-1 .. i
+      for (std::size_t j = n_; j-- > i;) h = h * R + a_[i * n_ + j];
+      g[i] = Ri * h;
+    }
+  }
+  std::vector<double> evaluate(double R) const {
+    std::vector<double> g(n_);
+    evaluate(R, g.data());
+    return g;
+  }
+
+ private:
+  std::size_t n_ = 0;
+  std::vector<double> a_;  // a_ij = k_j D^(j-i) / (j-i)!, upper triangle
+};
+
+/// dx = chain derivatives for states x (n of them), gains g and error e.
+inline void chain_derivatives(const double* x, const double* g, double e, double* dx,
+                              std::size_t n) {
+  for (std::size_t i = 0; i + 1 < n; ++i) dx[i] = x[i + 1] + g[i] * e;
+  dx[n - 1] = g[n - 1] * e;
+}
+
+/// Steady-state response of chain state i (0-based) to the measurement u at s (constant R):
+///   X_i(s) / U(s) = sum_{m=i}^{n-1} g_m s^(n-1-m+i) / P(s),  P(s) = s^n + l_0 s^(n-1) + ... + l_{n-1},
+/// where l are the first-stage gains (they set the error e) and g the gains of the chain observed
+/// (g = l for the first stage). Eqs. (8), (11), (12) of the proof of Theorem 1.
+inline std::complex<double> chain_response(const std::vector<double>& g,
+                                           const std::vector<double>& l, std::size_t i,
+                                           std::complex<double> s) {
+  const std::size_t n = l.size();
+  std::complex<double> P = 1;
+  for (std::size_t m = 0; m < n; ++m) P = P * s + l[m];
+  std::complex<double> num = 0;
+  for (std::size_t m = i; m < n; ++m) num += g[m] * std::pow(s, static_cast<int>(n - 1 - m + i));
+  return num / P;
+}
+
+/// Roots of s^n + k_1 s^(n-1) + ... + k_n (eigenvalues of the companion matrix).
+inline std::vector<std::complex<double>> polynomial_roots(const std::vector<double>& k) {
+  const auto n = static_cast<Eigen::Index>(k.size());
+  Eigen::MatrixXd C = Eigen::MatrixXd::Zero(n, n);
+  for (Eigen::Index j = 0; j < n; ++j) C(0, j) = -k[static_cast<std::size_t>(j)];
+  for (Eigen::Index i = 1; i < n; ++i) C(i, i - 1) = 1;
+  Eigen::EigenSolver<Eigen::MatrixXd> es(C, /*computeEigenvectors=*/false);
+  std::vector<std::complex<double>> roots;
+  for (Eigen::Index i = 0; i < n; ++i) roots.push_back(es.eigenvalues()(i));
+  return roots;
+}
+
+/// Binomial coefficients of (s + 1)^n without the leading 1: all roots at -1.
+inline std::vector<double> binomial_gains(int n) {
+  std::vector<double> k;
+  double c = 1;
+  for (int i = 1; i <= n; ++i) {
+    c = c * (n - i + 1) / i;
+    k.push_back(c);
+  }
+  return k;
+}
+
+/// The parameters both differentiators take: order, k, R.
+struct ChainConfig {
+  int order = 0;
+  std::vector<double> k;
+  GainSchedule R;
+};
+
+inline std::vector<ParamSpec> chain_param_specs() {
+  return {{"order", 4, "n, the number of estimated derivatives incl. the signal (1.." +
+                           std::to_string(kMaxOrder) + ")"},
+          {"k", json(), "gains k_1..k_n; s^n + k_1 s^(n-1) + ... + k_n must be Hurwitz "
+                        "(default: binomial coefficients of (s+1)^n)",
+           true},
+          {"R", 100.0, "R = 1/eps: a number, or the schedule of eq. (16) "
+                       "{\"R0\": 100, \"p\": 7, \"t_max\": 1}"}};
+}
+
+inline std::string format_root(std::complex<double> r) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.6g%+.6gi", r.real(), r.imag());
+  return buf;
+}
+
+/// Reads and checks order, k and R. @throws GraphError at the offending parameter.
+inline ChainConfig parse_chain(const Params& p) {
+  ChainConfig c;
+  c.order = static_cast<int>(p.integer("order", 1, kMaxOrder));
+  if (p.has("k")) {
+    c.k = p.numbers("k");
+    if (c.k.size() != static_cast<std::size_t>(c.order))
+      p.fail("k", "must have order = " + std::to_string(c.order) + " elements, got " +
+                      std::to_string(c.k.size()));
+  } else {
+    c.k = binomial_gains(c.order);
+  }
+  std::vector<std::string> bad;
+  for (auto r : polynomial_roots(c.k))
+    if (!(r.real() < 0)) bad.push_back(format_root(r));
+  if (!bad.empty())
+    p.fail("k", "s^n + k_1 s^(n-1) + ... + k_n is not Hurwitz: roots with Re >= 0: " + join(bad));
+  const json& R = p.raw("R");
+  if (R.is_object()) {
+    for (const auto& [key, v] : R.items())
+      if (key != "R0" && key != "p" && key != "t_max")
+        p.fail_at("R/" + key, "unknown key '" + key + "' (expected R0, p, t_max)");
+    Params s(R, p.file(), p.pointer() + "/R");
+    c.R.scheduled = true;
+    c.R.R0 = s.positive("R0");
+    c.R.p = s.number("p");
+    if (c.R.p < 1) s.fail("p", "must be >= 1 (eq. 16), got " + Params::show(c.R.p));
+    c.R.t_max = s.positive("t_max");
+  } else {
+    c.R.R0 = p.positive("R");
+  }
+  return c;
+}
+
+}  // namespace blockflow::differentiator

@@ -1,0 +1,51 @@
+// high_gain_differentiator: the classic high-gain differentiator, eq. (1) / (19). Its estimates
+// x_i converge to v^(i-1)(t - Delta): the derivatives at the measurement's (delayed) time.
+#include "blockflow/differentiator/chain.hpp"
+#include "blockflow/plugin.hpp"
+
+namespace blockflow::differentiator {
+namespace {
+
+class HighGainDifferentiator final : public Block {
+ public:
+  explicit HighGainDifferentiator(const Params& p)
+      : cfg_(parse_chain(p)), gains_(cfg_.k, 0.0), g_(cfg_.k.size()) {
+    declare_input("u", 1, /*feedthrough=*/false);
+    declare_output("x", cfg_.order);
+    declare_states(static_cast<std::size_t>(cfg_.order));
+  }
+
+ protected:
+  void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
+    std::copy(x.begin(), x.end(), y[0].begin());
+  }
+  void do_derivatives(double t, ConstVec x, Inputs u, Vec dx) override {
+    const double R = cfg_.R(t);
+    if (R != R_) {  // constant after t_max: the gains are computed once
+      gains_.evaluate(R, g_.data());
+      R_ = R;
+    }
+    chain_derivatives(x.data(), g_.data(), u[0][0] - x[0], dx.data(), g_.size());  // eq. (1)
+  }
+
+ private:
+  ChainConfig cfg_;
+  ShiftedGains gains_;  // D = 0: g_i = k_i R^i
+  std::vector<double> g_;
+  double R_ = std::nan("");
+};
+
+void register_blocks(Registry& r) {
+  r.add({.name = "high_gain_differentiator",
+         .doc = "High-gain differentiator, eq. (1): x_i -> v^(i-1)(t - Delta), the derivatives "
+                "of the measurement at its own (delayed) time.",
+         .params = chain_param_specs(),
+         .inputs = {{"u", "1", "the measured signal v(t - Delta)"}},
+         .outputs = {{"x", "order", "estimates of v, v', ..., v^(n-1) at t - Delta"}},
+         .factory = [](const Params& p) { return make_block<HighGainDifferentiator>(p); }});
+}
+
+}  // namespace
+}  // namespace blockflow::differentiator
+
+BLOCKFLOW_PLUGIN(blockflow::differentiator::register_blocks)

@@ -1,0 +1,35 @@
+// The plugin ABI: the one header a plugin library needs besides the block SDK.
+//
+// A plugin is a shared library that exports, through Boost.DLL aliases,
+//   blockflow_plugin_abi      -> int(): the ABI version it was built against, and
+//   blockflow_plugin_register -> void(blockflow::Registry&): adds its block types.
+// Write it as:
+//
+//   void register_blocks(blockflow::Registry& r) { r.add({.name = "my_block", ...}); }
+//   BLOCKFLOW_PLUGIN(register_blocks)
+//
+// The runtime refuses a library whose ABI version differs from its own. Bump kPluginAbiVersion
+// whenever Block, Params, Registry or BlockType change layout or meaning.
+#pragma once
+
+#include <boost/dll/alias.hpp>
+
+#include "blockflow/registry.hpp"
+
+namespace blockflow {
+
+inline constexpr int kPluginAbiVersion = 1;
+
+using PluginRegisterFn = void(Registry&);
+using PluginAbiFn = int();
+
+namespace detail {
+inline int plugin_abi_version() { return kPluginAbiVersion; }
+}  // namespace detail
+
+}  // namespace blockflow
+
+/// Exports `register_fn` (a `void(blockflow::Registry&)`) and the ABI version of this build.
+#define BLOCKFLOW_PLUGIN(register_fn)                                       \
+  BOOST_DLL_ALIAS(blockflow::detail::plugin_abi_version, blockflow_plugin_abi) \
+  BOOST_DLL_ALIAS(register_fn, blockflow_plugin_register)

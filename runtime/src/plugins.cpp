@@ -1,0 +1,114 @@
+#include "blockflow/plugins.hpp"
+
+#include <cstdlib>
+#include <set>
+
+#include <boost/dll/runtime_symbol_info.hpp>
+#include <boost/dll/shared_library.hpp>
+
+#include "blockflow/plugin.hpp"
+
+namespace blockflow {
+
+namespace {
+
+/// A plugin's factory, wrapped so that every block it makes keeps the library loaded, and so
+/// that the plugin's own factory object is destroyed before the library reference (members are
+/// destroyed in reverse order).
+struct PluginFactory {
+  std::shared_ptr<const void> library;
+  std::function<BlockPtr(const Params&)> inner;
+  BlockPtr operator()(const Params& p) const {
+    BlockPtr b = inner(p);
+    return BlockPtr(b.release(), BlockDeleter{library});
+  }
+};
+
+}  // namespace
+
+std::filesystem::path default_plugin_dir() {
+  boost::dll::fs::error_code ec;
+  std::filesystem::path lib = boost::dll::this_line_location(ec);
+  if (ec) return {};
+  return lib.parent_path() / "blockflow" / "plugins";
+}
+
+std::vector<std::filesystem::path> plugin_search_path(
+    const std::vector<std::filesystem::path>& extra) {
+  std::vector<std::filesystem::path> dirs(extra.begin(), extra.end());
+  if (const char* env = std::getenv("BLOCKFLOW_PLUGIN_PATH")) {
+    std::string s = env;
+    std::size_t start = 0;
+    while (start <= s.size()) {
+      std::size_t end = s.find(':', start);
+      if (end == std::string::npos) end = s.size();
+      if (end > start) dirs.emplace_back(s.substr(start, end - start));
+      start = end + 1;
+    }
+  }
+  if (auto d = default_plugin_dir(); !d.empty()) dirs.push_back(d);
+  return dirs;
+}
+
+void load_plugin(Registry& registry, const std::filesystem::path& file) {
+  auto lib = std::make_shared<boost::dll::shared_library>();
+  boost::dll::fs::error_code ec;
+  lib->load(file, boost::dll::load_mode::rtld_local | boost::dll::load_mode::rtld_now, ec);
+  if (ec) throw Error("cannot load " + file.string() + ": " + ec.message());
+  if (!lib->has("blockflow_plugin_abi") || !lib->has("blockflow_plugin_register"))
+    throw Error(file.string() +
+                ": not a blockflow plugin (no blockflow_plugin_abi/blockflow_plugin_register "
+                "symbols; see BLOCKFLOW_PLUGIN in blockflow/plugin.hpp)");
+  const int abi = lib->get_alias<PluginAbiFn>("blockflow_plugin_abi")();
+  if (abi != kPluginAbiVersion)
+    throw Error(file.string() + ": built for plugin ABI version " + std::to_string(abi) +
+                ", this runtime has version " + std::to_string(kPluginAbiVersion) +
+                "; rebuild the plugin against this blockflow");
+  Registry staging;
+  try {
+    lib->get_alias<PluginRegisterFn>("blockflow_plugin_register")(staging);
+  } catch (const std::exception& e) {
+    throw Error(file.string() + ": registration failed: " + e.what());
+  }
+  for (const auto& [name, type] : staging.types())
+    if (registry.find(name))
+      throw Error(file.string() + ": block type '" + name + "' is already provided by " +
+                  registry.find(name)->origin);
+  std::shared_ptr<const void> keep = lib;
+  for (auto& [name, type] : staging.take_types()) {
+    BlockType t = std::move(type);
+    t.origin = file.filename().string();
+    t.factory = PluginFactory{keep, std::move(t.factory)};
+    registry.add(std::move(t));
+  }
+}
+
+void load_plugins(Registry& registry, const std::vector<std::filesystem::path>& extra) {
+  std::set<std::filesystem::path> seen;
+  for (const auto& dir : plugin_search_path(extra)) {
+    std::error_code ec;
+    if (!std::filesystem::is_directory(dir, ec)) continue;
+    auto canonical = std::filesystem::weakly_canonical(dir, ec);
+    if (!seen.insert(ec ? dir : canonical).second) continue;
+    const auto perms = std::filesystem::status(dir, ec).permissions();
+    if ((perms & std::filesystem::perms::others_write) != std::filesystem::perms::none) {
+      registry.failed_plugins()[dir.string()] =
+          "folder is world-writable; refusing to load code from it";
+      continue;
+    }
+    std::vector<std::filesystem::path> files;
+    for (const auto& entry : std::filesystem::directory_iterator(dir, ec))
+      if (entry.path().extension() == ".so" && entry.is_regular_file(ec))
+        files.push_back(entry.path());
+    std::sort(files.begin(), files.end());
+    for (const auto& f : files) {
+      try {
+        load_plugin(registry, f);
+      } catch (const std::exception& e) {
+        registry.failed_plugins()[f.string()] = e.what();
+      }
+    }
+  }
+}
+
+}  // namespace blockflow
