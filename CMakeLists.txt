@@ -31,6 +31,8 @@ add_library(blockflow_warnings INTERFACE)
 target_compile_options(blockflow_warnings INTERFACE -Wall -Wextra -Wpedantic
                        # designated initialisers may leave members at their defaults
                        -Wno-missing-field-initializers
+                       # GCC 12 reports std::string concatenation at -O3 falsely (GCC bug 105329)
+                       $<$<AND:$<CXX_COMPILER_ID:GNU>,$<VERSION_LESS:$<CXX_COMPILER_VERSION>,13>>:-Wno-restrict>
                        $<$<BOOL:${BLOCKFLOW_WERROR}>:-Werror>)
 
 add_subdirectory(runtime)
@@ -45,3 +47,19 @@ endif()
 if(BLOCKFLOW_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
+
+# The CMake package: find_package(blockflow CONFIG) gives blockflow::sdk and
+# blockflow_add_plugin() to out-of-tree plugin projects.
+include(CMakePackageConfigHelpers)
+set(BLOCKFLOW_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/blockflow)
+configure_package_config_file(cmake/blockflowConfig.cmake.in
+  ${PROJECT_BINARY_DIR}/blockflowConfig.cmake
+  INSTALL_DESTINATION ${BLOCKFLOW_CMAKE_DIR}
+  PATH_VARS BLOCKFLOW_PLUGIN_SUBDIR)
+write_basic_package_version_file(${PROJECT_BINARY_DIR}/blockflowConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(EXPORT blockflowTargets NAMESPACE blockflow:: DESTINATION ${BLOCKFLOW_CMAKE_DIR})
+install(FILES ${PROJECT_BINARY_DIR}/blockflowConfig.cmake
+              ${PROJECT_BINARY_DIR}/blockflowConfigVersion.cmake
+              cmake/BlockflowPlugin.cmake
+        DESTINATION ${BLOCKFLOW_CMAKE_DIR})

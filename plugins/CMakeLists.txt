@@ -14,3 +14,7 @@ foreach(plugin high_gain_differentiator two_step_differentiator)
                        LIBRARIES blockflow_differentiator_core blockflow_warnings)
   install(TARGETS ${plugin} LIBRARY DESTINATION ${BLOCKFLOW_PLUGIN_SUBDIR})
 endforeach()
+
+set_target_properties(blockflow_differentiator_core PROPERTIES EXPORT_NAME differentiator_core)
+install(TARGETS blockflow_differentiator_core EXPORT blockflowTargets)
+install(DIRECTORY differentiator_core/include/blockflow DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})

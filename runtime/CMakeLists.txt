@@ -18,3 +18,14 @@ target_compile_definitions(blockflow_runtime PUBLIC BOOST_DLL_USE_STD_FS)
 set_target_properties(blockflow_runtime PROPERTIES
   VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
   EXPORT_NAME runtime)
+
+# The plugin SDK: what a plugin links against (headers, the runtime library, nlohmann-json).
+add_library(blockflow_sdk INTERFACE)
+add_library(blockflow::sdk ALIAS blockflow_sdk)
+target_link_libraries(blockflow_sdk INTERFACE blockflow_runtime)
+set_target_properties(blockflow_sdk PROPERTIES EXPORT_NAME sdk)
+
+install(TARGETS blockflow_runtime blockflow_sdk EXPORT blockflowTargets
+        LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY include/blockflow DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})

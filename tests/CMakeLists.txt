@@ -1,1 +1,43 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
 
+# One test executable per unit; all share tests/support.hpp.
+function(blockflow_add_test name)
+  add_executable(${name} ${name}.cpp)
+  target_link_libraries(${name} PRIVATE blockflow::runtime blockflow::blocks Eigen3::Eigen
+                        GTest::gtest_main GTest::gmock blockflow_warnings)
+  target_compile_definitions(${name} PRIVATE
+    BLOCKFLOW_EXE="$<TARGET_FILE:blockflow>"
+    BLOCKFLOW_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    BLOCKFLOW_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  add_dependencies(${name} blockflow)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endfunction()
+
+file(GLOB test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
+foreach(src ${test_sources})
+  get_filename_component(name ${src} NAME_WE)
+  blockflow_add_test(${name})
+endforeach()
+
+# cmake --install, then an out-of-tree plugin project built with find_package(blockflow).
+add_test(NAME install_and_external_plugin
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(install_and_external_plugin PROPERTIES TIMEOUT 300)
+
+# Broken and throwing plugin fixtures, in their own folder (never on the default search path).
+set(BLOCKFLOW_FIXTURE_PLUGIN_DIR ${CMAKE_CURRENT_BINARY_DIR}/plugin_fixtures)
+foreach(fixture wrong_abi no_symbols throwing)
+  add_library(fixture_${fixture} MODULE fixtures/${fixture}.cpp)
+  set_target_properties(fixture_${fixture} PROPERTIES PREFIX "" OUTPUT_NAME ${fixture}
+                        LIBRARY_OUTPUT_DIRECTORY ${BLOCKFLOW_FIXTURE_PLUGIN_DIR})
+  target_link_libraries(fixture_${fixture} PRIVATE blockflow::sdk)
+endforeach()
+target_compile_definitions(test_plugins PRIVATE
+  BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
+add_dependencies(test_plugins fixture_wrong_abi fixture_no_symbols fixture_throwing
+                 high_gain_differentiator two_step_differentiator)
+foreach(t test_differentiators test_paper_graphs)
+  add_dependencies(${t} high_gain_differentiator two_step_differentiator)
+  target_link_libraries(${t} PRIVATE blockflow::differentiator_core)
+endforeach()

@@ -11,7 +11,9 @@ class Integrator final : public Block {
  public:
   explicit Integrator(const Params& p) : params_(p), x0_(p.numbers("x0")) {
     declare_input("u", kInherit, /*feedthrough=*/false);
-    declare_output("y", x0_.size() > 1 ? static_cast<int>(x0_.size()) : kInherit);
+    // An array x0 fixes the width (even [x] fixes width 1, which closes a source-free loop); a
+    // number takes the width from u.
+    declare_output("y", p.raw("x0").is_array() ? static_cast<int>(x0_.size()) : kInherit);
   }
 
  protected:

@@ -65,7 +65,7 @@ class TransportDelay final : public Block {
     }
     const auto last = static_cast<std::int64_t>(count_) - 1;
     auto i = static_cast<std::int64_t>(s);  // s >= 0 up to rounding: truncation is floor
-    if (i >= last) {  // at the newest sample (delay == dt), up to rounding
+    if (i >= last) {                        // at the newest sample (delay == dt), up to rounding
       copy_sample(last, out);
       return;
     }
@@ -87,7 +87,8 @@ class TransportDelay final : public Block {
     const double f = s - static_cast<double>(i);
     const double* h0 = sample(i);
     const double* h1 = sample(i + 1);
-    for (std::size_t e = 0; e < w_; ++e) out[e] = h0[e] + f * (h1[e] - h0[e]);
+    for (std::size_t e = 0; e < w_; ++e)
+      out[e] = h0[e] + f * (h1[e] - h0[e]);
   }
 
  private:

@@ -22,7 +22,8 @@ class Gain final : public Block {
     const double* in = u[0].data();
     double* out = y[0].data();
     const double* k = k_.data();
-    for (std::size_t i = 0, n = k_.size(); i < n; ++i) out[i] = k[i] * in[i];
+    for (std::size_t i = 0, n = k_.size(); i < n; ++i)
+      out[i] = k[i] * in[i];
   }
 
  private:
@@ -46,19 +47,22 @@ class Sum final : public Block {
 
  protected:
   void do_configure(const Configuration& c) override {
-    for (std::size_t i = 0; i < c.input_widths.size(); ++i)
-      if (c.input_widths[i] != c.output_widths[0])
+    // Compare with u0, not with y: y took the width of whichever input was resolved first.
+    for (std::size_t i = 1; i < c.input_widths.size(); ++i)
+      if (c.input_widths[i] != c.input_widths[0])
         params_.fail("signs", "every input of a sum must have the same width: u0 has " +
                                   std::to_string(c.input_widths[0]) + ", u" + std::to_string(i) +
                                   " has " + std::to_string(c.input_widths[i]));
   }
   void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
     Vec out = y[0];
-    for (std::size_t i = 0; i < out.size(); ++i) out[i] = sign_[0] * u[0][i];
+    for (std::size_t i = 0; i < out.size(); ++i)
+      out[i] = sign_[0] * u[0][i];
     for (std::size_t j = 1; j < sign_.size(); ++j) {
       const double s = sign_[j];
       const double* in = u[j].data();
-      for (std::size_t i = 0; i < out.size(); ++i) out[i] += s * in[i];
+      for (std::size_t i = 0; i < out.size(); ++i)
+        out[i] += s * in[i];
     }
   }
 
@@ -72,7 +76,8 @@ class Mux final : public Block {
  public:
   explicit Mux(const Params& p) {
     const auto n = p.integer("inputs", 1, 1024);
-    for (std::int64_t i = 0; i < n; ++i) declare_input(std::string("u").append(std::to_string(i)));
+    for (std::int64_t i = 0; i < n; ++i)
+      declare_input(std::string("u").append(std::to_string(i)));
     declare_output("y");
   }
 
@@ -87,7 +92,8 @@ class Mux final : public Block {
   }
   void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
     double* out = y[0].data();
-    for (std::size_t k = 0; k < u.size(); ++k) out = std::copy(u[k].begin(), u[k].end(), out);
+    for (std::size_t k = 0; k < u.size(); ++k)
+      out = std::copy(u[k].begin(), u[k].end(), out);
   }
 };
 

@@ -17,8 +17,8 @@ class Metrics final : public Block {
         t_from_(p.number("t_from")),
         t_to_(p.has("t_to") ? p.number("t_to") : std::numeric_limits<double>::infinity()) {
     if (!(t_to_ > t_from_))
-      p.fail("t_to", "must be > t_from (" + Params::show(t_from_) + "), got " +
-                         Params::show(t_to_));
+      p.fail("t_to",
+             "must be > t_from (" + Params::show(t_from_) + "), got " + Params::show(t_to_));
     declare_input("estimate", kInherit, /*feedthrough=*/false);
     declare_input("reference", kInherit, /*feedthrough=*/false);
     declare_update();
@@ -49,8 +49,8 @@ class Metrics final : public Block {
                                  c.input_sources[1] + ", width " +
                                  std::to_string(c.input_widths[1]) + ") must have equal widths");
     if (t_from_ > c.build->t_end)
-      params_.fail("t_from", "is after the end of the run (t_end = " +
-                                 Params::show(c.build->t_end) + ")");
+      params_.fail("t_from",
+                   "is after the end of the run (t_end = " + Params::show(c.build->t_end) + ")");
     w_ = static_cast<std::size_t>(c.input_widths[0]);
     sources_.assign(c.input_sources.begin(), c.input_sources.end());
   }

@@ -69,8 +69,8 @@ class GaussianNoise final : public Block {
     if (period_ > 0) {
       const double ratio = period_ / b.dt;
       if (std::abs(ratio - std::round(ratio)) > 1e-9 * ratio || ratio < 0.5)
-        params_.fail("period", "must be a whole multiple of dt (" + Params::show(b.dt) +
-                                   "), got " + Params::show(period_));
+        params_.fail("period", "must be a whole multiple of dt (" + Params::show(b.dt) + "), got " +
+                                   Params::show(period_));
       steps_per_draw_ = static_cast<std::int64_t>(std::round(ratio));
     }
   }
@@ -88,12 +88,14 @@ class GaussianNoise final : public Block {
   void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
     const double* in = u[0].data();
     double* out = y[0].data();
-    for (std::size_t i = 0, n = w_.size(); i < n; ++i) out[i] = in[i] + sigma_[i] * w_[i];
+    for (std::size_t i = 0, n = w_.size(); i < n; ++i)
+      out[i] = in[i] + sigma_[i] * w_[i];
   }
 
  private:
   void draw() {
-    for (double& w : w_) w = stream_.next();
+    for (double& w : w_)
+      w = stream_.next();
   }
   Params params_;
   std::vector<double> sigma_;
@@ -112,8 +114,9 @@ void register_noise(Registry& r) {
                 "held; reproducible from the seed.",
          .params = {{"sigma", 1.0, "standard deviation: a number or one per element"},
                     {"seed", 1, "seed of the mt19937_64 stream (integer >= 0)"},
-                    {"period", 0.0, "sample period of the draws, s: a multiple of dt (0: every "
-                                    "step)"}},
+                    {"period", 0.0,
+                     "sample period of the draws, s: a multiple of dt (0: every "
+                     "step)"}},
          .inputs = {{"u", "inherited", "the clean signal"}},
          .outputs = {{"y", "as u", "u plus noise"}},
          .factory = [](const Params& p) { return make_block<GaussianNoise>(p); }});

@@ -97,8 +97,7 @@ class CsvSink final : public RecordingSink {
     std::error_code ec;
     if (target_.has_parent_path()) std::filesystem::create_directories(target_.parent_path(), ec);
     file_ = std::fopen(partial_.c_str(), "wb");
-    if (!file_)
-      throw RunError("cannot write '" + partial_.string() + "': " + std::strerror(errno));
+    if (!file_) throw RunError("cannot write '" + partial_.string() + "': " + std::strerror(errno));
     std::setvbuf(file_, nullptr, _IOFBF, 1 << 20);
     written_ = partial_;
     std::string header = join(columns_, ",") + "\n";
@@ -172,7 +171,8 @@ class MemorySink final : public RecordingSink {
   }
   void write_row(double t, Inputs u) override {
     rec_.data.push_back(t);
-    for (std::size_t k = 0; k < u.size(); ++k) rec_.data.insert(rec_.data.end(), u[k].begin(), u[k].end());
+    for (std::size_t k = 0; k < u.size(); ++k)
+      rec_.data.insert(rec_.data.end(), u[k].begin(), u[k].end());
   }
 
  private:

@@ -10,8 +10,8 @@
 namespace blockflow::builtin {
 
 /// Broadcasts a vector parameter of length 1 to `width`, or checks that its length is `width`.
-inline std::vector<double> fit_width(const Params& p, const std::string& key,
-                                     std::vector<double> v, std::size_t width) {
+inline std::vector<double> fit_width(const Params& p, const std::string& key, std::vector<double> v,
+                                     std::size_t width) {
   if (v.size() == width) return v;
   if (v.size() == 1) return std::vector<double>(width, v[0]);
   p.fail(key, "has " + std::to_string(v.size()) + " elements but the signal has width " +
@@ -21,7 +21,8 @@ inline std::vector<double> fit_width(const Params& p, const std::string& key,
 /// The width that a set of vector parameters implies: the longest; others must be 1 or equal.
 inline std::size_t common_length(const Params& p, const std::vector<std::string>& keys) {
   std::size_t w = 1;
-  for (const auto& k : keys) w = std::max(w, p.numbers(k).size());
+  for (const auto& k : keys)
+    w = std::max(w, p.numbers(k).size());
   for (const auto& k : keys) {
     std::size_t n = p.numbers(k).size();
     if (n != 1 && n != w)

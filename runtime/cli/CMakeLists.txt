@@ -1,3 +1,4 @@
 add_executable(blockflow main.cpp)
 target_link_libraries(blockflow PRIVATE blockflow::runtime blockflow::blocks CLI11::CLI11
                       blockflow_warnings)
+install(TARGETS blockflow RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -20,7 +20,9 @@ constexpr int kExitRunFailed = 1;
 constexpr int kExitBadInput = 2;
 
 std::atomic<bool> g_stop{false};
-extern "C" void on_signal(int) { g_stop.store(true); }
+extern "C" void on_signal(int) {
+  g_stop.store(true);
+}
 
 struct GraphOptions {
   std::string graph;
@@ -36,11 +38,14 @@ void add_graph_options(CLI::App* cmd, GraphOptions& g) {
 
 bf::GraphSpec load(const GraphOptions& g, const bf::Registry& registry) {
   bf::GraphSpec spec = bf::load_graph(g.graph);
-  for (const auto& s : g.sets) bf::apply_override(spec, s, &registry);
+  for (const auto& s : g.sets)
+    bf::apply_override(spec, s, &registry);
   return spec;
 }
 
-std::string width_text(const std::string& w) { return w.empty() ? "" : " [" + w + "]"; }
+std::string width_text(const std::string& w) {
+  return w.empty() ? "" : " [" + w + "]";
+}
 
 void print_blocks(const bf::Registry& registry, bool markdown) {
   for (const auto& [name, t] : registry.types()) {
@@ -69,8 +74,7 @@ void print_blocks(const bf::Registry& registry, bool markdown) {
       std::cout << "    param " << p.name << " = "
                 << (p.default_value.is_null() ? (p.optional ? "(optional)" : "(required)")
                                               : p.default_value.dump())
-                << ": "
-                << p.doc << "\n";
+                << ": " << p.doc << "\n";
   }
   for (const auto& [file, reason] : registry.failed_plugins())
     std::cout << (markdown ? "- not loaded: `" : "not loaded: ") << file << (markdown ? "`" : "")
@@ -113,7 +117,8 @@ std::filesystem::path write_reports(const std::filesystem::path& out,
                                     const std::vector<std::pair<std::string, bf::json>>& reports) {
   if (reports.empty()) return {};
   bf::json all = bf::json::object();
-  for (const auto& [id, r] : reports) all[id] = r;
+  for (const auto& [id, r] : reports)
+    all[id] = r;
   const auto path = out / "metrics.json";
   const auto tmp = out / "metrics.json.partial";
   {
@@ -182,9 +187,8 @@ int main(int argc, char** argv) {
     if (*validate) {
       bf::GraphSpec spec = load(validate_g, registry);
       auto d = bf::Diagram::build(spec, registry, {.output_dir = "."});
-      std::cout << validate_g.graph << ": ok (" << d->num_blocks() << " blocks, "
-                << d->num_states() << " states, " << d->info().steps << " steps of "
-                << d->solver_name() << ")\n";
+      std::cout << validate_g.graph << ": ok (" << d->num_blocks() << " blocks, " << d->num_states()
+                << " states, " << d->info().steps << " steps of " << d->solver_name() << ")\n";
       return 0;
     }
     // run
@@ -207,10 +211,11 @@ int main(int argc, char** argv) {
     if (s.status == bf::RunStatus::kCompleted)
       if (auto m = write_reports(out_dir, s.reports); !m.empty()) s.output_files.push_back(m);
     if (!quiet) {
-      std::cout << run_g.graph << ": " << s.steps << " steps of " << d->solver_name() << " to t = "
-                << s.t_final << " in " << s.wall_seconds << " s\n";
+      std::cout << run_g.graph << ": " << s.steps << " steps of " << d->solver_name()
+                << " to t = " << s.t_final << " in " << s.wall_seconds << " s\n";
       print_reports(s.reports);
-      for (const auto& f : s.output_files) std::cout << "wrote " << f.string() << "\n";
+      for (const auto& f : s.output_files)
+        std::cout << "wrote " << f.string() << "\n";
     }
     if (s.status == bf::RunStatus::kInterrupted) {
       std::cerr << "blockflow: interrupted at t = " << s.t_final

@@ -42,9 +42,9 @@ void check_keys(const std::string& file, const std::string& where, const json& o
                 const std::vector<std::string>& allowed) {
   for (const auto& [k, v] : obj.items())
     if (std::find(allowed.begin(), allowed.end(), k) == allowed.end())
-      throw GraphError(file, where + "/" + pointer_escape(k),
-                       "unknown key '" + k + "' (expected: " + join(allowed) + ")" +
-                           did_you_mean(k, allowed));
+      throw GraphError(
+          file, where + "/" + pointer_escape(k),
+          "unknown key '" + k + "' (expected: " + join(allowed) + ")" + did_you_mean(k, allowed));
 }
 
 }  // namespace
@@ -59,8 +59,8 @@ class DiagramAssembler {
     d_.reset(new Diagram());
     const json& doc = spec_.doc;
     if (!doc.is_object()) fail("", "a graph must be a JSON object");
-    check_keys(file_, "", doc, {"$schema", "format", "description", "simulation", "blocks",
-                                "connections"});
+    check_keys(file_, "", doc,
+               {"$schema", "format", "description", "simulation", "blocks", "connections"});
     if (!doc.contains("format"))
       fail("/format", std::string("is required: \"format\": \"") + kGraphFormat + "\"");
     if (doc["format"] != kGraphFormat)
@@ -110,8 +110,8 @@ class DiagramAssembler {
     const double span = info.t_end - info.t_start;
     if (!(info.dt > 0)) fail("/simulation/dt", "must be > 0, got " + Params::show(info.dt));
     if (info.dt > span)
-      fail("/simulation/dt", "must be <= t_end - t_start (" + Params::show(span) + "), got " +
-                                 Params::show(info.dt));
+      fail("/simulation/dt",
+           "must be <= t_end - t_start (" + Params::show(span) + "), got " + Params::show(info.dt));
     const double n = std::round(span / info.dt);
     if (n > 1e12) fail("/simulation/dt", "would need " + Params::show(n) + " steps (limit 1e12)");
     if (std::abs(n * info.dt - span) > 1e-9 * span)
@@ -164,7 +164,8 @@ class DiagramAssembler {
       if (!given.is_object()) fail(where + "/params", "must be an object");
       json merged = json::object();
       std::vector<std::string> known;
-      for (const ParamSpec& p : type->params) known.push_back(p.name);
+      for (const ParamSpec& p : type->params)
+        known.push_back(p.name);
       for (const auto& [k, v] : given.items())
         if (std::find(known.begin(), known.end(), k) == known.end())
           fail(where + "/params/" + pointer_escape(k),
@@ -179,8 +180,8 @@ class DiagramAssembler {
         else if (p.optional)
           continue;
         else
-          fail(where + "/params", "parameter '" + p.name + "' of " + type_name + " is required (" +
-                                      p.doc + ")");
+          fail(where + "/params",
+               "parameter '" + p.name + "' of " + type_name + " is required (" + p.doc + ")");
       }
       Params params(std::move(merged), file_, where + "/params");
       BlockPtr block;
@@ -192,10 +193,12 @@ class DiagramAssembler {
         fail(where, "block type '" + type_name + "' (" + type->origin +
                         ") failed to construct: " + e.what());
       }
-      if (!block) fail(where, "block type '" + type_name + "' (" + type->origin + ") made no block");
+      if (!block)
+        fail(where, "block type '" + type_name + "' (" + type->origin + ") made no block");
       Diagram::Node node;
       node.id = id;
       node.type = type_name;
+      node.origin = type->origin;
       node.block = std::move(block);
       nodes_.push_back(std::move(node));
       index_[id] = nodes_.size() - 1;
@@ -215,7 +218,8 @@ class DiagramAssembler {
     auto it = index_.find(id);
     if (it == index_.end()) {
       std::vector<std::string> ids;
-      for (const auto& n : nodes_) ids.push_back(n.id);
+      for (const auto& n : nodes_)
+        ids.push_back(n.id);
       fail(where, "no block '" + id + "'" + did_you_mean(id, ids) + " (blocks: " + join(ids) + ")");
     }
     const Block& b = *nodes_[it->second].block;
@@ -226,8 +230,8 @@ class DiagramAssembler {
       names.push_back(ports[i].name);
     }
     const std::string kind = input ? "input" : "output";
-    fail(where, "block '" + id + "' (" + nodes_[it->second].type + ") has no " + kind +
-                    " port '" + port + "'" + did_you_mean(port, names) + " (" + kind +
+    fail(where, "block '" + id + "' (" + nodes_[it->second].type + ") has no " + kind + " port '" +
+                    port + "'" + did_you_mean(port, names) + " (" + kind +
                     "s: " + (names.empty() ? "none" : join(names)) + ")");
   }
 
@@ -245,10 +249,9 @@ class DiagramAssembler {
       auto& slot = drivers_[conn.to.block][conn.to.port];
       if (slot) {
         const Connection& first = connections_[*slot];
-        fail(where + "/to", "input '" + port_name(conn.to, true) +
-                                "' already has a driver: '" + port_name(first.from, false) +
-                                "' (/connections/" + std::to_string(first.index) +
-                                "); an input has exactly one driver");
+        fail(where + "/to", "input '" + port_name(conn.to, true) + "' already has a driver: '" +
+                                port_name(first.from, false) + "' (/connections/" +
+                                std::to_string(first.index) + "); an input has exactly one driver");
       }
       slot = connections_.size();
       connections_.push_back(conn);
@@ -265,9 +268,10 @@ class DiagramAssembler {
     for (std::size_t b = 0; b < nodes_.size(); ++b)
       for (std::size_t p = 0; p < drivers_[b].size(); ++p)
         if (!drivers_[b][p])
-          fail("/connections", "input '" + port_name({b, p}, true) +
-                                   "' has no driver; add {\"from\": \"<block>.<port>\", \"to\": \"" +
-                                   port_name({b, p}, true) + "\"}");
+          fail("/connections",
+               "input '" + port_name({b, p}, true) +
+                   "' has no driver; add {\"from\": \"<block>.<port>\", \"to\": \"" +
+                   port_name({b, p}, true) + "\"}");
   }
 
   void resolve_widths() {
@@ -276,8 +280,10 @@ class DiagramAssembler {
     out_w_.resize(n);
     for (std::size_t b = 0; b < n; ++b) {
       const Block& blk = *nodes_[b].block;
-      for (const auto& p : blk.input_ports()) in_w_[b].push_back(p.width);
-      for (const auto& p : blk.output_ports()) out_w_[b].push_back(p.width);
+      for (const auto& p : blk.input_ports())
+        in_w_[b].push_back(p.width);
+      for (const auto& p : blk.output_ports())
+        out_w_[b].push_back(p.width);
     }
     // Fixpoint: inherited inputs take their driver's width, then blocks fill their outputs.
     for (bool changed = true; changed;) {
@@ -317,16 +323,17 @@ class DiagramAssembler {
   void configure_blocks() {
     for (std::size_t b = 0; b < nodes_.size(); ++b) {
       std::vector<std::string> sources;
-      for (const auto& drv : drivers_[b]) sources.push_back(port_name(connections_[*drv].from, false));
+      for (const auto& drv : drivers_[b])
+        sources.push_back(port_name(connections_[*drv].from, false));
       Configuration c{in_w_[b], out_w_[b], sources, &d_->info_};
       try {
         nodes_[b].block->configure(c);
       } catch (const GraphError&) {
         throw;
       } catch (const std::exception& e) {
-        fail("/blocks/" + pointer_escape(nodes_[b].id),
-             "block '" + nodes_[b].id + "' (" + nodes_[b].type + ") cannot be configured: " +
-                 e.what());
+        fail("/blocks/" + pointer_escape(nodes_[b].id), "block '" + nodes_[b].id + "' (" +
+                                                            nodes_[b].type +
+                                                            ") cannot be configured: " + e.what());
       }
     }
   }
@@ -345,7 +352,8 @@ class DiagramAssembler {
       const std::size_t ncomp = boost::strong_components(
           g, boost::make_iterator_property_map(comp.begin(), boost::get(boost::vertex_index, g)));
       std::vector<std::vector<std::string>> members(ncomp);
-      for (std::size_t b = 0; b < nodes_.size(); ++b) members[comp[b]].push_back(nodes_[b].id);
+      for (std::size_t b = 0; b < nodes_.size(); ++b)
+        members[comp[b]].push_back(nodes_[b].id);
       std::vector<std::string> loops;
       for (std::size_t k = 0; k < ncomp; ++k) {
         bool self = members[k].size() == 1 &&
@@ -363,18 +371,21 @@ class DiagramAssembler {
     // Nodes move into evaluation order; signals and states are laid out in that order, so a
     // step walks memory forwards.
     std::vector<std::size_t> new_index(nodes_.size());
-    for (std::size_t k = 0; k < order_.size(); ++k) new_index[order_[k]] = k;
+    for (std::size_t k = 0; k < order_.size(); ++k)
+      new_index[order_[k]] = k;
     std::vector<std::size_t> out_offset(nodes_.size());
     std::size_t nsig = 0, nx = 0;
     for (std::size_t b : order_) {
       out_offset[b] = nsig;
-      for (int w : out_w_[b]) nsig += static_cast<std::size_t>(w);
+      for (int w : out_w_[b])
+        nsig += static_cast<std::size_t>(w);
     }
     d_->signals_.assign(nsig, 0.0);
     double* sig = d_->signals_.data();
     auto signal_of = [&](Endpoint e) {
       std::size_t off = out_offset[e.block];
-      for (std::size_t p = 0; p < e.port; ++p) off += static_cast<std::size_t>(out_w_[e.block][p]);
+      for (std::size_t p = 0; p < e.port; ++p)
+        off += static_cast<std::size_t>(out_w_[e.block][p]);
       return sig + off;
     };
     for (std::size_t b : order_) {
@@ -393,7 +404,8 @@ class DiagramAssembler {
       nx += node.nx;
     }
     d_->x_.assign(nx, 0.0);
-    for (std::size_t b : order_) d_->nodes_.push_back(std::move(nodes_[b]));
+    for (std::size_t b : order_)
+      d_->nodes_.push_back(std::move(nodes_[b]));
     for (std::size_t k = 0; k < d_->nodes_.size(); ++k) {
       const Diagram::Node& node = d_->nodes_[k];
       if (!node.out.empty()) d_->output_nodes_.push_back(k);

@@ -32,11 +32,14 @@ std::size_t Diagram::index_of(const std::string& id) const {
 
 std::vector<std::string> Diagram::schedule() const {
   std::vector<std::string> ids;
-  for (const auto& n : nodes_) ids.push_back(n.id);
+  for (const auto& n : nodes_)
+    ids.push_back(n.id);
   return ids;
 }
 
-Block& Diagram::block(const std::string& id) { return *nodes_[index_of(id)].block; }
+Block& Diagram::block(const std::string& id) {
+  return *nodes_[index_of(id)].block;
+}
 
 const std::string& Diagram::block_type(const std::string& id) const {
   return nodes_[index_of(id)].type;
@@ -52,6 +55,7 @@ const Recording& Diagram::recording(const std::string& id) const {
 void Diagram::eval_outputs(double t, const double* x) {
   for (std::size_t k : output_nodes_) {
     Node& n = nodes_[k];
+    current_ = k;
     n.block->outputs(t, ConstVec(x + n.x_offset, n.nx), Inputs(n.in.data(), n.in.size()),
                      Outputs(n.out.data(), n.out.size()));
   }
@@ -60,6 +64,7 @@ void Diagram::eval_outputs(double t, const double* x) {
 void Diagram::eval_derivatives(double t, const double* x, double* dx) {
   for (std::size_t k : state_nodes_) {
     Node& n = nodes_[k];
+    current_ = k;
     n.block->derivatives(t, ConstVec(x + n.x_offset, n.nx), Inputs(n.in.data(), n.in.size()),
                          Vec(dx + n.x_offset, n.nx));
   }
@@ -71,6 +76,7 @@ void Diagram::major_step(double t) {
   check_finite(t);
   for (std::size_t k : update_nodes_) {
     Node& n = nodes_[k];
+    current_ = k;
     n.block->update(t, ConstVec(x + n.x_offset, n.nx), Inputs(n.in.data(), n.in.size()));
   }
 }
@@ -78,16 +84,17 @@ void Diagram::major_step(double t) {
 void Diagram::check_finite(double t) const {
   // x * 0 is NaN exactly when x is NaN or infinite; the sum vectorises.
   double probe = 0;
-  for (double v : x_) probe += v * 0.0;
-  for (double v : signals_) probe += v * 0.0;
+  for (double v : x_)
+    probe += v * 0.0;
+  for (double v : signals_)
+    probe += v * 0.0;
   if (probe == 0) [[likely]]
     return;
   for (const Node& n : nodes_) {
     for (std::size_t i = 0; i < n.nx; ++i)
       if (!std::isfinite(x_[n.x_offset + i]))
         throw RunError("diverged at t = " + Params::show(t) + ": block '" + n.id + "' (" + n.type +
-                       ") state " + std::to_string(i) + " is " +
-                       Params::show(x_[n.x_offset + i]));
+                       ") state " + std::to_string(i) + " is " + Params::show(x_[n.x_offset + i]));
     for (std::size_t p = 0; p < n.out.size(); ++p)
       for (std::size_t i = 0; i < n.out[p].size(); ++i)
         if (!std::isfinite(n.out[p][i]))
@@ -115,7 +122,11 @@ RunSummary Diagram::run(const RunOptions& options) {
   try {
     std::fill(x_.begin(), x_.end(), 0.0);
     std::fill(signals_.begin(), signals_.end(), 0.0);
-    for (Node& n : nodes_) n.block->initialize(info.t_start, Vec(x_.data() + n.x_offset, n.nx));
+    for (std::size_t i = 0; i < nodes_.size(); ++i) {
+      Node& n = nodes_[i];
+      current_ = i;
+      n.block->initialize(info.t_start, Vec(x_.data() + n.x_offset, n.nx));
+    }
     major_step(info.t_start);
     summary.status = RunStatus::kCompleted;
     for (k = 0; k < info.steps; ++k) {
@@ -136,14 +147,17 @@ RunSummary Diagram::run(const RunOptions& options) {
     finish_all(RunStatus::kFailed);
     const double t = info.t_start + static_cast<double>(k) * info.dt;
     if (dynamic_cast<const RunError*>(&e)) throw;
-    throw RunError("run failed at t = " + Params::show(t) + ": " + e.what());
+    const Node& n = nodes_[current_];
+    throw RunError("block '" + n.id + "' (" + n.type + ", " + n.origin +
+                   ") failed at t = " + Params::show(t) + ": " + e.what());
   }
   summary.steps = k;
   summary.t_final = info.t_start + static_cast<double>(k) * info.dt;
   summary.wall_seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   for (const Node& n : nodes_) {
-    for (auto& f : n.block->output_files()) summary.output_files.push_back(f);
+    for (auto& f : n.block->output_files())
+      summary.output_files.push_back(f);
     if (json r = n.block->summary(); !r.is_null()) summary.reports.emplace_back(n.id, std::move(r));
   }
   return summary;

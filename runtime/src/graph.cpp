@@ -42,8 +42,8 @@ GraphSpec parse_graph(const std::string& text, const std::string& file) {
                      "malformed JSON: " + parse_reason(e.what()));
   }
   if (!spec.doc.is_object())
-    throw GraphError(file, "/", "a graph must be a JSON object, got " +
-                                    std::string(spec.doc.type_name()));
+    throw GraphError(file, "/",
+                     "a graph must be a JSON object, got " + std::string(spec.doc.type_name()));
   return spec;
 }
 
@@ -89,7 +89,8 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
   if (!blocks.is_object() || !blocks.contains(head)) {
     std::vector<std::string> ids;
     if (blocks.is_object())
-      for (const auto& [id, b] : blocks.items()) ids.push_back(id);
+      for (const auto& [id, b] : blocks.items())
+        ids.push_back(id);
     throw GraphError("", where,
                      "no block '" + head + "' in " + spec.file + " (blocks: " + join(ids) + ")" +
                          did_you_mean(head, ids));
@@ -98,7 +99,8 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
   if (registry && block.is_object() && block.contains("type") && block["type"].is_string()) {
     if (const BlockType* type = registry->find(block["type"].get<std::string>())) {
       std::vector<std::string> names;
-      for (const auto& p : type->params) names.push_back(p.name);
+      for (const auto& p : type->params)
+        names.push_back(p.name);
       if (std::find(names.begin(), names.end(), tail) == names.end())
         throw GraphError("", where,
                          "block '" + head + "' (" + type->name + ") has no parameter '" + tail +

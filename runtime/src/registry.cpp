@@ -7,8 +7,8 @@ void Registry::add(BlockType type) {
   if (!type.factory) throw Error("block type '" + type.name + "' has no factory");
   auto it = types_.find(type.name);
   if (it != types_.end())
-    throw Error("block type '" + type.name + "' from " + type.origin + " is already registered by " +
-                it->second.origin);
+    throw Error("block type '" + type.name + "' from " + type.origin +
+                " is already registered by " + it->second.origin);
   std::string name = type.name;
   types_.emplace(std::move(name), std::move(type));
 }
@@ -20,7 +20,8 @@ const BlockType* Registry::find(const std::string& name) const {
 
 std::vector<std::string> Registry::names() const {
   std::vector<std::string> out;
-  for (const auto& [name, type] : types_) out.push_back(name);
+  for (const auto& [name, type] : types_)
+    out.push_back(name);
   return out;
 }
 

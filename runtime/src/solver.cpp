@@ -28,7 +28,9 @@ using Rk4 = OdeintFixedStep<odeint::runge_kutta4<State>, 4>;
 
 }  // namespace
 
-std::vector<std::string> solver_names() { return {"euler", "rk4"}; }
+std::vector<std::string> solver_names() {
+  return {"euler", "rk4"};
+}
 
 std::unique_ptr<Solver> make_solver(const std::string& name) {
   if (name == "euler") return std::make_unique<Euler>();

@@ -35,8 +35,8 @@ inline constexpr int kInherit = 0;
 
 struct PortSpec {
   std::string name;
-  int width = kInherit;      ///< > 0 fixed; kInherit: decided by width propagation
-  bool feedthrough = true;   ///< inputs only: y depends on this input at the same instant
+  int width = kInherit;     ///< > 0 fixed; kInherit: decided by width propagation
+  bool feedthrough = true;  ///< inputs only: y depends on this input at the same instant
 };
 
 /// The run's time grid and limits, fixed when the diagram is built.

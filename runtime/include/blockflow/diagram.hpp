@@ -94,7 +94,7 @@ class Diagram {
 
  private:
   struct Node {
-    std::string id, type;
+    std::string id, type, origin;
     BlockPtr block;
     std::vector<ConstVec> in;
     std::vector<Vec> out;
@@ -113,12 +113,13 @@ class Diagram {
   BuildInfo info_;
   std::string solver_name_;
   std::unique_ptr<Solver> solver_;
-  std::vector<Node> nodes_;                   // in evaluation order
-  std::vector<std::size_t> output_nodes_;     // nodes with outputs, in order
-  std::vector<std::size_t> state_nodes_;      // nodes with continuous states
-  std::vector<std::size_t> update_nodes_;     // nodes with a discrete update
-  std::vector<double> signals_;               // every output port, contiguous
-  std::vector<double> x_;                     // every continuous state, contiguous
+  std::vector<Node> nodes_;                // in evaluation order
+  std::vector<std::size_t> output_nodes_;  // nodes with outputs, in order
+  std::vector<std::size_t> state_nodes_;   // nodes with continuous states
+  std::vector<std::size_t> update_nodes_;  // nodes with a discrete update
+  std::vector<double> signals_;            // every output port, contiguous
+  std::vector<double> x_;                  // every continuous state, contiguous
+  std::size_t current_ = 0;                // node being called, to name it in errors
 };
 
 }  // namespace blockflow

@@ -1,6 +1,7 @@
 // Typed, checked access to a block's parameters. The builder has already merged the declared
 // defaults and rejected unknown keys; accessors check types and ranges and throw GraphError naming
-// the parameter's JSON location, e.g. "graph.json: /blocks/delay/params/delay: must be > 0, got -1".
+// the parameter's JSON location, e.g. "graph.json: /blocks/delay/params/delay: must be > 0, got
+// -1".
 #pragma once
 
 #include <cmath>
@@ -22,7 +23,9 @@ class Params {
   Params(json values, std::string file, std::string pointer)
       : values_(std::move(values)), file_(std::move(file)), pointer_(std::move(pointer)) {}
 
-  bool has(const std::string& key) const { return values_.contains(key) && !values_[key].is_null(); }
+  bool has(const std::string& key) const {
+    return values_.contains(key) && !values_[key].is_null();
+  }
   const json& raw(const std::string& key) const {
     if (!values_.contains(key)) fail(key, "is required");
     return values_[key];
@@ -47,8 +50,8 @@ class Params {
     double v = to_number(key, j);
     if (v != std::floor(v)) fail(key, "must be an integer, got " + j.dump());
     if (v < static_cast<double>(lo) || v > static_cast<double>(hi))
-      fail(key, "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " +
-                    j.dump());
+      fail(key,
+           "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " + j.dump());
     return static_cast<std::int64_t>(v);
   }
   /// A number or an array of numbers (a vector parameter; a number is a vector of length 1).
@@ -57,7 +60,8 @@ class Params {
     std::vector<double> out;
     if (j.is_array()) {
       if (j.empty()) fail(key, "must not be an empty array");
-      for (std::size_t i = 0; i < j.size(); ++i) out.push_back(to_number(key, j[i], i));
+      for (std::size_t i = 0; i < j.size(); ++i)
+        out.push_back(to_number(key, j[i], i));
     } else {
       out.push_back(to_number(key, j));
     }

@@ -24,12 +24,14 @@ using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();
 
 namespace detail {
-inline int plugin_abi_version() { return kPluginAbiVersion; }
+inline int plugin_abi_version() {
+  return kPluginAbiVersion;
+}
 }  // namespace detail
 
 }  // namespace blockflow
 
 /// Exports `register_fn` (a `void(blockflow::Registry&)`) and the ABI version of this build.
-#define BLOCKFLOW_PLUGIN(register_fn)                                       \
+#define BLOCKFLOW_PLUGIN(register_fn)                                          \
   BOOST_DLL_ALIAS(blockflow::detail::plugin_abi_version, blockflow_plugin_abi) \
   BOOST_DLL_ALIAS(register_fn, blockflow_plugin_register)

@@ -59,7 +59,8 @@ class ShiftedGains {
     for (std::size_t i = 0; i < n_; ++i) {
       Ri *= R;
       double h = 0;  // Horner in R over j = n-1 .. i
-      for (std::size_t j = n_; j-- > i;) h = h * R + a_[i * n_ + j];
+      for (std::size_t j = n_; j-- > i;)
+        h = h * R + a_[i * n_ + j];
       g[i] = Ri * h;
     }
   }
@@ -77,12 +78,14 @@ class ShiftedGains {
 /// dx = chain derivatives for states x (n of them), gains g and error e.
 inline void chain_derivatives(const double* x, const double* g, double e, double* dx,
                               std::size_t n) {
-  for (std::size_t i = 0; i + 1 < n; ++i) dx[i] = x[i + 1] + g[i] * e;
+  for (std::size_t i = 0; i + 1 < n; ++i)
+    dx[i] = x[i + 1] + g[i] * e;
   dx[n - 1] = g[n - 1] * e;
 }
 
 /// Steady-state response of chain state i (0-based) to the measurement u at s (constant R):
-///   X_i(s) / U(s) = sum_{m=i}^{n-1} g_m s^(n-1-m+i) / P(s),  P(s) = s^n + l_0 s^(n-1) + ... + l_{n-1},
+///   X_i(s) / U(s) = sum_{m=i}^{n-1} g_m s^(n-1-m+i) / P(s),  P(s) = s^n + l_0 s^(n-1) + ... +
+///   l_{n-1},
 /// where l are the first-stage gains (they set the error e) and g the gains of the chain observed
 /// (g = l for the first stage). Eqs. (8), (11), (12) of the proof of Theorem 1.
 inline std::complex<double> chain_response(const std::vector<double>& g,
@@ -90,9 +93,11 @@ inline std::complex<double> chain_response(const std::vector<double>& g,
                                            std::complex<double> s) {
   const std::size_t n = l.size();
   std::complex<double> P = 1;
-  for (std::size_t m = 0; m < n; ++m) P = P * s + l[m];
+  for (std::size_t m = 0; m < n; ++m)
+    P = P * s + l[m];
   std::complex<double> num = 0;
-  for (std::size_t m = i; m < n; ++m) num += g[m] * std::pow(s, static_cast<int>(n - 1 - m + i));
+  for (std::size_t m = i; m < n; ++m)
+    num += g[m] * std::pow(s, static_cast<int>(n - 1 - m + i));
   return num / P;
 }
 
@@ -100,11 +105,14 @@ inline std::complex<double> chain_response(const std::vector<double>& g,
 inline std::vector<std::complex<double>> polynomial_roots(const std::vector<double>& k) {
   const auto n = static_cast<Eigen::Index>(k.size());
   Eigen::MatrixXd C = Eigen::MatrixXd::Zero(n, n);
-  for (Eigen::Index j = 0; j < n; ++j) C(0, j) = -k[static_cast<std::size_t>(j)];
-  for (Eigen::Index i = 1; i < n; ++i) C(i, i - 1) = 1;
+  for (Eigen::Index j = 0; j < n; ++j)
+    C(0, j) = -k[static_cast<std::size_t>(j)];
+  for (Eigen::Index i = 1; i < n; ++i)
+    C(i, i - 1) = 1;
   Eigen::EigenSolver<Eigen::MatrixXd> es(C, /*computeEigenvectors=*/false);
   std::vector<std::complex<double>> roots;
-  for (Eigen::Index i = 0; i < n; ++i) roots.push_back(es.eigenvalues()(i));
+  for (Eigen::Index i = 0; i < n; ++i)
+    roots.push_back(es.eigenvalues()(i));
   return roots;
 }
 
@@ -127,13 +135,16 @@ struct ChainConfig {
 };
 
 inline std::vector<ParamSpec> chain_param_specs() {
-  return {{"order", 4, "n, the number of estimated derivatives incl. the signal (1.." +
-                           std::to_string(kMaxOrder) + ")"},
-          {"k", json(), "gains k_1..k_n; s^n + k_1 s^(n-1) + ... + k_n must be Hurwitz "
-                        "(default: binomial coefficients of (s+1)^n)",
+  return {{"order", 4,
+           "n, the number of estimated derivatives incl. the signal (1.." +
+               std::to_string(kMaxOrder) + ")"},
+          {"k", json(),
+           "gains k_1..k_n; s^n + k_1 s^(n-1) + ... + k_n must be Hurwitz "
+           "(default: binomial coefficients of (s+1)^n)",
            true},
-          {"R", 100.0, "R = 1/eps: a number, or the schedule of eq. (16) "
-                       "{\"R0\": 100, \"p\": 7, \"t_max\": 1}"}};
+          {"R", 100.0,
+           "R = 1/eps: a number, or the schedule of eq. (16) "
+           "{\"R0\": 100, \"p\": 7, \"t_max\": 1}"}};
 }
 
 inline std::string format_root(std::complex<double> r) {

@@ -1,0 +1,41 @@
+// A plugin block: dx/dt = -a x + u, y = x, x(0) = 0. For a constant input c its output is
+// c/a (1 - exp(-a t)).
+#include <blockflow/plugin.hpp>
+
+namespace {
+
+class LeakyIntegrator final : public blockflow::Block {
+ public:
+  explicit LeakyIntegrator(const blockflow::Params& p) : a_(p.positive("a")) {
+    declare_input("u", 1, /*feedthrough=*/false);
+    declare_output("y", 1);
+    declare_states(1);
+  }
+
+ protected:
+  void do_outputs(double, blockflow::ConstVec x, blockflow::Inputs, blockflow::Outputs y) override {
+    y[0][0] = x[0];
+  }
+  void do_derivatives(double, blockflow::ConstVec x, blockflow::Inputs u,
+                      blockflow::Vec dx) override {
+    dx[0] = -a_ * x[0] + u[0][0];
+  }
+
+ private:
+  double a_;
+};
+
+void register_blocks(blockflow::Registry& r) {
+  r.add({.name = "leaky_integrator",
+         .doc = "Leaky integrator: dx/dt = -a x + u, y = x.",
+         .params = {{"a", 1.0, "leak rate, 1/s (> 0)"}},
+         .inputs = {{"u", "1", "input"}},
+         .outputs = {{"y", "1", "the state"}},
+         .factory = [](const blockflow::Params& p) {
+           return blockflow::make_block<LeakyIntegrator>(p);
+         }});
+}
+
+}  // namespace
+
+BLOCKFLOW_PLUGIN(register_blocks)
