@@ -325,7 +325,11 @@ class DiagramAssembler {
       std::vector<std::string> sources;
       for (const auto& drv : drivers_[b])
         sources.push_back(port_name(connections_[*drv].from, false));
-      Configuration c{in_w_[b], out_w_[b], sources, &d_->info_};
+      Configuration c{in_w_[b], out_w_[b], sources, &d_->info_,
+                      [this](const std::string& id) -> const Block* {
+                        auto it = index_.find(id);
+                        return it == index_.end() ? nullptr : nodes_[it->second].block.get();
+                      }};
       try {
         nodes_[b].block->configure(c);
       } catch (const GraphError&) {

@@ -13,10 +13,13 @@
 // whole diagram. Public entry points are non-virtual and forward to protected do_* hooks.
 #pragma once
 
+#include <complex>
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <memory>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
@@ -50,12 +53,17 @@ struct BuildInfo {
   bool allow_outside_paths = false;           ///< let sinks write outside output_dir
 };
 
+class Block;
+
 /// What configure() is told about the block's place in the diagram.
 struct Configuration {
   std::span<const int> input_widths;
   std::span<const int> output_widths;
   std::span<const std::string> input_sources;  ///< "<block>.<port>" driving each input
   const BuildInfo* build = nullptr;
+  /// Another block of the diagram by id (nullptr if none), e.g. to read a filter's group delay.
+  /// Valid during configure() only. Blocks are configured in the order of the graph's ids.
+  std::function<const Block*(const std::string& id)> find_block;
 };
 
 /// Read-only view of a block's inputs: u[i] is the signal driving input port i.
@@ -136,6 +144,11 @@ class Block {
   virtual std::vector<std::filesystem::path> output_files() const { return {}; }
   /// Low-frequency group delay of a linear block in seconds, or a negative value if not linear.
   virtual double group_delay() const { return -1; }
+  /// Steady-state response y/u at s = j*omega (rad/s) of a linear single-input block, applied
+  /// elementwise; nullopt for blocks that are not linear time-invariant filters.
+  virtual std::optional<std::complex<double>> frequency_response(double /*omega*/) const {
+    return std::nullopt;
+  }
 
  protected:
   std::size_t declare_input(std::string name, int width = kInherit, bool feedthrough = true) {
