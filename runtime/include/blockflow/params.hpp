@@ -4,6 +4,7 @@
 // -1".
 #pragma once
 
+#include <charconv>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -107,9 +108,12 @@ class Params {
   const std::string& file() const { return file_; }
   const std::string& pointer() const { return pointer_; }
 
+  /// Shortest round-trip text of a number: "-1", "0.3", "1e-05", "NaN", "Inf".
   static std::string show(double v) {
-    json j = v;
-    return std::isfinite(v) ? j.dump() : (std::isnan(v) ? "NaN" : (v > 0 ? "Inf" : "-Inf"));
+    if (!std::isfinite(v)) return std::isnan(v) ? "NaN" : (v > 0 ? "Inf" : "-Inf");
+    char buf[32];
+    auto r = std::to_chars(buf, buf + sizeof buf, v);
+    return std::string(buf, r.ptr);
   }
 
  private:

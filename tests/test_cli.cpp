@@ -1,0 +1,292 @@
+// End-to-end runs of the blockflow executable: exit status, messages and the files it writes.
+#include <charconv>
+#include <cmath>
+#include <string>
+#include <system_error>
+#include <vector>
+
+#include "support.hpp"
+
+namespace blockflow::test {
+namespace {
+
+std::string example() {
+  return (source_dir() / "graphs/examples/delayed_sine.json").string();
+}
+
+std::vector<std::string> split(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  for (std::size_t p; (p = s.find(sep, start)) != std::string::npos; start = p + 1)
+    out.push_back(s.substr(start, p - start));
+  out.push_back(s.substr(start));
+  return out;
+}
+
+/// A CSV file written by csv_sink: its header and its rows, every field parsed in full.
+struct Csv {
+  std::string header;
+  std::vector<std::vector<double>> rows;
+};
+
+Csv read_csv(const std::filesystem::path& p) {
+  const std::string text = read_file(p);
+  Csv csv;
+  EXPECT_FALSE(text.empty()) << p;
+  if (text.empty()) return csv;
+  EXPECT_EQ(text.back(), '\n');
+  auto lines = split(text.substr(0, text.size() - 1), '\n');
+  csv.header = lines[0];
+  const std::size_t ncol = split(csv.header, ',').size();
+  for (std::size_t i = 1; i < lines.size(); ++i) {
+    std::vector<double> row;
+    for (const std::string& field : split(lines[i], ',')) {
+      double v = 0;
+      const auto [ptr, ec] = std::from_chars(field.data(), field.data() + field.size(), v);
+      EXPECT_EQ(ec, std::errc()) << "line " << i + 1 << ": '" << field << "'";
+      EXPECT_EQ(ptr, field.data() + field.size()) << "line " << i + 1 << ": '" << field << "'";
+      row.push_back(v);
+    }
+    EXPECT_EQ(row.size(), ncol) << "line " << i + 1;
+    csv.rows.push_back(std::move(row));
+  }
+  return csv;
+}
+
+testing::AssertionResult contains(const std::string& text, const std::string& part) {
+  if (text.find(part) != std::string::npos) return testing::AssertionSuccess();
+  return testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
+}
+
+/// stderr is exactly one line.
+testing::AssertionResult one_line(const std::string& text) {
+  if (!text.empty() && text.back() == '\n' && text.find('\n') == text.size() - 1)
+    return testing::AssertionSuccess();
+  return testing::AssertionFailure() << "not one line: '" << text << "'";
+}
+
+/// Checks a delayed_sine CSV: rows every 10 steps of 0.001 up to t_end; source.y = sin(t)
+/// exactly (shortest round-trip numbers), delay.y = sin(t - delay) after the delay, 0 before.
+void expect_delayed_sine(const Csv& csv, double delay, double t_end) {
+  EXPECT_EQ(csv.header, "t,delay.y,source.y");
+  ASSERT_EQ(csv.rows.size(), static_cast<std::size_t>(std::lround(t_end / 0.01)) + 1);
+  for (std::size_t k = 0; k < csv.rows.size(); ++k) {
+    const auto& row = csv.rows[k];
+    ASSERT_EQ(row.size(), 3u);
+    const double t = row[0];
+    EXPECT_NEAR(t, 0.01 * static_cast<double>(k), 1e-12);
+    EXPECT_EQ(row[2], std::sin(t)) << "t=" << t;
+    if (t < delay - 1e-9)
+      EXPECT_EQ(row[1], 0.0) << "t=" << t;
+    else
+      EXPECT_NEAR(row[1], std::sin(t - delay), 1e-9) << "t=" << t;
+  }
+  EXPECT_NEAR(csv.rows.back()[0], t_end, 1e-12);
+}
+
+// ---- run -------------------------------------------------------------------------------------
+
+TEST(Cli, RunWritesTheCsv) {
+  TempDir dir;
+  const auto r = run_cli("run " + example() + " --out " + dir.path().string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(r.err, "");
+  // 20 s in steps of 0.001.
+  EXPECT_TRUE(contains(r.out, example() + ": 20000 steps of rk4 to t = 20 in "));
+  EXPECT_TRUE(contains(r.out, "wrote " + (dir / "out.csv").string() + "\n"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "out.csv.partial"));
+  expect_delayed_sine(read_csv(dir / "out.csv"), 0.5, 20);
+}
+
+TEST(Cli, QuietPrintsNothing) {
+  TempDir dir;
+  const auto r = run_cli("run -q " + example() + " --out " + dir.path().string());
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(r.out, "");
+  EXPECT_EQ(r.err, "");
+  EXPECT_TRUE(std::filesystem::exists(dir / "out.csv"));
+}
+
+TEST(Cli, SetOverridesTakeEffect) {
+  TempDir dir;
+  const auto r = run_cli("run " + example() + " --out " + dir.path().string() +
+                         " --set delay.delay=0.3 --set simulation.t_end=5");
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_TRUE(contains(r.out, ": 5000 steps of rk4 to t = 5 in "));
+  expect_delayed_sine(read_csv(dir / "out.csv"), 0.3, 5);
+}
+
+TEST(Cli, SetSolverAndSinkPath) {
+  TempDir dir;
+  const auto r = run_cli("run " + example() + " --out " + dir.path().string() +
+                         " --set simulation.solver=euler --set sink.path=sub/run.csv" +
+                         " --set simulation.t_end=1");
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_TRUE(contains(r.out, "1000 steps of euler"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "out.csv"));
+  expect_delayed_sine(read_csv(dir / "sub" / "run.csv"), 0.5, 1);
+}
+
+TEST(Cli, DivergenceExitsOneAndLeavesOnlyAPartialFile) {
+  // x' = 1000 x from x0 = 1 overflows a double near t = 0.71.
+  TempDir dir;
+  const auto g = dir / "blowup.json";
+  write_file(g, graph({{"t_end", 2}, {"dt", 0.001}},
+                      {{"i", {{"type", "integrator"}, {"params", {{"x0", {1}}}}}},
+                       {"g", {{"type", "gain"}, {"params", {{"k", 1000}}}}},
+                       {"sink", {{"type", "csv_sink"}, {"params", {{"path", "x.csv"}}}}}},
+                      {{{"from", "i.y"}, {"to", "g.u"}},
+                       {{"from", "g.y"}, {"to", "i.u"}},
+                       {{"from", "i.y"}, {"to", "sink.u"}}})
+                    .dump());
+  const auto r = run_cli("run " + g.string() + " --out " + (dir / "out").string());
+  EXPECT_EQ(r.status, 1);
+  EXPECT_TRUE(one_line(r.err));
+  EXPECT_TRUE(contains(r.err, "blockflow: diverged at t = "));
+  EXPECT_FALSE(std::filesystem::exists(dir / "out" / "x.csv"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "out" / "x.csv.partial"));
+}
+
+// ---- bad input: exit 2, one line ---------------------------------------------------------------
+
+TEST(Cli, MalformedGraphFile) {
+  TempDir dir;
+  const auto g = dir / "bad.json";
+  write_file(g, "{\n  \"format\": \"blockflow-graph/1\",\n  ]\n}\n");
+  for (const char* cmd : {"run", "validate"}) {
+    const std::string out = std::string(cmd) == "run" ? " --out " + dir.path().string() : "";
+    const auto r = run_cli(std::string(cmd) + " " + g.string() + out);
+    EXPECT_EQ(r.status, 2) << cmd;
+    EXPECT_TRUE(one_line(r.err)) << cmd;
+    EXPECT_EQ(r.err.rfind(g.string() + ": line 3, column 3: malformed JSON: ", 0), 0u) << r.err;
+    EXPECT_EQ(r.out, "");
+  }
+}
+
+TEST(Cli, InvalidGraphFile) {
+  TempDir dir;
+  const auto g = dir / "typo.json";
+  json doc = json::parse(read_file(example()));
+  doc["blocks"]["source"]["type"] = "sinee";
+  write_file(g, doc.dump(2));
+  const auto r = run_cli("run " + g.string() + " --out " + dir.path().string());
+  EXPECT_EQ(r.status, 2);
+  EXPECT_TRUE(one_line(r.err));
+  EXPECT_EQ(
+      r.err.rfind(g.string() + ": /blocks/source/type: unknown block type 'sinee' (did you mean "
+                               "'sine'?); known: ",
+                  0),
+      0u)
+      << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "out.csv"));
+}
+
+TEST(Cli, MissingGraphFile) {
+  TempDir dir;
+  const auto r = run_cli("validate " + (dir / "nope.json").string());
+  EXPECT_EQ(r.status, 2);
+  EXPECT_EQ(r.err, (dir / "nope.json").string() + ": cannot open the graph file\n");
+}
+
+TEST(Cli, UnknownSetKeys) {
+  TempDir dir;
+  const std::string base = "run " + example() + " --out " + dir.path().string() + " --set ";
+  struct Case {
+    std::string set, message;
+  };
+  for (const Case& c : std::vector<Case>{
+           {"nope.k=1", "--set nope.k=1: no block 'nope' in " + example() + " (blocks: "},
+           {"delay.dela=1",
+            "--set delay.dela=1: block 'delay' (transport_delay) has no parameter 'dela'"},
+           {"simulation.tend=1",
+            "--set simulation.tend=1: no simulation key 'tend' (known: t_start, t_end, dt, "
+            "solver) (did you mean 't_end'?)"},
+           {"delay.delay", "--set delay.delay: expected KEY=VALUE"},
+           {"delay.delay=-1", example() + ": /blocks/delay/params/delay: must be > 0, got -1"},
+       }) {
+    const auto r = run_cli(base + c.set);
+    EXPECT_EQ(r.status, 2) << c.set;
+    EXPECT_TRUE(one_line(r.err)) << c.set;
+    EXPECT_EQ(r.err.rfind(c.message, 0), 0u) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "out.csv")) << c.set;
+  }
+}
+
+TEST(Cli, UsageErrors) {
+  for (const char* args : {"", "run", "frobnicate", "run x.json --bogus", "validate a.json b.json",
+                           "run x.json --max-buffer-mb -1"}) {
+    const auto r = run_cli(args);
+    EXPECT_EQ(r.status, 2) << "'" << args << "'";
+    EXPECT_FALSE(r.err.empty()) << "'" << args << "'";
+  }
+}
+
+// ---- information ---------------------------------------------------------------------------
+
+TEST(Cli, BlocksListsEveryType) {
+  const auto r = run_cli("blocks");
+  EXPECT_EQ(r.status, 0) << r.err;
+  for (const auto& [name, type] : builtins().types()) {
+    EXPECT_TRUE(contains(r.out, "\n" + name + "  (built-in)\n    " + type.doc + "\n") ||
+                r.out.rfind(name + "  (built-in)\n", 0) == 0)
+        << name;
+    for (const auto& p : type.params)
+      EXPECT_TRUE(contains(r.out, "param " + p.name + " = ")) << name;
+  }
+  const auto md = run_cli("blocks --markdown");
+  EXPECT_EQ(md.status, 0) << md.err;
+  for (const auto& name : builtins().names())
+    EXPECT_TRUE(contains(md.out, "## `" + name + "`\n"));
+}
+
+TEST(Cli, Help) {
+  const auto r = run_cli("--help");
+  EXPECT_EQ(r.status, 0) << r.err;
+  for (const char* word : {"run", "validate", "blocks"})
+    EXPECT_TRUE(contains(r.out, word));
+  const auto run = run_cli("run --help");
+  EXPECT_EQ(run.status, 0) << run.err;
+  for (const char* word : {"--set", "--out", "--allow-outside-paths"})
+    EXPECT_TRUE(contains(run.out, word));
+}
+
+TEST(Cli, ValidatePrintsOk) {
+  // 3 blocks, no continuous state, 20 s / 0.001 s steps.
+  const auto r = run_cli("validate " + example());
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(r.out, example() + ": ok (3 blocks, 0 states, 20000 steps of rk4)\n");
+  EXPECT_EQ(r.err, "");
+  const auto e = run_cli("validate " + example() + " --set simulation.solver=euler");
+  EXPECT_EQ(e.status, 0) << e.err;
+  EXPECT_TRUE(contains(e.out, "steps of euler)"));
+}
+
+// ---- where sinks may write ---------------------------------------------------------------------
+
+TEST(Cli, SinkPathOutsideTheOutputFolderIsRefused) {
+  TempDir dir;
+  const auto out = dir / "out";
+  const std::string base = "run " + example() + " --out " + out.string() + " --set sink.path=";
+  for (const std::string& path : {std::string("../escape.csv"), std::string("a/../../escape.csv"),
+                                  (dir / "abs.csv").string()}) {
+    const auto r = run_cli(base + path);
+    EXPECT_EQ(r.status, 2) << path;
+    EXPECT_TRUE(one_line(r.err)) << path;
+    const bool absolute = path[0] == '/';
+    EXPECT_TRUE(contains(r.err, example() + ": /blocks/sink/params/path: " +
+                                    (absolute ? "must be relative to the output folder, got '"
+                                              : "must stay inside the output folder, got '") +
+                                    path + "' (--allow-outside-paths permits it)"))
+        << path;
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir / "escape.csv"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "abs.csv"));
+  // The flag permits an absolute path.
+  const auto r = run_cli(base + (dir / "abs.csv").string() + " --allow-outside-paths" +
+                         " --set simulation.t_end=1");
+  EXPECT_EQ(r.status, 0) << r.err;
+  expect_delayed_sine(read_csv(dir / "abs.csv"), 0.5, 1);
+}
+
+}  // namespace
+}  // namespace blockflow::test
