@@ -384,6 +384,13 @@ class DiagramAssembler {
       for (int w : out_w_[b])
         nsig += static_cast<std::size_t>(w);
     }
+    for (std::size_t b : order_) nx += nodes_[b].block->num_states();
+    const double bytes = 8.0 * static_cast<double>(nsig + nx);
+    if (bytes > static_cast<double>(options_.max_buffer_bytes))
+      fail("/blocks", "the diagram's signals and states would need " +
+                          std::to_string(bytes / 1048576.0) + " MiB, more than the limit of " +
+                          std::to_string(options_.max_buffer_bytes / 1048576.0) + " MiB");
+    nx = 0;
     d_->signals_.assign(nsig, 0.0);
     double* sig = d_->signals_.data();
     auto signal_of = [&](Endpoint e) {

@@ -23,10 +23,17 @@ std::string line_column(const std::string& text, std::size_t byte) {
   return "line " + std::to_string(line) + ", column " + std::to_string(col);
 }
 
-/// nlohmann's message without its "[json.exception...] parse error at line x, column y: " prefix.
-std::string parse_reason(const std::string& what) {
-  auto p = what.find(": ");
-  return p == std::string::npos ? what : what.substr(p + 2);
+/// nlohmann's message without its "[json.exception...] " and "parse error at ...: " prefixes.
+std::string parse_reason(std::string what) {
+  if (!what.empty() && what[0] == '[') {
+    auto p = what.find("] ");
+    if (p != std::string::npos) what = what.substr(p + 2);
+  }
+  if (what.rfind("parse error", 0) == 0) {
+    auto p = what.find(": ");
+    if (p != std::string::npos) what = what.substr(p + 2);
+  }
+  return what;
 }
 
 }  // namespace
@@ -34,16 +41,66 @@ std::string parse_reason(const std::string& what) {
 GraphSpec parse_graph(const std::string& text, const std::string& file) {
   GraphSpec spec;
   spec.file = file;
+  // JSON allows repeated keys and nlohmann keeps the last; in a graph a repeated block id or
+  // parameter is a mistake, so the parser callback tracks the keys of every open container.
+  struct Frame {
+    bool object;
+    std::string name;  // JSON pointer token of this container in its parent
+    std::vector<std::string> keys;
+    std::size_t items = 0;  // arrays: elements seen so far
+  };
+  std::vector<Frame> stack;
+  std::string duplicate;
+  auto child_name = [&]() -> std::string {
+    if (stack.empty()) return "";
+    Frame& f = stack.back();
+    return f.object ? (f.keys.empty() ? "" : f.keys.back()) : std::to_string(f.items++);
+  };
+  auto callback = [&](int /*depth*/, json::parse_event_t event, json& parsed) {
+    if (!duplicate.empty()) return true;
+    switch (event) {
+      case json::parse_event_t::object_start:
+      case json::parse_event_t::array_start: {
+        std::string name = child_name();
+        stack.push_back({event == json::parse_event_t::object_start, std::move(name), {}, 0});
+        break;
+      }
+      case json::parse_event_t::object_end:
+      case json::parse_event_t::array_end:
+        if (!stack.empty()) stack.pop_back();
+        break;
+      case json::parse_event_t::key: {
+        auto& keys = stack.back().keys;
+        const auto& key = parsed.get_ref<const std::string&>();
+        if (std::find(keys.begin(), keys.end(), key) != keys.end()) {
+          for (std::size_t i = 1; i < stack.size(); ++i) duplicate += "/" + stack[i].name;
+          duplicate = "\"" + key + "\" appears twice in " + (duplicate.empty() ? "/" : duplicate);
+        } else {
+          keys.push_back(key);
+        }
+        break;
+      }
+      case json::parse_event_t::value:
+        if (!stack.empty() && !stack.back().object) ++stack.back().items;
+        break;
+    }
+    return true;
+  };
   try {
-    spec.doc = json::parse(text);
+    spec.doc = json::parse(text, callback);
   } catch (const json::parse_error& e) {
     // e.byte is one past the offending character.
     throw GraphError(file, line_column(text, e.byte == 0 ? 0 : e.byte - 1),
                      "malformed JSON: " + parse_reason(e.what()));
+  } catch (const json::exception& e) {  // e.g. a number too large for a double
+    throw GraphError(file, "", "malformed JSON: " + parse_reason(e.what()));
   }
+  if (!duplicate.empty())
+    throw GraphError(file, "", "the key " + duplicate +
+                                   " (block ids and parameter names must be unique)");
   if (!spec.doc.is_object())
-    throw GraphError(file, "/",
-                     "a graph must be a JSON object, got " + std::string(spec.doc.type_name()));
+    throw GraphError(file, "/", "a graph must be a JSON object, got " +
+                                    std::string(spec.doc.type_name()));
   return spec;
 }
 

@@ -149,7 +149,7 @@ inline std::vector<ParamSpec> chain_param_specs() {
 
 inline std::string format_root(std::complex<double> r) {
   char buf[64];
-  std::snprintf(buf, sizeof buf, "%.6g%+.6gi", r.real(), r.imag());
+  std::snprintf(buf, sizeof buf, "%.6g%+.6gi", r.real() + 0.0, r.imag() + 0.0);  // no -0
   return buf;
 }
 

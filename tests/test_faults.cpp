@@ -1,0 +1,167 @@
+// Faults while running: divergence, interrupts, a full disk, determinism, and memory that stays
+// flat over long runs. All through the real CLI where the behaviour is the CLI's.
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <thread>
+
+#include "support.hpp"
+
+extern char** environ;
+
+namespace blockflow::test {
+namespace {
+
+json divergent_graph() {
+  // x' = 1000 x + 1: grows by e^1000 per second, overflows a double after about 0.7 s.
+  return graph({{"t_end", 2}, {"dt", 1e-3}},
+               {{"one", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                {"k", {{"type", "gain"}, {"params", {{"k", 1000}}}}},
+                {"add", {{"type", "sum"}}},
+                {"x", {{"type", "integrator"}}},
+                {"sink", {{"type", "csv_sink"}, {"params", {{"path", "x.csv"}}}}}},
+               json::array({{{"from", "one.y"}, {"to", "add.u0"}},
+                            {{"from", "k.y"}, {"to", "add.u1"}},
+                            {{"from", "add.y"}, {"to", "x.u"}},
+                            {{"from", "x.y"}, {"to", "k.u"}},
+                            {{"from", "x.y"}, {"to", "sink.u"}}}));
+}
+
+TEST(Faults, DivergenceStopsTheRunNamingBlockIndexAndTime) {
+  TempDir out;
+  auto d = build(divergent_graph(), {.output_dir = out.path()});
+  try {
+    d->run();
+    FAIL() << "a diverging run completed";
+  } catch (const RunError& e) {
+    EXPECT_THAT(e.what(), testing::ContainsRegex("diverged at t = 0\\.[67][0-9]*: block 'x' "
+                                                 "\\(integrator\\) state 0 is (Inf|NaN)"));
+  }
+  // The rows so far are kept, marked partial; no complete-looking file exists.
+  EXPECT_TRUE(std::filesystem::exists(out / "x.csv.partial"));
+  EXPECT_FALSE(std::filesystem::exists(out / "x.csv"));
+}
+
+TEST(Faults, DivergenceExitsWithStatus1) {
+  TempDir dir;
+  write_file(dir / "g.json", divergent_graph().dump());
+  auto r = run_cli("run " + (dir / "g.json").string() + " --out " + (dir / "out").string());
+  EXPECT_EQ(r.status, 1) << r.err;
+  EXPECT_THAT(r.err, testing::HasSubstr("diverged at t = "));
+}
+
+/// Starts the CLI without a shell; returns its pid.
+pid_t spawn_cli(const std::vector<std::string>& args) {
+  std::vector<std::string> argv_s = {BLOCKFLOW_EXE};
+  argv_s.insert(argv_s.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : argv_s)
+    argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
+  posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
+  pid_t pid = -1;
+  EXPECT_EQ(posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ), 0);
+  posix_spawn_file_actions_destroy(&fa);
+  return pid;
+}
+
+json long_sine_graph(double t_end, double dt, int every) {
+  return graph(
+      {{"t_end", t_end}, {"dt", dt}},
+      {{"src", {{"type", "sine"}}},
+       {"delay", {{"type", "transport_delay"}, {"params", {{"delay", 0.5}}}}},
+       {"sink",
+        {{"type", "csv_sink"},
+         {"params", {{"path", "s.csv"}, {"every", every}, {"inputs", {"a", "b"}}}}}},
+       {"sink2", {{"type", "csv_sink"}, {"params", {{"path", "t.csv"}, {"every", every * 10}}}}},
+       {"m", {{"type", "metrics"}}}},
+      json::array({{{"from", "src.y"}, {"to", "delay.u"}},
+                   {{"from", "src.y"}, {"to", "sink.a"}},
+                   {{"from", "delay.y"}, {"to", "sink.b"}},
+                   {{"from", "delay.y"}, {"to", "sink2.u"}},
+                   {{"from", "delay.y"}, {"to", "m.estimate"}},
+                   {{"from", "src.y"}, {"to", "m.reference"}}}));
+}
+
+class Interrupt : public testing::TestWithParam<int> {};
+
+TEST_P(Interrupt, FlushesRowsToAPartialFileAndExitsWith1) {
+  TempDir dir;
+  write_file(dir / "g.json", long_sine_graph(1e5, 1e-3, 1).dump());  // 1e8 steps: minutes
+  const auto out = dir / "out";
+  pid_t pid = spawn_cli({"run", (dir / "g.json").string(), "--out", out.string()});
+  const auto partial = out / "s.csv.partial";
+  for (int i = 0; i < 200 && !(std::filesystem::exists(partial) &&
+                               std::filesystem::file_size(partial) > (1 << 21));
+       ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  ASSERT_EQ(::kill(pid, GetParam()), 0);
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status)) << "killed by a signal instead of stopping cleanly";
+  EXPECT_EQ(WEXITSTATUS(status), 1);
+  EXPECT_FALSE(std::filesystem::exists(out / "s.csv"));
+  ASSERT_TRUE(std::filesystem::exists(partial));
+  const std::string text = read_file(partial);
+  ASSERT_GT(text.size(), 1u << 21);
+  EXPECT_EQ(text.rfind("t,src.y,delay.y\n", 0), 0u);
+  EXPECT_EQ(text.back(), '\n');  // whole rows only
+}
+
+INSTANTIATE_TEST_SUITE_P(Signals, Interrupt, testing::Values(SIGINT, SIGTERM));
+
+TEST(Faults, FullDiskIsAClearErrorNotATruncatedFile) {
+  TempDir dir;
+  write_file(dir / "g.json", long_sine_graph(200, 1e-3, 1).dump());
+  const auto out = dir / "out";
+  std::filesystem::create_directories(out);
+  std::filesystem::create_symlink("/dev/full", out / "s.csv.partial");
+  auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string());
+  EXPECT_EQ(r.status, 1);
+  EXPECT_THAT(r.err, testing::HasSubstr("No space left on device"));
+  EXPECT_FALSE(std::filesystem::exists(out / "s.csv"));
+}
+
+TEST(Faults, SameGraphSameSeedsGiveByteIdenticalOutputs) {
+  TempDir a, b;
+  const auto g = source_dir() / "graphs/paper/two_step_noise_fig7-10.json";
+  ASSERT_EQ(run_cli("run " + g.string() + " --quiet --out " + a.path().string()).status, 0);
+  ASSERT_EQ(run_cli("run " + g.string() + " --quiet --out " + b.path().string()).status, 0);
+  const std::string csv = "two_step_noise_fig7-10.csv";
+  EXPECT_EQ(read_file(a / csv), read_file(b / csv));
+  EXPECT_EQ(read_file(a / "metrics.json"), read_file(b / "metrics.json"));
+  EXPECT_GT(read_file(a / csv).size(), 100000u);
+}
+
+/// Peak resident set of a CLI run, KiB.
+long peak_rss_kib(const std::filesystem::path& graph, const std::filesystem::path& out) {
+  pid_t pid = spawn_cli({"run", graph.string(), "--quiet", "--out", out.string()});
+  int status = 0;
+  rusage ru{};
+  EXPECT_EQ(::wait4(pid, &status, 0, &ru), pid);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  return ru.ru_maxrss;
+}
+
+TEST(Faults, MemoryStaysFlatOverTenMillionSteps) {
+  TempDir dir;
+  write_file(dir / "short.json", long_sine_graph(1e3, 1e-3, 100).dump());  // 1e6 steps
+  write_file(dir / "long.json", long_sine_graph(1e4, 1e-3, 100).dump());   // 1e7 steps
+  const long small = peak_rss_kib(dir / "short.json", dir / "o1");
+  const long large = peak_rss_kib(dir / "long.json", dir / "o2");
+  EXPECT_GT(std::filesystem::file_size(dir / "o2" / "s.csv"),
+            9 * std::filesystem::file_size(dir / "o1" / "s.csv"));
+  EXPECT_LT(large, small + 2048) << "peak RSS " << small << " KiB at 1e6 steps, " << large
+                                 << " KiB at 1e7";
+}
+
+}  // namespace
+}  // namespace blockflow::test
