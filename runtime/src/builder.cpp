@@ -384,7 +384,8 @@ class DiagramAssembler {
       for (int w : out_w_[b])
         nsig += static_cast<std::size_t>(w);
     }
-    for (std::size_t b : order_) nx += nodes_[b].block->num_states();
+    for (std::size_t b : order_)
+      nx += nodes_[b].block->num_states();
     const double bytes = 8.0 * static_cast<double>(nsig + nx);
     if (bytes > static_cast<double>(options_.max_buffer_bytes))
       fail("/blocks", "the diagram's signals and states would need " +

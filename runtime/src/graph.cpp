@@ -73,7 +73,8 @@ GraphSpec parse_graph(const std::string& text, const std::string& file) {
         auto& keys = stack.back().keys;
         const auto& key = parsed.get_ref<const std::string&>();
         if (std::find(keys.begin(), keys.end(), key) != keys.end()) {
-          for (std::size_t i = 1; i < stack.size(); ++i) duplicate += "/" + stack[i].name;
+          for (std::size_t i = 1; i < stack.size(); ++i)
+            duplicate += "/" + stack[i].name;
           duplicate = "\"" + key + "\" appears twice in " + (duplicate.empty() ? "/" : duplicate);
         } else {
           keys.push_back(key);
@@ -96,11 +97,11 @@ GraphSpec parse_graph(const std::string& text, const std::string& file) {
     throw GraphError(file, "", "malformed JSON: " + parse_reason(e.what()));
   }
   if (!duplicate.empty())
-    throw GraphError(file, "", "the key " + duplicate +
-                                   " (block ids and parameter names must be unique)");
+    throw GraphError(file, "",
+                     "the key " + duplicate + " (block ids and parameter names must be unique)");
   if (!spec.doc.is_object())
-    throw GraphError(file, "/", "a graph must be a JSON object, got " +
-                                    std::string(spec.doc.type_name()));
+    throw GraphError(file, "/",
+                     "a graph must be a JSON object, got " + std::string(spec.doc.type_name()));
   return spec;
 }
 
