@@ -1,4 +1,4 @@
-// Math blocks: gain and sum.
+// Math blocks: gain, sum, mux, product, saturation and select.
 #include "blockflow/block.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
@@ -38,6 +38,8 @@ class Sum final : public Block {
     const std::string s = p.string("signs");
     if (s.empty() || s.find_first_not_of("+-") != std::string::npos)
       p.fail("signs", "must be a non-empty string of '+' and '-', got '" + s + "'");
+    if (s.size() > 1024)
+      p.fail("signs", "has " + std::to_string(s.size()) + " inputs (limit 1024)");
     for (std::size_t i = 0; i < s.size(); ++i) {
       declare_input(std::string("u").append(std::to_string(i)));
       sign_.push_back(s[i] == '+' ? 1.0 : -1.0);
@@ -97,6 +99,135 @@ class Mux final : public Block {
   }
 };
 
+/// y = u0 .* u1 .* ... elementwise, or with `inputs` a string of '*' and '/' (Simulink's
+/// Product): y = u0^(+-1) .* u1^(+-1) ...; an input of width 1 multiplies every element.
+class Product final : public Block {
+ public:
+  explicit Product(const Params& p) : params_(p) {
+    std::string ops;
+    const json& j = p.raw("inputs");
+    if (j.is_string()) {
+      ops = j.get<std::string>();
+      if (ops.empty() || ops.find_first_not_of("*/") != std::string::npos)
+        p.fail("inputs", "must be a number of inputs or a non-empty string of '*' and '/', got '" +
+                             ops + "'");
+    } else {
+      ops.assign(static_cast<std::size_t>(p.integer("inputs", 1, 1024)), '*');
+    }
+    for (std::size_t i = 0; i < ops.size(); ++i) {
+      declare_input(std::string("u").append(std::to_string(i)));
+      divide_.push_back(ops[i] == '/');
+    }
+    declare_output("y");
+  }
+
+ protected:
+  void do_propagate_widths(std::span<const int> in, std::span<int> out) const override {
+    int w = 0;
+    for (int v : in) {
+      if (v <= 0) return;
+      w = std::max(w, v);
+    }
+    out[0] = w;
+  }
+  void do_configure(const Configuration& c) override {
+    const int w = c.output_widths[0];
+    for (std::size_t i = 0; i < c.input_widths.size(); ++i)
+      if (c.input_widths[i] != 1 && c.input_widths[i] != w)
+        params_.fail("inputs", "input u" + std::to_string(i) + " (" + c.input_sources[i] +
+                                   ") has width " + std::to_string(c.input_widths[i]) +
+                                   "; every input must have width 1 or " + std::to_string(w));
+  }
+  void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
+    Vec out = y[0];
+    std::fill(out.begin(), out.end(), 1.0);
+    for (std::size_t j = 0; j < divide_.size(); ++j) {
+      const ConstVec in = u[j];
+      const bool scalar = in.size() == 1;
+      for (std::size_t i = 0; i < out.size(); ++i) {
+        const double v = in[scalar ? 0 : i];
+        out[i] = divide_[j] ? out[i] / v : out[i] * v;
+      }
+    }
+  }
+
+ private:
+  Params params_;
+  std::vector<bool> divide_;
+};
+
+/// y = min(max(u, lower), upper) elementwise.
+class Saturation final : public Block {
+ public:
+  explicit Saturation(const Params& p)
+      : params_(p), lower_(p.numbers("lower")), upper_(p.numbers("upper")) {
+    declare_input("u");
+    declare_output("y");
+  }
+
+ protected:
+  void do_configure(const Configuration& c) override {
+    const auto w = static_cast<std::size_t>(c.output_widths[0]);
+    lower_ = fit_width(params_, "lower", lower_, w);
+    upper_ = fit_width(params_, "upper", upper_, w);
+    for (std::size_t i = 0; i < w; ++i)
+      if (!(lower_[i] <= upper_[i]))
+        params_.fail("upper", "must be >= lower (element " + std::to_string(i) + ": lower " +
+                                  Params::show(lower_[i]) + ", upper " + Params::show(upper_[i]) +
+                                  ")");
+  }
+  void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
+    const double* in = u[0].data();
+    double* out = y[0].data();
+    for (std::size_t i = 0, n = lower_.size(); i < n; ++i)
+      out[i] = std::min(std::max(in[i], lower_[i]), upper_[i]);
+  }
+
+ private:
+  Params params_;
+  std::vector<double> lower_, upper_;
+};
+
+/// y = [u[i_0], u[i_1], ...] for the 0-based index list `indices` (repeats allowed).
+class Select final : public Block {
+ public:
+  explicit Select(const Params& p) : params_(p) {
+    const json& j = p.raw("indices");
+    const std::size_t n = j.is_array() ? j.size() : 1;
+    if (j.is_array() && j.empty()) p.fail("indices", "must not be an empty array");
+    for (std::size_t i = 0; i < n; ++i) {
+      const json& v = j.is_array() ? j[i] : j;
+      const std::string at = j.is_array() ? "indices/" + std::to_string(i) : "indices";
+      if (!v.is_number_integer() || v.get<std::int64_t>() < 0)
+        p.fail_at(at, "must be an index >= 0, got " + v.dump());
+      index_.push_back(v.get<std::size_t>());
+    }
+    declare_input("u");
+    declare_output("y", static_cast<int>(index_.size()));
+  }
+
+ protected:
+  void do_configure(const Configuration& c) override {
+    const auto w = static_cast<std::size_t>(c.input_widths[0]);
+    for (std::size_t i = 0; i < index_.size(); ++i)
+      if (index_[i] >= w)
+        params_.fail_at(
+            params_.raw("indices").is_array() ? "indices/" + std::to_string(i) : "indices",
+            "index " + std::to_string(index_[i]) + " is out of range: input u (" +
+                c.input_sources[0] + ") has width " + std::to_string(w) + " (indices are 0-based)");
+  }
+  void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
+    const double* in = u[0].data();
+    double* out = y[0].data();
+    for (std::size_t i = 0, n = index_.size(); i < n; ++i)
+      out[i] = in[index_[i]];
+  }
+
+ private:
+  Params params_;
+  std::vector<std::size_t> index_;
+};
+
 }  // namespace
 
 void register_math(Registry& r) {
@@ -118,6 +249,28 @@ void register_math(Registry& r) {
          .inputs = {{"u0, u1, ...", "inherited", "the parts, in order"}},
          .outputs = {{"y", "sum of the inputs' widths", "the stacked vector"}},
          .factory = [](const Params& p) { return make_block<Mux>(p); }});
+  r.add({.name = "product",
+         .doc = "Elementwise product: y = u0 .* u1 .* ...; with `inputs` a string such as "
+                "\"*/\" an input marked '/' divides. Width-1 inputs multiply every element.",
+         .params = {{"inputs", 2, "number of inputs u0, u1, ..., or one '*' or '/' per input"}},
+         .inputs = {{"u0, u1, ...", "inherited: 1 or w", "the factors"}},
+         .outputs = {{"y", "w, the widest input", "the product"}},
+         .factory = [](const Params& p) { return make_block<Product>(p); }});
+  r.add({.name = "saturation",
+         .doc = "Saturation: y = min(max(u, lower), upper) elementwise.",
+         .params = {{"lower", -1.0, "lower limit: a number or one per element"},
+                    {"upper", 1.0, "upper limit (>= lower): a number or one per element"}},
+         .inputs = {{"u", "inherited", "input"}},
+         .outputs = {{"y", "as u", "u clamped to [lower, upper]"}},
+         .factory = [](const Params& p) { return make_block<Saturation>(p); }});
+  r.add({.name = "select",
+         .doc = "Selects elements of a vector: y = [u[i_0], u[i_1], ...], 0-based indices.",
+         .params = {{"indices", nullptr,
+                     "0-based index or list of indices into u (repeats "
+                     "allowed)"}},
+         .inputs = {{"u", "inherited", "the vector"}},
+         .outputs = {{"y", "len(indices)", "the selected elements"}},
+         .factory = [](const Params& p) { return make_block<Select>(p); }});
 }
 
 }  // namespace blockflow::builtin

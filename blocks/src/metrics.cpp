@@ -1,5 +1,19 @@
 // metrics: compares an estimate with a reference over a time window and reports, per element,
-// max |error|, RMSE and mean error (bias), error = estimate - reference.
+// max |error|, RMSE and mean error (bias), error = estimate - reference; with max_lag also the
+// lag, the time shift that best aligns the two:
+//
+//   lag = argmin over tau in [-max_lag, max_lag] of  mean over t in the window of
+//         (estimate(t) - reference(t - tau))^2,
+//
+// so lag > 0 means the estimate runs late. The mean is taken over the estimate's samples at
+// t in [max(t_from, t_start + max_lag), min(t_to, t_end - max_lag)] (the same samples for every
+// shift, whose partners then all exist), at shifts tau_j = j*h, h = lag_step (a multiple of dt),
+// accumulated from two ring buffers holding the last max_lag of both inputs: at major step n,
+// shifts tau >= 0 pair estimate_n with reference_{n - tau/dt}, shifts tau < 0 pair
+// estimate_{n - |tau|/dt} with reference_n. The grid minimum is refined to sub-step resolution
+// by the vertex of the parabola through it and its neighbours.
+// Memory: 2 * max_lag/dt samples plus (2 max_lag/h + 1) sums per element, whatever the window.
+#include <bit>
 #include <cmath>
 #include <limits>
 
@@ -15,7 +29,12 @@ class Metrics final : public Block {
   explicit Metrics(const Params& p)
       : params_(p),
         t_from_(p.number("t_from")),
-        t_to_(p.has("t_to") ? p.number("t_to") : std::numeric_limits<double>::infinity()) {
+        t_to_(p.has("t_to") ? p.number("t_to") : std::numeric_limits<double>::infinity()),
+        max_lag_(p.has("max_lag") ? p.positive("max_lag") : 0.0) {
+    if (p.has("lag_step")) {
+      if (!p.has("max_lag")) p.fail("lag_step", "needs max_lag");
+      lag_step_ = p.positive("lag_step");
+    }
     if (!(t_to_ > t_from_))
       p.fail("t_to",
              "must be > t_from (" + Params::show(t_from_) + "), got " + Params::show(t_to_));
@@ -28,17 +47,21 @@ class Metrics final : public Block {
     json elements = json::array();
     for (std::size_t i = 0; i < w_; ++i) {
       const double n = static_cast<double>(count_);
-      elements.push_back({{"estimate", name(0, i)},
-                          {"reference", name(1, i)},
-                          {"max_abs_error", count_ ? json(max_abs_[i]) : json()},
-                          {"rmse", count_ ? json(std::sqrt(sum_sq_[i] / n)) : json()},
-                          {"bias", count_ ? json(sum_[i] / n) : json()}});
+      json e = {{"estimate", name(0, i)},
+                {"reference", name(1, i)},
+                {"max_abs_error", count_ ? json(max_abs_[i]) : json()},
+                {"rmse", count_ ? json(std::sqrt(sum_sq_[i] / n)) : json()},
+                {"bias", count_ ? json(sum_[i] / n) : json()}};
+      if (K_ > 0) add_lag(e, i);
+      elements.push_back(std::move(e));
     }
-    return {{"type", "metrics"},
-            {"t_from", t_from_},
-            {"t_to", std::isfinite(t_to_) ? json(t_to_) : json("end")},
-            {"samples", count_},
-            {"elements", elements}};
+    json r = {{"type", "metrics"},
+              {"t_from", t_from_},
+              {"t_to", std::isfinite(t_to_) ? json(t_to_) : json("end")},
+              {"samples", count_},
+              {"elements", elements}};
+    if (K_ > 0) r["max_lag"] = max_lag_;
+    return r;
   }
 
  protected:
@@ -53,15 +76,21 @@ class Metrics final : public Block {
                    "is after the end of the run (t_end = " + Params::show(c.build->t_end) + ")");
     w_ = static_cast<std::size_t>(c.input_widths[0]);
     sources_.assign(c.input_sources.begin(), c.input_sources.end());
+    if (max_lag_ > 0) configure_lag(*c.build);
   }
   void do_initialize(double, Vec) override {
     count_ = 0;
     max_abs_.assign(w_, 0.0);
     sum_.assign(w_, 0.0);
     sum_sq_.assign(w_, 0.0);
+    step_ = 0;
+    lag_sum_.assign((2 * K_ + 1) * w_, 0.0);
+    lag_count_.assign(2 * K_ + 1, 0);
   }
   void do_update(double t, ConstVec, Inputs u) override {
-    if (t < t_from_ || t > t_to_) return;
+    const bool in_window = t >= t_from_ && t <= t_to_;
+    if (K_ > 0) update_lag(t >= lag_from_ && t <= lag_to_, u);
+    if (!in_window) return;
     ++count_;
     for (std::size_t i = 0; i < w_; ++i) {
       const double e = u[0][i] - u[1][i];
@@ -77,8 +106,112 @@ class Metrics final : public Block {
     return w_ == 1 ? sources_[port] : sources_[port] + "[" + std::to_string(i) + "]";
   }
 
+  void configure_lag(const BuildInfo& b) {
+    std::int64_t stride;  // h / dt
+    if (lag_step_ > 0) {
+      const double ratio = lag_step_ / b.dt;
+      if (std::abs(ratio - std::round(ratio)) > 1e-9 * ratio || ratio < 0.5)
+        params_.fail("lag_step", "must be a whole multiple of dt (" + Params::show(b.dt) +
+                                     "), got " + Params::show(lag_step_));
+      stride = static_cast<std::int64_t>(std::round(ratio));
+    } else {  // about 50 shifts on each side
+      stride = std::max<std::int64_t>(1, std::llround(max_lag_ / b.dt / 50));
+    }
+    const double k = std::floor(max_lag_ / (static_cast<double>(stride) * b.dt) + 1e-9);
+    if (k < 1)
+      params_.fail("max_lag", "must be >= lag_step (" +
+                                  Params::show(static_cast<double>(stride) * b.dt) + "), got " +
+                                  Params::show(max_lag_));
+    const double span = k * static_cast<double>(stride) + 1;  // samples per ring
+    const double bytes = 2 * static_cast<double>(std::bit_ceil(static_cast<std::uint64_t>(span))) *
+                             (8.0 * static_cast<double>(w_) + 1) +
+                         (2 * k + 1) * 8.0 * static_cast<double>(w_ + 1);
+    if (bytes > static_cast<double>(b.max_buffer_bytes))
+      params_.fail("max_lag", "needs lag buffers of " + std::to_string(bytes / 1048576.0) +
+                                  " MiB (max_lag/dt = " + Params::show(max_lag_ / b.dt) +
+                                  " samples x width " + std::to_string(w_) + "), more than the " +
+                                  std::to_string(b.max_buffer_bytes / 1048576.0) + " MiB limit");
+    // Shifts reach max_lag on both sides: keep the estimate's samples whose partners exist.
+    const double margin = k * static_cast<double>(stride) * b.dt * (1 - 1e-12);
+    lag_from_ = std::max(t_from_, b.t_start + margin);
+    lag_to_ = std::min(t_to_, b.t_end - margin);
+    if (!(lag_to_ >= lag_from_))
+      params_.fail("max_lag",
+                   "leaves no samples: the lag is computed over [max(t_from, t_start + "
+                   "max_lag), min(t_to, t_end - max_lag)], here [" +
+                       Params::show(lag_from_) + ", " + Params::show(lag_to_) + "]");
+    K_ = static_cast<std::size_t>(k);
+    stride_ = static_cast<std::size_t>(stride);
+    h_ = static_cast<double>(stride) * b.dt;
+    ring_ = std::bit_ceil(static_cast<std::uint64_t>(span));
+    est_ring_.assign(ring_ * w_, 0.0);
+    ref_ring_.assign(ring_ * w_, 0.0);
+    win_ring_.assign(ring_, 0);
+  }
+
+  // Shift index j in [-K, K] is stored at slot j + K.
+  void update_lag(bool in_lag_window, Inputs u) {
+    const std::uint64_t n = step_++, mask = ring_ - 1;
+    std::copy(u[0].begin(), u[0].end(), &est_ring_[(n & mask) * w_]);
+    std::copy(u[1].begin(), u[1].end(), &ref_ring_[(n & mask) * w_]);
+    win_ring_[n & mask] = in_lag_window;
+    const double* e_now = &est_ring_[(n & mask) * w_];
+    const double* r_now = &ref_ring_[(n & mask) * w_];
+    for (std::size_t j = 0; j <= K_; ++j) {
+      const std::uint64_t back = j * stride_;
+      if (back > n) break;
+      const std::uint64_t k = (n - back) & mask;
+      if (in_lag_window) {  // tau = +j h: estimate_n - reference_{n-back}
+        const double* r = &ref_ring_[k * w_];
+        double* acc = &lag_sum_[(K_ + j) * w_];
+        for (std::size_t i = 0; i < w_; ++i)
+          acc[i] += (e_now[i] - r[i]) * (e_now[i] - r[i]);
+        ++lag_count_[K_ + j];
+      }
+      if (j > 0 && win_ring_[k]) {  // tau = -j h: estimate_{n-back} - reference_n
+        const double* e = &est_ring_[k * w_];
+        double* acc = &lag_sum_[(K_ - j) * w_];
+        for (std::size_t i = 0; i < w_; ++i)
+          acc[i] += (e[i] - r_now[i]) * (e[i] - r_now[i]);
+        ++lag_count_[K_ - j];
+      }
+    }
+  }
+
+  void add_lag(json& e, std::size_t i) const {
+    auto mse = [&](std::size_t slot) {
+      return lag_sum_[slot * w_ + i] / static_cast<double>(lag_count_[slot]);
+    };
+    std::size_t best = 0;
+    bool found = false;
+    for (std::size_t slot = 0; slot <= 2 * K_; ++slot)
+      if (lag_count_[slot] > 0 && (!found || mse(slot) < mse(best))) best = slot, found = true;
+    if (!found) {
+      e["lag"] = nullptr;
+      e["rmse_at_lag"] = nullptr;
+      return;
+    }
+    double offset = 0;  // parabolic refinement, in steps of h
+    if (best > 0 && best < 2 * K_ && lag_count_[best - 1] > 0 && lag_count_[best + 1] > 0) {
+      const double m0 = mse(best - 1), m1 = mse(best), m2 = mse(best + 1);
+      const double curv = m0 - 2 * m1 + m2;
+      if (curv > 0) offset = std::clamp(0.5 * (m0 - m2) / curv, -0.5, 0.5);
+    }
+    e["lag"] = (static_cast<double>(best) - static_cast<double>(K_) + offset) * h_;
+    e["rmse_at_lag"] = std::sqrt(std::max(0.0, mse(best)));
+    e["lag_at_limit"] = best == 0 || best == 2 * K_;
+  }
+
   Params params_;
   double t_from_, t_to_;
+  double max_lag_ = 0, lag_step_ = 0;
+  double lag_from_ = 0, lag_to_ = 0;  // the estimate's times used for the lag
+  std::size_t K_ = 0, stride_ = 1;    // shifts j in [-K, K], tau_j = j*h, h = stride*dt
+  double h_ = 0;
+  std::uint64_t ring_ = 0, step_ = 0;
+  std::vector<double> est_ring_, ref_ring_, lag_sum_;
+  std::vector<char> win_ring_;
+  std::vector<std::int64_t> lag_count_;
   std::size_t w_ = 0;
   std::vector<std::string> sources_;
   std::int64_t count_ = 0;
@@ -90,9 +223,18 @@ class Metrics final : public Block {
 void register_metrics(Registry& r) {
   r.add({.name = "metrics",
          .doc = "Compares estimate with reference over [t_from, t_to]: per element max |error|, "
-                "RMSE and bias (mean error), error = estimate - reference.",
+                "RMSE and bias (mean error), error = estimate - reference; with max_lag also the "
+                "lag that best aligns them and the RMSE at that lag.",
          .params = {{"t_from", 0.0, "start of the window, s"},
-                    {"t_to", nullptr, "end of the window, s (default: the end of the run)", true}},
+                    {"t_to", nullptr, "end of the window, s (default: the end of the run)", true},
+                    {"max_lag", nullptr,
+                     "also report lag, argmin over tau in [-max_lag, max_lag] of the RMS of "
+                     "estimate(t) - reference(t - tau) over t in [max(t_from, t_start + max_lag), "
+                     "min(t_to, t_end - max_lag)] (> 0 s; lag > 0: the estimate is late), refined "
+                     "between grid points by a parabola; and rmse_at_lag",
+                     true},
+                    {"lag_step", nullptr,
+                     "grid of tau, s: a multiple of dt (default: about max_lag/50)", true}},
          .inputs = {{"estimate", "inherited", "the estimate"},
                     {"reference", "as estimate", "the truth it is compared with"}},
          .outputs = {},

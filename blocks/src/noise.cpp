@@ -1,4 +1,5 @@
-// gaussian_noise: y = u + sigma * w, one draw per element per sample period (default: every
+// gaussian_noise: y = u + sigma * w, w ~ N(0, 1); uniform_noise: y = u + a * w, w uniform on
+// [-1, 1). Both share SampledNoise: one draw per element per sample period (default: every
 // major step), held until the next draw. With a period, the draws happen at t_start + j*period
 // whatever dt is, so refining the step does not change the noise realisation.
 //
@@ -47,15 +48,19 @@ class NormalStream {
 
 namespace {
 
-class GaussianNoise final : public Block {
+/// What gaussian_noise and uniform_noise share: y = u + scale .* w, with w drawn from a seeded
+/// stream once per sample period (default: every major step) and held in between. Subclasses
+/// only say how one standard draw is made (draw_one) and name their scale parameter.
+class SampledNoise : public Block {
  public:
-  explicit GaussianNoise(const Params& p)
+  SampledNoise(const Params& p, const std::string& scale_key)
       : params_(p),
-        sigma_(p.numbers("sigma")),
+        scale_key_(scale_key),
+        scale_(p.numbers(scale_key)),
         seed_(static_cast<std::uint64_t>(p.integer("seed", 0, (std::int64_t{1} << 53)))),
         period_(p.non_negative("period")) {
-    for (std::size_t i = 0; i < sigma_.size(); ++i)
-      if (sigma_[i] < 0) p.fail_at("sigma", "must be >= 0, got " + Params::show(sigma_[i]));
+    for (std::size_t i = 0; i < scale_.size(); ++i)
+      if (scale_[i] < 0) p.fail_at(scale_key, "must be >= 0, got " + Params::show(scale_[i]));
     declare_input("u");
     declare_output("y");
     declare_update();
@@ -63,8 +68,8 @@ class GaussianNoise final : public Block {
 
  protected:
   void do_configure(const Configuration& c) override {
-    sigma_ = fit_width(params_, "sigma", sigma_, static_cast<std::size_t>(c.output_widths[0]));
-    w_.assign(sigma_.size(), 0.0);
+    scale_ = fit_width(params_, scale_key_, scale_, static_cast<std::size_t>(c.output_widths[0]));
+    w_.assign(scale_.size(), 0.0);
     const BuildInfo& b = *c.build;
     if (period_ > 0) {
       const double ratio = period_ / b.dt;
@@ -75,7 +80,7 @@ class GaussianNoise final : public Block {
     }
   }
   void do_initialize(double, Vec) override {
-    stream_.seed(seed_);
+    reseed(seed_);
     step_ = 0;
     draw();
   }
@@ -89,22 +94,58 @@ class GaussianNoise final : public Block {
     const double* in = u[0].data();
     double* out = y[0].data();
     for (std::size_t i = 0, n = w_.size(); i < n; ++i)
-      out[i] = in[i] + sigma_[i] * w_[i];
+      out[i] = in[i] + scale_[i] * w_[i];
   }
+
+  virtual void reseed(std::uint64_t seed) = 0;
+  /// One standard draw (N(0,1), or uniform on [-1, 1)).
+  virtual double draw_one() = 0;
 
  private:
   void draw() {
     for (double& w : w_)
-      w = stream_.next();
+      w = draw_one();
   }
   Params params_;
-  std::vector<double> sigma_;
+  std::string scale_key_;
+  std::vector<double> scale_;
   std::uint64_t seed_;
   double period_;
   std::int64_t steps_per_draw_ = 1, step_ = 0;
   std::vector<double> w_;
+};
+
+class GaussianNoise final : public SampledNoise {
+ public:
+  explicit GaussianNoise(const Params& p) : SampledNoise(p, "sigma") {}
+
+ protected:
+  void reseed(std::uint64_t seed) override { stream_.seed(seed); }
+  double draw_one() override { return stream_.next(); }
+
+ private:
   NormalStream stream_;
 };
+
+/// w = 2 U - 1 with U = (mt19937_64 >> 11) * 2^-53 in [0, 1): uniform on [-1, 1), so the noise
+/// a*w lies in [-a, a). Like the normal stream, identical on every conforming platform.
+class UniformNoise final : public SampledNoise {
+ public:
+  explicit UniformNoise(const Params& p) : SampledNoise(p, "a") {}
+
+ protected:
+  void reseed(std::uint64_t seed) override { engine_.seed(seed); }
+  double draw_one() override {
+    return 2.0 * (static_cast<double>(engine_() >> 11) * 0x1.0p-53) - 1.0;
+  }
+
+ private:
+  std::mt19937_64 engine_;
+};
+
+const ParamSpec kSeedParam = {"seed", 1, "seed of the mt19937_64 stream (integer >= 0)"};
+const ParamSpec kPeriodParam = {"period", 0.0,
+                                "sample period of the draws, s: a multiple of dt (0: every step)"};
 
 }  // namespace
 
@@ -113,13 +154,20 @@ void register_noise(Registry& r) {
          .doc = "Additive Gaussian noise: y = u + sigma*w, w ~ N(0,1) drawn once per period and "
                 "held; reproducible from the seed.",
          .params = {{"sigma", 1.0, "standard deviation: a number or one per element"},
-                    {"seed", 1, "seed of the mt19937_64 stream (integer >= 0)"},
-                    {"period", 0.0,
-                     "sample period of the draws, s: a multiple of dt (0: every "
-                     "step)"}},
+                    kSeedParam,
+                    kPeriodParam},
          .inputs = {{"u", "inherited", "the clean signal"}},
          .outputs = {{"y", "as u", "u plus noise"}},
          .factory = [](const Params& p) { return make_block<GaussianNoise>(p); }});
+  r.add({.name = "uniform_noise",
+         .doc = "Additive bounded noise: y = u + a*w, w uniform on [-1, 1) drawn once per period "
+                "and held (so |y - u| <= a); reproducible from the seed.",
+         .params = {{"a", 1.0, "bound a >= 0 of the noise: a number or one per element"},
+                    kSeedParam,
+                    kPeriodParam},
+         .inputs = {{"u", "inherited", "the clean signal"}},
+         .outputs = {{"y", "as u", "u plus noise in [-a, a)"}},
+         .factory = [](const Params& p) { return make_block<UniformNoise>(p); }});
 }
 
 }  // namespace blockflow::builtin

@@ -1,22 +1,50 @@
 // two_step_differentiator: eqs. (3)-(4), with the Delta + Delta_g correction of eqs. (17)-(18).
 // Stage 1 is the high-gain chain (D = 0); stage 2 is the same chain with gains shifted by
-// D = Delta + Delta_g and driven by stage 1's error, so x_{i,2} -> v^(i-1)(t), the present.
+// D = Delta + Delta_g and driven by stage 1's error, so x_{i,2} -> v^(i-1)(t), the present, or,
+// with Delta_g > 0, v^(i-1)(t + Delta_g): a lead that a following filter of delay Delta_g (the
+// "high-order integral chain" of Remark 2) takes back.
+//
+// delta_g is one of
+//   a number                                  Delta_g itself, s;
+//   {"group_delay_of": "<id>" | ["<id>", ...]} the sum of those blocks' Block::group_delay()
+//                                             (linear filters such as lowpass: m*tau);
+//   {"tune": {"omega": w, "filter": ..., ...}} chosen at build time, see tune_delta_g().
+#include <numbers>
+
 #include "blockflow/differentiator/chain.hpp"
 #include "blockflow/plugin.hpp"
 
 namespace blockflow::differentiator {
 namespace {
 
+using cplx = std::complex<double>;
+
+/// One id or a non-empty list of ids at `key` of `obj` (a JSON value below the block's params).
+std::vector<std::string> block_ids(const Params& p, const std::string& at, const json& v) {
+  std::vector<std::string> ids;
+  if (v.is_string()) {
+    ids.push_back(v.get<std::string>());
+  } else if (v.is_array() && !v.empty()) {
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      if (!v[i].is_string())
+        p.fail_at(at + "/" + std::to_string(i),
+                  "must be a block id (a string), got " + v[i].dump());
+      ids.push_back(v[i].get<std::string>());
+    }
+  } else {
+    p.fail_at(at, "must be a block id or a non-empty list of block ids, got " + v.dump());
+  }
+  return ids;
+}
+
 class TwoStepDifferentiator final : public Block {
  public:
-  explicit TwoStepDifferentiator(const Params& p) : cfg_(parse_chain(p)) {
-    const double delta = p.positive("delta");
-    const double delta_g = p.number("delta_g");
-    if (!(delta + delta_g >= 0))
-      p.fail("delta_g", "delta + delta_g must be >= 0, got " + Params::show(delta + delta_g));
+  explicit TwoStepDifferentiator(const Params& p)
+      : params_(p), cfg_(parse_chain(p)), delta_(p.positive("delta")) {
     n_ = static_cast<std::size_t>(cfg_.order);
-    stage1_ = ShiftedGains(cfg_.k, 0.0);              // eq. (3) / (17)
-    stage2_ = ShiftedGains(cfg_.k, delta + delta_g);  // eq. (4) / (18)
+    parse_delta_g(p.raw("delta_g"));
+    stage1_ = ShiftedGains(cfg_.k, 0.0);  // eq. (3) / (17)
+    if (mode_ == Mode::kNumber) set_delta_g(delta_g_, "delta_g");
     g_.assign(2 * n_, 0.0);
     declare_input("u", 1, /*feedthrough=*/false);
     declare_output("stage1", cfg_.order);
@@ -24,7 +52,41 @@ class TwoStepDifferentiator final : public Block {
     declare_states(2 * n_);
   }
 
+  json summary() const override {
+    if (mode_ == Mode::kNumber) return nullptr;
+    json r = {{"type", "two_step_differentiator"},
+              {"delta", delta_},
+              {"delta_g", delta_g_},
+              {"delta_g_from", mode_ == Mode::kGroupDelay ? "group_delay_of" : "tune"}};
+    if (mode_ == Mode::kGroupDelay) r["blocks"] = ids_;
+    if (mode_ == Mode::kTune) {
+      r["omega"] = omega_;
+      r["filter"] = ids_;
+      r["element"] = element_;
+      r["steady_state_error"] = tune_error(delta_g_);
+      r["steady_state_error_uncorrected"] = tune_error(0.0);
+    }
+    return r;
+  }
+
  protected:
+  void do_configure(const Configuration& c) override {
+    if (mode_ == Mode::kGroupDelay) {
+      double sum = 0;
+      for (std::size_t i = 0; i < ids_.size(); ++i)
+        sum += linear_block(c, ids_[i], ids_at(i), 0.0)->group_delay();
+      set_delta_g(sum, "delta_g/group_delay_of");
+    } else if (mode_ == Mode::kTune) {
+      filter_ = 1.0;
+      filter_delay_ = 0;
+      for (std::size_t i = 0; i < ids_.size(); ++i) {
+        const Block* b = linear_block(c, ids_[i], ids_at(i), omega_);
+        filter_ *= *b->frequency_response(omega_);
+        filter_delay_ += b->group_delay();
+      }
+      set_delta_g(tune_delta_g(), "delta_g/tune");
+    }
+  }
   void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
     std::copy(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(n_), y[0].begin());
     std::copy(x.begin() + static_cast<std::ptrdiff_t>(n_), x.end(), y[1].begin());
@@ -37,12 +99,152 @@ class TwoStepDifferentiator final : public Block {
       R_ = R;
     }
     const double e = u[0][0] - x[0];  // v(t - Delta) - x_{1,1}: drives both stages
-    chain_derivatives(x.data(), g_.data(), e, dx.data(), n_);
-    chain_derivatives(x.data() + n_, g_.data() + n_, e, dx.data() + n_, n_);
+    chain_derivatives(x.data(), g_.data(), e, dx.data(), n_);                 // eq. (17)
+    chain_derivatives(x.data() + n_, g_.data() + n_, e, dx.data() + n_, n_);  // eq. (18)
   }
 
  private:
+  enum class Mode { kNumber, kGroupDelay, kTune };
+
+  void parse_delta_g(const json& v) {
+    const Params& p = params_;
+    if (v.is_number()) {
+      delta_g_ = p.number("delta_g");
+      return;
+    }
+    const std::string expected =
+        "must be a number, {\"group_delay_of\": \"<block id>\" or [ids]} or {\"tune\": "
+        "{\"omega\": w}}";
+    if (!v.is_object() || v.size() != 1) p.fail("delta_g", expected + ", got " + v.dump());
+    if (v.contains("group_delay_of")) {
+      mode_ = Mode::kGroupDelay;
+      list_ = v["group_delay_of"].is_array();
+      ids_ = block_ids(p, "delta_g/group_delay_of", v["group_delay_of"]);
+      return;
+    }
+    if (!v.contains("tune"))
+      p.fail_at("delta_g/" + v.begin().key(),
+                "unknown key '" + v.begin().key() + "': delta_g " + expected);
+    mode_ = Mode::kTune;
+    const json& t = v["tune"];
+    if (!t.is_object())
+      p.fail_at("delta_g/tune",
+                "must be an object {\"omega\": w, \"filter\": \"<id>\"}, got " + t.dump());
+    for (const auto& [key, val] : t.items())
+      if (key != "omega" && key != "filter" && key != "element" && key != "range")
+        p.fail_at("delta_g/tune/" + key,
+                  "unknown key '" + key + "' (expected omega, filter, element, range)");
+    Params s(t, p.file(), p.pointer() + "/delta_g/tune");
+    omega_ = s.positive("omega");
+    if (s.has("filter")) {
+      list_ = t["filter"].is_array();
+      ids_ = block_ids(p, "delta_g/tune/filter", t["filter"]);
+    }
+    if (s.has("element"))
+      element_ = static_cast<std::size_t>(s.integer("element", 0, cfg_.order - 1));
+    if (s.has("range")) {
+      const auto r = s.numbers("range");
+      if (r.size() != 2 || !(r[0] < r[1]))
+        s.fail("range", "must be [lo, hi] with lo < hi, got " + t["range"].dump());
+      if (r[0] < -delta_)
+        s.fail_at("range/0",
+                  "must be >= -delta (" + Params::show(-delta_) + "), got " + Params::show(r[0]));
+      range_ = {r[0], r[1]};
+      has_range_ = true;
+    }
+  }
+
+  std::string ids_at(std::size_t i) const {
+    const std::string base =
+        mode_ == Mode::kGroupDelay ? "delta_g/group_delay_of" : "delta_g/tune/filter";
+    return list_ ? base + "/" + std::to_string(i) : base;
+  }
+
+  /// The block `id`, checked to be a linear filter (it reports a group delay or a frequency
+  /// response; for tune, a frequency response at omega).
+  const Block* linear_block(const Configuration& c, const std::string& id, const std::string& at,
+                            double omega) const {
+    const Block* b = c.find_block ? c.find_block(id) : nullptr;
+    if (!b) params_.fail_at(at, "no block '" + id + "' in the graph");
+    if (b == this) params_.fail_at(at, "'" + id + "' is this differentiator itself");
+    const bool has_response = b->frequency_response(omega).has_value();
+    if (mode_ == Mode::kTune ? !has_response : (b->group_delay() < 0 && !has_response))
+      params_.fail_at(at, "block '" + id + "' is not a linear filter: it reports no " +
+                              (mode_ == Mode::kTune ? "frequency response" : "group delay"));
+    return b;
+  }
+
+  void set_delta_g(double dg, const std::string& at) {
+    if (!(delta_ + dg >= 0))
+      params_.fail_at(at, "delta + delta_g must be >= 0, got " + Params::show(delta_ + dg) +
+                              " (delta_g = " + Params::show(dg) + ")");
+    delta_g_ = dg;
+    stage2_ = ShiftedGains(cfg_.k, delta_ + delta_g_);  // eq. (4) / (18): D = Delta + Delta_g
+    R_ = std::nan("");
+  }
+
+  /// The steady-state error amplitude that tune minimises, at s = j omega and the final gain
+  /// R0 (the end of a schedule, eq. 16):
+  ///   | X_{i,2}(s)/V(s) * F(s) - s^i |,
+  ///   X_{i,2}(s)/V(s) = chain_response(g(Delta + Delta_g), l, i, s) * e^{-s Delta},
+  /// i = element (0: x_{1,2}, the estimate of v), F the product of the named filters' frequency
+  /// responses (1 without a filter): the amplitude of the steady-state error of the (filtered)
+  /// estimate against the present v^(i)(t) for a unit sine v = sin(omega t).
+  double tune_error(double dg) const {
+    const double R = cfg_.R.R0;
+    const auto l = ShiftedGains(cfg_.k, 0.0).evaluate(R);
+    const auto g = ShiftedGains(cfg_.k, delta_ + dg).evaluate(R);
+    const cplx s(0, omega_);
+    const cplx est = chain_response(g, l, element_, s) * std::exp(-s * delta_) * filter_;
+    return std::abs(est - std::pow(s, static_cast<int>(element_)));
+  }
+
+  /// Delta_g minimising tune_error over [lo, hi] (default lo = -Delta, hi = Delta + 4 |tau_F| +
+  /// 2 pi/omega, tau_F the filters' group delay: one period beyond the filter's delay): a scan
+  /// of 2000 intervals, then golden-section search on the two intervals around the best point.
+  double tune_delta_g() const {
+    const double lo = has_range_ ? range_[0] : -delta_;
+    const double hi = has_range_
+                          ? range_[1]
+                          : delta_ + 4 * std::abs(filter_delay_) + 2 * std::numbers::pi / omega_;
+    constexpr int kScan = 2000;
+    const double h = (hi - lo) / kScan;
+    double best = lo, best_err = tune_error(lo);
+    for (int k = 1; k <= kScan; ++k) {
+      const double d = lo + h * k;
+      const double e = tune_error(d);
+      if (e < best_err) best = d, best_err = e;
+    }
+    double a = std::max(lo, best - h), b = std::min(hi, best + h);
+    const double phi = (std::sqrt(5.0) - 1) / 2;
+    double c = b - phi * (b - a), d = a + phi * (b - a);
+    double fc = tune_error(c), fd = tune_error(d);
+    for (int it = 0; it < 100 && b - a > 1e-12 * (1 + std::abs(best)); ++it) {
+      if (fc < fd) {
+        b = d, d = c, fd = fc;
+        c = b - phi * (b - a), fc = tune_error(c);
+      } else {
+        a = c, c = d, fc = fd;
+        d = a + phi * (b - a), fd = tune_error(d);
+      }
+    }
+    const double x = 0.5 * (a + b);
+    return tune_error(x) <= best_err ? x : best;
+  }
+
+  Params params_;
   ChainConfig cfg_;
+  double delta_;
+  Mode mode_ = Mode::kNumber;
+  double delta_g_ = 0;
+  std::vector<std::string> ids_;  // group_delay_of blocks, or tune filters
+  bool list_ = false;             // ids_ was given as a list (for error locations)
+  double omega_ = 0;
+  std::size_t element_ = 0;
+  bool has_range_ = false;
+  std::array<double, 2> range_{};
+  cplx filter_ = 1.0;
+  double filter_delay_ = 0;
   std::size_t n_ = 0;
   ShiftedGains stage1_, stage2_;
   std::vector<double> g_;  // stage-1 gains, then stage-2 gains
@@ -52,14 +254,26 @@ class TwoStepDifferentiator final : public Block {
 void register_blocks(Registry& r) {
   std::vector<ParamSpec> params = chain_param_specs();
   params.push_back({"delta", nullptr, "the measurement delay Delta, s (> 0)"});
-  params.push_back({"delta_g", 0.0, "extra delay Delta_g of a following filter, s (eq. 18)"});
+  params.push_back(
+      {"delta_g", 0.0,
+       "extra delay Delta_g of a following filter, s (eq. 18): a number; {\"group_delay_of\": "
+       "\"<id>\"} (or a list of ids) for the sum of those linear blocks' group delays; or "
+       "{\"tune\": {\"omega\": w, \"filter\": \"<id>\"}} for the Delta_g minimising, at the final "
+       "R (R0), the steady-state error |F(jw) X_{1,2}(jw)/V(jw) - 1| of the stage-2 estimate of "
+       "v (through the filter F, or unfiltered without one) against the present v = sin(w t), "
+       "from the transfer functions; optional \"element\": i compares x_{i+1,2} with v^(i) "
+       "(error |F X_{i+1,2}/V - (jw)^i|), \"range\": [lo, hi] the search interval (default "
+       "[-delta, delta + 4|tau_F| + 2pi/w]); the chosen value is reported in the run summary"});
   r.add({.name = "two_step_differentiator",
          .doc = "Two-step differentiator, eqs. (3)-(4) and (17)-(18): estimates the present "
-                "v, v', ... from the delayed measurement v(t - Delta).",
+                "v, v', ... from the delayed measurement v(t - Delta); Delta_g compensates the "
+                "delay of a filter after it.",
          .params = std::move(params),
          .inputs = {{"u", "1", "the measured signal v(t - Delta)"}},
          .outputs = {{"stage1", "order", "step 1: v, v', ... at t - Delta (high-gain)"},
-                     {"stage2", "order", "step 2: estimates of the present v(t), v'(t), ..."}},
+                     {"stage2", "order",
+                      "step 2: estimates of the present v(t), v'(t), ... (of v(t + Delta_g), "
+                      "... with Delta_g)"}},
          .factory = [](const Params& p) { return make_block<TwoStepDifferentiator>(p); }});
 }
 

@@ -1,0 +1,215 @@
+// Linear filters: lowpass, 1/(tau s + 1)^m per element (the "high-order integral chain" of the
+// paper's Remark 2, whose delay Delta_g eq. (18) corrects), and transfer_function, a general
+// proper N(s)/D(s) realised in state space. Both report their low-frequency group delay and
+// frequency response, so a differentiator can read Delta_g from them (eqs. 17-18).
+#include <cmath>
+#include <complex>
+
+#include <Eigen/Dense>
+
+#include "blockflow/block.hpp"
+#include "blockflow/registry.hpp"
+#include "util.hpp"
+
+namespace blockflow::builtin {
+namespace {
+
+using cplx = std::complex<double>;
+
+/// y = u / (tau s + 1)^m per element: a cascade of m first-order lags,
+///   dx_1/dt = (u - x_1)/tau,  dx_k/dt = (x_{k-1} - x_k)/tau,  y = x_m,
+/// every state starting at `initial` (the steady state for a constant input = initial).
+class Lowpass final : public Block {
+ public:
+  explicit Lowpass(const Params& p)
+      : params_(p),
+        tau_(p.positive("tau")),
+        m_(static_cast<std::size_t>(p.integer("order", 1, 64))),
+        initial_(p.numbers("initial")) {
+    declare_input("u", kInherit, /*feedthrough=*/false);
+    declare_output("y");
+  }
+  /// arg H(j omega) = -m atan(omega tau), so -d arg H/d omega = m tau / (1 + omega^2 tau^2),
+  /// m tau at omega -> 0 (also the first moment of the impulse response).
+  double group_delay() const override { return static_cast<double>(m_) * tau_; }
+  std::optional<cplx> frequency_response(double omega) const override {
+    return std::pow(cplx(1, omega * tau_), -static_cast<int>(m_));
+  }
+
+ protected:
+  void do_configure(const Configuration& c) override {
+    w_ = static_cast<std::size_t>(c.output_widths[0]);
+    initial_ = fit_width(params_, "initial", initial_, w_);
+    inv_tau_ = 1 / tau_;
+    declare_states(w_ * m_);
+  }
+  void do_initialize(double, Vec x0) override {
+    for (std::size_t i = 0; i < w_; ++i)
+      std::fill_n(x0.begin() + static_cast<std::ptrdiff_t>(i * m_), m_, initial_[i]);
+  }
+  void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
+    for (std::size_t i = 0; i < w_; ++i)
+      y[0][i] = x[i * m_ + m_ - 1];
+  }
+  void do_derivatives(double, ConstVec x, Inputs u, Vec dx) override {
+    for (std::size_t i = 0; i < w_; ++i) {
+      const double* xi = x.data() + i * m_;
+      double* di = dx.data() + i * m_;
+      di[0] = (u[0][i] - xi[0]) * inv_tau_;
+      for (std::size_t k = 1; k < m_; ++k)
+        di[k] = (xi[k - 1] - xi[k]) * inv_tau_;
+    }
+  }
+
+ private:
+  Params params_;
+  double tau_;
+  std::size_t m_;
+  std::vector<double> initial_;
+  std::size_t w_ = 0;
+  double inv_tau_ = 1;
+};
+
+/// p(s) for coefficients highest power first.
+cplx polyval(const std::vector<double>& c, cplx s) {
+  cplx v = 0;
+  for (double k : c)
+    v = v * s + k;
+  return v;
+}
+
+/// d/d omega of arg p(j omega) at omega -> 0+ for real coefficients (highest power first):
+/// with p(s) = s^k (a_k + a_{k+1} s + ...), a_k the lowest non-zero coefficient, it is
+/// a_{k+1} / a_k (s^k only adds the constant k pi/2).
+double phase_slope_at_zero(const std::vector<double>& c) {
+  const std::size_t n = c.size();
+  for (std::size_t k = 0; k < n; ++k) {
+    const double ak = c[n - 1 - k];
+    if (ak == 0) continue;
+    return k + 1 < n ? c[n - 2 - k] / ak : 0.0;
+  }
+  return 0;
+}
+
+/// H(s) = N(s)/D(s), proper, per element; controllable canonical form (as MATLAB's tf2ss):
+///   D(s) = s^n + a_1 s^(n-1) + ... + a_n (normalised), N(s) = b_0 s^n + ... + b_n,
+///   A = [-a_1 ... -a_n; I 0], B = e_1, C_i = b_i - a_i b_0, D = b_0,
+/// zero initial state.
+class TransferFunction final : public Block {
+ public:
+  explicit TransferFunction(const Params& p) : num_(p.numbers("numerator")) {
+    den_ = p.numbers("denominator");
+    if (den_[0] == 0)
+      p.fail_at(p.raw("denominator").is_array() ? "denominator/0" : "denominator",
+                "leading coefficient must be non-zero (the denominator's degree is its length "
+                "minus 1)");
+    // Leading zeros of the numerator do not change H.
+    std::size_t z = 0;
+    while (z + 1 < num_.size() && num_[z] == 0)
+      ++z;
+    num_.erase(num_.begin(), num_.begin() + static_cast<std::ptrdiff_t>(z));
+    const std::size_t n = den_.size() - 1;
+    if (num_.size() - 1 > n)
+      p.fail("numerator", "is improper: numerator degree " + std::to_string(num_.size() - 1) +
+                              " > denominator degree " + std::to_string(n) +
+                              " (H(s) must be proper to be realised)");
+    n_ = n;
+    const double a0 = den_[0];
+    std::vector<double> a(n + 1), b(n + 1, 0.0);
+    for (std::size_t i = 0; i <= n; ++i)
+      a[i] = den_[i] / a0;
+    for (std::size_t i = 0; i < num_.size(); ++i)
+      b[n + 1 - num_.size() + i] = num_[i] / a0;
+    A_ = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(n));
+    B_ = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(n));
+    C_ = Eigen::RowVectorXd::Zero(static_cast<Eigen::Index>(n));
+    for (Eigen::Index i = 0; i < static_cast<Eigen::Index>(n); ++i) {
+      const auto k = static_cast<std::size_t>(i) + 1;
+      A_(0, i) = -a[k];
+      if (i > 0) A_(i, i - 1) = 1;
+      C_(i) = b[k] - a[k] * b[0];
+    }
+    if (n > 0) B_(0) = 1;
+    D_ = b[0];
+    feedthrough_ = num_.size() == den_.size();
+    declare_input("u", kInherit, feedthrough_);
+    declare_output("y");
+    group_delay_ = phase_slope_at_zero(den_) - phase_slope_at_zero(num_);
+  }
+  /// -d arg H(j omega)/d omega at omega -> 0: d_{k+1}/d_k - n_{j+1}/n_j from the lowest
+  /// non-zero coefficients (for N(0), D(0) != 0: D'(0)/D(0) - N'(0)/N(0), the first moment of
+  /// the impulse response divided by its area). May be negative (phase lead).
+  double group_delay() const override { return group_delay_; }
+  std::optional<cplx> frequency_response(double omega) const override {
+    const cplx s(0, omega);
+    return polyval(num_, s) / polyval(den_, s);
+  }
+
+ protected:
+  void do_configure(const Configuration& c) override {
+    w_ = static_cast<std::size_t>(c.output_widths[0]);
+    declare_states(w_ * n_);
+  }
+  void do_initialize(double, Vec x0) override { std::fill(x0.begin(), x0.end(), 0.0); }
+  void do_outputs(double, ConstVec x, Inputs u, Outputs y) override {
+    for (std::size_t e = 0; e < w_; ++e) {
+      const double* xe = x.data() + e * n_;
+      double v = feedthrough_ ? D_ * u[0][e] : 0.0;
+      for (std::size_t k = 0; k < n_; ++k)
+        v += C_(static_cast<Eigen::Index>(k)) * xe[k];
+      y[0][e] = v;
+    }
+  }
+  void do_derivatives(double, ConstVec x, Inputs u, Vec dx) override {
+    for (std::size_t e = 0; e < w_; ++e) {
+      const double* xe = x.data() + e * n_;
+      double* de = dx.data() + e * n_;
+      const double ue = u[0][e];
+      for (std::size_t r = 0; r < n_; ++r) {
+        const auto ri = static_cast<Eigen::Index>(r);
+        double v = B_(ri) * ue;
+        for (std::size_t k = 0; k < n_; ++k)
+          v += A_(ri, static_cast<Eigen::Index>(k)) * xe[k];
+        de[r] = v;
+      }
+    }
+  }
+
+ private:
+  std::vector<double> num_, den_;
+  std::size_t n_ = 0, w_ = 0;
+  Eigen::MatrixXd A_;
+  Eigen::VectorXd B_;
+  Eigen::RowVectorXd C_;
+  double D_ = 0;
+  bool feedthrough_ = false;
+  double group_delay_ = 0;
+};
+
+}  // namespace
+
+void register_filters(Registry& r) {
+  r.add({.name = "lowpass",
+         .doc = "Low-pass filter 1/(tau s + 1)^m per element (the high-order integral chain of "
+                "Remark 2); group delay m*tau, usable as Delta_g (eq. 18).",
+         .params = {{"tau", nullptr, "time constant tau of each stage, s (> 0)"},
+                    {"order", 1, "m, the number of stages (1..64)"},
+                    {"initial", 0.0,
+                     "initial output (every stage starts there): a number or one "
+                     "per element"}},
+         .inputs = {{"u", "inherited", "input (not direct feedthrough)"}},
+         .outputs = {{"y", "as u", "the filtered input"}},
+         .factory = [](const Params& p) { return make_block<Lowpass>(p); }});
+  r.add({.name = "transfer_function",
+         .doc = "Linear filter H(s) = N(s)/D(s) per element, coefficients highest power first; "
+                "must be proper (deg N <= deg D); direct feedthrough only when deg N = deg D. "
+                "Group delay: -d arg H/d omega at omega -> 0, from the coefficients.",
+         .params = {{"numerator", nullptr, "coefficients of N(s), highest power first"},
+                    {"denominator", nullptr,
+                     "coefficients of D(s), highest power first (leading one non-zero)"}},
+         .inputs = {{"u", "inherited", "input"}},
+         .outputs = {{"y", "as u", "the filtered input (zero initial state)"}},
+         .factory = [](const Params& p) { return make_block<TransferFunction>(p); }});
+}
+
+}  // namespace blockflow::builtin

@@ -1,0 +1,129 @@
+// variable_delay: y(t) = u(t - d(t)), the delay d taken from a second input and clamped to
+// [0, max_delay]. Like transport_delay, the input is kept in a ring buffer at the major steps and
+// interpolated (linear or 4-point Lagrange cubic); the buffer is sized from max_delay.
+//
+// The ring buffer mirrors the one in delay.cpp (transport_delay), which is being optimised
+// separately; the two could share a header once that work lands.
+#include <bit>
+#include <cmath>
+
+#include "blockflow/block.hpp"
+#include "blockflow/registry.hpp"
+#include "util.hpp"
+
+namespace blockflow::builtin {
+namespace {
+
+class VariableDelay final : public Block {
+ public:
+  explicit VariableDelay(const Params& p)
+      : params_(p),
+        max_delay_(p.positive("max_delay")),
+        cubic_(p.choice("interpolation", {"cubic", "linear"}) == "cubic"),
+        initial_(p.numbers("initial")) {
+    declare_input("u", kInherit, /*feedthrough=*/false);
+    // y(t) depends on d(t) at the same instant.
+    declare_input("delay", kInherit, /*feedthrough=*/true);
+    declare_output("y");
+    declare_update();
+  }
+
+ protected:
+  void do_propagate_widths(std::span<const int> in, std::span<int> out) const override {
+    if (out[0] == 0 && in[0] > 0) out[0] = in[0];  // y is as u, whatever the width of delay
+  }
+
+  void do_configure(const Configuration& c) override {
+    const BuildInfo& b = *c.build;
+    w_ = static_cast<std::size_t>(c.input_widths[0]);
+    const auto wd = static_cast<std::size_t>(c.input_widths[1]);
+    if (wd != 1 && wd != w_)
+      params_.fail("max_delay", "input delay (" + c.input_sources[1] + ") has width " +
+                                    std::to_string(wd) + "; it must be 1 or the width of u (" +
+                                    std::to_string(w_) + ")");
+    per_element_ = wd == w_ && w_ > 1;
+    initial_ = fit_width(params_, "initial", initial_, w_);
+    t0_ = b.t_start;
+    inv_dt_ = 1.0 / b.dt;
+    // Samples needed: the largest delay span plus the interpolation stencil. Checked before
+    // anything is allocated.
+    const double need = std::ceil(max_delay_ * inv_dt_) + 4;
+    if (need > 4e18) params_.fail("max_delay", "is too large for dt");
+    const auto cap = std::bit_ceil(static_cast<std::uint64_t>(need));
+    const double bytes = static_cast<double>(cap) * 8.0 * static_cast<double>(w_);
+    if (bytes > static_cast<double>(b.max_buffer_bytes))
+      params_.fail("max_delay", "needs a history buffer of " + std::to_string(bytes / 1048576.0) +
+                                    " MiB (max_delay/dt = " + Params::show(max_delay_ * inv_dt_) +
+                                    " samples x width " + std::to_string(w_) + "), more than the " +
+                                    std::to_string(b.max_buffer_bytes / 1048576.0) + " MiB limit");
+    capacity_ = cap;
+    mask_ = capacity_ - 1;
+    history_.assign(capacity_ * w_, 0.0);
+  }
+
+  void do_initialize(double, Vec) override { count_ = 0; }
+
+  void do_update(double, ConstVec, Inputs u) override {
+    std::copy(u[0].begin(), u[0].end(), &history_[(count_ & mask_) * w_]);
+    ++count_;
+  }
+
+  void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
+    double* out = y[0].data();
+    for (std::size_t e = 0; e < w_; ++e)
+      out[e] = value(t, std::clamp(u[1][per_element_ ? e : 0], 0.0, max_delay_), e);
+  }
+
+ private:
+  /// Element e of u(t - d). Inside the newest step (d shorter than the time since the newest
+  /// sample, e.g. d < dt) the newest sample is held: later values are not known yet.
+  double value(double t, double d, std::size_t e) const {
+    const double s = (t - d - t0_) * inv_dt_;  // position in samples since t_start
+    if (s < -1e-9 || count_ == 0) return initial_[e];
+    const auto last = static_cast<std::int64_t>(count_) - 1;
+    const auto i = static_cast<std::int64_t>(std::max(s, 0.0));
+    if (i >= last) return sample(last)[e];
+    if (cubic_ && last >= 3) {
+      const std::int64_t j0 = std::clamp<std::int64_t>(i - 1, 0, last - 3);
+      const double x = s - static_cast<double>(j0);
+      const double a = x, b = x - 1, c = x - 2, dd = x - 3;
+      return -(b * c * dd) * (1.0 / 6) * sample(j0)[e] + a * c * dd * 0.5 * sample(j0 + 1)[e] -
+             (a * b * dd) * 0.5 * sample(j0 + 2)[e] + a * b * c * (1.0 / 6) * sample(j0 + 3)[e];
+    }
+    const double f = s - static_cast<double>(i);
+    const double h0 = sample(i)[e], h1 = sample(i + 1)[e];
+    return h0 + f * (h1 - h0);
+  }
+  const double* sample(std::int64_t k) const {
+    return &history_[(static_cast<std::uint64_t>(k) & mask_) * w_];
+  }
+
+  Params params_;
+  double max_delay_;
+  bool cubic_;
+  std::vector<double> initial_;
+  std::size_t w_ = 0;
+  bool per_element_ = false;
+  double t0_ = 0, inv_dt_ = 0;
+  std::uint64_t capacity_ = 0, mask_ = 0, count_ = 0;
+  std::vector<double> history_;  // capacity_ samples of width w_, sample k at slot k & mask_
+};
+
+}  // namespace
+
+void register_variable_delay(Registry& r) {
+  r.add({.name = "variable_delay",
+         .doc = "Variable transport delay: y(t) = u(t - d(t)), d from input `delay` clamped to "
+                "[0, max_delay]; interpolated; `initial` before t_start + d. A delay shorter "
+                "than the time since the newest major step holds the newest sample.",
+         .params = {{"max_delay", nullptr,
+                     "largest delay, s (> 0): sizes the history buffer (max_delay/dt samples)"},
+                    {"interpolation", "cubic", "\"cubic\" (4-point Lagrange) or \"linear\""},
+                    {"initial", 0.0, "output before t_start + d: a number or one per element"}},
+         .inputs = {{"u", "inherited", "input (not direct feedthrough)"},
+                    {"delay", "1 or as u", "the delay d(t), s (one for all elements or one each)"}},
+         .outputs = {{"y", "as u", "the delayed input"}},
+         .factory = [](const Params& p) { return make_block<VariableDelay>(p); }});
+}
+
+}  // namespace blockflow::builtin

@@ -1,0 +1,109 @@
+// metrics on signals with a known error, bias and lag, the lag's definition (sign, grid and
+// sub-step refinement), its bounded buffer, its parameter errors, and the CLI's lag column.
+#include <cmath>
+
+#include "block_helpers.hpp"
+
+namespace blockflow::test {
+namespace {
+
+/// metrics "m" on estimate = sine(omega, phase = -omega*shift) + offset, reference = sine(omega).
+json lag_graph(double shift, double offset, json metrics_params, double t_end = 12,
+               double dt = 0.001) {
+  return graph({{"t_end", t_end}, {"dt", dt}},
+               {{"ref", {{"type", "sine"}, {"params", {{"omega", 2.0}}}}},
+                {"est",
+                 {{"type", "sine"},
+                  {"params", {{"omega", 2.0}, {"phase", -2.0 * shift}, {"bias", offset}}}}},
+                {"m", {{"type", "metrics"}, {"params", std::move(metrics_params)}}}},
+               json::array({{{"from", "est.y"}, {"to", "m.estimate"}},
+                            {{"from", "ref.y"}, {"to", "m.reference"}}}));
+}
+
+json report(const json& doc, const BuildOptions& opts = {}) {
+  auto d = build(doc, opts);
+  RunSummary s = d->run();
+  EXPECT_EQ(s.reports.size(), 1u);
+  return s.reports.at(0).second;
+}
+
+TEST(MetricsLag, KnownErrorAndBias) {
+  // A pure offset: error 0.25 everywhere. The best alignment is close to no shift: over a window
+  // that is not a whole number of periods the cross term 2 * 0.25 * mean(sine differences) moves
+  // the minimum by about a millisecond.
+  json r = report(lag_graph(0, 0.25, {{"t_from", 2}, {"max_lag", 0.5}}));
+  const json& e = r["elements"][0];
+  EXPECT_NEAR(e["max_abs_error"].get<double>(), 0.25, 1e-12);
+  EXPECT_NEAR(e["rmse"].get<double>(), 0.25, 1e-12);
+  EXPECT_NEAR(e["bias"].get<double>(), 0.25, 1e-12);
+  EXPECT_NEAR(e["lag"].get<double>(), 0.0, 2e-3);
+  EXPECT_NEAR(e["rmse_at_lag"].get<double>(), 0.25, 1e-3);
+  EXPECT_EQ(r["max_lag"], 0.5);
+}
+
+TEST(MetricsLag, LateEstimateHasPositiveLagEarlyNegative) {
+  for (double shift : {0.1234, -0.0567, 0.3}) {
+    // Default grid (max_lag/50 = 0.01 s) and a coarse one, both refined between grid points.
+    for (json step : {json(), json(0.02)}) {
+      json p = {{"t_from", 2}, {"max_lag", 0.5}};
+      if (!step.is_null()) p["lag_step"] = step;
+      json r = report(lag_graph(shift, 0, p));
+      const json& e = r["elements"][0];
+      EXPECT_NEAR(e["lag"].get<double>(), shift, 2e-5) << shift << " step " << step;
+      EXPECT_LT(e["rmse_at_lag"].get<double>(), 0.02) << shift;
+      EXPECT_FALSE(e["lag_at_limit"].get<bool>());
+      // The plain error of a shifted sine: amplitude 2 sin(omega shift / 2).
+      EXPECT_NEAR(e["max_abs_error"].get<double>(), 2 * std::abs(std::sin(shift)), 1e-3);
+    }
+  }
+}
+
+TEST(MetricsLag, ShiftBeyondMaxLagIsReportedAtTheLimit) {
+  json r = report(lag_graph(0.4, 0, {{"t_from", 2}, {"max_lag", 0.2}}));
+  EXPECT_TRUE(r["elements"][0]["lag_at_limit"].get<bool>());
+  EXPECT_NEAR(r["elements"][0]["lag"].get<double>(), 0.2, 1e-9);
+}
+
+TEST(MetricsLag, AbsentWithoutMaxLag) {
+  json r = report(lag_graph(0.1, 0, {{"t_from", 2}}));
+  EXPECT_FALSE(r.contains("max_lag"));
+  EXPECT_FALSE(r["elements"][0].contains("lag"));
+}
+
+TEST(MetricsLag, BufferIsBoundedAndChecked) {
+  // 100 s of lag at dt = 1 ms: two rings of 2^17 samples, refused under a 1 MiB limit.
+  GraphError e =
+      error_of(lag_graph(0, 0, {{"max_lag", 100}}, 200), builtins(), {.max_buffer_bytes = 1 << 20});
+  expect_error(e, "/blocks/m/params/max_lag", "needs lag buffers of ");
+  EXPECT_NE(e.message().find("more than the 1.000000 MiB limit"), std::string::npos);
+  // The window's length does not matter: a long run with a short max_lag fits in 1 MiB.
+  EXPECT_NO_THROW(build(lag_graph(0, 0, {{"max_lag", 0.1}}, 500), {.max_buffer_bytes = 1 << 20}));
+}
+
+TEST(MetricsLag, ParameterErrors) {
+  const std::string at = "/blocks/m/params/";
+  expect_error(error_of(lag_graph(0, 0, {{"max_lag", 0}})), at + "max_lag", "must be > 0");
+  expect_error(error_of(lag_graph(0, 0, {{"max_lag", "x"}})), at + "max_lag", "must be a number");
+  expect_error(error_of(lag_graph(0, 0, {{"lag_step", 0.01}})), at + "lag_step", "needs max_lag");
+  expect_error(error_of(lag_graph(0, 0, {{"max_lag", 1}, {"lag_step", 0.0015}})), at + "lag_step",
+               "must be a whole multiple of dt");
+  expect_error(error_of(lag_graph(0, 0, {{"max_lag", 0.01}, {"lag_step", 0.02}})), at + "max_lag",
+               "must be >= lag_step (0.02)");
+  expect_error(error_of(lag_graph(0, 0, {{"max_lag", 1}, {"lag_step", -1}})), at + "lag_step",
+               "must be > 0");
+}
+
+TEST(MetricsLag, CliPrintsTheLagColumn) {
+  TempDir dir;
+  write_file(dir / "g.json", lag_graph(0.1, 0, {{"t_from", 2}, {"max_lag", 0.5}}, 6).dump());
+  auto r = run_cli("run " + (dir / "g.json").string() + " --out " + (dir / "out").string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, testing::HasSubstr("bias        lag\n"));
+  EXPECT_THAT(r.out, testing::ContainsRegex("est\\.y +ref\\.y +[^ ]+ +[^ ]+ +[^ ]+ +"
+                                            "(9\\.99[0-9]e-02|1\\.000e-01)\n"));
+  json m = json::parse(read_file(dir / "out" / "metrics.json"));
+  EXPECT_NEAR(m["m"]["elements"][0]["lag"].get<double>(), 0.1, 2e-5);
+}
+
+}  // namespace
+}  // namespace blockflow::test
