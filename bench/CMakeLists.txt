@@ -1,1 +1,32 @@
+# The benchmark suite (Google Benchmark). `scripts/bench` builds it in Release and prints the
+# markdown table; CTest only runs `bench_smoke`: every benchmark once, at a tiny size.
+find_package(benchmark REQUIRED)
 
+# blockflow_add_benchmark(<name> SOURCES <files>...): a benchmark executable with the project's
+# warnings, linked against the runtime, the built-in blocks and Google Benchmark, and told where
+# the blockflow executable is (for the benchmarks that run it as a child process).
+function(blockflow_add_benchmark name)
+  cmake_parse_arguments(ARG "" "" "SOURCES" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE blockflow::runtime blockflow::blocks benchmark::benchmark
+                        blockflow_warnings)
+  # Benchmarks are always optimised, whatever the tree's build type (asserts stay as configured).
+  target_compile_options(${name} PRIVATE $<$<NOT:$<CONFIG:Release>>:-O2>)
+  target_compile_definitions(${name} PRIVATE BLOCKFLOW_EXE="$<TARGET_FILE:blockflow>")
+  add_dependencies(${name} blockflow high_gain_differentiator two_step_differentiator)
+endfunction()
+
+blockflow_add_benchmark(blockflow_bench SOURCES
+  main.cpp
+  bench_blocks.cpp
+  bench_paper.cpp
+  bench_scaling.cpp
+  bench_system.cpp
+)
+
+if(BLOCKFLOW_BUILD_TESTS)
+  # Builds and one short iteration of every benchmark, at small sizes (--smoke); no timing is
+  # checked here.
+  add_test(NAME bench_smoke COMMAND blockflow_bench --smoke --benchmark_min_time=0)
+  set_tests_properties(bench_smoke PROPERTIES TIMEOUT 60)
+endif()

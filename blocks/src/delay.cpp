@@ -59,6 +59,15 @@ class TransportDelay final : public Block {
   void do_outputs(double t, ConstVec, Inputs, Outputs y) override {
     double* out = y[0].data();
     const double s = (t - delay_ - t0_) * inv_dt_;  // position in samples since t_start
+    if (cubic_ && s >= 1) {
+      // The common case: the stencil i-1..i+2 lies inside the history, so no clamping and no
+      // special case applies (the general code below computes the same).
+      const auto i = static_cast<std::int64_t>(s);
+      if (i + 2 < static_cast<std::int64_t>(count_)) [[likely]] {
+        cubic(s, i - 1, out);
+        return;
+      }
+    }
     if (s < -1e-9 || count_ == 0) {
       std::copy(initial_.begin(), initial_.end(), out);
       return;
@@ -71,17 +80,7 @@ class TransportDelay final : public Block {
     }
     if (cubic_ && last >= 3) {
       // 4-point Lagrange on samples j0..j0+3, centred on [i, i+1] where the history allows.
-      const std::int64_t j0 = std::clamp<std::int64_t>(i - 1, 0, last - 3);
-      const double x = s - static_cast<double>(j0);
-      const double a = x, b = x - 1, c = x - 2, d = x - 3;
-      const double w0 = -(b * c * d) * (1.0 / 6), w1 = a * c * d * 0.5, w2 = -(a * b * d) * 0.5,
-                   w3 = a * b * c * (1.0 / 6);
-      const double* h0 = sample(j0);
-      const double* h1 = sample(j0 + 1);
-      const double* h2 = sample(j0 + 2);
-      const double* h3 = sample(j0 + 3);
-      for (std::size_t e = 0; e < w_; ++e)
-        out[e] = w0 * h0[e] + w1 * h1[e] + w2 * h2[e] + w3 * h3[e];
+      cubic(s, std::clamp<std::int64_t>(i - 1, 0, last - 3), out);
       return;
     }
     const double f = s - static_cast<double>(i);
@@ -92,6 +91,19 @@ class TransportDelay final : public Block {
   }
 
  private:
+  /// 4-point Lagrange interpolation at position s on samples j0..j0+3.
+  void cubic(double s, std::int64_t j0, double* out) const {
+    const double x = s - static_cast<double>(j0);
+    const double a = x, b = x - 1, c = x - 2, d = x - 3;
+    const double w0 = -(b * c * d) * (1.0 / 6), w1 = a * c * d * 0.5, w2 = -(a * b * d) * 0.5,
+                 w3 = a * b * c * (1.0 / 6);
+    const double* h0 = sample(j0);
+    const double* h1 = sample(j0 + 1);
+    const double* h2 = sample(j0 + 2);
+    const double* h3 = sample(j0 + 3);
+    for (std::size_t e = 0; e < w_; ++e)
+      out[e] = w0 * h0[e] + w1 * h1[e] + w2 * h2[e] + w3 * h3[e];
+  }
   const double* sample(std::int64_t k) const {
     return &history_[(static_cast<std::uint64_t>(k) & mask_) * w_];
   }

@@ -46,10 +46,14 @@ class RecordingSink : public Block {
   }
   void do_initialize(double, Vec) override {
     step_ = 0;
+    until_row_ = 0;
     start_sink();
   }
   void do_update(double t, ConstVec, Inputs u) override {
-    if (step_++ % every_ != 0) return;
+    // Rows at steps 0, every, 2*every, ...: a countdown instead of a division per step.
+    ++step_;
+    if (until_row_-- != 0) return;
+    until_row_ = every_ - 1;
     write_row(t, u);
   }
   void do_outputs(double, ConstVec, Inputs, Outputs) override {}
@@ -61,6 +65,7 @@ class RecordingSink : public Block {
   Params params_;
   std::int64_t every_;
   std::int64_t step_ = 0;
+  std::int64_t until_row_ = 0;  // major steps left before the next recorded row
   std::vector<std::string> columns_;
   std::size_t rows_expected_ = 0;
 };
@@ -76,17 +81,7 @@ class CsvSink final : public RecordingSink {
 
  protected:
   void configure_sink(const BuildInfo& b) override {
-    const std::filesystem::path rel(relative_);
-    if (!b.allow_outside_paths) {
-      if (rel.is_absolute())
-        params_.fail("path", "must be relative to the output folder, got '" + relative_ +
-                                 "' (--allow-outside-paths permits it)");
-      for (const auto& part : rel)
-        if (part == "..")
-          params_.fail("path", "must stay inside the output folder, got '" + relative_ +
-                                   "' (--allow-outside-paths permits it)");
-    }
-    target_ = b.output_dir / rel;
+    target_ = params_.path_inside("path", b.output_dir, b.allow_outside_paths, "the output folder");
     partial_ = target_;
     partial_ += ".partial";
     line_.resize(32 * columns_.size() + 2);

@@ -1,6 +1,21 @@
 // The stepping loop. Per major step: outputs of every block in evaluation order, the discrete
 // updates, then one solver step over the whole diagram's state vector, whose stages re-evaluate
-// the outputs at each stage time. Nothing here allocates or looks anything up by name.
+// the outputs that the derivatives depend on at each stage time. Nothing here allocates or looks
+// anything up by name.
+//
+// What a stage evaluates (derived once by prepare()):
+//   - derivatives of every block with continuous states;
+//   - outputs of the blocks those derivatives read, transitively through direct-feedthrough
+//     inputs, and of every block with states. A block whose output only feeds non-feedthrough
+//     inputs of stateless blocks (a source into a delay or a sink) is not re-evaluated at stages:
+//     nothing reads its output before the next major step recomputes it.
+//   - at the stage that repeats the major step's (t, x) (the first stage of every explicit
+//     method), only those of them that have a discrete update, or read such a block through
+//     feedthrough inputs: the others would recompute the values the major step just wrote;
+//   - at a stage at the same t as the previous one (RK4's second and third), only those that
+//     depend on x: that have states or read such a block through feedthrough inputs.
+// Outputs are functions of (t, x, feedthrough inputs, discrete state), and the discrete state
+// changes only in update(), so the values skipped are exactly the ones already in the buffer.
 #include <cmath>
 
 #include "blockflow/diagram.hpp"
@@ -13,7 +28,15 @@ class DiagramSystem final : public OdeSystem {
  public:
   explicit DiagramSystem(Diagram& d) : d_(d) {}
   void operator()(const State& x, State& dxdt, double t) override {
-    d_.eval_outputs(t, x.data());
+    const std::vector<Diagram::Call>* calls = &d_.stage_calls_;
+    if (d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_)
+      calls = &d_.first_calls_;
+    else if (d_.stage_valid_ && t == d_.stage_t_)
+      calls = &d_.same_t_calls_;
+    d_.major_fresh_ = false;
+    d_.stage_valid_ = true;
+    d_.stage_t_ = t;
+    d_.eval_outputs(*calls, t, x.data());
     d_.eval_derivatives(t, x.data(), dxdt.data());
   }
 
@@ -52,43 +75,144 @@ const Recording& Diagram::recording(const std::string& id) const {
   return *r;
 }
 
-void Diagram::eval_outputs(double t, const double* x) {
+void Diagram::prepare() {
+  const std::size_t n = nodes_.size();
+  // Which node drives each signal element, to follow connections backwards.
+  std::vector<std::size_t> owner(signals_.size());
+  std::size_t n_in = 0, n_out = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    for (const Vec& v : nodes_[k].out)
+      for (std::size_t i = 0; i < v.size(); ++i)
+        owner[static_cast<std::size_t>(v.data() - signals_.data()) + i] = k;
+    n_in += nodes_[k].in.size();
+    n_out += nodes_[k].out.size();
+  }
+  auto driver = [&](const ConstVec& v) {
+    return owner[static_cast<std::size_t>(v.data() - signals_.data())];
+  };
+  auto feedthrough = [&](std::size_t k, std::size_t p) {
+    return nodes_[k].block->input_ports()[p].feedthrough;
+  };
+  // needed: outputs read (directly or through feedthrough chains) by some derivative.
+  std::vector<char> needed(n, 0);
+  std::vector<std::size_t> work;
+  for (std::size_t k : state_nodes_) {
+    needed[k] = 1;
+    work.push_back(k);
+  }
+  while (!work.empty()) {
+    const std::size_t k = work.back();
+    work.pop_back();
+    const bool has_states = nodes_[k].nx > 0;
+    for (std::size_t p = 0; p < nodes_[k].in.size(); ++p) {
+      if (!has_states && !feedthrough(k, p)) continue;
+      const std::size_t j = driver(nodes_[k].in[p]);
+      if (!needed[j]) {
+        needed[j] = 1;
+        work.push_back(j);
+      }
+    }
+  }
+  // changed: outputs that may differ from the major step's at the same (t, x), because the block
+  // or a feedthrough ancestor updated its discrete state since. Nodes are in evaluation order,
+  // in which feedthrough drivers come first.
+  // on_x: outputs that depend on the continuous state, directly or through feedthrough inputs.
+  std::vector<char> changed(n, 0), on_x(n, 0);
+  for (std::size_t k = 0; k < n; ++k) {
+    changed[k] = nodes_[k].block->has_update();
+    on_x[k] = nodes_[k].nx > 0;
+    for (std::size_t p = 0; p < nodes_[k].in.size(); ++p) {
+      if (!feedthrough(k, p)) continue;
+      const std::size_t j = driver(nodes_[k].in[p]);
+      changed[k] = changed[k] || changed[j];
+      on_x[k] = on_x[k] || on_x[j];
+    }
+  }
+  in_views_.clear();
+  out_views_.clear();
+  in_views_.reserve(n_in);
+  out_views_.reserve(n_out);
+  std::vector<Call> calls(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    Node& node = nodes_[k];
+    Call& c = calls[k];
+    c.block = node.block.get();
+    c.in = in_views_.data() + in_views_.size();
+    c.out = out_views_.data() + out_views_.size();
+    c.n_in = static_cast<std::uint32_t>(node.in.size());
+    c.n_out = static_cast<std::uint32_t>(node.out.size());
+    c.x_offset = node.x_offset;
+    c.nx = node.nx;
+    c.node = k;
+    in_views_.insert(in_views_.end(), node.in.begin(), node.in.end());
+    out_views_.insert(out_views_.end(), node.out.begin(), node.out.end());
+  }
+  major_calls_.clear();
+  stage_calls_.clear();
+  first_calls_.clear();
+  same_t_calls_.clear();
+  deriv_calls_.clear();
+  update_calls_.clear();
   for (std::size_t k : output_nodes_) {
-    Node& n = nodes_[k];
-    current_ = k;
-    n.block->outputs(t, ConstVec(x + n.x_offset, n.nx), Inputs(n.in.data(), n.in.size()),
-                     Outputs(n.out.data(), n.out.size()));
+    major_calls_.push_back(calls[k]);
+    if (needed[k]) stage_calls_.push_back(calls[k]);
+    if (needed[k] && changed[k]) first_calls_.push_back(calls[k]);
+    if (needed[k] && on_x[k]) same_t_calls_.push_back(calls[k]);
+  }
+  for (std::size_t k : state_nodes_)
+    deriv_calls_.push_back(calls[k]);
+  for (std::size_t k : update_nodes_)
+    update_calls_.push_back(calls[k]);
+  prepared_ = true;
+}
+
+void Diagram::eval_outputs(const std::vector<Call>& calls, double t, const double* x) {
+  for (const Call& c : calls) {
+    current_ = c.node;
+    c.block->outputs(t, ConstVec(x + c.x_offset, c.nx), Inputs(c.in, c.n_in),
+                     Outputs(c.out, c.n_out));
   }
 }
 
 void Diagram::eval_derivatives(double t, const double* x, double* dx) {
-  for (std::size_t k : state_nodes_) {
-    Node& n = nodes_[k];
-    current_ = k;
-    n.block->derivatives(t, ConstVec(x + n.x_offset, n.nx), Inputs(n.in.data(), n.in.size()),
-                         Vec(dx + n.x_offset, n.nx));
+  for (const Call& c : deriv_calls_) {
+    current_ = c.node;
+    c.block->derivatives(t, ConstVec(x + c.x_offset, c.nx), Inputs(c.in, c.n_in),
+                         Vec(dx + c.x_offset, c.nx));
   }
 }
 
 void Diagram::major_step(double t) {
   const double* x = x_.data();
-  eval_outputs(t, x);
+  eval_outputs(major_calls_, t, x);
   check_finite(t);
-  for (std::size_t k : update_nodes_) {
-    Node& n = nodes_[k];
-    current_ = k;
-    n.block->update(t, ConstVec(x + n.x_offset, n.nx), Inputs(n.in.data(), n.in.size()));
+  for (const Call& c : update_calls_) {
+    current_ = c.node;
+    c.block->update(t, ConstVec(x + c.x_offset, c.nx), Inputs(c.in, c.n_in));
   }
+  major_t_ = t;
+  major_fresh_ = true;
+  stage_valid_ = false;
 }
 
 void Diagram::check_finite(double t) const {
-  // x * 0 is NaN exactly when x is NaN or infinite; the sum vectorises.
-  double probe = 0;
-  for (double v : x_)
-    probe += v * 0.0;
-  for (double v : signals_)
-    probe += v * 0.0;
-  if (probe == 0) [[likely]]
+  // x * 0 is NaN exactly when x is NaN or infinite. Four independent sums, so the loop is not
+  // one serial chain of additions.
+  auto probe = [](const std::vector<double>& v) {
+    double p0 = 0, p1 = 0, p2 = 0, p3 = 0;
+    const double* a = v.data();
+    const std::size_t n = v.size(), n4 = n & ~std::size_t{3};
+    for (std::size_t i = 0; i < n4; i += 4) {
+      p0 += a[i] * 0.0;
+      p1 += a[i + 1] * 0.0;
+      p2 += a[i + 2] * 0.0;
+      p3 += a[i + 3] * 0.0;
+    }
+    for (std::size_t i = n4; i < n; ++i)
+      p0 += a[i] * 0.0;
+    return (p0 + p1) + (p2 + p3);
+  };
+  if (probe(x_) + probe(signals_) == 0) [[likely]]
     return;
   for (const Node& n : nodes_) {
     for (std::size_t i = 0; i < n.nx; ++i)
@@ -120,6 +244,7 @@ RunSummary Diagram::run(const RunOptions& options) {
     }
   };
   try {
+    if (!prepared_) prepare();
     std::fill(x_.begin(), x_.end(), 0.0);
     std::fill(signals_.begin(), signals_.end(), 0.0);
     for (std::size_t i = 0; i < nodes_.size(); ++i) {

@@ -1,0 +1,95 @@
+// Scaling: chains of N simple blocks, ns per block per RK4 step (must stay flat as N grows).
+//
+//   gain:    sine -> N x gain -> integrator -> null sink
+//            (the integrator gives the diagram a state, so the gains run at every RK4 stage)
+//   lowpass: sine -> ceil(N/3) x [sum(u - y) -> gain -> integrator, y fed back] -> null sink
+//            (a first-order lowpass y' = a (u - y) from three blocks; N counts blocks)
+#include <cmath>
+
+#include "support.hpp"
+
+namespace blockflow::bench {
+
+/// The gain chain of `n` gains (ids sort in chain order).
+json gain_chain(int n, double t_end, double dt) {
+  json blocks = {
+      {"src", {{"type", "sine"}}}, {"zint", {{"type", "integrator"}}}, {"zsink", null_sink({"u"})}};
+  json conns = json::array();
+  std::string prev = "src.y";
+  char id[32];
+  for (int i = 0; i < n; ++i) {
+    std::snprintf(id, sizeof id, "g%05d", i);
+    blocks[id] = {{"type", "gain"}, {"params", {{"k", 1.0 - 1e-6}}}};
+    conns.push_back({{"from", prev}, {"to", std::string(id) + ".u"}});
+    prev = std::string(id) + ".y";
+  }
+  conns.push_back({{"from", prev}, {"to", "zint.u"}});
+  conns.push_back({{"from", "zint.y"}, {"to", "zsink.u"}});
+  return graph(t_end, dt, blocks, conns);
+}
+
+namespace {
+
+int lowpass_units(int n) {
+  return (n + 2) / 3;
+}
+
+json lowpass_chain(int n, double t_end, double dt) {
+  json blocks = {{"src", {{"type", "sine"}}}, {"zsink", null_sink({"u"})}};
+  json conns = json::array();
+  std::string prev = "src.y";
+  char s[32], g[32], x[32];
+  for (int i = 0; i < lowpass_units(n); ++i) {
+    std::snprintf(s, sizeof s, "l%05d_a", i);
+    std::snprintf(g, sizeof g, "l%05d_b", i);
+    std::snprintf(x, sizeof x, "l%05d_c", i);
+    blocks[s] = {{"type", "sum"}, {"params", {{"signs", "+-"}}}};
+    blocks[g] = {{"type", "gain"}, {"params", {{"k", 50.0}}}};
+    blocks[x] = {{"type", "integrator"}};
+    conns.push_back({{"from", prev}, {"to", std::string(s) + ".u0"}});
+    conns.push_back({{"from", std::string(x) + ".y"}, {"to", std::string(s) + ".u1"}});
+    conns.push_back({{"from", std::string(s) + ".y"}, {"to", std::string(g) + ".u"}});
+    conns.push_back({{"from", std::string(g) + ".y"}, {"to", std::string(x) + ".u"}});
+    prev = std::string(x) + ".y";
+  }
+  conns.push_back({{"from", prev}, {"to", "zsink.u"}});
+  return graph(t_end, dt, blocks, conns);
+}
+
+void add(const std::string& family, int n) {
+  const double dt = 1e-3;
+  const bool gain = family == "gain";
+  const int blocks = gain ? n + 3 : 3 * lowpass_units(n) + 2;
+  // About 2e6 block-steps per run (at least 20 steps); a handful in the smoke run.
+  const auto steps = options().smoke ? 5 : std::max<std::int64_t>(20, 2000000 / blocks);
+  const double t_end = static_cast<double>(steps) * dt;
+  const std::string name = "scaling/" + family + " N=" + std::to_string(n);
+  benchmark::RegisterBenchmark(name.c_str(), [=](benchmark::State& state) {
+    auto d = build(gain ? gain_chain(n, t_end, dt) : lowpass_chain(n, t_end, dt));
+    if (static_cast<int>(d->num_blocks()) != blocks) state.SkipWithError("unexpected block count");
+    run_loop(state, *d);
+    state.counters["blocks"] = blocks;
+  })->Unit(benchmark::kMillisecond);
+  const std::string base = "scaling/" + family + " N=10";
+  add_row({.name = name,
+           .baseline = n == 10 ? "" : base,
+           .figure = Figure::kNsPerBlockStep,
+           .work = static_cast<double>(steps) * blocks,
+           .unit = "ns/block/step",
+           .target = n >= 10 ? "<= 10 ns; ratio to N=10 <= 1.25" : "",
+           .met = n >= 10 ? std::function<bool(double, double)>([n](double fig, double ratio) {
+             return fig <= 10 && (n == 10 || ratio <= 1.25);
+           })
+                          : nullptr,
+           .note = std::to_string(blocks) + " blocks"});
+}
+
+}  // namespace
+
+void register_scaling_benchmarks() {
+  for (const char* family : {"gain", "lowpass"})
+    for (int n : {1, 10, 100, 1000, 10000})
+      add(family, n);
+}
+
+}  // namespace blockflow::bench

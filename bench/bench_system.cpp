@@ -1,0 +1,175 @@
+// Whole-system figures: loading a 10 000-block graph, loading the plugins, the cost of CSV output,
+// and the peak RSS of `blockflow run` against the run length.
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <fstream>
+
+#include "blockflow/blocks/builtin.hpp"
+#include "blockflow/plugins.hpp"
+#include "support.hpp"
+
+namespace blockflow::bench {
+
+json gain_chain(int n, double t_end, double dt);  // bench_scaling.cpp
+
+namespace {
+
+constexpr double kDt = 0.000125;
+
+/// The paper's diagram (two-step, n = 4) with a sink on five scalar signals: the measurement and
+/// the four stage-2 estimates. `sink` is the sink block.
+json paper_with_sink(double t_end, json sink) {
+  return graph(
+      t_end, kDt,
+      {{"source", {{"type", "sine"}}},
+       {"delay", {{"type", "transport_delay"}, {"params", {{"delay", 0.5}}}}},
+       {"diff",
+        {{"type", "two_step_differentiator"},
+         {"params", {{"order", 4}, {"R", {{"R0", 100}, {"p", 7}, {"t_max", 1}}}, {"delta", 0.5}}}}},
+       {"sink", std::move(sink)}},
+      json::array({{{"from", "source.y"}, {"to", "delay.u"}},
+                   {{"from", "delay.y"}, {"to", "diff.u"}},
+                   {{"from", "delay.y"}, {"to", "sink.measured"}},
+                   {{"from", "diff.stage2"}, {"to", "sink.estimate"}}}));
+}
+
+json csv_sink(const std::string& path, std::int64_t every) {
+  return {{"type", "csv_sink"},
+          {"params", {{"path", path}, {"every", every}, {"inputs", {"measured", "estimate"}}}}};
+}
+
+void load_benchmarks() {
+  const int n = 10000;
+  const std::string text = gain_chain(n, 1, 1e-3).dump();
+  benchmark::RegisterBenchmark("load/parse_graph 10000 blocks", [text](benchmark::State& state) {
+    for (auto _ : state) {
+      GraphSpec spec = parse_graph(text, "chain.json");
+      benchmark::DoNotOptimize(spec.doc);
+    }
+  })->Unit(benchmark::kMillisecond);
+  benchmark::RegisterBenchmark("load/parse_graph+build 10000 blocks", [text](
+                                                                          benchmark::State& state) {
+    for (auto _ : state) {
+      GraphSpec spec = parse_graph(text, "chain.json");
+      auto d = Diagram::build(spec, registry());
+      benchmark::DoNotOptimize(d.get());
+    }
+  })->Unit(benchmark::kMillisecond);
+  add_row({.name = "load/parse_graph 10000 blocks", .figure = Figure::kMs, .unit = "ms"});
+  add_row({.name = "load/parse_graph+build 10000 blocks",
+           .figure = Figure::kMs,
+           .unit = "ms",
+           .target = "< 100 ms",
+           .met = [](double ms, double) { return ms < 100; },
+           .note = "load, validate, schedule"});
+
+  benchmark::RegisterBenchmark("load/load_plugins", [](benchmark::State& state) {
+    for (auto _ : state) {
+      Registry r;
+      register_builtin_blocks(r);
+      load_plugins(r);
+      if (!r.failed_plugins().empty()) state.SkipWithError("a plugin failed to load");
+      benchmark::DoNotOptimize(r.types().size());
+    }
+  })->Unit(benchmark::kMillisecond);
+  add_row({.name = "load/load_plugins",
+           .figure = Figure::kMs,
+           .unit = "ms",
+           .note = "both plugins, fresh registry"});
+}
+
+void output_benchmarks() {
+  const double t_end = options().smoke ? 0.75 : 20;
+  const double steps = t_end / kDt;
+  benchmark::RegisterBenchmark("output/null sink", [t_end](benchmark::State& state) {
+    json sink = null_sink({"measured", "estimate"});
+    auto d = build(paper_with_sink(t_end, sink));
+    run_loop(state, *d);
+  })->Unit(benchmark::kMillisecond);
+  benchmark::RegisterBenchmark("output/csv every=10, 5 signals", [t_end](benchmark::State& state) {
+    auto d = build(paper_with_sink(t_end, csv_sink("output_bench.csv", 10)));
+    run_loop(state, *d);
+  })->Unit(benchmark::kMillisecond);
+  add_row({.name = "output/null sink", .work = steps, .unit = "ns/step"});
+  add_row({.name = "output/csv every=10, 5 signals",
+           .baseline = "output/null sink",
+           .work = steps,
+           .unit = "ns/step",
+           .target = "ratio < 1.20",
+           .met = [](double, double ratio) { return ratio < 1.2; }});
+}
+
+/// Runs `blockflow run` on `doc` in a child process; its peak RSS in MiB.
+double child_peak_rss_mib(const json& doc, const std::string& name) {
+  const auto dir = scratch_dir() / name;
+  std::filesystem::create_directories(dir);
+  const auto file = dir / "graph.json";
+  std::ofstream(file) << doc.dump();
+  const std::string exe = BLOCKFLOW_EXE, graph_arg = file.string(), out = (dir / "out").string();
+  const pid_t pid = fork();
+  if (pid < 0) throw Error("fork failed");
+  if (pid == 0) {
+    const char* argv[] = {exe.c_str(), "run",  graph_arg.c_str(), "--out", out.c_str(),
+                          "-q",        nullptr};
+    execv(exe.c_str(), const_cast<char* const*>(argv));
+    _exit(127);
+  }
+  int status = 0;
+  rusage ru{};
+  if (wait4(pid, &status, 0, &ru) != pid) throw Error("wait4 failed");
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+    throw Error("blockflow run failed with status " + std::to_string(status));
+  std::error_code ec;
+  std::filesystem::remove_all(dir, ec);
+  return static_cast<double>(ru.ru_maxrss) / 1024.0;  // ru_maxrss is in KiB on Linux
+}
+
+void memory_benchmarks() {
+  const std::int64_t short_run = options().smoke ? 10000 : 1000000;
+  for (std::int64_t steps : {short_run, 10 * short_run}) {
+    const std::string name = "memory/blockflow run " + std::to_string(steps) + " steps";
+    benchmark::RegisterBenchmark(
+        name.c_str(),
+        [steps](benchmark::State& state) {
+          const json doc =
+              paper_with_sink(static_cast<double>(steps) * kDt, csv_sink("memory_bench.csv", 100));
+          double rss = 0;
+          for (auto _ : state) {
+            try {
+              rss = child_peak_rss_mib(doc, "memory" + std::to_string(steps));
+            } catch (const std::exception& e) {
+              state.SkipWithError(e.what());
+              return;
+            }
+          }
+          state.counters["peak_rss_mib"] = rss;
+        })
+        ->Unit(benchmark::kMillisecond)
+        ->Iterations(1);
+    const bool longer = steps != short_run;
+    add_row({.name = name + "/iterations:1",
+             .baseline = longer ? "memory/blockflow run " + std::to_string(short_run) +
+                                      " steps/iterations:1"
+                                : "",
+             .figure = Figure::kCounter,
+             .counter = "peak_rss_mib",
+             .unit = "MiB peak RSS",
+             .target = longer ? "ratio <= 1.05 (no growth)" : "",
+             .met = longer ? std::function<bool(double, double)>(
+                                 [](double, double ratio) { return ratio <= 1.05; })
+                           : nullptr,
+             .note = "csv_sink every=100"});
+  }
+}
+
+}  // namespace
+
+void register_system_benchmarks() {
+  load_benchmarks();
+  output_benchmarks();
+  memory_benchmarks();
+}
+
+}  // namespace blockflow::bench

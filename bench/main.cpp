@@ -1,0 +1,191 @@
+// blockflow_bench: the whole suite in one executable. Google Benchmark's flags work as usual;
+// ours:
+//   --smoke            every benchmark once at tiny sizes (CTest's bench_smoke)
+//   --table=FILE       also write the markdown table to FILE
+// After the runs it prints one markdown table: benchmark, figure, ratio to its baseline, target.
+// Figures derive from CPU time per iteration (the machine is shared; see bench/README.md).
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <random>
+#include <sstream>
+
+#include "blockflow/blocks/builtin.hpp"
+#include "blockflow/plugins.hpp"
+#include "support.hpp"
+
+namespace blockflow::bench {
+namespace {
+
+Options g_options;
+std::vector<Row> g_rows;
+
+struct Result {
+  double seconds_per_iteration = 0;
+  std::map<std::string, double> counters;
+  bool error = false;
+  std::string error_message;
+};
+
+class CollectingReporter : public benchmark::ConsoleReporter {
+ public:
+  void ReportRuns(const std::vector<Run>& runs) override {
+    for (const Run& r : runs) {
+      if (r.run_type != Run::RT_Iteration) continue;
+      Result& res = results[r.benchmark_name()];
+      res.error = r.error_occurred;
+      res.error_message = r.error_message;
+      // CPU time: on a shared machine, time spent descheduled is not the benchmark's.
+      res.seconds_per_iteration =
+          r.iterations > 0 ? r.cpu_accumulated_time / static_cast<double>(r.iterations) : 0;
+      for (const auto& [k, c] : r.counters)
+        res.counters[k] = c.value;
+    }
+    ConsoleReporter::ReportRuns(runs);
+  }
+  std::map<std::string, Result> results;
+};
+
+std::string format(double v) {
+  char buf[64];
+  if (!std::isfinite(v)) return "-";
+  const double a = std::abs(v);
+  std::snprintf(buf, sizeof buf,
+                a >= 100  ? "%.0f"
+                : a >= 10 ? "%.1f"
+                : a >= 1  ? "%.2f"
+                          : "%.3g",
+                v);
+  return buf;
+}
+
+std::optional<double> figure_of(const Row& row, const std::map<std::string, Result>& results) {
+  auto it = results.find(row.name);
+  if (it == results.end() || it->second.error) return std::nullopt;
+  const Result& r = it->second;
+  switch (row.figure) {
+    case Figure::kNsPerStep:
+    case Figure::kNsPerBlockStep:
+      return r.seconds_per_iteration / row.work * 1e9;
+    case Figure::kMs:
+      return r.seconds_per_iteration * 1e3;
+    case Figure::kCounter: {
+      auto c = r.counters.find(row.counter);
+      if (c == r.counters.end()) return std::nullopt;
+      return c->second;
+    }
+  }
+  return std::nullopt;
+}
+
+std::string table(const std::map<std::string, Result>& results) {
+  std::map<std::string, const Row*> by_name;
+  for (const Row& r : g_rows)
+    by_name[r.name] = &r;
+  std::ostringstream out;
+  out << "| benchmark | figure | baseline | ratio | target | met |\n";
+  out << "|---|---:|---|---:|---|---|\n";
+  for (const Row& row : g_rows) {
+    auto fig = figure_of(row, results);
+    if (!fig) {
+      auto it = results.find(row.name);
+      if (it == results.end()) continue;  // filtered out
+      out << "| " << row.name << " | error: " << it->second.error_message << " | | | | |\n";
+      continue;
+    }
+    double ratio = std::nan("");
+    if (!row.baseline.empty()) {
+      auto b = by_name.find(row.baseline);
+      if (b != by_name.end())
+        if (auto bf = figure_of(*b->second, results); bf && *bf != 0) ratio = *fig / *bf;
+    }
+    std::string met;
+    if (row.met) met = row.met(*fig, ratio) ? "yes" : "**no**";
+    out << "| " << row.name << (row.note.empty() ? "" : " (" + row.note + ")") << " | "
+        << format(*fig) << " " << row.unit << " | " << row.baseline << " | "
+        << (std::isfinite(ratio) ? format(ratio) + "x" : "") << " | " << row.target << " | " << met
+        << " |\n";
+  }
+  return out.str();
+}
+
+}  // namespace
+
+const Options& options() {
+  return g_options;
+}
+
+void add_row(Row row) {
+  g_rows.push_back(std::move(row));
+}
+
+const Registry& registry() {
+  static const Registry r = [] {
+    Registry reg;
+    register_builtin_blocks(reg);
+    load_plugins(reg);
+    return reg;
+  }();
+  return r;
+}
+
+const std::filesystem::path& scratch_dir() {
+  static const struct Dir {
+    std::filesystem::path path;
+    Dir() {
+      std::random_device rd;
+      path = std::filesystem::temp_directory_path() /
+             ("blockflow-bench-" + std::to_string(rd()) + std::to_string(rd()));
+      std::filesystem::create_directories(path);
+    }
+    ~Dir() {
+      std::error_code ec;
+      std::filesystem::remove_all(path, ec);
+    }
+  } dir;
+  return dir.path;
+}
+
+}  // namespace blockflow::bench
+
+int main(int argc, char** argv) {
+  namespace bb = blockflow::bench;
+  std::string table_file;
+  std::vector<char*> args;
+  for (int i = 0; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--smoke") == 0)
+      bb::g_options.smoke = true;
+    else if (std::strncmp(argv[i], "--table=", 8) == 0)
+      table_file = argv[i] + 8;
+    else
+      args.push_back(argv[i]);
+  }
+  int n = static_cast<int>(args.size());
+  benchmark::Initialize(&n, args.data());
+  if (benchmark::ReportUnrecognizedArguments(n, args.data())) return 1;
+  try {
+    bb::register_block_benchmarks();
+    bb::register_paper_benchmarks();
+    bb::register_scaling_benchmarks();
+    bb::register_system_benchmarks();
+  } catch (const std::exception& e) {
+    std::cerr << "blockflow_bench: setting up failed: " << e.what() << "\n";
+    return 1;
+  }
+  bb::CollectingReporter reporter;
+  benchmark::RunSpecifiedBenchmarks(&reporter);
+  benchmark::Shutdown();
+  bool failed = false;
+  for (const auto& [name, r] : reporter.results)
+    if (r.error && r.error_message.rfind(bb::kHarnessError, 0) != 0) {
+      std::cerr << "blockflow_bench: " << name << " failed: " << r.error_message << "\n";
+      failed = true;
+    }
+  const std::string t = bb::table(reporter.results);
+  std::cout << "\n" << t;
+  if (!table_file.empty()) std::ofstream(table_file) << t;
+  return failed ? 1 : 0;
+}
