@@ -12,8 +12,13 @@ cmake --install "$build_dir" --prefix "$work/prefix" >/dev/null
 bf="$work/prefix/bin/blockflow"
 
 # The installed blockflow finds its own plugins with no environment variable.
-env -u BLOCKFLOW_PLUGIN_PATH "$bf" blocks | grep -q '^two_step_differentiator ' \
+# (Through a file: `blocks | grep -q` can kill blockflow with SIGPIPE, which pipefail reports.)
+env -u BLOCKFLOW_PLUGIN_PATH "$bf" blocks >"$work/blocks.txt"
+grep -q '^two_step_differentiator ' "$work/blocks.txt" \
   || { echo "installed blockflow does not list two_step_differentiator"; exit 1; }
+# The graph format's schema is installed for editors.
+test -f "$work/prefix/share/blockflow/blockflow-graph-1.schema.json" \
+  || { echo "the schema is not installed"; exit 1; }
 
 cmake -S "$src_dir/tests/external_plugin" -B "$work/ext" -DCMAKE_PREFIX_PATH="$work/prefix" \
   -DCMAKE_BUILD_TYPE=Release >/dev/null

@@ -1,4 +1,4 @@
-add_executable(blockflow main.cpp)
+add_executable(blockflow main.cpp dot.cpp plot.cpp progress.cpp schema.cpp)
 target_link_libraries(blockflow PRIVATE blockflow::runtime blockflow::blocks CLI11::CLI11
                       blockflow_warnings)
 install(TARGETS blockflow RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

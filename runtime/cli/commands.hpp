@@ -1,0 +1,93 @@
+// The blockflow CLI's commands beyond run/validate/blocks, one file each:
+//   plot.cpp      `blockflow plot RUN.csv --out FIG.png|svg` and the graphs' "plots" (gnuplot)
+//   dot.cpp       `blockflow dot GRAPH`: the diagram as Graphviz DOT (Boost.Graph write_graphviz)
+//   schema.cpp    `blockflow blocks --schema`: the JSON Schema of graph format v1
+//   progress.cpp  the progress bar of `blockflow run` on a terminal, and the --json summary
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <iosfwd>
+#include <string>
+#include <vector>
+
+#include "blockflow/diagram.hpp"
+
+namespace blockflow::cli {
+
+// ---- plot.cpp ---------------------------------------------------------------------------------
+
+struct PlotRequest {
+  std::filesystem::path csv;         ///< a CSV written by csv_sink: "t" first, then the signals
+  std::filesystem::path out;         ///< .png or .svg
+  std::vector<std::string> columns;  ///< names ("diff.stage2[0]") or groups ("diff.stage2")
+  std::string title;                 ///< empty: the CSV file's name
+  /// Where a bad column is reported: file and JSON pointer of a graph's plot entry, if any.
+  std::string graph_file, pointer;
+};
+
+/// Renders one figure with gnuplot: one panel per signal index (width-1 columns in panel 0).
+/// The figure is written to "<out>.partial" and renamed when gnuplot succeeded.
+/// @throws GraphError for a bad CSV or an unknown column, RunError when gnuplot fails.
+void render_plot(const PlotRequest& request);
+
+/// The gnuplot executable ($BLOCKFLOW_GNUPLOT, else "gnuplot" on PATH); "" when there is none.
+std::string find_gnuplot();
+
+/// Draws the graph's "plots" after a completed run into `out_dir`; returns the files written.
+std::vector<std::filesystem::path> render_graph_plots(const Diagram& d, const std::string& graph,
+                                                      const std::filesystem::path& out_dir);
+
+// ---- dot.cpp ----------------------------------------------------------------------------------
+
+/// Writes the diagram as Graphviz DOT: one node per block (id, type, the parameters the graph
+/// sets), one edge per connection (port names and width).
+void write_dot(std::ostream& out, const Diagram& d, const GraphSpec& spec);
+
+// ---- schema.cpp -------------------------------------------------------------------------------
+
+/// The JSON Schema (draft-07) of graph format v1, with every registered type's parameters.
+json graph_schema(const Registry& registry);
+
+// ---- progress.cpp -----------------------------------------------------------------------------
+
+/// True when stderr is a terminal.
+bool stderr_is_terminal();
+
+/// A one-line progress bar on a terminal: percent, simulated time, steps/s, time left.
+/// Silent for the first 0.3 s; redraws at most 5 times a second; clears itself when done.
+class ProgressBar {
+ public:
+  ProgressBar(std::FILE* out, const BuildInfo& info);
+  ~ProgressBar() { clear(); }
+  ProgressBar(const ProgressBar&) = delete;
+  ProgressBar& operator=(const ProgressBar&) = delete;
+
+  /// RunOptions::progress: simulated time t and the fraction of steps done.
+  void update(double t, double fraction);
+  /// Erases the bar (if drawn).
+  void clear();
+  /// How often Diagram::run should call update(), in major steps.
+  static std::int64_t every(const BuildInfo& info);
+
+ private:
+  std::FILE* out_;
+  BuildInfo info_;
+  std::chrono::steady_clock::time_point start_, last_;
+  bool drawn_ = false;
+};
+
+/// Everything `blockflow run --json` prints: status, steps, times, files, metrics reports.
+struct RunRecord {
+  std::string graph, status = "completed", error;
+  const Diagram* diagram = nullptr;
+  const RunSummary* summary = nullptr;
+  std::filesystem::path out_dir;
+  std::vector<std::filesystem::path> plots;
+  double build_seconds = 0, run_seconds = 0, plot_seconds = 0;
+};
+json run_record_json(const RunRecord& r);
+
+}  // namespace blockflow::cli

@@ -1,0 +1,100 @@
+// `blockflow dot GRAPH`: the built diagram as Graphviz DOT, written by Boost.Graph's
+// write_graphviz_dp. Render it with `blockflow dot g.json | dot -Tsvg -o g.svg`.
+#include <map>
+#include <ostream>
+#include <string>
+#include <vector>
+
+// GCC 12 at -O3 reports Boost.Graph's edge iterator (a boost::optional) inside write_graphviz as
+// maybe uninitialized, falsely.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+#include <boost/graph/adjacency_list.hpp>
+#include <boost/graph/graphviz.hpp>
+#include <boost/property_map/dynamic_property_map.hpp>
+
+#include "commands.hpp"
+
+namespace blockflow::cli {
+
+namespace {
+
+struct BlockVertex {
+  std::string id, label, tooltip;
+};
+struct ConnectionEdge {
+  std::string label, style;
+};
+using DotGraph =
+    boost::adjacency_list<boost::vecS, boost::vecS, boost::directedS, BlockVertex, ConnectionEdge>;
+
+/// Text safe inside a DOT quoted string once write_graphviz has escaped its quotes: no
+/// backslashes or double quotes of its own, no line breaks.
+std::string dot_safe(std::string s) {
+  for (char& c : s)
+    if (c == '"')
+      c = '\'';
+    else if (c == '\\')
+      c = '/';
+    else if (c == '\n' || c == '\r' || c == '\t')
+      c = ' ';
+  return s;
+}
+
+std::string short_value(const json& v) {
+  std::string s = v.is_string() ? v.get<std::string>() : v.dump();
+  if (s.size() > 36) s = s.substr(0, 33) + "...";
+  return dot_safe(s);
+}
+
+}  // namespace
+
+void write_dot(std::ostream& out, const Diagram& d, const GraphSpec& spec) {
+  DotGraph g;
+  std::map<std::string, DotGraph::vertex_descriptor> vertex;
+  const json& blocks = spec.doc.at("blocks");
+  for (const std::string& id : d.schedule()) {
+    // The label: id, type, then the parameters the graph sets (the ones that tell blocks apart).
+    std::string label = dot_safe(id) + "\\n" + dot_safe(d.block_type(id));
+    const json& entry = blocks.at(id);
+    if (entry.contains("params") && entry["params"].is_object()) {
+      std::size_t shown = 0;
+      for (const auto& [k, v] : entry["params"].items()) {
+        if (++shown > 6) {
+          label += "\\n...";
+          break;
+        }
+        label += "\\n" + dot_safe(k) + " = " + short_value(v);
+      }
+    }
+    std::string tooltip = entry.contains("description") && entry["description"].is_string()
+                              ? dot_safe(entry["description"].get<std::string>())
+                              : dot_safe(id);
+    vertex[id] = boost::add_vertex(BlockVertex{id, label, tooltip}, g);
+  }
+  for (const ConnectionInfo& c : d.connections())
+    boost::add_edge(
+        vertex.at(c.from_block), vertex.at(c.to_block),
+        ConnectionEdge{dot_safe(c.from_port) + " -> " + dot_safe(c.to_port) + " [" +
+                           std::to_string(c.width) + "]",
+                       // Inputs without direct feedthrough (delays, integrators) break loops.
+                       c.feedthrough ? "solid" : "dashed"},
+        g);
+
+  boost::dynamic_properties dp;
+  dp.property("node_id", boost::get(&BlockVertex::id, g));
+  dp.property("label", boost::get(&BlockVertex::label, g));
+  dp.property("tooltip", boost::get(&BlockVertex::tooltip, g));
+  dp.property("shape",
+              boost::make_constant_property<DotGraph::vertex_descriptor>(std::string("box")));
+  dp.property("style",
+              boost::make_constant_property<DotGraph::vertex_descriptor>(std::string("rounded")));
+  dp.property("label", boost::get(&ConnectionEdge::label, g));
+  dp.property("style", boost::get(&ConnectionEdge::style, g));
+  dp.property("rankdir", boost::make_constant_property<DotGraph*>(std::string("LR")));
+  dp.property("fontname", boost::make_constant_property<DotGraph*>(std::string("Helvetica")));
+  boost::write_graphviz_dp(out, g, dp);
+}
+
+}  // namespace blockflow::cli

@@ -1,0 +1,257 @@
+// `blockflow plot` and the graphs' "plots": figures from a run's CSV, drawn by gnuplot.
+//
+// A csv_sink names its columns after the outputs that drive it: "t", then "delay.y" for a
+// width-1 signal and "diff.stage2[0]", "diff.stage2[1]", ... for wider ones. A figure has one
+// panel per index i (for the differentiators' outputs and the muxed truths, the derivative order):
+// panel i shows every column with index i; width-1 columns go to panel 0.
+#include <algorithm>
+#include <cerrno>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include "commands.hpp"
+
+namespace blockflow::cli {
+
+namespace {
+
+struct Column {
+  std::string name, group;   // "diff.stage2[1]", "diff.stage2"
+  int index = -1;            // 1; -1 for a width-1 column
+  std::size_t position = 0;  // 1-based column number for gnuplot's `using`
+};
+
+Column parse_column(const std::string& name, std::size_t position) {
+  Column c{name, name, -1, position};
+  if (name.size() >= 4 && name.back() == ']') {
+    const auto open = name.rfind('[');
+    if (open != std::string::npos && open > 0 && open + 2 < name.size()) {
+      const std::string digits = name.substr(open + 1, name.size() - open - 2);
+      if (digits.find_first_not_of("0123456789") == std::string::npos && digits.size() < 6) {
+        c.group = name.substr(0, open);
+        c.index = std::stoi(digits);
+      }
+    }
+  }
+  return c;
+}
+
+std::vector<std::string> split(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  for (std::size_t p; (p = s.find(sep, start)) != std::string::npos; start = p + 1)
+    out.push_back(s.substr(start, p - start));
+  out.push_back(s.substr(start));
+  return out;
+}
+
+/// A gnuplot double-quoted string (single-quoted ones with '' break inside `set multiplot`).
+std::string gp_quote(const std::string& s) {
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') out += '\\';
+    out += c == '\n' || c == '\r' ? ' ' : c;
+  }
+  return out + "\"";
+}
+
+/// A POSIX shell single-quoted word.
+std::string sh_quote(const std::string& s) {
+  std::string out = "'";
+  for (char c : s)
+    out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return out + "'";
+}
+
+std::string panel_label(int index) {
+  if (index <= 0) return "[0] value";
+  static const char* suffix[] = {"th", "st", "nd", "rd"};
+  const int mod100 = index % 100, mod10 = index % 10;
+  const char* s = (mod100 >= 11 && mod100 <= 13) || mod10 > 3 ? suffix[0] : suffix[mod10];
+  return "[" + std::to_string(index) + "] " + std::to_string(index) + s + " derivative";
+}
+
+[[noreturn]] void bad(const PlotRequest& r, const std::string& sub, const std::string& message) {
+  if (!r.graph_file.empty()) throw GraphError(r.graph_file, r.pointer + sub, message);
+  throw GraphError("", "", message);
+}
+
+}  // namespace
+
+std::string find_gnuplot() {
+  if (const char* env = std::getenv("BLOCKFLOW_GNUPLOT"); env && *env)
+    return ::access(env, X_OK) == 0 ? env : "";
+  const char* path = std::getenv("PATH");
+  for (const std::string& dir : split(path ? path : "/usr/bin:/bin", ':')) {
+    const auto candidate = std::filesystem::path(dir.empty() ? "." : dir) / "gnuplot";
+    if (::access(candidate.c_str(), X_OK) == 0) return candidate.string();
+  }
+  return "";
+}
+
+void render_plot(const PlotRequest& r) {
+  std::ifstream in(r.csv);
+  if (!in) bad(r, "/csv", "cannot read '" + r.csv.string() + "': " + std::strerror(errno));
+  std::string header;
+  if (!std::getline(in, header) || header.empty())
+    bad(r, "/csv", "'" + r.csv.string() + "' is empty: expected a header line \"t,...\"");
+  std::size_t rows = 0;
+  for (std::string line; std::getline(in, line);)
+    if (!line.empty()) ++rows;
+  if (rows < 2) bad(r, "/csv", "'" + r.csv.string() + "' has fewer than two rows to draw");
+
+  const std::vector<std::string> names = split(header, ',');
+  if (names.size() < 2)
+    bad(r, "/csv", "'" + r.csv.string() + "' has no signal columns besides '" + names[0] + "'");
+  std::vector<Column> all;
+  for (std::size_t i = 1; i < names.size(); ++i)
+    all.push_back(parse_column(names[i], i + 1));
+
+  // The columns to draw: every one, or those named (a name or a group name, in the given order).
+  std::vector<Column> chosen;
+  if (r.columns.empty()) {
+    chosen = all;
+  } else {
+    for (std::size_t k = 0; k < r.columns.size(); ++k) {
+      const std::string& want = r.columns[k];
+      bool found = false;
+      for (const Column& c : all)
+        if (c.name == want || c.group == want) {
+          bool dup = false;
+          for (const Column& d : chosen)
+            dup = dup || d.position == c.position;
+          if (!dup) chosen.push_back(c);
+          found = true;
+        }
+      if (!found) {
+        std::vector<std::string> known;
+        for (const Column& c : all)
+          known.push_back(c.name);
+        bad(r, "/columns/" + std::to_string(k),
+            "no column '" + want + "' in '" + r.csv.string() + "'" + did_you_mean(want, known) +
+                " (columns: " + join(known) + ")");
+      }
+    }
+  }
+  std::map<int, std::vector<Column>> panels;
+  std::map<std::string, std::size_t> group_color;  // one colour per signal across all panels
+  std::size_t longest = 0;
+  // References ("truth...") are drawn dashed and last, on top of the estimates.
+  auto is_reference = [](const Column& c) { return c.group.rfind("truth", 0) == 0; };
+  std::stable_partition(chosen.begin(), chosen.end(),
+                        [&](const Column& c) { return !is_reference(c); });
+  for (const Column& c : chosen) {
+    panels[std::max(c.index, 0)].push_back(c);
+    group_color.try_emplace(c.group, group_color.size());
+    longest = std::max(longest, c.name.size());
+  }
+  // matplotlib's "tab10" colours
+  static const char* palette[] = {"#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
+                                  "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"};
+
+  const std::string ext = r.out.extension().string();
+  if (ext != ".png" && ext != ".svg")
+    bad(r, "/out", "the figure must end in .png or .svg, got '" + r.out.string() + "'");
+  const std::string gnuplot = find_gnuplot();
+  if (gnuplot.empty())
+    throw RunError("cannot draw '" + r.out.string() +
+                   "': gnuplot is not installed (Debian: apt-get install gnuplot-nox; or set "
+                   "BLOCKFLOW_GNUPLOT)");
+
+  const int n = static_cast<int>(panels.size());
+  const int width = 900, height = std::max(420, 70 + 250 * n);
+  auto partial = r.out;
+  partial += ".partial";
+  std::ostringstream gp;
+  if (ext == ".png")
+    gp << "set terminal pngcairo size " << width << "," << height
+       << " noenhanced font 'sans,10' linewidth 1.5\n";
+  else
+    gp << "set terminal svg size " << width << "," << height
+       << " noenhanced font 'sans,10' linewidth 1.5 background '#ffffff'\n";
+  gp << "set output " << gp_quote(partial.string()) << "\n"
+     << "set datafile separator ','\n"
+     << "set datafile columnheaders\n"
+     << "set grid\n"
+     << "set key outside right top\n"
+     // fixed margins keep the panels' time axes aligned; the legend sits right of them
+     << "set lmargin 12\nset rmargin " << std::min<std::size_t>(60, longest + 10) << "\n"
+     << "set multiplot layout " << n << ",1 title "
+     << gp_quote(r.title.empty() ? r.csv.filename().string() : r.title) << "\n";
+  const std::string xlabel = names[0] == "t" ? "t [s]" : names[0];
+  int k = 0;
+  for (const auto& [index, cols] : panels) {
+    gp << "set ylabel " << gp_quote(panel_label(index)) << "\n";
+    if (++k == n)
+      gp << "set xlabel " << gp_quote(xlabel) << "\n";
+    else
+      gp << "unset xlabel\n";
+    gp << "plot ";
+    for (std::size_t j = 0; j < cols.size(); ++j) {
+      const bool reference = is_reference(cols[j]);
+      gp << (j ? ", " : "") << gp_quote(j ? "" : r.csv.string()) << " using 1:" << cols[j].position
+         << " with lines linecolor rgb '"
+         << palette[group_color.at(cols[j].group) % std::size(palette)] << "'"
+         << (reference ? " dashtype 2" : "") << " title " << gp_quote(cols[j].name);
+    }
+    gp << "\n";
+  }
+  gp << "unset multiplot\nset output\n";
+
+  char log_name[] = "/tmp/blockflow-gnuplot-XXXXXX";
+  const int fd = ::mkstemp(log_name);
+  if (fd < 0)
+    throw RunError(std::string("cannot create a temporary file: ") + std::strerror(errno));
+  ::close(fd);
+  const std::string cmd = sh_quote(gnuplot) + " >" + sh_quote(log_name) + " 2>&1";
+  std::FILE* pipe = ::popen(cmd.c_str(), "w");
+  if (!pipe) {
+    std::remove(log_name);
+    throw RunError("cannot start gnuplot '" + gnuplot + "': " + std::strerror(errno));
+  }
+  const std::string script = gp.str();
+  std::fwrite(script.data(), 1, script.size(), pipe);
+  const int status = ::pclose(pipe);
+  std::ifstream log_in(log_name);
+  std::string log((std::istreambuf_iterator<char>(log_in)), std::istreambuf_iterator<char>());
+  std::remove(log_name);
+  std::error_code ec;
+  const bool ok = status != -1 && WIFEXITED(status) && WEXITSTATUS(status) == 0 &&
+                  std::filesystem::file_size(partial, ec) > 0 && !ec;
+  if (!ok) {
+    std::filesystem::remove(partial, ec);
+    while (!log.empty() && (log.back() == '\n' || log.back() == ' '))
+      log.pop_back();
+    for (char& c : log)
+      if (c == '\n') c = ' ';
+    throw RunError("gnuplot failed to draw '" + r.out.string() + "'" +
+                   (log.empty() ? std::string() : ": " + log));
+  }
+  std::filesystem::rename(partial, r.out, ec);
+  if (ec) throw RunError("cannot write '" + r.out.string() + "': " + ec.message());
+}
+
+std::vector<std::filesystem::path> render_graph_plots(const Diagram& d, const std::string& graph,
+                                                      const std::filesystem::path& out_dir) {
+  std::vector<std::filesystem::path> written;
+  for (const PlotSpec& p : d.plots()) {
+    PlotRequest r{out_dir / p.csv, out_dir / p.out, p.columns, p.title, graph, p.pointer};
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(r.csv, ec))
+      throw GraphError(graph, p.pointer + "/csv",
+                       "no file '" + p.csv + "' in '" + out_dir.string() +
+                           "' after the run: name the \"path\" of one of the graph's csv_sinks");
+    if (r.out.has_parent_path()) std::filesystem::create_directories(r.out.parent_path(), ec);
+    render_plot(r);
+    written.push_back(r.out);
+  }
+  return written;
+}
+
+}  // namespace blockflow::cli

@@ -1,0 +1,131 @@
+// What `blockflow run` shows while and after it runs: a progress bar on a terminal, and the
+// run summary as JSON for scripts (--json).
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include <sys/ioctl.h>
+#include <unistd.h>
+
+#include "commands.hpp"
+
+namespace blockflow::cli {
+
+namespace {
+
+constexpr double kQuietSeconds = 0.3;   // short runs show nothing
+constexpr double kRedrawSeconds = 0.2;  // at most 5 redraws a second
+
+std::string duration_text(double s) {
+  if (!std::isfinite(s) || s < 0) return "?";
+  const long total = std::lround(s);
+  char buf[32];
+  if (total >= 3600)
+    std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", total / 3600, total / 60 % 60, total % 60);
+  else
+    std::snprintf(buf, sizeof buf, "%ld:%02ld", total / 60, total % 60);
+  return buf;
+}
+
+int terminal_columns(std::FILE* f) {
+  winsize ws{};
+  if (::ioctl(::fileno(f), TIOCGWINSZ, &ws) == 0 && ws.ws_col > 20) return ws.ws_col;
+  return 80;
+}
+
+}  // namespace
+
+bool stderr_is_terminal() {
+  return ::isatty(STDERR_FILENO) == 1;
+}
+
+ProgressBar::ProgressBar(std::FILE* out, const BuildInfo& info)
+    : out_(out), info_(info), start_(std::chrono::steady_clock::now()), last_(start_) {}
+
+std::int64_t ProgressBar::every(const BuildInfo& info) {
+  // About a thousand calls per run, and at least one every thousand steps, so that slow diagrams
+  // still redraw often; each call costs a clock read.
+  return std::clamp<std::int64_t>(info.steps / 1000, 1, 1000);
+}
+
+void ProgressBar::update(double t, double fraction) {
+  const auto now = std::chrono::steady_clock::now();
+  const double elapsed = std::chrono::duration<double>(now - start_).count();
+  if (elapsed < kQuietSeconds ||
+      std::chrono::duration<double>(now - last_).count() < kRedrawSeconds)
+    return;
+  last_ = now;
+  fraction = std::clamp(fraction, 0.0, 1.0);
+  const double steps_done = fraction * static_cast<double>(info_.steps);
+  const double rate = steps_done / elapsed;
+  const double left = fraction > 0 ? elapsed * (1 - fraction) / fraction : NAN;
+  char text[160];
+  std::snprintf(text, sizeof text, " %3d%%  t = %.4g / %.4g s  %.3g steps/s  %s left",
+                static_cast<int>(fraction * 100), t, info_.t_end, rate,
+                duration_text(left).c_str());
+  const int cols = terminal_columns(out_);
+  const int bar = std::clamp(cols - static_cast<int>(std::strlen(text)) - 3, 0, 40);
+  std::string line = "\r";
+  if (bar > 0) {
+    const int filled = static_cast<int>(std::lround(fraction * bar));
+    line += "[" + std::string(filled, '#') + std::string(bar - filled, '.') + "]";
+  }
+  line += text;
+  if (static_cast<int>(line.size()) > cols) line.resize(cols);
+  line += "\033[K";
+  std::fputs(line.c_str(), out_);
+  std::fflush(out_);
+  drawn_ = true;
+}
+
+void ProgressBar::clear() {
+  if (!drawn_) return;
+  std::fputs("\r\033[K", out_);
+  std::fflush(out_);
+  drawn_ = false;
+}
+
+json run_record_json(const RunRecord& r) {
+  json j = {{"graph", r.graph}, {"status", r.status}};
+  if (!r.error.empty()) j["error"] = r.error;
+  if (!r.out_dir.empty()) j["out_dir"] = r.out_dir.string();
+  if (r.diagram) {
+    const BuildInfo& b = r.diagram->info();
+    j["solver"] = r.diagram->solver_name();
+    j["simulation"] = {
+        {"t_start", b.t_start}, {"t_end", b.t_end}, {"dt", b.dt}, {"steps", b.steps}};
+    j["blocks"] = r.diagram->num_blocks();
+    j["states"] = r.diagram->num_states();
+  }
+  json timings = {{"build_seconds", r.build_seconds}};
+  if (r.summary) {
+    const RunSummary& s = *r.summary;
+    j["steps"] = s.steps;
+    j["t_final"] = s.t_final;
+    timings["run_seconds"] = r.run_seconds;
+    timings["simulate_seconds"] = s.wall_seconds;
+    timings["steps_per_second"] =
+        s.wall_seconds > 0 ? json(static_cast<double>(s.steps) / s.wall_seconds) : json(nullptr);
+    json files = json::array();
+    for (const auto& f : s.output_files)
+      files.push_back(f.string());
+    for (const auto& f : r.plots)
+      files.push_back(f.string());
+    j["output_files"] = std::move(files);
+    json reports = json::object();
+    for (const auto& [id, rep] : s.reports)
+      reports[id] = rep;
+    j["reports"] = std::move(reports);
+  }
+  if (!r.plots.empty() || r.plot_seconds > 0) {
+    json plots = json::array();
+    for (const auto& f : r.plots)
+      plots.push_back(f.string());
+    j["plots"] = std::move(plots);
+    timings["plot_seconds"] = r.plot_seconds;
+  }
+  j["timings"] = std::move(timings);
+  return j;
+}
+
+}  // namespace blockflow::cli

@@ -1,0 +1,131 @@
+// Docs that run: generated docs match the CLI, the plugin guide's code is the code the install
+// test builds, the format reference covers every key, and every graph shown in the docs is valid.
+#include <regex>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "support.hpp"
+
+namespace blockflow::test {
+namespace {
+
+struct CodeBlock {
+  std::string info;      // the fence's info string: "cpp", "json", ...
+  std::string text;      // content, every line ending in '\n'
+  std::string included;  // PATH of a preceding "<!-- verbatim: PATH -->" line, or ""
+  std::size_t line = 0;
+};
+
+/// The fenced code blocks of a Markdown file.
+std::vector<CodeBlock> code_blocks(const std::string& md) {
+  std::vector<CodeBlock> blocks;
+  std::istringstream in(md);
+  std::string line, pending;
+  std::size_t n = 0;
+  const std::regex verbatim(R"(^<!-- verbatim: (\S+) -->$)");
+  std::smatch m;
+  while (std::getline(in, line)) {
+    ++n;
+    if (std::regex_match(line, m, verbatim)) {
+      pending = m[1];
+      continue;
+    }
+    if (line.rfind("```", 0) != 0) {
+      if (!line.empty()) pending.clear();
+      continue;
+    }
+    CodeBlock b{line.substr(3), "", pending, n};
+    pending.clear();
+    bool closed = false;
+    while (std::getline(in, line)) {
+      ++n;
+      if (line == "```") {
+        closed = true;
+        break;
+      }
+      b.text += line + "\n";
+    }
+    EXPECT_TRUE(closed) << "unclosed code block at line " << b.line;
+    blocks.push_back(std::move(b));
+  }
+  return blocks;
+}
+
+TEST(Docs, BlocksMdIsTheCliOutput) {
+  const auto r = run_cli("blocks --markdown");
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, testing::HasSubstr("## `two_step_differentiator`")) << "built with plugins";
+  EXPECT_TRUE(read_file(source_dir() / "docs/blocks.md") == r.out)
+      << "docs/blocks.md is stale: regenerate it with scripts/update-docs BUILD_DIR";
+}
+
+TEST(Docs, PluginGuideShowsTheTestedPluginVerbatim) {
+  const std::string md = read_file(source_dir() / "docs/writing-a-plugin.md");
+  ASSERT_FALSE(md.empty());
+  std::set<std::string> included;
+  for (const CodeBlock& b : code_blocks(md)) {
+    if (b.included.empty()) continue;
+    SCOPED_TRACE(b.included + " (docs/writing-a-plugin.md line " + std::to_string(b.line) + ")");
+    const auto file = source_dir() / b.included;
+    ASSERT_TRUE(std::filesystem::exists(file));
+    EXPECT_TRUE(read_file(file) == b.text)
+        << "the code block differs from " << b.included << "; copy the file into the doc";
+    included.insert(b.included);
+  }
+  // the files tests/install_test.sh builds and runs against the installed tree
+  EXPECT_THAT(included, testing::IsSupersetOf({"tests/external_plugin/leaky_integrator.cpp",
+                                               "tests/external_plugin/CMakeLists.txt",
+                                               "tests/external_plugin/leaky.json"}));
+}
+
+TEST(Docs, GraphFormatNamesEveryKeyOfTheSchema) {
+  const std::string md = read_file(source_dir() / "docs/graph-format.md");
+  ASSERT_FALSE(md.empty());
+  const json s = json::parse(read_file(source_dir() / "docs/schema/blockflow-graph-1.schema.json"));
+  std::vector<std::string> keys;
+  for (const auto& [k, v] : s["properties"].items())
+    keys.push_back(k);
+  for (const char* def : {"simulation", "connection", "plot", "block"})
+    for (const auto& [k, v] : s["definitions"][def]["properties"].items())
+      keys.push_back(k);
+  for (const auto& k : keys)
+    EXPECT_THAT(md, testing::HasSubstr("`" + k + "`")) << "docs/graph-format.md misses " << k;
+  for (const char* topic : {"--set", "width", "<block id>.<port>", "plots"})
+    EXPECT_THAT(md, testing::HasSubstr(topic));
+}
+
+TEST(Docs, EveryGraphShownInTheDocsIsValid) {
+  std::size_t graphs = 0;
+  for (const char* doc : {"README.md", "docs/graph-format.md", "docs/writing-a-plugin.md"}) {
+    for (const CodeBlock& b : code_blocks(read_file(source_dir() / doc))) {
+      if (b.info != "json") continue;
+      json g = json::parse(b.text, nullptr, false);
+      if (g.is_discarded() || !g.is_object() || !g.contains("format")) continue;
+      if (!b.included.empty()) continue;  // shipped graphs run in their own tests
+      SCOPED_TRACE(std::string(doc) + " line " + std::to_string(b.line));
+      ++graphs;
+      try {
+        Diagram::build(GraphSpec{g, doc}, with_plugins(), {.output_dir = "."});
+      } catch (const GraphError& e) {
+        ADD_FAILURE() << e.what();
+      }
+    }
+  }
+  EXPECT_GE(graphs, 2u);
+}
+
+TEST(Docs, ReadmeFiguresExist) {
+  const std::string md = read_file(source_dir() / "README.md");
+  const std::regex image(R"(!\[[^\]]*\]\(([^)]+)\))");
+  std::size_t n = 0;
+  for (std::sregex_iterator it(md.begin(), md.end(), image), end; it != end; ++it) {
+    const std::string path = (*it)[1];
+    EXPECT_TRUE(std::filesystem::exists(source_dir() / path)) << path;
+    ++n;
+  }
+  EXPECT_GE(n, 2u) << "the README shows the paper's figures and a diagram";
+}
+
+}  // namespace
+}  // namespace blockflow::test

@@ -1,0 +1,302 @@
+// Figures: `blockflow plot`, the graphs' "plots" and scripts/paper-figures. The images are
+// checked for what a reader needs: the file exists, is a PNG (signature and IHDR size) or an SVG
+// (root element), of a sensible size.
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "support.hpp"
+
+namespace blockflow::test {
+namespace {
+
+struct Png {
+  bool valid = false;
+  std::uint32_t width = 0, height = 0;
+};
+
+Png read_png(const std::filesystem::path& p) {
+  const std::string b = read_file(p);
+  Png png;
+  static const std::string signature("\x89PNG\r\n\x1a\n", 8);
+  if (b.size() < 33 || b.compare(0, 8, signature) != 0 || b.compare(12, 4, "IHDR") != 0) return png;
+  auto be32 = [&](std::size_t at) {
+    return static_cast<std::uint32_t>(static_cast<unsigned char>(b[at])) << 24 |
+           static_cast<std::uint32_t>(static_cast<unsigned char>(b[at + 1])) << 16 |
+           static_cast<std::uint32_t>(static_cast<unsigned char>(b[at + 2])) << 8 |
+           static_cast<std::uint32_t>(static_cast<unsigned char>(b[at + 3]));
+  };
+  png.valid = true;
+  png.width = be32(16);
+  png.height = be32(20);
+  return png;
+}
+
+void expect_png(const std::filesystem::path& p, std::uint32_t min_height = 300) {
+  ASSERT_TRUE(std::filesystem::exists(p)) << p;
+  const Png png = read_png(p);
+  ASSERT_TRUE(png.valid) << p << " is not a PNG";
+  EXPECT_GE(png.width, 600u) << p;
+  EXPECT_LE(png.width, 4000u) << p;
+  EXPECT_GE(png.height, min_height) << p;
+  EXPECT_LE(png.height, 4000u) << p;
+  EXPECT_GT(std::filesystem::file_size(p), 5000u) << p << ": too small to hold a plot";
+}
+
+void expect_svg(const std::filesystem::path& p) {
+  ASSERT_TRUE(std::filesystem::exists(p)) << p;
+  const std::string s = read_file(p);
+  auto root = s.find("<svg");
+  ASSERT_NE(root, std::string::npos) << p << " has no <svg> root element";
+  // Only a prologue, comments or a doctype may come before the root element.
+  const std::string before = s.substr(0, root);
+  EXPECT_EQ(before.find("<svg"), std::string::npos);
+  EXPECT_NE(s.find("xmlns=\"http://www.w3.org/2000/svg\""), std::string::npos);
+  EXPECT_NE(s.find("width=\"900\""), std::string::npos);
+  EXPECT_NE(s.find("</svg>"), std::string::npos);
+  EXPECT_NE(s.find("<path"), std::string::npos) << p << " draws nothing";
+}
+
+/// A CSV like csv_sink writes: t, a width-1 signal and two width-3 signals.
+std::filesystem::path write_run_csv(const TempDir& dir) {
+  std::string text = "t,src.y,truth.y[0],truth.y[1],truth.y[2],diff.x[0],diff.x[1],diff.x[2]\n";
+  for (int k = 0; k <= 200; ++k) {
+    const double t = 0.05 * k;
+    char row[256];
+    std::snprintf(row, sizeof row, "%g,%g,%g,%g,%g,%g,%g,%g\n", t, std::sin(t - 0.5), std::sin(t),
+                  std::cos(t), -std::sin(t), std::sin(t) * 0.98, std::cos(t) * 0.97,
+                  -std::sin(t) * 0.9);
+    text += row;
+  }
+  write_file(dir / "run.csv", text);
+  return dir / "run.csv";
+}
+
+TEST(PlotCommand, DrawsOnePanelPerIndexAsPng) {
+  TempDir dir;
+  const auto csv = write_run_csv(dir);
+  const auto r = run_cli("plot " + csv.string() + " --out " + (dir / "fig.png").string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(r.out, "wrote " + (dir / "fig.png").string() + "\n");
+  expect_png(dir / "fig.png");
+  // three panels (indices 0, 1, 2; src.y joins panel 0): taller than one panel
+  EXPECT_GE(read_png(dir / "fig.png").height, 700u);
+  EXPECT_FALSE(std::filesystem::exists(dir / "fig.png.partial"));
+}
+
+TEST(PlotCommand, DrawsSvgAndSelectsColumnsOrGroups) {
+  TempDir dir;
+  const auto csv = write_run_csv(dir);
+  auto r = run_cli("plot " + csv.string() + " --out " + (dir / "fig.svg").string() +
+                   " --columns 'truth.y[1],diff.x[1]' --title 'first derivative'");
+  ASSERT_EQ(r.status, 0) << r.err;
+  expect_svg(dir / "fig.svg");
+  const std::string svg = read_file(dir / "fig.svg");
+  EXPECT_NE(svg.find("first derivative"), std::string::npos);
+  EXPECT_NE(svg.find("diff.x[1]"), std::string::npos) << "legend from the column names";
+  EXPECT_EQ(svg.find("diff.x[0]"), std::string::npos) << "only the chosen columns";
+  EXPECT_NE(svg.find("t [s]"), std::string::npos) << "time axis label";
+
+  r = run_cli("plot " + csv.string() + " --out " + (dir / "group.png").string() +
+              " --columns diff.x --columns src.y");
+  ASSERT_EQ(r.status, 0) << r.err;
+  expect_png(dir / "group.png", 700);
+}
+
+TEST(PlotCommand, DefaultsToThePngBesideTheCsv) {
+  TempDir dir;
+  const auto csv = write_run_csv(dir);
+  const auto r = run_cli("plot " + csv.string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  expect_png(dir / "run.png");
+}
+
+TEST(PlotCommand, RefusesUnknownColumnsAndBadFiles) {
+  TempDir dir;
+  const auto csv = write_run_csv(dir);
+  auto r =
+      run_cli("plot " + csv.string() + " --out " + (dir / "f.png").string() + " --columns diff.z");
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, testing::HasSubstr("no column 'diff.z'"));
+  EXPECT_THAT(r.err, testing::HasSubstr("diff.x[0]"));
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "f.png"));
+
+  r = run_cli("plot " + (dir / "missing.csv").string() + " --out " + (dir / "f.png").string());
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, testing::HasSubstr("cannot read"));
+
+  r = run_cli("plot " + csv.string() + " --out " + (dir / "f.pdf").string());
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, testing::HasSubstr(".png or .svg"));
+
+  write_file(dir / "empty.csv", "t,a\n");
+  r = run_cli("plot " + (dir / "empty.csv").string());
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, testing::HasSubstr("fewer than two rows"));
+}
+
+json plotted_graph(json plots) {
+  json g = graph({{"t_end", 2}, {"dt", 0.01}},
+                 {{"src", {{"type", "sine"}, {"params", {{"derivatives", 2}}}}},
+                  {"sink",
+                   {{"type", "csv_sink"},
+                    {"params", {{"path", "sig.csv"}, {"inputs", json::array({"y", "dy"})}}}}}},
+                 json::array({{{"from", "src.y"}, {"to", "sink.y"}},
+                              {{"from", "src.dy"}, {"to", "sink.dy"}}}));
+  g["plots"] = std::move(plots);
+  return g;
+}
+
+TEST(GraphPlots, AreDrawnAfterTheRun) {
+  TempDir dir;
+  write_file(dir / "g.json", plotted_graph(json::array({{{"csv", "sig.csv"}, {"out", "all.png"}},
+                                                        {{"csv", "sig.csv"},
+                                                         {"out", "figs/dy.svg"},
+                                                         {"columns", json::array({"src.dy"})},
+                                                         {"title", "derivatives"}}}))
+                                 .dump());
+  const auto out = dir / "out";
+  auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  expect_png(out / "all.png");
+  expect_svg(out / "figs/dy.svg");
+  EXPECT_THAT(r.out, testing::HasSubstr("wrote " + (out / "all.png").string()));
+  EXPECT_THAT(r.out, testing::HasSubstr("wrote " + (out / "figs/dy.svg").string()));
+
+  // --no-plots runs without them; --json lists them
+  TempDir dir2;
+  r = run_cli("run " + (dir / "g.json").string() + " --no-plots --out " + dir2.path().string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir2 / "all.png"));
+  r = run_cli("run " + (dir / "g.json").string() + " --json --out " + dir2.path().string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j["plots"],
+            json::array({(dir2 / "all.png").string(), (dir2 / "figs/dy.svg").string()}));
+}
+
+TEST(GraphPlots, AColumnThatIsNotInTheCsvNamesThePlotEntry) {
+  TempDir dir;
+  write_file(dir / "g.json",
+             plotted_graph(json::array({{{"csv", "sig.csv"},
+                                         {"out", "a.png"},
+                                         {"columns", json::array({"src.y", "src.ddy"})}}}))
+                 .dump());
+  const auto r = run_cli("run " + (dir / "g.json").string() + " --out " + (dir / "out").string());
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, testing::HasSubstr((dir / "g.json").string() + ": /plots/0/columns/1: no "
+                                                                    "column 'src.ddy'"));
+  // the run itself completed and wrote its CSV
+  EXPECT_TRUE(std::filesystem::exists(dir / "out/sig.csv"));
+}
+
+TEST(GraphPlots, ACsvNoSinkWroteIsReported) {
+  TempDir dir;
+  write_file(dir / "g.json",
+             plotted_graph(json::array({{{"csv", "other.csv"}, {"out", "a.png"}}})).dump());
+  const auto r = run_cli("run " + (dir / "g.json").string() + " --out " + (dir / "out").string());
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, testing::HasSubstr("/plots/0/csv: no file 'other.csv'"));
+}
+
+TEST(GraphPlots, MissingGnuplotStopsBeforeRunning) {
+  TempDir dir;
+  write_file(dir / "g.json",
+             plotted_graph(json::array({{{"csv", "sig.csv"}, {"out", "a.png"}}})).dump());
+  auto r = run_cli("run " + (dir / "g.json").string() + " --out " + (dir / "out").string(),
+                   "BLOCKFLOW_GNUPLOT=/nonexistent/gnuplot");
+  EXPECT_EQ(r.status, 1);
+  EXPECT_THAT(r.err, testing::HasSubstr("gnuplot is not installed"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "out/sig.csv"));
+  r = run_cli("run " + (dir / "g.json").string() + " --no-plots --out " + (dir / "out").string(),
+              "BLOCKFLOW_GNUPLOT=/nonexistent/gnuplot");
+  EXPECT_EQ(r.status, 0) << r.err;
+}
+
+struct BadPlot {
+  json plots;
+  std::string pointer, message;
+};
+
+TEST(GraphPlots, ShapeIsCheckedByTheBuilder) {
+  const std::vector<BadPlot> cases = {
+      {json::object(), "/plots", "must be an array"},
+      {json::array({1}), "/plots/0", "must be an object"},
+      {json::array({{{"out", "a.png"}}}), "/plots/0", "\"csv\" is required"},
+      {json::array({{{"csv", "sig.csv"}}}), "/plots/0", "\"out\" is required"},
+      {json::array({{{"csv", "sig.csv"}, {"out", "a.pdf"}}}), "/plots/0/out", ".png or .svg"},
+      {json::array({{{"csv", ""}, {"out", "a.png"}}}), "/plots/0/csv", "non-empty file name"},
+      {json::array({{{"csv", "sig.csv"}, {"out", "/tmp/a.png"}}}), "/plots/0/out",
+       "relative to the output folder"},
+      {json::array({{{"csv", "../sig.csv"}, {"out", "a.png"}}}), "/plots/0/csv",
+       "stay inside the output folder"},
+      {json::array({{{"csv", "sig.csv"}, {"out", "a.png"}, {"colums", json::array({"y"})}}}),
+       "/plots/0/colums", "did you mean 'columns'?"},
+      {json::array({{{"csv", "sig.csv"}, {"out", "a.png"}, {"columns", json::array()}}}),
+       "/plots/0/columns", "non-empty array"},
+      {json::array({{{"csv", "sig.csv"}, {"out", "a.png"}, {"columns", json::array({3})}}}),
+       "/plots/0/columns/0", "must be a column name"},
+      {json::array({{{"csv", "sig.csv"}, {"out", "a.png"}, {"title", 3}}}), "/plots/0/title",
+       "must be a string"},
+      {json::array(
+           {{{"csv", "sig.csv"}, {"out", "a.png"}}, {{"csv", "sig.csv"}, {"out", "a.png"}}}),
+       "/plots/1/out", "also written by /plots/0"},
+  };
+  for (const BadPlot& c : cases) {
+    SCOPED_TRACE(c.plots.dump());
+    try {
+      build(plotted_graph(c.plots));
+      ADD_FAILURE() << "accepted";
+    } catch (const GraphError& e) {
+      EXPECT_EQ(e.file(), "test.json");
+      EXPECT_EQ(e.pointer(), c.pointer);
+      EXPECT_THAT(e.message(), testing::HasSubstr(c.message));
+      EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos);
+    }
+  }
+  // and the CLI's validate reports them as one line with file and pointer
+  TempDir dir;
+  write_file(dir / "g.json",
+             plotted_graph(json::array({{{"csv", "sig.csv"}, {"out", "a.gif"}}})).dump());
+  const auto r = run_cli("validate " + (dir / "g.json").string());
+  EXPECT_EQ(r.status, 2);
+  EXPECT_EQ(r.err,
+            (dir / "g.json").string() + ": /plots/0/out: must end in .png or .svg, got 'a.gif'\n");
+}
+
+TEST(GraphPlots, AreKeptOnTheDiagram) {
+  auto d = build(plotted_graph(json::array({{{"csv", "sig.csv"},
+                                             {"out", "a.png"},
+                                             {"columns", json::array({"src.y"})},
+                                             {"title", "T"}}})));
+  ASSERT_EQ(d->plots().size(), 1u);
+  EXPECT_EQ(d->plots()[0].csv, "sig.csv");
+  EXPECT_EQ(d->plots()[0].out, "a.png");
+  EXPECT_EQ(d->plots()[0].columns, std::vector<std::string>{"src.y"});
+  EXPECT_EQ(d->plots()[0].title, "T");
+  EXPECT_EQ(d->plots()[0].pointer, "/plots/0");
+}
+
+TEST(PaperFigures, ScriptRegeneratesFigures1To10) {
+  TempDir dir;
+  const std::string cmd = "BLOCKFLOW=" + std::string(BLOCKFLOW_EXE) + " " +
+                          (source_dir() / "scripts/paper-figures").string() + " " +
+                          (dir / "figs").string() + " >" + (dir / "log").string() + " 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << read_file(dir / "log");
+  const std::vector<std::string> figures = {
+      "fig01_high_gain_x1.png",      "fig02_high_gain_x2.png",     "fig03_high_gain_x3.png",
+      "fig04_two_step_v.png",        "fig05_two_step_dv.png",      "fig06_two_step_ddv.png",
+      "fig07_noisy_input.png",       "fig08_noisy_two_step_v.png", "fig09_noisy_two_step_dv.png",
+      "fig10_noisy_two_step_ddv.png"};
+  for (const auto& f : figures)
+    expect_png(dir / "figs" / f);
+  std::size_t pngs = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir / "figs"))
+    pngs += e.path().extension() == ".png";
+  EXPECT_EQ(pngs, figures.size());
+  EXPECT_TRUE(std::filesystem::exists(dir / "figs/two_step_fig4-6/two_step_fig4-6.csv"));
+}
+
+}  // namespace
+}  // namespace blockflow::test
