@@ -37,7 +37,12 @@ target_compile_definitions(test_plugins PRIVATE
   BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
 add_dependencies(test_plugins fixture_wrong_abi fixture_no_symbols fixture_throwing
                  high_gain_differentiator two_step_differentiator)
-foreach(t test_differentiators test_paper_graphs)
+foreach(t test_differentiators test_paper_graphs test_compensation)
   add_dependencies(${t} high_gain_differentiator two_step_differentiator)
   target_link_libraries(${t} PRIVATE blockflow::differentiator_core)
 endforeach()
+
+option(BLOCKFLOW_FUZZ "Build the libFuzzer target for the graph loader (clang only)" OFF)
+if(BLOCKFLOW_FUZZ)
+  add_subdirectory(fuzz)
+endif()

@@ -2,6 +2,7 @@
 // check on user input happens here, once; the stepping loop then trusts its data.
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <map>
 
 #include <boost/graph/adjacency_list.hpp>
@@ -59,8 +60,9 @@ class DiagramAssembler {
     d_.reset(new Diagram());
     const json& doc = spec_.doc;
     if (!doc.is_object()) fail("", "a graph must be a JSON object");
-    check_keys(file_, "", doc,
-               {"$schema", "format", "description", "simulation", "blocks", "connections"});
+    check_keys(
+        file_, "", doc,
+        {"$schema", "format", "description", "simulation", "blocks", "connections", "plots"});
     if (!doc.contains("format"))
       fail("/format", std::string("is required: \"format\": \"") + kGraphFormat + "\"");
     if (doc["format"] != kGraphFormat)
@@ -70,10 +72,12 @@ class DiagramAssembler {
     read_simulation();
     read_blocks();
     read_connections();
+    read_plots();
     check_drivers();
     resolve_widths();
     configure_blocks();
     schedule();
+    describe_connections();
     layout();
     return std::move(d_);
   }
@@ -120,6 +124,9 @@ class DiagramAssembler {
                                  Params::show(info.dt) + ")");
     info.steps = static_cast<std::int64_t>(n);
     info.output_dir = options_.output_dir;
+    info.input_dir =
+        options_.input_dir ? *options_.input_dir : std::filesystem::path(file_).parent_path();
+    if (info.input_dir.empty()) info.input_dir = ".";
     info.max_buffer_bytes = options_.max_buffer_bytes;
     info.allow_outside_paths = options_.allow_outside_paths;
     std::string solver = "rk4";
@@ -183,7 +190,7 @@ class DiagramAssembler {
           fail(where + "/params",
                "parameter '" + p.name + "' of " + type_name + " is required (" + p.doc + ")");
       }
-      Params params(std::move(merged), file_, where + "/params");
+      Params params(std::move(merged), file_, where + "/params", &d_->info_);
       BlockPtr block;
       try {
         block = type->factory(params);
@@ -255,6 +262,86 @@ class DiagramAssembler {
       }
       slot = connections_.size();
       connections_.push_back(conn);
+    }
+  }
+
+  /// A file name relative to the output folder, checked like a sink's path.
+  std::string relative_file(const json& v, const std::string& where) {
+    if (!v.is_string() || v.get<std::string>().empty())
+      fail(where, "must be a non-empty file name relative to the output folder, got " + v.dump());
+    const std::string s = v.get<std::string>();
+    if (options_.allow_outside_paths) return s;
+    const std::filesystem::path p(s);
+    if (p.is_absolute())
+      fail(where, "must be relative to the output folder, got '" + s +
+                      "' (--allow-outside-paths permits it)");
+    for (const auto& part : p)
+      if (part == "..")
+        fail(where, "must stay inside the output folder, got '" + s +
+                        "' (--allow-outside-paths permits it)");
+    return s;
+  }
+
+  /// The optional "plots": [{"csv", "out", "columns"?, "title"?}]; only their shape is checked
+  /// here (the CLI draws them after a run and checks the columns against the CSV header).
+  void read_plots() {
+    const json& doc = spec_.doc;
+    if (!doc.contains("plots")) return;
+    const json& plots = doc["plots"];
+    if (!plots.is_array())
+      fail("/plots", "must be an array of {\"csv\": ..., \"out\": ..., \"columns\": [...]}");
+    for (std::size_t i = 0; i < plots.size(); ++i) {
+      const std::string where = "/plots/" + std::to_string(i);
+      const json& p = plots[i];
+      if (!p.is_object())
+        fail(where, "must be an object {\"csv\": \"<sink file>\", \"out\": \"<file.png|svg>\"}");
+      check_keys(file_, where, p, {"csv", "out", "columns", "title"});
+      PlotSpec plot;
+      plot.pointer = where;
+      if (!p.contains("csv")) fail(where, "\"csv\" is required: the file a csv_sink writes");
+      plot.csv = relative_file(p["csv"], where + "/csv");
+      if (!p.contains("out"))
+        fail(where, "\"out\" is required: the figure, <name>.png or <name>.svg");
+      plot.out = relative_file(p["out"], where + "/out");
+      const std::string ext = std::filesystem::path(plot.out).extension().string();
+      if (ext != ".png" && ext != ".svg")
+        fail(where + "/out", "must end in .png or .svg, got '" + plot.out + "'");
+      if (p.contains("columns")) {
+        const json& cols = p["columns"];
+        if (!cols.is_array() || cols.empty())
+          fail(where + "/columns", "must be a non-empty array of column names, got " + cols.dump());
+        for (std::size_t c = 0; c < cols.size(); ++c) {
+          if (!cols[c].is_string() || cols[c].get<std::string>().empty())
+            fail(where + "/columns/" + std::to_string(c),
+                 "must be a column name such as \"diff.stage2[0]\" or \"diff.stage2\", got " +
+                     cols[c].dump());
+          plot.columns.push_back(cols[c].get<std::string>());
+        }
+      }
+      if (p.contains("title")) {
+        if (!p["title"].is_string()) fail(where + "/title", "must be a string");
+        plot.title = p["title"].get<std::string>();
+      }
+      for (const PlotSpec& other : d_->plots_)
+        if (other.out == plot.out)
+          fail(where + "/out", "'" + plot.out + "' is also written by " + other.pointer);
+      d_->plots_.push_back(std::move(plot));
+    }
+  }
+
+  /// The resolved connections, kept on the diagram for `blockflow dot` and other tools. Runs
+  /// before layout() moves the nodes into the diagram.
+  void describe_connections() {
+    for (const Connection& c : connections_) {
+      const Block& from = *nodes_[c.from.block].block;
+      const Block& to = *nodes_[c.to.block].block;
+      d_->connections_.push_back({.from_block = nodes_[c.from.block].id,
+                                  .from_port = from.output_ports()[c.from.port].name,
+                                  .to_block = nodes_[c.to.block].id,
+                                  .to_port = to.input_ports()[c.to.port].name,
+                                  .width = out_w_[c.from.block][c.from.port],
+                                  .feedthrough = to.input_ports()[c.to.port].feedthrough,
+                                  .index = c.index});
     }
   }
 

@@ -49,8 +49,9 @@ struct BuildInfo {
   double dt = 0;                              ///< fixed major step, s
   std::int64_t steps = 0;                     ///< number of major steps, (t_end - t_start) / dt
   std::filesystem::path output_dir = ".";     ///< where sinks write
+  std::filesystem::path input_dir = ".";      ///< where sources read (the graph file's folder)
   std::size_t max_buffer_bytes = 1ull << 30;  ///< refuse blocks that would allocate more
-  bool allow_outside_paths = false;           ///< let sinks write outside output_dir
+  bool allow_outside_paths = false;  ///< let sinks and sources leave output_dir / input_dir
 };
 
 class Block;

@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -42,6 +43,9 @@ void apply_override(GraphSpec& spec, const std::string& assignment,
 
 struct BuildOptions {
   std::filesystem::path output_dir = ".";
+  /// Folder that relative source paths (csv_source) resolve against; by default the folder of
+  /// the graph file.
+  std::optional<std::filesystem::path> input_dir;
   std::size_t max_buffer_bytes = std::size_t{1} << 30;
   bool allow_outside_paths = false;
 };
@@ -62,6 +66,24 @@ struct RunSummary {
   std::vector<std::filesystem::path> output_files;
   /// (block id, Block::summary()) of every block that reports one, in evaluation order.
   std::vector<std::pair<std::string, json>> reports;
+};
+
+/// One entry of the graph's optional top-level "plots" array, as checked by the builder: a figure
+/// to render from a sink's CSV file after a completed run (by the CLI; the library draws nothing).
+struct PlotSpec {
+  std::string csv;                   ///< a sink's file, relative to the output folder
+  std::string out;                   ///< the figure, .png or .svg, relative to the output folder
+  std::vector<std::string> columns;  ///< columns (or column groups) to draw; empty: all
+  std::string title;                 ///< empty: the CSV file's name
+  std::string pointer;               ///< "/plots/<i>", for messages
+};
+
+/// A connection as the builder resolved it, for pictures and tools (not used while stepping).
+struct ConnectionInfo {
+  std::string from_block, from_port, to_block, to_port;
+  int width = 0;            ///< resolved width of the signal
+  bool feedthrough = true;  ///< the input feeds straight through to its block's outputs
+  std::size_t index = 0;    ///< position in /connections
 };
 
 class Solver;
@@ -91,6 +113,10 @@ class Diagram {
   const std::string& block_type(const std::string& id) const;
   /// The recording of a sink that keeps one (memory_sink). @throws Error otherwise.
   const Recording& recording(const std::string& id) const;
+  /// Every connection with its resolved width, in the graph's order.
+  const std::vector<ConnectionInfo>& connections() const { return connections_; }
+  /// The graph's "plots" entries, checked for shape and paths.
+  const std::vector<PlotSpec>& plots() const { return plots_; }
 
  private:
   struct Node {
@@ -104,13 +130,27 @@ class Diagram {
   friend class DiagramSystem;
   Diagram() = default;
 
+  /// One block call of the stepping loop. The loop walks contiguous arrays of these (and of the
+  /// port views they point into) instead of the nodes.
+  struct Call {
+    Block* block = nullptr;
+    const ConstVec* in = nullptr;
+    const Vec* out = nullptr;
+    std::uint32_t n_in = 0, n_out = 0;
+    std::size_t x_offset = 0, nx = 0;
+    std::size_t node = 0;
+  };
+  /// Derives the call lists from the nodes (once, at the first run).
+  void prepare();
   std::size_t index_of(const std::string& id) const;
-  void eval_outputs(double t, const double* x);
+  void eval_outputs(const std::vector<Call>& calls, double t, const double* x);
   void eval_derivatives(double t, const double* x, double* dx);
   void major_step(double t);
   void check_finite(double t) const;
 
   BuildInfo info_;
+  std::vector<ConnectionInfo> connections_;  // described by the builder; never read by run()
+  std::vector<PlotSpec> plots_;
   std::string solver_name_;
   std::unique_ptr<Solver> solver_;
   std::vector<Node> nodes_;                // in evaluation order
@@ -120,6 +160,21 @@ class Diagram {
   std::vector<double> signals_;            // every output port, contiguous
   std::vector<double> x_;                  // every continuous state, contiguous
   std::size_t current_ = 0;                // node being called, to name it in errors
+
+  // Derived by prepare(); nothing here allocates once a run has started.
+  bool prepared_ = false;
+  std::vector<ConstVec> in_views_;  // every node's input views, in evaluation order
+  std::vector<Vec> out_views_;      // every node's output views, in evaluation order
+  std::vector<Call> major_calls_;   // outputs at a major step: every node with outputs
+  std::vector<Call> stage_calls_;   // outputs at a solver stage: only what derivatives need
+  std::vector<Call> first_calls_;   // ... at the stage that repeats the major step's (t, x)
+  std::vector<Call> same_t_calls_;  // ... at a stage at the previous stage's t: x-dependent ones
+  std::vector<Call> deriv_calls_;   // nodes with continuous states
+  std::vector<Call> update_calls_;  // nodes with a discrete update
+  double major_t_ = 0;              // time of the last major step
+  bool major_fresh_ = false;        // no solver evaluation since the last major step
+  double stage_t_ = 0;              // time of the last stage evaluation
+  bool stage_valid_ = false;        // a stage was evaluated since the last major step
 };
 
 }  // namespace blockflow

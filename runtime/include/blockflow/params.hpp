@@ -7,6 +7,7 @@
 #include <charconv>
 #include <cmath>
 #include <cstdint>
+#include <filesystem>
 #include <limits>
 #include <string>
 #include <vector>
@@ -19,10 +20,19 @@ namespace blockflow {
 
 using json = nlohmann::json;
 
+struct BuildInfo;
+
 class Params {
  public:
-  Params(json values, std::string file, std::string pointer)
-      : values_(std::move(values)), file_(std::move(file)), pointer_(std::move(pointer)) {}
+  Params(json values, std::string file, std::string pointer, const BuildInfo* build = nullptr)
+      : values_(std::move(values)),
+        file_(std::move(file)),
+        pointer_(std::move(pointer)),
+        build_(build) {}
+
+  /// The run's time grid and folders, for blocks that need them at construction (csv_source
+  /// reads its file's header to learn its width); nullptr outside Diagram::build.
+  const BuildInfo* build() const { return build_; }
 
   bool has(const std::string& key) const {
     return values_.contains(key) && !values_[key].is_null();
@@ -108,6 +118,27 @@ class Params {
   const std::string& file() const { return file_; }
   const std::string& pointer() const { return pointer_; }
 
+  /// The path named by string parameter `key`, resolved against `base`. Unless `allow_outside`,
+  /// an absolute path or one with a ".." component is refused: a graph file may not read or
+  /// write outside the run's folders. @throws GraphError.
+  /// `base_name` describes `base` in messages ("the output folder").
+  std::filesystem::path path_inside(const std::string& key, const std::filesystem::path& base,
+                                    bool allow_outside, const std::string& base_name) const {
+    const std::string s = string(key);
+    if (s.empty()) fail(key, "must not be empty");
+    const std::filesystem::path rel(s);
+    if (!allow_outside) {
+      if (rel.is_absolute())
+        fail(key, "must be relative to " + base_name + ", got '" + s +
+                      "' (--allow-outside-paths permits it)");
+      for (const auto& part : rel)
+        if (part == "..")
+          fail(key, "must stay inside " + base_name + ", got '" + s +
+                        "' (--allow-outside-paths permits it)");
+    }
+    return base / rel;
+  }
+
   /// Shortest round-trip text of a number: "-1", "0.3", "1e-05", "NaN", "Inf".
   static std::string show(double v) {
     if (!std::isfinite(v)) return std::isnan(v) ? "NaN" : (v > 0 ? "Inf" : "-Inf");
@@ -128,6 +159,7 @@ class Params {
 
   json values_;
   std::string file_, pointer_;
+  const BuildInfo* build_ = nullptr;
 };
 
 }  // namespace blockflow
