@@ -372,23 +372,42 @@ class DiagramAssembler {
       for (const auto& p : blk.output_ports())
         out_w_[b].push_back(p.width);
     }
-    // Fixpoint: inherited inputs take their driver's width, then blocks fill their outputs.
-    for (bool changed = true; changed;) {
-      changed = false;
-      for (const Connection& c : connections_) {
-        int& in = in_w_[c.to.block][c.to.port];
-        const int out = out_w_[c.from.block][c.from.port];
-        if (in == kInherit && out > 0 &&
-            nodes_[c.to.block].block->input_ports()[c.to.port].width == kInherit) {
-          in = out;
-          changed = true;
-        }
+    // Fixpoint by worklist: an inherited input takes its driver's width as soon as that is known,
+    // and a block is asked again to fill its outputs only when one of its inputs changed, so a
+    // long chain resolves in linear time.
+    std::vector<std::vector<std::size_t>> fanout(n);  // connections by driving block
+    for (std::size_t i = 0; i < connections_.size(); ++i)
+      fanout[connections_[i].from.block].push_back(i);
+    std::vector<std::size_t> work;
+    std::vector<char> queued(n, 0);
+    auto feed = [&](const Connection& c) {
+      int& in = in_w_[c.to.block][c.to.port];
+      const int out = out_w_[c.from.block][c.from.port];
+      if (in != kInherit || out <= 0 ||
+          nodes_[c.to.block].block->input_ports()[c.to.port].width != kInherit)
+        return;
+      in = out;
+      if (!queued[c.to.block]) {
+        queued[c.to.block] = 1;
+        work.push_back(c.to.block);
       }
-      for (std::size_t b = 0; b < n; ++b) {
-        std::vector<int> before = out_w_[b];
-        nodes_[b].block->propagate_widths(in_w_[b], out_w_[b]);
-        if (before != out_w_[b]) changed = true;
-      }
+    };
+    for (std::size_t b = 0; b < n; ++b) {
+      queued[b] = 1;
+      work.push_back(b);
+    }
+    for (const Connection& c : connections_)
+      feed(c);
+    std::vector<int> before;
+    while (!work.empty()) {
+      const std::size_t b = work.back();
+      work.pop_back();
+      queued[b] = 0;
+      before = out_w_[b];
+      nodes_[b].block->propagate_widths(in_w_[b], out_w_[b]);
+      for (std::size_t i : fanout[b])
+        if (before[connections_[i].from.port] != out_w_[b][connections_[i].from.port])
+          feed(connections_[i]);
     }
     for (std::size_t b = 0; b < n; ++b)
       for (std::size_t p = 0; p < out_w_[b].size(); ++p)

@@ -2,6 +2,7 @@
 #include <algorithm>
 #include <fstream>
 #include <sstream>
+#include <unordered_set>
 
 #include "blockflow/diagram.hpp"
 
@@ -46,7 +47,8 @@ GraphSpec parse_graph(const std::string& text, const std::string& file) {
   struct Frame {
     bool object;
     std::string name;  // JSON pointer token of this container in its parent
-    std::vector<std::string> keys;
+    std::unordered_set<std::string> keys;
+    std::string last_key;
     std::size_t items = 0;  // arrays: elements seen so far
   };
   std::vector<Frame> stack;
@@ -54,7 +56,7 @@ GraphSpec parse_graph(const std::string& text, const std::string& file) {
   auto child_name = [&]() -> std::string {
     if (stack.empty()) return "";
     Frame& f = stack.back();
-    return f.object ? (f.keys.empty() ? "" : f.keys.back()) : std::to_string(f.items++);
+    return f.object ? f.last_key : std::to_string(f.items++);
   };
   auto callback = [&](int /*depth*/, json::parse_event_t event, json& parsed) {
     if (!duplicate.empty()) return true;
@@ -62,7 +64,7 @@ GraphSpec parse_graph(const std::string& text, const std::string& file) {
       case json::parse_event_t::object_start:
       case json::parse_event_t::array_start: {
         std::string name = child_name();
-        stack.push_back({event == json::parse_event_t::object_start, std::move(name), {}, 0});
+        stack.push_back({event == json::parse_event_t::object_start, std::move(name), {}, {}, 0});
         break;
       }
       case json::parse_event_t::object_end:
@@ -70,14 +72,14 @@ GraphSpec parse_graph(const std::string& text, const std::string& file) {
         if (!stack.empty()) stack.pop_back();
         break;
       case json::parse_event_t::key: {
-        auto& keys = stack.back().keys;
+        Frame& f = stack.back();
         const auto& key = parsed.get_ref<const std::string&>();
-        if (std::find(keys.begin(), keys.end(), key) != keys.end()) {
+        if (!f.keys.insert(key).second) {
           for (std::size_t i = 1; i < stack.size(); ++i)
             duplicate += "/" + stack[i].name;
           duplicate = "\"" + key + "\" appears twice in " + (duplicate.empty() ? "/" : duplicate);
         } else {
-          keys.push_back(key);
+          f.last_key = key;
         }
         break;
       }
