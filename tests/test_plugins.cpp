@@ -81,6 +81,12 @@ TEST(Plugins, WorldWritableFolderIsRefused) {
   EXPECT_EQ(r.find("throws_in_step"), nullptr);
   ASSERT_EQ(r.failed_plugins().count(dir.path().string()), 1u);
   EXPECT_THAT(r.failed_plugins().at(dir.path().string()), testing::HasSubstr("world-writable"));
+  // The CLI warns about it, naming the folder, and still runs.
+  auto cli =
+      run_cli("run " + (source_dir() / "graphs/examples/delayed_sine.json").string() +
+              " --quiet --out " + (dir / "out").string() + " --plugin-path " + dir.path().string());
+  EXPECT_EQ(cli.status, 0) << cli.err;
+  EXPECT_THAT(cli.err, testing::HasSubstr("warning: plugin folder " + dir.path().string()));
 }
 
 TEST(Plugins, SearchPathOrderIsCommandLineThenEnvironmentThenDefault) {

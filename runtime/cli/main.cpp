@@ -224,6 +224,11 @@ int main(int argc, char** argv) {
   bf::Registry registry;
   bf::register_builtin_blocks(registry);
   bf::load_plugins(registry, {plugin_dirs.begin(), plugin_dirs.end()});
+  // A refused folder is a warning on every command; a broken plugin file only shows in `blocks`
+  // and in the error for a type it would have provided.
+  for (const auto& [where, reason] : registry.failed_plugins())
+    if (std::filesystem::is_directory(where))
+      std::cerr << "blockflow: warning: plugin folder " << where << " not used: " << reason << "\n";
 
   try {
     if (*blocks) {
