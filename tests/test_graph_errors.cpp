@@ -6,30 +6,10 @@
 #include <string>
 #include <vector>
 
-#include "support.hpp"
+#include "block_helpers.hpp"
 
 namespace blockflow::test {
 namespace {
-
-/// The GraphError that f throws; a failure (and an empty error) when it throws none or another.
-template <class F>
-GraphError graph_error_of(F&& f) {
-  try {
-    f();
-  } catch (const GraphError& e) {
-    return e;
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "expected a GraphError, got: " << e.what();
-    return GraphError("", "", "");
-  }
-  ADD_FAILURE() << "expected a GraphError, nothing was thrown";
-  return GraphError("", "", "");
-}
-
-/// The GraphError that building `doc` (as "test.json") throws.
-GraphError build_error(const json& doc) {
-  return graph_error_of([&] { build(doc); });
-}
 
 testing::AssertionResult matches(const std::string& text, const std::string& pattern) {
   if (std::regex_search(text, std::regex(pattern))) return testing::AssertionSuccess();
@@ -96,6 +76,24 @@ TEST(GraphErrors, TruncatedJsonPointsAtTheEnd) {
                "malformed JSON: .*unexpected end of input");
 }
 
+TEST(GraphErrors, RepeatedKeysAreNamedWithTheirJsonPointer) {
+  // Nested in arrays and objects, with '/' and '~' in keys escaped as in RFC 6901.
+  const std::string text =
+      R"({"blocks": {"a/b~c": {"params": {"k": [1, {"x": 1, "y": 2, "x": 3}]}}}})";
+  expect_error(graph_error_of([&] { parse_graph(text, "dup.json"); }), "dup.json", "",
+               "^the key \"x\" appears twice in /blocks/a~1b~0c/params/k/1 ");
+  expect_error(graph_error_of([] { parse_graph(R"({"a": 1, "b": 2, "a": 3})", "top.json"); }),
+               "top.json", "", "^the key \"a\" appears twice in / ");
+  // The same key in sibling objects is not a repetition.
+  EXPECT_NO_THROW(
+      parse_graph(R"({"p": {"a": 1}, "q": {"a": 1}, "r": [{"a": 1}, {"a": 2}]})", "ok.json"));
+}
+
+TEST(GraphErrors, NumberOverflowGivesLineAndColumn) {
+  expect_error(graph_error_of([] { parse_graph("{\n  \"x\": 1e999}", "big.json"); }), "big.json",
+               "line 2, column 8", "^malformed JSON: number overflow parsing '1e999'$");
+}
+
 TEST(GraphErrors, TopLevelMustBeAnObject) {
   expect_error(graph_error_of([] { parse_graph("[1, 2]", "arr.json"); }), "arr.json", "/",
                "a graph must be a JSON object, got array");
@@ -124,17 +122,17 @@ TEST(GraphErrors, LoadGraphNamesTheFile) {
 TEST(GraphErrors, WrongOrMissingFormat) {
   json doc = valid();
   doc["format"] = "blockflow-graph/2";
-  expect_error(build_error(doc), "test.json", "/format",
+  expect_error(error_of(doc), "test.json", "/format",
                "^must be \"blockflow-graph/1\", got \"blockflow-graph/2\"$");
   doc.erase("format");
-  expect_error(build_error(doc), "test.json", "/format",
+  expect_error(error_of(doc), "test.json", "/format",
                "is required: \"format\": \"blockflow-graph/1\"");
 }
 
 TEST(GraphErrors, UnknownTopLevelKey) {
   json doc = valid();
   doc["conections"] = doc["connections"];
-  expect_error(build_error(doc), "test.json", "/conections",
+  expect_error(error_of(doc), "test.json", "/conections",
                "^unknown key 'conections' \\(expected: .*connections.*\\) \\(did you mean "
                "'connections'\\?\\)$");
 }
@@ -142,7 +140,7 @@ TEST(GraphErrors, UnknownTopLevelKey) {
 TEST(GraphErrors, DescriptionMustBeAString) {
   json doc = valid();
   doc["description"] = 3;
-  expect_error(build_error(doc), "test.json", "/description", "must be a string");
+  expect_error(error_of(doc), "test.json", "/description", "must be a string");
 }
 
 // ---- the simulation block --------------------------------------------------------------------
@@ -150,16 +148,16 @@ TEST(GraphErrors, DescriptionMustBeAString) {
 TEST(GraphErrors, MissingSimulation) {
   json doc = valid();
   doc.erase("simulation");
-  expect_error(build_error(doc), "test.json", "/simulation", "^is required");
+  expect_error(error_of(doc), "test.json", "/simulation", "^is required");
   doc["simulation"] = 5;
-  expect_error(build_error(doc), "test.json", "/simulation", "must be an object");
+  expect_error(error_of(doc), "test.json", "/simulation", "must be an object");
 }
 
 TEST(GraphErrors, MissingSimulationKeys) {
   for (const char* key : {"t_end", "dt"}) {
     json doc = valid();
     doc["simulation"].erase(key);
-    expect_error(build_error(doc), "test.json", "/simulation",
+    expect_error(error_of(doc), "test.json", "/simulation",
                  std::string("^\"") + key + "\" is required$");
   }
   // t_start defaults to 0.
@@ -171,19 +169,19 @@ TEST(GraphErrors, MissingSimulationKeys) {
 TEST(GraphErrors, SimulationValuesMustBeFiniteNumbers) {
   json doc = valid();
   doc["simulation"]["t_end"] = "10";
-  expect_error(build_error(doc), "test.json", "/simulation/t_end", "must be a number, got \"10\"");
+  expect_error(error_of(doc), "test.json", "/simulation/t_end", "must be a number, got \"10\"");
   doc = valid();
   doc["simulation"]["dt"] = nullptr;
-  expect_error(build_error(doc), "test.json", "/simulation", "\"dt\" is required");
+  expect_error(error_of(doc), "test.json", "/simulation", "\"dt\" is required");
   doc = valid();
   doc["simulation"]["t_start"] = -std::numeric_limits<double>::infinity();
-  expect_error(build_error(doc), "test.json", "/simulation/t_start", "^must be finite$");
+  expect_error(error_of(doc), "test.json", "/simulation/t_start", "^must be finite$");
 }
 
 TEST(GraphErrors, UnknownSimulationKey) {
   json doc = valid();
   doc["simulation"]["tend"] = 3;
-  expect_error(build_error(doc), "test.json", "/simulation/tend",
+  expect_error(error_of(doc), "test.json", "/simulation/tend",
                "unknown key 'tend' \\(expected: t_start, t_end, dt, solver\\) \\(did you mean "
                "'t_end'\\?\\)");
 }
@@ -192,7 +190,7 @@ TEST(GraphErrors, DtMustBePositive) {
   for (double dt : {0.0, -1.0}) {
     json doc = valid();
     doc["simulation"]["dt"] = dt;
-    expect_error(build_error(doc), "test.json", "/simulation/dt",
+    expect_error(error_of(doc), "test.json", "/simulation/dt",
                  "^must be > 0, got " + std::string(dt == 0 ? "-?0(\\.0)?" : kMinusOne) + "$");
   }
 }
@@ -200,7 +198,7 @@ TEST(GraphErrors, DtMustBePositive) {
 TEST(GraphErrors, DtMustNotExceedTheSpan) {
   json doc = valid();
   doc["simulation"] = {{"t_start", 1}, {"t_end", 3}, {"dt", 2.5}};
-  expect_error(build_error(doc), "test.json", "/simulation/dt",
+  expect_error(error_of(doc), "test.json", "/simulation/dt",
                "^must be <= t_end - t_start \\(2(\\.0)?\\), got 2\\.5$");
   // dt equal to the span is one step.
   doc["simulation"]["dt"] = 2;
@@ -212,7 +210,7 @@ TEST(GraphErrors, EndMustFollowStart) {
   for (double t_end : {1.0, 0.5}) {
     json doc = valid();
     doc["simulation"] = {{"t_start", 1}, {"t_end", t_end}, {"dt", 0.1}};
-    expect_error(build_error(doc), "test.json", "/simulation/t_end",
+    expect_error(error_of(doc), "test.json", "/simulation/t_end",
                  "^must be > t_start \\(1(\\.0)?\\), got " +
                      std::string(t_end == 1 ? "1(\\.0)?" : "0\\.5") + "$");
   }
@@ -222,7 +220,7 @@ TEST(GraphErrors, DtMustDivideTheSpan) {
   json doc = valid();
   doc["simulation"] = {{"t_end", 1}, {"dt", 0.3}};
   expect_error(
-      build_error(doc), "test.json", "/simulation/dt",
+      error_of(doc), "test.json", "/simulation/dt",
       "^t_end - t_start \\(1(\\.0)?\\) must be a whole number of steps of dt \\(0\\.3\\)$");
   // Decimal steps that are not exact in binary are still whole numbers of steps.
   doc["simulation"] = {{"t_start", 0.1}, {"t_end", 0.7}, {"dt", 0.1}};
@@ -233,10 +231,10 @@ TEST(GraphErrors, DtMustDivideTheSpan) {
 TEST(GraphErrors, UnknownSolver) {
   json doc = valid();
   doc["simulation"]["solver"] = "rk5";
-  expect_error(build_error(doc), "test.json", "/simulation/solver",
+  expect_error(error_of(doc), "test.json", "/simulation/solver",
                "^unknown solver 'rk5' \\(known: euler, rk4\\) \\(did you mean 'rk4'\\?\\)$");
   doc["simulation"]["solver"] = 4;
-  expect_error(build_error(doc), "test.json", "/simulation/solver", "must be a string");
+  expect_error(error_of(doc), "test.json", "/simulation/solver", "must be a string");
 }
 
 // ---- blocks and parameters -------------------------------------------------------------------
@@ -244,50 +242,50 @@ TEST(GraphErrors, UnknownSolver) {
 TEST(GraphErrors, BlocksMustBeANonEmptyObject) {
   json doc = valid();
   doc["blocks"] = json::object();
-  expect_error(build_error(doc), "test.json", "/blocks", "must be a non-empty object");
+  expect_error(error_of(doc), "test.json", "/blocks", "must be a non-empty object");
   doc.erase("blocks");
-  expect_error(build_error(doc), "test.json", "/blocks", "^is required");
+  expect_error(error_of(doc), "test.json", "/blocks", "^is required");
 }
 
 TEST(GraphErrors, BadBlockIds) {
   for (const char* id : {"a.b", "a b", "x=1"}) {
     json doc = valid();
     doc["blocks"][id] = {{"type", "sine"}};
-    expect_error(build_error(doc), "test.json", std::string("/blocks/") + id,
+    expect_error(error_of(doc), "test.json", std::string("/blocks/") + id,
                  "must be non-empty and contain no '\\.', '=' or spaces");
   }
   // A '/' in an id is escaped in the JSON pointer.
   json doc = valid();
   doc["blocks"]["a/b"] = {{"type", "sinee"}};
-  expect_error(build_error(doc), "test.json", "/blocks/a~1b/type", "unknown block type");
+  expect_error(error_of(doc), "test.json", "/blocks/a~1b/type", "unknown block type");
 }
 
 TEST(GraphErrors, UnknownBlockTypeSuggestsTheClosest) {
   json doc = valid();
   doc["blocks"]["source"]["type"] = "sinee";
-  const GraphError e = build_error(doc);
+  const GraphError e = error_of(doc);
   expect_error(e, "test.json", "/blocks/source/type",
                "^unknown block type 'sinee' \\(did you mean 'sine'\\?\\); known: ");
   for (const auto& name : builtins().names())
     EXPECT_TRUE(contains(e.message(), name));
   // Nothing close: no suggestion.
   doc["blocks"]["source"]["type"] = "zzzzzzzz";
-  EXPECT_FALSE(contains(build_error(doc).message(), "did you mean"));
+  EXPECT_FALSE(contains(error_of(doc).message(), "did you mean"));
   doc["blocks"]["source"].erase("type");
-  expect_error(build_error(doc), "test.json", "/blocks/source/type", "^is required");
+  expect_error(error_of(doc), "test.json", "/blocks/source/type", "^is required");
 }
 
 TEST(GraphErrors, UnknownBlockKey) {
   json doc = valid();
   doc["blocks"]["delay"]["prams"] = doc["blocks"]["delay"]["params"];
-  expect_error(build_error(doc), "test.json", "/blocks/delay/prams",
+  expect_error(error_of(doc), "test.json", "/blocks/delay/prams",
                "unknown key 'prams' .*\\(did you mean 'params'\\?\\)");
 }
 
 TEST(GraphErrors, UnknownParameterSuggestsTheClosest) {
   json doc = valid();
   doc["blocks"]["delay"]["params"] = {{"dela", 0.1}};
-  expect_error(build_error(doc), "test.json", "/blocks/delay/params/dela",
+  expect_error(error_of(doc), "test.json", "/blocks/delay/params/dela",
                "^unknown parameter 'dela' for transport_delay \\(parameters: delay, "
                "interpolation, initial\\) \\(did you mean 'delay'\\?\\)$");
 }
@@ -295,7 +293,7 @@ TEST(GraphErrors, UnknownParameterSuggestsTheClosest) {
 TEST(GraphErrors, MissingRequiredParameter) {
   json doc = valid();
   doc["blocks"]["delay"].erase("params");
-  expect_error(build_error(doc), "test.json", "/blocks/delay/params",
+  expect_error(error_of(doc), "test.json", "/blocks/delay/params",
                "^parameter 'delay' of transport_delay is required");
 }
 
@@ -332,7 +330,7 @@ TEST(GraphErrors, WrongParameterTypes) {
     SCOPED_TRACE(std::string(c.block) + "." + c.key + " = " + c.value.dump());
     json doc = valid();
     doc["blocks"][c.block]["params"][c.key] = c.value;
-    expect_error(build_error(doc), "test.json", c.pointer, c.message);
+    expect_error(error_of(doc), "test.json", c.pointer, c.message);
   }
 }
 
@@ -342,22 +340,21 @@ TEST(GraphErrors, NoiseAndSumParameters) {
                     {"n", {{"type", "gaussian_noise"}, {"params", {{"seed", -1}}}}},
                     {"s", {{"type", "sum"}, {"params", {{"signs", "+"}}}}}},
                    {{{"from", "c.y"}, {"to", "n.u"}}, {{"from", "n.y"}, {"to", "s.u0"}}});
-  expect_error(build_error(doc), "test.json", "/blocks/n/params/seed", "^must be in \\[0, ");
+  expect_error(error_of(doc), "test.json", "/blocks/n/params/seed", "^must be in \\[0, ");
   doc["blocks"]["n"]["params"] = {{"sigma", -0.5}};
-  expect_error(build_error(doc), "test.json", "/blocks/n/params/sigma",
-               "^must be >= 0, got -0\\.5$");
+  expect_error(error_of(doc), "test.json", "/blocks/n/params/sigma", "^must be >= 0, got -0\\.5$");
   doc["blocks"]["n"]["params"] = json::object();
   doc["blocks"]["s"]["params"]["signs"] = "+*";
-  expect_error(build_error(doc), "test.json", "/blocks/s/params/signs",
+  expect_error(error_of(doc), "test.json", "/blocks/s/params/signs",
                "must be a non-empty string of '\\+' and '-', got '\\+\\*'");
   doc["blocks"]["s"]["params"]["signs"] = "";
-  expect_error(build_error(doc), "test.json", "/blocks/s/params/signs", "non-empty string");
+  expect_error(error_of(doc), "test.json", "/blocks/s/params/signs", "non-empty string");
 }
 
 TEST(GraphErrors, SineParameterLengthsMustAgree) {
   json doc = valid();
   doc["blocks"]["source"]["params"] = {{"amplitude", {1, 2, 3}}, {"omega", {1, 2}}};
-  expect_error(build_error(doc), "test.json", "/blocks/source/params/omega",
+  expect_error(error_of(doc), "test.json", "/blocks/source/params/omega",
                "^has 2 elements; other parameters have 3");
 }
 
@@ -366,27 +363,27 @@ TEST(GraphErrors, SineParameterLengthsMustAgree) {
 TEST(GraphErrors, UnknownOutputPortListsPorts) {
   json doc = valid();
   doc["connections"][0]["from"] = "source.out";
-  expect_error(build_error(doc), "test.json", "/connections/0/from",
+  expect_error(error_of(doc), "test.json", "/connections/0/from",
                "^block 'source' \\(sine\\) has no output port 'out' \\(outputs: y[,)]");
 }
 
 TEST(GraphErrors, UnknownInputPortListsPorts) {
   json doc = valid();
   doc["connections"][0]["to"] = "delay.uu";
-  expect_error(build_error(doc), "test.json", "/connections/0/to",
+  expect_error(error_of(doc), "test.json", "/connections/0/to",
                "^block 'delay' \\(transport_delay\\) has no input port 'uu' \\(did you mean "
                "'u'\\?\\) \\(inputs: u\\)$");
   // A source has no inputs at all.
   doc = valid();
   doc["connections"][1]["to"] = "source.u";
-  expect_error(build_error(doc), "test.json", "/connections/1/to",
+  expect_error(error_of(doc), "test.json", "/connections/1/to",
                "has no input port 'u' \\(inputs: none\\)");
 }
 
 TEST(GraphErrors, UnknownBlockInAConnection) {
   json doc = valid();
   doc["connections"][0]["from"] = "sorce.y";
-  expect_error(build_error(doc), "test.json", "/connections/0/from",
+  expect_error(error_of(doc), "test.json", "/connections/0/from",
                "^no block 'sorce' \\(did you mean 'source'\\?\\) \\(blocks: delay, rec, "
                "source\\)$");
 }
@@ -395,21 +392,21 @@ TEST(GraphErrors, MalformedEndpoints) {
   for (const json& v : {json("source"), json(".y"), json("source."), json(3)}) {
     json doc = valid();
     doc["connections"][0]["from"] = v;
-    const GraphError e = build_error(doc);
+    const GraphError e = error_of(doc);
     EXPECT_EQ(e.pointer(), "/connections/0/from") << v.dump();
     EXPECT_TRUE(matches(e.message(), "<block id>\\.<port>")) << v.dump();
   }
   json doc = valid();
   doc["connections"][0] = {{"from", "source.y"}, {"to", "delay.u"}, {"gain", 2}};
-  expect_error(build_error(doc), "test.json", "/connections/0/gain", "unknown key 'gain'");
+  expect_error(error_of(doc), "test.json", "/connections/0/gain", "unknown key 'gain'");
   doc["connections"] = json::object();
-  expect_error(build_error(doc), "test.json", "/connections", "must be an array");
+  expect_error(error_of(doc), "test.json", "/connections", "must be an array");
 }
 
 TEST(GraphErrors, InputWithoutDriver) {
   json doc = valid();
   doc["connections"].erase(0);
-  expect_error(build_error(doc), "test.json", "/connections",
+  expect_error(error_of(doc), "test.json", "/connections",
                "^input 'delay\\.u' has no driver; add \\{\"from\": \"<block>\\.<port>\", \"to\": "
                "\"delay\\.u\"\\}$");
 }
@@ -418,7 +415,7 @@ TEST(GraphErrors, TwoDriversForOneInput) {
   json doc = valid();
   doc["blocks"]["other"] = {{"type", "constant"}, {"params", {{"value", 1}}}};
   doc["connections"].push_back({{"from", "other.y"}, {"to", "rec.u"}});
-  expect_error(build_error(doc), "test.json", "/connections/2/to",
+  expect_error(error_of(doc), "test.json", "/connections/2/to",
                "^input 'rec\\.u' already has a driver: 'delay\\.y' \\(/connections/1\\); an input "
                "has exactly one driver$");
 }
@@ -439,11 +436,11 @@ json sum_of(json a, json b) {
 TEST(GraphErrors, WidthMismatchIntoASum) {
   // A width-2 signal and a width-1 signal into one sum. u0's width is only known one
   // propagation round after u1's (it comes through a gain): the message still names both.
-  const GraphError e = build_error(sum_of({1, 2}, 1));
+  const GraphError e = error_of(sum_of({1, 2}, 1));
   expect_error(e, "test.json", "/blocks/s/params/signs",
                "^every input of a sum must have the same width: u0 has 2, u1 has 1$");
   // The other way round.
-  expect_error(build_error(sum_of(1, {1, 2})), "test.json", "/blocks/s/params/signs",
+  expect_error(error_of(sum_of(1, {1, 2})), "test.json", "/blocks/s/params/signs",
                "^every input of a sum must have the same width: u0 has 1, u1 has 2$");
   EXPECT_NO_THROW(build(sum_of({1, 2}, {3, 4})));
 }
@@ -451,20 +448,20 @@ TEST(GraphErrors, WidthMismatchIntoASum) {
 TEST(GraphErrors, WidthMismatchOfVectorParameters) {
   json doc = sum_of({1, 2, 3}, {4, 5, 6});
   doc["blocks"]["g"]["params"]["k"] = {1, 2};
-  expect_error(build_error(doc), "test.json", "/blocks/g/params/k",
+  expect_error(error_of(doc), "test.json", "/blocks/g/params/k",
                "^has 2 elements but the signal has width 3 \\(give one value or 3\\)$");
   // An integrator whose x0 fixes width 3, driven by a width-2 signal.
   json integ = graph({{"t_end", 1}, {"dt", 0.1}},
                      {{"c", {{"type", "constant"}, {"params", {{"value", {1, 2}}}}}},
                       {"i", {{"type", "integrator"}, {"params", {{"x0", {0, 0, 0}}}}}}},
                      {{{"from", "c.y"}, {"to", "i.u"}}});
-  expect_error(build_error(integ), "test.json", "/blocks/i/params/x0",
+  expect_error(error_of(integ), "test.json", "/blocks/i/params/x0",
                "has 3 elements but input u has width 2");
   // A delay's `initial` must fit the width too.
   json delay = valid();
   delay["blocks"]["source"]["params"] = {{"amplitude", {1, 2}}};
   delay["blocks"]["delay"]["params"]["initial"] = {0, 0, 0};
-  expect_error(build_error(delay), "test.json", "/blocks/delay/params/initial",
+  expect_error(error_of(delay), "test.json", "/blocks/delay/params/initial",
                "has 3 elements but the signal has width 2");
 }
 
@@ -473,7 +470,7 @@ TEST(GraphErrors, WidthThatNothingFixes) {
   json doc = graph({{"t_end", 1}, {"dt", 0.1}},
                    {{"i", {{"type", "integrator"}}}, {"g", {{"type", "gain"}}}},
                    {{{"from", "i.y"}, {"to", "g.u"}}, {{"from", "g.y"}, {"to", "i.u"}}});
-  const GraphError e = build_error(doc);
+  const GraphError e = error_of(doc);
   EXPECT_TRUE(matches(e.pointer(), "^/blocks/(g|i)$"));
   EXPECT_TRUE(matches(e.message(), "^cannot infer the width of output '(g|i)\\.y'"));
   // An array x0 fixes it: [1, 2] to width 2, and [1] to width 1 (a number does not).
@@ -482,7 +479,7 @@ TEST(GraphErrors, WidthThatNothingFixes) {
   doc["blocks"]["i"]["params"]["x0"] = json::array({1});
   EXPECT_EQ(build(doc)->num_states(), 1u);
   doc["blocks"]["i"]["params"]["x0"] = 1;
-  EXPECT_TRUE(matches(build_error(doc).message(), "^cannot infer the width"));
+  EXPECT_TRUE(matches(error_of(doc).message(), "^cannot infer the width"));
 }
 
 // ---- loops -----------------------------------------------------------------------------------
@@ -498,7 +495,7 @@ TEST(GraphErrors, AlgebraicLoopNamesEveryBlockInIt) {
                     {{"from", "s.y"}, {"to", "g.u"}},
                     {{"from", "g.y"}, {"to", "s.u1"}},
                     {{"from", "g.y"}, {"to", "tail.u"}}});
-  const GraphError e = build_error(doc);
+  const GraphError e = error_of(doc);
   expect_error(e, "test.json", "/connections",
                "^algebraic loop through blocks g, s: each feeds its input straight to its output; "
                "break the loop with an integrator or a transport_delay$");
@@ -510,7 +507,7 @@ TEST(GraphErrors, SelfLoop) {
       graph({{"t_end", 1}, {"dt", 0.1}},
             {{"c", {{"type", "constant"}, {"params", {{"value", 1}}}}}, {"s", {{"type", "sum"}}}},
             {{{"from", "c.y"}, {"to", "s.u0"}}, {{"from", "s.y"}, {"to", "s.u1"}}});
-  expect_error(build_error(doc), "test.json", "/connections", "^algebraic loop through blocks s:");
+  expect_error(error_of(doc), "test.json", "/connections", "^algebraic loop through blocks s:");
 }
 
 TEST(GraphErrors, LoopBrokenByAnIntegratorIsAccepted) {
@@ -556,7 +553,7 @@ TEST(GraphErrors, LoopBrokenByATransportDelayIsAccepted) {
 TEST(GraphErrors, DelayShorterThanDtIsRefused) {
   json doc = valid();
   doc["blocks"]["delay"]["params"]["delay"] = 0.005;
-  expect_error(build_error(doc), "test.json", "/blocks/delay/params/delay",
+  expect_error(error_of(doc), "test.json", "/blocks/delay/params/delay",
                "^must be >= dt \\(0\\.01\\), got 0\\.005: a shorter delay needs input values not "
                "yet computed$");
 }

@@ -2,7 +2,6 @@
 #include <algorithm>
 #include <fstream>
 #include <sstream>
-#include <unordered_set>
 
 #include "blockflow/diagram.hpp"
 
@@ -37,70 +36,130 @@ std::string parse_reason(std::string what) {
   return what;
 }
 
+/// Builds the document from nlohmann's SAX events, checking on the way that no object repeats a
+/// key. JSON allows repeated keys and nlohmann keeps the last; in a graph a repeated block id or
+/// parameter is a mistake. The document itself is the set of keys seen, so the check costs one
+/// map lookup per key. (nlohmann's callback parser would also do, but it rescans every parent
+/// object each time a child ends: quadratic in the number of blocks.)
+class GraphSax {
+ public:
+  using string_t = json::string_t;
+  using binary_t = json::binary_t;
+
+  json root;
+  std::string duplicate;       ///< "\"<key>\" appears twice in <pointer>", the first one found
+  std::size_t error_byte = 0;  ///< where the offending token starts
+  std::string error;           ///< nlohmann's message, empty when parsing succeeded
+
+  bool null() {
+    put(nullptr);
+    return true;
+  }
+  bool boolean(bool v) {
+    put(v);
+    return true;
+  }
+  bool number_integer(json::number_integer_t v) {
+    put(v);
+    return true;
+  }
+  bool number_unsigned(json::number_unsigned_t v) {
+    put(v);
+    return true;
+  }
+  bool number_float(json::number_float_t v, const string_t&) {
+    put(v);
+    return true;
+  }
+  bool string(string_t& v) {
+    put(std::move(v));
+    return true;
+  }
+  bool binary(binary_t& v) {
+    put(json::binary(std::move(v)));
+    return true;
+  }
+  bool start_object(std::size_t) { return open(json::object()); }
+  bool start_array(std::size_t) { return open(json::array()); }
+  bool end_object() { return close(); }
+  bool end_array() { return close(); }
+  bool key(string_t& k) {
+    Frame& f = stack_.back();
+    if (duplicate.empty() && f.value->contains(k)) {
+      std::string where;
+      for (std::size_t i = 1; i < stack_.size(); ++i)
+        where += "/" + escape(stack_[i].token);
+      duplicate = "\"" + k + "\" appears twice in " + (where.empty() ? "/" : where);
+    }
+    key_ = std::move(k);
+    return true;
+  }
+  /// `byte` is one past the offending character; `token` is what was read of the value it ends.
+  bool parse_error(std::size_t byte, const std::string& token,
+                   const nlohmann::detail::exception& e) {
+    // A number too large for a double (406) is pointed at where it starts, anything else at the
+    // character that made it malformed.
+    const std::size_t back = e.id == 406 ? std::max<std::size_t>(token.size(), 1) : 1;
+    error_byte = byte - std::min(byte, back);
+    error = e.what();
+    return false;
+  }
+
+ private:
+  struct Frame {
+    json* value;
+    std::string token;  // JSON pointer token of this container in its parent
+  };
+
+  /// Stores v as the next value of the innermost container (or as the root).
+  template <class V>
+  json* put(V&& v) {
+    if (stack_.empty()) {
+      root = json(std::forward<V>(v));
+      return &root;
+    }
+    json& c = *stack_.back().value;
+    if (c.is_object()) return &(c[key_] = json(std::forward<V>(v)));
+    c.push_back(json(std::forward<V>(v)));
+    return &c.back();
+  }
+  bool open(json empty) {
+    std::string token;
+    if (!stack_.empty())
+      token = stack_.back().value->is_object() ? key_ : std::to_string(stack_.back().value->size());
+    json* v = put(std::move(empty));
+    stack_.push_back({v, std::move(token)});
+    return true;
+  }
+  bool close() {
+    stack_.pop_back();
+    return true;
+  }
+  static std::string escape(const std::string& token) {
+    std::string out;
+    for (char ch : token)
+      out += ch == '~' ? "~0" : ch == '/' ? "~1" : std::string(1, ch);
+    return out;
+  }
+
+  std::vector<Frame> stack_;
+  std::string key_;
+};
+
 }  // namespace
 
 GraphSpec parse_graph(const std::string& text, const std::string& file) {
   GraphSpec spec;
   spec.file = file;
-  // JSON allows repeated keys and nlohmann keeps the last; in a graph a repeated block id or
-  // parameter is a mistake, so the parser callback tracks the keys of every open container.
-  struct Frame {
-    bool object;
-    std::string name;  // JSON pointer token of this container in its parent
-    std::unordered_set<std::string> keys;
-    std::string last_key;
-    std::size_t items = 0;  // arrays: elements seen so far
-  };
-  std::vector<Frame> stack;
-  std::string duplicate;
-  auto child_name = [&]() -> std::string {
-    if (stack.empty()) return "";
-    Frame& f = stack.back();
-    return f.object ? f.last_key : std::to_string(f.items++);
-  };
-  auto callback = [&](int /*depth*/, json::parse_event_t event, json& parsed) {
-    if (!duplicate.empty()) return true;
-    switch (event) {
-      case json::parse_event_t::object_start:
-      case json::parse_event_t::array_start: {
-        std::string name = child_name();
-        stack.push_back({event == json::parse_event_t::object_start, std::move(name), {}, {}, 0});
-        break;
-      }
-      case json::parse_event_t::object_end:
-      case json::parse_event_t::array_end:
-        if (!stack.empty()) stack.pop_back();
-        break;
-      case json::parse_event_t::key: {
-        Frame& f = stack.back();
-        const auto& key = parsed.get_ref<const std::string&>();
-        if (!f.keys.insert(key).second) {
-          for (std::size_t i = 1; i < stack.size(); ++i)
-            duplicate += "/" + stack[i].name;
-          duplicate = "\"" + key + "\" appears twice in " + (duplicate.empty() ? "/" : duplicate);
-        } else {
-          f.last_key = key;
-        }
-        break;
-      }
-      case json::parse_event_t::value:
-        if (!stack.empty() && !stack.back().object) ++stack.back().items;
-        break;
-    }
-    return true;
-  };
-  try {
-    spec.doc = json::parse(text, callback);
-  } catch (const json::parse_error& e) {
-    // e.byte is one past the offending character.
-    throw GraphError(file, line_column(text, e.byte == 0 ? 0 : e.byte - 1),
-                     "malformed JSON: " + parse_reason(e.what()));
-  } catch (const json::exception& e) {  // e.g. a number too large for a double
-    throw GraphError(file, "", "malformed JSON: " + parse_reason(e.what()));
+  GraphSax sax;
+  if (!json::sax_parse(text, &sax)) {
+    throw GraphError(file, line_column(text, sax.error_byte),
+                     "malformed JSON: " + parse_reason(sax.error));
   }
-  if (!duplicate.empty())
-    throw GraphError(file, "",
-                     "the key " + duplicate + " (block ids and parameter names must be unique)");
+  if (!sax.duplicate.empty())
+    throw GraphError(
+        file, "", "the key " + sax.duplicate + " (block ids and parameter names must be unique)");
+  spec.doc = std::move(sax.root);
   if (!spec.doc.is_object())
     throw GraphError(file, "/",
                      "a graph must be a JSON object, got " + std::string(spec.doc.type_name()));
