@@ -5,7 +5,8 @@
 //     transport_delay does it (same stencil choice and arithmetic, so the results agree),
 //   - the high-gain chain (eq. 20) and, for the two-step differentiator, the shifted chain (eq. 21)
 //     with R(t) = R0 t^p up to t_max (eq. 16), gains recomputed only when R changes,
-//   - the classic RK4 step with odeint's coefficients and summation order.
+//   - the classic RK4 step with odeint's coefficients and summation order, from grid point to
+//     grid point (t_k = k dt, step t_{k+1} - t_k) as the runtime steps.
 #pragma once
 
 #include <algorithm>
@@ -51,11 +52,13 @@ class FusedPaper {
     std::array<double, S> x{}, k1, k2, k3, k4, xt;
     count_ = 0;
     R_ = std::nan("");
-    const double h = s_.dt, h2 = 0.5 * h, c1 = (1.0 / 6) * h, c2 = (1.0 / 3) * h;
     hist_[0] = std::sin(0.0);
     count_ = 1;
     for (std::int64_t step = 0; step < s_.steps; ++step) {
-      const double t = static_cast<double>(step) * h;
+      // From grid point to grid point, as the runtime steps.
+      const double t = static_cast<double>(step) * s_.dt;
+      const double t1 = static_cast<double>(step + 1) * s_.dt;
+      const double h = t1 - t, h2 = 0.5 * h, c1 = (1.0 / 6) * h, c2 = (1.0 / 3) * h;
       f(t, x, k1);
       for (int i = 0; i < S; ++i)
         xt[i] = x[i] + h2 * k1[i];
@@ -68,7 +71,7 @@ class FusedPaper {
       f(t + h, xt, k4);
       for (int i = 0; i < S; ++i)
         x[i] = x[i] + c1 * k1[i] + c2 * k2[i] + c2 * k3[i] + c1 * k4[i];
-      hist_[count_ & mask_] = std::sin(static_cast<double>(step + 1) * h);
+      hist_[count_ & mask_] = std::sin(t1);
       ++count_;
     }
     return x;

@@ -41,11 +41,15 @@ class Sine final : public Block {
   void do_outputs(double t, ConstVec, Inputs, Outputs y) override {
     Vec out = y[0];
     const std::size_t w = out.size();
+    if (m_ == 0) {  // no cosine to compute
+      for (std::size_t i = 0; i < w; ++i)
+        out[i] = a_[i] * std::sin(omega_[i] * t + phase_[i]) + bias_[i];
+      return;
+    }
     for (std::size_t i = 0; i < w; ++i) {
       const double arg = omega_[i] * t + phase_[i];
       const double s = std::sin(arg);
       out[i] = a_[i] * s + bias_[i];
-      if (m_ == 0) continue;
       // d^d/dt^d sin(arg) cycles through cos, -sin, -cos, sin, scaled by omega^d.
       const double c = std::cos(arg);
       const double cycle[4] = {c, -s, -c, s};

@@ -6,16 +6,21 @@
 // What a stage evaluates (derived once by prepare()):
 //   - derivatives of every block with continuous states;
 //   - outputs of the blocks those derivatives read, transitively through direct-feedthrough
-//     inputs, and of every block with states. A block whose output only feeds non-feedthrough
-//     inputs of stateless blocks (a source into a delay or a sink) is not re-evaluated at stages:
-//     nothing reads its output before the next major step recomputes it.
+//     inputs. A block whose output only feeds non-feedthrough inputs of stateless blocks (a source
+//     into a delay or a sink) is not re-evaluated at stages, and neither is a block with states
+//     whose outputs no derivative reads (a differentiator into a sink): nothing reads those
+//     outputs before the next major step recomputes them.
 //   - at the stage that repeats the major step's (t, x) (the first stage of every explicit
 //     method), only those of them that have a discrete update, or read such a block through
 //     feedthrough inputs: the others would recompute the values the major step just wrote;
 //   - at a stage at the same t as the previous one (RK4's second and third), only those that
 //     depend on x: that have states or read such a block through feedthrough inputs.
+// And the major step skips the stage-evaluated outputs that do not depend on x when the last
+// stage was at its t (RK4's fourth stage is at t + dt): the buffer already holds them.
 // Outputs are functions of (t, x, feedthrough inputs, discrete state), and the discrete state
 // changes only in update(), so the values skipped are exactly the ones already in the buffer.
+// Steps run from grid point to grid point, t_k = t_start + k dt, with the step t_{k+1} - t_k, so
+// a stage at "t + dt" lands exactly on t_{k+1} (the difference of nearby doubles is exact).
 #include <cmath>
 
 #include "blockflow/diagram.hpp"
@@ -31,11 +36,11 @@ class DiagramSystem final : public OdeSystem {
     const std::vector<Diagram::Call>* calls = &d_.stage_calls_;
     if (d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_)
       calls = &d_.first_calls_;
-    else if (d_.stage_valid_ && t == d_.stage_t_)
+    else if (d_.fresh_valid_ && t == d_.fresh_t_)
       calls = &d_.same_t_calls_;
     d_.major_fresh_ = false;
-    d_.stage_valid_ = true;
-    d_.stage_t_ = t;
+    d_.fresh_valid_ = true;
+    d_.fresh_t_ = t;
     d_.eval_outputs(*calls, t, x.data());
     d_.eval_derivatives(t, x.data(), dxdt.data());
   }
@@ -93,25 +98,25 @@ void Diagram::prepare() {
   auto feedthrough = [&](std::size_t k, std::size_t p) {
     return nodes_[k].block->input_ports()[p].feedthrough;
   };
-  // needed: outputs read (directly or through feedthrough chains) by some derivative.
+  // needed: outputs read by some derivative, directly or through feedthrough chains. A
+  // derivative reads every input of its block; an output reads the block's feedthrough inputs.
   std::vector<char> needed(n, 0);
   std::vector<std::size_t> work;
-  for (std::size_t k : state_nodes_) {
-    needed[k] = 1;
-    work.push_back(k);
-  }
+  auto need = [&](const ConstVec& v) {
+    const std::size_t j = driver(v);
+    if (!needed[j]) {
+      needed[j] = 1;
+      work.push_back(j);
+    }
+  };
+  for (std::size_t k : state_nodes_)
+    for (const ConstVec& v : nodes_[k].in)
+      need(v);
   while (!work.empty()) {
     const std::size_t k = work.back();
     work.pop_back();
-    const bool has_states = nodes_[k].nx > 0;
-    for (std::size_t p = 0; p < nodes_[k].in.size(); ++p) {
-      if (!has_states && !feedthrough(k, p)) continue;
-      const std::size_t j = driver(nodes_[k].in[p]);
-      if (!needed[j]) {
-        needed[j] = 1;
-        work.push_back(j);
-      }
-    }
+    for (std::size_t p = 0; p < nodes_[k].in.size(); ++p)
+      if (feedthrough(k, p)) need(nodes_[k].in[p]);
   }
   // changed: outputs that may differ from the major step's at the same (t, x), because the block
   // or a feedthrough ancestor updated its discrete state since. Nodes are in evaluation order,
@@ -148,6 +153,7 @@ void Diagram::prepare() {
     out_views_.insert(out_views_.end(), node.out.begin(), node.out.end());
   }
   major_calls_.clear();
+  major_rest_.clear();
   stage_calls_.clear();
   first_calls_.clear();
   same_t_calls_.clear();
@@ -155,6 +161,7 @@ void Diagram::prepare() {
   update_calls_.clear();
   for (std::size_t k : output_nodes_) {
     major_calls_.push_back(calls[k]);
+    if (!needed[k] || on_x[k]) major_rest_.push_back(calls[k]);
     if (needed[k]) stage_calls_.push_back(calls[k]);
     if (needed[k] && changed[k]) first_calls_.push_back(calls[k]);
     if (needed[k] && on_x[k]) same_t_calls_.push_back(calls[k]);
@@ -184,7 +191,7 @@ void Diagram::eval_derivatives(double t, const double* x, double* dx) {
 
 void Diagram::major_step(double t) {
   const double* x = x_.data();
-  eval_outputs(major_calls_, t, x);
+  eval_outputs(fresh_valid_ && t == fresh_t_ ? major_rest_ : major_calls_, t, x);
   check_finite(t);
   for (const Call& c : update_calls_) {
     current_ = c.node;
@@ -192,7 +199,7 @@ void Diagram::major_step(double t) {
   }
   major_t_ = t;
   major_fresh_ = true;
-  stage_valid_ = false;
+  fresh_valid_ = false;  // the updates may have changed what the outputs would be
 }
 
 void Diagram::check_finite(double t) const {
@@ -252,12 +259,14 @@ RunSummary Diagram::run(const RunOptions& options) {
       current_ = i;
       n.block->initialize(info.t_start, Vec(x_.data() + n.x_offset, n.nx));
     }
+    major_fresh_ = fresh_valid_ = false;
     major_step(info.t_start);
     summary.status = RunStatus::kCompleted;
     for (k = 0; k < info.steps; ++k) {
       const double t = info.t_start + static_cast<double>(k) * info.dt;
-      if (!x_.empty()) solver_->step(system, x_, t, info.dt);
-      major_step(info.t_start + static_cast<double>(k + 1) * info.dt);
+      const double t_next = info.t_start + static_cast<double>(k + 1) * info.dt;
+      if (!x_.empty()) solver_->step(system, x_, t, t_next - t);
+      major_step(t_next);
       if (options.stop && options.stop->load(std::memory_order_relaxed)) [[unlikely]] {
         summary.status = RunStatus::kInterrupted;
         ++k;

@@ -166,6 +166,7 @@ class Diagram {
   std::vector<ConstVec> in_views_;  // every node's input views, in evaluation order
   std::vector<Vec> out_views_;      // every node's output views, in evaluation order
   std::vector<Call> major_calls_;   // outputs at a major step: every node with outputs
+  std::vector<Call> major_rest_;    // ... when the last stage was at the major step's t
   std::vector<Call> stage_calls_;   // outputs at a solver stage: only what derivatives need
   std::vector<Call> first_calls_;   // ... at the stage that repeats the major step's (t, x)
   std::vector<Call> same_t_calls_;  // ... at a stage at the previous stage's t: x-dependent ones
@@ -173,8 +174,10 @@ class Diagram {
   std::vector<Call> update_calls_;  // nodes with a discrete update
   double major_t_ = 0;              // time of the last major step
   bool major_fresh_ = false;        // no solver evaluation since the last major step
-  double stage_t_ = 0;              // time of the last stage evaluation
-  bool stage_valid_ = false;        // a stage was evaluated since the last major step
+  // The outputs that stages evaluate and that do not depend on x hold their values at fresh_t_
+  // (under the current discrete state) when fresh_valid_.
+  double fresh_t_ = 0;
+  bool fresh_valid_ = false;
 };
 
 }  // namespace blockflow

@@ -1,0 +1,144 @@
+// What the stepping loop evaluates, and that what it skips is never read stale. A "probe" block
+// (y = 2 u, or with a state x' = u, y = x) counts its output evaluations; the diagrams around it
+// have closed-form solutions, so an output left stale at a stage would show as an O(dt) error in
+// an RK4 result that is otherwise accurate to O(dt^4).
+#include <cmath>
+
+#include "blockflow/blocks/builtin.hpp"
+#include "support.hpp"
+
+namespace blockflow::test {
+namespace {
+
+class Probe final : public Block {
+ public:
+  explicit Probe(const Params& p) : stateful_(p.boolean("stateful")) {
+    declare_input("u", 1, /*feedthrough=*/!stateful_);
+    declare_output("y", 1);
+    if (stateful_) declare_states(1);
+    calls = 0;
+  }
+  static inline std::int64_t calls = 0;  // output evaluations of the last probe built
+
+ protected:
+  void do_outputs(double, ConstVec x, Inputs u, Outputs y) override {
+    ++calls;
+    y[0][0] = stateful_ ? x[0] : 2 * u[0][0];
+  }
+  void do_derivatives(double, ConstVec, Inputs u, Vec dx) override { dx[0] = u[0][0]; }
+
+ private:
+  bool stateful_;
+};
+
+const Registry& probe_registry() {
+  static const Registry r = [] {
+    Registry reg;
+    register_builtin_blocks(reg);
+    reg.add({.name = "probe",
+             .doc = "test probe",
+             .params = {{"stateful", false, "x' = u, y = x instead of y = 2 u"}},
+             .inputs = {{"u", "1", ""}},
+             .outputs = {{"y", "1", ""}},
+             .factory = [](const Params& p) { return make_block<Probe>(p); }});
+    return reg;
+  }();
+  return r;
+}
+
+constexpr double kDt = 0.01;
+constexpr std::int64_t kSteps = 200;  // t in [0, 2]
+
+json connect(std::initializer_list<std::pair<const char*, const char*>> edges) {
+  json c = json::array();
+  for (const auto& [from, to] : edges)
+    c.push_back({{"from", from}, {"to", to}});
+  return c;
+}
+
+/// Runs the graph and returns the last recorded value of sink column 1.
+double run_last(const json& blocks, const json& connections) {
+  json b = blocks;
+  b["sink"] = {{"type", "memory_sink"}};
+  auto d =
+      build(graph({{"t_end", kDt * kSteps}, {"dt", kDt}}, b, connections), {}, probe_registry());
+  d->run();
+  const Recording& r = d->recording("sink");
+  return r.at(r.rows() - 1, 1);
+}
+
+TEST(Evaluation, FeedthroughOfASourceIsEvaluatedAtTheStagesThatChangeItsTime) {
+  // sine -> probe -> integrator: x(t) = 2 (1 - cos t). The probe depends on t only: RK4 needs it
+  // at t + dt/2 and t + dt, the major step reuses the value at t + dt, stage 1 the major step's.
+  const double x = run_last(
+      {{"src", {{"type", "sine"}}}, {"p", {{"type", "probe"}}}, {"int", {{"type", "integrator"}}}},
+      connect({{"src.y", "p.u"}, {"p.y", "int.u"}, {"int.y", "sink.u"}}));
+  EXPECT_NEAR(x, 2 * (1 - std::cos(kDt * kSteps)), 1e-9);
+  EXPECT_EQ(Probe::calls, 1 + 2 * kSteps);
+}
+
+TEST(Evaluation, AfterADiscreteUpdateTheFirstStageReEvaluates) {
+  // sine -> transport_delay(d) -> probe -> integrator: the delay's update at each major step
+  // may change its output at the same t, so stage 1 evaluates again. x(t) = 2 (cos(-d) - cos(t-d))
+  // for t >= d, 0 before (the delay's initial output).
+  const double d = 0.5;
+  const double x = run_last(
+      {{"src", {{"type", "sine"}}},
+       {"delay", {{"type", "transport_delay"}, {"params", {{"delay", d}}}}},
+       {"p", {{"type", "probe"}}},
+       {"int", {{"type", "integrator"}}}},
+      connect({{"src.y", "delay.u"}, {"delay.y", "p.u"}, {"p.y", "int.u"}, {"int.y", "sink.u"}}));
+  const double t = kDt * kSteps;
+  EXPECT_NEAR(x, 2 * (std::cos(0.0) - std::cos(t - d)), 1e-7);
+  EXPECT_EQ(Probe::calls, 1 + 3 * kSteps);
+}
+
+TEST(Evaluation, OutputsThatDependOnTheStateAreEvaluatedAtEveryStageThatMovesIt) {
+  // A loop: y' = 1 - y through sum(u0 - u1) -> integrator, with the probe (y -> 2y, then gain 0.5)
+  // on the feedback path: y(t) = 1 - e^-t. The probe depends on x: the major step, stages 2, 3
+  // and 4; stage 1 repeats the major step's (t, x) and there is no update.
+  const double y = run_last({{"one", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                             {"sum", {{"type", "sum"}, {"params", {{"signs", "+-"}}}}},
+                             {"int", {{"type", "integrator"}}},
+                             {"p", {{"type", "probe"}}},
+                             {"half", {{"type", "gain"}, {"params", {{"k", 0.5}}}}}},
+                            connect({{"one.y", "sum.u0"},
+                                     {"half.y", "sum.u1"},
+                                     {"sum.y", "int.u"},
+                                     {"int.y", "p.u"},
+                                     {"p.y", "half.u"},
+                                     {"int.y", "sink.u"}}));
+  EXPECT_NEAR(y, 1 - std::exp(-kDt * kSteps), 1e-9);
+  EXPECT_EQ(Probe::calls, 1 + 4 * kSteps);
+}
+
+TEST(Evaluation, AStatefulBlockThatNoDerivativeReadsIsEvaluatedAtMajorStepsOnly) {
+  // sine -> probe(x' = u, y = x) -> sink: x(t) = 1 - cos t; nothing reads y at a stage.
+  const double x = run_last(
+      {{"src", {{"type", "sine"}}}, {"p", {{"type", "probe"}, {"params", {{"stateful", true}}}}}},
+      connect({{"src.y", "p.u"}, {"p.y", "sink.u"}}));
+  EXPECT_NEAR(x, 1 - std::cos(kDt * kSteps), 1e-9);
+  EXPECT_EQ(Probe::calls, 1 + kSteps);
+}
+
+TEST(Evaluation, EulerEvaluatesAtEveryMajorStep) {
+  // One stage per step, at the major step's (t, x) with no update: only the major step evaluates.
+  json b = {{"src", {{"type", "sine"}}},
+            {"p", {{"type", "probe"}}},
+            {"int", {{"type", "integrator"}}},
+            {"sink", {{"type", "memory_sink"}}}};
+  auto d = build(graph({{"t_end", kDt * kSteps}, {"dt", kDt}, {"solver", "euler"}}, b,
+                       connect({{"src.y", "p.u"}, {"p.y", "int.u"}, {"int.y", "sink.u"}})),
+                 {}, probe_registry());
+  d->run();
+  // Euler: x_{k+1} = x_k + dt 2 sin(t_k), summed exactly.
+  double x = 0;
+  for (std::int64_t k = 0; k < kSteps; ++k)
+    x += kDt * 2 * std::sin(static_cast<double>(k) * kDt);
+  const Recording& r = d->recording("sink");
+  EXPECT_NEAR(r.at(r.rows() - 1, 1), x, 1e-12);
+  EXPECT_EQ(Probe::calls, 1 + kSteps);
+}
+
+}  // namespace
+}  // namespace blockflow::test
