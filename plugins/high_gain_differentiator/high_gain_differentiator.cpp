@@ -1,15 +1,17 @@
 // high_gain_differentiator: the classic high-gain differentiator, eq. (1) / (19). Its estimates
 // x_i converge to v^(i-1)(t - Delta): the derivatives at the measurement's (delayed) time.
+#include <array>
+
 #include "blockflow/differentiator/chain.hpp"
 #include "blockflow/plugin.hpp"
 
 namespace blockflow::differentiator {
 namespace {
 
+template <std::size_t N>
 class HighGainDifferentiator final : public Block {
  public:
-  explicit HighGainDifferentiator(const Params& p)
-      : cfg_(parse_chain(p)), gains_(cfg_.k, 0.0), g_(cfg_.k.size()) {
+  explicit HighGainDifferentiator(const Params& p) : cfg_(parse_chain(p)), gains_(cfg_.k, 0.0) {
     declare_input("u", 1, /*feedthrough=*/false);
     declare_output("x", cfg_.order);
     declare_states(static_cast<std::size_t>(cfg_.order));
@@ -22,16 +24,16 @@ class HighGainDifferentiator final : public Block {
   void do_derivatives(double t, ConstVec x, Inputs u, Vec dx) override {
     const double R = cfg_.R(t);
     if (R != R_) {  // constant after t_max: the gains are computed once
-      gains_.evaluate(R, g_.data());
+      gains_.evaluate(R, g_.data(), Order<N>{});
       R_ = R;
     }
-    chain_derivatives(x.data(), g_.data(), u[0][0] - x[0], dx.data(), g_.size());  // eq. (1)
+    chain_derivatives(x.data(), g_.data(), u[0][0] - x[0], dx.data(), Order<N>{});  // eq. (1)
   }
 
  private:
   ChainConfig cfg_;
   ShiftedGains gains_;  // D = 0: g_i = k_i R^i
-  std::vector<double> g_;
+  std::array<double, N> g_{};
   double R_ = std::nan("");
 };
 
@@ -42,7 +44,11 @@ void register_blocks(Registry& r) {
          .params = chain_param_specs(),
          .inputs = {{"u", "1", "the measured signal v(t - Delta)"}},
          .outputs = {{"x", "order", "estimates of v, v', ..., v^(n-1) at t - Delta"}},
-         .factory = [](const Params& p) { return make_block<HighGainDifferentiator>(p); }});
+         .factory = [](const Params& p) {
+           return with_order(chain_order(p), [&]<std::size_t N>() {
+             return make_block<HighGainDifferentiator<N>>(p);
+           });
+         }});
 }
 
 }  // namespace

@@ -37,7 +37,7 @@ std::vector<std::string> block_ids(const Params& p, const std::string& at, const
   return ids;
 }
 
-class TwoStepDifferentiator final : public Block {
+class TwoStepDifferentiator : public Block {
  public:
   explicit TwoStepDifferentiator(const Params& p)
       : params_(p), cfg_(parse_chain(p)), delta_(p.positive("delta")) {
@@ -91,16 +91,18 @@ class TwoStepDifferentiator final : public Block {
     std::copy(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(n_), y[0].begin());
     std::copy(x.begin() + static_cast<std::ptrdiff_t>(n_), x.end(), y[1].begin());
   }
-  void do_derivatives(double t, ConstVec x, Inputs u, Vec dx) override {
+  /// The derivatives of both stages; Size is the order, std::size_t or Order<N>.
+  template <class Size>
+  void chain_step(double t, ConstVec x, Inputs u, Vec dx, Size n) {
     const double R = cfg_.R(t);
-    if (R != R_) {
-      stage1_.evaluate(R, g_.data());
-      stage2_.evaluate(R, g_.data() + n_);
+    if (R != R_) {  // constant after t_max: the gains are computed once
+      stage1_.evaluate(R, g_.data(), n);
+      stage2_.evaluate(R, g_.data() + n, n);
       R_ = R;
     }
     const double e = u[0][0] - x[0];  // v(t - Delta) - x_{1,1}: drives both stages
-    chain_derivatives(x.data(), g_.data(), e, dx.data(), n_);                 // eq. (17)
-    chain_derivatives(x.data() + n_, g_.data() + n_, e, dx.data() + n_, n_);  // eq. (18)
+    chain_derivatives(x.data(), g_.data(), e, dx.data(), n);              // eq. (17)
+    chain_derivatives(x.data() + n, g_.data() + n, e, dx.data() + n, n);  // eq. (18)
   }
 
  private:
@@ -251,6 +253,18 @@ class TwoStepDifferentiator final : public Block {
   double R_ = std::nan("");
 };
 
+/// The block for order N: the derivatives with the loops unrolled.
+template <std::size_t N>
+class TwoStepOfOrder final : public TwoStepDifferentiator {
+ public:
+  using TwoStepDifferentiator::TwoStepDifferentiator;
+
+ protected:
+  void do_derivatives(double t, ConstVec x, Inputs u, Vec dx) override {
+    chain_step(t, x, u, dx, Order<N>{});
+  }
+};
+
 void register_blocks(Registry& r) {
   std::vector<ParamSpec> params = chain_param_specs();
   params.push_back({"delta", nullptr, "the measurement delay Delta, s (> 0)"});
@@ -274,7 +288,10 @@ void register_blocks(Registry& r) {
                      {"stage2", "order",
                       "step 2: estimates of the present v(t), v'(t), ... (of v(t + Delta_g), "
                       "... with Delta_g)"}},
-         .factory = [](const Params& p) { return make_block<TwoStepDifferentiator>(p); }});
+         .factory = [](const Params& p) {
+           return with_order(chain_order(p),
+                             [&]<std::size_t N>() { return make_block<TwoStepOfOrder<N>>(p); });
+         }});
 }
 
 }  // namespace

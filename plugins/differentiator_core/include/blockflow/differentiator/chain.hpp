@@ -14,6 +14,8 @@
 #include <cmath>
 #include <complex>
 #include <string>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Dense>
@@ -38,6 +40,33 @@ struct GainSchedule {
   }
 };
 
+/// The order as a compile-time constant: the loops below take either a std::size_t or this, so
+/// one implementation serves the generic code and the per-order kernels the blocks run.
+template <std::size_t N>
+using Order = std::integral_constant<std::size_t, N>;
+
+/// g[0..n) at R from the coefficients a (n x n, upper triangle, row-major), without division:
+/// g_i = R^(i+1) sum_{j>=i} a_ij R^(j-i), by Horner in R.
+template <class Size>
+inline void shifted_gains(const double* a, Size n, double R, double* g) {
+  double Ri = 1;  // R^(i+1)
+  for (std::size_t i = 0; i < n; ++i) {
+    Ri *= R;
+    double h = 0;  // Horner in R over j = n-1 .. i
+    for (std::size_t j = n; j-- > i;)
+      h = h * R + a[i * n + j];
+    g[i] = Ri * h;
+  }
+}
+
+/// dx = chain derivatives for states x (n of them), gains g and error e.
+template <class Size>
+inline void chain_derivatives(const double* x, const double* g, double e, double* dx, Size n) {
+  for (std::size_t i = 0; i + 1 < n; ++i)
+    dx[i] = x[i + 1] + g[i] * e;
+  dx[n - 1] = g[n - 1] * e;
+}
+
 /// g(R) for a given k and shift D, evaluated without division: g_i = R^i sum_j a_ij R^(j-i).
 class ShiftedGains {
  public:
@@ -54,15 +83,11 @@ class ShiftedGains {
   std::size_t order() const { return n_; }
 
   /// g[0..n) at R.
-  void evaluate(double R, double* g) const {
-    double Ri = 1;  // R^(i+1)
-    for (std::size_t i = 0; i < n_; ++i) {
-      Ri *= R;
-      double h = 0;  // Horner in R over j = n-1 .. i
-      for (std::size_t j = n_; j-- > i;)
-        h = h * R + a_[i * n_ + j];
-      g[i] = Ri * h;
-    }
+  void evaluate(double R, double* g) const { shifted_gains(a_.data(), n_, R, g); }
+  /// The same with the order known at compile time (N == order()).
+  template <std::size_t N>
+  void evaluate(double R, double* g, Order<N> n) const {
+    shifted_gains(a_.data(), n, R, g);
   }
   std::vector<double> evaluate(double R) const {
     std::vector<double> g(n_);
@@ -75,12 +100,17 @@ class ShiftedGains {
   std::vector<double> a_;  // a_ij = k_j D^(j-i) / (j-i)!, upper triangle
 };
 
-/// dx = chain derivatives for states x (n of them), gains g and error e.
-inline void chain_derivatives(const double* x, const double* g, double e, double* dx,
-                              std::size_t n) {
-  for (std::size_t i = 0; i + 1 < n; ++i)
-    dx[i] = x[i + 1] + g[i] * e;
-  dx[n - 1] = g[n - 1] * e;
+/// f.template operator()<N>() for N = n, 1 <= n <= kMaxOrder: how a block picks, once, the
+/// kernel specialised on its order.
+template <class F>
+auto with_order(std::size_t n, F&& f) {
+  using Result = decltype(f.template operator()<1>());
+  return [&]<std::size_t... I>(std::index_sequence<I...>) {
+    Result r{};
+    ((n == I + 1 ? (r = f.template operator()<I + 1>(), true) : false) || ...);
+    return r;
+  }
+  (std::make_index_sequence<kMaxOrder>{});
 }
 
 /// Steady-state response of chain state i (0-based) to the measurement u at s (constant R):
@@ -153,10 +183,15 @@ inline std::string format_root(std::complex<double> r) {
   return buf;
 }
 
+/// The order parameter, checked (1..kMaxOrder). @throws GraphError.
+inline std::size_t chain_order(const Params& p) {
+  return static_cast<std::size_t>(p.integer("order", 1, kMaxOrder));
+}
+
 /// Reads and checks order, k and R. @throws GraphError at the offending parameter.
 inline ChainConfig parse_chain(const Params& p) {
   ChainConfig c;
-  c.order = static_cast<int>(p.integer("order", 1, kMaxOrder));
+  c.order = static_cast<int>(chain_order(p));
   if (p.has("k")) {
     c.k = p.numbers("k");
     if (c.k.size() != static_cast<std::size_t>(c.order))
