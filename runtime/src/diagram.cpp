@@ -21,7 +21,9 @@
 // changes only in update(), so the values skipped are exactly the ones already in the buffer.
 // Steps run from grid point to grid point, t_k = t_start + k dt, with the step t_{k+1} - t_k, so
 // a stage at "t + dt" lands exactly on t_{k+1} (the difference of nearby doubles is exact).
+#include <bit>
 #include <cmath>
+#include <cstdint>
 
 #include "blockflow/diagram.hpp"
 #include "blockflow/solver.hpp"
@@ -203,23 +205,17 @@ void Diagram::major_step(double t) {
 }
 
 void Diagram::check_finite(double t) const {
-  // x * 0 is NaN exactly when x is NaN or infinite. Four independent sums, so the loop is not
-  // one serial chain of additions.
-  auto probe = [](const std::vector<double>& v) {
-    double p0 = 0, p1 = 0, p2 = 0, p3 = 0;
-    const double* a = v.data();
-    const std::size_t n = v.size(), n4 = n & ~std::size_t{3};
-    for (std::size_t i = 0; i < n4; i += 4) {
-      p0 += a[i] * 0.0;
-      p1 += a[i + 1] * 0.0;
-      p2 += a[i + 2] * 0.0;
-      p3 += a[i + 3] * 0.0;
-    }
-    for (std::size_t i = n4; i < n; ++i)
-      p0 += a[i] * 0.0;
-    return (p0 + p1) + (p2 + p3);
+  // A double is NaN or infinite exactly when its exponent bits are all ones; adding one to the
+  // masked exponent then carries into the sign bit. Integer operations only, so the loop has no
+  // serial floating-point dependency and vectorises.
+  auto non_finite = [](const std::vector<double>& v) {
+    constexpr std::uint64_t kExponent = 0x7ff0000000000000, kOne = 0x0010000000000000;
+    std::uint64_t acc = 0;
+    for (double d : v)
+      acc |= (std::bit_cast<std::uint64_t>(d) & kExponent) + kOne;
+    return (acc >> 63) != 0;
   };
-  if (probe(x_) + probe(signals_) == 0) [[likely]]
+  if (!non_finite(x_) && !non_finite(signals_)) [[likely]]
     return;
   for (const Node& n : nodes_) {
     for (std::size_t i = 0; i < n.nx; ++i)
