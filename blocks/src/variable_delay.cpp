@@ -1,14 +1,11 @@
 // variable_delay: y(t) = u(t - d(t)), the delay d taken from a second input and clamped to
 // [0, max_delay]. Like transport_delay, the input is kept in a ring buffer at the major steps and
 // interpolated (linear or 4-point Lagrange cubic); the buffer is sized from max_delay.
-//
-// The ring buffer mirrors the one in delay.cpp (transport_delay), which is being optimised
-// separately; the two could share a header once that work lands.
-#include <bit>
 #include <cmath>
 
 #include "blockflow/block.hpp"
 #include "blockflow/registry.hpp"
+#include "ring_buffer.hpp"
 #include "util.hpp"
 
 namespace blockflow::builtin {
@@ -49,24 +46,15 @@ class VariableDelay final : public Block {
     // anything is allocated.
     const double need = std::ceil(max_delay_ * inv_dt_) + 4;
     if (need > 4e18) params_.fail("max_delay", "is too large for dt");
-    const auto cap = std::bit_ceil(static_cast<std::uint64_t>(need));
-    const double bytes = static_cast<double>(cap) * 8.0 * static_cast<double>(w_);
-    if (bytes > static_cast<double>(b.max_buffer_bytes))
-      params_.fail("max_delay", "needs a history buffer of " + std::to_string(bytes / 1048576.0) +
-                                    " MiB (max_delay/dt = " + Params::show(max_delay_ * inv_dt_) +
-                                    " samples x width " + std::to_string(w_) + "), more than the " +
-                                    std::to_string(b.max_buffer_bytes / 1048576.0) + " MiB limit");
-    capacity_ = cap;
-    mask_ = capacity_ - 1;
-    history_.assign(capacity_ * w_, 0.0);
+    const auto capacity = RingHistory::capacity_for(need);
+    check_history_bytes(params_, "max_delay", capacity, max_delay_ * inv_dt_, w_,
+                        b.max_buffer_bytes);
+    history_.assign(capacity, w_);
   }
 
-  void do_initialize(double, Vec) override { count_ = 0; }
+  void do_initialize(double, Vec) override { history_.clear(); }
 
-  void do_update(double, ConstVec, Inputs u) override {
-    std::copy(u[0].begin(), u[0].end(), &history_[(count_ & mask_) * w_]);
-    ++count_;
-  }
+  void do_update(double, ConstVec, Inputs u) override { history_.push(u[0]); }
 
   void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
     double* out = y[0].data();
@@ -79,23 +67,13 @@ class VariableDelay final : public Block {
   /// sample, e.g. d < dt) the newest sample is held: later values are not known yet.
   double value(double t, double d, std::size_t e) const {
     const double s = (t - d - t0_) * inv_dt_;  // position in samples since t_start
-    if (s < -1e-9 || count_ == 0) return initial_[e];
-    const auto last = static_cast<std::int64_t>(count_) - 1;
+    if (s < -1e-9 || history_.count() == 0) return initial_[e];
+    const auto last = static_cast<std::int64_t>(history_.count()) - 1;
     const auto i = static_cast<std::int64_t>(std::max(s, 0.0));
-    if (i >= last) return sample(last)[e];
-    if (cubic_ && last >= 3) {
-      const std::int64_t j0 = std::clamp<std::int64_t>(i - 1, 0, last - 3);
-      const double x = s - static_cast<double>(j0);
-      const double a = x, b = x - 1, c = x - 2, dd = x - 3;
-      return -(b * c * dd) * (1.0 / 6) * sample(j0)[e] + a * c * dd * 0.5 * sample(j0 + 1)[e] -
-             (a * b * dd) * 0.5 * sample(j0 + 2)[e] + a * b * c * (1.0 / 6) * sample(j0 + 3)[e];
-    }
-    const double f = s - static_cast<double>(i);
-    const double h0 = sample(i)[e], h1 = sample(i + 1)[e];
-    return h0 + f * (h1 - h0);
-  }
-  const double* sample(std::int64_t k) const {
-    return &history_[(static_cast<std::uint64_t>(k) & mask_) * w_];
+    if (i >= last) return history_.sample(last)[e];
+    if (cubic_ && last >= 3)
+      return history_.cubic(s, std::clamp<std::int64_t>(i - 1, 0, last - 3), e);
+    return history_.linear(s, i, e);
   }
 
   Params params_;
@@ -105,8 +83,7 @@ class VariableDelay final : public Block {
   std::size_t w_ = 0;
   bool per_element_ = false;
   double t0_ = 0, inv_dt_ = 0;
-  std::uint64_t capacity_ = 0, mask_ = 0, count_ = 0;
-  std::vector<double> history_;  // capacity_ samples of width w_, sample k at slot k & mask_
+  RingHistory history_;  // the input at the major steps, width w_
 };
 
 }  // namespace
