@@ -11,11 +11,11 @@
 
 namespace blockflow::test {
 
-/// The GraphError that building `doc` throws (a test failure when it throws none).
-inline GraphError error_of(const json& doc, const Registry& reg = builtins(),
-                           const BuildOptions& opts = {}) {
+/// The GraphError that f throws; a failure (and an empty error) when it throws none or another.
+template <class F>
+GraphError graph_error_of(F&& f) {
   try {
-    build(doc, opts, reg);
+    f();
   } catch (const GraphError& e) {
     return e;
   } catch (const std::exception& e) {
@@ -24,6 +24,12 @@ inline GraphError error_of(const json& doc, const Registry& reg = builtins(),
   }
   ADD_FAILURE() << "expected a GraphError, nothing was thrown";
   return GraphError("", "", "");
+}
+
+/// The GraphError that building `doc` (as "test.json") throws (a test failure when it throws none).
+inline GraphError error_of(const json& doc, const Registry& reg = builtins(),
+                           const BuildOptions& opts = {}) {
+  return graph_error_of([&] { build(doc, opts, reg); });
 }
 
 /// Expects the error's pointer to be `pointer` and its message to contain `part`.

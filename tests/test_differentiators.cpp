@@ -5,10 +5,8 @@
 #include <complex>
 #include <numbers>
 
-#include <Eigen/Dense>
-
+#include "block_helpers.hpp"
 #include "blockflow/differentiator/chain.hpp"
-#include "support.hpp"
 
 namespace blockflow::test {
 namespace {
@@ -28,22 +26,6 @@ json sine_into(const std::string& type, json diff_params, double delta, double o
                json::array({{{"from", "src.y"}, {"to", "delay.u"}},
                             {{"from", "delay.y"}, {"to", "diff.u"}},
                             {{"from", "diff." + out}, {"to", "sink.est"}}}));
-}
-
-/// Complex amplitude A of column `col` over t >= t_from, by least squares on
-/// x(t) = Re(A) sin(omega t) + Im(A) cos(omega t), i.e. x = Im(A e^{j omega t}).
-cplx fit_phasor(const Recording& rec, std::size_t col, double omega, double t_from) {
-  Eigen::Matrix2d M = Eigen::Matrix2d::Zero();
-  Eigen::Vector2d b = Eigen::Vector2d::Zero();
-  for (std::size_t r = 0; r < rec.rows(); ++r) {
-    const double t = rec.at(r, 0);
-    if (t < t_from) continue;
-    const Eigen::Vector2d phi(std::sin(omega * t), std::cos(omega * t));
-    M += phi * phi.transpose();
-    b += phi * rec.at(r, col);
-  }
-  const Eigen::Vector2d ab = M.ldlt().solve(b);
-  return {ab(0), ab(1)};
 }
 
 // ---- gains -------------------------------------------------------------------------------------
@@ -246,45 +228,41 @@ TEST(Invariants, HighGainTracksAPolynomialOfDegreeBelowNExactly) {
 
 // ---- parameter errors --------------------------------------------------------------------------
 
-std::string error_of(const std::string& type, json params) {
+/// what() of the GraphError that a differentiator `type` with `params` gives (delta 0.5 if unset).
+std::string param_error(const std::string& type, json params) {
   json p = std::move(params);
   if (type == "two_step_differentiator" && !p.contains("delta")) p["delta"] = 0.5;
-  try {
-    build(sine_into(type, p, 0.5, 1, 1, 0.01), {}, with_plugins());
-  } catch (const GraphError& e) {
-    return e.what();
-  }
-  return "no error";
+  return error_of(sine_into(type, p, 0.5, 1, 1, 0.01), with_plugins()).what();
 }
 
 class ParamErrors : public testing::TestWithParam<std::string> {};
 
 TEST_P(ParamErrors, AreReportedAtTheParameter) {
   const std::string t = GetParam();
-  EXPECT_THAT(error_of(t, {{"k", {1, -2}}, {"order", 2}}),
+  EXPECT_THAT(param_error(t, {{"k", {1, -2}}, {"order", 2}}),
               testing::AllOf(testing::HasSubstr("/blocks/diff/params/k"),
                              testing::HasSubstr("not Hurwitz"), testing::HasSubstr("1+0i")));
-  EXPECT_THAT(error_of(t, {{"k", {4, 6, 4}}}),
+  EXPECT_THAT(param_error(t, {{"k", {4, 6, 4}}}),
               testing::HasSubstr("must have order = 4 elements, got 3"));
-  EXPECT_THAT(error_of(t, {{"order", 0}}), testing::HasSubstr("/blocks/diff/params/order"));
-  EXPECT_THAT(error_of(t, {{"order", 13}}), testing::HasSubstr("must be in [1, 12]"));
-  EXPECT_THAT(error_of(t, {{"order", 2.5}}), testing::HasSubstr("must be an integer"));
-  EXPECT_THAT(error_of(t, {{"R", -1}}), testing::HasSubstr("must be > 0, got -1"));
-  EXPECT_THAT(error_of(t, {{"R", {{"R0", 100}, {"p", 0.5}, {"t_max", 1}}}}),
+  EXPECT_THAT(param_error(t, {{"order", 0}}), testing::HasSubstr("/blocks/diff/params/order"));
+  EXPECT_THAT(param_error(t, {{"order", 13}}), testing::HasSubstr("must be in [1, 12]"));
+  EXPECT_THAT(param_error(t, {{"order", 2.5}}), testing::HasSubstr("must be an integer"));
+  EXPECT_THAT(param_error(t, {{"R", -1}}), testing::HasSubstr("must be > 0, got -1"));
+  EXPECT_THAT(param_error(t, {{"R", {{"R0", 100}, {"p", 0.5}, {"t_max", 1}}}}),
               testing::AllOf(testing::HasSubstr("/blocks/diff/params/R/p"),
                              testing::HasSubstr("must be >= 1")));
-  EXPECT_THAT(error_of(t, {{"R", {{"R0", 100}, {"p", 7}, {"tmax", 1}}}}),
+  EXPECT_THAT(param_error(t, {{"R", {{"R0", 100}, {"p", 7}, {"tmax", 1}}}}),
               testing::HasSubstr("unknown key 'tmax'"));
-  EXPECT_THAT(error_of(t, {{"R", "fast"}}), testing::HasSubstr("must be a number"));
+  EXPECT_THAT(param_error(t, {{"R", "fast"}}), testing::HasSubstr("must be a number"));
 }
 
 INSTANTIATE_TEST_SUITE_P(BothBlocks, ParamErrors,
                          testing::Values("high_gain_differentiator", "two_step_differentiator"));
 
 TEST(ParamErrors, TwoStepNeedsAPositiveDelta) {
-  EXPECT_THAT(error_of("two_step_differentiator", {{"delta", 0}}),
+  EXPECT_THAT(param_error("two_step_differentiator", {{"delta", 0}}),
               testing::HasSubstr("/blocks/diff/params/delta: must be > 0, got 0"));
-  EXPECT_THAT(error_of("two_step_differentiator", {{"delta", 0.5}, {"delta_g", -1}}),
+  EXPECT_THAT(param_error("two_step_differentiator", {{"delta", 0.5}, {"delta_g", -1}}),
               testing::HasSubstr("delta + delta_g must be >= 0"));
 }
 
