@@ -6,6 +6,18 @@
 namespace blockflow::builtin {
 namespace {
 
+/// Sets the output width to the fold of the input widths by `combine` (from 0) once every input
+/// width is known; leaves it unresolved until then.
+template <class Combine>
+void propagate_when_all_known(std::span<const int> in, std::span<int> out, Combine combine) {
+  int w = 0;
+  for (int v : in) {
+    if (v <= 0) return;
+    w = combine(w, v);
+  }
+  out[0] = w;
+}
+
 /// y = k .* u (k a number or one factor per element).
 class Gain final : public Block {
  public:
@@ -85,12 +97,7 @@ class Mux final : public Block {
 
  protected:
   void do_propagate_widths(std::span<const int> in, std::span<int> out) const override {
-    int w = 0;
-    for (int v : in) {
-      if (v <= 0) return;
-      w += v;
-    }
-    out[0] = w;
+    propagate_when_all_known(in, out, [](int w, int v) { return w + v; });  // the total
   }
   void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
     double* out = y[0].data();
@@ -123,12 +130,7 @@ class Product final : public Block {
 
  protected:
   void do_propagate_widths(std::span<const int> in, std::span<int> out) const override {
-    int w = 0;
-    for (int v : in) {
-      if (v <= 0) return;
-      w = std::max(w, v);
-    }
-    out[0] = w;
+    propagate_when_all_known(in, out, [](int w, int v) { return std::max(w, v); });  // the widest
   }
   void do_configure(const Configuration& c) override {
     const int w = c.output_widths[0];
