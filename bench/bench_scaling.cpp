@@ -1,9 +1,9 @@
 // Scaling: chains of N simple blocks, ns per block per RK4 step (must stay flat as N grows).
 //
 //   gain:    sine -> N x gain -> integrator -> null sink
-//            (the integrator gives the diagram a state, so the gains run at every RK4 stage)
-//   lowpass: sine -> ceil(N/3) x [sum(u - y) -> gain -> integrator, y fed back] -> null sink
-//            (a first-order lowpass y' = a (u - y) from three blocks; N counts blocks)
+//            (the integrator gives the diagram a state, so the gains run at RK4 stages)
+//   lowpass: sine -> N x lowpass (first order, one state each) -> null sink
+//            (every block has a state: outputs and derivatives at every stage)
 #include <cmath>
 
 #include "support.hpp"
@@ -30,27 +30,17 @@ json gain_chain(int n, double t_end, double dt) {
 
 namespace {
 
-int lowpass_units(int n) {
-  return (n + 2) / 3;
-}
-
+/// The lowpass chain of `n` first-order lowpass blocks (ids sort in chain order).
 json lowpass_chain(int n, double t_end, double dt) {
   json blocks = {{"src", {{"type", "sine"}}}, {"zsink", null_sink({"u"})}};
   json conns = json::array();
   std::string prev = "src.y";
-  char s[32], g[32], x[32];
-  for (int i = 0; i < lowpass_units(n); ++i) {
-    std::snprintf(s, sizeof s, "l%05d_a", i);
-    std::snprintf(g, sizeof g, "l%05d_b", i);
-    std::snprintf(x, sizeof x, "l%05d_c", i);
-    blocks[s] = {{"type", "sum"}, {"params", {{"signs", "+-"}}}};
-    blocks[g] = {{"type", "gain"}, {"params", {{"k", 50.0}}}};
-    blocks[x] = {{"type", "integrator"}};
-    conns.push_back({{"from", prev}, {"to", std::string(s) + ".u0"}});
-    conns.push_back({{"from", std::string(x) + ".y"}, {"to", std::string(s) + ".u1"}});
-    conns.push_back({{"from", std::string(s) + ".y"}, {"to", std::string(g) + ".u"}});
-    conns.push_back({{"from", std::string(g) + ".y"}, {"to", std::string(x) + ".u"}});
-    prev = std::string(x) + ".y";
+  char id[32];
+  for (int i = 0; i < n; ++i) {
+    std::snprintf(id, sizeof id, "l%05d", i);
+    blocks[id] = {{"type", "lowpass"}, {"params", {{"tau", 0.02}}}};
+    conns.push_back({{"from", prev}, {"to", std::string(id) + ".u"}});
+    prev = std::string(id) + ".y";
   }
   conns.push_back({{"from", prev}, {"to", "zsink.u"}});
   return graph(t_end, dt, blocks, conns);
@@ -59,7 +49,7 @@ json lowpass_chain(int n, double t_end, double dt) {
 void add(const std::string& family, int n) {
   const double dt = 1e-3;
   const bool gain = family == "gain";
-  const int blocks = gain ? n + 3 : 3 * lowpass_units(n) + 2;
+  const int blocks = gain ? n + 3 : n + 2;
   // About 2e6 block-steps per run (at least 20 steps); a handful in the smoke run.
   const auto steps = options().smoke ? 5 : std::max<std::int64_t>(20, 2000000 / blocks);
   const double t_end = static_cast<double>(steps) * dt;

@@ -1,4 +1,5 @@
 add_library(blockflow_runtime SHARED
+  src/block_arena.cpp
   src/builder.cpp
   src/diagram.cpp
   src/error.cpp

@@ -9,6 +9,7 @@
 #include <boost/graph/strong_components.hpp>
 #include <boost/graph/topological_sort.hpp>
 
+#include "block_arena.hpp"
 #include "blockflow/diagram.hpp"
 #include "blockflow/solver.hpp"
 
@@ -58,6 +59,7 @@ class DiagramAssembler {
 
   std::unique_ptr<Diagram> build() {
     d_.reset(new Diagram());
+    d_->arena_ = std::make_unique<BlockArena>();
     const json& doc = spec_.doc;
     if (!doc.is_object()) fail("", "a graph must be a JSON object");
     check_keys(
@@ -193,6 +195,7 @@ class DiagramAssembler {
       Params params(std::move(merged), file_, where + "/params", &d_->info_);
       BlockPtr block;
       try {
+        BlockArena::Scope in_diagram(*d_->arena_);  // blocks in the order of the graph's ids
         block = type->factory(params);
       } catch (const GraphError&) {
         throw;

@@ -26,6 +26,8 @@
 #include <cstdint>
 
 #include "blockflow/diagram.hpp"
+
+#include "block_arena.hpp"
 #include "blockflow/solver.hpp"
 
 namespace blockflow {

@@ -19,6 +19,7 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <new>
 #include <optional>
 #include <span>
 #include <string>
@@ -111,6 +112,14 @@ class Block {
   Block() = default;
   Block(const Block&) = delete;
   Block& operator=(const Block&) = delete;
+
+  /// Blocks that a diagram builds are placed by the runtime one after another in the diagram's
+  /// own storage, so that the stepping loop walks them like an array; blocks made outside a build
+  /// come from the heap. Either way `delete` (BlockPtr) is right.
+  static void* operator new(std::size_t size);
+  static void* operator new(std::size_t size, std::align_val_t align);
+  static void operator delete(void* p) noexcept;
+  static void operator delete(void* p, std::align_val_t align) noexcept;
 
   // ---- structure, read by the builder -------------------------------------------------------
   const std::vector<PortSpec>& input_ports() const { return inputs_; }

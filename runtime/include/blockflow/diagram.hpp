@@ -87,6 +87,7 @@ struct ConnectionInfo {
 };
 
 class Solver;
+class BlockArena;
 
 class Diagram {
  public:
@@ -153,6 +154,7 @@ class Diagram {
   std::vector<PlotSpec> plots_;
   std::string solver_name_;
   std::unique_ptr<Solver> solver_;
+  std::unique_ptr<BlockArena> arena_;      // the blocks' storage; outlives nodes_
   std::vector<Node> nodes_;                // in evaluation order
   std::vector<std::size_t> output_nodes_;  // nodes with outputs, in order
   std::vector<std::size_t> state_nodes_;   // nodes with continuous states
