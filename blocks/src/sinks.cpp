@@ -72,9 +72,7 @@ class RecordingSink : public Block {
 
 class CsvSink final : public RecordingSink {
  public:
-  explicit CsvSink(const Params& p) : RecordingSink(p), relative_(p.string("path")) {
-    if (relative_.empty()) p.fail("path", "must not be empty");
-  }
+  explicit CsvSink(const Params& p) : RecordingSink(p) {}  // path: checked in configure_sink
   ~CsvSink() override { close(); }
 
   std::vector<std::filesystem::path> output_files() const override { return {written_}; }
@@ -139,7 +137,6 @@ class CsvSink final : public RecordingSink {
     file_ = nullptr;
   }
 
-  std::string relative_;
   std::filesystem::path target_, partial_, written_;
   std::FILE* file_ = nullptr;
   std::vector<char> line_;

@@ -486,21 +486,22 @@ class DiagramAssembler {
     std::vector<std::size_t> new_index(nodes_.size());
     for (std::size_t k = 0; k < order_.size(); ++k)
       new_index[order_[k]] = k;
-    std::vector<std::size_t> out_offset(nodes_.size());
+    // Offsets first (outputs and states of each block, in evaluation order), so that the size is
+    // checked before anything is allocated.
+    std::vector<std::size_t> out_offset(nodes_.size()), x_offset(nodes_.size());
     std::size_t nsig = 0, nx = 0;
     for (std::size_t b : order_) {
       out_offset[b] = nsig;
       for (int w : out_w_[b])
         nsig += static_cast<std::size_t>(w);
-    }
-    for (std::size_t b : order_)
+      x_offset[b] = nx;
       nx += nodes_[b].block->num_states();
+    }
     const double bytes = 8.0 * static_cast<double>(nsig + nx);
     if (bytes > static_cast<double>(options_.max_buffer_bytes))
       fail("/blocks", "the diagram's signals and states would need " +
                           std::to_string(bytes / 1048576.0) + " MiB, more than the limit of " +
                           std::to_string(options_.max_buffer_bytes / 1048576.0) + " MiB");
-    nx = 0;
     d_->signals_.assign(nsig, 0.0);
     double* sig = d_->signals_.data();
     auto signal_of = [&](Endpoint e) {
@@ -520,9 +521,8 @@ class DiagramAssembler {
         const Connection& c = connections_[*drivers_[b][p]];
         node.in.emplace_back(signal_of(c.from), static_cast<std::size_t>(in_w_[b][p]));
       }
-      node.x_offset = nx;
+      node.x_offset = x_offset[b];
       node.nx = node.block->num_states();
-      nx += node.nx;
     }
     d_->x_.assign(nx, 0.0);
     for (std::size_t b : order_)
