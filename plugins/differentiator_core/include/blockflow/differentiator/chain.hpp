@@ -107,7 +107,8 @@ auto with_order(std::size_t n, F&& f) {
   using Result = decltype(f.template operator()<1>());
   return [&]<std::size_t... I>(std::index_sequence<I...>) {
     Result r{};
-    ((n == I + 1 ? (r = f.template operator()<I + 1>(), true) : false) || ...);
+    [[maybe_unused]] const bool found =
+        ((n == I + 1 && (r = f.template operator()<I + 1>(), true)) || ...);
     return r;
   }
   (std::make_index_sequence<kMaxOrder>{});
