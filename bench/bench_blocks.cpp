@@ -29,7 +29,7 @@ json required_value(const std::string& type, const std::string& param) {
       for (int i = 0; i <= 1000; ++i)
         out << i * 0.1 << "," << std::sin(i * 0.1) << "\n";
     }
-    return file.string();
+    return file.filename().string();  // sources read relative to the graph's folder
   }
   return 1.0;  // a guess for a new type; the table says so if it is refused
 }
@@ -54,7 +54,9 @@ json harness(const BlockType& type, const json& given, double t_end) {
   }
   if (type.name == "csv_sink") merged["path"] = "bench_csv_sink.csv";
   // A probe instance tells the ports (their names can depend on the parameters).
-  BlockPtr probe = type.factory(Params(merged, "bench", "/blocks/dut/params"));
+  BuildInfo folders;
+  folders.output_dir = folders.input_dir = scratch_dir();
+  BlockPtr probe = type.factory(Params(merged, "bench", "/blocks/dut/params", &folders));
   json blocks = {{"dut", {{"type", type.name}, {"params", merged}}},
                  {"src", {{"type", "sine"}, {"params", {{"omega", 3}}}}},
                  {"src_int", {{"type", "integrator"}}}};
@@ -94,14 +96,17 @@ json baseline_harness(double t_end) {
                             {{"from", "src_int.y"}, {"to", "sink.base"}}}));
 }
 
-void add(const std::string& name, std::function<json()> make, double steps) {
-  benchmark::RegisterBenchmark(name.c_str(), [make](benchmark::State& state) {
+/// `own`: a built-in type, which the harness must be able to run (a failure otherwise).
+void add(const std::string& name, std::function<json()> make, double steps, bool own = true) {
+  benchmark::RegisterBenchmark(name.c_str(), [make, own](benchmark::State& state) {
     std::unique_ptr<Diagram> d;
     try {
       d = build(make());
     } catch (const std::exception& e) {
-      // A new type whose parameters the harness cannot guess: reported, not a failure.
-      state.SkipWithError((std::string(kHarnessError) + e.what()).c_str());
+      // A plugin type whose parameters the harness cannot guess: reported, not a failure.
+      state.SkipWithError(
+          ((own ? "the harness no longer runs this type: " : kHarnessError) + std::string(e.what()))
+              .c_str());
       return;
     }
     run_loop(state, *d);
@@ -140,7 +145,8 @@ void register_block_benchmarks() {
     const std::string name = "block/" + v.type + (v.label.empty() ? "" : ":" + v.label);
     json params = v.params;
     add(
-        name, [type, params, t_end] { return harness(*type, params, t_end); }, steps);
+        name, [type, params, t_end] { return harness(*type, params, t_end); }, steps,
+        type->origin == "built-in");
   }
 }
 

@@ -41,7 +41,8 @@ inline json null_sink(const std::vector<std::string>& inputs) {
 }
 
 inline std::unique_ptr<Diagram> build(const json& doc) {
-  return Diagram::build(GraphSpec{doc, "bench.json"}, registry(), {.output_dir = scratch_dir()});
+  return Diagram::build(GraphSpec{doc, "bench.json"}, registry(),
+                        {.output_dir = scratch_dir(), .input_dir = scratch_dir()});
 }
 
 /// Runs `d` once per iteration and reports steps/s.

@@ -29,6 +29,14 @@ inline const Registry& builtins() {
   return r;
 }
 
+/// A registry with the built-in blocks and `extra`, a block type of a test.
+inline Registry builtins_and(BlockType extra) {
+  Registry reg;
+  register_builtin_blocks(reg);
+  reg.add(std::move(extra));
+  return reg;
+}
+
 /// Built-ins plus the project's own plugins, found the way the CLI finds them.
 inline const Registry& with_plugins() {
   static const Registry r = [] {

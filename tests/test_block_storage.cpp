@@ -3,7 +3,6 @@
 // are deleted through the same BlockPtr, and over-aligned block types keep their alignment.
 #include <cstdint>
 
-#include "blockflow/blocks/builtin.hpp"
 #include "support.hpp"
 
 namespace blockflow::test {
@@ -19,15 +18,11 @@ class Aligned final : public Block {
 };
 
 const Registry& storage_registry() {
-  static const Registry r = [] {
-    Registry reg;
-    register_builtin_blocks(reg);
-    reg.add({.name = "aligned",
-             .doc = "a block with a 64-byte aligned member",
-             .outputs = {{"y", "1", ""}},
-             .factory = [](const Params& p) { return make_block<Aligned>(p); }});
-    return reg;
-  }();
+  static const Registry r =
+      builtins_and({.name = "aligned",
+                    .doc = "a block with a 64-byte aligned member",
+                    .outputs = {{"y", "1", ""}},
+                    .factory = [](const Params& p) { return make_block<Aligned>(p); }});
   return r;
 }
 

@@ -4,7 +4,6 @@
 // an RK4 result that is otherwise accurate to O(dt^4).
 #include <cmath>
 
-#include "blockflow/blocks/builtin.hpp"
 #include "support.hpp"
 
 namespace blockflow::test {
@@ -32,17 +31,13 @@ class Probe final : public Block {
 };
 
 const Registry& probe_registry() {
-  static const Registry r = [] {
-    Registry reg;
-    register_builtin_blocks(reg);
-    reg.add({.name = "probe",
-             .doc = "test probe",
-             .params = {{"stateful", false, "x' = u, y = x instead of y = 2 u"}},
-             .inputs = {{"u", "1", ""}},
-             .outputs = {{"y", "1", ""}},
-             .factory = [](const Params& p) { return make_block<Probe>(p); }});
-    return reg;
-  }();
+  static const Registry r =
+      builtins_and({.name = "probe",
+                    .doc = "test probe",
+                    .params = {{"stateful", false, "x' = u, y = x instead of y = 2 u"}},
+                    .inputs = {{"u", "1", ""}},
+                    .outputs = {{"y", "1", ""}},
+                    .factory = [](const Params& p) { return make_block<Probe>(p); }});
   return r;
 }
 
