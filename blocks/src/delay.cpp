@@ -36,9 +36,9 @@ class TransportDelay final : public Block {
     t0_ = b.t_start;
     inv_dt_ = 1.0 / b.dt;
     // Samples needed: the delay span plus the interpolation stencil.
-    const auto capacity = RingHistory::capacity_for(std::ceil(delay_ * inv_dt_) + 4);
-    check_history_bytes(params_, "delay", capacity, delay_ * inv_dt_, w_, b.max_buffer_bytes);
-    history_.assign(capacity, w_);
+    history_.assign(history_capacity(params_, "delay", std::ceil(delay_ * inv_dt_) + 4,
+                                     delay_ * inv_dt_, w_, b.max_buffer_bytes),
+                    w_);
   }
 
   void do_initialize(double, Vec) override { history_.clear(); }

@@ -19,11 +19,6 @@ namespace blockflow::builtin {
 /// Samples 0, 1, ... of width w, the newest `capacity` of them kept: sample k at slot k & mask.
 class RingHistory {
  public:
-  /// The capacity for `need` samples: the next power of two.
-  static std::uint64_t capacity_for(double need) {
-    return std::bit_ceil(static_cast<std::uint64_t>(need));
-  }
-
   /// Allocates `capacity` (a power of two) zero samples of width `width`, and empties.
   void assign(std::uint64_t capacity, std::size_t width) {
     w_ = width;
@@ -96,15 +91,25 @@ class RingHistory {
   std::vector<double> data_;
 };
 
-/// Fails parameter `key` (the delay that sized the buffer, `samples` = key/dt) when a history of
-/// `capacity` samples of width w takes more than max_bytes.
-inline void check_history_bytes(const Params& p, const std::string& key, std::uint64_t capacity,
-                                double samples, std::size_t w, std::size_t max_bytes) {
-  const double bytes = static_cast<double>(capacity) * 8.0 * static_cast<double>(w);
-  if (bytes > static_cast<double>(max_bytes))
-    p.fail(key, "needs a history buffer of " + std::to_string(bytes / 1048576.0) + " MiB (" + key +
+/// The capacity (the next power of two) for `need` samples of width w. Fails parameter `key`
+/// (the delay that sized the buffer, `samples` = key/dt) when that history would take more than
+/// max_bytes. A `need` beyond any integer type is refused on its lower bound need * 8 w.
+inline std::uint64_t history_capacity(const Params& p, const std::string& key, double need,
+                                      double samples, std::size_t w, std::size_t max_bytes) {
+  const double width = static_cast<double>(w), limit = static_cast<double>(max_bytes);
+  double bytes = need * 8.0 * width;  // at least this: capacity >= need
+  std::uint64_t capacity = 0;
+  if (need < 0x1p62) {
+    capacity = std::bit_ceil(static_cast<std::uint64_t>(need));
+    bytes = static_cast<double>(capacity) * 8.0 * width;
+  }
+  const double mib = bytes / 1048576.0;
+  if (!(bytes <= limit))
+    p.fail(key, "needs a history buffer of " +
+                    (mib < 1e12 ? std::to_string(mib) : Params::show(mib)) + " MiB (" + key +
                     "/dt = " + Params::show(samples) + " samples x width " + std::to_string(w) +
                     "), more than the " + std::to_string(max_bytes / 1048576.0) + " MiB limit");
+  return capacity;
 }
 
 }  // namespace blockflow::builtin

@@ -45,11 +45,9 @@ class VariableDelay final : public Block {
     // Samples needed: the largest delay span plus the interpolation stencil. Checked before
     // anything is allocated.
     const double need = std::ceil(max_delay_ * inv_dt_) + 4;
-    if (need > 4e18) params_.fail("max_delay", "is too large for dt");
-    const auto capacity = RingHistory::capacity_for(need);
-    check_history_bytes(params_, "max_delay", capacity, max_delay_ * inv_dt_, w_,
-                        b.max_buffer_bytes);
-    history_.assign(capacity, w_);
+    history_.assign(
+        history_capacity(params_, "max_delay", need, max_delay_ * inv_dt_, w_, b.max_buffer_bytes),
+        w_);
   }
 
   void do_initialize(double, Vec) override { history_.clear(); }
