@@ -26,6 +26,19 @@ const Registry& storage_registry() {
   return r;
 }
 
+// Under AddressSanitizer blocks come from the heap (the arena would hide overruns between them).
+#if defined(__SANITIZE_ADDRESS__)
+constexpr bool kArena = false;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+constexpr bool kArena = false;
+#else
+constexpr bool kArena = true;
+#endif
+#else
+constexpr bool kArena = true;
+#endif
+
 std::uintptr_t address(const Block& b) {
   return reinterpret_cast<std::uintptr_t>(&b);
 }
@@ -50,7 +63,7 @@ TEST(BlockStorage, ADiagramsBlocksSitOneAfterAnother) {
     const auto b = address(d->block("g" + std::to_string(100 + i)));
     if (!(b > a && b - a < 1024)) ++jumps;
   }
-  EXPECT_LE(jumps, 1);
+  if (kArena) EXPECT_LE(jumps, 1);
   d->run();  // and they run
   const Recording& r = d->recording("zsink");
   EXPECT_DOUBLE_EQ(r.at(r.rows() - 1, 1), std::sin(0.01) * std::pow(2.0, 100));
@@ -69,7 +82,7 @@ TEST(BlockStorage, OverAlignedBlocksKeepTheirAlignment) {
   d->run();
 }
 
-TEST(BlockStorage, BlocksMadeOutsideABuildComeFromTheHeapAndAreDeletedTheSameWay) {
+TEST(BlockStorage, BlocksMadeOutsideABuildAreDeletedTheSameWay) {
   const Registry& reg = storage_registry();
   std::vector<BlockPtr> made;
   for (const char* type : {"aligned", "constant", "gain", "aligned"}) {

@@ -1,7 +1,8 @@
 // What the stepping loop evaluates, and that what it skips is never read stale. A "probe" block
 // (y = 2 u, or with a state x' = u, y = x) counts its output evaluations; the diagrams around it
-// have closed-form solutions, so an output left stale at a stage would show as an O(dt) error in
-// an RK4 result that is otherwise accurate to O(dt^4).
+// have closed-form solutions, so an output left stale at a stage moving in t or x would show as an
+// O(dt) error in an RK4 result that is otherwise accurate to O(dt^4). (A delay's output at a grid
+// time is a sample either way, so for the first stage after an update the count is the check.)
 #include <cmath>
 
 #include "support.hpp"

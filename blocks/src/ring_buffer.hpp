@@ -34,7 +34,6 @@ class RingHistory {
   }
 
   std::uint64_t count() const { return count_; }
-  std::size_t width() const { return w_; }
   /// Sample k (one of the newest `capacity`): w values.
   const double* sample(std::int64_t k) const {
     return &data_[(static_cast<std::uint64_t>(k) & mask_) * w_];

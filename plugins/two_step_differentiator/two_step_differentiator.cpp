@@ -91,7 +91,7 @@ class TwoStepDifferentiator : public Block {
     std::copy(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(n_), y[0].begin());
     std::copy(x.begin() + static_cast<std::ptrdiff_t>(n_), x.end(), y[1].begin());
   }
-  /// The derivatives of both stages; Size is the order, std::size_t or Order<N>.
+  /// The derivatives of both stages for order N = n.
   template <class Size>
   void chain_step(double t, ConstVec x, Inputs u, Vec dx, Size n) {
     const double R = cfg_.R(t);

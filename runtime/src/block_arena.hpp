@@ -32,8 +32,6 @@ class BlockArena {
    private:
     BlockArena* previous_;
   };
-  /// The arena of the innermost active scope on this thread, or nullptr.
-  static BlockArena* current();
 
   static constexpr std::size_t kChunk = std::size_t{64} << 10;
   static constexpr std::size_t kChunkAlign = 64;

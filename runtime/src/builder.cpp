@@ -539,7 +539,7 @@ class DiagramAssembler {
   std::string file_;
   const Registry& registry_;
   BuildOptions options_;
-  std::unique_ptr<Diagram> d_;
+  std::unique_ptr<Diagram> d_;  // owns the blocks' arena: declared before nodes_, destroyed after
   std::vector<Diagram::Node> nodes_;
   std::map<std::string, std::size_t> index_;
   std::vector<std::vector<std::optional<std::size_t>>> drivers_;  // per block, per input

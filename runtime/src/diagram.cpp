@@ -20,7 +20,9 @@
 // Outputs are functions of (t, x, feedthrough inputs, discrete state), and the discrete state
 // changes only in update(), so the values skipped are exactly the ones already in the buffer.
 // Steps run from grid point to grid point, t_k = t_start + k dt, with the step t_{k+1} - t_k, so
-// a stage at "t + dt" lands exactly on t_{k+1} (the difference of nearby doubles is exact).
+// a stage at "t + dt" lands exactly on t_{k+1} whenever t_{k+1} - t_k is exact (Sterbenz: t_k >=
+// t_{k+1} / 2, so always for t_start >= 0). Where it is not, the times compare unequal and the
+// major step evaluates everything: slower, never wrong.
 #include <bit>
 #include <cmath>
 #include <cstdint>

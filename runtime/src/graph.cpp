@@ -38,7 +38,7 @@ std::string parse_reason(std::string what) {
 
 /// Builds the document from nlohmann's SAX events, checking on the way that no object repeats a
 /// key. JSON allows repeated keys and nlohmann keeps the last; in a graph a repeated block id or
-/// parameter is a mistake. The document itself is the set of keys seen, so the check costs one
+/// parameter is a mistake. The document itself is the set of keys seen, so the check costs a
 /// map lookup per key. (nlohmann's callback parser would also do, but it rescans every parent
 /// object each time a child ends: quadratic in the number of blocks.)
 class GraphSax {

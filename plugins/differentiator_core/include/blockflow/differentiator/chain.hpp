@@ -107,8 +107,9 @@ auto with_order(std::size_t n, F&& f) {
   using Result = decltype(f.template operator()<1>());
   return [&]<std::size_t... I>(std::index_sequence<I...>) {
     Result r{};
-    [[maybe_unused]] const bool found =
-        ((n == I + 1 && (r = f.template operator()<I + 1>(), true)) || ...);
+    const bool found = ((n == I + 1 && (r = f.template operator()<I + 1>(), true)) || ...);
+    if (!found)
+      throw Error("order " + std::to_string(n) + " is not in 1.." + std::to_string(kMaxOrder));
     return r;
   }
   (std::make_index_sequence<kMaxOrder>{});
