@@ -63,7 +63,9 @@ TEST(BlockStorage, ADiagramsBlocksSitOneAfterAnother) {
     const auto b = address(d->block("g" + std::to_string(100 + i)));
     if (!(b > a && b - a < 1024)) ++jumps;
   }
-  if (kArena) EXPECT_LE(jumps, 1);
+  if (kArena) {
+    EXPECT_LE(jumps, 1);
+  }
   d->run();  // and they run
   const Recording& r = d->recording("zsink");
   EXPECT_DOUBLE_EQ(r.at(r.rows() - 1, 1), std::sin(0.01) * std::pow(2.0, 100));
