@@ -26,6 +26,7 @@ find_package(Boost 1.74 REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(CLI11 REQUIRED)
+find_package(Threads REQUIRED)
 
 add_library(blockflow_warnings INTERFACE)
 target_compile_options(blockflow_warnings INTERFACE -Wall -Wextra -Wpedantic

@@ -1,5 +1,7 @@
 // Each built-in block against closed-form answers, read back through memory_sink recordings.
+#include <algorithm>
 #include <atomic>
+#include <charconv>
 #include <cmath>
 #include <numbers>
 #include <string>
@@ -344,6 +346,61 @@ TEST(Diagram, ProgressAndStop) {
   EXPECT_FALSE(std::filesystem::exists(dir / "p.csv"));
   EXPECT_TRUE(std::filesystem::exists(dir / "p.csv.partial"));
 }
+
+/// The numbers of a CSV file's rows (after its header), parsed back exactly.
+std::vector<double> csv_numbers(const std::string& text) {
+  std::vector<double> v;
+  const char* p = text.data() + text.find('\n') + 1;
+  const char* end = text.data() + text.size();
+  while (p < end) {
+    double x = 0;
+    const auto [next, ec] = std::from_chars(p, end, x);
+    if (ec != std::errc()) {
+      ADD_FAILURE() << "not a number at byte " << (p - text.data());
+      break;
+    }
+    v.push_back(x);
+    p = next + 1;  // past ',' or '\n'
+  }
+  return v;
+}
+
+class CsvMatchesMemory : public testing::TestWithParam<std::pair<int, int>> {};
+
+TEST_P(CsvMatchesMemory, BitForBitOverManyWriterChunks) {
+  // csv_sink writes on a thread of its own, in chunks of rows; every row must reach the file in
+  // order, round-trip exactly, over many chunks, over rows wider than a chunk, and again on a
+  // second run of the same diagram.
+  const auto [w, steps] = GetParam();
+  TempDir dir;
+  std::vector<double> phase;
+  for (int i = 0; i < w; ++i)
+    phase.push_back(0.1 * i);
+  auto d = build(graph(sim(steps * 1e-3, 1e-3),
+                       {{"s", {{"type", "sine"}, {"params", {{"phase", phase}}}}},
+                        {"n", {{"type", "gaussian_noise"}, {"params", {{"seed", 5}}}}},
+                        {"mem", sink({"u"})},
+                        {"csv", {{"type", "csv_sink"}, {"params", {{"path", "c.csv"}}}}}},
+                       {{{"from", "s.y"}, {"to", "n.u"}},
+                        {{"from", "n.y"}, {"to", "mem.u"}},
+                        {{"from", "n.y"}, {"to", "csv.u"}}}),
+                 {.output_dir = dir.path()});
+  for (int run = 0; run < 2; ++run) {
+    std::filesystem::remove(dir / "c.csv");
+    ASSERT_EQ(d->run().status, RunStatus::kCompleted);
+    const Recording& r = d->recording("mem");
+    ASSERT_EQ(r.rows(), static_cast<std::size_t>(steps + 1));
+    const std::string text = read_file(dir / "c.csv");
+    EXPECT_EQ(static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')), r.rows() + 1);
+    EXPECT_EQ(csv_numbers(text), r.data) << "run " << run;
+  }
+}
+
+// (width, steps): 40 001 rows of 2 numbers and 5 001 rows of 21 span many chunks and end in a
+// partly filled one; rows of 40 001 numbers are wider than a chunk, one row a chunk.
+INSTANTIATE_TEST_SUITE_P(Shapes, CsvMatchesMemory,
+                         testing::Values(std::pair{1, 40000}, std::pair{20, 5000},
+                                         std::pair{40000, 3}));
 
 // ---- width inheritance ----------------------------------------------------------------------
 

@@ -1,9 +1,14 @@
 // Sinks: csv_sink streams rows to a file, memory_sink keeps them for the C++ API. Both record
 // every `every`-th major step of the inputs named in `inputs`.
+#include <algorithm>
+#include <array>
 #include <cerrno>
 #include <charconv>
+#include <condition_variable>
 #include <cstdio>
 #include <cstring>
+#include <mutex>
+#include <thread>
 
 #include "blockflow/block.hpp"
 #include "blockflow/registry.hpp"
@@ -70,6 +75,147 @@ class RecordingSink : public Block {
   std::size_t rows_expected_ = 0;
 };
 
+/// Formats and writes csv_sink's rows on a thread of its own, so that the stepping loop only copies
+/// numbers: shortest round-trip formatting costs about 40 ns a number, more than a whole step of
+/// most blocks. Rows travel in two chunks of raw doubles: the loop fills one while the writer
+/// formats and writes the other. A full chunk waits until the writer is done with the previous
+/// one, so the loop runs at most one chunk ahead and memory stays at two chunks whatever the run
+/// length. The file is the writer's alone between start() and finish().
+class RowWriter {
+ public:
+  RowWriter() = default;
+  RowWriter(const RowWriter&) = delete;
+  RowWriter& operator=(const RowWriter&) = delete;
+  ~RowWriter() { finish(); }
+
+  /// Starts writing rows of `columns` numbers to `file` (named `name` in errors).
+  void start(std::FILE* file, std::size_t columns, std::string name) {
+    finish();
+    file_ = file;
+    columns_ = columns;
+    name_ = std::move(name);
+    rows_per_chunk_ = std::max<std::size_t>(1, kChunkValues / columns);
+    for (Chunk& c : chunks_) {
+      c.values.resize(rows_per_chunk_ * columns);
+      c.rows = 0;
+    }
+    text_.resize(std::max<std::size_t>(kTextBytes, 2 * row_bytes()));
+    current_ = 0;
+    queued_ = -1;
+    stopping_ = false;
+    error_.clear();
+    thread_ = std::thread([this] { loop(); });
+  }
+
+  /// Room for the next row's `columns` numbers; commit() adds it.
+  double* row() { return chunks_[current_].values.data() + chunks_[current_].rows * columns_; }
+  /// @throws RunError when writing has failed (the disk is full, say).
+  void commit() {
+    if (++chunks_[current_].rows == rows_per_chunk_) [[unlikely]]
+      if (!hand_off()) throw RunError(error_);
+  }
+
+  /// Writes every committed row and stops the thread; the first error, or "" when all went out.
+  std::string finish() {
+    if (!thread_.joinable()) return error_;
+    if (chunks_[current_].rows > 0) hand_off();
+    {
+      std::unique_lock lock(mutex_);
+      idle_.wait(lock, [&] { return queued_ < 0; });
+      stopping_ = true;
+    }
+    work_.notify_one();
+    thread_.join();
+    return error_;
+  }
+
+ private:
+  static constexpr std::size_t kChunkValues = std::size_t{1} << 15;  // 256 KiB a chunk
+  static constexpr std::size_t kTextBytes = std::size_t{1} << 16;
+
+  struct Chunk {
+    std::vector<double> values;
+    std::size_t rows = 0;
+  };
+
+  /// Longest text of one row: the longest shortest double is 24 characters, then ',' or '\n'.
+  std::size_t row_bytes() const { return 25 * columns_; }
+
+  /// Queues the current chunk for the writer and switches to the other one, which the writer is
+  /// done with. False when writing has failed (the rows are dropped then).
+  bool hand_off() {
+    std::unique_lock lock(mutex_);
+    idle_.wait(lock, [&] { return queued_ < 0; });
+    if (!error_.empty()) {         // the writer sets it before going idle
+      chunks_[current_].rows = 0;  // the rows are dropped, and the loop keeps room for more
+      return false;
+    }
+    queued_ = current_;
+    lock.unlock();
+    work_.notify_one();
+    current_ ^= 1;
+    chunks_[current_].rows = 0;
+    return true;
+  }
+
+  void loop() {
+    for (;;) {
+      int k = 0;
+      {
+        std::unique_lock lock(mutex_);
+        work_.wait(lock, [&] { return queued_ >= 0 || stopping_; });
+        if (queued_ < 0) return;
+        k = queued_;
+      }
+      write(chunks_[static_cast<std::size_t>(k)]);
+      {
+        std::lock_guard lock(mutex_);
+        queued_ = -1;
+      }
+      idle_.notify_one();
+    }
+  }
+
+  /// Formats a chunk into text_ and writes it; on failure, records the error and stops writing.
+  void write(const Chunk& c) {
+    char* const begin = text_.data();
+    char* const end = begin + text_.size();
+    char* p = begin;
+    auto flush = [&] {
+      const auto n = static_cast<std::size_t>(p - begin);
+      if (std::fwrite(begin, 1, n, file_) != n) {
+        error_ = "cannot write '" + name_ + "': " + std::strerror(errno);
+        return false;
+      }
+      p = begin;
+      return true;
+    };
+    const double* v = c.values.data();
+    for (std::size_t r = 0; r < c.rows; ++r) {
+      if (static_cast<std::size_t>(end - p) < row_bytes() && !flush()) return;
+      for (std::size_t i = 0; i < columns_; ++i) {
+        p = std::to_chars(p, end, *v++).ptr;
+        *p++ = ',';
+      }
+      p[-1] = '\n';
+    }
+    flush();
+  }
+
+  std::FILE* file_ = nullptr;
+  std::size_t columns_ = 0, rows_per_chunk_ = 1;
+  std::string name_;
+  std::array<Chunk, 2> chunks_;
+  std::vector<char> text_;  // the writer's
+  int current_ = 0;         // the chunk the loop fills; the stepping thread's
+  std::mutex mutex_;
+  std::condition_variable work_, idle_;
+  int queued_ = -1;  // the chunk the writer holds, -1 none (under mutex_)
+  bool stopping_ = false;
+  std::string error_;  // set by the writer, read once it is idle
+  std::thread thread_;
+};
+
 class CsvSink final : public RecordingSink {
  public:
   explicit CsvSink(const Params& p) : RecordingSink(p) {}  // path: checked in configure_sink
@@ -82,7 +228,6 @@ class CsvSink final : public RecordingSink {
     target_ = params_.path_inside("path", b.output_dir, b.allow_outside_paths, "the output folder");
     partial_ = target_;
     partial_ += ".partial";
-    line_.resize(32 * columns_.size() + 2);
   }
 
   void start_sink() override {
@@ -93,30 +238,28 @@ class CsvSink final : public RecordingSink {
     if (!file_) throw RunError("cannot write '" + partial_.string() + "': " + std::strerror(errno));
     std::setvbuf(file_, nullptr, _IOFBF, 1 << 20);
     written_ = partial_;
-    std::string header = join(columns_, ",") + "\n";
-    put(header.data(), header.size());
+    const std::string header = join(columns_, ",") + "\n";
+    if (std::fwrite(header.data(), 1, header.size(), file_) != header.size())
+      throw RunError("cannot write '" + partial_.string() + "': " + std::strerror(errno));
+    writer_.start(file_, columns_.size(), partial_.string());
   }
 
   void write_row(double t, Inputs u) override {
-    char* p = line_.data();
-    char* end = line_.data() + line_.size();
-    p = std::to_chars(p, end, t).ptr;
+    double* row = writer_.row();
+    *row++ = t;
     for (std::size_t k = 0; k < u.size(); ++k)
-      for (double v : u[k]) {
-        *p++ = ',';
-        p = std::to_chars(p, end, v).ptr;
-      }
-    *p++ = '\n';
-    put(line_.data(), static_cast<std::size_t>(p - line_.data()));
+      row = std::copy(u[k].begin(), u[k].end(), row);
+    writer_.commit();
   }
 
   void do_finish(RunStatus status) override {
     if (!file_) return;
-    const bool flushed = std::fflush(file_) == 0 && !std::ferror(file_);
-    const int err = errno;
+    std::string error = writer_.finish();
+    if (error.empty() && (std::fflush(file_) != 0 || std::ferror(file_)))
+      error = "cannot write '" + partial_.string() + "': " + std::strerror(errno);
     close();
     std::error_code ec;
-    if (status == RunStatus::kCompleted && flushed) {
+    if (status == RunStatus::kCompleted && error.empty()) {
       std::filesystem::rename(partial_, target_, ec);
       if (ec) throw RunError("cannot move '" + partial_.string() + "' into place: " + ec.message());
       written_ = target_;
@@ -124,22 +267,19 @@ class CsvSink final : public RecordingSink {
     }
     // Nothing stale may look complete: the rows so far stay in the .partial file only.
     std::filesystem::remove(target_, ec);
-    if (!flushed) throw RunError("cannot write '" + partial_.string() + "': " + std::strerror(err));
+    if (!error.empty()) throw RunError(error);
   }
 
  private:
-  void put(const char* data, std::size_t n) {
-    if (std::fwrite(data, 1, n, file_) != n) [[unlikely]]
-      throw RunError("cannot write '" + partial_.string() + "': " + std::strerror(errno));
-  }
   void close() {
+    writer_.finish();
     if (file_) std::fclose(file_);
     file_ = nullptr;
   }
 
   std::filesystem::path target_, partial_, written_;
   std::FILE* file_ = nullptr;
-  std::vector<char> line_;
+  RowWriter writer_;  // declared after file_: stops before the members it writes through go
 };
 
 class MemorySink final : public RecordingSink {
