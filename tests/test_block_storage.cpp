@@ -26,19 +26,6 @@ const Registry& storage_registry() {
   return r;
 }
 
-// Under AddressSanitizer blocks come from the heap (the arena would hide overruns between them).
-#if defined(__SANITIZE_ADDRESS__)
-constexpr bool kArena = false;
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-constexpr bool kArena = false;
-#else
-constexpr bool kArena = true;
-#endif
-#else
-constexpr bool kArena = true;
-#endif
-
 std::uintptr_t address(const Block& b) {
   return reinterpret_cast<std::uintptr_t>(&b);
 }
@@ -63,7 +50,7 @@ TEST(BlockStorage, ADiagramsBlocksSitOneAfterAnother) {
     const auto b = address(d->block("g" + std::to_string(100 + i)));
     if (!(b > a && b - a < 1024)) ++jumps;
   }
-  if (kArena) {
+  if (kBlocksInArena) {
     EXPECT_LE(jumps, 1);
   }
   d->run();  // and they run

@@ -46,33 +46,8 @@ class TransportDelay final : public Block {
   void do_update(double, ConstVec, Inputs u) override { history_.push(u[0]); }
 
   void do_outputs(double t, ConstVec, Inputs, Outputs y) override {
-    double* out = y[0].data();
-    const double s = (t - delay_ - t0_) * inv_dt_;  // position in samples since t_start
-    if (cubic_ && s >= 1) {
-      // The common case: the stencil i-1..i+2 lies inside the history, so no clamping and no
-      // special case applies (the general code below computes the same).
-      const auto i = static_cast<std::int64_t>(s);
-      if (i + 2 < static_cast<std::int64_t>(history_.count())) [[likely]] {
-        history_.cubic(s, i - 1, out);
-        return;
-      }
-    }
-    if (s < -1e-9 || history_.count() == 0) {
-      std::copy(initial_.begin(), initial_.end(), out);
-      return;
-    }
-    const auto last = static_cast<std::int64_t>(history_.count()) - 1;
-    auto i = static_cast<std::int64_t>(s);  // s >= 0 up to rounding: truncation is floor
-    if (i >= last) {                        // at the newest sample (delay == dt), up to rounding
-      history_.copy_sample(last, out);
-      return;
-    }
-    if (cubic_ && last >= 3) {
-      // 4-point Lagrange on samples j0..j0+3, centred on [i, i+1] where the history allows.
-      history_.cubic(s, std::clamp<std::int64_t>(i - 1, 0, last - 3), out);
-      return;
-    }
-    history_.linear(s, i, out);
+    // Position in samples since t_start.
+    history_.interpolate((t - delay_ - t0_) * inv_dt_, cubic_, initial_.data(), y[0].data());
   }
 
  private:

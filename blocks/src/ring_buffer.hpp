@@ -38,44 +38,87 @@ class RingHistory {
   const double* sample(std::int64_t k) const {
     return &data_[(static_cast<std::uint64_t>(k) & mask_) * w_];
   }
-  void copy_sample(std::int64_t k, double* out) const {
-    const double* h = sample(k);
-    std::copy(h, h + w_, out);
-  }
 
-  /// out = the 4-point Lagrange interpolation at position s on samples j0..j0+3.
-  void cubic(double s, std::int64_t j0, double* out) const {
-    const Weights w = weights(s - static_cast<double>(j0));
-    const double* h0 = sample(j0);
-    const double* h1 = sample(j0 + 1);
-    const double* h2 = sample(j0 + 2);
-    const double* h3 = sample(j0 + 3);
-    for (std::size_t e = 0; e < w_; ++e)
-      out[e] = w.w0 * h0[e] + w.w1 * h1[e] + w.w2 * h2[e] + w.w3 * h3[e];
+  /// out = the history at position s (in samples since sample 0), by the one rule of both
+  /// delays: `initial` (w values) before sample 0 or while empty; the newest sample at or past
+  /// it, since later values are not known yet; otherwise 4-point Lagrange on samples j0..j0+3,
+  /// centred on [floor s, floor s + 1] where the history allows (when `cubic` and there are 4
+  /// samples), or linear between the two neighbours.
+  void interpolate(double s, bool cubic, const double* initial, double* out) const {
+    const Stencil at = locate(s, cubic);
+    switch (at.kind) {
+      case Stencil::kCubic: {
+        const Weights w = weights(s - static_cast<double>(at.j));
+        const double* h0 = sample(at.j);
+        const double* h1 = sample(at.j + 1);
+        const double* h2 = sample(at.j + 2);
+        const double* h3 = sample(at.j + 3);
+        for (std::size_t e = 0; e < w_; ++e)
+          out[e] = w.w0 * h0[e] + w.w1 * h1[e] + w.w2 * h2[e] + w.w3 * h3[e];
+        return;
+      }
+      case Stencil::kLinear: {
+        const double f = s - static_cast<double>(at.j);
+        const double* h0 = sample(at.j);
+        const double* h1 = sample(at.j + 1);
+        for (std::size_t e = 0; e < w_; ++e)
+          out[e] = h0[e] + f * (h1[e] - h0[e]);
+        return;
+      }
+      case Stencil::kSample:
+        std::copy(sample(at.j), sample(at.j) + w_, out);
+        return;
+      case Stencil::kInitial:
+        std::copy(initial, initial + w_, out);
+        return;
+    }
   }
-  /// Element e of cubic(s, j0).
-  double cubic(double s, std::int64_t j0, std::size_t e) const {
-    const Weights w = weights(s - static_cast<double>(j0));
-    return w.w0 * sample(j0)[e] + w.w1 * sample(j0 + 1)[e] + w.w2 * sample(j0 + 2)[e] +
-           w.w3 * sample(j0 + 3)[e];
-  }
-
-  /// out = the linear interpolation at position s on samples i, i + 1.
-  void linear(double s, std::int64_t i, double* out) const {
-    const double f = s - static_cast<double>(i);
-    const double* h0 = sample(i);
-    const double* h1 = sample(i + 1);
-    for (std::size_t e = 0; e < w_; ++e)
-      out[e] = h0[e] + f * (h1[e] - h0[e]);
-  }
-  /// Element e of linear(s, i).
-  double linear(double s, std::int64_t i, std::size_t e) const {
-    const double f = s - static_cast<double>(i);
-    const double h0 = sample(i)[e], h1 = sample(i + 1)[e];
-    return h0 + f * (h1 - h0);
+  /// Element e of interpolate(s, cubic, initial, out).
+  double interpolate(double s, bool cubic, const double* initial, std::size_t e) const {
+    const Stencil at = locate(s, cubic);
+    switch (at.kind) {
+      case Stencil::kCubic: {
+        const Weights w = weights(s - static_cast<double>(at.j));
+        return w.w0 * sample(at.j)[e] + w.w1 * sample(at.j + 1)[e] + w.w2 * sample(at.j + 2)[e] +
+               w.w3 * sample(at.j + 3)[e];
+      }
+      case Stencil::kLinear: {
+        const double f = s - static_cast<double>(at.j);
+        const double h0 = sample(at.j)[e], h1 = sample(at.j + 1)[e];
+        return h0 + f * (h1 - h0);
+      }
+      case Stencil::kSample:
+        return sample(at.j)[e];
+      case Stencil::kInitial:
+        break;
+    }
+    return initial[e];
   }
 
  private:
+  /// Which samples interpolate() reads: j0 of the cubic stencil, the first of the linear pair,
+  /// or the one sample.
+  struct Stencil {
+    enum Kind { kCubic, kLinear, kSample, kInitial } kind;
+    std::int64_t j;
+  };
+  Stencil locate(double s, bool cubic) const {
+    const auto n = static_cast<std::int64_t>(count_);
+    if (cubic && s >= 1) {
+      // The common case first: the stencil i-1..i+2 lies inside the history, so no clamping and
+      // no special case applies (the general code below finds the same).
+      const auto i = static_cast<std::int64_t>(s);
+      if (i + 2 < n) [[likely]]
+        return {Stencil::kCubic, i - 1};
+    }
+    if (s < -1e-9 || n == 0) return {Stencil::kInitial, 0};
+    const std::int64_t last = n - 1;
+    const auto i = static_cast<std::int64_t>(std::max(s, 0.0));
+    if (i >= last) return {Stencil::kSample, last};  // at the newest sample, up to rounding
+    if (cubic && last >= 3) return {Stencil::kCubic, std::clamp<std::int64_t>(i - 1, 0, last - 3)};
+    return {Stencil::kLinear, i};
+  }
+
   struct Weights {
     double w0, w1, w2, w3;
   };

@@ -54,24 +54,23 @@ class VariableDelay final : public Block {
 
   void do_update(double, ConstVec, Inputs u) override { history_.push(u[0]); }
 
+  // Inside the newest step (d shorter than the time since the newest sample, e.g. d < dt) the
+  // newest sample is held: later values are not known yet.
   void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
     double* out = y[0].data();
+    const ConstVec d = u[1];
+    if (!per_element_) {  // one delay: one stencil for the whole sample
+      history_.interpolate(position(t, d[0]), cubic_, initial_.data(), out);
+      return;
+    }
     for (std::size_t e = 0; e < w_; ++e)
-      out[e] = value(t, std::clamp(u[1][per_element_ ? e : 0], 0.0, max_delay_), e);
+      out[e] = history_.interpolate(position(t, d[e]), cubic_, initial_.data(), e);
   }
 
  private:
-  /// Element e of u(t - d). Inside the newest step (d shorter than the time since the newest
-  /// sample, e.g. d < dt) the newest sample is held: later values are not known yet.
-  double value(double t, double d, std::size_t e) const {
-    const double s = (t - d - t0_) * inv_dt_;  // position in samples since t_start
-    if (s < -1e-9 || history_.count() == 0) return initial_[e];
-    const auto last = static_cast<std::int64_t>(history_.count()) - 1;
-    const auto i = static_cast<std::int64_t>(std::max(s, 0.0));
-    if (i >= last) return history_.sample(last)[e];
-    if (cubic_ && last >= 3)
-      return history_.cubic(s, std::clamp<std::int64_t>(i - 1, 0, last - 3), e);
-    return history_.linear(s, i, e);
+  /// Position of u(t - d) in samples since t_start, d clamped to [0, max_delay].
+  double position(double t, double d) const {
+    return (t - std::clamp(d, 0.0, max_delay_) - t0_) * inv_dt_;
   }
 
   Params params_;

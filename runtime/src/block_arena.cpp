@@ -15,20 +15,6 @@ namespace {
 
 thread_local BlockArena* g_current = nullptr;
 
-// Under AddressSanitizer every block comes from the heap, so that a use after free or an overrun
-// between blocks is still caught; the arena would hide both.
-#if defined(__SANITIZE_ADDRESS__)
-constexpr bool kUseArena = false;
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-constexpr bool kUseArena = false;
-#else
-constexpr bool kUseArena = true;
-#endif
-#else
-constexpr bool kUseArena = true;
-#endif
-
 enum class Origin : std::uint64_t { kHeap = 0x70616568'6b636f6c, kArena = 0x616e6572'6b636f6c };
 
 constexpr std::size_t kMinAlign = __STDCPP_DEFAULT_NEW_ALIGNMENT__;
@@ -36,7 +22,7 @@ constexpr std::size_t kMinAlign = __STDCPP_DEFAULT_NEW_ALIGNMENT__;
 /// The block's memory: `align` bytes of room (the tag at its end), then the block.
 void* place(std::size_t size, std::size_t align) {
   align = std::max(align, kMinAlign);
-  BlockArena* arena = kUseArena && align <= BlockArena::kChunkAlign ? g_current : nullptr;
+  BlockArena* arena = kBlocksInArena && align <= BlockArena::kChunkAlign ? g_current : nullptr;
   std::byte* base =
       arena ? arena->allocate(size + align, align)
             : static_cast<std::byte*>(::operator new(size + align, std::align_val_t(align)));

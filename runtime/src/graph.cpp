@@ -84,14 +84,16 @@ class GraphSax {
   bool end_object() { return close(); }
   bool end_array() { return close(); }
   bool key(string_t& k) {
-    Frame& f = stack_.back();
-    if (duplicate.empty() && f.value->contains(k)) {
+    // One lookup: the member's slot is made here and filled by the value that follows.
+    auto [it, inserted] = stack_.back().value->get_ref<json::object_t&>().try_emplace(std::move(k));
+    if (!inserted && duplicate.empty()) {
       std::string where;
       for (std::size_t i = 1; i < stack_.size(); ++i)
         where += "/" + escape(stack_[i].token);
-      duplicate = "\"" + k + "\" appears twice in " + (where.empty() ? "/" : where);
+      duplicate = "\"" + it->first + "\" appears twice in " + (where.empty() ? "/" : where);
     }
-    key_ = std::move(k);
+    key_ = &it->first;
+    slot_ = &it->second;
     return true;
   }
   /// `byte` is one past the offending character; `token` is what was read of the value it ends.
@@ -119,14 +121,15 @@ class GraphSax {
       return &root;
     }
     json& c = *stack_.back().value;
-    if (c.is_object()) return &(c[key_] = json(std::forward<V>(v)));
+    if (c.is_object()) return &(*slot_ = json(std::forward<V>(v)));
     c.push_back(json(std::forward<V>(v)));
     return &c.back();
   }
   bool open(json empty) {
     std::string token;
     if (!stack_.empty())
-      token = stack_.back().value->is_object() ? key_ : std::to_string(stack_.back().value->size());
+      token =
+          stack_.back().value->is_object() ? *key_ : std::to_string(stack_.back().value->size());
     json* v = put(std::move(empty));
     stack_.push_back({v, std::move(token)});
     return true;
@@ -143,7 +146,9 @@ class GraphSax {
   }
 
   std::vector<Frame> stack_;
-  std::string key_;
+  // The innermost object's member that the next value fills (std::map nodes do not move).
+  const std::string* key_ = nullptr;
+  json* slot_ = nullptr;
 };
 
 }  // namespace

@@ -106,6 +106,21 @@ struct Recording {
 
 enum class RunStatus { kCompleted, kFailed, kInterrupted };
 
+/// Whether a diagram places its blocks one after another in storage of its own (Block's
+/// operator new). Not under AddressSanitizer: there every block comes from the heap, so that a
+/// use after free or an overrun between blocks is still caught; the arena would hide both.
+#if defined(__SANITIZE_ADDRESS__)
+inline constexpr bool kBlocksInArena = false;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+inline constexpr bool kBlocksInArena = false;
+#else
+inline constexpr bool kBlocksInArena = true;
+#endif
+#else
+inline constexpr bool kBlocksInArena = true;
+#endif
+
 class Block {
  public:
   virtual ~Block() = default;
