@@ -1,8 +1,8 @@
 // What the stepping loop evaluates, and that what it skips is never read stale. A "probe" block
 // (y = 2 u, or with a state x' = u, y = x) counts its output evaluations; the diagrams around it
 // have closed-form solutions, so an output left stale at a stage moving in t or x would show as an
-// O(dt) error in an RK4 result that is otherwise accurate to O(dt^4). (A delay's output at a grid
-// time is a sample either way, so for the first stage after an update the count is the check.)
+// O(dt) error in an RK4 result that is otherwise accurate to O(dt^4). After a discrete update,
+// a noise block whose draw changes at every major step shows a stale first stage by value.
 #include <cmath>
 
 #include "support.hpp"
@@ -87,6 +87,36 @@ TEST(Evaluation, AfterADiscreteUpdateTheFirstStageReEvaluates) {
   const double t = kDt * kSteps;
   EXPECT_NEAR(x, 2 * (std::cos(0.0) - std::cos(t - d)), 1e-7);
   EXPECT_EQ(Probe::calls, 1 + 3 * kSteps);
+}
+
+TEST(Evaluation, AfterADiscreteUpdateTheFirstStageSeesTheNewValue) {
+  // constant 0 -> gaussian_noise (period dt) -> probe -> integrator. Each major step's update
+  // draws the value held over the coming step, so at the same t the noise's output changes: draw
+  // k holds on (t_k, t_k+1] (draw 0 also at t_0), and RK4 integrates the constant 2 w_k over that
+  // step exactly. A first stage that kept the output from before the update would use w_k-1 for
+  // a sixth of each step. The sink records at t_j the output there: w_j-1 (w_0 at t_0).
+  json blocks = {{"zero", {{"type", "constant"}, {"params", {{"value", 0}}}}},
+                 {"noise", {{"type", "gaussian_noise"}, {"params", {{"seed", 11}}}}},
+                 {"p", {{"type", "probe"}}},
+                 {"int", {{"type", "integrator"}}},
+                 {"sink", {{"type", "memory_sink"}, {"params", {{"inputs", {"w", "x"}}}}}}};
+  auto d = build(graph({{"t_end", kDt * kSteps}, {"dt", kDt}}, blocks,
+                       connect({{"zero.y", "noise.u"},
+                                {"noise.y", "p.u"},
+                                {"p.y", "int.u"},
+                                {"noise.y", "sink.w"},
+                                {"int.y", "sink.x"}})),
+                 {}, probe_registry());
+  d->run();
+  const Recording& r = d->recording("sink");
+  ASSERT_EQ(r.rows(), static_cast<std::size_t>(kSteps + 1));
+  double x = 0, change = 0;
+  for (std::size_t j = 1; j < r.rows(); ++j) {
+    x += 2 * kDt * r.at(j, 1);  // step j-1 integrates w_j-1
+    EXPECT_NEAR(r.at(j, 2), x, 1e-12) << "t = " << r.at(j, 0);
+    change += std::abs(r.at(j, 1) - r.at(j - 1, 1));
+  }
+  EXPECT_GT(change / kSteps, 0.5);  // the draws do change from step to step
 }
 
 TEST(Evaluation, OutputsThatDependOnTheStateAreEvaluatedAtEveryStageThatMovesIt) {
