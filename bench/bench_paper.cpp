@@ -130,7 +130,8 @@ class PaperSystem final : public OdeSystem {
   std::vector<Vec> diff_out_;
 };
 
-/// odeint's runge_kutta4 behind the Solver seam, as solver.cpp had it.
+/// odeint's generic runge_kutta4 (the Butcher-tableau stepper, which also sums the tableau's
+/// zeros) behind the Solver seam, as solver.cpp had it before runge_kutta4_classic.
 class OdeintRk4 final : public Solver {
  public:
   void step(OdeSystem& f, State& x, double t, double dt) override {
@@ -142,13 +143,14 @@ class OdeintRk4 final : public Solver {
   boost::numeric::odeint::runge_kutta4<State> stepper_;
 };
 
-/// A hand-written RK4 with odeint's coefficients and summation order (bit-identical results).
+/// A hand-written RK4 with runge_kutta4_classic's coefficients and summation order (bit-identical
+/// results with the runtime's rk4).
 class HandRk4 final : public Solver {
  public:
   void step(OdeSystem& f, State& x, double t, double dt) override {
     const std::size_t n = x.size();
     k1_.resize(n), k2_.resize(n), k3_.resize(n), k4_.resize(n), xt_.resize(n);
-    const double h2 = 0.5 * dt, c1 = (1.0 / 6) * dt, c2 = (1.0 / 3) * dt;
+    const double h2 = dt / 2, c1 = dt / 6, c2 = dt / 3;
     f(x, k1_, t);
     for (std::size_t i = 0; i < n; ++i)
       xt_[i] = x[i] + h2 * k1_[i];

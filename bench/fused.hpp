@@ -5,8 +5,9 @@
 //     transport_delay does it (same stencil choice and arithmetic, so the results agree),
 //   - the high-gain chain (eq. 20) and, for the two-step differentiator, the shifted chain (eq. 21)
 //     with R(t) = R0 t^p up to t_max (eq. 16), gains recomputed only when R changes,
-//   - the classic RK4 step with odeint's coefficients and summation order, from grid point to
-//     grid point (t_k = k dt, step t_{k+1} - t_k) as the runtime steps.
+//   - the classic RK4 step as odeint's runge_kutta4_classic computes it (the same coefficients
+//     and summation order), from grid point to grid point (t_k = k dt, step t_{k+1} - t_k) as
+//     the runtime steps.
 #pragma once
 
 #include <algorithm>
@@ -58,7 +59,7 @@ class FusedPaper {
       // From grid point to grid point, as the runtime steps.
       const double t = static_cast<double>(step) * s_.dt;
       const double t1 = static_cast<double>(step + 1) * s_.dt;
-      const double h = t1 - t, h2 = 0.5 * h, c1 = (1.0 / 6) * h, c2 = (1.0 / 3) * h;
+      const double h = t1 - t, h2 = h / 2, c1 = h / 6, c2 = h / 3;
       f(t, x, k1);
       for (int i = 0; i < S; ++i)
         xt[i] = x[i] + h2 * k1[i];

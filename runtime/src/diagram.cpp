@@ -39,16 +39,15 @@ class DiagramSystem final : public OdeSystem {
  public:
   explicit DiagramSystem(Diagram& d) : d_(d) {}
   void operator()(const State& x, State& dxdt, double t) override {
-    const std::vector<Diagram::Call>* calls = &d_.stage_calls_;
+    const std::vector<Diagram::Call>* program = &d_.stage_program_;
     if (d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_)
-      calls = &d_.first_calls_;
+      program = &d_.first_program_;
     else if (d_.fresh_valid_ && t == d_.fresh_t_)
-      calls = &d_.same_t_calls_;
+      program = &d_.same_t_program_;
     d_.major_fresh_ = false;
     d_.fresh_valid_ = true;
     d_.fresh_t_ = t;
-    d_.eval_outputs(*calls, t, x.data());
-    d_.eval_derivatives(t, x.data(), dxdt.data());
+    d_.run_calls(*program, t, x.data(), dxdt.data());
   }
 
  private:
@@ -160,44 +159,43 @@ void Diagram::prepare() {
   }
   major_calls_.clear();
   major_rest_.clear();
-  stage_calls_.clear();
-  first_calls_.clear();
-  same_t_calls_.clear();
-  deriv_calls_.clear();
+  stage_program_.clear();
+  first_program_.clear();
+  same_t_program_.clear();
   update_calls_.clear();
   for (std::size_t k : output_nodes_) {
     major_calls_.push_back(calls[k]);
     if (!needed[k] || on_x[k]) major_rest_.push_back(calls[k]);
-    if (needed[k]) stage_calls_.push_back(calls[k]);
-    if (needed[k] && changed[k]) first_calls_.push_back(calls[k]);
-    if (needed[k] && on_x[k]) same_t_calls_.push_back(calls[k]);
+    if (needed[k]) stage_program_.push_back(calls[k]);
+    if (needed[k] && changed[k]) first_program_.push_back(calls[k]);
+    if (needed[k] && on_x[k]) same_t_program_.push_back(calls[k]);
   }
-  for (std::size_t k : state_nodes_)
-    deriv_calls_.push_back(calls[k]);
+  // Every stage ends with the derivatives, which read the outputs evaluated before them.
+  for (std::size_t k : state_nodes_) {
+    Call c = calls[k];
+    c.derivatives = true;
+    for (auto* program : {&stage_program_, &first_program_, &same_t_program_})
+      program->push_back(c);
+  }
   for (std::size_t k : update_nodes_)
     update_calls_.push_back(calls[k]);
   prepared_ = true;
 }
 
-void Diagram::eval_outputs(const std::vector<Call>& calls, double t, const double* x) {
+void Diagram::run_calls(const std::vector<Call>& calls, double t, const double* x, double* dx) {
   for (const Call& c : calls) {
     current_ = c.node;
-    c.block->outputs(t, ConstVec(x + c.x_offset, c.nx), Inputs(c.in, c.n_in),
-                     Outputs(c.out, c.n_out));
-  }
-}
-
-void Diagram::eval_derivatives(double t, const double* x, double* dx) {
-  for (const Call& c : deriv_calls_) {
-    current_ = c.node;
-    c.block->derivatives(t, ConstVec(x + c.x_offset, c.nx), Inputs(c.in, c.n_in),
-                         Vec(dx + c.x_offset, c.nx));
+    const ConstVec xs(x + c.x_offset, c.nx);
+    if (c.derivatives)
+      c.block->derivatives(t, xs, Inputs(c.in, c.n_in), Vec(dx + c.x_offset, c.nx));
+    else
+      c.block->outputs(t, xs, Inputs(c.in, c.n_in), Outputs(c.out, c.n_out));
   }
 }
 
 void Diagram::major_step(double t) {
   const double* x = x_.data();
-  eval_outputs(fresh_valid_ && t == fresh_t_ ? major_rest_ : major_calls_, t, x);
+  run_calls(fresh_valid_ && t == fresh_t_ ? major_rest_ : major_calls_, t, x, nullptr);
   check_finite(t);
   for (const Call& c : update_calls_) {
     current_ = c.node;

@@ -131,8 +131,9 @@ class Diagram {
   friend class DiagramSystem;
   Diagram() = default;
 
-  /// One block call of the stepping loop. The loop walks contiguous arrays of these (and of the
-  /// port views they point into) instead of the nodes.
+  /// One block call of the stepping loop: the block's outputs, or its derivatives. The loop
+  /// walks contiguous arrays of these (and of the port views they point into) instead of the
+  /// nodes; a solver stage is one such array, outputs first.
   struct Call {
     Block* block = nullptr;
     const ConstVec* in = nullptr;
@@ -140,12 +141,13 @@ class Diagram {
     std::uint32_t n_in = 0, n_out = 0;
     std::size_t x_offset = 0, nx = 0;
     std::size_t node = 0;
+    bool derivatives = false;
   };
   /// Derives the call lists from the nodes (once, at the first run).
   void prepare();
   std::size_t index_of(const std::string& id) const;
-  void eval_outputs(const std::vector<Call>& calls, double t, const double* x);
-  void eval_derivatives(double t, const double* x, double* dx);
+  /// Makes the calls in order; derivatives go to dx.
+  void run_calls(const std::vector<Call>& calls, double t, const double* x, double* dx);
   void major_step(double t);
   void check_finite(double t) const;
 
@@ -169,13 +171,14 @@ class Diagram {
   std::vector<Vec> out_views_;      // every node's output views, in evaluation order
   std::vector<Call> major_calls_;   // outputs at a major step: every node with outputs
   std::vector<Call> major_rest_;    // ... when the last stage was at the major step's t
-  std::vector<Call> stage_calls_;   // outputs at a solver stage: only what derivatives need
-  std::vector<Call> first_calls_;   // ... at the stage that repeats the major step's (t, x)
-  std::vector<Call> same_t_calls_;  // ... at a stage at the previous stage's t: x-dependent ones
-  std::vector<Call> deriv_calls_;   // nodes with continuous states
-  std::vector<Call> update_calls_;  // nodes with a discrete update
-  double major_t_ = 0;              // time of the last major step
-  bool major_fresh_ = false;        // no solver evaluation since the last major step
+  // A solver stage: the outputs that derivatives need, then the derivatives of every node with
+  // continuous states.
+  std::vector<Call> stage_program_;
+  std::vector<Call> first_program_;   // ... at the stage that repeats the major step's (t, x)
+  std::vector<Call> same_t_program_;  // ... at a stage at the previous stage's t: x-dependent ones
+  std::vector<Call> update_calls_;    // nodes with a discrete update
+  double major_t_ = 0;                // time of the last major step
+  bool major_fresh_ = false;          // no solver evaluation since the last major step
   // The outputs that stages evaluate and that do not depend on x hold their values at fresh_t_
   // (under the current discrete state) when fresh_valid_.
   double fresh_t_ = 0;
