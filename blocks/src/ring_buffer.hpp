@@ -49,6 +49,11 @@ class RingHistory {
     switch (at.kind) {
       case Stencil::kCubic: {
         const Weights w = weights(s - static_cast<double>(at.j));
+        if (w_ == 1) {  // a scalar signal, the usual case: no loop, no alias checks
+          *out = w.w0 * *sample(at.j) + w.w1 * *sample(at.j + 1) + w.w2 * *sample(at.j + 2) +
+                 w.w3 * *sample(at.j + 3);
+          return;
+        }
         const double* h0 = sample(at.j);
         const double* h1 = sample(at.j + 1);
         const double* h2 = sample(at.j + 2);
