@@ -29,16 +29,25 @@ class Gain final : public Block {
  protected:
   void do_configure(const Configuration& c) override {
     k_ = fit_width(params_, "k", k_, static_cast<std::size_t>(c.output_widths[0]));
+    scalar_ = k_.size() == 1;
+    k0_ = k_[0];
   }
   void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
     const double* in = u[0].data();
     double* out = y[0].data();
+    if (scalar_) {  // the usual case: k inside the block, no loop
+      *out = k0_ * *in;
+      return;
+    }
     const double* k = k_.data();
     for (std::size_t i = 0, n = k_.size(); i < n; ++i)
       out[i] = k[i] * in[i];
   }
 
  private:
+  // What outputs() reads first, next to the block's header; the parameters after.
+  bool scalar_ = false;
+  double k0_ = 0;
   Params params_;
   std::vector<double> k_;
 };
