@@ -217,8 +217,11 @@ void Diagram::check_finite(double t) const {
       acc |= (std::bit_cast<std::uint64_t>(d) & kExponent) + kOne;
     return (acc >> 63) != 0;
   };
-  if (!non_finite(x_) && !non_finite(signals_)) [[likely]]
-    return;
+  if (non_finite(x_) || non_finite(signals_)) [[unlikely]]
+    report_non_finite(t);
+}
+
+void Diagram::report_non_finite(double t) const {
   for (const Node& n : nodes_) {
     for (std::size_t i = 0; i < n.nx; ++i)
       if (!std::isfinite(x_[n.x_offset + i]))
@@ -231,6 +234,7 @@ void Diagram::check_finite(double t) const {
                          n.type + ") output '" + n.block->output_ports()[p].name + "'[" +
                          std::to_string(i) + "] is " + Params::show(n.out[p][i]));
   }
+  throw RunError("diverged at t = " + Params::show(t));  // not reached: check_finite found one
 }
 
 RunSummary Diagram::run(const RunOptions& options) {

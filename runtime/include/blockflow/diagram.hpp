@@ -150,6 +150,8 @@ class Diagram {
   void run_calls(const std::vector<Call>& calls, double t, const double* x, double* dx);
   void major_step(double t);
   void check_finite(double t) const;
+  /// Throws RunError naming the first non-finite state or output (the slow path, out of line).
+  [[noreturn, gnu::cold, gnu::noinline]] void report_non_finite(double t) const;
 
   BuildInfo info_;
   std::vector<ConnectionInfo> connections_;  // described by the builder; never read by run()
