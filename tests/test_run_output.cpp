@@ -24,8 +24,9 @@ bool have_script() {
   return std::system("command -v script >/dev/null 2>&1") == 0;
 }
 
-// About a second of simulation: long enough for the bar to appear (it waits 0.3 s).
-const std::string kLongRun = " --no-plots --set simulation.t_end=300 --set sink.every=8000";
+// 12 million steps, about 1.4 s on the machines the suite runs on: long enough for the bar to
+// appear (it waits 0.3 s) on a machine four times faster.
+const std::string kLongRun = " --no-plots --set simulation.t_end=1500 --set sink.every=40000";
 
 TEST(Progress, ShownOnATerminal) {
   if (!have_script()) GTEST_SKIP() << "util-linux script is not installed";
@@ -37,7 +38,7 @@ TEST(Progress, ShownOnATerminal) {
   EXPECT_THAT(r.out, testing::HasSubstr(" left"));
   EXPECT_THAT(r.out, testing::HasSubstr("t = "));
   EXPECT_THAT(r.out, testing::HasSubstr("\r\033[K")) << "the bar erases itself";
-  EXPECT_THAT(r.out, testing::HasSubstr("steps of rk4 to t = 300")) << "then the summary";
+  EXPECT_THAT(r.out, testing::HasSubstr("steps of rk4 to t = 1500")) << "then the summary";
 }
 
 TEST(Progress, QuietOnATerminalWithQuiet) {
