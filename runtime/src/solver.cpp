@@ -1,5 +1,7 @@
 #include "blockflow/solver.hpp"
 
+#include <boost/numeric/odeint/algebra/default_operations.hpp>
+#include <boost/numeric/odeint/algebra/range_algebra.hpp>
 #include <boost/numeric/odeint/stepper/euler.hpp>
 #include <boost/numeric/odeint/stepper/runge_kutta4_classic.hpp>
 
@@ -9,6 +11,38 @@ namespace blockflow {
 namespace {
 
 namespace odeint = boost::numeric::odeint;
+
+#if defined(__clang__)
+#define BLOCKFLOW_NO_LOOP_DEPENDENCY _Pragma("clang loop vectorize(assume_safety)")
+#elif defined(__GNUC__)
+#define BLOCKFLOW_NO_LOOP_DEPENDENCY _Pragma("GCC ivdep")
+#else
+#define BLOCKFLOW_NO_LOOP_DEPENDENCY
+#endif
+
+/// odeint's range_algebra with the elementwise loops the fixed-step steppers use (for_each3 for
+/// each stage's state, for_each6 for RK4's update) declared free of loop-carried dependencies.
+/// Each element is read and written at its own index only, and odeint's operands are either one
+/// and the same vector (the in-place update x = x + ...) or distinct ones, never partly
+/// overlapping, so the loops vectorise as they are; without the declaration the compiler checks
+/// for overlap at run time and takes its scalar fallback when x is both input and output.
+struct StateAlgebra : odeint::range_algebra {
+  template <class S1, class S2, class S3, class Op>
+  static void for_each3(S1& s1, S2& s2, S3& s3, Op op) {
+    auto *a = s1.data(), *b = s2.data(), *c = s3.data();
+    BLOCKFLOW_NO_LOOP_DEPENDENCY
+    for (std::size_t i = 0, n = s1.size(); i < n; ++i)
+      op(a[i], b[i], c[i]);
+  }
+  template <class S1, class S2, class S3, class S4, class S5, class S6, class Op>
+  static void for_each6(S1& s1, S2& s2, S3& s3, S4& s4, S5& s5, S6& s6, Op op) {
+    auto *a = s1.data(), *b = s2.data(), *c = s3.data(), *d = s4.data(), *e = s5.data(),
+         *f = s6.data();
+    BLOCKFLOW_NO_LOOP_DEPENDENCY
+    for (std::size_t i = 0, n = s1.size(); i < n; ++i)
+      op(a[i], b[i], c[i], d[i], e[i], f[i]);
+  }
+};
 
 /// Any odeint fixed-step stepper over State.
 template <class Stepper, int Order>
@@ -23,11 +57,14 @@ class OdeintFixedStep final : public Solver {
   Stepper stepper_;
 };
 
-using Euler = OdeintFixedStep<odeint::euler<State>, 1>;
+using Euler = OdeintFixedStep<
+    odeint::euler<State, double, State, double, StateAlgebra, odeint::default_operations>, 1>;
 // The classic RK4 written out: x + dt/2 k1, x + dt/2 k2, x + dt k3. odeint's generic
 // runge_kutta4 reaches the same through the Butcher tableau and also sums its zeros (0 k1 in the
 // third stage, 0 k1 + 0 k2 in the fourth): about 80 more instructions a step over 8 states.
-using Rk4 = OdeintFixedStep<odeint::runge_kutta4_classic<State>, 4>;
+using Rk4 = OdeintFixedStep<odeint::runge_kutta4_classic<State, double, State, double, StateAlgebra,
+                                                         odeint::default_operations>,
+                            4>;
 
 }  // namespace
 
