@@ -98,7 +98,7 @@ json baseline_harness(double t_end) {
 
 /// `own`: a built-in type, which the harness must be able to run (a failure otherwise).
 void add(const std::string& name, std::function<json()> make, double steps, bool own = true) {
-  benchmark::RegisterBenchmark(name.c_str(), [make, own](benchmark::State& state) {
+  register_benchmark(name, [make, own](benchmark::State& state) {
     std::unique_ptr<Diagram> d;
     try {
       d = build(make());

@@ -58,12 +58,12 @@ double disagreement(const std::string& type) {
 template <int N, bool TwoStep>
 void add_pair(const std::string& type, const std::string& label) {
   const std::string name = "paper/" + label + " n=" + std::to_string(N);
-  benchmark::RegisterBenchmark(name.c_str(), [type](benchmark::State& state) {
+  register_benchmark(name, [type](benchmark::State& state) {
     auto d = build(paper_graph(type, N));
     run_loop(state, *d);
     state.counters["max_diff_vs_fused"] = disagreement<N, TwoStep>(type);
   })->Unit(benchmark::kMillisecond);
-  benchmark::RegisterBenchmark((name + " fused").c_str(), [](benchmark::State& state) {
+  register_benchmark((name + " fused"), [](benchmark::State& state) {
     FusedPaper<N, TwoStep> f(fused_setup());
     for (auto _ : state) {
       auto x = f.run();
@@ -172,7 +172,7 @@ class HandRk4 final : public Solver {
 
 void add_stepper(const std::string& label, std::function<std::unique_ptr<Solver>()> make) {
   const std::string name = "solver/paper two_step n=4, " + label;
-  benchmark::RegisterBenchmark(name.c_str(), [make](benchmark::State& state) {
+  register_benchmark(name, [make](benchmark::State& state) {
     auto d = build(paper_graph("two_step_differentiator", 4));
     PaperSystem sys(*d);
     auto solver = make();

@@ -54,7 +54,7 @@ void add(const std::string& family, int n) {
   const auto steps = options().smoke ? 5 : std::max<std::int64_t>(20, 2000000 / blocks);
   const double t_end = static_cast<double>(steps) * dt;
   const std::string name = "scaling/" + family + " N=" + std::to_string(n);
-  benchmark::RegisterBenchmark(name.c_str(), [=](benchmark::State& state) {
+  register_benchmark(name, [=](benchmark::State& state) {
     auto d = build(gain ? gain_chain(n, t_end, dt) : lowpass_chain(n, t_end, dt));
     if (static_cast<int>(d->num_blocks()) != blocks) state.SkipWithError("unexpected block count");
     run_loop(state, *d);

@@ -43,14 +43,13 @@ json csv_sink(const std::string& path, std::int64_t every) {
 void load_benchmarks() {
   const int n = 10000;
   const std::string text = gain_chain(n, 1, 1e-3).dump();
-  benchmark::RegisterBenchmark("load/parse_graph 10000 blocks", [text](benchmark::State& state) {
+  register_benchmark("load/parse_graph 10000 blocks", [text](benchmark::State& state) {
     for (auto _ : state) {
       GraphSpec spec = parse_graph(text, "chain.json");
       benchmark::DoNotOptimize(spec.doc);
     }
   })->Unit(benchmark::kMillisecond);
-  benchmark::RegisterBenchmark("load/parse_graph+build 10000 blocks", [text](
-                                                                          benchmark::State& state) {
+  register_benchmark("load/parse_graph+build 10000 blocks", [text](benchmark::State& state) {
     for (auto _ : state) {
       GraphSpec spec = parse_graph(text, "chain.json");
       auto d = Diagram::build(spec, registry());
@@ -65,7 +64,7 @@ void load_benchmarks() {
            .met = [](double ms, double) { return ms < 100; },
            .note = "load, validate, schedule"});
 
-  benchmark::RegisterBenchmark("load/load_plugins", [](benchmark::State& state) {
+  register_benchmark("load/load_plugins", [](benchmark::State& state) {
     for (auto _ : state) {
       Registry r;
       register_builtin_blocks(r);
@@ -83,18 +82,32 @@ void load_benchmarks() {
 void output_benchmarks() {
   const double t_end = options().smoke ? 0.75 : 20;
   const double steps = t_end / kDt;
-  benchmark::RegisterBenchmark("output/null sink", [t_end](benchmark::State& state) {
+  register_benchmark("output/null sink", [t_end](benchmark::State& state) {
     json sink = null_sink({"measured", "estimate"});
     auto d = build(paper_with_sink(t_end, sink));
     run_loop(state, *d);
   })->Unit(benchmark::kMillisecond);
-  benchmark::RegisterBenchmark("output/csv every=10, 5 signals", [t_end](benchmark::State& state) {
+  register_benchmark("output/csv every=10, 5 signals", [t_end](benchmark::State& state) {
     auto d = build(paper_with_sink(t_end, csv_sink("output_bench.csv", 10)));
     run_loop(state, *d);
   })->Unit(benchmark::kMillisecond);
+  // csv_sink formats on a thread of its own: the wall-clock figure is how long the run takes
+  // with a second core free, the CPU figure the work of all threads.
   add_row({.name = "output/null sink", .work = steps, .unit = "ns/step"});
   add_row({.name = "output/csv every=10, 5 signals",
            .baseline = "output/null sink",
+           .work = steps,
+           .unit = "ns/step",
+           .note = "CPU of all threads"});
+  add_row({.name = "output/null sink",
+           .label = "output/null sink, wall clock",
+           .clock = Clock::kWall,
+           .work = steps,
+           .unit = "ns/step"});
+  add_row({.name = "output/csv every=10, 5 signals",
+           .label = "output/csv every=10, 5 signals, wall clock",
+           .baseline = "output/null sink, wall clock",
+           .clock = Clock::kWall,
            .work = steps,
            .unit = "ns/step",
            .target = "ratio < 1.20",
@@ -130,22 +143,21 @@ void memory_benchmarks() {
   const std::int64_t short_run = options().smoke ? 10000 : 1000000;
   for (std::int64_t steps : {short_run, 10 * short_run}) {
     const std::string name = "memory/blockflow run " + std::to_string(steps) + " steps";
-    benchmark::RegisterBenchmark(
-        name.c_str(),
-        [steps](benchmark::State& state) {
-          const json doc =
-              paper_with_sink(static_cast<double>(steps) * kDt, csv_sink("memory_bench.csv", 100));
-          double rss = 0;
-          for (auto _ : state) {
-            try {
-              rss = child_peak_rss_mib(doc, "memory" + std::to_string(steps));
-            } catch (const std::exception& e) {
-              state.SkipWithError(e.what());
-              return;
-            }
-          }
-          state.counters["peak_rss_mib"] = rss;
-        })
+    register_benchmark(name,
+                       [steps](benchmark::State& state) {
+                         const json doc = paper_with_sink(static_cast<double>(steps) * kDt,
+                                                          csv_sink("memory_bench.csv", 100));
+                         double rss = 0;
+                         for (auto _ : state) {
+                           try {
+                             rss = child_peak_rss_mib(doc, "memory" + std::to_string(steps));
+                           } catch (const std::exception& e) {
+                             state.SkipWithError(e.what());
+                             return;
+                           }
+                         }
+                         state.counters["peak_rss_mib"] = rss;
+                       })
         ->Unit(benchmark::kMillisecond)
         ->Iterations(1);
     const bool longer = steps != short_run;

@@ -3,7 +3,8 @@
 //   --smoke            every benchmark once at tiny sizes (CTest's bench_smoke)
 //   --table=FILE       also write the markdown table to FILE
 // After the runs it prints one markdown table: benchmark, figure, ratio to its baseline, target.
-// Figures derive from CPU time per iteration (the machine is shared; see bench/README.md).
+// Figures derive from the process's CPU time per iteration (the machine is shared; see
+// bench/README.md), or from wall-clock time where a row says so.
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -24,7 +25,8 @@ Options g_options;
 std::vector<Row> g_rows;
 
 struct Result {
-  double seconds_per_iteration = 0;
+  double seconds_per_iteration = 0;  // CPU, all threads
+  double wall_seconds_per_iteration = 0;
   std::map<std::string, double> counters;
   bool error = false;
   std::string error_message;
@@ -35,12 +37,17 @@ class CollectingReporter : public benchmark::ConsoleReporter {
   void ReportRuns(const std::vector<Run>& runs) override {
     for (const Run& r : runs) {
       if (r.run_type != Run::RT_Iteration) continue;
-      Result& res = results[r.benchmark_name()];
+      // The table names a benchmark as it was registered, without Google Benchmark's suffixes.
+      std::string name = r.benchmark_name();
+      for (const char* suffix : {"/real_time", "/process_time"})
+        if (name.ends_with(suffix)) name.resize(name.size() - std::strlen(suffix));
+      Result& res = results[name];
       res.error = r.error_occurred;
       res.error_message = r.error_message;
       // CPU time: on a shared machine, time spent descheduled is not the benchmark's.
-      res.seconds_per_iteration =
-          r.iterations > 0 ? r.cpu_accumulated_time / static_cast<double>(r.iterations) : 0;
+      const double n = r.iterations > 0 ? static_cast<double>(r.iterations) : 0;
+      res.seconds_per_iteration = n > 0 ? r.cpu_accumulated_time / n : 0;
+      res.wall_seconds_per_iteration = n > 0 ? r.real_accumulated_time / n : 0;
       for (const auto& [k, c] : r.counters)
         res.counters[k] = c.value;
     }
@@ -66,12 +73,14 @@ std::optional<double> figure_of(const Row& row, const std::map<std::string, Resu
   auto it = results.find(row.name);
   if (it == results.end() || it->second.error) return std::nullopt;
   const Result& r = it->second;
+  const double seconds =
+      row.clock == Clock::kWall ? r.wall_seconds_per_iteration : r.seconds_per_iteration;
   switch (row.figure) {
     case Figure::kNsPerStep:
     case Figure::kNsPerBlockStep:
-      return r.seconds_per_iteration / row.work * 1e9;
+      return seconds / row.work * 1e9;
     case Figure::kMs:
-      return r.seconds_per_iteration * 1e3;
+      return seconds * 1e3;
     case Figure::kCounter: {
       auto c = r.counters.find(row.counter);
       if (c == r.counters.end()) return std::nullopt;
@@ -82,9 +91,10 @@ std::optional<double> figure_of(const Row& row, const std::map<std::string, Resu
 }
 
 std::string table(const std::map<std::string, Result>& results) {
+  auto key = [](const Row& r) { return r.label.empty() ? r.name : r.label; };
   std::map<std::string, const Row*> by_name;
   for (const Row& r : g_rows)
-    by_name[r.name] = &r;
+    by_name[key(r)] = &r;
   std::ostringstream out;
   out << "| benchmark | figure | baseline | ratio | target | met |\n";
   out << "|---|---:|---|---:|---|---|\n";
@@ -93,7 +103,7 @@ std::string table(const std::map<std::string, Result>& results) {
     if (!fig) {
       auto it = results.find(row.name);
       if (it == results.end()) continue;  // filtered out
-      out << "| " << row.name << " | error: " << it->second.error_message << " | | | | |\n";
+      out << "| " << key(row) << " | error: " << it->second.error_message << " | | | | |\n";
       continue;
     }
     double ratio = std::nan("");
@@ -104,7 +114,7 @@ std::string table(const std::map<std::string, Result>& results) {
     }
     std::string met;
     if (row.met) met = row.met(*fig, ratio) ? "yes" : "**no**";
-    out << "| " << row.name << (row.note.empty() ? "" : " (" + row.note + ")") << " | "
+    out << "| " << key(row) << (row.note.empty() ? "" : " (" + row.note + ")") << " | "
         << format(*fig) << " " << row.unit << " | " << row.baseline << " | "
         << (std::isfinite(ratio) ? format(ratio) + "x" : "") << " | " << row.target << " | " << met
         << " |\n";

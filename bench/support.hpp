@@ -56,15 +56,23 @@ inline void run_loop(benchmark::State& state, Diagram& d) {
 
 /// How a benchmark's figure is derived and judged in the table.
 enum class Figure {
-  kNsPerStep,       ///< real time per iteration / work
-  kNsPerBlockStep,  ///< real time per iteration / work (work = steps * blocks)
-  kMs,              ///< real time per iteration, ms
+  kNsPerStep,       ///< time per iteration / work
+  kNsPerBlockStep,  ///< time per iteration / work (work = steps * blocks)
+  kMs,              ///< time per iteration, ms
   kCounter,         ///< the user counter `counter`
+};
+
+/// Which time a figure is made of.
+enum class Clock {
+  kCpu,   ///< CPU time of the whole process (all its threads): the work done
+  kWall,  ///< wall-clock time: how long the run takes (work on other cores overlaps)
 };
 
 struct Row {
   std::string name;      ///< benchmark name
-  std::string baseline;  ///< benchmark whose figure is the denominator of the ratio ("" none)
+  std::string label;     ///< the row's name in the table, when not `name`
+  std::string baseline;  ///< row (label or name) whose figure is the ratio's denominator
+  Clock clock = Clock::kCpu;
   Figure figure = Figure::kNsPerStep;
   double work = 1;      ///< steps (x blocks) per iteration
   std::string counter;  ///< for kCounter
@@ -80,6 +88,13 @@ inline constexpr const char* kHarnessError = "no harness for this type: ";
 
 /// Adds a row to the final table (in registration order).
 void add_row(Row row);
+
+/// Registers a benchmark (Google Benchmark's RegisterBenchmark) whose CPU time counts every
+/// thread of the process, so that work a block hands to a thread of its own is not left out.
+template <class F>
+benchmark::internal::Benchmark* register_benchmark(const std::string& name, F&& f) {
+  return benchmark::RegisterBenchmark(name.c_str(), std::forward<F>(f))->MeasureProcessCPUTime();
+}
 
 // Registration of each group (they read options()).
 void register_block_benchmarks();

@@ -29,15 +29,17 @@ namespace odeint = boost::numeric::odeint;
 struct StateAlgebra : odeint::range_algebra {
   template <class S1, class S2, class S3, class Op>
   static void for_each3(S1& s1, S2& s2, S3& s3, Op op) {
-    auto *a = s1.data(), *b = s2.data(), *c = s3.data();
+    auto* a = s1.data();
+    const auto* b = s2.data();
+    const auto* c = s3.data();
     BLOCKFLOW_NO_LOOP_DEPENDENCY
     for (std::size_t i = 0, n = s1.size(); i < n; ++i)
       op(a[i], b[i], c[i]);
   }
   template <class S1, class S2, class S3, class S4, class S5, class S6, class Op>
   static void for_each6(S1& s1, S2& s2, S3& s3, S4& s4, S5& s5, S6& s6, Op op) {
-    auto *a = s1.data(), *b = s2.data(), *c = s3.data(), *d = s4.data(), *e = s5.data(),
-         *f = s6.data();
+    auto* a = s1.data();
+    const auto *b = s2.data(), *c = s3.data(), *d = s4.data(), *e = s5.data(), *f = s6.data();
     BLOCKFLOW_NO_LOOP_DEPENDENCY
     for (std::size_t i = 0, n = s1.size(); i < n; ++i)
       op(a[i], b[i], c[i], d[i], e[i], f[i]);
