@@ -324,8 +324,9 @@ std::vector<ParamSpec> with(std::vector<ParamSpec> extra) {
 
 void register_sinks(Registry& r) {
   r.add({.name = "csv_sink",
-         .doc = "Writes t and its inputs to a CSV file (shortest round-trip numbers); written as "
-                "<path>.partial and renamed into place when the run completes.",
+         .doc = "Writes t and its inputs to a CSV file (shortest round-trip numbers), formatted "
+                "on a thread of its own; written as <path>.partial and renamed into place when the "
+                "run completes.",
          .params = with({{"path", "out.csv", "file, relative to the run's output folder"}}),
          .inputs = {{"<inputs>", "inherited", "one port per name in `inputs`"}},
          .outputs = {},
