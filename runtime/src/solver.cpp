@@ -12,9 +12,10 @@ namespace {
 
 namespace odeint = boost::numeric::odeint;
 
-#if defined(__clang__)
-#define BLOCKFLOW_NO_LOOP_DEPENDENCY _Pragma("clang loop vectorize(assume_safety)")
-#elif defined(__GNUC__)
+// GCC's ivdep only drops the overlap checks. Clang's nearest, vectorize(assume_safety), also
+// demands vectorisation and is an error where it cannot happen (under sanitizers), so clang keeps
+// its checks.
+#if defined(__GNUC__) && !defined(__clang__)
 #define BLOCKFLOW_NO_LOOP_DEPENDENCY _Pragma("GCC ivdep")
 #else
 #define BLOCKFLOW_NO_LOOP_DEPENDENCY
