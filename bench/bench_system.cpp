@@ -91,14 +91,15 @@ void output_benchmarks() {
     auto d = build(paper_with_sink(t_end, csv_sink("output_bench.csv", 10)));
     run_loop(state, *d);
   })->Unit(benchmark::kMillisecond);
-  // csv_sink formats on a thread of its own: the wall-clock figure is how long the run takes
-  // with a second core free, the CPU figure the work of all threads.
+  // csv_sink formats on a thread of its own. The target is on the work (CPU of all threads);
+  // the wall-clock rows show how long the run takes when a second core is free.
   add_row({.name = "output/null sink", .work = steps, .unit = "ns/step"});
   add_row({.name = "output/csv every=10, 5 signals",
            .baseline = "output/null sink",
            .work = steps,
            .unit = "ns/step",
-           .note = "CPU of all threads"});
+           .target = "ratio < 1.20",
+           .met = [](double, double ratio) { return ratio < 1.2; }});
   add_row({.name = "output/null sink",
            .label = "output/null sink, wall clock",
            .clock = Clock::kWall,
@@ -109,9 +110,7 @@ void output_benchmarks() {
            .baseline = "output/null sink, wall clock",
            .clock = Clock::kWall,
            .work = steps,
-           .unit = "ns/step",
-           .target = "ratio < 1.20",
-           .met = [](double, double ratio) { return ratio < 1.2; }});
+           .unit = "ns/step"});
 }
 
 /// Runs `blockflow run` on `doc` in a child process; its peak RSS in MiB.

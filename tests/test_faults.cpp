@@ -130,6 +130,20 @@ TEST(Faults, FullDiskIsAClearErrorNotATruncatedFile) {
   EXPECT_FALSE(std::filesystem::exists(out / "s.csv"));
 }
 
+TEST(Faults, FullDiskAtTheEndIsAnErrorToo) {
+  // A short run: every row is still in the sink's buffers when the run ends, so the failure
+  // shows only when they are written out at finish.
+  TempDir dir;
+  write_file(dir / "g.json", long_sine_graph(0.05, 1e-3, 1).dump());
+  const auto out = dir / "out";
+  std::filesystem::create_directories(out);
+  std::filesystem::create_symlink("/dev/full", out / "s.csv.partial");
+  auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string());
+  EXPECT_EQ(r.status, 1);
+  EXPECT_THAT(r.err, testing::HasSubstr("No space left on device"));
+  EXPECT_FALSE(std::filesystem::exists(out / "s.csv"));
+}
+
 TEST(Faults, SameGraphSameSeedsGiveByteIdenticalOutputs) {
   TempDir a, b;
   const auto g = source_dir() / "graphs/paper/two_step_noise_fig7-10.json";

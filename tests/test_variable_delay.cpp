@@ -84,6 +84,33 @@ json vd_graph(json params, json delay_value = 0.1) {
       json::array({{{"from", "src.y"}, {"to", "vd.u"}}, {{"from", "d.y"}, {"to", "vd.delay"}}}));
 }
 
+TEST(VariableDelay, ANaNDelayIsReportedAsDivergenceNotUndefinedBehaviour) {
+  // d = (1e308 * 10) * 0 = inf * 0 = NaN. The delay's output is NaN rather than an integer
+  // conversion of NaN (undefined behaviour, which the sanitizer build would abort on), and the
+  // run stops naming the first non-finite signal, the overflowing gain.
+  auto d = build(graph({{"t_end", 1}, {"dt", 0.01}},
+                       {{"src", {{"type", "sine"}}},
+                        {"ten", {{"type", "constant"}, {"params", {{"value", 10}}}}},
+                        {"big", {{"type", "gain"}, {"params", {{"k", 1e308}}}}},
+                        {"zero", {{"type", "constant"}, {"params", {{"value", 0}}}}},
+                        {"nan", {{"type", "product"}}},
+                        {"vd", {{"type", "variable_delay"}, {"params", {{"max_delay", 0.5}}}}},
+                        {"sink", {{"type", "memory_sink"}}}},
+                       json::array({{{"from", "ten.y"}, {"to", "big.u"}},
+                                    {{"from", "big.y"}, {"to", "nan.u0"}},
+                                    {{"from", "zero.y"}, {"to", "nan.u1"}},
+                                    {{"from", "src.y"}, {"to", "vd.u"}},
+                                    {{"from", "nan.y"}, {"to", "vd.delay"}},
+                                    {{"from", "vd.y"}, {"to", "sink.u"}}})));
+  try {
+    d->run();
+    ADD_FAILURE() << "expected a RunError";
+  } catch (const RunError& e) {
+    EXPECT_THAT(e.what(), testing::HasSubstr("diverged at t = 0"));
+    EXPECT_THAT(e.what(), testing::HasSubstr("'big'"));
+  }
+}
+
 TEST(VariableDelay, RefusesABufferOverTheLimitSayingHowMuch) {
   // 1000 s / 1 ms = 1e6 samples -> 2^20 x 3 x 8 bytes = 24 MiB.
   GraphError e =

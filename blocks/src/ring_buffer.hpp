@@ -8,6 +8,7 @@
 #include <bit>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <span>
 #include <string>
 #include <vector>
@@ -50,8 +51,7 @@ class RingHistory {
       case Stencil::kCubic: {
         const Weights w = weights(s - static_cast<double>(at.j));
         if (w_ == 1) {  // a scalar signal, the usual case: no loop, no alias checks
-          *out = w.w0 * *sample(at.j) + w.w1 * *sample(at.j + 1) + w.w2 * *sample(at.j + 2) +
-                 w.w3 * *sample(at.j + 3);
+          *out = w(*sample(at.j), *sample(at.j + 1), *sample(at.j + 2), *sample(at.j + 3));
           return;
         }
         const double* h0 = sample(at.j);
@@ -59,7 +59,7 @@ class RingHistory {
         const double* h2 = sample(at.j + 2);
         const double* h3 = sample(at.j + 3);
         for (std::size_t e = 0; e < w_; ++e)
-          out[e] = w.w0 * h0[e] + w.w1 * h1[e] + w.w2 * h2[e] + w.w3 * h3[e];
+          out[e] = w(h0[e], h1[e], h2[e], h3[e]);
         return;
       }
       case Stencil::kLinear: {
@@ -76,6 +76,9 @@ class RingHistory {
       case Stencil::kInitial:
         std::copy(initial, initial + w_, out);
         return;
+      case Stencil::kNotANumber:
+        std::fill(out, out + w_, std::numeric_limits<double>::quiet_NaN());
+        return;
     }
   }
   /// Element e of interpolate(s, cubic, initial, out).
@@ -84,8 +87,7 @@ class RingHistory {
     switch (at.kind) {
       case Stencil::kCubic: {
         const Weights w = weights(s - static_cast<double>(at.j));
-        return w.w0 * sample(at.j)[e] + w.w1 * sample(at.j + 1)[e] + w.w2 * sample(at.j + 2)[e] +
-               w.w3 * sample(at.j + 3)[e];
+        return w(sample(at.j)[e], sample(at.j + 1)[e], sample(at.j + 2)[e], sample(at.j + 3)[e]);
       }
       case Stencil::kLinear: {
         const double f = s - static_cast<double>(at.j);
@@ -96,6 +98,8 @@ class RingHistory {
         return sample(at.j)[e];
       case Stencil::kInitial:
         break;
+      case Stencil::kNotANumber:
+        return std::numeric_limits<double>::quiet_NaN();
     }
     return initial[e];
   }
@@ -104,7 +108,7 @@ class RingHistory {
   /// Which samples interpolate() reads: j0 of the cubic stencil, the first of the linear pair,
   /// or the one sample.
   struct Stencil {
-    enum Kind { kCubic, kLinear, kSample, kInitial } kind;
+    enum Kind { kCubic, kLinear, kSample, kInitial, kNotANumber } kind;
     std::int64_t j;
   };
   Stencil locate(double s, bool cubic) const {
@@ -117,6 +121,8 @@ class RingHistory {
         return {Stencil::kCubic, i - 1};
     }
     if (s < -1e-9 || n == 0) return {Stencil::kInitial, 0};
+    // A NaN position (a NaN delay input) gives NaN, which the run's finiteness check reports.
+    if (!(s >= -1e-9)) return {Stencil::kNotANumber, 0};
     const std::int64_t last = n - 1;
     const auto i = static_cast<std::int64_t>(std::max(s, 0.0));
     if (i >= last) return {Stencil::kSample, last};  // at the newest sample, up to rounding
@@ -126,6 +132,10 @@ class RingHistory {
 
   struct Weights {
     double w0, w1, w2, w3;
+    /// The cubic through the values of samples j0..j0+3.
+    double operator()(double h0, double h1, double h2, double h3) const {
+      return w0 * h0 + w1 * h1 + w2 * h2 + w3 * h3;
+    }
   };
   /// The Lagrange weights of samples j0..j0+3 at x = s - j0.
   static Weights weights(double x) {

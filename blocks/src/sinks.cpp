@@ -6,8 +6,8 @@
 #include <charconv>
 #include <condition_variable>
 #include <cstdio>
-#include <cstring>
 #include <mutex>
+#include <system_error>
 #include <thread>
 
 #include "blockflow/block.hpp"
@@ -88,12 +88,11 @@ class RowWriter {
   RowWriter& operator=(const RowWriter&) = delete;
   ~RowWriter() { finish(); }
 
-  /// Starts writing rows of `columns` numbers to `file` (named `name` in errors).
-  void start(std::FILE* file, std::size_t columns, std::string name) {
+  /// Starts writing rows of `columns` numbers to `file`.
+  void start(std::FILE* file, std::size_t columns) {
     finish();
     file_ = file;
     columns_ = columns;
-    name_ = std::move(name);
     rows_per_chunk_ = std::max<std::size_t>(1, kChunkValues / columns);
     for (Chunk& c : chunks_) {
       c.values.resize(rows_per_chunk_ * columns);
@@ -103,21 +102,25 @@ class RowWriter {
     current_ = 0;
     queued_ = -1;
     stopping_ = false;
-    error_.clear();
+    error_ = 0;
     thread_ = std::thread([this] { loop(); });
   }
 
   /// Room for the next row's `columns` numbers; commit() adds it.
   double* row() { return chunks_[current_].values.data() + chunks_[current_].rows * columns_; }
-  /// @throws RunError when writing has failed (the disk is full, say).
-  void commit() {
+  /// False once writing has failed (the disk is full, say): error() says why.
+  bool commit() {
     if (++chunks_[current_].rows == rows_per_chunk_) [[unlikely]]
-      if (!hand_off()) throw RunError(error_);
+      return hand_off();
+    return true;
   }
+  /// The errno of the first failed write, 0 if none; valid when commit() or finish() said so.
+  int error() const { return error_; }
 
-  /// Writes every committed row and stops the thread; the first error, or "" when all went out.
-  std::string finish() {
-    if (!thread_.joinable()) return error_;
+  /// Writes every committed row and stops the thread; the errno of the first failed write, or 0
+  /// when all went out (and when nothing was started).
+  int finish() {
+    if (!thread_.joinable()) return 0;
     if (chunks_[current_].rows > 0) hand_off();
     {
       std::unique_lock lock(mutex_);
@@ -146,7 +149,7 @@ class RowWriter {
   bool hand_off() {
     std::unique_lock lock(mutex_);
     idle_.wait(lock, [&] { return queued_ < 0; });
-    if (!error_.empty()) {         // the writer sets it before going idle
+    if (error_ != 0) {             // the writer sets it before going idle
       chunks_[current_].rows = 0;  // the rows are dropped, and the loop keeps room for more
       return false;
     }
@@ -176,15 +179,16 @@ class RowWriter {
     }
   }
 
-  /// Formats a chunk into text_ and writes it; on failure, records the error and stops writing.
-  void write(const Chunk& c) {
+  /// Formats a chunk into text_ and writes it; on failure, records errno and stops writing.
+  /// Allocates nothing and cannot throw.
+  void write(const Chunk& c) noexcept {
     char* const begin = text_.data();
     char* const end = begin + text_.size();
     char* p = begin;
     auto flush = [&] {
       const auto n = static_cast<std::size_t>(p - begin);
       if (std::fwrite(begin, 1, n, file_) != n) {
-        error_ = "cannot write '" + name_ + "': " + std::strerror(errno);
+        error_ = errno != 0 ? errno : EIO;
         return false;
       }
       p = begin;
@@ -204,7 +208,6 @@ class RowWriter {
 
   std::FILE* file_ = nullptr;
   std::size_t columns_ = 0, rows_per_chunk_ = 1;
-  std::string name_;
   std::array<Chunk, 2> chunks_;
   std::vector<char> text_;  // the writer's
   int current_ = 0;         // the chunk the loop fills; the stepping thread's
@@ -212,7 +215,7 @@ class RowWriter {
   std::condition_variable work_, idle_;
   int queued_ = -1;  // the chunk the writer holds, -1 none (under mutex_)
   bool stopping_ = false;
-  std::string error_;  // set by the writer, read once it is idle
+  int error_ = 0;  // errno of the first failed write; set by the writer, read once it is idle
   std::thread thread_;
 };
 
@@ -235,13 +238,13 @@ class CsvSink final : public RecordingSink {
     std::error_code ec;
     if (target_.has_parent_path()) std::filesystem::create_directories(target_.parent_path(), ec);
     file_ = std::fopen(partial_.c_str(), "wb");
-    if (!file_) throw RunError("cannot write '" + partial_.string() + "': " + std::strerror(errno));
+    if (!file_) throw write_error(errno);
     std::setvbuf(file_, nullptr, _IOFBF, 1 << 20);
     written_ = partial_;
     const std::string header = join(columns_, ",") + "\n";
     if (std::fwrite(header.data(), 1, header.size(), file_) != header.size())
-      throw RunError("cannot write '" + partial_.string() + "': " + std::strerror(errno));
-    writer_.start(file_, columns_.size(), partial_.string());
+      throw write_error(errno);
+    writer_.start(file_, columns_.size());
   }
 
   void write_row(double t, Inputs u) override {
@@ -249,17 +252,17 @@ class CsvSink final : public RecordingSink {
     *row++ = t;
     for (std::size_t k = 0; k < u.size(); ++k)
       row = std::copy(u[k].begin(), u[k].end(), row);
-    writer_.commit();
+    if (!writer_.commit()) [[unlikely]]
+      throw write_error(writer_.error());
   }
 
   void do_finish(RunStatus status) override {
     if (!file_) return;
-    std::string error = writer_.finish();
-    if (error.empty() && (std::fflush(file_) != 0 || std::ferror(file_)))
-      error = "cannot write '" + partial_.string() + "': " + std::strerror(errno);
+    int error = writer_.finish();
+    if (error == 0 && (std::fflush(file_) != 0 || std::ferror(file_))) error = errno ? errno : EIO;
     close();
     std::error_code ec;
-    if (status == RunStatus::kCompleted && error.empty()) {
+    if (status == RunStatus::kCompleted && error == 0) {
       std::filesystem::rename(partial_, target_, ec);
       if (ec) throw RunError("cannot move '" + partial_.string() + "' into place: " + ec.message());
       written_ = target_;
@@ -267,10 +270,15 @@ class CsvSink final : public RecordingSink {
     }
     // Nothing stale may look complete: the rows so far stay in the .partial file only.
     std::filesystem::remove(target_, ec);
-    if (!error.empty()) throw RunError(error);
+    if (error != 0) throw write_error(error);
   }
 
  private:
+  RunError write_error(int err) const {
+    return RunError("cannot write '" + partial_.string() +
+                    "': " + std::generic_category().message(err));
+  }
+  /// Stops the writer (the rows it still holds go to the file) and closes the file.
   void close() {
     writer_.finish();
     if (file_) std::fclose(file_);
@@ -279,7 +287,7 @@ class CsvSink final : public RecordingSink {
 
   std::filesystem::path target_, partial_, written_;
   std::FILE* file_ = nullptr;
-  RowWriter writer_;  // declared after file_: stops before the members it writes through go
+  RowWriter writer_;  // the file is the writer's between writer_.start() and close()
 };
 
 class MemorySink final : public RecordingSink {

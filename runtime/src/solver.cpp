@@ -63,8 +63,9 @@ class OdeintFixedStep final : public Solver {
 using Euler = OdeintFixedStep<
     odeint::euler<State, double, State, double, StateAlgebra, odeint::default_operations>, 1>;
 // The classic RK4 written out: x + dt/2 k1, x + dt/2 k2, x + dt k3. odeint's generic
-// runge_kutta4 reaches the same through the Butcher tableau and also sums its zeros (0 k1 in the
-// third stage, 0 k1 + 0 k2 in the fourth): about 80 more instructions a step over 8 states.
+// runge_kutta4 is the same method through the Butcher tableau, and also sums its zeros (0 k1 in
+// the third stage, 0 k1 + 0 k2 in the fourth): about 80 more instructions a step over 8 states.
+// (Not bit-identical: it weighs by dt * (1/6) where classic divides, dt / 6; about an ulp.)
 using Rk4 = OdeintFixedStep<odeint::runge_kutta4_classic<State, double, State, double, StateAlgebra,
                                                          odeint::default_operations>,
                             4>;
