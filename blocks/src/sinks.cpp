@@ -133,7 +133,10 @@ class RowWriter {
   }
 
  private:
-  static constexpr std::size_t kChunkValues = std::size_t{1} << 15;  // 256 KiB a chunk
+  // 64 KiB a chunk: small enough that the rows still to format when the run ends (at most two
+  // chunks, formatted while finish() waits) take well under a millisecond; large enough that a
+  // hand-off, a few microseconds, comes once per ~10^4 rows of a few numbers.
+  static constexpr std::size_t kChunkValues = std::size_t{1} << 13;
   static constexpr std::size_t kTextBytes = std::size_t{1} << 16;
 
   struct Chunk {
