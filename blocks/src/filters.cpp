@@ -41,6 +41,7 @@ class Lowpass final : public Block {
     w_ = static_cast<std::size_t>(c.output_widths[0]);
     initial_ = fit_width(params_, "initial", initial_, w_);
     inv_tau_ = 1 / tau_;
+    scalar_ = w_ == 1 && m_ == 1;
     declare_states(w_ * m_);
   }
   void do_initialize(double, Vec x0) override {
@@ -48,10 +49,18 @@ class Lowpass final : public Block {
       std::fill_n(x0.begin() + static_cast<std::ptrdiff_t>(i * m_), m_, initial_[i]);
   }
   void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
+    if (scalar_) {  // first order on a scalar signal, the usual case: no loops
+      y[0][0] = x[0];
+      return;
+    }
     for (std::size_t i = 0; i < w_; ++i)
       y[0][i] = x[i * m_ + m_ - 1];
   }
   void do_derivatives(double, ConstVec x, Inputs u, Vec dx) override {
+    if (scalar_) {
+      dx[0] = (u[0][0] - x[0]) * inv_tau_;
+      return;
+    }
     for (std::size_t i = 0; i < w_; ++i) {
       const double* xi = x.data() + i * m_;
       double* di = dx.data() + i * m_;
@@ -62,12 +71,14 @@ class Lowpass final : public Block {
   }
 
  private:
+  // What the stepping loop reads first, next to the block's header; the parameters after.
+  bool scalar_ = false;
+  double inv_tau_ = 1;
+  std::size_t w_ = 0;
   Params params_;
   double tau_;
   std::size_t m_;
   std::vector<double> initial_;
-  std::size_t w_ = 0;
-  double inv_tau_ = 1;
 };
 
 /// p(s) for coefficients highest power first.
