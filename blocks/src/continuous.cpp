@@ -29,11 +29,18 @@ class Integrator final : public Block {
     declare_states(w);
   }
   void do_initialize(double, Vec x0) override { std::copy(x0_.begin(), x0_.end(), x0.begin()); }
+  // A width-1 copy inline: std::copy of a span is a call to memmove.
   void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
-    std::copy(x.begin(), x.end(), y[0].begin());
+    if (x.size() == 1)
+      y[0][0] = x[0];
+    else
+      std::copy(x.begin(), x.end(), y[0].begin());
   }
   void do_derivatives(double, ConstVec, Inputs u, Vec dx) override {
-    std::copy(u[0].begin(), u[0].end(), dx.begin());
+    if (dx.size() == 1)
+      dx[0] = u[0][0];
+    else
+      std::copy(u[0].begin(), u[0].end(), dx.begin());
   }
 
  private:

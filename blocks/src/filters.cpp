@@ -48,29 +48,36 @@ class Lowpass final : public Block {
     for (std::size_t i = 0; i < w_; ++i)
       std::fill_n(x0.begin() + static_cast<std::ptrdiff_t>(i * m_), m_, initial_[i]);
   }
+  // First order on a scalar signal, the usual case, inline; the loops over width and order out
+  // of line, so that the common path saves no registers.
   void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
-    if (scalar_) {  // first order on a scalar signal, the usual case: no loops
+    if (scalar_)
       y[0][0] = x[0];
-      return;
-    }
-    for (std::size_t i = 0; i < w_; ++i)
-      y[0][i] = x[i * m_ + m_ - 1];
+    else
+      outputs_of_chains(x, y[0]);
   }
   void do_derivatives(double, ConstVec x, Inputs u, Vec dx) override {
-    if (scalar_) {
+    if (scalar_)
       dx[0] = (u[0][0] - x[0]) * inv_tau_;
-      return;
-    }
+    else
+      derivatives_of_chains(x, u[0], dx);
+  }
+
+ private:
+  [[gnu::noinline]] void outputs_of_chains(ConstVec x, Vec y) const {
+    for (std::size_t i = 0; i < w_; ++i)
+      y[i] = x[i * m_ + m_ - 1];
+  }
+  [[gnu::noinline]] void derivatives_of_chains(ConstVec x, ConstVec u, Vec dx) const {
     for (std::size_t i = 0; i < w_; ++i) {
       const double* xi = x.data() + i * m_;
       double* di = dx.data() + i * m_;
-      di[0] = (u[0][i] - xi[0]) * inv_tau_;
+      di[0] = (u[i] - xi[0]) * inv_tau_;
       for (std::size_t k = 1; k < m_; ++k)
         di[k] = (xi[k - 1] - xi[k]) * inv_tau_;
     }
   }
 
- private:
   // What the stepping loop reads first, next to the block's header; the parameters after.
   bool scalar_ = false;
   double inv_tau_ = 1;

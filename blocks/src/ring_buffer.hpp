@@ -47,39 +47,14 @@ class RingHistory {
   /// samples), or linear between the two neighbours.
   void interpolate(double s, bool cubic, const double* initial, double* out) const {
     const Stencil at = locate(s, cubic);
-    switch (at.kind) {
-      case Stencil::kCubic: {
-        const Weights w = weights(s - static_cast<double>(at.j));
-        if (w_ == 1) {  // a scalar signal, the usual case: no loop, no alias checks
-          *out = w(*sample(at.j), *sample(at.j + 1), *sample(at.j + 2), *sample(at.j + 3));
-          return;
-        }
-        const double* h0 = sample(at.j);
-        const double* h1 = sample(at.j + 1);
-        const double* h2 = sample(at.j + 2);
-        const double* h3 = sample(at.j + 3);
-        for (std::size_t e = 0; e < w_; ++e)
-          out[e] = w(h0[e], h1[e], h2[e], h3[e]);
-        return;
-      }
-      case Stencil::kLinear: {
-        const double f = s - static_cast<double>(at.j);
-        const double* h0 = sample(at.j);
-        const double* h1 = sample(at.j + 1);
-        for (std::size_t e = 0; e < w_; ++e)
-          out[e] = h0[e] + f * (h1[e] - h0[e]);
-        return;
-      }
-      case Stencil::kSample:
-        std::copy(sample(at.j), sample(at.j) + w_, out);
-        return;
-      case Stencil::kInitial:
-        std::copy(initial, initial + w_, out);
-        return;
-      case Stencil::kNotANumber:
-        std::fill(out, out + w_, std::numeric_limits<double>::quiet_NaN());
-        return;
+    if (at.kind == Stencil::kCubic && w_ == 1) [[likely]] {
+      // A scalar signal inside the history, the usual case, inline; the rest out of line, so
+      // that this path saves no registers.
+      const Weights w = weights(s - static_cast<double>(at.j));
+      *out = w(*sample(at.j), *sample(at.j + 1), *sample(at.j + 2), *sample(at.j + 3));
+      return;
     }
+    interpolate_at(at, s, initial, out);
   }
   /// Element e of interpolate(s, cubic, initial, out).
   double interpolate(double s, bool cubic, const double* initial, std::size_t e) const {
@@ -111,6 +86,40 @@ class RingHistory {
     enum Kind { kCubic, kLinear, kSample, kInitial, kNotANumber } kind;
     std::int64_t j;
   };
+
+  /// interpolate() at the stencil `at` found for s: every case but the common one.
+  [[gnu::noinline]] void interpolate_at(Stencil at, double s, const double* initial,
+                                        double* out) const {
+    switch (at.kind) {
+      case Stencil::kCubic: {
+        const Weights w = weights(s - static_cast<double>(at.j));
+        const double* h0 = sample(at.j);
+        const double* h1 = sample(at.j + 1);
+        const double* h2 = sample(at.j + 2);
+        const double* h3 = sample(at.j + 3);
+        for (std::size_t e = 0; e < w_; ++e)
+          out[e] = w(h0[e], h1[e], h2[e], h3[e]);
+        return;
+      }
+      case Stencil::kLinear: {
+        const double f = s - static_cast<double>(at.j);
+        const double* h0 = sample(at.j);
+        const double* h1 = sample(at.j + 1);
+        for (std::size_t e = 0; e < w_; ++e)
+          out[e] = h0[e] + f * (h1[e] - h0[e]);
+        return;
+      }
+      case Stencil::kSample:
+        std::copy(sample(at.j), sample(at.j) + w_, out);
+        return;
+      case Stencil::kInitial:
+        std::copy(initial, initial + w_, out);
+        return;
+      case Stencil::kNotANumber:
+        std::fill(out, out + w_, std::numeric_limits<double>::quiet_NaN());
+        return;
+    }
+  }
   Stencil locate(double s, bool cubic) const {
     const auto n = static_cast<std::int64_t>(count_);
     if (cubic && s >= 1) {
