@@ -31,14 +31,43 @@ class Probe final : public Block {
   bool stateful_;
 };
 
+/// y = u, batched; throws from outputs() at t >= `fail_at` (never by default).
+class Relay final : public Batched<Relay> {
+  friend Batched<Relay>;
+
+ public:
+  explicit Relay(const Params& p) : fail_at_(p.number("fail_at")) {
+    declare_input("u", 1);
+    declare_output("y", 1);
+  }
+
+ protected:
+  void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
+    if (t >= fail_at_) throw Error("relay failed on purpose");
+    y[0][0] = u[0][0];
+  }
+
+ private:
+  double fail_at_;
+};
+
 const Registry& probe_registry() {
-  static const Registry r =
-      builtins_and({.name = "probe",
-                    .doc = "test probe",
-                    .params = {{"stateful", false, "x' = u, y = x instead of y = 2 u"}},
-                    .inputs = {{"u", "1", ""}},
-                    .outputs = {{"y", "1", ""}},
-                    .factory = [](const Params& p) { return make_block<Probe>(p); }});
+  static const Registry r = [] {
+    Registry reg =
+        builtins_and({.name = "probe",
+                      .doc = "test probe",
+                      .params = {{"stateful", false, "x' = u, y = x instead of y = 2 u"}},
+                      .inputs = {{"u", "1", ""}},
+                      .outputs = {{"y", "1", ""}},
+                      .factory = [](const Params& p) { return make_block<Probe>(p); }});
+    reg.add({.name = "relay",
+             .doc = "test relay, batched",
+             .params = {{"fail_at", 1e300, "throw from outputs() from this time on"}},
+             .inputs = {{"u", "1", ""}},
+             .outputs = {{"y", "1", ""}},
+             .factory = [](const Params& p) { return make_block<Relay>(p); }});
+    return reg;
+  }();
   return r;
 }
 
@@ -164,6 +193,72 @@ TEST(Evaluation, EulerEvaluatesAtEveryMajorStep) {
   const Recording& r = d->recording("sink");
   EXPECT_NEAR(r.at(r.rows() - 1, 1), x, 1e-12);
   EXPECT_EQ(Probe::calls, 1 + kSteps);
+}
+
+// ---- batches: runs of blocks of one Batched type are evaluated in one call ------------------
+
+TEST(Batches, AChainOfFirstOrderLowpassesIsTheHigherOrderLowpassBitForBit) {
+  // Three first-order lowpass blocks in series (one batch of outputs, one of derivatives) solve
+  // the same ODE, with the same arithmetic, as one lowpass of order 3.
+  json blocks = {{"src", {{"type", "sine"}, {"params", {{"omega", 3}}}}},
+                 {"f3", {{"type", "lowpass"}, {"params", {{"tau", 0.2}, {"order", 3}}}}},
+                 {"sink", {{"type", "memory_sink"}, {"params", {{"inputs", {"chain", "one"}}}}}}};
+  for (const char* id : {"a", "b", "c"})
+    blocks[id] = {{"type", "lowpass"}, {"params", {{"tau", 0.2}}}};
+  auto d = build(graph({{"t_end", 2}, {"dt", 0.01}}, blocks,
+                       connect({{"src.y", "a.u"},
+                                {"a.y", "b.u"},
+                                {"b.y", "c.u"},
+                                {"src.y", "f3.u"},
+                                {"c.y", "sink.chain"},
+                                {"f3.y", "sink.one"}})),
+                 {}, probe_registry());
+  d->run();
+  const Recording& r = d->recording("sink");
+  ASSERT_EQ(r.rows(), 201u);
+  for (std::size_t i = 0; i < r.rows(); ++i)
+    ASSERT_EQ(r.at(i, 1), r.at(i, 2)) << "t = " << r.at(i, 0);
+  EXPECT_GT(std::abs(r.at(r.rows() - 1, 1)), 0.05);  // the signal got through
+}
+
+TEST(Batches, AFailingBlockInsideABatchIsNamed) {
+  // sine -> r1 -> r2 -> r3 -> integrator: the relays are needed at every stage and form one
+  // batch; r2 fails from t = 0.5 on, and the error names r2, not the batch's first block.
+  json blocks = {{"src", {{"type", "sine"}}},
+                 {"r1", {{"type", "relay"}}},
+                 {"r2", {{"type", "relay"}, {"params", {{"fail_at", 0.5}}}}},
+                 {"r3", {{"type", "relay"}}},
+                 {"int", {{"type", "integrator"}}},
+                 {"sink", {{"type", "memory_sink"}}}};
+  auto d = build(graph({{"t_end", 1}, {"dt", 0.01}}, blocks,
+                       connect({{"src.y", "r1.u"},
+                                {"r1.y", "r2.u"},
+                                {"r2.y", "r3.u"},
+                                {"r3.y", "int.u"},
+                                {"int.y", "sink.u"}})),
+                 {}, probe_registry());
+  try {
+    d->run();
+    ADD_FAILURE() << "expected a RunError";
+  } catch (const RunError& e) {
+    EXPECT_THAT(e.what(), testing::HasSubstr("block 'r2' (relay"));
+    EXPECT_THAT(e.what(), testing::HasSubstr("relay failed on purpose"));
+  }
+}
+
+TEST(Batches, RelaysInABatchPassTheValueThrough) {
+  // The same chain without the failure: x(t) = 1 - cos t to RK4 accuracy.
+  json blocks = {{"src", {{"type", "sine"}}},
+                 {"r1", {{"type", "relay"}}},
+                 {"r2", {{"type", "relay"}}},
+                 {"r3", {{"type", "relay"}}},
+                 {"int", {{"type", "integrator"}}}};
+  const double x = run_last(blocks, connect({{"src.y", "r1.u"},
+                                             {"r1.y", "r2.u"},
+                                             {"r2.y", "r3.u"},
+                                             {"r3.y", "int.u"},
+                                             {"int.y", "sink.u"}}));
+  EXPECT_NEAR(x, 1 - std::cos(kDt * kSteps), 1e-9);
 }
 
 }  // namespace

@@ -19,7 +19,9 @@ using cplx = std::complex<double>;
 /// y = u / (tau s + 1)^m per element: a cascade of m first-order lags,
 ///   dx_1/dt = (u - x_1)/tau,  dx_k/dt = (x_{k-1} - x_k)/tau,  y = x_m,
 /// every state starting at `initial` (the steady state for a constant input = initial).
-class Lowpass final : public Block {
+class Lowpass final : public Batched<Lowpass> {
+  friend Batched<Lowpass>;  // runs of lowpasss are evaluated in one loop
+
  public:
   explicit Lowpass(const Params& p)
       : params_(p),

@@ -19,7 +19,9 @@ void propagate_when_all_known(std::span<const int> in, std::span<int> out, Combi
 }
 
 /// y = k .* u (k a number or one factor per element).
-class Gain final : public Block {
+class Gain final : public Batched<Gain> {
+  friend Batched<Gain>;  // runs of gains are evaluated in one loop
+
  public:
   explicit Gain(const Params& p) : params_(p), k_(p.numbers("k")) {
     declare_input("u");

@@ -23,9 +23,11 @@
 // a stage at "t + dt" lands exactly on t_{k+1} whenever t_{k+1} - t_k is exact (Sterbenz: t_k >=
 // t_{k+1} / 2, so always for t_start >= 0). Where it is not, the times compare unequal and the
 // major step evaluates everything: slower, never wrong.
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstdint>
+#include <typeinfo>
 
 #include "blockflow/diagram.hpp"
 
@@ -39,7 +41,7 @@ class DiagramSystem final : public OdeSystem {
  public:
   explicit DiagramSystem(Diagram& d) : d_(d) {}
   void operator()(const State& x, State& dxdt, double t) override {
-    const std::vector<Diagram::Call>* program = &d_.stage_program_;
+    const Diagram::CallList* program = &d_.stage_program_;
     if (d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_)
       program = &d_.first_program_;
     else if (d_.fresh_valid_ && t == d_.fresh_t_)
@@ -157,39 +159,76 @@ void Diagram::prepare() {
     in_views_.insert(in_views_.end(), node.in.begin(), node.in.end());
     out_views_.insert(out_views_.end(), node.out.begin(), node.out.end());
   }
-  major_calls_.clear();
-  major_rest_.clear();
-  stage_program_.clear();
-  first_program_.clear();
-  same_t_program_.clear();
+  major_calls_.calls.clear();
+  major_rest_.calls.clear();
+  stage_program_.calls.clear();
+  first_program_.calls.clear();
+  same_t_program_.calls.clear();
   update_calls_.clear();
   for (std::size_t k : output_nodes_) {
-    major_calls_.push_back(calls[k]);
-    if (!needed[k] || on_x[k]) major_rest_.push_back(calls[k]);
-    if (needed[k]) stage_program_.push_back(calls[k]);
-    if (needed[k] && changed[k]) first_program_.push_back(calls[k]);
-    if (needed[k] && on_x[k]) same_t_program_.push_back(calls[k]);
+    major_calls_.calls.push_back(calls[k]);
+    if (!needed[k] || on_x[k]) major_rest_.calls.push_back(calls[k]);
+    if (needed[k]) stage_program_.calls.push_back(calls[k]);
+    if (needed[k] && changed[k]) first_program_.calls.push_back(calls[k]);
+    if (needed[k] && on_x[k]) same_t_program_.calls.push_back(calls[k]);
   }
   // Every stage ends with the derivatives, which read the outputs evaluated before them.
   for (std::size_t k : state_nodes_) {
     Call c = calls[k];
     c.derivatives = true;
     for (auto* program : {&stage_program_, &first_program_, &same_t_program_})
-      program->push_back(c);
+      program->calls.push_back(c);
   }
   for (std::size_t k : update_nodes_)
     update_calls_.push_back(calls[k]);
+  // Runs of two or more consecutive calls of one kind to blocks of one Batched type are made as
+  // one batch call.
+  for (auto* list :
+       {&major_calls_, &major_rest_, &stage_program_, &first_program_, &same_t_program_})
+    list->has_batches = mark_batches(list->calls);
   prepared_ = true;
 }
 
-void Diagram::run_calls(const std::vector<Call>& calls, double t, const double* x, double* dx) {
-  for (const Call& c : calls) {
+bool Diagram::mark_batches(std::vector<Call>& calls) {
+  auto same = [](const Call& a, const Call& b) {
+    return a.derivatives == b.derivatives && typeid(*a.block) == typeid(*b.block);
+  };
+  bool any = false;
+  for (std::size_t i = 0; i < calls.size();) {
+    std::size_t j = i + 1;
+    if (calls[i].block->batched())
+      while (j < calls.size() && j - i < UINT32_MAX && same(calls[i], calls[j]))
+        ++j;
+    calls[i].run = static_cast<std::uint32_t>(j - i);
+    any = any || j - i > 1;
+    i = j;
+  }
+  return any;
+}
+
+void Diagram::run_calls(const CallList& list, double t, const double* x, double* dx) {
+  if (list.has_batches) {
+    run_with_batches(list.calls, t, x, dx);
+    return;
+  }
+  for (const Call& c : list.calls) {  // one call each: the loop without the batch test
     current_ = c.node;
-    const ConstVec xs(x + c.x_offset, c.nx);
     if (c.derivatives)
-      c.block->derivatives(t, xs, Inputs(c.in, c.n_in), Vec(dx + c.x_offset, c.nx));
+      c.block->derivatives(t, c.x(x), c.inputs(), c.dx(dx));
     else
-      c.block->outputs(t, xs, Inputs(c.in, c.n_in), Outputs(c.out, c.n_out));
+      c.block->outputs(t, c.x(x), c.inputs(), c.outputs());
+  }
+}
+
+void Diagram::run_with_batches(const std::vector<Call>& calls, double t, const double* x,
+                               double* dx) {
+  const Call* const end = calls.data() + calls.size();
+  for (const Call* c = calls.data(); c != end; c += c->run) {
+    const std::span<const Call> batch(c, c->run);
+    if (c->derivatives)
+      c->block->derivatives_batch(batch, t, x, dx, current_);
+    else
+      c->block->outputs_batch(batch, t, x, current_);
   }
 }
 

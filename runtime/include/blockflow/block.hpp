@@ -106,6 +106,25 @@ struct Recording {
 
 enum class RunStatus { kCompleted, kFailed, kInterrupted };
 
+/// One call of the stepping loop, as the runtime keeps it: a block, its port views and its
+/// states' place in the diagram's state vector. The loop walks contiguous arrays of these; a
+/// block sees them only in the batch hooks (Block::outputs_batch, Batched).
+struct BlockCall {
+  Block* block = nullptr;
+  const ConstVec* in = nullptr;
+  const Vec* out = nullptr;
+  std::uint32_t n_in = 0, n_out = 0;
+  std::size_t x_offset = 0, nx = 0;
+  std::size_t node = 0;      ///< the block's index in the diagram, for error messages
+  bool derivatives = false;  ///< derivatives() rather than outputs()
+  std::uint32_t run = 1;     ///< calls from here on that the runtime makes as one batch
+
+  ConstVec x(const double* states) const { return {states + x_offset, nx}; }
+  Inputs inputs() const { return {in, n_in}; }
+  Outputs outputs() const { return {out, n_out}; }
+  Vec dx(double* derivatives) const { return {derivatives + x_offset, nx}; }
+};
+
 /// Whether a diagram places its blocks one after another in storage of its own (Block's
 /// operator new). Not under AddressSanitizer: there every block comes from the heap, so that a
 /// use after free or an overrun between blocks is still caught; the arena would hide both.
@@ -158,6 +177,19 @@ class Block {
   void outputs(double t, ConstVec x, Inputs u, Outputs y) { do_outputs(t, x, u, y); }
   void derivatives(double t, ConstVec x, Inputs u, Vec dx) { do_derivatives(t, x, u, dx); }
   void update(double t, ConstVec x, Inputs u) { do_update(t, x, u); }
+  /// outputs() (or derivatives(), into dx) of every calls[i].block, in order. The runtime makes a
+  /// run of two or more consecutive calls to blocks of one batched type (Batched) one call of
+  /// this on the first block; `current` is set to each call's node before it is made.
+  void outputs_batch(std::span<const BlockCall> calls, double t, const double* x,
+                     std::size_t& current) {
+    do_outputs_batch(calls, t, x, current);
+  }
+  void derivatives_batch(std::span<const BlockCall> calls, double t, const double* x, double* dx,
+                         std::size_t& current) {
+    do_derivatives_batch(calls, t, x, dx, current);
+  }
+  /// True for blocks of a Batched type.
+  bool batched() const { return batched_; }
   /// End of a run; sinks close their files (renamed into place only when completed).
   void finish(RunStatus status) { do_finish(status); }
 
@@ -193,12 +225,66 @@ class Block {
   virtual void do_outputs(double t, ConstVec x, Inputs u, Outputs y) = 0;
   virtual void do_derivatives(double /*t*/, ConstVec /*x*/, Inputs /*u*/, Vec /*dx*/) {}
   virtual void do_update(double /*t*/, ConstVec /*x*/, Inputs /*u*/) {}
+  /// One virtual call per block; Batched<B> replaces both with a loop of direct calls.
+  virtual void do_outputs_batch(std::span<const BlockCall> calls, double t, const double* x,
+                                std::size_t& current);
+  virtual void do_derivatives_batch(std::span<const BlockCall> calls, double t, const double* x,
+                                    double* dx, std::size_t& current);
   virtual void do_finish(RunStatus) {}
 
  private:
+  template <class B>
+  friend class Batched;
   std::vector<PortSpec> inputs_, outputs_;
   std::size_t num_states_ = 0;
   bool has_update_ = false;
+  bool batched_ = false;
+};
+
+inline void Block::do_outputs_batch(std::span<const BlockCall> calls, double t, const double* x,
+                                    std::size_t& current) {
+  for (const BlockCall& c : calls) {
+    current = c.node;
+    c.block->outputs(t, c.x(x), c.inputs(), c.outputs());
+  }
+}
+
+inline void Block::do_derivatives_batch(std::span<const BlockCall> calls, double t, const double* x,
+                                        double* dx, std::size_t& current) {
+  for (const BlockCall& c : calls) {
+    current = c.node;
+    c.block->derivatives(t, c.x(x), c.inputs(), c.dx(dx));
+  }
+}
+
+/// Base of a block type B (final) whose consecutive instances the runtime evaluates in one
+/// call: a loop with B's own do_outputs / do_derivatives called directly, so the compiler
+/// inlines them, instead of a virtual call per block. For small blocks that sit in runs (chains
+/// of gains or filters) the call is most of the cost. B befriends Batched<B>:
+///
+///   class Gain final : public Batched<Gain> {
+///     friend Batched<Gain>;
+///     ...
+///   };
+template <class B>
+class Batched : public Block {
+ protected:
+  Batched() { batched_ = true; }
+
+  void do_outputs_batch(std::span<const BlockCall> calls, double t, const double* x,
+                        std::size_t& current) final {
+    for (const BlockCall& c : calls) {
+      current = c.node;
+      static_cast<B*>(c.block)->B::do_outputs(t, c.x(x), c.inputs(), c.outputs());
+    }
+  }
+  void do_derivatives_batch(std::span<const BlockCall> calls, double t, const double* x, double* dx,
+                            std::size_t& current) final {
+    for (const BlockCall& c : calls) {
+      current = c.node;
+      static_cast<B*>(c.block)->B::do_derivatives(t, c.x(x), c.inputs(), c.dx(dx));
+    }
+  }
 };
 
 inline void Block::do_propagate_widths(std::span<const int> in, std::span<int> out) const {

@@ -134,20 +134,22 @@ class Diagram {
   /// One block call of the stepping loop: the block's outputs, or its derivatives. The loop
   /// walks contiguous arrays of these (and of the port views they point into) instead of the
   /// nodes; a solver stage is one such array, outputs first.
-  struct Call {
-    Block* block = nullptr;
-    const ConstVec* in = nullptr;
-    const Vec* out = nullptr;
-    std::uint32_t n_in = 0, n_out = 0;
-    std::size_t x_offset = 0, nx = 0;
-    std::size_t node = 0;
-    bool derivatives = false;
+  using Call = BlockCall;
+  struct CallList {
+    std::vector<Call> calls;
+    bool has_batches = false;  // some call starts a batch (Call::run > 1)
   };
   /// Derives the call lists from the nodes (once, at the first run).
   void prepare();
   std::size_t index_of(const std::string& id) const;
+  /// Sets each call's `run`: how many calls from it on are made as one batch; true if any run
+  /// is longer than one.
+  static bool mark_batches(std::vector<Call>& calls);
   /// Makes the calls in order; derivatives go to dx.
-  void run_calls(const std::vector<Call>& calls, double t, const double* x, double* dx);
+  void run_calls(const CallList& list, double t, const double* x, double* dx);
+  /// run_calls() of a list with batches: every call, single or not, through the batch hook.
+  [[gnu::noinline]] void run_with_batches(const std::vector<Call>& calls, double t, const double* x,
+                                          double* dx);
   void major_step(double t);
   void check_finite(double t) const;
   /// Throws RunError naming the first non-finite state or output (the slow path, out of line).
@@ -171,16 +173,16 @@ class Diagram {
   bool prepared_ = false;
   std::vector<ConstVec> in_views_;  // every node's input views, in evaluation order
   std::vector<Vec> out_views_;      // every node's output views, in evaluation order
-  std::vector<Call> major_calls_;   // outputs at a major step: every node with outputs
-  std::vector<Call> major_rest_;    // ... when the last stage was at the major step's t
+  CallList major_calls_;            // outputs at a major step: every node with outputs
+  CallList major_rest_;             // ... when the last stage was at the major step's t
   // A solver stage: the outputs that derivatives need, then the derivatives of every node with
   // continuous states.
-  std::vector<Call> stage_program_;
-  std::vector<Call> first_program_;   // ... at the stage that repeats the major step's (t, x)
-  std::vector<Call> same_t_program_;  // ... at a stage at the previous stage's t: x-dependent ones
-  std::vector<Call> update_calls_;    // nodes with a discrete update
-  double major_t_ = 0;                // time of the last major step
-  bool major_fresh_ = false;          // no solver evaluation since the last major step
+  CallList stage_program_;
+  CallList first_program_;          // ... at the stage that repeats the major step's (t, x)
+  CallList same_t_program_;         // ... at a stage at the previous stage's t: x-dependent ones
+  std::vector<Call> update_calls_;  // nodes with a discrete update
+  double major_t_ = 0;              // time of the last major step
+  bool major_fresh_ = false;        // no solver evaluation since the last major step
   // The outputs that stages evaluate and that do not depend on x hold their values at fresh_t_
   // (under the current discrete state) when fresh_valid_.
   double fresh_t_ = 0;
