@@ -18,7 +18,7 @@
 
 namespace blockflow {
 
-inline constexpr int kPluginAbiVersion = 1;
+inline constexpr int kPluginAbiVersion = 2;  // 2: Block gained the batch hooks
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();
