@@ -74,6 +74,17 @@ inline std::unique_ptr<Diagram> build(const json& doc, const BuildOptions& opts 
   return Diagram::build(GraphSpec{doc, "test.json"}, reg, opts);
 }
 
+/// what() of the RunError that d.run() throws ("" and a test failure when it throws none).
+inline std::string run_error_of(Diagram& d) {
+  try {
+    d.run();
+  } catch (const RunError& e) {
+    return e.what();
+  }
+  ADD_FAILURE() << "expected a RunError";
+  return "";
+}
+
 /// A graph document with the given simulation, blocks and connections.
 inline json graph(json simulation, json blocks, json connections) {
   return json{{"format", kGraphFormat},

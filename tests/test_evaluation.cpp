@@ -237,13 +237,9 @@ TEST(Batches, AFailingBlockInsideABatchIsNamed) {
                                 {"r3.y", "int.u"},
                                 {"int.y", "sink.u"}})),
                  {}, probe_registry());
-  try {
-    d->run();
-    ADD_FAILURE() << "expected a RunError";
-  } catch (const RunError& e) {
-    EXPECT_THAT(e.what(), testing::HasSubstr("block 'r2' (relay"));
-    EXPECT_THAT(e.what(), testing::HasSubstr("relay failed on purpose"));
-  }
+  const std::string error = run_error_of(*d);
+  EXPECT_THAT(error, testing::HasSubstr("block 'r2' (relay"));
+  EXPECT_THAT(error, testing::HasSubstr("relay failed on purpose"));
 }
 
 TEST(Batches, RelaysInABatchPassTheValueThrough) {

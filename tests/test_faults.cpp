@@ -35,13 +35,8 @@ json divergent_graph() {
 TEST(Faults, DivergenceStopsTheRunNamingBlockIndexAndTime) {
   TempDir out;
   auto d = build(divergent_graph(), {.output_dir = out.path()});
-  try {
-    d->run();
-    FAIL() << "a diverging run completed";
-  } catch (const RunError& e) {
-    EXPECT_THAT(e.what(), testing::ContainsRegex("diverged at t = 0\\.[67][0-9]*: block 'x' "
-                                                 "\\(integrator\\) state 0 is (Inf|NaN)"));
-  }
+  EXPECT_THAT(run_error_of(*d), testing::ContainsRegex("diverged at t = 0\\.[67][0-9]*: block 'x' "
+                                                       "\\(integrator\\) state 0 is (Inf|NaN)"));
   // The rows so far are kept, marked partial; no complete-looking file exists.
   EXPECT_TRUE(std::filesystem::exists(out / "x.csv.partial"));
   EXPECT_FALSE(std::filesystem::exists(out / "x.csv"));
@@ -118,9 +113,14 @@ TEST_P(Interrupt, FlushesRowsToAPartialFileAndExitsWith1) {
 
 INSTANTIATE_TEST_SUITE_P(Signals, Interrupt, testing::Values(SIGINT, SIGTERM));
 
-TEST(Faults, FullDiskIsAClearErrorNotATruncatedFile) {
+// A full disk is a clear error, not a truncated file that looks complete: found mid-run (200 s
+// of rows overflow the sink's buffers) and at the end (a short run's rows are all still in the
+// buffers when it finishes). The parameter is t_end.
+class FullDisk : public testing::TestWithParam<double> {};
+
+TEST_P(FullDisk, IsAClearErrorNotATruncatedFile) {
   TempDir dir;
-  write_file(dir / "g.json", long_sine_graph(200, 1e-3, 1).dump());
+  write_file(dir / "g.json", long_sine_graph(GetParam(), 1e-3, 1).dump());
   const auto out = dir / "out";
   std::filesystem::create_directories(out);
   std::filesystem::create_symlink("/dev/full", out / "s.csv.partial");
@@ -130,19 +130,7 @@ TEST(Faults, FullDiskIsAClearErrorNotATruncatedFile) {
   EXPECT_FALSE(std::filesystem::exists(out / "s.csv"));
 }
 
-TEST(Faults, FullDiskAtTheEndIsAnErrorToo) {
-  // A short run: every row is still in the sink's buffers when the run ends, so the failure
-  // shows only when they are written out at finish.
-  TempDir dir;
-  write_file(dir / "g.json", long_sine_graph(0.05, 1e-3, 1).dump());
-  const auto out = dir / "out";
-  std::filesystem::create_directories(out);
-  std::filesystem::create_symlink("/dev/full", out / "s.csv.partial");
-  auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string());
-  EXPECT_EQ(r.status, 1);
-  EXPECT_THAT(r.err, testing::HasSubstr("No space left on device"));
-  EXPECT_FALSE(std::filesystem::exists(out / "s.csv"));
-}
+INSTANTIATE_TEST_SUITE_P(MidRunAndAtTheEnd, FullDisk, testing::Values(200.0, 0.05));
 
 TEST(Faults, SameGraphSameSeedsGiveByteIdenticalOutputs) {
   TempDir a, b;

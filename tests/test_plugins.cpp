@@ -133,15 +133,11 @@ TEST(Plugins, ThrowWhileSteppingIsARunErrorNamingBlockPluginAndTime) {
   json g = throwing_graph("throws_in_step");
   g["connections"].push_back({{"from", "c.y"}, {"to", "bad.u"}});
   auto d = build(g, {}, r);
-  try {
-    d->run();
-    FAIL();
-  } catch (const RunError& e) {
-    EXPECT_THAT(e.what(), testing::HasSubstr("block 'bad'"));
-    EXPECT_THAT(e.what(), testing::HasSubstr("throwing.so"));
-    EXPECT_THAT(e.what(), testing::HasSubstr("deliberate failure in derivatives"));
-    EXPECT_THAT(e.what(), testing::ContainsRegex("t = 0\\.99|t = 1[^0-9]"));
-  }
+  const std::string error = run_error_of(*d);
+  EXPECT_THAT(error, testing::HasSubstr("block 'bad'"));
+  EXPECT_THAT(error, testing::HasSubstr("throwing.so"));
+  EXPECT_THAT(error, testing::HasSubstr("deliberate failure in derivatives"));
+  EXPECT_THAT(error, testing::ContainsRegex("t = 0\\.99|t = 1[^0-9]"));
 }
 
 TEST(Plugins, LibraryStaysLoadedWhileItsBlocksLive) {

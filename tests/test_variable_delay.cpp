@@ -102,13 +102,9 @@ TEST(VariableDelay, ANaNDelayIsReportedAsDivergenceNotUndefinedBehaviour) {
                                     {{"from", "src.y"}, {"to", "vd.u"}},
                                     {{"from", "nan.y"}, {"to", "vd.delay"}},
                                     {{"from", "vd.y"}, {"to", "sink.u"}}})));
-  try {
-    d->run();
-    ADD_FAILURE() << "expected a RunError";
-  } catch (const RunError& e) {
-    EXPECT_THAT(e.what(), testing::HasSubstr("diverged at t = 0"));
-    EXPECT_THAT(e.what(), testing::HasSubstr("'big'"));
-  }
+  const std::string error = run_error_of(*d);
+  EXPECT_THAT(error, testing::HasSubstr("diverged at t = 0"));
+  EXPECT_THAT(error, testing::HasSubstr("'big'"));
 }
 
 TEST(VariableDelay, RefusesABufferOverTheLimitSayingHowMuch) {
