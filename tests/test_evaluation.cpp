@@ -214,6 +214,7 @@ TEST(Batches, AChainOfFirstOrderLowpassesIsTheHigherOrderLowpassBitForBit) {
                                 {"f3.y", "sink.one"}})),
                  {}, probe_registry());
   d->run();
+  EXPECT_GE(d->num_batches(), 2u);  // the chain's outputs and derivatives at least
   const Recording& r = d->recording("sink");
   ASSERT_EQ(r.rows(), 201u);
   for (std::size_t i = 0; i < r.rows(); ++i)
@@ -238,6 +239,7 @@ TEST(Batches, AFailingBlockInsideABatchIsNamed) {
                                 {"int.y", "sink.u"}})),
                  {}, probe_registry());
   const std::string error = run_error_of(*d);
+  EXPECT_GE(d->num_batches(), 1u);
   EXPECT_THAT(error, testing::HasSubstr("block 'r2' (relay"));
   EXPECT_THAT(error, testing::HasSubstr("relay failed on purpose"));
 }

@@ -20,7 +20,7 @@ using cplx = std::complex<double>;
 ///   dx_1/dt = (u - x_1)/tau,  dx_k/dt = (x_{k-1} - x_k)/tau,  y = x_m,
 /// every state starting at `initial` (the steady state for a constant input = initial).
 class Lowpass final : public Batched<Lowpass> {
-  friend Batched<Lowpass>;  // runs of lowpasss are evaluated in one loop
+  friend Batched<Lowpass>;  // runs of lowpasses are evaluated in one loop
 
  public:
   explicit Lowpass(const Params& p)

@@ -65,6 +65,15 @@ std::size_t Diagram::index_of(const std::string& id) const {
   throw Error("no block '" + id + "'" + did_you_mean(id, ids) + " (blocks: " + join(ids) + ")");
 }
 
+std::size_t Diagram::num_batches() const {
+  std::size_t n = 0;
+  for (const CallList* list :
+       {&major_calls_, &major_rest_, &stage_program_, &first_program_, &same_t_program_})
+    for (const Call& c : list->calls)
+      n += c.run > 1;
+  return n;
+}
+
 std::vector<std::string> Diagram::schedule() const {
   std::vector<std::string> ids;
   for (const auto& n : nodes_)
@@ -191,7 +200,8 @@ void Diagram::prepare() {
 
 bool Diagram::mark_batches(std::vector<Call>& calls) {
   auto same = [](const Call& a, const Call& b) {
-    return a.derivatives == b.derivatives && typeid(*a.block) == typeid(*b.block);
+    // The same type_info object: two plugins' classes of one name compare equal by name.
+    return a.derivatives == b.derivatives && &typeid(*a.block) == &typeid(*b.block);
   };
   bool any = false;
   for (std::size_t i = 0; i < calls.size();) {
@@ -224,6 +234,14 @@ void Diagram::run_with_batches(const std::vector<Call>& calls, double t, const d
                                double* dx) {
   const Call* const end = calls.data() + calls.size();
   for (const Call* c = calls.data(); c != end; c += c->run) {
+    current_ = c->node;
+    if (c->run == 1) {
+      if (c->derivatives)
+        c->block->derivatives(t, c->x(x), c->inputs(), c->dx(dx));
+      else
+        c->block->outputs(t, c->x(x), c->inputs(), c->outputs());
+      continue;
+    }
     const std::span<const Call> batch(c, c->run);
     if (c->derivatives)
       c->block->derivatives_batch(batch, t, x, dx, current_);

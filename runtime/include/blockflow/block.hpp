@@ -23,6 +23,7 @@
 #include <optional>
 #include <span>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -108,7 +109,9 @@ enum class RunStatus { kCompleted, kFailed, kInterrupted };
 
 /// One call of the stepping loop, as the runtime keeps it: a block, its port views and its
 /// states' place in the diagram's state vector. The loop walks contiguous arrays of these; a
-/// block sees them only in the batch hooks (Block::outputs_batch, Batched).
+/// block sees them only in the batch hooks (Block::outputs_batch, Batched). Batched<B> compiles
+/// this layout and the batch protocol into plugins: changing either needs a new
+/// kPluginAbiVersion.
 struct BlockCall {
   Block* block = nullptr;
   const ConstVec* in = nullptr;
@@ -117,7 +120,9 @@ struct BlockCall {
   std::size_t x_offset = 0, nx = 0;
   std::size_t node = 0;      ///< the block's index in the diagram, for error messages
   bool derivatives = false;  ///< derivatives() rather than outputs()
-  std::uint32_t run = 1;     ///< calls from here on that the runtime makes as one batch
+  /// At the first call of a batch: how many calls, from this one on, the runtime makes as one
+  /// batch; 1 elsewhere.
+  std::uint32_t run = 1;
 
   ConstVec x(const double* states) const { return {states + x_offset, nx}; }
   Inputs inputs() const { return {in, n_in}; }
@@ -266,23 +271,32 @@ inline void Block::do_derivatives_batch(std::span<const BlockCall> calls, double
 ///     friend Batched<Gain>;
 ///     ...
 ///   };
+///
+/// The runtime batches blocks whose type_info objects are the same object, so a plugin's
+/// Batched type belongs in an anonymous namespace like any block (two plugins' classes of one
+/// name are then never taken for one type).
 template <class B>
 class Batched : public Block {
  protected:
   Batched() { batched_ = true; }
 
+  // B is final, so the calls through B* are direct and inline.
   void do_outputs_batch(std::span<const BlockCall> calls, double t, const double* x,
                         std::size_t& current) final {
+    static_assert(std::is_final_v<B> && std::is_base_of_v<Batched<B>, B>,
+                  "Batched<B> is the base of a final class B");
     for (const BlockCall& c : calls) {
       current = c.node;
-      static_cast<B*>(c.block)->B::do_outputs(t, c.x(x), c.inputs(), c.outputs());
+      static_cast<B*>(c.block)->do_outputs(t, c.x(x), c.inputs(), c.outputs());
     }
   }
   void do_derivatives_batch(std::span<const BlockCall> calls, double t, const double* x, double* dx,
                             std::size_t& current) final {
+    static_assert(std::is_final_v<B> && std::is_base_of_v<Batched<B>, B>,
+                  "Batched<B> is the base of a final class B");
     for (const BlockCall& c : calls) {
       current = c.node;
-      static_cast<B*>(c.block)->B::do_derivatives(t, c.x(x), c.inputs(), c.dx(dx));
+      static_cast<B*>(c.block)->do_derivatives(t, c.x(x), c.inputs(), c.dx(dx));
     }
   }
 };

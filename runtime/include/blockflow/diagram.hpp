@@ -116,6 +116,9 @@ class Diagram {
   const Recording& recording(const std::string& id) const;
   /// Every connection with its resolved width, in the graph's order.
   const std::vector<ConnectionInfo>& connections() const { return connections_; }
+  /// Runs of consecutive like blocks that a stage or major step evaluates in one call (Batched),
+  /// summed over the call lists; 0 before the first run.
+  std::size_t num_batches() const;
   /// The graph's "plots" entries, checked for shape and paths.
   const std::vector<PlotSpec>& plots() const { return plots_; }
 
@@ -147,7 +150,7 @@ class Diagram {
   static bool mark_batches(std::vector<Call>& calls);
   /// Makes the calls in order; derivatives go to dx.
   void run_calls(const CallList& list, double t, const double* x, double* dx);
-  /// run_calls() of a list with batches: every call, single or not, through the batch hook.
+  /// run_calls() of a list with batches: single calls as usual, runs through the batch hook.
   [[gnu::noinline]] void run_with_batches(const std::vector<Call>& calls, double t, const double* x,
                                           double* dx);
   void major_step(double t);
