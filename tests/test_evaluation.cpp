@@ -3,7 +3,9 @@
 // have closed-form solutions, so an output left stale at a stage moving in t or x would show as an
 // O(dt) error in an RK4 result that is otherwise accurate to O(dt^4). After a discrete update,
 // a noise block whose draw changes at every major step shows a stale first stage by value.
+#include <array>
 #include <cmath>
+#include <span>
 
 #include "support.hpp"
 
@@ -242,6 +244,54 @@ TEST(Batches, AFailingBlockInsideABatchIsNamed) {
   EXPECT_GE(d->num_batches(), 1u);
   EXPECT_THAT(error, testing::HasSubstr("block 'r2' (relay"));
   EXPECT_THAT(error, testing::HasSubstr("relay failed on purpose"));
+}
+
+TEST(Batches, TheBatchHooksOfAnyBlockMakeEachCallInOrder) {
+  // Block::outputs_batch / derivatives_batch on calls built by hand: the default loop of a
+  // block that is not batched (probe) and Batched's loop (gain) each make every call, in order,
+  // and leave `current` at the last call's node.
+  json blocks = {{"src", {{"type", "sine"}}},
+                 {"p1", {{"type", "probe"}, {"params", {{"stateful", false}}}}},
+                 {"p2", {{"type", "probe"}, {"params", {{"stateful", true}}}}},
+                 {"g1", {{"type", "gain"}, {"params", {{"k", 3}}}}},
+                 {"g2", {{"type", "gain"}, {"params", {{"k", -0.5}}}}}};
+  auto d = build(
+      graph({{"t_end", 1}, {"dt", 0.5}}, blocks,
+            connect({{"src.y", "p1.u"}, {"p1.y", "p2.u"}, {"src.y", "g1.u"}, {"g1.y", "g2.u"}})),
+      {}, probe_registry());
+  // u -> first -> a -> second -> b; x = the states both calls see.
+  double u = 1.25, a = 0, b = 0, x[2] = {7, 0}, dx[2] = {0, 0};
+  const ConstVec in[2] = {{&u, 1}, {&a, 1}};
+  const Vec out[2] = {{&a, 1}, {&b, 1}};
+  auto calls = [&](const char* first, const char* second) {
+    std::array<BlockCall, 2> c{};
+    c[0] = {.block = &d->block(first), .in = &in[0], .out = &out[0], .n_in = 1, .n_out = 1};
+    c[1] = {.block = &d->block(second), .in = &in[1], .out = &out[1], .n_in = 1, .n_out = 1};
+    c[0].node = 10;
+    c[1].node = 11;
+    return c;
+  };
+  std::size_t current = 0;
+  auto probes = calls("p1", "p2");
+  probes[1].x_offset = 0;
+  probes[1].nx = 1;
+  ASSERT_FALSE(probes[0].block->batched());
+  probes[0].block->outputs_batch(probes, 0, x, current);
+  EXPECT_EQ(a, 2.5);  // p1: 2 u
+  EXPECT_EQ(b, 7);    // p2: its state
+  EXPECT_EQ(current, 11u);
+  current = 0;
+  probes[1].block->derivatives_batch(std::span(probes).subspan(1), 0, x, dx, current);
+  EXPECT_EQ(dx[0], 2.5);  // p2: x' = u
+  EXPECT_EQ(current, 11u);
+
+  auto gains = calls("g1", "g2");
+  ASSERT_TRUE(gains[0].block->batched());
+  current = 0;
+  gains[0].block->outputs_batch(gains, 0, x, current);
+  EXPECT_EQ(a, 3.75);    // 3 u
+  EXPECT_EQ(b, -1.875);  // -0.5 a
+  EXPECT_EQ(current, 11u);
 }
 
 TEST(Batches, RelaysInABatchPassTheValueThrough) {

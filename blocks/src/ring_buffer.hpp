@@ -56,27 +56,9 @@ class RingHistory {
     }
     interpolate_at(at, s, initial, out);
   }
-  /// Element e of interpolate(s, cubic, initial, out).
-  double interpolate(double s, bool cubic, const double* initial, std::size_t e) const {
-    const Stencil at = locate(s, cubic);
-    switch (at.kind) {
-      case Stencil::kCubic: {
-        const Weights w = weights(s - static_cast<double>(at.j));
-        return w(sample(at.j)[e], sample(at.j + 1)[e], sample(at.j + 2)[e], sample(at.j + 3)[e]);
-      }
-      case Stencil::kLinear: {
-        const double f = s - static_cast<double>(at.j);
-        const double h0 = sample(at.j)[e], h1 = sample(at.j + 1)[e];
-        return h0 + f * (h1 - h0);
-      }
-      case Stencil::kSample:
-        return sample(at.j)[e];
-      case Stencil::kInitial:
-        break;
-      case Stencil::kNotANumber:
-        return std::numeric_limits<double>::quiet_NaN();
-    }
-    return initial[e];
+  /// Element e only of interpolate(s, cubic, initial, out): writes out[e].
+  void interpolate(double s, bool cubic, const double* initial, double* out, std::size_t e) const {
+    fill(locate(s, cubic), s, initial, out, e, e + 1);
   }
 
  private:
@@ -90,6 +72,11 @@ class RingHistory {
   /// interpolate() at the stencil `at` found for s: every case but the common one.
   [[gnu::noinline]] void interpolate_at(Stencil at, double s, const double* initial,
                                         double* out) const {
+    fill(at, s, initial, out, 0, w_);
+  }
+  /// out[e] for the elements e in [first, last) at the stencil `at` found for s.
+  void fill(Stencil at, double s, const double* initial, double* out, std::size_t first,
+            std::size_t last) const {
     switch (at.kind) {
       case Stencil::kCubic: {
         const Weights w = weights(s - static_cast<double>(at.j));
@@ -97,7 +84,7 @@ class RingHistory {
         const double* h1 = sample(at.j + 1);
         const double* h2 = sample(at.j + 2);
         const double* h3 = sample(at.j + 3);
-        for (std::size_t e = 0; e < w_; ++e)
+        for (std::size_t e = first; e < last; ++e)
           out[e] = w(h0[e], h1[e], h2[e], h3[e]);
         return;
       }
@@ -105,18 +92,18 @@ class RingHistory {
         const double f = s - static_cast<double>(at.j);
         const double* h0 = sample(at.j);
         const double* h1 = sample(at.j + 1);
-        for (std::size_t e = 0; e < w_; ++e)
+        for (std::size_t e = first; e < last; ++e)
           out[e] = h0[e] + f * (h1[e] - h0[e]);
         return;
       }
       case Stencil::kSample:
-        std::copy(sample(at.j), sample(at.j) + w_, out);
+        std::copy(sample(at.j) + first, sample(at.j) + last, out + first);
         return;
       case Stencil::kInitial:
-        std::copy(initial, initial + w_, out);
+        std::copy(initial + first, initial + last, out + first);
         return;
       case Stencil::kNotANumber:
-        std::fill(out, out + w_, std::numeric_limits<double>::quiet_NaN());
+        std::fill(out + first, out + last, std::numeric_limits<double>::quiet_NaN());
         return;
     }
   }

@@ -64,7 +64,7 @@ class VariableDelay final : public Block {
       return;
     }
     for (std::size_t e = 0; e < w_; ++e)
-      out[e] = history_.interpolate(position(t, d[e]), cubic_, initial_.data(), e);
+      history_.interpolate(position(t, d[e]), cubic_, initial_.data(), out, e);
   }
 
  private:
