@@ -36,6 +36,20 @@
 
 namespace blockflow {
 
+inline void Diagram::run_calls(const CallList& list, double t, const double* x, double* dx) {
+  if (list.has_batches) {
+    run_with_batches(list.calls, t, x, dx);
+    return;
+  }
+  for (const Call& c : list.calls) {  // one call each: the loop without the batch test
+    current_ = c.node;
+    if (c.derivatives)
+      c.block->derivatives(t, c.x(x), c.inputs(), c.dx(dx));
+    else
+      c.block->outputs(t, c.x(x), c.inputs(), c.outputs());
+  }
+}
+
 /// The diagram as one ODE system, for the solver.
 class DiagramSystem final : public OdeSystem {
  public:
@@ -216,20 +230,6 @@ bool Diagram::mark_batches(std::vector<Call>& calls) {
   return any;
 }
 
-void Diagram::run_calls(const CallList& list, double t, const double* x, double* dx) {
-  if (list.has_batches) {
-    run_with_batches(list.calls, t, x, dx);
-    return;
-  }
-  for (const Call& c : list.calls) {  // one call each: the loop without the batch test
-    current_ = c.node;
-    if (c.derivatives)
-      c.block->derivatives(t, c.x(x), c.inputs(), c.dx(dx));
-    else
-      c.block->outputs(t, c.x(x), c.inputs(), c.outputs());
-  }
-}
-
 void Diagram::run_with_batches(const std::vector<Call>& calls, double t, const double* x,
                                double* dx) {
   const Call* const end = calls.data() + calls.size();
@@ -267,14 +267,15 @@ void Diagram::check_finite(double t) const {
   // A double is NaN or infinite exactly when its exponent bits are all ones; adding one to the
   // masked exponent then carries into the sign bit. Integer operations only, so the loop has no
   // serial floating-point dependency and vectorises.
-  auto non_finite = [](const std::vector<double>& v) {
-    constexpr std::uint64_t kExponent = 0x7ff0000000000000, kOne = 0x0010000000000000;
+  // Both vectors fold into one word, tested once.
+  constexpr std::uint64_t kExponent = 0x7ff0000000000000, kOne = 0x0010000000000000;
+  auto fold = [](const std::vector<double>& v) {
     std::uint64_t acc = 0;
     for (double d : v)
       acc |= (std::bit_cast<std::uint64_t>(d) & kExponent) + kOne;
-    return (acc >> 63) != 0;
+    return acc;
   };
-  if (non_finite(x_) || non_finite(signals_)) [[unlikely]]
+  if (((fold(x_) | fold(signals_)) >> 63) != 0) [[unlikely]]
     report_non_finite(t);
 }
 

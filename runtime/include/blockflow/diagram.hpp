@@ -148,8 +148,10 @@ class Diagram {
   /// Sets each call's `run`: how many calls from it on are made as one batch; true if any run
   /// is longer than one.
   static bool mark_batches(std::vector<Call>& calls);
-  /// Makes the calls in order; derivatives go to dx.
-  void run_calls(const CallList& list, double t, const double* x, double* dx);
+  /// Makes the calls in order; derivatives go to dx. Inlined into the stage and the major step
+  /// (defined in diagram.cpp, its only user): one call layer less per stage.
+  [[gnu::always_inline]] inline void run_calls(const CallList& list, double t, const double* x,
+                                               double* dx);
   /// run_calls() of a list with batches: single calls as usual, runs through the batch hook.
   [[gnu::noinline]] void run_with_batches(const std::vector<Call>& calls, double t, const double* x,
                                           double* dx);
