@@ -27,6 +27,6 @@ blockflow_add_benchmark(blockflow_bench SOURCES
 if(BLOCKFLOW_BUILD_TESTS)
   # Builds and one short iteration of every benchmark, at small sizes (--smoke); no timing is
   # checked here.
-  add_test(NAME bench_smoke COMMAND blockflow_bench --smoke --benchmark_min_time=0)
+  add_test(NAME bench_smoke COMMAND blockflow_bench --smoke --rounds=2 --benchmark_min_time=0)
   set_tests_properties(bench_smoke PROPERTIES TIMEOUT 60)
 endif()

@@ -1,12 +1,18 @@
 // blockflow_bench: the whole suite in one executable. Google Benchmark's flags work as usual;
 // ours:
 //   --smoke            every benchmark once at tiny sizes (CTest's bench_smoke)
+//   --rounds=K         run the whole suite K times, one round after another, and take each
+//                      benchmark's fastest round (default 1)
 //   --table=FILE       also write the markdown table to FILE
 // After the runs it prints one markdown table: benchmark, figure, ratio to its baseline, target.
 // Figures derive from the process's CPU time per iteration (the machine is shared; see
-// bench/README.md), or from wall-clock time where a row says so.
+// bench/README.md), or from wall-clock time where a row says so. With rounds, a figure is the
+// fastest round's: noise on a shared machine only ever adds time, and whole rounds interleave
+// every benchmark with its baseline, so one slow spell does not skew a ratio.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <iostream>
@@ -25,9 +31,12 @@ Options g_options;
 std::vector<Row> g_rows;
 
 struct Result {
-  double seconds_per_iteration = 0;  // CPU, all threads
-  double wall_seconds_per_iteration = 0;
-  std::map<std::string, double> counters;
+  double seconds_per_iteration = 0;          // CPU, all threads; the fastest round
+  double wall_seconds_per_iteration = 0;     // the fastest round
+  double slowest_seconds_per_iteration = 0;  // CPU, the slowest round
+  double slowest_wall_seconds_per_iteration = 0;
+  int rounds = 0;
+  std::map<std::string, double> counters;  // the largest value over the rounds
   bool error = false;
   std::string error_message;
 };
@@ -42,14 +51,23 @@ class CollectingReporter : public benchmark::ConsoleReporter {
       for (const char* suffix : {"/real_time", "/process_time"})
         if (name.ends_with(suffix)) name.resize(name.size() - std::strlen(suffix));
       Result& res = results[name];
-      res.error = r.error_occurred;
-      res.error_message = r.error_message;
+      if (r.error_occurred && !res.error) {
+        res.error = true;
+        res.error_message = r.error_message;
+      }
       // CPU time: on a shared machine, time spent descheduled is not the benchmark's.
       const double n = r.iterations > 0 ? static_cast<double>(r.iterations) : 0;
-      res.seconds_per_iteration = n > 0 ? r.cpu_accumulated_time / n : 0;
-      res.wall_seconds_per_iteration = n > 0 ? r.real_accumulated_time / n : 0;
+      const double cpu = n > 0 ? r.cpu_accumulated_time / n : 0;
+      const double wall = n > 0 ? r.real_accumulated_time / n : 0;
+      const bool first = res.rounds++ == 0;
+      res.seconds_per_iteration = first ? cpu : std::min(res.seconds_per_iteration, cpu);
+      res.wall_seconds_per_iteration =
+          first ? wall : std::min(res.wall_seconds_per_iteration, wall);
+      res.slowest_seconds_per_iteration = std::max(res.slowest_seconds_per_iteration, cpu);
+      res.slowest_wall_seconds_per_iteration =
+          std::max(res.slowest_wall_seconds_per_iteration, wall);
       for (const auto& [k, c] : r.counters)
-        res.counters[k] = c.value;
+        res.counters[k] = first ? c.value : std::max(res.counters[k], c.value);
     }
     ConsoleReporter::ReportRuns(runs);
   }
@@ -96,14 +114,15 @@ std::string table(const std::map<std::string, Result>& results) {
   for (const Row& r : g_rows)
     by_name[key(r)] = &r;
   std::ostringstream out;
-  out << "| benchmark | figure | baseline | ratio | target | met |\n";
-  out << "|---|---:|---|---:|---|---|\n";
+  // spread: the slowest round's CPU time over the fastest's, how noisy the figure was.
+  out << "| benchmark | figure | baseline | ratio | target | met | spread |\n";
+  out << "|---|---:|---|---:|---|---|---:|\n";
   for (const Row& row : g_rows) {
     auto fig = figure_of(row, results);
     if (!fig) {
       auto it = results.find(row.name);
       if (it == results.end()) continue;  // filtered out
-      out << "| " << key(row) << " | error: " << it->second.error_message << " | | | | |\n";
+      out << "| " << key(row) << " | error: " << it->second.error_message << " | | | | | |\n";
       continue;
     }
     double ratio = std::nan("");
@@ -114,10 +133,18 @@ std::string table(const std::map<std::string, Result>& results) {
     }
     std::string met;
     if (row.met) met = row.met(*fig, ratio) ? "yes" : "**no**";
+    const Result& r = results.at(row.name);
+    std::string spread;
+    const bool wall = row.clock == Clock::kWall;
+    const double fastest = wall ? r.wall_seconds_per_iteration : r.seconds_per_iteration;
+    const double slowest =
+        wall ? r.slowest_wall_seconds_per_iteration : r.slowest_seconds_per_iteration;
+    if (r.rounds > 1 && row.figure != Figure::kCounter && fastest > 0)
+      spread = format(slowest / fastest) + "x";
     out << "| " << key(row) << (row.note.empty() ? "" : " (" + row.note + ")") << " | "
         << format(*fig) << " " << row.unit << " | " << row.baseline << " | "
         << (std::isfinite(ratio) ? format(ratio) + "x" : "") << " | " << row.target << " | " << met
-        << " |\n";
+        << " | " << spread << " |\n";
   }
   return out.str();
 }
@@ -164,14 +191,25 @@ const std::filesystem::path& scratch_dir() {
 int main(int argc, char** argv) {
   namespace bb = blockflow::bench;
   std::string table_file;
+  int rounds = 1;
   std::vector<char*> args;
   for (int i = 0; i < argc; ++i) {
-    if (std::strcmp(argv[i], "--smoke") == 0)
+    if (std::strcmp(argv[i], "--smoke") == 0) {
       bb::g_options.smoke = true;
-    else if (std::strncmp(argv[i], "--table=", 8) == 0)
+    } else if (std::strncmp(argv[i], "--rounds=", 9) == 0) {
+      char* end = nullptr;
+      const long k = std::strtol(argv[i] + 9, &end, 10);
+      if (end == argv[i] + 9 || *end != '\0' || k < 1 || k > 100) {
+        std::cerr << "blockflow_bench: --rounds takes a number of rounds from 1 to 100, got '"
+                  << (argv[i] + 9) << "'\n";
+        return 2;
+      }
+      rounds = static_cast<int>(k);
+    } else if (std::strncmp(argv[i], "--table=", 8) == 0) {
       table_file = argv[i] + 8;
-    else
+    } else {
       args.push_back(argv[i]);
+    }
   }
   int n = static_cast<int>(args.size());
   benchmark::Initialize(&n, args.data());
@@ -186,7 +224,8 @@ int main(int argc, char** argv) {
     return 1;
   }
   bb::CollectingReporter reporter;
-  benchmark::RunSpecifiedBenchmarks(&reporter);
+  for (int k = 0; k < rounds; ++k)
+    benchmark::RunSpecifiedBenchmarks(&reporter);
   benchmark::Shutdown();
   bool failed = false;
   for (const auto& [name, r] : reporter.results)
