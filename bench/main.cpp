@@ -51,9 +51,13 @@ class CollectingReporter : public benchmark::ConsoleReporter {
       for (const char* suffix : {"/real_time", "/process_time"})
         if (name.ends_with(suffix)) name.resize(name.size() - std::strlen(suffix));
       Result& res = results[name];
-      if (r.error_occurred && !res.error) {
+      if (r.error_occurred) {
+        // A round that failed reports no time: it marks the row, and a real failure's message
+        // wins over the harness's "cannot drive this block" note.
+        if (!res.error || res.error_message.rfind(kHarnessError, 0) == 0)
+          res.error_message = r.error_message;
         res.error = true;
-        res.error_message = r.error_message;
+        continue;
       }
       // CPU time: on a shared machine, time spent descheduled is not the benchmark's.
       const double n = r.iterations > 0 ? static_cast<double>(r.iterations) : 0;
@@ -211,6 +215,12 @@ int main(int argc, char** argv) {
       args.push_back(argv[i]);
     }
   }
+  for (const char* a : args)
+    if (rounds > 1 && std::strncmp(a, "--benchmark_out=", 16) == 0) {
+      std::cerr << "blockflow_bench: --benchmark_out would keep only the last of the " << rounds
+                << " rounds; use --table=FILE, or --rounds=1\n";
+      return 2;
+    }
   int n = static_cast<int>(args.size());
   benchmark::Initialize(&n, args.data());
   if (benchmark::ReportUnrecognizedArguments(n, args.data())) return 1;

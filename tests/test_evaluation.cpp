@@ -6,11 +6,23 @@
 #include <array>
 #include <cmath>
 #include <span>
+#include <string>
+#include <tuple>
+#include <vector>
 
 #include "support.hpp"
 
 namespace blockflow::test {
 namespace {
+
+/// What the batch-hook test watches: the runtime's `current` as each probe or relay call sees it.
+struct Witness {
+  static inline const std::size_t* current = nullptr;
+  static inline std::vector<std::size_t> seen;
+  static void note() {
+    if (current) seen.push_back(*current);
+  }
+};
 
 class Probe final : public Block {
  public:
@@ -25,32 +37,45 @@ class Probe final : public Block {
  protected:
   void do_outputs(double, ConstVec x, Inputs u, Outputs y) override {
     ++calls;
+    Witness::note();
     y[0][0] = stateful_ ? x[0] : 2 * u[0][0];
   }
-  void do_derivatives(double, ConstVec, Inputs u, Vec dx) override { dx[0] = u[0][0]; }
+  void do_derivatives(double, ConstVec, Inputs u, Vec dx) override {
+    Witness::note();
+    dx[0] = u[0][0];
+  }
 
  private:
   bool stateful_;
 };
 
-/// y = u, batched; throws from outputs() at t >= `fail_at` (never by default).
+/// y = u (or with a state x' = u, y = x), batched; throws from outputs() at t >= `fail_at`
+/// (never by default).
 class Relay final : public Batched<Relay> {
   friend Batched<Relay>;
 
  public:
-  explicit Relay(const Params& p) : fail_at_(p.number("fail_at")) {
-    declare_input("u", 1);
+  explicit Relay(const Params& p)
+      : fail_at_(p.number("fail_at")), stateful_(p.boolean("stateful")) {
+    declare_input("u", 1, /*feedthrough=*/!stateful_);
     declare_output("y", 1);
+    if (stateful_) declare_states(1);
   }
 
  protected:
-  void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
+  void do_outputs(double t, ConstVec x, Inputs u, Outputs y) override {
     if (t >= fail_at_) throw Error("relay failed on purpose");
-    y[0][0] = u[0][0];
+    Witness::note();
+    y[0][0] = stateful_ ? x[0] : u[0][0];
+  }
+  void do_derivatives(double, ConstVec, Inputs u, Vec dx) override {
+    Witness::note();
+    dx[0] = u[0][0];
   }
 
  private:
   double fail_at_;
+  bool stateful_;
 };
 
 const Registry& probe_registry() {
@@ -64,7 +89,8 @@ const Registry& probe_registry() {
                       .factory = [](const Params& p) { return make_block<Probe>(p); }});
     reg.add({.name = "relay",
              .doc = "test relay, batched",
-             .params = {{"fail_at", 1e300, "throw from outputs() from this time on"}},
+             .params = {{"fail_at", 1e300, "throw from outputs() from this time on"},
+                        {"stateful", false, "x' = u, y = x instead of y = u"}},
              .inputs = {{"u", "1", ""}},
              .outputs = {{"y", "1", ""}},
              .factory = [](const Params& p) { return make_block<Relay>(p); }});
@@ -247,51 +273,71 @@ TEST(Batches, AFailingBlockInsideABatchIsNamed) {
 }
 
 TEST(Batches, TheBatchHooksOfAnyBlockMakeEachCallInOrder) {
-  // Block::outputs_batch / derivatives_batch on calls built by hand: the default loop of a
-  // block that is not batched (probe) and Batched's loop (gain) each make every call, in order,
-  // and leave `current` at the last call's node.
-  json blocks = {{"src", {{"type", "sine"}}},
-                 {"p1", {{"type", "probe"}, {"params", {{"stateful", false}}}}},
-                 {"p2", {{"type", "probe"}, {"params", {{"stateful", true}}}}},
-                 {"g1", {{"type", "gain"}, {"params", {{"k", 3}}}}},
-                 {"g2", {{"type", "gain"}, {"params", {{"k", -0.5}}}}}};
-  auto d = build(
-      graph({{"t_end", 1}, {"dt", 0.5}}, blocks,
-            connect({{"src.y", "p1.u"}, {"p1.y", "p2.u"}, {"src.y", "g1.u"}, {"g1.y", "g2.u"}})),
-      {}, probe_registry());
-  // u -> first -> a -> second -> b; x = the states both calls see.
-  double u = 1.25, a = 0, b = 0, x[2] = {7, 0}, dx[2] = {0, 0};
+  // Block::outputs_batch / derivatives_batch on two calls built by hand, for a type that is not
+  // batched (probe: Block's own loop) and one that is (relay: Batched's loop). The calls are in
+  // series, u -> first -> a -> second -> b, so a call made out of order reads a stale a, and a
+  // call skipped leaves its output or derivative slot at 0. Each block notes the `current` it
+  // sees, which must be its own call's node, set before the call.
+  json blocks = {{"src", {{"type", "sine"}}}};
+  json conns = json::array();
+  for (const char* type : {"probe", "relay"})
+    for (const char* kind : {"", "_stateful"})
+      for (const char* n : {"1", "2"}) {
+        const std::string id = std::string(type) + kind + n;
+        blocks[id] = {{"type", type}, {"params", {{"stateful", *kind != 0}}}};
+        conns.push_back({{"from", "src.y"}, {"to", id + ".u"}});
+      }
+  auto d = build(graph({{"t_end", 1}, {"dt", 0.5}}, blocks, conns), {}, probe_registry());
+  double u = 1.25, a = 0, b = 0, x[2] = {0, 0}, dx[2] = {0, 0};
   const ConstVec in[2] = {{&u, 1}, {&a, 1}};
   const Vec out[2] = {{&a, 1}, {&b, 1}};
-  auto calls = [&](const char* first, const char* second) {
-    std::array<BlockCall, 2> c{};
-    c[0] = {.block = &d->block(first), .in = &in[0], .out = &out[0], .n_in = 1, .n_out = 1};
-    c[1] = {.block = &d->block(second), .in = &in[1], .out = &out[1], .n_in = 1, .n_out = 1};
-    c[0].node = 10;
-    c[1].node = 11;
-    return c;
+  auto calls = [&](const std::string& first, const std::string& second) {
+    return std::array<BlockCall, 2>{BlockCall{.block = &d->block(first),
+                                              .in = &in[0],
+                                              .out = &out[0],
+                                              .n_in = 1,
+                                              .n_out = 1,
+                                              .x_offset = 0,
+                                              .nx = 1,
+                                              .node = 10},
+                                    BlockCall{.block = &d->block(second),
+                                              .in = &in[1],
+                                              .out = &out[1],
+                                              .n_in = 1,
+                                              .n_out = 1,
+                                              .x_offset = 1,
+                                              .nx = 1,
+                                              .node = 11}};
   };
   std::size_t current = 0;
-  auto probes = calls("p1", "p2");
-  probes[1].x_offset = 0;
-  probes[1].nx = 1;
-  ASSERT_FALSE(probes[0].block->batched());
-  probes[0].block->outputs_batch(probes, 0, x, current);
-  EXPECT_EQ(a, 2.5);  // p1: 2 u
-  EXPECT_EQ(b, 7);    // p2: its state
-  EXPECT_EQ(current, 11u);
-  current = 0;
-  probes[1].block->derivatives_batch(std::span(probes).subspan(1), 0, x, dx, current);
-  EXPECT_EQ(dx[0], 2.5);  // p2: x' = u
-  EXPECT_EQ(current, 11u);
+  Witness::current = &current;
+  struct Unwatch {  // also when an assertion ends the test early
+    ~Unwatch() { Witness::current = nullptr; }
+  } unwatch;
+  for (const auto& [type, factor, batched] :
+       {std::tuple{"probe", 2.0, false}, std::tuple{"relay", 1.0, true}}) {
+    SCOPED_TRACE(type);
+    const std::string t = type;
+    auto outputs = calls(t + "1", t + "2");
+    ASSERT_EQ(outputs[0].block->batched(), batched);
+    a = b = 0;
+    current = 0;
+    Witness::seen.clear();
+    outputs[0].block->outputs_batch(outputs, 0, x, current);
+    EXPECT_EQ(a, factor * u);
+    EXPECT_EQ(b, factor * factor * u);  // 0 if the second call came first
+    EXPECT_EQ(Witness::seen, (std::vector<std::size_t>{10, 11}));
 
-  auto gains = calls("g1", "g2");
-  ASSERT_TRUE(gains[0].block->batched());
-  current = 0;
-  gains[0].block->outputs_batch(gains, 0, x, current);
-  EXPECT_EQ(a, 3.75);    // 3 u
-  EXPECT_EQ(b, -1.875);  // -0.5 a
-  EXPECT_EQ(current, 11u);
+    auto derivatives = calls(t + "_stateful1", t + "_stateful2");
+    a = 0.75;
+    dx[0] = dx[1] = 0;
+    current = 0;
+    Witness::seen.clear();
+    derivatives[0].block->derivatives_batch(derivatives, 0, x, dx, current);
+    EXPECT_EQ(dx[0], u);  // x' = u of each call, into its own slot
+    EXPECT_EQ(dx[1], a);
+    EXPECT_EQ(Witness::seen, (std::vector<std::size_t>{10, 11}));
+  }
 }
 
 TEST(Batches, RelaysInABatchPassTheValueThrough) {
