@@ -103,6 +103,22 @@ TEST(PlotCommand, DrawsSvgAndSelectsColumnsOrGroups) {
   expect_png(dir / "group.png", 700);
 }
 
+TEST(PlotCommand, BackquotesInTitlesAndColumnNamesAreTextNotCommands) {
+  // gnuplot runs `...` even inside a quoted string; a graph's plot title or a block id must
+  // never run a command.
+  TempDir dir;
+  const auto marker = dir / "ran";
+  const std::string command = "`touch " + marker.string() + "`";
+  write_file(dir / "run.csv", "t,a" + command + ".y\n0,1\n1,2\n2,3\n");
+  const auto r = run_cli("plot " + (dir / "run.csv").string() + " --out " +
+                         (dir / "fig.svg").string() + " --title 'x" + command + "'");
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(marker)) << "a backquoted command ran";
+  const std::string svg = read_file(dir / "fig.svg");
+  EXPECT_NE(svg.find("x`touch"), std::string::npos) << "the title is drawn as written";
+  EXPECT_NE(svg.find("a`touch"), std::string::npos) << "the legend too";
+}
+
 TEST(PlotCommand, DefaultsToThePngBesideTheCsv) {
   TempDir dir;
   const auto csv = write_run_csv(dir);

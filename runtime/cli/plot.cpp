@@ -52,10 +52,12 @@ std::vector<std::string> split(const std::string& s, char sep) {
 }
 
 /// A gnuplot double-quoted string (single-quoted ones with '' break inside `set multiplot`).
+/// Backquotes are escaped too: gnuplot runs `...` as a shell command even inside a string, and
+/// titles, column names (block ids) and paths come from the graph.
 std::string gp_quote(const std::string& s) {
   std::string out = "\"";
   for (char c : s) {
-    if (c == '"' || c == '\\') out += '\\';
+    if (c == '"' || c == '\\' || c == '`') out += '\\';
     out += c == '\n' || c == '\r' ? ' ' : c;
   }
   return out + "\"";
