@@ -203,8 +203,13 @@ TEST(Cli, UnknownSetKeys) {
             "solver) (did you mean 't_end'?)"},
            {"delay.delay", "--set delay.delay: expected KEY=VALUE"},
            {"delay.delay=-1", example() + ": /blocks/delay/params/delay: must be > 0, got -1"},
+           // parsed as a graph file is: no number beyond a double, no repeated key
+           {"simulation.t_end=1e400", "--set simulation.t_end=1e400: a number is out of range"},
+           {"delay.initial=[1,1e999]", "--set delay.initial=[1,1e999]: a number is out of range"},
+           {"delay.initial={\"a\":1,\"a\":2}",
+            "--set delay.initial={\"a\":1,\"a\":2}: the key \"a\" appears twice in /"},
        }) {
-    const auto r = run_cli(base + c.set);
+    const auto r = run_cli(base + "'" + c.set + "'");  // the shell keeps the JSON quotes
     EXPECT_EQ(r.status, 2) << c.set;
     EXPECT_TRUE(one_line(r.err)) << c.set;
     EXPECT_EQ(r.err.rfind(c.message, 0), 0u) << r.err;

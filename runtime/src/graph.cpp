@@ -50,6 +50,7 @@ class GraphSax {
   std::string duplicate;       ///< "\"<key>\" appears twice in <pointer>", the first one found
   std::size_t error_byte = 0;  ///< where the offending token starts
   std::string error;           ///< nlohmann's message, empty when parsing succeeded
+  int error_id = 0;            ///< nlohmann's exception id (406: a number out of range)
 
   bool null() {
     put(nullptr);
@@ -104,6 +105,7 @@ class GraphSax {
     const std::size_t back = e.id == 406 ? std::max<std::size_t>(token.size(), 1) : 1;
     error_byte = byte - std::min(byte, back);
     error = e.what();
+    error_id = e.id;
     return false;
   }
 
@@ -193,11 +195,18 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
   if (dot == std::string::npos || dot == 0 || dot + 1 == key.size())
     throw GraphError("", where,
                      "KEY must be <block id>.<param> or simulation.<key>, got '" + key + "'");
+  // Parsed as graph files are: a repeated key or a number beyond a double is refused. Text that
+  // is not JSON is taken as a string (a bare word: --set sink.path=run.csv).
   json value;
-  try {
-    value = json::parse(text);
-  } catch (const json::parse_error&) {
-    value = text;  // a bare word is taken as a string: --set sink.path=run.csv
+  GraphSax sax;
+  if (json::sax_parse(text, &sax)) {
+    if (!sax.duplicate.empty())
+      throw GraphError("", where, "the key " + sax.duplicate + " (keys must be unique)");
+    value = std::move(sax.root);
+  } else if (sax.error_id == 406) {
+    throw GraphError("", where, "a number is out of range: " + parse_reason(sax.error));
+  } else {
+    value = text;
   }
   std::string head = key.substr(0, dot), tail = key.substr(dot + 1);
   if (head == "simulation") {
