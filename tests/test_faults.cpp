@@ -92,6 +92,7 @@ TEST_P(Interrupt, FlushesRowsToAPartialFileAndExitsWith1) {
   TempDir dir;
   write_file(dir / "g.json", long_sine_graph(1e5, 1e-3, 1).dump());  // 1e8 steps: minutes
   const auto out = dir / "out";
+  write_file(out / "metrics.json", "{\"from\": \"an earlier run\"}\n");
   pid_t pid = spawn_cli({"run", (dir / "g.json").string(), "--out", out.string()});
   const auto partial = out / "s.csv.partial";
   for (int i = 0; i < 200 && !(std::filesystem::exists(partial) &&
@@ -109,6 +110,10 @@ TEST_P(Interrupt, FlushesRowsToAPartialFileAndExitsWith1) {
   ASSERT_GT(text.size(), 1u << 21);
   EXPECT_EQ(text.rfind("t,src.y,delay.y\n", 0), 0u);
   EXPECT_EQ(text.back(), '\n');  // whole rows only
+  // The metrics cover the rows written, and say so by their name; an earlier run's are gone.
+  EXPECT_FALSE(std::filesystem::exists(out / "metrics.json"));
+  const json metrics = json::parse(read_file(out / "metrics.json.partial"));
+  EXPECT_TRUE(metrics.contains("m")) << metrics.dump();
 }
 
 INSTANTIATE_TEST_SUITE_P(Signals, Interrupt, testing::Values(SIGINT, SIGTERM));

@@ -47,7 +47,7 @@ class RecordingSink : public Block {
       }
     }
     rows_expected_ = static_cast<std::size_t>(c.build->steps / every_ + 1);
-    configure_sink(*c.build);
+    configure_sink(c);
   }
   void do_initialize(double, Vec) override {
     step_ = 0;
@@ -63,7 +63,7 @@ class RecordingSink : public Block {
   }
   void do_outputs(double, ConstVec, Inputs, Outputs) override {}
 
-  virtual void configure_sink(const BuildInfo&) {}
+  virtual void configure_sink(const Configuration&) {}
   virtual void start_sink() {}
   virtual void write_row(double t, Inputs u) = 0;
 
@@ -230,8 +230,13 @@ class CsvSink final : public RecordingSink {
   std::vector<std::filesystem::path> output_files() const override { return {written_}; }
 
  protected:
-  void configure_sink(const BuildInfo& b) override {
+  void configure_sink(const Configuration& c) override {
+    const BuildInfo& b = *c.build;
     target_ = params_.path_inside("path", b.output_dir, b.allow_outside_paths, "the output folder");
+    // Two writers of one file would mix their rows (and the second rename would fail).
+    for (const auto& file : {target_, std::filesystem::path(target_.string() + ".partial")})
+      if (const std::string other = c.claim_output ? c.claim_output(file) : ""; !other.empty())
+        params_.fail("path", "'" + params_.string("path") + "' is also written by " + other);
     partial_ = target_;
     partial_ += ".partial";
   }
@@ -239,6 +244,9 @@ class CsvSink final : public RecordingSink {
   void start_sink() override {
     close();
     std::error_code ec;
+    // Before the first step, not after the last: the file could never be moved into place.
+    if (std::filesystem::is_directory(target_, ec))
+      throw RunError("cannot write '" + target_.string() + "': it is a folder");
     if (target_.has_parent_path()) std::filesystem::create_directories(target_.parent_path(), ec);
     file_ = std::fopen(partial_.c_str(), "wb");
     if (!file_) throw write_error(errno);
@@ -299,7 +307,8 @@ class MemorySink final : public RecordingSink {
   const Recording* recording() const override { return &rec_; }
 
  protected:
-  void configure_sink(const BuildInfo& b) override {
+  void configure_sink(const Configuration& c) override {
+    const BuildInfo& b = *c.build;
     const double bytes = static_cast<double>(rows_expected_) * columns_.size() * 8.0;
     if (bytes > static_cast<double>(b.max_buffer_bytes))
       params_.fail("every", "recording would need " + std::to_string(bytes / 1048576.0) +

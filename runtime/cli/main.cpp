@@ -125,20 +125,31 @@ void print_reports(const std::vector<std::pair<std::string, bf::json>>& reports)
   }
 }
 
-/// Writes every report to <out>/metrics.json (nothing when there are none).
+/// What `run` writes in the output folder besides the graph's sinks and plots.
+const std::vector<std::pair<std::string, std::string>> kReservedOutputs = {
+    {"metrics.json", "the run's metrics report"},
+    {"metrics.json.partial", "the run's metrics report"}};
+
+/// Writes every report to <out>/metrics.json (nothing when there are none). After a run that
+/// did not complete, to metrics.json.partial, like the sinks' files, and a metrics.json of an
+/// earlier run is removed: it would not describe the data beside it.
 std::filesystem::path write_reports(const std::filesystem::path& out,
-                                    const std::vector<std::pair<std::string, bf::json>>& reports) {
+                                    const std::vector<std::pair<std::string, bf::json>>& reports,
+                                    bool completed) {
+  const auto path = out / "metrics.json";
+  const auto tmp = out / "metrics.json.partial";
+  std::error_code ec;
+  if (!completed) std::filesystem::remove(path, ec);
   if (reports.empty()) return {};
   bf::json all = bf::json::object();
   for (const auto& [id, r] : reports)
     all[id] = r;
-  const auto path = out / "metrics.json";
-  const auto tmp = out / "metrics.json.partial";
   {
     std::ofstream f(tmp);
     f << all.dump(2) << "\n";
     if (!f.flush()) throw bf::RunError("cannot write '" + tmp.string() + "'");
   }
+  if (!completed) return tmp;
   std::filesystem::rename(tmp, path);
   return path;
 }
@@ -248,13 +259,15 @@ int main(int argc, char** argv) {
     }
     if (*dot) {
       bf::GraphSpec spec = load(dot_g, registry);
-      auto d = bf::Diagram::build(spec, registry, {.output_dir = "."});
+      auto d = bf::Diagram::build(spec, registry,
+                                  {.output_dir = ".", .reserved_outputs = kReservedOutputs});
       bf::cli::write_dot(std::cout, *d, spec);
       return 0;
     }
     if (*validate) {
       bf::GraphSpec spec = load(validate_g, registry);
-      auto d = bf::Diagram::build(spec, registry, {.output_dir = "."});
+      auto d = bf::Diagram::build(spec, registry,
+                                  {.output_dir = ".", .reserved_outputs = kReservedOutputs});
       std::cout << validate_g.graph << ": ok (" << d->num_blocks() << " blocks, " << d->num_states()
                 << " states, " << d->info().steps << " steps of " << d->solver_name() << ")\n";
       return 0;
@@ -266,9 +279,12 @@ int main(int argc, char** argv) {
     };
     bf::GraphSpec spec = load(run_g, registry);
     if (out_dir.empty()) out_dir = "out/" + std::filesystem::path(run_g.graph).stem().string();
-    bf::BuildOptions build{.output_dir = out_dir,
-                           .max_buffer_bytes = static_cast<std::size_t>(max_buffer_mb * 1048576.0),
-                           .allow_outside_paths = allow_outside};
+    bf::BuildOptions build{
+        .output_dir = out_dir,
+        .max_buffer_bytes = static_cast<std::size_t>(max_buffer_mb * 1048576.0),
+        .allow_outside_paths = allow_outside,
+        .reserved_outputs = {{"metrics.json", "the run's metrics report"},
+                             {"metrics.json.partial", "the run's metrics report"}}};
     auto d = bf::Diagram::build(spec, registry, build);
     bf::cli::RunRecord record{.graph = run_g.graph, .diagram = d.get(), .out_dir = out_dir};
     record.build_seconds = since(t0);
@@ -295,12 +311,20 @@ int main(int argc, char** argv) {
       run_options.progress_every = bf::cli::ProgressBar::every(d->info());
     }
     const auto t_run = std::chrono::steady_clock::now();
-    bf::RunSummary s = d->run(run_options);
+    bf::RunSummary s;
+    try {
+      s = d->run(run_options);
+    } catch (const bf::RunError&) {
+      write_reports(out_dir, {}, /*completed=*/false);  // no earlier run's metrics beside .partial
+      throw;
+    }
     record.run_seconds = since(t_run);
     bar.reset();
     record.summary = &s;
-    if (s.status == bf::RunStatus::kCompleted)
-      if (auto m = write_reports(out_dir, s.reports); !m.empty()) s.output_files.push_back(m);
+    if (s.status != bf::RunStatus::kFailed)
+      if (auto m = write_reports(out_dir, s.reports, s.status == bf::RunStatus::kCompleted);
+          !m.empty())
+        s.output_files.push_back(m);
     // The graph's figures; a failure is reported after the run's own summary.
     std::string plot_error;
     int plot_status = 0;
@@ -327,6 +351,8 @@ int main(int argc, char** argv) {
     } else if (!quiet) {
       std::cout << run_g.graph << ": " << s.steps << " steps of " << d->solver_name()
                 << " to t = " << s.t_final << " in " << s.wall_seconds << " s\n";
+      if (s.status == bf::RunStatus::kInterrupted && !s.reports.empty())
+        std::cout << "interrupted: the metrics below cover t <= " << s.t_final << " only\n";
       print_reports(s.reports);
       for (const auto& f : s.output_files)
         std::cout << "wrote " << f.string() << "\n";

@@ -325,9 +325,9 @@ class DiagramAssembler {
         if (!p["title"].is_string()) fail(where + "/title", "must be a string");
         plot.title = p["title"].get<std::string>();
       }
-      for (const PlotSpec& other : d_->plots_)
-        if (other.out == plot.out)
-          fail(where + "/out", "'" + plot.out + "' is also written by " + other.pointer);
+      if (const std::string other = claim(options_.output_dir / plot.out, where + "/out");
+          !other.empty())
+        fail(where + "/out", "'" + plot.out + "' is also written by " + other);
       d_->plots_.push_back(std::move(plot));
     }
   }
@@ -429,15 +429,29 @@ class DiagramAssembler {
     }
   }
 
+  /// Records that `who` writes `file`; returns who wrote it first, or "" when it was free.
+  std::string claim(const std::filesystem::path& file, const std::string& who) {
+    const auto [it, inserted] = outputs_.emplace(file.lexically_normal(), who);
+    return inserted ? std::string() : it->second;
+  }
+
   void configure_blocks() {
+    for (const auto& [name, who] : options_.reserved_outputs)
+      claim(options_.output_dir / name, who);
     for (std::size_t b = 0; b < nodes_.size(); ++b) {
       std::vector<std::string> sources;
       for (const auto& drv : drivers_[b])
         sources.push_back(port_name(connections_[*drv].from, false));
-      Configuration c{in_w_[b], out_w_[b], sources, &d_->info_,
+      Configuration c{in_w_[b],
+                      out_w_[b],
+                      sources,
+                      &d_->info_,
                       [this](const std::string& id) -> const Block* {
                         auto it = index_.find(id);
                         return it == index_.end() ? nullptr : nodes_[it->second].block.get();
+                      },
+                      [this, b](const std::filesystem::path& file) {
+                        return claim(file, "block '" + nodes_[b].id + "'");
                       }};
       try {
         nodes_[b].block->configure(c);
@@ -542,6 +556,8 @@ class DiagramAssembler {
   std::unique_ptr<Diagram> d_;  // owns the blocks' arena: declared before nodes_, destroyed after
   std::vector<Diagram::Node> nodes_;
   std::map<std::string, std::size_t> index_;
+  /// Files that sinks, plots and the caller will write (lexically normal) -> who writes each.
+  std::map<std::filesystem::path, std::string> outputs_;
   std::vector<std::vector<std::optional<std::size_t>>> drivers_;  // per block, per input
   std::vector<Connection> connections_;
   std::vector<std::vector<int>> in_w_, out_w_;

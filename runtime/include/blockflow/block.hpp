@@ -67,6 +67,11 @@ struct Configuration {
   /// Another block of the diagram by id (nullptr if none), e.g. to read a filter's group delay.
   /// Valid during configure() only. Blocks are configured in the order of the graph's ids.
   std::function<const Block*(const std::string& id)> find_block;
+  /// Claims a file the block will write (a sink's output): returns who claimed it first (e.g.
+  /// "block 's1'", "/plots/0/out", "the run's metrics report"), or "" when it was free and is
+  /// now this block's. A block refuses its parameter when the file is taken. Valid during
+  /// configure() only.
+  std::function<std::string(const std::filesystem::path& file)> claim_output;
 };
 
 /// Read-only view of a block's inputs: u[i] is the signal driving input port i.

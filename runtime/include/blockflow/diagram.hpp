@@ -48,6 +48,9 @@ struct BuildOptions {
   std::optional<std::filesystem::path> input_dir;
   std::size_t max_buffer_bytes = std::size_t{1} << 30;
   bool allow_outside_paths = false;
+  /// Files the caller writes itself in output_dir (name -> who, for messages), which no sink or
+  /// plot may write, e.g. {"metrics.json", "the run's metrics report"}.
+  std::vector<std::pair<std::string, std::string>> reserved_outputs;
 };
 
 struct RunOptions {

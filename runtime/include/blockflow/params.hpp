@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <limits>
 #include <string>
+#include <system_error>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -118,15 +119,18 @@ class Params {
   const std::string& file() const { return file_; }
   const std::string& pointer() const { return pointer_; }
 
-  /// The path named by string parameter `key`, resolved against `base`. Unless `allow_outside`,
+  /// The file named by string parameter `key`, resolved against `base`. Unless `allow_outside`,
   /// an absolute path or one with a ".." component is refused: a graph file may not read or
-  /// write outside the run's folders. @throws GraphError.
+  /// write outside the run's folders. A path that names a folder ("sub/", ".") is refused too.
+  /// @throws GraphError.
   /// `base_name` describes `base` in messages ("the output folder").
   std::filesystem::path path_inside(const std::string& key, const std::filesystem::path& base,
                                     bool allow_outside, const std::string& base_name) const {
     const std::string s = string(key);
     if (s.empty()) fail(key, "must not be empty");
     const std::filesystem::path rel(s);
+    if (!rel.has_filename() || rel.filename() == "." || rel.filename() == "..")
+      fail(key, "must name a file, got the folder '" + s + "'");
     if (!allow_outside) {
       if (rel.is_absolute())
         fail(key, "must be relative to " + base_name + ", got '" + s +

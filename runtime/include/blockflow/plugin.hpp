@@ -18,7 +18,7 @@
 
 namespace blockflow {
 
-inline constexpr int kPluginAbiVersion = 2;  // 2: Block gained the batch hooks
+inline constexpr int kPluginAbiVersion = 3;  // 2: the batch hooks; 3: claim_output
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();
