@@ -274,6 +274,9 @@ TEST(CsvSource, DataErrorsNameFileAndLine) {
   EXPECT_EQ(csv_error("t\n0\n1\n"),
             ": needs a time column and at least one value column, got 1 column");
   EXPECT_EQ(csv_error("# nothing\n"), ": has no data rows");
+  // A header that names more or fewer columns than the rows have.
+  EXPECT_EQ(csv_error("t,v,w\n0,1\n1,2\n"), ":2: has 2 columns, the header (line 1) 3");
+  EXPECT_EQ(csv_error("# c\nt,v\n\n0,1,5\n1,2,6\n"), ":4: has 3 columns, the header (line 2) 2");
 }
 
 TEST(CsvSource, PathsOutsideTheGraphFolderAreRefused) {

@@ -62,17 +62,26 @@ class CsvSource final : public Block {
     if (!in) p.fail("path", "cannot open '" + path_.string() + "'");
     std::string line;
     std::vector<std::string_view> fields;
+    std::size_t lineno = 0, header_line = 0, header_columns = 0;
     while (std::getline(in, line)) {
+      ++lineno;
       if (blank_or_comment(line)) continue;
       split(line, fields);
       double v;
       if (!parse_number(fields[0], v) && !header_seen_) {  // a header line
         header_seen_ = true;
+        header_line = lineno;
+        header_columns = fields.size();
         continue;
       }
       columns_ = fields.size();
       break;
     }
+    // A header names the columns: one that disagrees with the rows is a mislabelled file.
+    if (header_seen_ && columns_ > 0 && header_columns != columns_)
+      p.fail("path", where(lineno) + "has " + std::to_string(columns_) +
+                         " columns, the header (line " + std::to_string(header_line) + ") " +
+                         std::to_string(header_columns));
     if (columns_ < 2)
       p.fail("path", where(0) + (columns_ == 0 ? "has no data rows"
                                                : "needs a time column and at least one value "
