@@ -436,13 +436,26 @@ json sum_of(json a, json b) {
 TEST(GraphErrors, WidthMismatchIntoASum) {
   // A width-2 signal and a width-1 signal into one sum. u0's width is only known one
   // propagation round after u1's (it comes through a gain): the message still names both.
+  // The error is at the connection that carries u1 (/connections/2, b.y -> s.u1).
   const GraphError e = error_of(sum_of({1, 2}, 1));
-  expect_error(e, "test.json", "/blocks/s/params/signs",
+  expect_error(e, "test.json", "/connections/2",
                "^every input of a sum must have the same width: u0 has 2, u1 has 1$");
   // The other way round.
-  expect_error(error_of(sum_of(1, {1, 2})), "test.json", "/blocks/s/params/signs",
+  expect_error(error_of(sum_of(1, {1, 2})), "test.json", "/connections/2",
                "^every input of a sum must have the same width: u0 has 1, u1 has 2$");
   EXPECT_NO_THROW(build(sum_of({1, 2}, {3, 4})));
+}
+
+TEST(GraphErrors, MetricsOfSignalsOfDifferentWidthsPointAtTheReference) {
+  json doc =
+      graph({{"t_end", 1}, {"dt", 0.1}},
+            {{"a", {{"type", "constant"}, {"params", {{"value", {1, 2}}}}}},
+             {"b", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+             {"m", {{"type", "metrics"}}}},
+            {{{"from", "a.y"}, {"to", "m.estimate"}}, {{"from", "b.y"}, {"to", "m.reference"}}});
+  expect_error(error_of(doc), "test.json", "/connections/1",
+               "^estimate \\(a.y, width 2\\) and reference \\(b.y, width 1\\) must have equal "
+               "widths$");
 }
 
 TEST(GraphErrors, WidthMismatchOfVectorParameters) {

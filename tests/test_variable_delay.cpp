@@ -124,7 +124,8 @@ TEST(VariableDelay, ParameterErrors) {
                at + "interpolation", "must be one of");
   expect_error(error_of(vd_graph({{"max_delay", 1}, {"initial", {1, 2}}})), at + "initial",
                "has 2 elements");
-  expect_error(error_of(vd_graph({{"max_delay", 1}}, {0.1, 0.2})), at + "max_delay",
+  // At the connection that carries the delay (d.y -> vd.delay).
+  expect_error(error_of(vd_graph({{"max_delay", 1}}, {0.1, 0.2})), "/connections/1",
                "input delay (d.y) has width 2; it must be 1 or the width of u (3)");
 }
 

@@ -75,9 +75,10 @@ class Sum final : public Block {
     // Compare with u0, not with y: y took the width of whichever input was resolved first.
     for (std::size_t i = 1; i < c.input_widths.size(); ++i)
       if (c.input_widths[i] != c.input_widths[0])
-        params_.fail("signs", "every input of a sum must have the same width: u0 has " +
-                                  std::to_string(c.input_widths[0]) + ", u" + std::to_string(i) +
-                                  " has " + std::to_string(c.input_widths[i]));
+        c.fail_input(params_.file(), i,
+                     "every input of a sum must have the same width: u0 has " +
+                         std::to_string(c.input_widths[0]) + ", u" + std::to_string(i) + " has " +
+                         std::to_string(c.input_widths[i]));
   }
   void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
     Vec out = y[0];

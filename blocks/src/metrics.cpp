@@ -67,10 +67,11 @@ class Metrics final : public Block {
  protected:
   void do_configure(const Configuration& c) override {
     if (c.input_widths[0] != c.input_widths[1])
-      params_.fail("t_from", "estimate (" + c.input_sources[0] + ", width " +
-                                 std::to_string(c.input_widths[0]) + ") and reference (" +
-                                 c.input_sources[1] + ", width " +
-                                 std::to_string(c.input_widths[1]) + ") must have equal widths");
+      c.fail_input(params_.file(), 1,
+                   "estimate (" + c.input_sources[0] + ", width " +
+                       std::to_string(c.input_widths[0]) + ") and reference (" +
+                       c.input_sources[1] + ", width " + std::to_string(c.input_widths[1]) +
+                       ") must have equal widths");
     if (t_from_ > c.build->t_end)
       params_.fail("t_from",
                    "is after the end of the run (t_end = " + Params::show(c.build->t_end) + ")");

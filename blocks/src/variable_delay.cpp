@@ -35,9 +35,9 @@ class VariableDelay final : public Block {
     w_ = static_cast<std::size_t>(c.input_widths[0]);
     const auto wd = static_cast<std::size_t>(c.input_widths[1]);
     if (wd != 1 && wd != w_)
-      params_.fail("max_delay", "input delay (" + c.input_sources[1] + ") has width " +
-                                    std::to_string(wd) + "; it must be 1 or the width of u (" +
-                                    std::to_string(w_) + ")");
+      c.fail_input(params_.file(), 1,
+                   "input delay (" + c.input_sources[1] + ") has width " + std::to_string(wd) +
+                       "; it must be 1 or the width of u (" + std::to_string(w_) + ")");
     per_element_ = wd == w_ && w_ > 1;
     initial_ = fit_width(params_, "initial", initial_, w_);
     t0_ = b.t_start;

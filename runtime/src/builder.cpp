@@ -452,6 +452,10 @@ class DiagramAssembler {
                       },
                       [this, b](const std::filesystem::path& file) {
                         return claim(file, "block '" + nodes_[b].id + "'");
+                      },
+                      [this, b](std::size_t port) {
+                        return "/connections/" +
+                               std::to_string(connections_[*drivers_[b][port]].index);
                       }};
       try {
         nodes_[b].block->configure(c);

@@ -72,6 +72,16 @@ struct Configuration {
   /// now this block's. A block refuses its parameter when the file is taken. Valid during
   /// configure() only.
   std::function<std::string(const std::filesystem::path& file)> claim_output;
+  /// The JSON pointer of the connection that drives input `port` ("/connections/3"), for
+  /// errors about that signal (a width that does not fit). Valid during configure() only.
+  std::function<std::string(std::size_t port)> input_pointer;
+
+  /// Throws GraphError at the connection driving input `port` of the block whose graph is
+  /// `file` (Params::file()).
+  [[noreturn]] void fail_input(const std::string& file, std::size_t port,
+                               const std::string& message) const {
+    throw GraphError(file, input_pointer ? input_pointer(port) : std::string(), message);
+  }
 };
 
 /// Read-only view of a block's inputs: u[i] is the signal driving input port i.
