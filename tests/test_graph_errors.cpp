@@ -31,7 +31,10 @@ void expect_error(const GraphError& e, const std::string& file, const std::strin
   std::string prefix;
   if (!file.empty()) prefix += file + ": ";
   if (!pointer.empty()) prefix += pointer + ": ";
-  EXPECT_EQ(std::string(e.what()), prefix + e.message());
+  std::string one_line;  // line breaks in keys or values are shown as \n
+  for (char c : prefix + e.message())
+    one_line += c == '\n' ? std::string("\\n") : c == '\r' ? std::string("\\r") : std::string(1, c);
+  EXPECT_EQ(std::string(e.what()), one_line);
   EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos) << e.what();
 }
 
@@ -248,11 +251,12 @@ TEST(GraphErrors, BlocksMustBeANonEmptyObject) {
 }
 
 TEST(GraphErrors, BadBlockIds) {
-  for (const char* id : {"a.b", "a b", "x=1"}) {
+  for (const char* id : {"a.b", "a b", "x=1", "a,b", "q\"x", "a\\b", "a`b", "a\nb"}) {
     json doc = valid();
     doc["blocks"][id] = {{"type", "sine"}};
     expect_error(error_of(doc), "test.json", std::string("/blocks/") + id,
-                 "must be non-empty and contain no '\\.', '=' or spaces");
+                 "must be non-empty and contain no '\\.', '=', ',', '\"', '\\\\', '`' or white "
+                 "space");
   }
   // A '/' in an id is escaped in the JSON pointer.
   json doc = valid();

@@ -27,9 +27,9 @@ constexpr const char* kShape = R"json({
     "simulation": {"$ref": "#/definitions/simulation"},
     "blocks": {
       "type": "object",
-      "description": "block id -> block; an id has no '.', '=' or spaces",
+      "description": "block id -> block; an id has no '.', '=', ',', quote, backslash, backquote or white space",
       "minProperties": 1,
-      "propertyNames": {"pattern": "^[^. \\t=]+$"},
+      "propertyNames": {"pattern": "^[^. \\t\\n\\r=,\\\"\\\\`]+$"},
       "additionalProperties": {"$ref": "#/definitions/block"}
     },
     "connections": {
@@ -59,7 +59,7 @@ constexpr const char* kShape = R"json({
     "endpoint": {
       "type": "string",
       "description": "\"<block id>.<port>\"",
-      "pattern": "^[^. \\t=]+\\.[^.]+$"
+      "pattern": "^[^. \\t\\n\\r=,\\\"\\\\`]+\\.[^.]+$"
     },
     "connection": {
       "type": "object",

@@ -152,8 +152,12 @@ class DiagramAssembler {
       fail("/blocks", "must be a non-empty object of block id -> {\"type\": ..., \"params\": ...}");
     for (const auto& [id, entry] : blocks.items()) {
       const std::string where = "/blocks/" + pointer_escape(id);
-      if (id.empty() || id.find_first_of(". \t=") != std::string::npos)
-        fail(where, "block id '" + id + "' must be non-empty and contain no '.', '=' or spaces");
+      // '.' separates block and port, ',' CSV columns; quotes, backslashes and backquotes would
+      // have to survive CSV headers, DOT and gnuplot scripts.
+      if (id.empty() || id.find_first_of(". \t\n\r=,\"\\`") != std::string::npos)
+        fail(where, "block id '" + id +
+                        "' must be non-empty and contain no '.', '=', ',', '\"', '\\', '`' or "
+                        "white space");
       if (!entry.is_object()) fail(where, "must be an object {\"type\": ..., \"params\": ...}");
       check_keys(file_, where, entry, {"type", "params", "description"});
       if (!entry.contains("type") || !entry["type"].is_string())

@@ -39,7 +39,12 @@ class GraphError : public Error {
     std::string s;
     if (!file.empty()) s += file + ": ";
     if (!pointer.empty()) s += pointer + ": ";
-    return s + message;
+    s += message;
+    // One line, even when a key or a value quoted in it holds a line break.
+    std::string line;
+    for (char c : s)
+      line += c == '\n' ? std::string("\\n") : c == '\r' ? std::string("\\r") : std::string(1, c);
+    return line;
   }
   std::string file_, pointer_, message_;
 };
