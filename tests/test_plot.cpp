@@ -1,6 +1,8 @@
 // Figures: `blockflow plot`, the graphs' "plots" and scripts/paper-figures. The images are
 // checked for what a reader needs: the file exists, is a PNG (signature and IHDR size) or an SVG
 // (root element), of a sensible size.
+#include <algorithm>
+#include <cctype>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -145,6 +147,15 @@ TEST(PlotCommand, RefusesUnknownColumnsAndBadFiles) {
   r = run_cli("plot " + csv.string() + " --out " + (dir / "f.pdf").string());
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, testing::HasSubstr(".png or .svg"));
+
+  // A folder that does not exist: gnuplot's reason, on one printable line (no image bytes).
+  r = run_cli("plot " + csv.string() + " --out " + (dir / "no/such/f.png").string());
+  EXPECT_EQ(r.status, 1);
+  EXPECT_THAT(r.err, testing::HasSubstr("cannot open file"));
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_TRUE(std::all_of(r.err.begin(), r.err.end() - 1, [](char c) {
+    return std::isprint(static_cast<unsigned char>(c));
+  })) << r.err;
 
   write_file(dir / "empty.csv", "t,a\n");
   r = run_cli("plot " + (dir / "empty.csv").string());

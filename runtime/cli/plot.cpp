@@ -5,6 +5,7 @@
 // panel per index i (for the differentiators' outputs and the muxed truths, the derivative order):
 // panel i shows every column with index i; width-1 columns go to panel 0.
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cstdlib>
 #include <cstring>
@@ -211,7 +212,8 @@ void render_plot(const PlotRequest& r) {
   if (fd < 0)
     throw RunError(std::string("cannot create a temporary file: ") + std::strerror(errno));
   ::close(fd);
-  const std::string cmd = sh_quote(gnuplot) + " >" + sh_quote(log_name) + " 2>&1";
+  // gnuplot's messages only: when it cannot open the output it writes the image to stdout.
+  const std::string cmd = sh_quote(gnuplot) + " >/dev/null 2>" + sh_quote(log_name);
   std::FILE* pipe = ::popen(cmd.c_str(), "w");
   if (!pipe) {
     std::remove(log_name);
@@ -228,10 +230,20 @@ void render_plot(const PlotRequest& r) {
                   std::filesystem::file_size(partial, ec) > 0 && !ec;
   if (!ok) {
     std::filesystem::remove(partial, ec);
-    while (!log.empty() && (log.back() == '\n' || log.back() == ' '))
-      log.pop_back();
-    for (char& c : log)
-      if (c == '\n') c = ' ';
+    // One line: runs of white space (gnuplot pads its messages) become one space, and bytes
+    // that are not printable are dropped.
+    std::string line;
+    for (char c : log) {
+      const auto u = static_cast<unsigned char>(c);
+      if (std::isspace(u)) {
+        if (!line.empty() && line.back() != ' ') line += ' ';
+      } else if (std::isprint(u)) {
+        line += c;
+      }
+    }
+    while (!line.empty() && line.back() == ' ')
+      line.pop_back();
+    log = line;
     throw RunError("gnuplot failed to draw '" + r.out.string() + "'" +
                    (log.empty() ? std::string() : ": " + log));
   }
