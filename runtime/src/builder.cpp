@@ -120,6 +120,16 @@ class DiagramAssembler {
            "must be <= t_end - t_start (" + Params::show(span) + "), got " + Params::show(info.dt));
     const double n = std::round(span / info.dt);
     if (n > 1e12) fail("/simulation/dt", "would need " + Params::show(n) + " steps (limit 1e12)");
+    // t_k = t_start + k dt must move at every step, so dt must exceed the spacing of doubles
+    // near the largest |t| by far: below 2^10 of those, a step's time would be off by more than
+    // a thousandth of a step (and at 1, steps would repeat a time).
+    const double t_max = std::max(std::abs(info.t_start), std::abs(info.t_end));
+    const double resolution = std::nextafter(t_max, HUGE_VAL) - t_max;
+    if (info.dt < 0x1p10 * resolution)
+      fail("/simulation/dt", "is too small for times near " + Params::show(t_max) +
+                                 ": doubles there are " + Params::show(resolution) +
+                                 " apart, so the steps' times would not be exact; got " +
+                                 Params::show(info.dt));
     if (std::abs(n * info.dt - span) > 1e-9 * span)
       fail("/simulation/dt", "t_end - t_start (" + Params::show(span) +
                                  ") must be a whole number of steps of dt (" +
