@@ -177,6 +177,8 @@ TEST(Compensation, DeltaGErrors) {
                "must be a block id (a string)");
   expect_error(err({{"tune", {{"filter", "filter"}}}}), at + "/tune/omega", "is required");
   expect_error(err({{"tune", {{"omega", -1}}}}), at + "/tune/omega", "must be > 0");
+  expect_error(err({{"tune", {{"omega", 1e308}}}}), at + "/tune/omega",
+               "gives no finite steady-state error");
   expect_error(err({{"tune", {{"omega", 1}, {"filter", "delay"}}}}), at + "/tune/filter",
                "block 'delay' is not a linear filter: it reports no frequency response");
   expect_error(err({{"tune", {{"omega", 1}, {"gain", 2}}}}), at + "/tune/gain",

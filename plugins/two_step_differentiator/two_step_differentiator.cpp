@@ -9,6 +9,7 @@
 //   {"group_delay_of": "<id>" | ["<id>", ...]} the sum of those blocks' Block::group_delay()
 //                                             (linear filters such as lowpass: m*tau);
 //   {"tune": {"omega": w, "filter": ..., ...}} chosen at build time, see tune_delta_g().
+#include <cmath>
 #include <numbers>
 
 #include "blockflow/differentiator/chain.hpp"
@@ -84,7 +85,12 @@ class TwoStepDifferentiator : public Block {
         filter_ *= *b->frequency_response(omega_);
         filter_delay_ += b->group_delay();
       }
-      set_delta_g(tune_delta_g(), "delta_g/tune");
+      const double dg = tune_delta_g();
+      if (!std::isfinite(tune_error(dg)))
+        params_.fail_at("delta_g/tune/omega",
+                        "gives no finite steady-state error to minimise (at omega = " +
+                            Params::show(omega_) + " the responses overflow)");
+      set_delta_g(dg, "delta_g/tune");
     }
   }
   void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
