@@ -279,12 +279,10 @@ int main(int argc, char** argv) {
     };
     bf::GraphSpec spec = load(run_g, registry);
     if (out_dir.empty()) out_dir = "out/" + std::filesystem::path(run_g.graph).stem().string();
-    bf::BuildOptions build{
-        .output_dir = out_dir,
-        .max_buffer_bytes = static_cast<std::size_t>(max_buffer_mb * 1048576.0),
-        .allow_outside_paths = allow_outside,
-        .reserved_outputs = {{"metrics.json", "the run's metrics report"},
-                             {"metrics.json.partial", "the run's metrics report"}}};
+    bf::BuildOptions build{.output_dir = out_dir,
+                           .max_buffer_bytes = static_cast<std::size_t>(max_buffer_mb * 1048576.0),
+                           .allow_outside_paths = allow_outside,
+                           .reserved_outputs = kReservedOutputs};
     auto d = bf::Diagram::build(spec, registry, build);
     bf::cli::RunRecord record{.graph = run_g.graph, .diagram = d.get(), .out_dir = out_dir};
     record.build_seconds = since(t0);
