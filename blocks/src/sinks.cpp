@@ -233,12 +233,12 @@ class CsvSink final : public RecordingSink {
   void configure_sink(const Configuration& c) override {
     const BuildInfo& b = *c.build;
     target_ = params_.path_inside("path", b.output_dir, b.allow_outside_paths, "the output folder");
-    // Two writers of one file would mix their rows (and the second rename would fail).
-    for (const auto& file : {target_, std::filesystem::path(target_.string() + ".partial")})
-      if (const std::string other = c.claim_output ? c.claim_output(file) : ""; !other.empty())
-        params_.fail("path", "'" + params_.string("path") + "' is also written by " + other);
     partial_ = target_;
     partial_ += ".partial";
+    // Two writers of one file would mix their rows (and the second rename would fail).
+    for (const auto* file : {&target_, &partial_})
+      if (const std::string other = c.claim_output ? c.claim_output(*file) : ""; !other.empty())
+        params_.fail("path", "'" + params_.string("path") + "' is also written by " + other);
   }
 
   void start_sink() override {

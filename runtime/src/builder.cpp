@@ -74,6 +74,8 @@ class DiagramAssembler {
     read_simulation();
     read_blocks();
     read_connections();
+    for (const auto& [name, who] : options_.reserved_outputs)  // claimed first: the caller's
+      claim(options_.output_dir / name, who);
     read_plots();
     check_drivers();
     resolve_widths();
@@ -450,8 +452,6 @@ class DiagramAssembler {
   }
 
   void configure_blocks() {
-    for (const auto& [name, who] : options_.reserved_outputs)
-      claim(options_.output_dir / name, who);
     for (std::size_t b = 0; b < nodes_.size(); ++b) {
       std::vector<std::string> sources;
       for (const auto& drv : drivers_[b])
