@@ -27,6 +27,7 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(CLI11 REQUIRED)
 find_package(Threads REQUIRED)
+find_package(dragonbox 1.1 REQUIRED)  # csv_sink's number formatting
 
 add_library(blockflow_warnings INTERFACE)
 target_compile_options(blockflow_warnings INTERFACE -Wall -Wextra -Wpedantic

@@ -1,6 +1,7 @@
 // Each built-in block against closed-form answers, read back through memory_sink recordings.
 #include <algorithm>
 #include <atomic>
+#include <bit>
 #include <charconv>
 #include <cmath>
 #include <numbers>
@@ -394,6 +395,38 @@ TEST_P(CsvMatchesMemory, BitForBitOverManyWriterChunks) {
     EXPECT_EQ(static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')), r.rows() + 1);
     EXPECT_EQ(csv_numbers(text), r.data) << "run " << run;
   }
+}
+
+TEST(CsvSink, WritesTheDoublesOfEveryMagnitudeSoThatTheyReadBackBitForBit) {
+  // The extremes of the format: both zeros, the smallest subnormal, the largest subnormal, the
+  // smallest normal, the longest text (24 characters), the largest double, and numbers around 1.
+  const std::vector<double> values = {0.0,
+                                      -0.0,
+                                      5e-324,
+                                      2.225073858507201e-308,
+                                      -2.2250738585072014e-308,
+                                      1.7976931348623157e308,
+                                      -1.7976931348623157e308,
+                                      0.1,
+                                      1.0 / 3.0,
+                                      -123456.789,
+                                      1e21,
+                                      1e-7,
+                                      20.0};
+  TempDir dir;
+  auto d = build(graph(sim(0.01, 0.01),
+                       {{"c", {{"type", "constant"}, {"params", {{"value", values}}}}},
+                        {"csv", {{"type", "csv_sink"}, {"params", {{"path", "c.csv"}}}}}},
+                       {{{"from", "c.y"}, {"to", "csv.u"}}}),
+                 {.output_dir = dir.path()});
+  ASSERT_EQ(d->run().status, RunStatus::kCompleted);
+  const std::vector<double> read = csv_numbers(read_file(dir / "c.csv"));
+  ASSERT_EQ(read.size(), 2 * (values.size() + 1));  // two rows: t = 0 and t = 0.01
+  for (std::size_t row = 0; row < 2; ++row)
+    for (std::size_t i = 0; i < values.size(); ++i)
+      EXPECT_EQ(std::bit_cast<std::uint64_t>(read[row * (values.size() + 1) + 1 + i]),
+                std::bit_cast<std::uint64_t>(values[i]))
+          << "row " << row << ": " << values[i];
 }
 
 // (width, steps): 40 001 rows of 2 numbers and 5 001 rows of 21 span many chunks and end in a

@@ -3,12 +3,13 @@
 #include <algorithm>
 #include <array>
 #include <cerrno>
-#include <charconv>
 #include <condition_variable>
 #include <cstdio>
 #include <mutex>
 #include <system_error>
 #include <thread>
+
+#include <dragonbox/dragonbox_to_chars.h>
 
 #include "blockflow/block.hpp"
 #include "blockflow/registry.hpp"
@@ -76,11 +77,12 @@ class RecordingSink : public Block {
 };
 
 /// Formats and writes csv_sink's rows on a thread of its own, so that the stepping loop only copies
-/// numbers: shortest round-trip formatting costs about 40 ns a number, more than a whole step of
-/// most blocks. Rows travel in two chunks of raw doubles: the loop fills one while the writer
-/// formats and writes the other. A full chunk waits until the writer is done with the previous
-/// one, so the loop runs at most one chunk ahead and memory stays at two chunks whatever the run
-/// length. The file is the writer's alone between start() and finish().
+/// numbers: shortest round-trip formatting costs about 20 ns a number (Dragonbox; std::to_chars
+/// takes 40), a fifth of a step of the paper's diagram. Rows travel in two chunks of raw doubles:
+/// the loop fills one while the writer formats and writes the other. A full chunk waits until the
+/// writer is done with the previous one, so the loop runs at most one chunk ahead and memory stays
+/// at two chunks whatever the run length. The file is the writer's alone between start() and
+/// finish().
 class RowWriter {
  public:
   RowWriter() = default;
@@ -144,7 +146,8 @@ class RowWriter {
     std::size_t rows = 0;
   };
 
-  /// Longest text of one row: the longest shortest double is 24 characters, then ',' or '\n'.
+  /// Longest text of one row: the longest shortest double is 24 characters
+  /// (-2.2250738585072014E-308), then ',' or '\n'.
   std::size_t row_bytes() const { return 25 * columns_; }
 
   /// Queues the current chunk for the writer and switches to the other one, which the writer is
@@ -201,7 +204,10 @@ class RowWriter {
     for (std::size_t r = 0; r < c.rows; ++r) {
       if (static_cast<std::size_t>(end - p) < row_bytes() && !flush()) return;
       for (std::size_t i = 0; i < columns_; ++i) {
-        p = std::to_chars(p, end, *v++).ptr;
+        // Shortest round-trip digits in Dragonbox's own layout, 1.25E-3, -3.5E0, 0E0: every
+        // CSV reader takes it, and laying the digits out as std::to_chars does (fixed where
+        // shorter) costs 10 ns a number more.
+        p = jkj::dragonbox::to_chars_n(*v++, p);
         *p++ = ',';
       }
       p[-1] = '\n';
@@ -250,7 +256,8 @@ class CsvSink final : public RecordingSink {
     if (target_.has_parent_path()) std::filesystem::create_directories(target_.parent_path(), ec);
     file_ = std::fopen(partial_.c_str(), "wb");
     if (!file_) throw write_error(errno);
-    std::setvbuf(file_, nullptr, _IOFBF, 1 << 20);
+    // Unbuffered: the writer hands over 64 KiB of text at a time, and stdio would only copy it.
+    std::setvbuf(file_, nullptr, _IONBF, 0);
     written_ = partial_;
     const std::string header = join(columns_, ",") + "\n";
     if (std::fwrite(header.data(), 1, header.size(), file_) != header.size())
@@ -344,8 +351,9 @@ std::vector<ParamSpec> with(std::vector<ParamSpec> extra) {
 
 void register_sinks(Registry& r) {
   r.add({.name = "csv_sink",
-         .doc = "Writes t and its inputs to a CSV file (shortest round-trip numbers), formatted "
-                "on a thread of its own; written as <path>.partial and renamed into place when the "
+         .doc = "Writes t and its inputs to a CSV file (shortest round-trip numbers, as 1.25E-3), "
+                "formatted on a thread of its own; written as <path>.partial and renamed into "
+                "place when the "
                 "run completes.",
          .params = with({{"path", "out.csv", "file, relative to the run's output folder"}}),
          .inputs = {{"<inputs>", "inherited", "one port per name in `inputs`"}},
