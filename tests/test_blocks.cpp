@@ -317,6 +317,24 @@ TEST(Diagram, RunningTwiceGivesTheSameRecording) {
   EXPECT_EQ(d->recording("rec").data, first);
 }
 
+/// The numbers of a CSV file's rows (after its header), parsed back exactly.
+std::vector<double> csv_numbers(const std::string& text) {
+  std::vector<double> v;
+  const char* p = text.data() + text.find('\n') + 1;
+  const char* end = text.data() + text.size();
+  while (p < end) {
+    double x = 0;
+    const auto [next, ec] = std::from_chars(p, end, x);
+    if (ec != std::errc()) {
+      ADD_FAILURE() << "not a number at byte " << (p - text.data());
+      break;
+    }
+    v.push_back(x);
+    p = next + 1;  // past ',' or '\n'
+  }
+  return v;
+}
+
 TEST(Diagram, ProgressAndStop) {
   TempDir dir;
   auto d = build(graph(sim(1, 0.01),
@@ -345,33 +363,17 @@ TEST(Diagram, ProgressAndStop) {
   EXPECT_EQ(s.steps, 1);
   EXPECT_NEAR(s.t_final, 0.01, 1e-15);
   EXPECT_FALSE(std::filesystem::exists(dir / "p.csv"));
-  EXPECT_TRUE(std::filesystem::exists(dir / "p.csv.partial"));
-}
-
-/// The numbers of a CSV file's rows (after its header), parsed back exactly.
-std::vector<double> csv_numbers(const std::string& text) {
-  std::vector<double> v;
-  const char* p = text.data() + text.find('\n') + 1;
-  const char* end = text.data() + text.size();
-  while (p < end) {
-    double x = 0;
-    const auto [next, ec] = std::from_chars(p, end, x);
-    if (ec != std::errc()) {
-      ADD_FAILURE() << "not a number at byte " << (p - text.data());
-      break;
-    }
-    v.push_back(x);
-    p = next + 1;  // past ',' or '\n'
-  }
-  return v;
+  // ... with every row recorded: t = 0 and t = 0.01.
+  EXPECT_EQ(csv_numbers(read_file(dir / "p.csv.partial")),
+            (std::vector<double>{0, 0, 0.01, std::sin(0.01)}));
 }
 
 class CsvMatchesMemory : public testing::TestWithParam<std::pair<int, int>> {};
 
-TEST_P(CsvMatchesMemory, BitForBitOverManyWriterChunks) {
-  // csv_sink writes on a thread of its own, in chunks of rows; every row must reach the file in
-  // order, round-trip exactly, over many chunks, over rows wider than a chunk, and again on a
-  // second run of the same diagram.
+TEST_P(CsvMatchesMemory, BitForBitOverManyBufferFlushes) {
+  // csv_sink formats rows into a text buffer that goes to the file when the next row might not
+  // fit; every row must reach the file in order, round-trip exactly, over many flushes, over rows
+  // wider than the buffer's default size, and again on a second run of the same diagram.
   const auto [w, steps] = GetParam();
   TempDir dir;
   std::vector<double> phase;
@@ -429,8 +431,8 @@ TEST(CsvSink, WritesTheDoublesOfEveryMagnitudeSoThatTheyReadBackBitForBit) {
           << "row " << row << ": " << values[i];
 }
 
-// (width, steps): 40 001 rows of 2 numbers and 5 001 rows of 21 span many chunks and end in a
-// partly filled one; rows of 40 001 numbers are wider than a chunk, one row a chunk.
+// (width, steps): 40 001 rows of 2 numbers and 5 001 rows of 21 are many 64 KiB buffers of text
+// and end in a partly filled one; a row of 40 001 numbers needs a larger buffer, one row a flush.
 INSTANTIATE_TEST_SUITE_P(Shapes, CsvMatchesMemory,
                          testing::Values(std::pair{1, 40000}, std::pair{20, 5000},
                                          std::pair{40000, 3}));

@@ -1,13 +1,9 @@
 // Sinks: csv_sink streams rows to a file, memory_sink keeps them for the C++ API. Both record
 // every `every`-th major step of the inputs named in `inputs`.
 #include <algorithm>
-#include <array>
 #include <cerrno>
-#include <condition_variable>
 #include <cstdio>
-#include <mutex>
 #include <system_error>
-#include <thread>
 
 #include <dragonbox/dragonbox_to_chars.h>
 
@@ -76,158 +72,6 @@ class RecordingSink : public Block {
   std::size_t rows_expected_ = 0;
 };
 
-/// Formats and writes csv_sink's rows on a thread of its own, so that the stepping loop only copies
-/// numbers: shortest round-trip formatting costs about 20 ns a number (Dragonbox; std::to_chars
-/// takes 40), a fifth of a step of the paper's diagram. Rows travel in two chunks of raw doubles:
-/// the loop fills one while the writer formats and writes the other. A full chunk waits until the
-/// writer is done with the previous one, so the loop runs at most one chunk ahead and memory stays
-/// at two chunks whatever the run length. The file is the writer's alone between start() and
-/// finish().
-class RowWriter {
- public:
-  RowWriter() = default;
-  RowWriter(const RowWriter&) = delete;
-  RowWriter& operator=(const RowWriter&) = delete;
-  ~RowWriter() { finish(); }
-
-  /// Starts writing rows of `columns` numbers to `file`.
-  void start(std::FILE* file, std::size_t columns) {
-    finish();
-    file_ = file;
-    columns_ = columns;
-    rows_per_chunk_ = std::max<std::size_t>(1, kChunkValues / columns);
-    for (Chunk& c : chunks_) {
-      c.values.resize(rows_per_chunk_ * columns);
-      c.rows = 0;
-    }
-    text_.resize(std::max<std::size_t>(kTextBytes, 2 * row_bytes()));
-    current_ = 0;
-    queued_ = -1;
-    stopping_ = false;
-    error_ = 0;
-    thread_ = std::thread([this] { loop(); });
-  }
-
-  /// Room for the next row's `columns` numbers; commit() adds it.
-  double* row() { return chunks_[current_].values.data() + chunks_[current_].rows * columns_; }
-  /// False once writing has failed (the disk is full, say): error() says why.
-  bool commit() {
-    if (++chunks_[current_].rows == rows_per_chunk_) [[unlikely]]
-      return hand_off();
-    return true;
-  }
-  /// The errno of the first failed write, 0 if none; valid when commit() or finish() said so.
-  int error() const { return error_; }
-
-  /// Writes every committed row and stops the thread; the errno of the first failed write, or 0
-  /// when all went out (and when nothing was started).
-  int finish() {
-    if (!thread_.joinable()) return 0;
-    if (chunks_[current_].rows > 0) hand_off();
-    {
-      std::unique_lock lock(mutex_);
-      idle_.wait(lock, [&] { return queued_ < 0; });
-      stopping_ = true;
-    }
-    work_.notify_one();
-    thread_.join();
-    return error_;
-  }
-
- private:
-  // 64 KiB a chunk: small enough that the rows still to format when the run ends (at most two
-  // chunks, formatted while finish() waits) take well under a millisecond; large enough that a
-  // hand-off, a few microseconds, comes once per ~10^4 rows of a few numbers.
-  static constexpr std::size_t kChunkValues = std::size_t{1} << 13;
-  static constexpr std::size_t kTextBytes = std::size_t{1} << 16;
-
-  struct Chunk {
-    std::vector<double> values;
-    std::size_t rows = 0;
-  };
-
-  /// Longest text of one row: the longest shortest double is 24 characters
-  /// (-2.2250738585072014E-308), then ',' or '\n'.
-  std::size_t row_bytes() const { return 25 * columns_; }
-
-  /// Queues the current chunk for the writer and switches to the other one, which the writer is
-  /// done with. False when writing has failed (the rows are dropped then).
-  bool hand_off() {
-    std::unique_lock lock(mutex_);
-    idle_.wait(lock, [&] { return queued_ < 0; });
-    if (error_ != 0) {             // the writer sets it before going idle
-      chunks_[current_].rows = 0;  // the rows are dropped, and the loop keeps room for more
-      return false;
-    }
-    queued_ = current_;
-    lock.unlock();
-    work_.notify_one();
-    current_ ^= 1;
-    chunks_[current_].rows = 0;
-    return true;
-  }
-
-  void loop() {
-    for (;;) {
-      int k = 0;
-      {
-        std::unique_lock lock(mutex_);
-        work_.wait(lock, [&] { return queued_ >= 0 || stopping_; });
-        if (queued_ < 0) return;
-        k = queued_;
-      }
-      write(chunks_[static_cast<std::size_t>(k)]);
-      {
-        std::lock_guard lock(mutex_);
-        queued_ = -1;
-      }
-      idle_.notify_one();
-    }
-  }
-
-  /// Formats a chunk into text_ and writes it; on failure, records errno and stops writing.
-  /// Allocates nothing and cannot throw.
-  void write(const Chunk& c) noexcept {
-    char* const begin = text_.data();
-    char* const end = begin + text_.size();
-    char* p = begin;
-    auto flush = [&] {
-      const auto n = static_cast<std::size_t>(p - begin);
-      if (std::fwrite(begin, 1, n, file_) != n) {
-        error_ = errno != 0 ? errno : EIO;
-        return false;
-      }
-      p = begin;
-      return true;
-    };
-    const double* v = c.values.data();
-    for (std::size_t r = 0; r < c.rows; ++r) {
-      if (static_cast<std::size_t>(end - p) < row_bytes() && !flush()) return;
-      for (std::size_t i = 0; i < columns_; ++i) {
-        // Shortest round-trip digits in Dragonbox's own layout, 1.25E-3, -3.5E0, 0E0: every
-        // CSV reader takes it, and laying the digits out as std::to_chars does (fixed where
-        // shorter) costs 10 ns a number more.
-        p = jkj::dragonbox::to_chars_n(*v++, p);
-        *p++ = ',';
-      }
-      p[-1] = '\n';
-    }
-    flush();
-  }
-
-  std::FILE* file_ = nullptr;
-  std::size_t columns_ = 0, rows_per_chunk_ = 1;
-  std::array<Chunk, 2> chunks_;
-  std::vector<char> text_;  // the writer's
-  int current_ = 0;         // the chunk the loop fills; the stepping thread's
-  std::mutex mutex_;
-  std::condition_variable work_, idle_;
-  int queued_ = -1;  // the chunk the writer holds, -1 none (under mutex_)
-  bool stopping_ = false;
-  int error_ = 0;  // errno of the first failed write; set by the writer, read once it is idle
-  std::thread thread_;
-};
-
 class CsvSink final : public RecordingSink {
  public:
   explicit CsvSink(const Params& p) : RecordingSink(p) {}  // path: checked in configure_sink
@@ -256,28 +100,37 @@ class CsvSink final : public RecordingSink {
     if (target_.has_parent_path()) std::filesystem::create_directories(target_.parent_path(), ec);
     file_ = std::fopen(partial_.c_str(), "wb");
     if (!file_) throw write_error(errno);
-    // Unbuffered: the writer hands over 64 KiB of text at a time, and stdio would only copy it.
+    // Unbuffered: text_ is the buffer, and stdio would only copy it.
     std::setvbuf(file_, nullptr, _IONBF, 0);
     written_ = partial_;
+    row_bytes_ = 25 * columns_.size();
+    text_.resize(std::max(kTextBytes, row_bytes_));
     const std::string header = join(columns_, ",") + "\n";
-    if (std::fwrite(header.data(), 1, header.size(), file_) != header.size())
-      throw write_error(errno);
-    writer_.start(file_, columns_.size());
+    p_ = std::copy(header.begin(), header.end(), text_.data());
   }
 
+  /// Formats the row at the end of text_, which goes to the file when the next row might not
+  /// fit. Shortest round-trip digits in Dragonbox's own layout (1.25E-3, -3.5E0, 0E0), which
+  /// every CSV reader takes: 20 ns a number, against 40 for std::to_chars and 30 for Dragonbox's
+  /// digits laid out as std::to_chars lays them out (fixed where shorter).
   void write_row(double t, Inputs u) override {
-    double* row = writer_.row();
-    *row++ = t;
+    if (static_cast<std::size_t>(text_.data() + text_.size() - p_) < row_bytes_) [[unlikely]]
+      if (const int error = flush(); error != 0) throw write_error(error);
+    char* p = jkj::dragonbox::to_chars_n(t, p_);
     for (std::size_t k = 0; k < u.size(); ++k)
-      row = std::copy(u[k].begin(), u[k].end(), row);
-    if (!writer_.commit()) [[unlikely]]
-      throw write_error(writer_.error());
+      for (double v : u[k]) {
+        *p++ = ',';
+        p = jkj::dragonbox::to_chars_n(v, p);
+      }
+    *p++ = '\n';
+    p_ = p;
   }
 
   void do_finish(RunStatus status) override {
     if (!file_) return;
-    int error = writer_.finish();
-    if (error == 0 && (std::fflush(file_) != 0 || std::ferror(file_))) error = errno ? errno : EIO;
+    // The rows so far reach the file whatever the status: a run that stops keeps them in the
+    // .partial file.
+    const int error = flush();
     close();
     std::error_code ec;
     if (status == RunStatus::kCompleted && error == 0) {
@@ -292,20 +145,33 @@ class CsvSink final : public RecordingSink {
   }
 
  private:
+  // 64 KiB of text, about 550 rows of 6 numbers, a write() each.
+  static constexpr std::size_t kTextBytes = std::size_t{1} << 16;
+
   RunError write_error(int err) const {
     return RunError("cannot write '" + partial_.string() +
                     "': " + std::generic_category().message(err));
   }
-  /// Stops the writer (the rows it still holds go to the file) and closes the file.
+  /// Writes the text so far; the errno of a failed write, or 0.
+  int flush() noexcept {
+    const auto n = static_cast<std::size_t>(p_ - text_.data());
+    p_ = text_.data();
+    errno = 0;
+    if (std::fwrite(text_.data(), 1, n, file_) != n) return errno != 0 ? errno : EIO;
+    return 0;
+  }
   void close() {
-    writer_.finish();
     if (file_) std::fclose(file_);
     file_ = nullptr;
   }
 
   std::filesystem::path target_, partial_, written_;
   std::FILE* file_ = nullptr;
-  RowWriter writer_;  // the file is the writer's between writer_.start() and close()
+  std::vector<char> text_;  // rows formatted and not yet written: [text_.data(), p_)
+  char* p_ = nullptr;
+  /// Room a row may take: the longest shortest double is 24 characters
+  /// (-2.2250738585072014E-308), then ',' or '\n'.
+  std::size_t row_bytes_ = 0;
 };
 
 class MemorySink final : public RecordingSink {
@@ -352,9 +218,8 @@ std::vector<ParamSpec> with(std::vector<ParamSpec> extra) {
 void register_sinks(Registry& r) {
   r.add({.name = "csv_sink",
          .doc = "Writes t and its inputs to a CSV file (shortest round-trip numbers, as 1.25E-3), "
-                "formatted on a thread of its own; written as <path>.partial and renamed into "
-                "place when the "
-                "run completes.",
+                "formatted as they are recorded; written as <path>.partial and renamed into "
+                "place when the run completes.",
          .params = with({{"path", "out.csv", "file, relative to the run's output folder"}}),
          .inputs = {{"<inputs>", "inherited", "one port per name in `inputs`"}},
          .outputs = {},
