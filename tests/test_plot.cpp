@@ -163,6 +163,34 @@ TEST(PlotCommand, RefusesUnknownColumnsAndBadFiles) {
   EXPECT_THAT(r.err, testing::HasSubstr("fewer than two rows"));
 }
 
+TEST(PlotCommand, RefusesACsvWhoseCellsAreNotAllNumbersOrWhoseRowsAreShort) {
+  // gnuplot would draw through such a file and say nothing; the plot names the line and the
+  // column. Comment lines, blank lines and CRLF line ends are read as csv_source reads them.
+  TempDir dir;
+  const std::pair<std::string, std::string> bad[] = {
+      {"t,a\n0,1\n1,abc\n", "line 3, column 'a': expected a finite number, got 'abc'"},
+      {"t,a\n0,1\n# note\n\n1,\n", "line 5, column 'a': expected a finite number, got ''"},
+      {"t,a\r\n0,1\r\nnan,2\r\n", "line 3, column 't': expected a finite number, got 'nan'"},
+      {"t,a\n0,1\n1,inf\n", "line 3, column 'a': expected a finite number, got 'inf'"},
+      {"t,a,b\n0,1,2\n1,2\n", "line 3 has 2 columns, the header 3"},
+      {"t,a\n0,1,2\n1,2\n", "line 2 has 3 columns, the header 2"},
+      {"\nt,a\n0,1\n1,2\n", "has no header line"}};
+  for (const auto& [text, message] : bad) {
+    SCOPED_TRACE(text);
+    write_file(dir / "h.csv", text);
+    const auto r = run_cli("plot " + (dir / "h.csv").string());
+    EXPECT_EQ(r.status, 2);
+    EXPECT_THAT(r.err, testing::HasSubstr(message));
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "h.png"));
+  }
+  // The same forms that are fine: comments, blank lines, spaces, '+', CRLF.
+  write_file(dir / "h.csv", "t,a\r\n# t in s\r\n0, +1\r\n\r\n 1 ,2e-3\r\n");
+  const auto r = run_cli("plot " + (dir / "h.csv").string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  expect_png(dir / "h.png");
+}
+
 json plotted_graph(json plots) {
   json g = graph({{"t_end", 2}, {"dt", 0.01}},
                  {{"src", {{"type", "sine"}, {"params", {{"derivatives", 2}}}}},

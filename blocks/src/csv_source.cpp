@@ -3,47 +3,20 @@
 // skipped). Time stamps may be non-uniform but must increase strictly; every value must be a
 // finite number. Between samples the signal is interpolated linearly or by a natural cubic
 // spline; outside [t_first, t_last] it holds the end value or is zero.
-#include <charconv>
 #include <cmath>
 #include <fstream>
 
 #include "blockflow/block.hpp"
+#include "blockflow/blocks/csv.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
 
 namespace blockflow::builtin {
 namespace {
 
-/// Splits a line at commas into trimmed fields (into `out`, reused).
-void split(const std::string& line, std::vector<std::string_view>& out) {
-  out.clear();
-  std::string_view s(line);
-  if (!s.empty() && s.back() == '\r') s.remove_suffix(1);
-  std::size_t start = 0;
-  while (true) {
-    const std::size_t comma = s.find(',', start);
-    std::string_view f = s.substr(start, comma == std::string_view::npos ? s.npos : comma - start);
-    while (!f.empty() && (f.front() == ' ' || f.front() == '\t'))
-      f.remove_prefix(1);
-    while (!f.empty() && (f.back() == ' ' || f.back() == '\t'))
-      f.remove_suffix(1);
-    out.push_back(f);
-    if (comma == std::string_view::npos) break;
-    start = comma + 1;
-  }
-}
-
-bool blank_or_comment(const std::string& line) {
-  const auto p = line.find_first_not_of(" \t\r");
-  return p == std::string::npos || line[p] == '#';
-}
-
-/// Parses a number; false when `f` is not one in full.
-bool parse_number(std::string_view f, double& v) {
-  if (!f.empty() && f.front() == '+') f.remove_prefix(1);
-  const auto r = std::from_chars(f.data(), f.data() + f.size(), v);
-  return r.ec == std::errc() && r.ptr == f.data() + f.size() && !f.empty();
-}
+using csv::blank_or_comment;
+using csv::parse_number;
+using csv::split_fields;
 
 class CsvSource final : public Block {
  public:
@@ -66,7 +39,7 @@ class CsvSource final : public Block {
     while (std::getline(in, line)) {
       ++lineno;
       if (blank_or_comment(line)) continue;
-      split(line, fields);
+      split_fields(line, fields);
       double v;
       if (!parse_number(fields[0], v) && !header_seen_) {  // a header line
         header_seen_ = true;
@@ -105,7 +78,7 @@ class CsvSource final : public Block {
     while (std::getline(in, line)) {
       ++lineno;
       if (blank_or_comment(line)) continue;
-      split(line, fields);
+      split_fields(line, fields);
       double v;
       if (t_.empty() && header_seen_ && !header_skipped) {
         header_skipped = true;

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cerrno>
+#include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
@@ -16,6 +17,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include "blockflow/blocks/csv.hpp"
 #include "commands.hpp"
 
 namespace blockflow::cli {
@@ -102,16 +104,36 @@ void render_plot(const PlotRequest& r) {
   std::ifstream in(r.csv);
   if (!in) bad(r, "/csv", "cannot read '" + r.csv.string() + "': " + std::strerror(errno));
   std::string header;
-  if (!std::getline(in, header) || header.empty())
-    bad(r, "/csv", "'" + r.csv.string() + "' is empty: expected a header line \"t,...\"");
-  std::size_t rows = 0;
-  for (std::string line; std::getline(in, line);)
-    if (!line.empty()) ++rows;
-  if (rows < 2) bad(r, "/csv", "'" + r.csv.string() + "' has fewer than two rows to draw");
-
-  const std::vector<std::string> names = split(header, ',');
+  if (!std::getline(in, header) || csv::blank_or_comment(header))
+    bad(r, "/csv", "'" + r.csv.string() + "' has no header line \"t,...\" on its first line");
+  std::vector<std::string_view> fields;
+  csv::split_fields(header, fields);
+  const std::vector<std::string> names(fields.begin(), fields.end());
   if (names.size() < 2)
     bad(r, "/csv", "'" + r.csv.string() + "' has no signal columns besides '" + names[0] + "'");
+  // Every row is read as csv_source reads it: gnuplot would draw through a cell that is not a
+  // number, or a short row, without a word.
+  std::size_t rows = 0, lineno = 1;
+  for (std::string line; std::getline(in, line);) {
+    ++lineno;
+    if (csv::blank_or_comment(line)) continue;
+    const std::string where = "'" + r.csv.string() + "' line " + std::to_string(lineno);
+    csv::split_fields(line, fields);
+    if (fields.size() != names.size())
+      bad(r, "/csv",
+          where + " has " + std::to_string(fields.size()) + " columns, the header " +
+              std::to_string(names.size()));
+    for (std::size_t k = 0; k < fields.size(); ++k) {
+      double v = 0;
+      if (!csv::parse_number(fields[k], v) || !std::isfinite(v))
+        bad(r, "/csv",
+            where + ", column '" + names[k] + "': expected a finite number, got '" +
+                std::string(fields[k]) + "'");
+    }
+    ++rows;
+  }
+  if (rows < 2) bad(r, "/csv", "'" + r.csv.string() + "' has fewer than two rows to draw");
+
   std::vector<Column> all;
   for (std::size_t i = 1; i < names.size(); ++i)
     all.push_back(parse_column(names[i], i + 1));
