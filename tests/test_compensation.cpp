@@ -32,7 +32,7 @@ double closed_form_error(double delta_g, std::size_t i) {
 }
 
 /// The minimiser of closed_form_error(., 0), by a fine scan refined by bisection of the slope:
-/// independent of the block's scan and golden-section search.
+/// independent of the block's nested scans.
 double best_delta_g() {
   double best = 0, err = 1e300;
   for (double d = -kDelta; d < 1.5; d += 1e-4)
@@ -156,6 +156,30 @@ TEST(Compensation, TuneWithoutAFilterOptimisesTheStage2Estimate) {
   EXPECT_GE(e["delta_g"].get<double>(), 0.0);
   EXPECT_LE(e["delta_g"].get<double>(), 0.5);
   EXPECT_EQ(e["element"], 1);
+}
+
+TEST(Compensation, TuneFindsTheOptimumOverAnyRangeThatHoldsIt) {
+  // The same minimum from the default range, from a wide one and from [-0.5, 1e308], where the
+  // error overflows at all but the first points of the first scan.
+  for (const double omega : {1.0, 3.0}) {
+    SCOPED_TRACE(omega);
+    const json tuned = summary_of(with_delta_g({{"tune", {{"omega", omega}}}}));
+    const double dg = tuned["delta_g"].get<double>();
+    const double err = tuned["steady_state_error"].get<double>();
+    for (const json& range : {json{-0.5, 3000 / omega}, json{-0.5, 1e308}, json{dg - 1e-3, 50}}) {
+      SCOPED_TRACE(range.dump());
+      const json r = summary_of(with_delta_g({{"tune", {{"omega", omega}, {"range", range}}}}));
+      EXPECT_NEAR(r["delta_g"].get<double>(), dg, 1e-9);
+      EXPECT_NEAR(r["steady_state_error"].get<double>(), err, 1e-12);
+    }
+    // Ranges that stop short of it end at their edge, with a larger error: it is a minimum.
+    for (const double edge : {dg - 1e-3, dg + 1e-3}) {
+      const json range = edge < dg ? json{-0.5, edge} : json{edge, dg + 1};
+      const json r = summary_of(with_delta_g({{"tune", {{"omega", omega}, {"range", range}}}}));
+      EXPECT_NEAR(r["delta_g"].get<double>(), edge, 1e-12);
+      EXPECT_GT(r["steady_state_error"].get<double>(), err);
+    }
+  }
 }
 
 TEST(Compensation, DeltaGErrors) {

@@ -209,35 +209,28 @@ class TwoStepDifferentiator : public Block {
 
   /// Delta_g minimising tune_error over [lo, hi] (default lo = -Delta, hi = Delta + 4 |tau_F| +
   /// 2 pi/omega, tau_F the filters' group delay: one period beyond the filter's delay): a scan
-  /// of 2000 intervals, then golden-section search on the two intervals around the best point.
+  /// of 2000 intervals, then scans of 20 intervals over the two intervals around the best point
+  /// so far, each a tenth as wide as the last, until they are 1e-12 (1 + |Delta_g|) wide. The
+  /// interval shrinks by a fixed factor whatever the range, so a wide range costs a few more
+  /// scans, not a missed optimum; and a point where the error overflows is never the best one.
   double tune_delta_g() const {
-    const double lo = has_range_ ? range_[0] : -delta_;
-    const double hi = has_range_
-                          ? range_[1]
-                          : delta_ + 4 * std::abs(filter_delay_) + 2 * std::numbers::pi / omega_;
-    constexpr int kScan = 2000;
-    const double h = (hi - lo) / kScan;
+    double lo = has_range_ ? range_[0] : -delta_;
+    double hi = has_range_ ? range_[1]
+                           : delta_ + 4 * std::abs(filter_delay_) + 2 * std::numbers::pi / omega_;
     double best = lo, best_err = tune_error(lo);
-    for (int k = 1; k <= kScan; ++k) {
-      const double d = lo + h * k;
-      const double e = tune_error(d);
-      if (e < best_err) best = d, best_err = e;
-    }
-    double a = std::max(lo, best - h), b = std::min(hi, best + h);
-    const double phi = (std::sqrt(5.0) - 1) / 2;
-    double c = b - phi * (b - a), d = a + phi * (b - a);
-    double fc = tune_error(c), fd = tune_error(d);
-    for (int it = 0; it < 100 && b - a > 1e-12 * (1 + std::abs(best)); ++it) {
-      if (fc < fd) {
-        b = d, d = c, fd = fc;
-        c = b - phi * (b - a), fc = tune_error(c);
-      } else {
-        a = c, c = d, fc = fd;
-        d = a + phi * (b - a), fd = tune_error(d);
+    for (int intervals = 2000, level = 0; level < 2000; ++level, intervals = 20) {
+      const double h = (hi - lo) / intervals;
+      for (int k = 1; k <= intervals; ++k) {
+        const double d = lo + h * k;
+        const double e = tune_error(d);
+        if (e < best_err) best = d, best_err = e;
       }
+      if (!(2 * h > 1e-12 * (1 + std::abs(best)))) break;
+      // best - h and best + h were points of this scan (or the range's ends), no better.
+      const double a = std::max(lo, best - h), b = std::min(hi, best + h);
+      lo = a, hi = b;
     }
-    const double x = 0.5 * (a + b);
-    return tune_error(x) <= best_err ? x : best;
+    return best;
   }
 
   Params params_;
