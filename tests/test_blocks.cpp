@@ -431,6 +431,36 @@ TEST(CsvSink, WritesTheDoublesOfEveryMagnitudeSoThatTheyReadBackBitForBit) {
           << "row " << row << ": " << values[i];
 }
 
+TEST(CsvSink, WritesRowsOfTheLongestNumbersAndAHeaderLongerThanItsBuffer) {
+  // 3000 columns of the longest text a double takes (24 characters) fill a row exactly as far as
+  // the sink reserves for one; 3000 names of 60 characters make a header of about 190 KB, three
+  // times the sink's 64 KiB of text. Both must reach the file whole (and, under
+  // AddressSanitizer, without writing past the buffer).
+  const std::string id(56, 'c');
+  const double longest = -2.2250738585072014e-308;
+  TempDir dir;
+  auto d = build(
+      graph(sim(0.01, 0.01),
+            {{id,
+              {{"type", "constant"}, {"params", {{"value", std::vector<double>(3000, longest)}}}}},
+             {"csv", {{"type", "csv_sink"}, {"params", {{"path", "c.csv"}}}}}},
+            {{{"from", id + ".y"}, {"to", "csv.u"}}}),
+      {.output_dir = dir.path()});
+  ASSERT_EQ(d->run().status, RunStatus::kCompleted);
+  const std::string text = read_file(dir / "c.csv");
+  std::string header = "t";
+  for (int i = 0; i < 3000; ++i)
+    header += "," + id + ".y[" + std::to_string(i) + "]";
+  EXPECT_EQ(text.substr(0, text.find('\n')), header);
+  const std::vector<double> read = csv_numbers(text);
+  ASSERT_EQ(read.size(), 2u * 3001u);
+  for (std::size_t i = 0; i < read.size(); ++i) {
+    if (i % 3001 == 0) continue;  // t
+    ASSERT_EQ(std::bit_cast<std::uint64_t>(read[i]), std::bit_cast<std::uint64_t>(longest)) << i;
+  }
+  EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 3);
+}
+
 // (width, steps): 40 001 rows of 2 numbers and 5 001 rows of 21 are many 64 KiB buffers of text
 // and end in a partly filled one; a row of 40 001 numbers needs a larger buffer, one row a flush.
 INSTANTIATE_TEST_SUITE_P(Shapes, CsvMatchesMemory,

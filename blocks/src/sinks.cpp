@@ -104,8 +104,9 @@ class CsvSink final : public RecordingSink {
     std::setvbuf(file_, nullptr, _IONBF, 0);
     written_ = partial_;
     row_bytes_ = 25 * columns_.size();
-    text_.resize(std::max(kTextBytes, row_bytes_));
+    // Room for the header (column names have no length limit) and for any one row.
     const std::string header = join(columns_, ",") + "\n";
+    text_.resize(std::max({kTextBytes, row_bytes_, header.size()}));
     p_ = std::copy(header.begin(), header.end(), text_.data());
   }
 
@@ -130,8 +131,9 @@ class CsvSink final : public RecordingSink {
     if (!file_) return;
     // The rows so far reach the file whatever the status: a run that stops keeps them in the
     // .partial file.
-    const int error = flush();
-    close();
+    int error = flush();
+    // Some file systems report a failed write only when the file is closed.
+    if (const int closing = close(); error == 0) error = closing;
     std::error_code ec;
     if (status == RunStatus::kCompleted && error == 0) {
       std::filesystem::rename(partial_, target_, ec);
@@ -160,9 +162,12 @@ class CsvSink final : public RecordingSink {
     if (std::fwrite(text_.data(), 1, n, file_) != n) return errno != 0 ? errno : EIO;
     return 0;
   }
-  void close() {
-    if (file_) std::fclose(file_);
+  /// Closes the file; the errno of a failed close, or 0.
+  int close() noexcept {
+    int error = 0;
+    if (file_ && std::fclose(file_) != 0) error = errno != 0 ? errno : EIO;
     file_ = nullptr;
+    return error;
   }
 
   std::filesystem::path target_, partial_, written_;
