@@ -174,7 +174,10 @@ TEST(PlotCommand, RefusesACsvWhoseCellsAreNotAllNumbersOrWhoseRowsAreShort) {
       {"t,a\n0,1\n1,inf\n", "line 3, column 'a': expected a finite number, got 'inf'"},
       {"t,a,b\n0,1,2\n1,2\n", "line 3 has 2 columns, the header 3"},
       {"t,a\n0,1,2\n1,2\n", "line 2 has 3 columns, the header 2"},
-      {"\nt,a\n0,1\n1,2\n", "has no header line"}};
+      {"t,a\n0,1\n1,+-1\n", "line 3, column 'a': expected a finite number, got '+-1'"},
+      {"t,a\n0,1\n1,\x01" + std::string(60, 'x') + "\n",
+       "got '\\x01" + std::string(39, 'x') + "...'"},
+      {"# only a comment\n\n", "has no header line"}};
   for (const auto& [text, message] : bad) {
     SCOPED_TRACE(text);
     write_file(dir / "h.csv", text);
@@ -184,8 +187,9 @@ TEST(PlotCommand, RefusesACsvWhoseCellsAreNotAllNumbersOrWhoseRowsAreShort) {
     EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
     EXPECT_FALSE(std::filesystem::exists(dir / "h.png"));
   }
-  // The same forms that are fine: comments, blank lines, spaces, '+', CRLF.
-  write_file(dir / "h.csv", "t,a\r\n# t in s\r\n0, +1\r\n\r\n 1 ,2e-3\r\n");
+  // The same forms that are fine: comments (before the header too), blank lines, spaces, '+',
+  // CRLF.
+  write_file(dir / "h.csv", "# made by hand\r\nt,a\r\n# t in s\r\n0, +1\r\n\r\n 1 ,2e-3\r\n");
   const auto r = run_cli("plot " + (dir / "h.csv").string());
   ASSERT_EQ(r.status, 0) << r.err;
   expect_png(dir / "h.png");

@@ -269,6 +269,9 @@ TEST(CsvSource, DataErrorsNameFileAndLine) {
   EXPECT_EQ(csv_error("t,v\n0,1\n1,nan\n"), ":3: column 2: non-finite value 'nan'");
   EXPECT_EQ(csv_error("0,1\ninf,2\n"), ":2: column 1: non-finite value 'inf'");
   EXPECT_EQ(csv_error("0,1\n1,x\n"), ":2: column 2: 'x' is not a number");
+  EXPECT_EQ(csv_error("0,1\n1,+-2\n"), ":2: column 2: '+-2' is not a number");  // one sign
+  EXPECT_EQ(csv_error("0,1\n1,\x7f" + std::string(50, 'y') + "\n"),
+            ":2: column 2: '\\x7f" + std::string(39, 'y') + "...' is not a number");
   EXPECT_EQ(csv_error("0,1\n1,2,3\n"), ":2: has 3 columns, expected 2 (time and 1 values)");
   EXPECT_EQ(csv_error("0,1\n"), ": needs at least 2 data rows, got 1");
   EXPECT_EQ(csv_error("t\n0\n1\n"),

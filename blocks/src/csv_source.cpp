@@ -94,9 +94,9 @@ class CsvSource final : public Block {
       for (std::size_t k = 0; k < columns_; ++k) {
         const std::string col = "column " + std::to_string(k + 1);
         if (!parse_number(fields[k], v))
-          fail_line(lineno, col + ": '" + std::string(fields[k]) + "' is not a number");
+          fail_line(lineno, col + ": " + csv::quoted(fields[k]) + " is not a number");
         if (!std::isfinite(v))
-          fail_line(lineno, col + ": non-finite value '" + std::string(fields[k]) + "'");
+          fail_line(lineno, col + ": non-finite value " + csv::quoted(fields[k]));
         if (k == 0) {
           if (!t_.empty() && !(v > t_.back()))
             fail_line(lineno, "time " + Params::show(v) + " is not after the previous time " +

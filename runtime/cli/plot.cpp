@@ -103,9 +103,16 @@ std::string find_gnuplot() {
 void render_plot(const PlotRequest& r) {
   std::ifstream in(r.csv);
   if (!in) bad(r, "/csv", "cannot read '" + r.csv.string() + "': " + std::strerror(errno));
+  // The header is the first line that is neither blank nor a comment, as for csv_source and
+  // gnuplot.
   std::string header;
-  if (!std::getline(in, header) || csv::blank_or_comment(header))
-    bad(r, "/csv", "'" + r.csv.string() + "' has no header line \"t,...\" on its first line");
+  std::size_t lineno = 0;
+  bool found = false;
+  while (!found && std::getline(in, header)) {
+    ++lineno;
+    found = !csv::blank_or_comment(header);
+  }
+  if (!found) bad(r, "/csv", "'" + r.csv.string() + "' has no header line \"t,...\"");
   std::vector<std::string_view> fields;
   csv::split_fields(header, fields);
   const std::vector<std::string> names(fields.begin(), fields.end());
@@ -113,7 +120,7 @@ void render_plot(const PlotRequest& r) {
     bad(r, "/csv", "'" + r.csv.string() + "' has no signal columns besides '" + names[0] + "'");
   // Every row is read as csv_source reads it: gnuplot would draw through a cell that is not a
   // number, or a short row, without a word.
-  std::size_t rows = 0, lineno = 1;
+  std::size_t rows = 0;
   for (std::string line; std::getline(in, line);) {
     ++lineno;
     if (csv::blank_or_comment(line)) continue;
@@ -127,8 +134,8 @@ void render_plot(const PlotRequest& r) {
       double v = 0;
       if (!csv::parse_number(fields[k], v) || !std::isfinite(v))
         bad(r, "/csv",
-            where + ", column '" + names[k] + "': expected a finite number, got '" +
-                std::string(fields[k]) + "'");
+            where + ", column '" + names[k] + "': expected a finite number, got " +
+                csv::quoted(fields[k]));
     }
     ++rows;
   }

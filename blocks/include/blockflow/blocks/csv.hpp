@@ -39,9 +39,31 @@ inline bool blank_or_comment(std::string_view line) {
 
 /// Parses a number; false when `f` is not one in full.
 inline bool parse_number(std::string_view f, double& v) {
-  if (!f.empty() && f.front() == '+') f.remove_prefix(1);
+  if (!f.empty() && f.front() == '+') {
+    f.remove_prefix(1);
+    if (!f.empty() && (f.front() == '-' || f.front() == '+')) return false;  // one sign
+  }
   const auto r = std::from_chars(f.data(), f.data() + f.size(), v);
   return r.ec == std::errc() && r.ptr == f.data() + f.size() && !f.empty();
+}
+
+/// A field as messages quote it: in single quotes, bytes that are not printable as \xNN, and
+/// cut after 40 characters ("...").
+inline std::string quoted(std::string_view f) {
+  constexpr std::size_t kLongest = 40;
+  std::string out = "'";
+  for (std::size_t i = 0; i < f.size() && i < kLongest; ++i) {
+    const auto c = static_cast<unsigned char>(f[i]);
+    if (c >= 0x20 && c < 0x7f) {
+      out += static_cast<char>(c);
+    } else {
+      constexpr char kHex[] = "0123456789abcdef";
+      out += "\\x";
+      out += kHex[c >> 4];
+      out += kHex[c & 15];
+    }
+  }
+  return out + (f.size() > kLongest ? "...'" : "'");
 }
 
 }  // namespace blockflow::csv
