@@ -169,7 +169,9 @@ TEST(Compensation, TuneFindsTheOptimumOverAnyRangeThatHoldsIt) {
     for (const json& range : {json{-0.5, 3000 / omega}, json{-0.5, 1e308}, json{dg - 1e-3, 50}}) {
       SCOPED_TRACE(range.dump());
       const json r = summary_of(with_delta_g({{"tune", {{"omega", omega}, {"range", range}}}}));
-      EXPECT_NEAR(r["delta_g"].get<double>(), dg, 1e-9);
+      // The minimum is quadratic: its place is defined to about the square root of the
+      // error's rounding, its value to the rounding.
+      EXPECT_NEAR(r["delta_g"].get<double>(), dg, 1e-7);
       EXPECT_NEAR(r["steady_state_error"].get<double>(), err, 1e-12);
     }
     // Ranges that stop short of it end at their edge, with a larger error: it is a minimum.
@@ -179,6 +181,33 @@ TEST(Compensation, TuneFindsTheOptimumOverAnyRangeThatHoldsIt) {
       EXPECT_NEAR(r["delta_g"].get<double>(), edge, 1e-12);
       EXPECT_GT(r["steady_state_error"].get<double>(), err);
     }
+  }
+}
+
+TEST(Compensation, TuneFindsANarrowMinimumBesideAnEdgeMinimumOverAnyRange) {
+  // R = 100, Delta = 0.05, omega = 30 through the filter: the error has a minimum at the range's
+  // low end and a narrower one at about 0.03, which a scan of 2000 points over [-0.05, 100]
+  // (steps of 0.05) stepped over. The scan's spacing now follows the default window, not the
+  // range.
+  auto tuned = [](json range) {
+    json tune = {{"omega", 30}, {"filter", "filter"}};
+    if (!range.is_null()) tune["range"] = std::move(range);
+    json doc = with_delta_g({{"tune", tune}});
+    doc["blocks"]["diff"]["params"]["R"] = 100;
+    doc["blocks"]["diff"]["params"]["delta"] = 0.05;
+    return summary_of(doc);
+  };
+  const json window = tuned(nullptr);
+  const double dg = window["delta_g"].get<double>();
+  EXPECT_GT(dg, 0.0);
+  EXPECT_LT(window["steady_state_error"].get<double>(),
+            window["steady_state_error_uncorrected"].get<double>());
+  for (const json& range : {json{-0.05, 10}, json{-0.05, 100}, json{-0.05, 1e8}}) {
+    SCOPED_TRACE(range.dump());
+    const json r = tuned(range);
+    EXPECT_NEAR(r["delta_g"].get<double>(), dg, 1e-7);
+    EXPECT_NEAR(r["steady_state_error"].get<double>(), window["steady_state_error"].get<double>(),
+                1e-12);
   }
 }
 

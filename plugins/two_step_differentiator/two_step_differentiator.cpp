@@ -9,8 +9,10 @@
 //   {"group_delay_of": "<id>" | ["<id>", ...]} the sum of those blocks' Block::group_delay()
 //                                             (linear filters such as lowpass: m*tau);
 //   {"tune": {"omega": w, "filter": ..., ...}} chosen at build time, see tune_delta_g().
+#include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <vector>
 
 #include "blockflow/differentiator/chain.hpp"
 #include "blockflow/plugin.hpp"
@@ -207,28 +209,44 @@ class TwoStepDifferentiator : public Block {
     return std::abs(est - std::pow(s, static_cast<int>(element_)));
   }
 
-  /// Delta_g minimising tune_error over [lo, hi] (default lo = -Delta, hi = Delta + 4 |tau_F| +
-  /// 2 pi/omega, tau_F the filters' group delay: one period beyond the filter's delay): a scan
-  /// of 2000 intervals, then scans of 20 intervals over the two intervals around the best point
-  /// so far, each a tenth as wide as the last, until they are 1e-12 (1 + |Delta_g|) wide. The
-  /// interval shrinks by a fixed factor whatever the range, so a wide range costs a few more
-  /// scans, not a missed optimum; and a point where the error overflows is never the best one.
+  /// Delta_g minimising tune_error over [lo, hi] (default: the window lo = -Delta, hi = Delta +
+  /// 4 |tau_F| + 2 pi/omega, tau_F the filters' group delay, one period beyond the filter's
+  /// delay). The scan steps a 2000th of that window whatever the range: every step over the
+  /// window's width from lo on, then steps that double, so that a wide range costs a few hundred
+  /// points more, not the resolution near the window. Then scans of 20 intervals between the best
+  /// point's neighbours, each a tenth as wide as the last, until they are 1e-12 (1 + |Delta_g|)
+  /// wide. A point where the error overflows is never the best one. Beyond the window a minimum
+  /// narrower than the doubling steps there can be stepped over.
   double tune_delta_g() const {
-    double lo = has_range_ ? range_[0] : -delta_;
-    double hi = has_range_ ? range_[1]
-                           : delta_ + 4 * std::abs(filter_delay_) + 2 * std::numbers::pi / omega_;
+    const double w_lo = -delta_;
+    const double w_hi = delta_ + 4 * std::abs(filter_delay_) + 2 * std::numbers::pi / omega_;
+    const double lo = has_range_ ? range_[0] : w_lo;
+    const double hi = has_range_ ? range_[1] : w_hi;
+    const double step = (w_hi - w_lo) / 2000;
+    const double uniform_end = std::max(w_hi, lo + (w_hi - w_lo));
+    std::vector<double> points{lo};
+    for (double p = lo, gap = step; p < hi;) {
+      p = std::min(hi, std::max(p + gap, std::nextafter(p, hi)));
+      points.push_back(p);
+      if (p >= uniform_end) gap *= 2;
+    }
+    std::size_t i_best = 0;
     double best = lo, best_err = tune_error(lo);
-    for (int intervals = 2000, level = 0; level < 2000; ++level, intervals = 20) {
-      const double h = (hi - lo) / intervals;
-      for (int k = 1; k <= intervals; ++k) {
-        const double d = lo + h * k;
-        const double e = tune_error(d);
-        if (e < best_err) best = d, best_err = e;
+    for (std::size_t i = 1; i < points.size(); ++i)
+      if (const double e = tune_error(points[i]); e < best_err)
+        i_best = i, best = points[i], best_err = e;
+    double a = points[i_best > 0 ? i_best - 1 : 0];
+    double b = points[std::min(i_best + 1, points.size() - 1)];
+    while (b - a > 1e-12 * (1 + std::abs(best))) {
+      const double h = (b - a) / 20;
+      for (int k = 1; k < 20; ++k) {
+        const double d = a + h * k;
+        if (const double e = tune_error(d); e < best_err) best = d, best_err = e;
       }
-      if (!(2 * h > 1e-12 * (1 + std::abs(best)))) break;
-      // best - h and best + h were points of this scan (or the range's ends), no better.
-      const double a = std::max(lo, best - h), b = std::min(hi, best + h);
-      lo = a, hi = b;
+      // On to the intervals around the best point, at this scan's resolution.
+      const double next_a = std::max(a, best - h), next_b = std::min(b, best + h);
+      if (!(next_b - next_a < b - a)) break;  // no progress at the resolution of doubles
+      a = next_a, b = next_b;
     }
     return best;
   }
