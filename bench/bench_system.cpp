@@ -91,8 +91,8 @@ void output_benchmarks() {
     auto d = build(paper_with_sink(t_end, csv_sink("output_bench.csv", 10)));
     run_loop(state, *d);
   })->Unit(benchmark::kMillisecond);
-  // csv_sink formats on a thread of its own. The target is on the work (CPU of all threads);
-  // the wall-clock rows show how long the run takes when a second core is free.
+  // The target is on the work (CPU of the process, all threads); the wall-clock rows add the
+  // time the process waits, for the file system to take the writes among others.
   add_row({.name = "output/null sink", .work = steps, .unit = "ns/step"});
   add_row({.name = "output/csv every=10, 5 signals",
            .baseline = "output/null sink",
