@@ -72,6 +72,9 @@ class RecordingSink : public Block {
   std::size_t rows_expected_ = 0;
 };
 
+/// Streams the rows to <path>.partial as text, formatted as they are recorded into a buffer that
+/// goes to the file when the next row might not fit, so memory stays the same whatever the run
+/// length; renamed to <path> when the run completes.
 class CsvSink final : public RecordingSink {
  public:
   explicit CsvSink(const Params& p) : RecordingSink(p) {}  // path: checked in configure_sink
