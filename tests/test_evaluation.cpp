@@ -272,12 +272,13 @@ TEST(Batches, AFailingBlockInsideABatchIsNamed) {
   EXPECT_THAT(error, testing::HasSubstr("relay failed on purpose"));
 }
 
-TEST(Batches, TheBatchHooksOfAnyBlockMakeEachCallInOrder) {
-  // Block::outputs_batch / derivatives_batch on two calls built by hand, for a type that is not
-  // batched (probe: Block's own loop) and one that is (relay: Batched's loop). The calls are in
-  // series, u -> first -> a -> second -> b, so a call made out of order reads a stale a, and a
-  // call skipped leaves its output or derivative slot at 0. Each block notes the `current` it
-  // sees, which must be its own call's node, set before the call.
+TEST(Batches, TheCallFunctionsOfAnyBlockMakeEachCallInOrder) {
+  // Block::call_function on two calls built by hand, for a type that is not batched (probe: one
+  // call at a time, through the virtual hooks) and one that is (relay: Batched's direct calls,
+  // and its loop over a run). The calls are in series, u -> first -> a -> second -> b, so a call
+  // made out of order reads a stale a, and a call skipped leaves its output or derivative slot
+  // at 0. Each block notes the `current` it sees: in a batch, its own call's node, set before
+  // the call.
   json blocks = {{"src", {{"type", "sine"}}}};
   json conns = json::array();
   for (const char* type : {"probe", "relay"})
@@ -314,16 +315,31 @@ TEST(Batches, TheBatchHooksOfAnyBlockMakeEachCallInOrder) {
   struct Unwatch {  // also when an assertion ends the test early
     ~Unwatch() { Witness::current = nullptr; }
   } unwatch;
+  // Both calls of a pair: as one batch where the type batches, else one at a time as the
+  // runtime's loop makes them (setting `current` first).
+  auto make = [&](std::array<BlockCall, 2>& pair, bool derivatives) {
+    double* slots = derivatives ? dx : nullptr;
+    if (const CallFunction batch = pair[0].block->call_function(derivatives, true)) {
+      pair[0].run = 2;
+      batch(pair.data(), 0, x, slots, current);
+      return;
+    }
+    for (const BlockCall& c : pair) {
+      current = c.node;
+      c.block->call_function(derivatives, false)(&c, 0, x, slots, current);
+    }
+  };
   for (const auto& [type, factor, batched] :
        {std::tuple{"probe", 2.0, false}, std::tuple{"relay", 1.0, true}}) {
     SCOPED_TRACE(type);
     const std::string t = type;
     auto outputs = calls(t + "1", t + "2");
-    ASSERT_EQ(outputs[0].block->batched(), batched);
+    for (const bool derivatives : {false, true})
+      ASSERT_EQ(outputs[0].block->call_function(derivatives, true) != nullptr, batched);
     a = b = 0;
     current = 0;
     Witness::seen.clear();
-    outputs[0].block->outputs_batch(outputs, 0, x, current);
+    make(outputs, false);
     EXPECT_EQ(a, factor * u);
     EXPECT_EQ(b, factor * factor * u);  // 0 if the second call came first
     EXPECT_EQ(Witness::seen, (std::vector<std::size_t>{10, 11}));
@@ -333,7 +349,7 @@ TEST(Batches, TheBatchHooksOfAnyBlockMakeEachCallInOrder) {
     dx[0] = dx[1] = 0;
     current = 0;
     Witness::seen.clear();
-    derivatives[0].block->derivatives_batch(derivatives, 0, x, dx, current);
+    make(derivatives, true);
     EXPECT_EQ(dx[0], u);  // x' = u of each call, into its own slot
     EXPECT_EQ(dx[1], a);
     EXPECT_EQ(Witness::seen, (std::vector<std::size_t>{10, 11}));

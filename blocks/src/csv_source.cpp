@@ -18,7 +18,9 @@ using csv::blank_or_comment;
 using csv::parse_number;
 using csv::split_fields;
 
-class CsvSource final : public Block {
+class CsvSource final : public Batched<CsvSource> {
+  friend Batched<CsvSource>;
+
  public:
   explicit CsvSource(const Params& p)
       : params_(p),

@@ -10,7 +10,9 @@
 namespace blockflow::builtin {
 namespace {
 
-class TransportDelay final : public Block {
+class TransportDelay final : public Batched<TransportDelay> {
+  friend Batched<TransportDelay>;
+
  public:
   explicit TransportDelay(const Params& p)
       : params_(p),

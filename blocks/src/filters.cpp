@@ -115,7 +115,9 @@ double phase_slope_at_zero(const std::vector<double>& c) {
 ///   D(s) = s^n + a_1 s^(n-1) + ... + a_n (normalised), N(s) = b_0 s^n + ... + b_n,
 ///   A = [-a_1 ... -a_n; I 0], B = e_1, C_i = b_i - a_i b_0, D = b_0,
 /// zero initial state.
-class TransferFunction final : public Block {
+class TransferFunction final : public Batched<TransferFunction> {
+  friend Batched<TransferFunction>;
+
  public:
   explicit TransferFunction(const Params& p) : num_(p.numbers("numerator")) {
     den_ = p.numbers("denominator");

@@ -55,7 +55,9 @@ class Gain final : public Batched<Gain> {
 };
 
 /// y = sum of +-u_i, one input u0, u1, ... per character of `signs`.
-class Sum final : public Block {
+class Sum final : public Batched<Sum> {
+  friend Batched<Sum>;
+
  public:
   explicit Sum(const Params& p) : params_(p) {
     const std::string s = p.string("signs");
@@ -98,7 +100,9 @@ class Sum final : public Block {
 };
 
 /// y = [u0; u1; ...]: stacks its inputs into one vector.
-class Mux final : public Block {
+class Mux final : public Batched<Mux> {
+  friend Batched<Mux>;
+
  public:
   explicit Mux(const Params& p) {
     const auto n = p.integer("inputs", 1, 1024);
@@ -120,7 +124,9 @@ class Mux final : public Block {
 
 /// y = u0 .* u1 .* ... elementwise, or with `inputs` a string of '*' and '/' (Simulink's
 /// Product): y = u0^(+-1) .* u1^(+-1) ...; an input of width 1 multiplies every element.
-class Product final : public Block {
+class Product final : public Batched<Product> {
+  friend Batched<Product>;
+
  public:
   explicit Product(const Params& p) : params_(p) {
     std::string ops;
@@ -171,7 +177,9 @@ class Product final : public Block {
 };
 
 /// y = min(max(u, lower), upper) elementwise.
-class Saturation final : public Block {
+class Saturation final : public Batched<Saturation> {
+  friend Batched<Saturation>;
+
  public:
   explicit Saturation(const Params& p)
       : params_(p), lower_(p.numbers("lower")), upper_(p.numbers("upper")) {
@@ -203,7 +211,9 @@ class Saturation final : public Block {
 };
 
 /// y = [u[i_0], u[i_1], ...] for the 0-based index list `indices` (repeats allowed).
-class Select final : public Block {
+class Select final : public Batched<Select> {
+  friend Batched<Select>;
+
  public:
   explicit Select(const Params& p) : params_(p) {
     const json& j = p.raw("indices");

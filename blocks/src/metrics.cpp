@@ -24,7 +24,9 @@
 namespace blockflow::builtin {
 namespace {
 
-class Metrics final : public Block {
+class Metrics final : public Batched<Metrics> {
+  friend Batched<Metrics>;
+
  public:
   explicit Metrics(const Params& p)
       : params_(p),

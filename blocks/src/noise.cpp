@@ -115,9 +115,11 @@ class SampledNoise : public Block {
   std::vector<double> w_;
 };
 
-class GaussianNoise final : public SampledNoise {
+class GaussianNoise final : public Batched<GaussianNoise, SampledNoise> {
+  friend Batched<GaussianNoise, SampledNoise>;
+
  public:
-  explicit GaussianNoise(const Params& p) : SampledNoise(p, "sigma") {}
+  explicit GaussianNoise(const Params& p) : Batched(p, "sigma") {}
 
  protected:
   void reseed(std::uint64_t seed) override { stream_.seed(seed); }
@@ -129,9 +131,11 @@ class GaussianNoise final : public SampledNoise {
 
 /// w = 2 U - 1 with U = (mt19937_64 >> 11) * 2^-53 in [0, 1): uniform on [-1, 1), so the noise
 /// a*w lies in [-a, a). Like the normal stream, identical on every conforming platform.
-class UniformNoise final : public SampledNoise {
+class UniformNoise final : public Batched<UniformNoise, SampledNoise> {
+  friend Batched<UniformNoise, SampledNoise>;
+
  public:
-  explicit UniformNoise(const Params& p) : SampledNoise(p, "a") {}
+  explicit UniformNoise(const Params& p) : Batched(p, "a") {}
 
  protected:
   void reseed(std::uint64_t seed) override { engine_.seed(seed); }

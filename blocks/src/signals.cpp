@@ -34,9 +34,11 @@ class AnalyticSource : public Block {
 
 /// y = before for t < time, after for t >= time (Simulink's Step). Its derivatives are 0 at
 /// every t != time (the jump's impulse is not represented).
-class Step final : public AnalyticSource {
+class Step final : public Batched<Step, AnalyticSource> {
+  friend Batched<Step, AnalyticSource>;
+
  public:
-  explicit Step(const Params& p) : AnalyticSource(p) {
+  explicit Step(const Params& p) : Batched(p) {
     const std::size_t w = common_length(p, {"time", "before", "after"});
     time_ = fit_width(p, "time", p.numbers("time"), w);
     before_ = fit_width(p, "before", p.numbers("before"), w);
@@ -58,9 +60,11 @@ class Step final : public AnalyticSource {
 };
 
 /// y = initial + slope * max(0, t - start_time) (Simulink's Ramp).
-class Ramp final : public AnalyticSource {
+class Ramp final : public Batched<Ramp, AnalyticSource> {
+  friend Batched<Ramp, AnalyticSource>;
+
  public:
-  explicit Ramp(const Params& p) : AnalyticSource(p) {
+  explicit Ramp(const Params& p) : Batched(p) {
     const std::size_t w = common_length(p, {"slope", "start_time", "initial"});
     slope_ = fit_width(p, "slope", p.numbers("slope"), w);
     start_ = fit_width(p, "start_time", p.numbers("start_time"), w);
@@ -84,9 +88,11 @@ class Ramp final : public AnalyticSource {
 
 /// y_i = c_0 t^n + c_1 t^(n-1) + ... + c_n (coefficients highest power first, as MATLAB's
 /// polyval); an array of arrays gives one polynomial per element.
-class Polynomial final : public AnalyticSource {
+class Polynomial final : public Batched<Polynomial, AnalyticSource> {
+  friend Batched<Polynomial, AnalyticSource>;
+
  public:
-  explicit Polynomial(const Params& p) : AnalyticSource(p) {
+  explicit Polynomial(const Params& p) : Batched(p) {
     const json& c = p.raw("coefficients");
     std::vector<std::vector<double>> rows;
     if (c.is_array() && !c.empty() && c[0].is_array()) {
@@ -154,9 +160,11 @@ class Polynomial final : public AnalyticSource {
 /// Linear chirp: y = amplitude * sin(phi(t)) + bias with instantaneous angular frequency
 /// phi'(t) = omega0 + (omega1 - omega0) t / duration on [0, duration]; omega0 before t = 0 and,
 /// after the sweep, omega1 ("hold", phase-continuous) or the sweep continued ("continue").
-class Chirp final : public AnalyticSource {
+class Chirp final : public Batched<Chirp, AnalyticSource> {
+  friend Batched<Chirp, AnalyticSource>;
+
  public:
-  explicit Chirp(const Params& p) : AnalyticSource(p) {
+  explicit Chirp(const Params& p) : Batched(p) {
     const bool hz = p.has("f0") || p.has("f1");
     const bool rad = p.has("omega0") || p.has("omega1");
     if (hz && rad)
@@ -217,9 +225,11 @@ class Chirp final : public AnalyticSource {
 };
 
 /// y = bias + sum_k amplitudes_k sin(omegas_k t + phases_k): one scalar signal.
-class SumOfSines final : public AnalyticSource {
+class SumOfSines final : public Batched<SumOfSines, AnalyticSource> {
+  friend Batched<SumOfSines, AnalyticSource>;
+
  public:
-  explicit SumOfSines(const Params& p) : AnalyticSource(p) {
+  explicit SumOfSines(const Params& p) : Batched(p) {
     const std::size_t n = common_length(p, {"amplitudes", "omegas", "phases"});
     a_ = fit_width(p, "amplitudes", p.numbers("amplitudes"), n);
     omega_ = fit_width(p, "omegas", p.numbers("omegas"), n);

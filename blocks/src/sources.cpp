@@ -8,7 +8,9 @@
 namespace blockflow::builtin {
 namespace {
 
-class Constant final : public Block {
+class Constant final : public Batched<Constant> {
+  friend Batched<Constant>;
+
  public:
   explicit Constant(const Params& p) : value_(p.numbers("value")) {
     declare_output("y", static_cast<int>(value_.size()));
@@ -25,7 +27,9 @@ class Constant final : public Block {
 
 /// y = amplitude * sin(omega * t + phase) + bias, elementwise for vector parameters; dy holds the
 /// exact time derivatives 1..m, derivative-major: dy[(d-1)*w + i] = d^d y_i / dt^d.
-class Sine final : public Block {
+class Sine final : public Batched<Sine> {
+  friend Batched<Sine>;
+
  public:
   explicit Sine(const Params& p) : m_(static_cast<int>(p.integer("derivatives", 0, 16))) {
     const std::size_t w = common_length(p, {"amplitude", "omega", "phase", "bias"});

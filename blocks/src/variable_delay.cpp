@@ -11,7 +11,9 @@
 namespace blockflow::builtin {
 namespace {
 
-class VariableDelay final : public Block {
+class VariableDelay final : public Batched<VariableDelay> {
+  friend Batched<VariableDelay>;
+
  public:
   explicit VariableDelay(const Params& p)
       : params_(p),

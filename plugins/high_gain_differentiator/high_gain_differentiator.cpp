@@ -9,12 +9,14 @@ namespace blockflow::differentiator {
 namespace {
 
 template <std::size_t N>
-class HighGainDifferentiator final : public Block {
+class HighGainDifferentiator final : public Batched<HighGainDifferentiator<N>> {
+  friend Batched<HighGainDifferentiator<N>>;
+
  public:
   explicit HighGainDifferentiator(const Params& p) : cfg_(parse_chain(p)), gains_(cfg_.k, 0.0) {
-    declare_input("u", 1, /*feedthrough=*/false);
-    declare_output("x", cfg_.order);
-    declare_states(static_cast<std::size_t>(cfg_.order));
+    this->declare_input("u", 1, /*feedthrough=*/false);
+    this->declare_output("x", cfg_.order);
+    this->declare_states(static_cast<std::size_t>(cfg_.order));
   }
 
  protected:
@@ -22,15 +24,22 @@ class HighGainDifferentiator final : public Block {
     std::copy(x.begin(), x.end(), y[0].begin());
   }
   void do_derivatives(double t, ConstVec x, Inputs u, Vec dx) override {
-    const double R = cfg_.R(t);
-    if (R != R_) {  // constant after t_max: the gains are computed once
-      gains_.evaluate(R, g_.data(), Order<N>{});
-      R_ = R;
-    }
+    // Once R is R0 for good, its gains are in g_: the common case tests that and calls nothing
+    // (so it saves no registers); the rest (pow, the gains) is out of line.
+    if (!(cfg_.R.constant_at(t) && R_ == cfg_.R.R0)) [[unlikely]]
+      return ramp_step(t, x.data(), u[0][0], dx.data());
     chain_derivatives(x.data(), g_.data(), u[0][0] - x[0], dx.data(), Order<N>{});  // eq. (1)
   }
 
  private:
+  [[gnu::noinline]] void ramp_step(double t, const double* x, double u, double* dx) {
+    if (const double R = cfg_.R(t); R != R_) {
+      gains_.evaluate(R, g_.data(), Order<N>{});
+      R_ = R;
+    }
+    chain_derivatives(x, g_.data(), u - x[0], dx, Order<N>{});  // eq. (1)
+  }
+
   ChainConfig cfg_;
   ShiftedGains gains_;  // D = 0: g_i = k_i R^i
   std::array<double, N> g_{};

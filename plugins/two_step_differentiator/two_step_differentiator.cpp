@@ -102,18 +102,30 @@ class TwoStepDifferentiator : public Block {
   /// The derivatives of both stages for order N = n.
   template <class Size>
   void chain_step(double t, ConstVec x, Inputs u, Vec dx, Size n) {
-    const double R = cfg_.R(t);
-    if (R != R_) {  // constant after t_max: the gains are computed once
+    // Once R is R0 for good, its gains are in g_: the common case tests that and calls nothing
+    // (so it saves no registers); the rest (pow, the gains) is out of line.
+    if (!(cfg_.R.constant_at(t) && R_ == cfg_.R.R0)) [[unlikely]]
+      return ramp_step(t, x.data(), u[0][0], dx.data(), n);
+    stages(x.data(), u[0][0], dx.data(), n);
+  }
+
+ private:
+  template <class Size>
+  [[gnu::noinline]] void ramp_step(double t, const double* x, double u, double* dx, Size n) {
+    if (const double R = cfg_.R(t); R != R_) {
       stage1_.evaluate(R, g_.data(), n);
       stage2_.evaluate(R, g_.data() + n, n);
       R_ = R;
     }
-    const double e = u[0][0] - x[0];  // v(t - Delta) - x_{1,1}: drives both stages
-    chain_derivatives(x.data(), g_.data(), e, dx.data(), n);              // eq. (17)
-    chain_derivatives(x.data() + n, g_.data() + n, e, dx.data() + n, n);  // eq. (18)
+    stages(x, u, dx, n);
+  }
+  template <class Size>
+  void stages(const double* x, double u, double* dx, Size n) const {
+    const double e = u - x[0];                  // v(t - Delta) - x_{1,1}: drives both stages
+    chain_derivatives(x, g_.data(), e, dx, n);  // eq. (17)
+    chain_derivatives(x + n, g_.data() + n, e, dx + n, n);  // eq. (18)
   }
 
- private:
   enum class Mode { kNumber, kGroupDelay, kTune };
 
   void parse_delta_g(const json& v) {
@@ -272,13 +284,15 @@ class TwoStepDifferentiator : public Block {
 
 /// The block for order N: the derivatives with the loops unrolled.
 template <std::size_t N>
-class TwoStepOfOrder final : public TwoStepDifferentiator {
+class TwoStepOfOrder final : public Batched<TwoStepOfOrder<N>, TwoStepDifferentiator> {
+  friend Batched<TwoStepOfOrder<N>, TwoStepDifferentiator>;
+
  public:
-  using TwoStepDifferentiator::TwoStepDifferentiator;
+  using Batched<TwoStepOfOrder<N>, TwoStepDifferentiator>::Batched;
 
  protected:
   void do_derivatives(double t, ConstVec x, Inputs u, Vec dx) override {
-    chain_step(t, x, u, dx, Order<N>{});
+    this->chain_step(t, x, u, dx, Order<N>{});
   }
 };
 

@@ -27,7 +27,6 @@
 #include <bit>
 #include <cmath>
 #include <cstdint>
-#include <typeinfo>
 
 #include "blockflow/diagram.hpp"
 
@@ -37,16 +36,10 @@
 namespace blockflow {
 
 inline void Diagram::run_calls(const CallList& list, double t, const double* x, double* dx) {
-  if (list.has_batches) {
-    run_with_batches(list.calls, t, x, dx);
-    return;
-  }
-  for (const Call& c : list.calls) {  // one call each: the loop without the batch test
-    current_ = c.node;
-    if (c.derivatives)
-      c.block->derivatives(t, c.x(x), c.inputs(), c.dx(dx));
-    else
-      c.block->outputs(t, c.x(x), c.inputs(), c.outputs());
+  const Call* const end = list.data() + list.size();
+  for (const Call* c = list.data(); c != end; c += c->run) {
+    current_ = c->node;
+    c->fn(c, t, x, dx, current_);
   }
 }
 
@@ -83,7 +76,7 @@ std::size_t Diagram::num_batches() const {
   std::size_t n = 0;
   for (const CallList* list :
        {&major_calls_, &major_rest_, &stage_program_, &first_program_, &same_t_program_})
-    for (const Call& c : list->calls)
+    for (const Call& c : *list)
       n += c.run > 1;
   return n;
 }
@@ -172,6 +165,7 @@ void Diagram::prepare() {
     Node& node = nodes_[k];
     Call& c = calls[k];
     c.block = node.block.get();
+    c.fn = c.block->call_function(false, false);
     c.in = in_views_.data() + in_views_.size();
     c.out = out_views_.data() + out_views_.size();
     c.n_in = static_cast<std::uint32_t>(node.in.size());
@@ -182,25 +176,26 @@ void Diagram::prepare() {
     in_views_.insert(in_views_.end(), node.in.begin(), node.in.end());
     out_views_.insert(out_views_.end(), node.out.begin(), node.out.end());
   }
-  major_calls_.calls.clear();
-  major_rest_.calls.clear();
-  stage_program_.calls.clear();
-  first_program_.calls.clear();
-  same_t_program_.calls.clear();
+  major_calls_.clear();
+  major_rest_.clear();
+  stage_program_.clear();
+  first_program_.clear();
+  same_t_program_.clear();
   update_calls_.clear();
   for (std::size_t k : output_nodes_) {
-    major_calls_.calls.push_back(calls[k]);
-    if (!needed[k] || on_x[k]) major_rest_.calls.push_back(calls[k]);
-    if (needed[k]) stage_program_.calls.push_back(calls[k]);
-    if (needed[k] && changed[k]) first_program_.calls.push_back(calls[k]);
-    if (needed[k] && on_x[k]) same_t_program_.calls.push_back(calls[k]);
+    major_calls_.push_back(calls[k]);
+    if (!needed[k] || on_x[k]) major_rest_.push_back(calls[k]);
+    if (needed[k]) stage_program_.push_back(calls[k]);
+    if (needed[k] && changed[k]) first_program_.push_back(calls[k]);
+    if (needed[k] && on_x[k]) same_t_program_.push_back(calls[k]);
   }
   // Every stage ends with the derivatives, which read the outputs evaluated before them.
   for (std::size_t k : state_nodes_) {
     Call c = calls[k];
     c.derivatives = true;
+    c.fn = c.block->call_function(true, false);
     for (auto* program : {&stage_program_, &first_program_, &same_t_program_})
-      program->calls.push_back(c);
+      program->push_back(c);
   }
   for (std::size_t k : update_nodes_)
     update_calls_.push_back(calls[k]);
@@ -208,45 +203,23 @@ void Diagram::prepare() {
   // one batch call.
   for (auto* list :
        {&major_calls_, &major_rest_, &stage_program_, &first_program_, &same_t_program_})
-    list->has_batches = mark_batches(list->calls);
+    mark_batches(*list);
   prepared_ = true;
 }
 
-bool Diagram::mark_batches(std::vector<Call>& calls) {
-  auto same = [](const Call& a, const Call& b) {
-    // The same type_info object: two plugins' classes of one name compare equal by name.
-    return a.derivatives == b.derivatives && &typeid(*a.block) == &typeid(*b.block);
-  };
-  bool any = false;
+void Diagram::mark_batches(std::vector<Call>& calls) {
+  // One batch function: one Batched type (each has its own functions, so two plugins' classes
+  // of one name never batch together), and one kind of call.
+  auto batch_function = [](const Call& c) { return c.block->call_function(c.derivatives, true); };
   for (std::size_t i = 0; i < calls.size();) {
     std::size_t j = i + 1;
-    if (calls[i].block->batched())
-      while (j < calls.size() && j - i < UINT32_MAX && same(calls[i], calls[j]))
+    if (const CallFunction batch = batch_function(calls[i])) {
+      while (j < calls.size() && j - i < UINT32_MAX && batch_function(calls[j]) == batch)
         ++j;
-    calls[i].run = static_cast<std::uint32_t>(j - i);
-    any = any || j - i > 1;
-    i = j;
-  }
-  return any;
-}
-
-void Diagram::run_with_batches(const std::vector<Call>& calls, double t, const double* x,
-                               double* dx) {
-  const Call* const end = calls.data() + calls.size();
-  for (const Call* c = calls.data(); c != end; c += c->run) {
-    current_ = c->node;
-    if (c->run == 1) {
-      if (c->derivatives)
-        c->block->derivatives(t, c->x(x), c->inputs(), c->dx(dx));
-      else
-        c->block->outputs(t, c->x(x), c->inputs(), c->outputs());
-      continue;
+      if (j - i > 1) calls[i].fn = batch;
     }
-    const std::span<const Call> batch(c, c->run);
-    if (c->derivatives)
-      c->block->derivatives_batch(batch, t, x, dx, current_);
-    else
-      c->block->outputs_batch(batch, t, x, current_);
+    calls[i].run = static_cast<std::uint32_t>(j - i);
+    i = j;
   }
 }
 

@@ -122,12 +122,20 @@ struct Recording {
 
 enum class RunStatus { kCompleted, kFailed, kInterrupted };
 
-/// One call of the stepping loop, as the runtime keeps it: a block, its port views and its
-/// states' place in the diagram's state vector. The loop walks contiguous arrays of these; a
-/// block sees them only in the batch hooks (Block::outputs_batch, Batched). Batched<B> compiles
-/// this layout and the batch protocol into plugins: changing either needs a new
-/// kPluginAbiVersion.
+struct BlockCall;
+
+/// Makes the call `*c` of the stepping loop, or the batch of c->run calls that starts at it:
+/// outputs, or derivatives into dx. Sets `current` to each call's node before making it when
+/// there are several. Block::call_function gives the runtime one for each block and kind.
+using CallFunction = void (*)(const BlockCall* c, double t, const double* x, double* dx,
+                              std::size_t& current);
+
+/// One call of the stepping loop, as the runtime keeps it: the function that makes it, a block,
+/// its port views and its states' place in the diagram's state vector. The loop walks
+/// contiguous arrays of these and calls each one's `fn`. Batched<B> compiles this layout and
+/// the call protocol into plugins: changing either needs a new kPluginAbiVersion.
 struct BlockCall {
+  CallFunction fn = nullptr;
   Block* block = nullptr;
   const ConstVec* in = nullptr;
   const Vec* out = nullptr;
@@ -197,19 +205,13 @@ class Block {
   void outputs(double t, ConstVec x, Inputs u, Outputs y) { do_outputs(t, x, u, y); }
   void derivatives(double t, ConstVec x, Inputs u, Vec dx) { do_derivatives(t, x, u, dx); }
   void update(double t, ConstVec x, Inputs u) { do_update(t, x, u); }
-  /// outputs() (or derivatives(), into dx) of every calls[i].block, in order. The runtime makes a
-  /// run of two or more consecutive calls to blocks of one batched type (Batched) one call of
-  /// this on the first block; `current` is set to each call's node before it is made.
-  void outputs_batch(std::span<const BlockCall> calls, double t, const double* x,
-                     std::size_t& current) {
-    do_outputs_batch(calls, t, x, current);
+  /// The function the stepping loop calls to make this block's outputs() (or derivatives()) call,
+  /// or with `batch`, a run of such calls to consecutive blocks of this block's type; nullptr
+  /// for `batch` when the type does not batch. Blocks of a Batched type have their own, which
+  /// call the block's hooks directly; any other block's call goes through its virtual hooks.
+  CallFunction call_function(bool derivatives, bool batch) const {
+    return do_call_function(derivatives, batch);
   }
-  void derivatives_batch(std::span<const BlockCall> calls, double t, const double* x, double* dx,
-                         std::size_t& current) {
-    do_derivatives_batch(calls, t, x, dx, current);
-  }
-  /// True for blocks of a Batched type.
-  bool batched() const { return batched_; }
   /// End of a run; sinks close their files (renamed into place only when completed).
   void finish(RunStatus status) { do_finish(status); }
 
@@ -245,73 +247,79 @@ class Block {
   virtual void do_outputs(double t, ConstVec x, Inputs u, Outputs y) = 0;
   virtual void do_derivatives(double /*t*/, ConstVec /*x*/, Inputs /*u*/, Vec /*dx*/) {}
   virtual void do_update(double /*t*/, ConstVec /*x*/, Inputs /*u*/) {}
-  /// One virtual call per block; Batched<B> replaces both with a loop of direct calls.
-  virtual void do_outputs_batch(std::span<const BlockCall> calls, double t, const double* x,
-                                std::size_t& current);
-  virtual void do_derivatives_batch(std::span<const BlockCall> calls, double t, const double* x,
-                                    double* dx, std::size_t& current);
+  /// Calls through the virtual hooks, one block at a time; Batched<B> replaces them with
+  /// direct calls and loops over runs of B.
+  virtual CallFunction do_call_function(bool derivatives, bool batch) const;
   virtual void do_finish(RunStatus) {}
 
  private:
-  template <class B>
-  friend class Batched;
   std::vector<PortSpec> inputs_, outputs_;
   std::size_t num_states_ = 0;
   bool has_update_ = false;
-  bool batched_ = false;
 };
 
-inline void Block::do_outputs_batch(std::span<const BlockCall> calls, double t, const double* x,
-                                    std::size_t& current) {
-  for (const BlockCall& c : calls) {
-    current = c.node;
-    c.block->outputs(t, c.x(x), c.inputs(), c.outputs());
-  }
+inline CallFunction Block::do_call_function(bool derivatives, bool batch) const {
+  if (batch) return nullptr;
+  if (derivatives)
+    return [](const BlockCall* c, double t, const double* x, double* dx, std::size_t&) {
+      c->block->derivatives(t, c->x(x), c->inputs(), c->dx(dx));
+    };
+  return [](const BlockCall* c, double t, const double* x, double*, std::size_t&) {
+    c->block->outputs(t, c->x(x), c->inputs(), c->outputs());
+  };
 }
 
-inline void Block::do_derivatives_batch(std::span<const BlockCall> calls, double t, const double* x,
-                                        double* dx, std::size_t& current) {
-  for (const BlockCall& c : calls) {
-    current = c.node;
-    c.block->derivatives(t, c.x(x), c.inputs(), c.dx(dx));
-  }
-}
-
-/// Base of a block type B (final) whose consecutive instances the runtime evaluates in one
-/// call: a loop with B's own do_outputs / do_derivatives called directly, so the compiler
-/// inlines them, instead of a virtual call per block. For small blocks that sit in runs (chains
-/// of gains or filters) the call is most of the cost. B befriends Batched<B>:
+/// Base of a block type B (final) whose calls the runtime makes directly: B's own do_outputs /
+/// do_derivatives, called through B* so that the compiler inlines them into the function the
+/// stepping loop calls, instead of a virtual call behind it; and a run of consecutive instances
+/// of B as one loop of such calls. For small blocks, and for blocks that sit in runs (chains of
+/// gains or filters), the call is most of the cost. B befriends Batched<B>; Base is Block or a
+/// class between Block and B, whose constructors Batched takes over:
 ///
 ///   class Gain final : public Batched<Gain> {
 ///     friend Batched<Gain>;
 ///     ...
 ///   };
+///   template <std::size_t N>
+///   class ChainOfOrder final : public Batched<ChainOfOrder<N>, Chain> { ... };
 ///
-/// The runtime batches blocks whose type_info objects are the same object, so a plugin's
-/// Batched type belongs in an anonymous namespace like any block (two plugins' classes of one
-/// name are then never taken for one type).
-template <class B>
-class Batched : public Block {
- protected:
-  Batched() { batched_ = true; }
+/// The runtime batches blocks whose call functions are the same function, so a plugin's Batched
+/// type belongs in an anonymous namespace like any block (two plugins' classes of one name are
+/// then never taken for one type).
+template <class B, class Base = Block>
+class Batched : public Base {
+  static_assert(std::is_base_of_v<Block, Base>, "Batched<B, Base>: Base derives from Block");
 
-  // B is final, so the calls through B* are direct and inline.
-  void do_outputs_batch(std::span<const BlockCall> calls, double t, const double* x,
-                        std::size_t& current) final {
-    static_assert(std::is_final_v<B> && std::is_base_of_v<Batched<B>, B>,
+ protected:
+  using Base::Base;
+
+  CallFunction do_call_function(bool derivatives, bool batch) const final {
+    static_assert(std::is_final_v<B> && std::is_base_of_v<Batched, B>,
                   "Batched<B> is the base of a final class B");
-    for (const BlockCall& c : calls) {
-      current = c.node;
-      static_cast<B*>(c.block)->do_outputs(t, c.x(x), c.inputs(), c.outputs());
+    if (derivatives) return batch ? &derivatives_run : &derivatives_one;
+    return batch ? &outputs_run : &outputs_one;
+  }
+
+ private:
+  static void outputs_one(const BlockCall* c, double t, const double* x, double*, std::size_t&) {
+    static_cast<B*>(c->block)->do_outputs(t, c->x(x), c->inputs(), c->outputs());
+  }
+  static void derivatives_one(const BlockCall* c, double t, const double* x, double* dx,
+                              std::size_t&) {
+    static_cast<B*>(c->block)->do_derivatives(t, c->x(x), c->inputs(), c->dx(dx));
+  }
+  static void outputs_run(const BlockCall* c, double t, const double* x, double*,
+                          std::size_t& current) {
+    for (const BlockCall* const end = c + c->run; c != end; ++c) {
+      current = c->node;
+      static_cast<B*>(c->block)->do_outputs(t, c->x(x), c->inputs(), c->outputs());
     }
   }
-  void do_derivatives_batch(std::span<const BlockCall> calls, double t, const double* x, double* dx,
-                            std::size_t& current) final {
-    static_assert(std::is_final_v<B> && std::is_base_of_v<Batched<B>, B>,
-                  "Batched<B> is the base of a final class B");
-    for (const BlockCall& c : calls) {
-      current = c.node;
-      static_cast<B*>(c.block)->do_derivatives(t, c.x(x), c.inputs(), c.dx(dx));
+  static void derivatives_run(const BlockCall* c, double t, const double* x, double* dx,
+                              std::size_t& current) {
+    for (const BlockCall* const end = c + c->run; c != end; ++c) {
+      current = c->node;
+      static_cast<B*>(c->block)->do_derivatives(t, c->x(x), c->inputs(), c->dx(dx));
     }
   }
 };

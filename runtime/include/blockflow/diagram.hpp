@@ -141,23 +141,17 @@ class Diagram {
   /// walks contiguous arrays of these (and of the port views they point into) instead of the
   /// nodes; a solver stage is one such array, outputs first.
   using Call = BlockCall;
-  struct CallList {
-    std::vector<Call> calls;
-    bool has_batches = false;  // some call starts a batch (Call::run > 1)
-  };
+  using CallList = std::vector<Call>;
   /// Derives the call lists from the nodes (once, at the first run).
   void prepare();
   std::size_t index_of(const std::string& id) const;
-  /// Sets each call's `run`: how many calls from it on are made as one batch; true if any run
-  /// is longer than one.
-  static bool mark_batches(std::vector<Call>& calls);
+  /// Sets each call's `run`, how many calls from it on are made as one batch, and a batch's
+  /// first call's `fn` to the batch function.
+  static void mark_batches(std::vector<Call>& calls);
   /// Makes the calls in order; derivatives go to dx. Inlined into the stage and the major step
   /// (defined in diagram.cpp, its only user): one call layer less per stage.
   [[gnu::always_inline]] inline void run_calls(const CallList& list, double t, const double* x,
                                                double* dx);
-  /// run_calls() of a list with batches: single calls as usual, runs through the batch hook.
-  [[gnu::noinline]] void run_with_batches(const std::vector<Call>& calls, double t, const double* x,
-                                          double* dx);
   void major_step(double t);
   void check_finite(double t) const;
   /// Throws RunError naming the first non-finite state or output (the slow path, out of line).

@@ -18,7 +18,7 @@
 
 namespace blockflow {
 
-inline constexpr int kPluginAbiVersion = 3;  // 2: the batch hooks; 3: claim_output
+inline constexpr int kPluginAbiVersion = 4;  // 2: batch hooks; 3: claim_output; 4: call functions
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();

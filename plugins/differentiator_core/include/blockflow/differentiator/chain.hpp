@@ -35,9 +35,11 @@ struct GainSchedule {
   bool scheduled = false;
 
   double operator()(double t) const {
-    if (!scheduled || t > t_max) return R0;
+    if (constant_at(t)) return R0;
     return R0 * std::pow(std::max(t, 0.0), p);
   }
+  /// R is R0 at t and after.
+  bool constant_at(double t) const { return !scheduled || t > t_max; }
 };
 
 /// The order as a compile-time constant: the loops below take either a std::size_t or this, so
@@ -61,7 +63,8 @@ inline void shifted_gains(const double* a, Size n, double R, double* g) {
 
 /// dx = chain derivatives for states x (n of them), gains g and error e.
 template <class Size>
-inline void chain_derivatives(const double* x, const double* g, double e, double* dx, Size n) {
+inline void chain_derivatives(const double* __restrict x, const double* __restrict g, double e,
+                              double* __restrict dx, Size n) {
   for (std::size_t i = 0; i + 1 < n; ++i)
     dx[i] = x[i + 1] + g[i] * e;
   dx[n - 1] = g[n - 1] * e;
