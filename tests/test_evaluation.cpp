@@ -30,6 +30,8 @@ class Probe final : public Block {
     declare_input("u", 1, /*feedthrough=*/!stateful_);
     declare_output("y", 1);
     if (stateful_) declare_states(1);
+    if (const auto first = p.integer("output_state", -1, 8); first >= 0)
+      declare_output_states(0, static_cast<std::size_t>(first));
     calls = 0;
   }
   static inline std::int64_t calls = 0;  // output evaluations of the last probe built
@@ -80,13 +82,14 @@ class Relay final : public Batched<Relay> {
 
 const Registry& probe_registry() {
   static const Registry r = [] {
-    Registry reg =
-        builtins_and({.name = "probe",
-                      .doc = "test probe",
-                      .params = {{"stateful", false, "x' = u, y = x instead of y = 2 u"}},
-                      .inputs = {{"u", "1", ""}},
-                      .outputs = {{"y", "1", ""}},
-                      .factory = [](const Params& p) { return make_block<Probe>(p); }});
+    Registry reg = builtins_and(
+        {.name = "probe",
+         .doc = "test probe",
+         .params = {{"stateful", false, "x' = u, y = x instead of y = 2 u"},
+                    {"output_state", -1, "declare y as the states from this one on (-1: do not)"}},
+         .inputs = {{"u", "1", ""}},
+         .outputs = {{"y", "1", ""}},
+         .factory = [](const Params& p) { return make_block<Probe>(p); }});
     reg.add({.name = "relay",
              .doc = "test relay, batched",
              .params = {{"fail_at", 1e300, "throw from outputs() from this time on"},
@@ -202,6 +205,88 @@ TEST(Evaluation, AStatefulBlockThatNoDerivativeReadsIsEvaluatedAtMajorStepsOnly)
       connect({{"src.y", "p.u"}, {"p.y", "sink.u"}}));
   EXPECT_NEAR(x, 1 - std::cos(kDt * kSteps), 1e-9);
   EXPECT_EQ(Probe::calls, 1 + kSteps);
+}
+
+// ---- outputs that are states (Block::output_states) -----------------------------------------
+
+/// The graph's sink rows and the probe's output evaluations, with the probe's output declared as
+/// its state or not.
+std::pair<std::vector<double>, std::int64_t> rows_and_calls(json blocks, const json& connections,
+                                                            bool declared) {
+  blocks["p"] = {{"type", "probe"},
+                 {"params", {{"stateful", true}, {"output_state", declared ? 0 : -1}}}};
+  blocks["sink"] = {{"type", "memory_sink"}};
+  auto d = build(graph({{"t_end", kDt * kSteps}, {"dt", kDt}}, blocks, connections), {},
+                 probe_registry());
+  d->run();
+  return {d->recording("sink").data, Probe::calls};
+}
+
+TEST(OutputStates, WhereNoStageReadsThemTheirReadersReadTheStatesAndTheBlockIsNotCalled) {
+  // sine -> probe(x' = u, y = x) -> gain(3) -> sink: 3 (1 - cos t). Nothing reads y at a stage,
+  // so the gain and the sink read the probe's state at the major steps, bit for bit what the
+  // probe's outputs() would have written there, and outputs() is never called.
+  const json blocks = {{"src", {{"type", "sine"}}},
+                       {"g", {{"type", "gain"}, {"params", {{"k", 3}}}}}};
+  const json conns = connect({{"src.y", "p.u"}, {"p.y", "g.u"}, {"g.y", "sink.u"}});
+  const auto [called, n_called] = rows_and_calls(blocks, conns, false);
+  const auto [read, n_read] = rows_and_calls(blocks, conns, true);
+  EXPECT_EQ(n_called, 1 + kSteps);
+  EXPECT_EQ(n_read, 0);
+  EXPECT_EQ(read, called);
+  EXPECT_NEAR(read.back(), 3 * (1 - std::cos(kDt * kSteps)), 1e-9);
+}
+
+TEST(OutputStates, WhereAStageReadsThemTheBlockIsCalledAsBefore) {
+  // sine -> probe(x' = u, y = x) -> integrator -> sink: t - sin t. The integrator's derivative
+  // reads y at every stage, at the stage's x, so the probe's outputs() must run there.
+  const json blocks = {{"src", {{"type", "sine"}}}, {"int", {{"type", "integrator"}}}};
+  const json conns = connect({{"src.y", "p.u"}, {"p.y", "int.u"}, {"int.y", "sink.u"}});
+  const auto [called, n_called] = rows_and_calls(blocks, conns, false);
+  const auto [read, n_read] = rows_and_calls(blocks, conns, true);
+  EXPECT_GT(n_called, 1 + kSteps);
+  EXPECT_EQ(n_read, n_called);
+  EXPECT_EQ(read, called);
+  const double t = kDt * kSteps;
+  EXPECT_NEAR(read.back(), t - std::sin(t), 1e-9);
+}
+
+TEST(OutputStates, ADivergingStateReadInPlaceIsReportedBeforeASinkRecordsIt) {
+  // constant 1e308 -> probe(x' = u, y = x) -> sink: x passes the largest double near t = 1.8.
+  json blocks = {{"c", {{"type", "constant"}, {"params", {{"value", 1e308}}}}},
+                 {"p", {{"type", "probe"}, {"params", {{"stateful", true}, {"output_state", 0}}}}},
+                 {"sink", {{"type", "memory_sink"}}}};
+  auto d = build(graph({{"t_end", kDt * kSteps}, {"dt", kDt}}, blocks,
+                       connect({{"c.y", "p.u"}, {"p.y", "sink.u"}})),
+                 {}, probe_registry());
+  std::string error;
+  try {
+    d->run();
+  } catch (const RunError& e) {
+    error = e.what();
+  }
+  EXPECT_THAT(error, testing::ContainsRegex("diverged at t = 1\\.[78][0-9]*: block 'p' \\(probe\\) "
+                                            "state 0 is Inf"));
+  const Recording& r = d->recording("sink");
+  ASSERT_GT(r.rows(), 0u);
+  for (double v : r.data)
+    EXPECT_TRUE(std::isfinite(v));
+}
+
+TEST(OutputStates, AnOutputDeclaredBeyondTheBlocksStatesIsRefused) {
+  json blocks = {{"src", {{"type", "sine"}}},
+                 {"p", {{"type", "probe"}, {"params", {{"stateful", true}, {"output_state", 1}}}}},
+                 {"sink", {{"type", "memory_sink"}}}};
+  try {
+    build(
+        graph({{"t_end", 1}, {"dt", 0.5}}, blocks, connect({{"src.y", "p.u"}, {"p.y", "sink.u"}})),
+        {}, probe_registry());
+    ADD_FAILURE() << "expected an Error";
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(),
+                 "block type 'probe' (block 'p') declares its output 'y' as states 1..1 but has 1 "
+                 "states");
+  }
 }
 
 TEST(Evaluation, EulerEvaluatesAtEveryMajorStep) {

@@ -29,6 +29,7 @@ class Integrator final : public Batched<Integrator> {
                              std::to_string(c.input_widths[0]));
     x0_ = fit_width(params_, "x0", x0_, w);
     declare_states(w);
+    declare_output_states(0, 0);  // y = x
   }
   void do_initialize(double, Vec x0) override { std::copy(x0_.begin(), x0_.end(), x0.begin()); }
   // A width-1 copy inline: std::copy of a span is a call to memmove.

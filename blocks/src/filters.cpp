@@ -45,6 +45,7 @@ class Lowpass final : public Batched<Lowpass> {
     inv_tau_ = 1 / tau_;
     scalar_ = w_ == 1 && m_ == 1;
     declare_states(w_ * m_);
+    if (m_ == 1) declare_output_states(0, 0);  // y = x; of order m, every m-th state
   }
   void do_initialize(double, Vec x0) override {
     for (std::size_t i = 0; i < w_; ++i)

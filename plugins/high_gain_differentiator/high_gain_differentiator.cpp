@@ -17,6 +17,7 @@ class HighGainDifferentiator final : public Batched<HighGainDifferentiator<N>> {
     this->declare_input("u", 1, /*feedthrough=*/false);
     this->declare_output("x", cfg_.order);
     this->declare_states(static_cast<std::size_t>(cfg_.order));
+    this->declare_output_states(0, 0);
   }
 
  protected:

@@ -53,6 +53,8 @@ class TwoStepDifferentiator : public Block {
     declare_output("stage1", cfg_.order);
     declare_output("stage2", cfg_.order);
     declare_states(2 * n_);
+    declare_output_states(0, 0);   // stage1 = x_{.,1}
+    declare_output_states(1, n_);  // stage2 = x_{.,2}
   }
 
   json summary() const override {

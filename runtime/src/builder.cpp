@@ -480,6 +480,16 @@ class DiagramAssembler {
                                                             nodes_[b].type +
                                                             ") cannot be configured: " + e.what());
       }
+      // The runtime reads states in place of outputs declared as states: they must be there.
+      const Block& block = *nodes_[b].block;
+      for (std::size_t p = 0; p < out_w_[b].size(); ++p)
+        if (const auto first = block.output_states(p);
+            first && *first + static_cast<std::size_t>(out_w_[b][p]) > block.num_states())
+          throw Error("block type '" + nodes_[b].type + "' (block '" + nodes_[b].id +
+                      "') declares its output '" + block.output_ports()[p].name + "' as states " +
+                      std::to_string(*first) + ".." +
+                      std::to_string(*first + static_cast<std::size_t>(out_w_[b][p]) - 1) +
+                      " but has " + std::to_string(block.num_states()) + " states");
     }
   }
 

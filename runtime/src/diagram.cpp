@@ -156,6 +156,35 @@ void Diagram::prepare() {
       on_x[k] = on_x[k] || on_x[j];
     }
   }
+  // Outputs that are states (Block::output_states) of blocks whose outputs no stage reads: at
+  // major steps, where alone they are read, the states hold the same values, so their readers
+  // read the states, a block with no other outputs is not called, and the check skips the
+  // signals that only repeat states. state_of: the state each such signal element is.
+  constexpr std::size_t kNone = static_cast<std::size_t>(-1);
+  std::vector<std::size_t> state_of(signals_.size(), kNone);
+  std::vector<char> outputs_are_states(n, 0);
+  for (std::size_t k = 0; k < n; ++k) {
+    const Node& node = nodes_[k];
+    if (needed[k] || node.out.empty()) continue;
+    bool all = true;
+    for (std::size_t p = 0; p < node.out.size(); ++p) {
+      const auto first = node.block->output_states(p);
+      all = all && first.has_value();
+      if (!first) continue;
+      const auto at = static_cast<std::size_t>(node.out[p].data() - signals_.data());
+      for (std::size_t i = 0; i < node.out[p].size(); ++i)
+        state_of[at + i] = node.x_offset + *first + i;
+    }
+    outputs_are_states[k] = all;
+  }
+  check_ranges_.clear();
+  for (std::size_t i = 0; i < signals_.size();) {
+    std::size_t j = i;
+    while (j < signals_.size() && state_of[j] == kNone)
+      ++j;
+    if (j > i) check_ranges_.emplace_back(signals_.data() + i, j - i);
+    i = j + 1;
+  }
   in_views_.clear();
   out_views_.clear();
   in_views_.reserve(n_in);
@@ -173,7 +202,10 @@ void Diagram::prepare() {
     c.x_offset = node.x_offset;
     c.nx = node.nx;
     c.node = k;
-    in_views_.insert(in_views_.end(), node.in.begin(), node.in.end());
+    for (const ConstVec& v : node.in) {
+      const auto at = static_cast<std::size_t>(v.data() - signals_.data());
+      in_views_.push_back(state_of[at] == kNone ? v : ConstVec(x_.data() + state_of[at], v.size()));
+    }
     out_views_.insert(out_views_.end(), node.out.begin(), node.out.end());
   }
   major_calls_.clear();
@@ -183,6 +215,7 @@ void Diagram::prepare() {
   same_t_program_.clear();
   update_calls_.clear();
   for (std::size_t k : output_nodes_) {
+    if (outputs_are_states[k]) continue;  // not needed at stages either
     major_calls_.push_back(calls[k]);
     if (!needed[k] || on_x[k]) major_rest_.push_back(calls[k]);
     if (needed[k]) stage_program_.push_back(calls[k]);
@@ -240,15 +273,19 @@ void Diagram::check_finite(double t) const {
   // A double is NaN or infinite exactly when its exponent bits are all ones; adding one to the
   // masked exponent then carries into the sign bit. Integer operations only, so the loop has no
   // serial floating-point dependency and vectorises.
-  // Both vectors fold into one word, tested once.
+  // Everything folds into one word, tested once.
   constexpr std::uint64_t kExponent = 0x7ff0000000000000, kOne = 0x0010000000000000;
-  auto fold = [](const std::vector<double>& v) {
+  auto fold = [](ConstVec v) {
     std::uint64_t acc = 0;
     for (double d : v)
       acc |= (std::bit_cast<std::uint64_t>(d) & kExponent) + kOne;
     return acc;
   };
-  if (((fold(x_) | fold(signals_)) >> 63) != 0) [[unlikely]]
+  // The states, and the signals that are not copies of states (prepare()).
+  std::uint64_t acc = fold(x_);
+  for (ConstVec v : check_ranges_)
+    acc |= fold(v);
+  if ((acc >> 63) != 0) [[unlikely]]
     report_non_finite(t);
 }
 

@@ -190,6 +190,14 @@ class Block {
   std::size_t num_states() const { return num_states_; }
   /// True when update() does something (the runtime skips the call otherwise).
   bool has_update() const { return has_update_; }
+  /// The first of this block's states that output port `port` is, element for element
+  /// (outputs() writes x[s], x[s + 1], ... there), or nullopt. Valid after configure(). Where
+  /// no solver stage reads such outputs, the runtime has their readers read the states
+  /// themselves, and does not call outputs() of a block all of whose outputs are states.
+  std::optional<std::size_t> output_states(std::size_t port) const {
+    if (port >= output_states_.size() || output_states_[port] == kNoStates) return std::nullopt;
+    return output_states_[port];
+  }
 
   /// Fills unknown (0) output widths from known ones. Called repeatedly until nothing changes.
   /// The default: every inherited port of the block shares one width.
@@ -239,6 +247,13 @@ class Block {
     return outputs_.size() - 1;
   }
   void declare_states(std::size_t n) { num_states_ = n; }
+  /// Output port `port` is the states from `first` on (once the states are declared, in the
+  /// constructor or configure()): outputs() still writes them, for the diagrams where a stage
+  /// reads them.
+  void declare_output_states(std::size_t port, std::size_t first) {
+    if (output_states_.size() <= port) output_states_.resize(port + 1, kNoStates);
+    output_states_[port] = first;
+  }
   void declare_update() { has_update_ = true; }
 
   virtual void do_propagate_widths(std::span<const int> in, std::span<int> out) const;
@@ -253,7 +268,9 @@ class Block {
   virtual void do_finish(RunStatus) {}
 
  private:
+  static constexpr std::size_t kNoStates = static_cast<std::size_t>(-1);
   std::vector<PortSpec> inputs_, outputs_;
+  std::vector<std::size_t> output_states_;  // per output port: its first state, or kNoStates
   std::size_t num_states_ = 0;
   bool has_update_ = false;
 };
