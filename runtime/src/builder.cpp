@@ -484,7 +484,8 @@ class DiagramAssembler {
       const Block& block = *nodes_[b].block;
       for (std::size_t p = 0; p < out_w_[b].size(); ++p)
         if (const auto first = block.output_states(p);
-            first && *first + static_cast<std::size_t>(out_w_[b][p]) > block.num_states())
+            first && (*first >= block.num_states() ||
+                      static_cast<std::size_t>(out_w_[b][p]) > block.num_states() - *first))
           throw Error("block type '" + nodes_[b].type + "' (block '" + nodes_[b].id +
                       "') declares its output '" + block.output_ports()[p].name + "' as states " +
                       std::to_string(*first) + ".." +

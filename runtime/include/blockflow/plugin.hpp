@@ -18,7 +18,8 @@
 
 namespace blockflow {
 
-inline constexpr int kPluginAbiVersion = 4;  // 2: batch hooks; 3: claim_output; 4: call functions
+// 2: batch hooks; 3: claim_output; 4: call functions; 5: output states (Block's layout)
+inline constexpr int kPluginAbiVersion = 5;
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();
