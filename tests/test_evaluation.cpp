@@ -212,12 +212,14 @@ TEST(Evaluation, AStatefulBlockThatNoDerivativeReadsIsEvaluatedAtMajorStepsOnly)
 /// The graph's sink rows and the probe's output evaluations, with the probe's output declared as
 /// its state or not.
 std::pair<std::vector<double>, std::int64_t> rows_and_calls(json blocks, const json& connections,
-                                                            bool declared) {
+                                                            bool declared,
+                                                            const std::string& solver = "rk4") {
   blocks["p"] = {{"type", "probe"},
                  {"params", {{"stateful", true}, {"output_state", declared ? 0 : -1}}}};
   blocks["sink"] = {{"type", "memory_sink"}};
-  auto d = build(graph({{"t_end", kDt * kSteps}, {"dt", kDt}}, blocks, connections), {},
-                 probe_registry());
+  auto d =
+      build(graph({{"t_end", kDt * kSteps}, {"dt", kDt}, {"solver", solver}}, blocks, connections),
+            {}, probe_registry());
   d->run();
   return {d->recording("sink").data, Probe::calls};
 }
@@ -237,18 +239,56 @@ TEST(OutputStates, WhereNoStageReadsThemTheirReadersReadTheStatesAndTheBlockIsNo
   EXPECT_NEAR(read.back(), 3 * (1 - std::cos(kDt * kSteps)), 1e-9);
 }
 
-TEST(OutputStates, WhereAStageReadsThemTheBlockIsCalledAsBefore) {
+TEST(OutputStates, WhereAStageReadsThemTheStageReadsItsOwnStates) {
   // sine -> probe(x' = u, y = x) -> integrator -> sink: t - sin t. The integrator's derivative
-  // reads y at every stage, at the stage's x, so the probe's outputs() must run there.
+  // reads y at every stage, at the stage's x: read in the stage's state vector, it is bit for
+  // bit what outputs() would have written there, and outputs() is never called. A stage that
+  // read the major step's x instead would be an O(dt) error.
   const json blocks = {{"src", {{"type", "sine"}}}, {"int", {{"type", "integrator"}}}};
   const json conns = connect({{"src.y", "p.u"}, {"p.y", "int.u"}, {"int.y", "sink.u"}});
+  for (const std::string solver : {"rk4", "euler"}) {
+    SCOPED_TRACE(solver);
+    const auto [called, n_called] = rows_and_calls(blocks, conns, false, solver);
+    const auto [read, n_read] = rows_and_calls(blocks, conns, true, solver);
+    EXPECT_GE(n_called, 1 + kSteps);
+    EXPECT_EQ(n_read, 0);
+    EXPECT_EQ(read, called);
+    const double t = kDt * kSteps;
+    // Euler's global error is O(dt): t dt / 2 bounds it here (|y''| <= 1, twice integrated).
+    EXPECT_NEAR(read.back(), t - std::sin(t), solver == "rk4" ? 1e-9 : t * kDt);
+  }
+}
+
+TEST(OutputStates, AFeedbackLoopThroughAStateReadInPlaceIsExact) {
+  // one - probe.y -> probe(x' = u, y = x): y' = 1 - y, y = 1 - e^-t, with y read in place by the
+  // sum (feedthrough) at every stage and by the sink; twice in a row, as a rerun would.
+  const json blocks = {{"one", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                       {"sum", {{"type", "sum"}, {"params", {{"signs", "+-"}}}}}};
+  const json conns =
+      connect({{"one.y", "sum.u0"}, {"p.y", "sum.u1"}, {"sum.y", "p.u"}, {"p.y", "sink.u"}});
   const auto [called, n_called] = rows_and_calls(blocks, conns, false);
   const auto [read, n_read] = rows_and_calls(blocks, conns, true);
-  EXPECT_GT(n_called, 1 + kSteps);
-  EXPECT_EQ(n_read, n_called);
+  EXPECT_EQ(n_read, 0);
   EXPECT_EQ(read, called);
-  const double t = kDt * kSteps;
-  EXPECT_NEAR(read.back(), t - std::sin(t), 1e-9);
+  EXPECT_NEAR(read.back(), 1 - std::exp(-kDt * kSteps), 1e-9);  // RK4: O(dt^4)
+}
+
+TEST(OutputStates, AChainOfLowpassesMatchesItsClosedForm) {
+  // step 1 at t = 0 -> lowpass -> lowpass (tau 0.5, first order each, outputs that are states):
+  // the second reads the first's state at every stage. y2(t) = 1 - (1 + t/tau) e^-t/tau.
+  json blocks = {{"u", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                 {"l1", {{"type", "lowpass"}, {"params", {{"tau", 0.5}}}}},
+                 {"l2", {{"type", "lowpass"}, {"params", {{"tau", 0.5}}}}},
+                 {"sink", {{"type", "memory_sink"}}}};
+  auto d = build(graph({{"t_end", 2}, {"dt", 1e-3}}, blocks,
+                       connect({{"u.y", "l1.u"}, {"l1.y", "l2.u"}, {"l2.y", "sink.u"}})));
+  d->run();
+  const Recording& r = d->recording("sink");
+  ASSERT_EQ(r.rows(), 2001u);
+  for (std::size_t j = 0; j < r.rows(); j += 100) {
+    const double t = r.at(j, 0);
+    EXPECT_NEAR(r.at(j, 1), 1 - (1 + t / 0.5) * std::exp(-t / 0.5), 1e-11) << "t = " << t;
+  }
 }
 
 TEST(OutputStates, ADivergingStateReadInPlaceIsReportedBeforeASinkRecordsIt) {
@@ -267,6 +307,31 @@ TEST(OutputStates, ADivergingStateReadInPlaceIsReportedBeforeASinkRecordsIt) {
   }
   EXPECT_THAT(error, testing::ContainsRegex("diverged at t = 1\\.[78][0-9]*: block 'p' \\(probe\\) "
                                             "state 0 is Inf"));
+  const Recording& r = d->recording("sink");
+  ASSERT_GT(r.rows(), 0u);
+  for (double v : r.data)
+    EXPECT_TRUE(std::isfinite(v));
+}
+
+TEST(OutputStates, ADivergingSignalBesideAStateReadInPlaceIsReported) {
+  // constant 1 -> integrator (y = x, read in place) -> gain(1e308) -> sink: x = t, and the gain's
+  // output, a signal that is not a state, passes the largest double near t = 1.8. The check skips
+  // the integrator's signal, which only repeats its state, and must still read the gain's.
+  json blocks = {{"one", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                 {"i", {{"type", "integrator"}}},
+                 {"big", {{"type", "gain"}, {"params", {{"k", 1e308}}}}},
+                 {"sink", {{"type", "memory_sink"}}}};
+  auto d = build(graph({{"t_end", 2}, {"dt", 0.01}}, blocks,
+                       connect({{"one.y", "i.u"}, {"i.y", "big.u"}, {"big.y", "sink.u"}})));
+  std::string error;
+  try {
+    d->run();
+  } catch (const RunError& e) {
+    error = e.what();
+  }
+  EXPECT_THAT(error,
+              testing::ContainsRegex("diverged at t = 1\\.[78][0-9]*: block 'big' \\(gain\\) "
+                                     "output 'y'\\[0\\] is Inf"));
   const Recording& r = d->recording("sink");
   ASSERT_GT(r.rows(), 0u);
   for (double v : r.data)

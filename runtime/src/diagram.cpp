@@ -15,6 +15,9 @@
 //     feedthrough inputs: the others would recompute the values the major step just wrote;
 //   - at a stage at the same t as the previous one (RK4's second and third), only those that
 //     depend on x: that have states or read such a block through feedthrough inputs.
+//   - never the outputs of a block whose outputs are all states (Block::output_states): every
+//     reader reads those states in place, in x_ at the major step and the first stage, in the
+//     stage's own state vector at the others.
 // And the major step skips the stage-evaluated outputs that do not depend on x when the last
 // stage was at its t (RK4's fourth stage is at t + dt): the buffer already holds them.
 // Outputs are functions of (t, x, feedthrough inputs, discrete state), and the discrete state
@@ -48,11 +51,15 @@ class DiagramSystem final : public OdeSystem {
  public:
   explicit DiagramSystem(Diagram& d) : d_(d) {}
   void operator()(const State& x, State& dxdt, double t) override {
+    // The first stage is at x_ and reads states there; the others read the stage's states.
     const Diagram::CallList* program = &d_.stage_program_;
-    if (d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_)
+    if (d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_) {
       program = &d_.first_program_;
-    else if (d_.fresh_valid_ && t == d_.fresh_t_)
-      program = &d_.same_t_program_;
+    } else {
+      if (d_.fresh_valid_ && t == d_.fresh_t_) program = &d_.same_t_program_;
+      if (x.data() != d_.stage_base_) [[unlikely]]
+        d_.rebind_stage_reads(x.data());
+    }
     d_.major_fresh_ = false;
     d_.fresh_valid_ = true;
     d_.fresh_t_ = t;
@@ -156,16 +163,16 @@ void Diagram::prepare() {
       on_x[k] = on_x[k] || on_x[j];
     }
   }
-  // Outputs that are states (Block::output_states) of blocks whose outputs no stage reads: at
-  // major steps, where alone they are read, the states hold the same values, so their readers
-  // read the states, a block with no other outputs is not called, and the check skips the
-  // signals that only repeat states. state_of: the state each such signal element is.
+  // Outputs that are states (Block::output_states): their readers read the states in place, the
+  // state vector of the major step (x_) or of the solver stage, which hold exactly what outputs()
+  // would have written; a block with no other outputs is not called at all, and the check skips
+  // the signals that only repeat states. state_of: the state each such signal element is.
   constexpr std::size_t kNone = static_cast<std::size_t>(-1);
   std::vector<std::size_t> state_of(signals_.size(), kNone);
   std::vector<char> outputs_are_states(n, 0);
   for (std::size_t k = 0; k < n; ++k) {
     const Node& node = nodes_[k];
-    if (needed[k] || node.out.empty()) continue;
+    if (node.out.empty()) continue;
     bool all = true;
     for (std::size_t p = 0; p < node.out.size(); ++p) {
       const auto first = node.block->output_states(p);
@@ -185,11 +192,18 @@ void Diagram::prepare() {
     if (j > i) check_ranges_.emplace_back(signals_.data() + i, j - i);
     i = j + 1;
   }
+  // Two sets of input views: at the major step (and the first stage, which is at x_), reads of
+  // states point into x_; at the other stages into the stage's state vector, whose place is
+  // known only when the solver calls (stage_base_, rebound by the system when it moves).
   in_views_.clear();
+  stage_in_views_.clear();
+  stage_reads_.clear();
   out_views_.clear();
   in_views_.reserve(n_in);
+  stage_in_views_.reserve(n_in);
   out_views_.reserve(n_out);
-  std::vector<Call> calls(n);
+  stage_base_ = x_.data();
+  std::vector<Call> calls(n), stage_calls(n);
   for (std::size_t k = 0; k < n; ++k) {
     Node& node = nodes_[k];
     Call& c = calls[k];
@@ -202,9 +216,18 @@ void Diagram::prepare() {
     c.x_offset = node.x_offset;
     c.nx = node.nx;
     c.node = k;
+    stage_calls[k] = c;
+    stage_calls[k].in = stage_in_views_.data() + stage_in_views_.size();
     for (const ConstVec& v : node.in) {
-      const auto at = static_cast<std::size_t>(v.data() - signals_.data());
-      in_views_.push_back(state_of[at] == kNone ? v : ConstVec(x_.data() + state_of[at], v.size()));
+      const std::size_t s = state_of[static_cast<std::size_t>(v.data() - signals_.data())];
+      if (s == kNone) {
+        in_views_.push_back(v);
+        stage_in_views_.push_back(v);
+        continue;
+      }
+      stage_reads_.push_back({stage_in_views_.size(), s});
+      in_views_.emplace_back(x_.data() + s, v.size());
+      stage_in_views_.emplace_back(stage_base_ + s, v.size());
     }
     out_views_.insert(out_views_.end(), node.out.begin(), node.out.end());
   }
@@ -215,20 +238,22 @@ void Diagram::prepare() {
   same_t_program_.clear();
   update_calls_.clear();
   for (std::size_t k : output_nodes_) {
-    if (outputs_are_states[k]) continue;  // not needed at stages either
+    if (outputs_are_states[k]) continue;  // read in place everywhere
     major_calls_.push_back(calls[k]);
     if (!needed[k] || on_x[k]) major_rest_.push_back(calls[k]);
-    if (needed[k]) stage_program_.push_back(calls[k]);
+    if (needed[k]) stage_program_.push_back(stage_calls[k]);
     if (needed[k] && changed[k]) first_program_.push_back(calls[k]);
-    if (needed[k] && on_x[k]) same_t_program_.push_back(calls[k]);
+    if (needed[k] && on_x[k]) same_t_program_.push_back(stage_calls[k]);
   }
   // Every stage ends with the derivatives, which read the outputs evaluated before them.
   for (std::size_t k : state_nodes_) {
-    Call c = calls[k];
-    c.derivatives = true;
-    c.fn = c.block->call_function(true, false);
-    for (auto* program : {&stage_program_, &first_program_, &same_t_program_})
+    for (auto [program, c] :
+         {std::pair{&stage_program_, stage_calls[k]}, std::pair{&first_program_, calls[k]},
+          std::pair{&same_t_program_, stage_calls[k]}}) {
+      c.derivatives = true;
+      c.fn = c.block->call_function(true, false);
       program->push_back(c);
+    }
   }
   for (std::size_t k : update_nodes_)
     update_calls_.push_back(calls[k]);
@@ -238,6 +263,12 @@ void Diagram::prepare() {
        {&major_calls_, &major_rest_, &stage_program_, &first_program_, &same_t_program_})
     mark_batches(*list);
   prepared_ = true;
+}
+
+void Diagram::rebind_stage_reads(const double* x) {
+  stage_base_ = x;
+  for (const StageRead& r : stage_reads_)
+    stage_in_views_[r.view] = ConstVec(x + r.state, stage_in_views_[r.view].size());
 }
 
 void Diagram::mark_batches(std::vector<Call>& calls) {

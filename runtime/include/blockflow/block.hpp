@@ -191,9 +191,9 @@ class Block {
   /// True when update() does something (the runtime skips the call otherwise).
   bool has_update() const { return has_update_; }
   /// The first of this block's states that output port `port` is, element for element
-  /// (outputs() writes x[s], x[s + 1], ... there), or nullopt. Valid after configure(). Where
-  /// no solver stage reads such outputs, the runtime has their readers read the states
-  /// themselves, and does not call outputs() of a block all of whose outputs are states.
+  /// (outputs() writes x[s], x[s + 1], ... there), or nullopt. Valid after configure(). The
+  /// runtime has the readers of such outputs read the states themselves (the major step's, or
+  /// the solver stage's), and does not call outputs() of a block all of whose outputs are states.
   std::optional<std::size_t> output_states(std::size_t port) const {
     if (port >= output_states_.size() || output_states_[port] == kNoStates) return std::nullopt;
     return output_states_[port];
@@ -248,8 +248,8 @@ class Block {
   }
   void declare_states(std::size_t n) { num_states_ = n; }
   /// Output port `port` is the states from `first` on (once the states are declared, in the
-  /// constructor or configure()): outputs() still writes them, for the diagrams where a stage
-  /// reads them.
+  /// constructor or configure()): outputs() still writes them, for a block with other outputs
+  /// and for callers outside a diagram.
   void declare_output_states(std::size_t port, std::size_t first) {
     if (output_states_.size() <= port) output_states_.resize(port + 1, kNoStates);
     output_states_[port] = first;

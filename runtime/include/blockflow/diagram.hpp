@@ -152,6 +152,9 @@ class Diagram {
   /// (defined in diagram.cpp, its only user): one call layer less per stage.
   [[gnu::always_inline]] inline void run_calls(const CallList& list, double t, const double* x,
                                                double* dx);
+  /// Points the stage views that read states into the stage state vector at `x` (once a run
+  /// with a solver that keeps its stage vector in one place).
+  void rebind_stage_reads(const double* x);
   void major_step(double t);
   void check_finite(double t) const;
   /// Throws RunError naming the first non-finite state or output (the slow path, out of line).
@@ -174,9 +177,17 @@ class Diagram {
   // Derived by prepare(); nothing here allocates once a run has started.
   bool prepared_ = false;
   std::vector<ConstVec> in_views_;  // every node's input views, in evaluation order
-  std::vector<Vec> out_views_;      // every node's output views, in evaluation order
-  CallList major_calls_;            // outputs at a major step: every node with outputs
-  CallList major_rest_;             // ... when the last stage was at the major step's t
+  // The same at solver stages other than the first: where in_views_ read states in x_, these
+  // read them in the stage's state vector, at stage_base_.
+  std::vector<ConstVec> stage_in_views_;
+  struct StageRead {
+    std::size_t view, state;  // stage_in_views_[view] starts at state `state`
+  };
+  std::vector<StageRead> stage_reads_;
+  const double* stage_base_ = nullptr;
+  std::vector<Vec> out_views_;  // every node's output views, in evaluation order
+  CallList major_calls_;        // outputs at a major step: every node with outputs
+  CallList major_rest_;         // ... when the last stage was at the major step's t
   // A solver stage: the outputs that derivatives need, then the derivatives of every node with
   // continuous states.
   CallList stage_program_;
