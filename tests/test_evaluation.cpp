@@ -26,9 +26,10 @@ struct Witness {
 
 class Probe final : public Block {
  public:
-  explicit Probe(const Params& p) : stateful_(p.boolean("stateful")) {
+  explicit Probe(const Params& p) : stateful_(p.boolean("stateful")), extra_(p.boolean("extra")) {
     declare_input("u", 1, /*feedthrough=*/!stateful_);
     declare_output("y", 1);
+    if (extra_) declare_output("z", 1);
     if (stateful_) declare_states(1);
     if (const auto first = p.integer("output_state", -1, 8); first >= 0)
       declare_output_states(0, static_cast<std::size_t>(first));
@@ -41,6 +42,7 @@ class Probe final : public Block {
     ++calls;
     Witness::note();
     y[0][0] = stateful_ ? x[0] : 2 * u[0][0];
+    if (extra_) y[1][0] = 3 * y[0][0];
   }
   void do_derivatives(double, ConstVec, Inputs u, Vec dx) override {
     Witness::note();
@@ -48,7 +50,7 @@ class Probe final : public Block {
   }
 
  private:
-  bool stateful_;
+  bool stateful_, extra_;
 };
 
 /// y = u (or with a state x' = u, y = x), batched; throws from outputs() at t >= `fail_at`
@@ -86,9 +88,10 @@ const Registry& probe_registry() {
         {.name = "probe",
          .doc = "test probe",
          .params = {{"stateful", false, "x' = u, y = x instead of y = 2 u"},
-                    {"output_state", -1, "declare y as the states from this one on (-1: do not)"}},
+                    {"output_state", -1, "declare y as the states from this one on (-1: do not)"},
+                    {"extra", false, "a second output z = 3 y, not a state"}},
          .inputs = {{"u", "1", ""}},
-         .outputs = {{"y", "1", ""}},
+         .outputs = {{"y", "1", ""}, {"z", "1", "with extra: 3 y"}},
          .factory = [](const Params& p) { return make_block<Probe>(p); }});
     reg.add({.name = "relay",
              .doc = "test relay, batched",
@@ -213,9 +216,11 @@ TEST(Evaluation, AStatefulBlockThatNoDerivativeReadsIsEvaluatedAtMajorStepsOnly)
 /// its state or not.
 std::pair<std::vector<double>, std::int64_t> rows_and_calls(json blocks, const json& connections,
                                                             bool declared,
-                                                            const std::string& solver = "rk4") {
-  blocks["p"] = {{"type", "probe"},
-                 {"params", {{"stateful", true}, {"output_state", declared ? 0 : -1}}}};
+                                                            const std::string& solver = "rk4",
+                                                            bool extra = false) {
+  blocks["p"] = {
+      {"type", "probe"},
+      {"params", {{"stateful", true}, {"output_state", declared ? 0 : -1}, {"extra", extra}}}};
   blocks["sink"] = {{"type", "memory_sink"}};
   auto d =
       build(graph({{"t_end", kDt * kSteps}, {"dt", kDt}, {"solver", solver}}, blocks, connections),
@@ -243,7 +248,8 @@ TEST(OutputStates, WhereAStageReadsThemTheStageReadsItsOwnStates) {
   // sine -> probe(x' = u, y = x) -> integrator -> sink: t - sin t. The integrator's derivative
   // reads y at every stage, at the stage's x: read in the stage's state vector, it is bit for
   // bit what outputs() would have written there, and outputs() is never called. A stage that
-  // read the major step's x instead would be an O(dt) error.
+  // read the major step's x instead would be an O(dt) error. (Euler's one stage is at the major
+  // step's x, so only RK4 tells the stage vector from x_; Euler checks the major step's reads.)
   const json blocks = {{"src", {{"type", "sine"}}}, {"int", {{"type", "integrator"}}}};
   const json conns = connect({{"src.y", "p.u"}, {"p.y", "int.u"}, {"int.y", "sink.u"}});
   for (const std::string solver : {"rk4", "euler"}) {
@@ -261,7 +267,7 @@ TEST(OutputStates, WhereAStageReadsThemTheStageReadsItsOwnStates) {
 
 TEST(OutputStates, AFeedbackLoopThroughAStateReadInPlaceIsExact) {
   // one - probe.y -> probe(x' = u, y = x): y' = 1 - y, y = 1 - e^-t, with y read in place by the
-  // sum (feedthrough) at every stage and by the sink; twice in a row, as a rerun would.
+  // sum (feedthrough) at every stage and by the sink.
   const json blocks = {{"one", {{"type", "constant"}, {"params", {{"value", 1}}}}},
                        {"sum", {{"type", "sum"}, {"params", {{"signs", "+-"}}}}}};
   const json conns =
@@ -271,6 +277,49 @@ TEST(OutputStates, AFeedbackLoopThroughAStateReadInPlaceIsExact) {
   EXPECT_EQ(n_read, 0);
   EXPECT_EQ(read, called);
   EXPECT_NEAR(read.back(), 1 - std::exp(-kDt * kSteps), 1e-9);  // RK4: O(dt^4)
+}
+
+TEST(OutputStates, ARerunReadsTheStatesWhereTheFirstRunLeftTheStageViews) {
+  // The loop above, one diagram run twice: the second run starts with the stage views already
+  // on the solver's stage vector, and must record what the first did.
+  json blocks = {{"one", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                 {"sum", {{"type", "sum"}, {"params", {{"signs", "+-"}}}}},
+                 {"p", {{"type", "probe"}, {"params", {{"stateful", true}, {"output_state", 0}}}}},
+                 {"sink", {{"type", "memory_sink"}}}};
+  auto d = build(
+      graph({{"t_end", kDt * kSteps}, {"dt", kDt}}, blocks,
+            connect({{"one.y", "sum.u0"}, {"p.y", "sum.u1"}, {"sum.y", "p.u"}, {"p.y", "sink.u"}})),
+      {}, probe_registry());
+  d->run();
+  const std::vector<double> first = d->recording("sink").data;
+  d->run();
+  EXPECT_EQ(d->recording("sink").data, first);
+  EXPECT_NEAR(first.back(), 1 - std::exp(-kDt * kSteps), 1e-9);
+}
+
+TEST(OutputStates, ABlockWithAnotherOutputIsCalledForItAndItsStatesAreReadInPlace) {
+  // sine -> probe(x' = u, y = x, z = 3 y) -> y into one integrator, z into another: t - sin t
+  // and 3 (t - sin t). Both are read at every stage; the probe is called for z, y is read in
+  // place, and the results are bit for bit those without the declaration.
+  const json blocks = {{"src", {{"type", "sine"}}},
+                       {"iy", {{"type", "integrator"}}},
+                       {"iz", {{"type", "integrator"}}},
+                       {"mux", {{"type", "mux"}}}};
+  const json conns = connect({{"src.y", "p.u"},
+                              {"p.y", "iy.u"},
+                              {"p.z", "iz.u"},
+                              {"iy.y", "mux.u0"},
+                              {"iz.y", "mux.u1"},
+                              {"mux.y", "sink.u"}});
+  const auto [called, n_called] = rows_and_calls(blocks, conns, false, "rk4", true);
+  const auto [read, n_read] = rows_and_calls(blocks, conns, true, "rk4", true);
+  EXPECT_EQ(n_read, n_called);
+  EXPECT_GT(n_read, 1 + kSteps);
+  EXPECT_EQ(read, called);
+  const double t = kDt * kSteps, y = t - std::sin(t);
+  ASSERT_GE(read.size(), 3u);
+  EXPECT_NEAR(read[read.size() - 2], y, 1e-9);
+  EXPECT_NEAR(read.back(), 3 * y, 1e-9);
 }
 
 TEST(OutputStates, AChainOfLowpassesMatchesItsClosedForm) {
@@ -314,15 +363,18 @@ TEST(OutputStates, ADivergingStateReadInPlaceIsReportedBeforeASinkRecordsIt) {
 }
 
 TEST(OutputStates, ADivergingSignalBesideAStateReadInPlaceIsReported) {
-  // constant 1 -> integrator (y = x, read in place) -> gain(1e308) -> sink: x = t, and the gain's
-  // output, a signal that is not a state, passes the largest double near t = 1.8. The check skips
-  // the integrator's signal, which only repeats its state, and must still read the gain's.
+  // constant 1 -> integrator i (y = x, read in place, also by a second integrator at every
+  // stage) -> gain(1e308) -> sink: x = t, and the gain's output, a signal that is not a state,
+  // passes the largest double near t = 1.8. The check skips the integrator's signal, which only
+  // repeats its state, and must still read the gain's.
   json blocks = {{"one", {{"type", "constant"}, {"params", {{"value", 1}}}}},
                  {"i", {{"type", "integrator"}}},
+                 {"i2", {{"type", "integrator"}}},
                  {"big", {{"type", "gain"}, {"params", {{"k", 1e308}}}}},
                  {"sink", {{"type", "memory_sink"}}}};
-  auto d = build(graph({{"t_end", 2}, {"dt", 0.01}}, blocks,
-                       connect({{"one.y", "i.u"}, {"i.y", "big.u"}, {"big.y", "sink.u"}})));
+  auto d = build(
+      graph({{"t_end", 2}, {"dt", 0.01}}, blocks,
+            connect({{"one.y", "i.u"}, {"i.y", "i2.u"}, {"i.y", "big.u"}, {"big.y", "sink.u"}})));
   std::string error;
   try {
     d->run();
@@ -392,7 +444,9 @@ TEST(Batches, AChainOfFirstOrderLowpassesIsTheHigherOrderLowpassBitForBit) {
                                 {"f3.y", "sink.one"}})),
                  {}, probe_registry());
   d->run();
-  EXPECT_GE(d->num_batches(), 2u);  // the chain's outputs and derivatives at least
+  // The chain's derivatives in each of the three stage programs (its outputs are states, read
+  // in place, so never called).
+  EXPECT_GE(d->num_batches(), 3u);
   const Recording& r = d->recording("sink");
   ASSERT_EQ(r.rows(), 201u);
   for (std::size_t i = 0; i < r.rows(); ++i)

@@ -152,8 +152,8 @@ class Diagram {
   /// (defined in diagram.cpp, its only user): one call layer less per stage.
   [[gnu::always_inline]] inline void run_calls(const CallList& list, double t, const double* x,
                                                double* dx);
-  /// Points the stage views that read states into the stage state vector at `x` (once a run
-  /// with a solver that keeps its stage vector in one place).
+  /// Points the stage views that read states into the stage state vector at `x` (once for a
+  /// solver that keeps its stage vector in one place, as odeint's steppers do).
   void rebind_stage_reads(const double* x);
   void major_step(double t);
   void check_finite(double t) const;
