@@ -368,6 +368,33 @@ TEST(Diagram, ProgressAndStop) {
             (std::vector<double>{0, 0, 0.01, std::sin(0.01)}));
 }
 
+TEST(CsvSink, AnEarlierRunsFileIsGoneWhileTheNextRunGoes) {
+  // While a run goes only its .partial file is there: the earlier run's complete-looking file
+  // goes when the run starts, and the new one takes its name when the run completes.
+  TempDir dir;
+  auto d = build(graph(sim(1, 0.01),
+                       {{"s", {{"type", "sine"}}},
+                        {"csv", {{"type", "csv_sink"}, {"params", {{"path", "p.csv"}}}}}},
+                       {{{"from", "s.y"}, {"to", "csv.u"}}}),
+                 {.output_dir = dir.path()});
+  write_file(dir / "p.csv", "t,s.y\n0,42\n");  // an earlier run's
+  int seen = 0;
+  RunOptions watching;
+  watching.progress_every = 50;
+  watching.progress = [&](double, double) {
+    ++seen;
+    EXPECT_FALSE(std::filesystem::exists(dir / "p.csv"));
+    EXPECT_TRUE(std::filesystem::exists(dir / "p.csv.partial"));
+  };
+  ASSERT_EQ(d->run(watching).status, RunStatus::kCompleted);
+  EXPECT_EQ(seen, 2);
+  EXPECT_FALSE(std::filesystem::exists(dir / "p.csv.partial"));
+  const std::vector<double> v = csv_numbers(read_file(dir / "p.csv"));
+  ASSERT_EQ(v.size(), 2u * 101);
+  EXPECT_EQ(v[1], 0.0);  // the new run's first row, not the earlier 42
+  EXPECT_DOUBLE_EQ(v[2 * 100 + 1], std::sin(1.0));
+}
+
 class CsvMatchesMemory : public testing::TestWithParam<std::pair<int, int>> {};
 
 TEST_P(CsvMatchesMemory, BitForBitOverManyBufferFlushes) {

@@ -100,6 +100,10 @@ class CsvSink final : public RecordingSink {
     // Before the first step, not after the last: the file could never be moved into place.
     if (std::filesystem::is_directory(target_, ec))
       throw RunError("cannot write '" + target_.string() + "': it is a folder");
+    // An earlier run's file goes now rather than when this run's is renamed over it: while the
+    // run goes only its .partial is there, as after a run that stops, and the rename replaces
+    // nothing (ext4 writes a file renamed over another out at once: about 0.2 ms per 2 MB here).
+    std::filesystem::remove(target_, ec);
     if (target_.has_parent_path()) std::filesystem::create_directories(target_.parent_path(), ec);
     file_ = std::fopen(partial_.c_str(), "wb");
     if (!file_) throw write_error(errno);
