@@ -335,13 +335,18 @@ std::vector<double> csv_numbers(const std::string& text) {
   return v;
 }
 
+/// sine -> csv_sink "p.csv" in `dir`, t in [0, 1], 100 steps.
+std::unique_ptr<Diagram> sine_into_csv(const TempDir& dir) {
+  return build(graph(sim(1, 0.01),
+                     {{"s", {{"type", "sine"}}},
+                      {"csv", {{"type", "csv_sink"}, {"params", {{"path", "p.csv"}}}}}},
+                     {{{"from", "s.y"}, {"to", "csv.u"}}}),
+               {.output_dir = dir.path()});
+}
+
 TEST(Diagram, ProgressAndStop) {
   TempDir dir;
-  auto d = build(graph(sim(1, 0.01),
-                       {{"s", {{"type", "sine"}}},
-                        {"csv", {{"type", "csv_sink"}, {"params", {{"path", "p.csv"}}}}}},
-                       {{{"from", "s.y"}, {"to", "csv.u"}}}),
-                 {.output_dir = dir.path()});
+  auto d = sine_into_csv(dir);
   std::vector<std::pair<double, double>> calls;
   RunOptions progress;
   progress.progress = [&](double t, double f) { calls.emplace_back(t, f); };
@@ -372,11 +377,7 @@ TEST(CsvSink, AnEarlierRunsFileIsGoneWhileTheNextRunGoes) {
   // While a run goes only its .partial file is there: the earlier run's complete-looking file
   // goes when the run starts, and the new one takes its name when the run completes.
   TempDir dir;
-  auto d = build(graph(sim(1, 0.01),
-                       {{"s", {{"type", "sine"}}},
-                        {"csv", {{"type", "csv_sink"}, {"params", {{"path", "p.csv"}}}}}},
-                       {{{"from", "s.y"}, {"to", "csv.u"}}}),
-                 {.output_dir = dir.path()});
+  auto d = sine_into_csv(dir);
   write_file(dir / "p.csv", "t,s.y\n0,42\n");  // an earlier run's
   int seen = 0;
   RunOptions watching;
