@@ -148,8 +148,8 @@ class CsvSink final : public RecordingSink {
       written_ = target_;
       return;
     }
-    // Nothing stale may look complete: the rows so far stay in the .partial file only.
-    std::filesystem::remove(target_, ec);
+    // The rows so far stay in the .partial file only: start_sink() removed any earlier file, so
+    // nothing stale looks complete.
     if (error != 0) throw write_error(error);
   }
 
