@@ -184,6 +184,49 @@ TEST(Delay, DelayEqualToDtRepeatsThePreviousSample) {
     EXPECT_NEAR(r.at(k, 1), std::sin(r.at(k - 1, 0)), 1e-12) << "t=" << r.at(k, 0);
 }
 
+TEST(Delay, UpdateKeepsTheOutputsExactlyWhereItSaysSo) {
+  // Block::update_keeps_outputs: outputs(t_k) after update(t_k) adds sample k are the ones
+  // before it, bit for bit. Declared from delay/dt >= 5; checked at every major step from the
+  // start (initial output, the clamped stencils near sample 0) on, off the grid of dt too.
+  for (const char* interp : {"cubic", "linear"})
+    for (const double t_start : {0.0, 0.37})
+      for (const double ratio : {1.0, 1.5, 2.5, 3.0, 4.0, 4.5, 5.0, 5.3, 8.0, 40.5}) {
+        SCOPED_TRACE(std::string(interp) + ", t_start " + std::to_string(t_start) +
+                     ", delay/dt " + std::to_string(ratio));
+        DelayRun c;
+        c.interpolation = interp;
+        c.t_start = t_start;
+        c.t_end = t_start + 1;
+        c.delay = ratio * c.dt;
+        auto d = c.run();
+        Block& del = d->block("del");
+        const bool keeps = del.update_keeps_outputs();
+        EXPECT_EQ(keeps, ratio >= 5);
+        double u = 0, y = 0;
+        const ConstVec in[] = {ConstVec(&u, 1)};
+        const Vec out[] = {Vec(&y, 1)};
+        del.initialize(t_start, {});
+        std::int64_t changed = 0;
+        for (std::int64_t k = 0; k < 200; ++k) {
+          const double t = t_start + static_cast<double>(k) * c.dt;
+          del.outputs(t, {}, Inputs(in, 1), Outputs(out, 1));
+          const double before = y;
+          u = std::sin(3 * t) + 2;  // never 0, so a new sample always shows
+          del.update(t, {}, Inputs(in, 1));
+          del.outputs(t, {}, Inputs(in, 1), Outputs(out, 1));
+          changed += y != before;
+          if (keeps) {
+            EXPECT_EQ(y, before) << "t = " << t;
+          }
+        }
+        // The comparison sees a change where there is one: a cubic stencil at delay/dt = 1.5
+        // reaches the sample the update adds, so the update moves the output at most steps.
+        if (ratio == 1.5 && std::string(interp) == "cubic") {
+          EXPECT_GT(changed, 100);
+        }
+      }
+}
+
 TEST(Delay, DelayEqualToDtAtSolverStages) {
   // The delay feeds an integrator, so rk4 asks for y at t + dt/2 and t + dt, where the delay
   // needs input up to the newest sample. x(t) = int_0^t y = 1 - cos(t - dt) for t >= dt.

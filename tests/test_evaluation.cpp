@@ -136,20 +136,23 @@ TEST(Evaluation, FeedthroughOfASourceIsEvaluatedAtTheStagesThatChangeItsTime) {
   EXPECT_EQ(Probe::calls, 1 + 2 * kSteps);
 }
 
-TEST(Evaluation, AfterADiscreteUpdateTheFirstStageReEvaluates) {
-  // sine -> transport_delay(d) -> probe -> integrator: the delay's update at each major step
-  // may change its output at the same t, so stage 1 evaluates again. x(t) = 2 (cos(-d) - cos(t-d))
-  // for t >= d, 0 before (the delay's initial output).
-  const double d = 0.5;
-  const double x = run_last(
-      {{"src", {{"type", "sine"}}},
-       {"delay", {{"type", "transport_delay"}, {"params", {{"delay", d}}}}},
-       {"p", {{"type", "probe"}}},
-       {"int", {{"type", "integrator"}}}},
-      connect({{"src.y", "delay.u"}, {"delay.y", "p.u"}, {"p.y", "int.u"}, {"int.y", "sink.u"}}));
-  const double t = kDt * kSteps;
-  EXPECT_NEAR(x, 2 * (std::cos(0.0) - std::cos(t - d)), 1e-7);
-  EXPECT_EQ(Probe::calls, 1 + 3 * kSteps);
+TEST(Evaluation, AfterADiscreteUpdateTheFirstStageReEvaluatesUnlessTheUpdateKeepsTheOutputs) {
+  // sine -> transport_delay(d) -> probe -> integrator: x(t) = 2 (1 - cos(t - d)) for t >= d, 0
+  // before (the delay's initial output). A delay of 2 dt interpolates up to the sample its
+  // update adds, so stage 1 evaluates again; one of 50 dt declares that the update keeps its
+  // output at that t (Block::update_keeps_outputs), and stage 1 keeps the major step's value.
+  for (const auto& [d, calls_per_step] : {std::pair{2 * kDt, 3}, std::pair{50 * kDt, 2}}) {
+    SCOPED_TRACE("delay " + std::to_string(d));
+    const double x = run_last(
+        {{"src", {{"type", "sine"}}},
+         {"delay", {{"type", "transport_delay"}, {"params", {{"delay", d}}}}},
+         {"p", {{"type", "probe"}}},
+         {"int", {{"type", "integrator"}}}},
+        connect({{"src.y", "delay.u"}, {"delay.y", "p.u"}, {"p.y", "int.u"}, {"int.y", "sink.u"}}));
+    const double t = kDt * kSteps;
+    EXPECT_NEAR(x, 2 * (1 - std::cos(t - d)), 1e-7);
+    EXPECT_EQ(Probe::calls, 1 + calls_per_step * kSteps);
+  }
 }
 
 TEST(Evaluation, AfterADiscreteUpdateTheFirstStageSeesTheNewValue) {

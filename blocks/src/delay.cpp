@@ -37,6 +37,10 @@ class TransportDelay final : public Batched<TransportDelay> {
                                 ": a shorter delay needs input values not yet computed");
     t0_ = b.t_start;
     inv_dt_ = 1.0 / b.dt;
+    // update(t_k) adds sample k; outputs(t_k) reads around k - delay/dt, whose stencil (up to
+    // i + 2, and the samples 0..3 near the start) ends before sample k, and picks the same
+    // stencil with or without it, once delay/dt >= 4. One sample more for rounding in t.
+    declare_update_keeps_outputs(delay_ * inv_dt_ >= 5);
     // Samples needed: the delay span plus the interpolation stencil.
     history_.assign(history_capacity(params_, "delay", std::ceil(delay_ * inv_dt_) + 4,
                                      delay_ * inv_dt_, w_, b.max_buffer_bytes),

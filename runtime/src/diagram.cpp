@@ -11,8 +11,9 @@
 //     whose outputs no derivative reads (a differentiator into a sink): nothing reads those
 //     outputs before the next major step recomputes them.
 //   - at the stage that repeats the major step's (t, x) (the first stage of every explicit
-//     method), only those of them that have a discrete update, or read such a block through
-//     feedthrough inputs: the others would recompute the values the major step just wrote;
+//     method), only those of them that have a discrete update that may change their outputs at
+//     that t (Block::update_keeps_outputs), or read such a block through feedthrough inputs: the
+//     others would recompute the values the major step just wrote;
 //   - at a stage at the same t as the previous one (RK4's second and third), only those that
 //     depend on x: that have states or read such a block through feedthrough inputs.
 //   - never the outputs of a block whose outputs are all states (Block::output_states): every
@@ -149,12 +150,13 @@ void Diagram::prepare() {
       if (feedthrough(k, p)) need(nodes_[k].in[p]);
   }
   // changed: outputs that may differ from the major step's at the same (t, x), because the block
-  // or a feedthrough ancestor updated its discrete state since. Nodes are in evaluation order,
+  // or a feedthrough ancestor updated its discrete state since (unless the block declares that
+  // its update keeps its outputs at that t). Nodes are in evaluation order,
   // in which feedthrough drivers come first.
   // on_x: outputs that depend on the continuous state, directly or through feedthrough inputs.
   std::vector<char> changed(n, 0), on_x(n, 0);
   for (std::size_t k = 0; k < n; ++k) {
-    changed[k] = nodes_[k].block->has_update();
+    changed[k] = nodes_[k].block->has_update() && !nodes_[k].block->update_keeps_outputs();
     on_x[k] = nodes_[k].nx > 0;
     for (std::size_t p = 0; p < nodes_[k].in.size(); ++p) {
       if (!feedthrough(k, p)) continue;

@@ -190,6 +190,11 @@ class Block {
   std::size_t num_states() const { return num_states_; }
   /// True when update() does something (the runtime skips the call otherwise).
   bool has_update() const { return has_update_; }
+  /// True when update(t, ...) never changes what outputs(t, ...) give at that same t: the update
+  /// only affects later times (a transport delay whose interpolation stencil at t - delay ends
+  /// before the sample that update(t) adds). The solver's first stage, which repeats the major
+  /// step's t, then keeps the outputs the major step had.
+  bool update_keeps_outputs() const { return update_keeps_outputs_; }
   /// The first of this block's states that output port `port` is, element for element
   /// (outputs() writes x[s], x[s + 1], ... there), or nullopt. Valid after configure(). The
   /// runtime has the readers of such outputs read the states themselves (the major step's, or
@@ -255,6 +260,9 @@ class Block {
     output_states_[port] = first;
   }
   void declare_update() { has_update_ = true; }
+  /// See update_keeps_outputs(); a block declares it (in configure(), where it may depend on the
+  /// build's dt) only where it holds for every input and state.
+  void declare_update_keeps_outputs(bool keeps = true) { update_keeps_outputs_ = keeps; }
 
   virtual void do_propagate_widths(std::span<const int> in, std::span<int> out) const;
   virtual void do_configure(const Configuration&) {}
@@ -273,6 +281,7 @@ class Block {
   std::vector<std::size_t> output_states_;  // per output port: its first state, or kNoStates
   std::size_t num_states_ = 0;
   bool has_update_ = false;
+  bool update_keeps_outputs_ = false;
 };
 
 inline CallFunction Block::do_call_function(bool derivatives, bool batch) const {

@@ -18,8 +18,9 @@
 
 namespace blockflow {
 
-// 2: batch hooks; 3: claim_output; 4: call functions; 5: output states (Block's layout)
-inline constexpr int kPluginAbiVersion = 5;
+// 2: batch hooks; 3: claim_output; 4: call functions; 5: output states (Block's layout);
+// 6: update_keeps_outputs (Block's layout)
+inline constexpr int kPluginAbiVersion = 6;
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();
