@@ -358,8 +358,8 @@ TEST(Diagram, ProgressAndStop) {
     EXPECT_DOUBLE_EQ(calls[i].second, 0.25 * static_cast<double>(i + 1));
   }
   EXPECT_TRUE(std::filesystem::exists(dir / "p.csv"));
-  // A stop request is honoured after the step in progress; the output stays partial.
-  std::filesystem::remove(dir / "p.csv");
+  // A stop request is honoured after the step in progress; the output stays partial, and the
+  // completed run's file is gone (the sink removes it as the run starts).
   const std::atomic<bool> stop{true};
   RunOptions stopping;
   stopping.stop = &stop;
