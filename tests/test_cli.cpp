@@ -266,6 +266,28 @@ TEST(Cli, ValidatePrintsOk) {
   EXPECT_TRUE(contains(e.out, "steps of euler)"));
 }
 
+TEST(Cli, ValidateAcceptsWhatRunWithTheSameOptionsAccepts) {
+  // validate builds as run does: the same output folder, paths and buffer limit, so it refuses
+  // with run's words what run would refuse, and takes the options that permit it.
+  TempDir dir;
+  const std::string out = " --out " + (dir / "out").string();
+  const std::string outside = " --set sink.path=" + (dir / "abs.csv").string();
+  for (const std::string& args :
+       {outside, std::string(" --max-buffer-mb 0.001"), std::string(" --set sink.path=../x.csv")}) {
+    const auto v = run_cli("validate " + example() + out + args);
+    const auto r = run_cli("run " + example() + out + args);
+    EXPECT_EQ(v.status, 2) << args;
+    EXPECT_TRUE(one_line(v.err)) << v.err;
+    EXPECT_EQ(v.err, r.err) << args;
+  }
+  const auto v = run_cli("validate " + example() + out + outside + " --allow-outside-paths");
+  EXPECT_EQ(v.status, 0) << v.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "abs.csv"));  // validate writes nothing
+  EXPECT_FALSE(std::filesystem::exists(dir / "out"));
+  const auto big = run_cli("validate " + example() + out + " --max-buffer-mb 1");
+  EXPECT_EQ(big.status, 0) << big.err;
+}
+
 // ---- where sinks may write ---------------------------------------------------------------------
 
 TEST(Cli, SinkPathOutsideTheOutputFolderIsRefused) {

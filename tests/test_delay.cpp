@@ -191,8 +191,8 @@ TEST(Delay, UpdateKeepsTheOutputsExactlyWhereItSaysSo) {
   for (const char* interp : {"cubic", "linear"})
     for (const double t_start : {0.0, 0.37})
       for (const double ratio : {1.0, 1.5, 2.5, 3.0, 4.0, 4.5, 5.0, 5.3, 8.0, 40.5}) {
-        SCOPED_TRACE(std::string(interp) + ", t_start " + std::to_string(t_start) +
-                     ", delay/dt " + std::to_string(ratio));
+        SCOPED_TRACE(std::string(interp) + ", t_start " + std::to_string(t_start) + ", delay/dt " +
+                     std::to_string(ratio));
         DelayRun c;
         c.interpolation = interp;
         c.t_start = t_start;

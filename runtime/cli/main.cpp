@@ -39,6 +39,37 @@ void add_graph_options(CLI::App* cmd, GraphOptions& g) {
       ->type_name("KEY=JSON");
 }
 
+/// What `run` writes in the output folder besides the graph's sinks and plots.
+const std::vector<std::pair<std::string, std::string>> kReservedOutputs = {
+    {"metrics.json", "the run's metrics report"},
+    {"metrics.json.partial", "the run's metrics report"}};
+
+/// Where and how much a build may write and allocate: `run` and `validate` take the same, so
+/// validate accepts exactly what run would.
+struct BuildFlags {
+  std::string out_dir;
+  bool allow_outside = false;
+  double max_buffer_mb = 1024;
+};
+
+void add_build_options(CLI::App* cmd, BuildFlags& b) {
+  cmd->add_option("--out", b.out_dir, "output folder (default: out/<graph name>)");
+  cmd->add_flag("--allow-outside-paths", b.allow_outside,
+                "let sinks write outside the output folder");
+  cmd->add_option("--max-buffer-mb", b.max_buffer_mb,
+                  "refuse a block that would allocate more than this (MiB)")
+      ->check(CLI::PositiveNumber);
+}
+
+/// The build options of `b` for `graph`; fills in the default output folder.
+bf::BuildOptions build_options(BuildFlags& b, const std::string& graph) {
+  if (b.out_dir.empty()) b.out_dir = "out/" + std::filesystem::path(graph).stem().string();
+  return {.output_dir = b.out_dir,
+          .max_buffer_bytes = static_cast<std::size_t>(b.max_buffer_mb * 1048576.0),
+          .allow_outside_paths = b.allow_outside,
+          .reserved_outputs = kReservedOutputs};
+}
+
 bf::GraphSpec load(const GraphOptions& g, const bf::Registry& registry) {
   bf::GraphSpec spec = bf::load_graph(g.graph);
   for (const auto& s : g.sets)
@@ -125,11 +156,6 @@ void print_reports(const std::vector<std::pair<std::string, bf::json>>& reports)
   }
 }
 
-/// What `run` writes in the output folder besides the graph's sinks and plots.
-const std::vector<std::pair<std::string, std::string>> kReservedOutputs = {
-    {"metrics.json", "the run's metrics report"},
-    {"metrics.json.partial", "the run's metrics report"}};
-
 /// Writes every report to <out>/metrics.json (nothing when there are none). After a run that
 /// did not complete, to metrics.json.partial, like the sinks' files, and a metrics.json of an
 /// earlier run is removed: it would not describe the data beside it.
@@ -167,25 +193,21 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
 
   GraphOptions run_g, validate_g;
-  std::string out_dir;
-  bool quiet = false, allow_outside = false, json_out = false, no_plots = false;
-  double max_buffer_mb = 1024;
+  BuildFlags run_b, validate_b;
+  bool quiet = false, json_out = false, no_plots = false;
   CLI::App* run = app.add_subcommand("run", "build, validate and simulate a graph");
   add_graph_options(run, run_g);
-  run->add_option("--out", out_dir, "output folder (default: out/<graph name>)");
+  add_build_options(run, run_b);
   run->add_flag("--quiet,-q", quiet, "print nothing but errors");
-  run->add_flag("--allow-outside-paths", allow_outside,
-                "let sinks write outside the output folder");
   run->add_flag("--json", json_out,
                 "print the run summary (status, steps, timings, files, metrics) as JSON on stdout "
                 "and nothing else there");
   run->add_flag("--no-plots", no_plots, "do not draw the graph's \"plots\"");
-  run->add_option("--max-buffer-mb", max_buffer_mb,
-                  "refuse a block that would allocate more than this (MiB)")
-      ->check(CLI::PositiveNumber);
 
-  CLI::App* validate = app.add_subcommand("validate", "check a graph without running it");
+  CLI::App* validate = app.add_subcommand(
+      "validate", "check a graph without running it: what `run` with these options accepts");
   add_graph_options(validate, validate_g);
+  add_build_options(validate, validate_b);
 
   bool markdown = false, schema = false;
   CLI::App* blocks = app.add_subcommand("blocks", "list every block type: ports, parameters, docs");
@@ -266,8 +288,7 @@ int main(int argc, char** argv) {
     }
     if (*validate) {
       bf::GraphSpec spec = load(validate_g, registry);
-      auto d = bf::Diagram::build(spec, registry,
-                                  {.output_dir = ".", .reserved_outputs = kReservedOutputs});
+      auto d = bf::Diagram::build(spec, registry, build_options(validate_b, validate_g.graph));
       std::cout << validate_g.graph << ": ok (" << d->num_blocks() << " blocks, " << d->num_states()
                 << " states, " << d->info().steps << " steps of " << d->solver_name() << ")\n";
       return 0;
@@ -278,11 +299,8 @@ int main(int argc, char** argv) {
       return std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
     };
     bf::GraphSpec spec = load(run_g, registry);
-    if (out_dir.empty()) out_dir = "out/" + std::filesystem::path(run_g.graph).stem().string();
-    bf::BuildOptions build{.output_dir = out_dir,
-                           .max_buffer_bytes = static_cast<std::size_t>(max_buffer_mb * 1048576.0),
-                           .allow_outside_paths = allow_outside,
-                           .reserved_outputs = kReservedOutputs};
+    const bf::BuildOptions build = build_options(run_b, run_g.graph);
+    const std::string& out_dir = run_b.out_dir;
     auto d = bf::Diagram::build(spec, registry, build);
     bf::cli::RunRecord record{.graph = run_g.graph, .diagram = d.get(), .out_dir = out_dir};
     record.build_seconds = since(t0);
