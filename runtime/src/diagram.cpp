@@ -35,41 +35,9 @@
 #include "blockflow/diagram.hpp"
 
 #include "block_arena.hpp"
-#include "blockflow/solver.hpp"
+#include "diagram_system.hpp"
 
 namespace blockflow {
-
-inline void Diagram::run_calls(const CallList& list, double t, const double* x, double* dx) {
-  const Call* const end = list.data() + list.size();
-  for (const Call* c = list.data(); c != end; c += c->run) {
-    current_ = c->node;
-    c->fn(c, t, x, dx, current_);
-  }
-}
-
-/// The diagram as one ODE system, for the solver.
-class DiagramSystem final : public OdeSystem {
- public:
-  explicit DiagramSystem(Diagram& d) : d_(d) {}
-  void operator()(const State& x, State& dxdt, double t) override {
-    // The first stage is at x_ and reads states there; the others read the stage's states.
-    const Diagram::CallList* program = &d_.stage_program_;
-    if (d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_) {
-      program = &d_.first_program_;
-    } else {
-      if (d_.fresh_valid_ && t == d_.fresh_t_) program = &d_.same_t_program_;
-      if (x.data() != d_.stage_base_) [[unlikely]]
-        d_.rebind_stage_reads(x.data());
-    }
-    d_.major_fresh_ = false;
-    d_.fresh_valid_ = true;
-    d_.fresh_t_ = t;
-    d_.run_calls(*program, t, x.data(), dxdt.data());
-  }
-
- private:
-  Diagram& d_;
-};
 
 Diagram::~Diagram() = default;
 
@@ -365,10 +333,11 @@ RunSummary Diagram::run(const RunOptions& options) {
     major_fresh_ = fresh_valid_ = false;
     major_step(info.t_start);
     summary.status = RunStatus::kCompleted;
+    const DiagramStepFunction solver_step = diagram_step_function(*solver_);
     for (k = 0; k < info.steps; ++k) {
       const double t = info.t_start + static_cast<double>(k) * info.dt;
       const double t_next = info.t_start + static_cast<double>(k + 1) * info.dt;
-      if (!x_.empty()) solver_->step(system, x_, t, t_next - t);
+      if (!x_.empty()) solver_step(*solver_, system, x_, t, t_next - t);
       major_step(t_next);
       if (options.stop && options.stop->load(std::memory_order_relaxed)) [[unlikely]] {
         summary.status = RunStatus::kInterrupted;

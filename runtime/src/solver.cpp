@@ -6,6 +6,7 @@
 #include <boost/numeric/odeint/stepper/runge_kutta4_classic.hpp>
 
 #include "blockflow/error.hpp"
+#include "diagram_system.hpp"
 
 namespace blockflow {
 namespace {
@@ -47,16 +48,27 @@ struct StateAlgebra : odeint::range_algebra {
   }
 };
 
+/// The runtime's solvers: each also steps a diagram with its stages inlined.
+class RuntimeSolver : public Solver {
+ public:
+  virtual DiagramStepFunction diagram_step() const = 0;
+};
+
 /// Any odeint fixed-step stepper over State.
 template <class Stepper, int Order>
-class OdeintFixedStep final : public Solver {
+class OdeintFixedStep final : public RuntimeSolver {
  public:
   void step(OdeSystem& f, State& x, double t, double dt) override {
     stepper_.do_step([&f](const State& xs, State& dxdt, double ts) { f(xs, dxdt, ts); }, x, t, dt);
   }
   int order() const override { return Order; }
+  DiagramStepFunction diagram_step() const override { return &step_diagram; }
 
  private:
+  static void step_diagram(Solver& s, DiagramSystem& f, State& x, double t, double dt) {
+    static_cast<OdeintFixedStep&>(s).stepper_.do_step(
+        [&f](const State& xs, State& dxdt, double ts) { f.stage(xs, dxdt, ts); }, x, t, dt);
+  }
   Stepper stepper_;
 };
 
@@ -71,6 +83,11 @@ using Rk4 = OdeintFixedStep<odeint::runge_kutta4_classic<State, double, State, d
                             4>;
 
 }  // namespace
+
+DiagramStepFunction diagram_step_function(const Solver& solver) {
+  if (const auto* own = dynamic_cast<const RuntimeSolver*>(&solver)) return own->diagram_step();
+  return [](Solver& s, DiagramSystem& f, State& x, double t, double dt) { s.step(f, x, t, dt); };
+}
 
 std::vector<std::string> solver_names() {
   return {"euler", "rk4"};

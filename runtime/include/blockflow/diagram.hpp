@@ -149,7 +149,7 @@ class Diagram {
   /// first call's `fn` to the batch function.
   static void mark_batches(std::vector<Call>& calls);
   /// Makes the calls in order; derivatives go to dx. Inlined into the stage and the major step
-  /// (defined in diagram.cpp, its only user): one call layer less per stage.
+  /// (defined in runtime/src/diagram_system.hpp): one call layer less per stage.
   [[gnu::always_inline]] inline void run_calls(const CallList& list, double t, const double* x,
                                                double* dx);
   /// Points the stage views that read states into the stage state vector at `x` (once for a
