@@ -31,6 +31,7 @@
 #include <bit>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 
 #include "blockflow/diagram.hpp"
 
@@ -154,7 +155,7 @@ void Diagram::prepare() {
     }
     outputs_are_states[k] = all;
   }
-  check_ranges_.clear();
+  check_ranges_.assign(1, ConstVec(x_));
   for (std::size_t i = 0; i < signals_.size();) {
     std::size_t j = i;
     while (j < signals_.size() && state_of[j] == kNone)
@@ -272,21 +273,27 @@ void Diagram::major_step(double t) {
 
 void Diagram::check_finite(double t) const {
   // A double is NaN or infinite exactly when its exponent bits are all ones; adding one to the
-  // masked exponent then carries into the sign bit. Integer operations only, so the loop has no
-  // serial floating-point dependency and vectorises.
-  // Everything folds into one word, tested once.
+  // masked exponent then carries into the sign bit. Integer operations only, two elements at a
+  // time in one 128-bit word (GCC's and Clang's vector types), every range folded into that
+  // word and tested once at the end. The ranges are short (a few states, a few signals), where
+  // the compiler's own vectorised loop spends more on its set-up and reduction per range than
+  // on the elements.
+  using Pair = std::uint64_t __attribute__((vector_size(16)));
   constexpr std::uint64_t kExponent = 0x7ff0000000000000, kOne = 0x0010000000000000;
-  auto fold = [](ConstVec v) {
-    std::uint64_t acc = 0;
-    for (double d : v)
-      acc |= (std::bit_cast<std::uint64_t>(d) & kExponent) + kOne;
-    return acc;
-  };
-  // The states, and the signals that are not copies of states (prepare()).
-  std::uint64_t acc = fold(x_);
-  for (ConstVec v : check_ranges_)
-    acc |= fold(v);
-  if ((acc >> 63) != 0) [[unlikely]]
+  constexpr Pair kExponents = {kExponent, kExponent}, kOnes = {kOne, kOne};
+  Pair acc = {0, 0};
+  // The states, then the signals that are not copies of states (prepare()).
+  for (ConstVec v : check_ranges_) {
+    const double* p = v.data();
+    for (const double* const pairs_end = p + (v.size() & ~std::size_t{1}); p != pairs_end;
+         p += 2) {
+      Pair w;
+      std::memcpy(&w, p, sizeof w);
+      acc |= (w & kExponents) + kOnes;
+    }
+    if (v.size() & 1) acc |= (Pair{std::bit_cast<std::uint64_t>(*p), 0} & kExponents) + kOnes;
+  }
+  if (((acc[0] | acc[1]) >> 63) != 0) [[unlikely]]
     report_non_finite(t);
 }
 
