@@ -42,6 +42,38 @@ TEST(Faults, DivergenceStopsTheRunNamingBlockIndexAndTime) {
   EXPECT_FALSE(std::filesystem::exists(out / "x.csv"));
 }
 
+TEST(Faults, DivergenceIsFoundAtEveryPlaceOfTheStatesAndSignals) {
+  // constant (width w, a huge element j) -> gain 1e10 -> integrator (width w, whose output is
+  // its states and so is not checked again) -> sink. At t = 0 the gain's element j is Inf: the
+  // check reads the signals in pairs and a last single element, so every place of every width
+  // is tried. With the gain's overflow out of reach (k = 1), the integrator's state j passes
+  // 1.8e308 at t = 2 instead.
+  for (int w = 1; w <= 5; ++w)
+    for (int j = 0; j < w; ++j)
+      for (const bool in_state : {false, true}) {
+        SCOPED_TRACE("width " + std::to_string(w) + ", element " + std::to_string(j) +
+                     (in_state ? ", state" : ", signal"));
+        json value = json::array();
+        for (int i = 0; i < w; ++i)
+          value.push_back(i == j ? 1e300 : 1.0);
+        json k = in_state ? json(1.0) : json(1e10);
+        json u = value;
+        if (in_state) u[j] = 1.5e308;
+        auto d = build(graph({{"t_end", 3}, {"dt", 1}},
+                             {{"c", {{"type", "constant"}, {"params", {{"value", u}}}}},
+                              {"g", {{"type", "gain"}, {"params", {{"k", k}}}}},
+                              {"x", {{"type", "integrator"}}},
+                              {"sink", {{"type", "memory_sink"}}}},
+                             json::array({{{"from", "c.y"}, {"to", "g.u"}},
+                                          {{"from", "g.y"}, {"to", "x.u"}},
+                                          {{"from", "x.y"}, {"to", "sink.u"}}})));
+        const std::string where =
+            in_state ? "at t = 2: block 'x' \\(integrator\\) state " + std::to_string(j)
+                     : "at t = 0: block 'g' \\(gain\\) output 'y'\\[" + std::to_string(j) + "\\]";
+        EXPECT_THAT(run_error_of(*d), testing::ContainsRegex("diverged " + where + " is Inf"));
+      }
+}
+
 TEST(Faults, DivergenceExitsWithStatus1) {
   TempDir dir;
   write_file(dir / "g.json", divergent_graph().dump());
