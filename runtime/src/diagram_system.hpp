@@ -21,9 +21,9 @@ inline void Diagram::run_calls(const CallList& list, double t, const double* x, 
 class DiagramSystem final : public OdeSystem {
  public:
   explicit DiagramSystem(Diagram& d) : d_(d) {}
-  void operator()(const State& x, State& dxdt, double t) override { stage(x, dxdt, t); }
-
-  [[gnu::always_inline]] void stage(const State& x, State& dxdt, double t) {
+  /// One stage. The class is final, so a caller that knows it is a DiagramSystem (the runtime's
+  /// solvers) calls this directly and inlines it.
+  [[gnu::always_inline]] void operator()(const State& x, State& dxdt, double t) override {
     // The first stage is at x_ and reads states there; the others read the stage's states.
     const Diagram::CallList* program = &d_.stage_program_;
     if (d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_) {

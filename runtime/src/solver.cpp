@@ -58,16 +58,19 @@ class RuntimeSolver : public Solver {
 template <class Stepper, int Order>
 class OdeintFixedStep final : public RuntimeSolver {
  public:
-  void step(OdeSystem& f, State& x, double t, double dt) override {
-    stepper_.do_step([&f](const State& xs, State& dxdt, double ts) { f(xs, dxdt, ts); }, x, t, dt);
-  }
+  void step(OdeSystem& f, State& x, double t, double dt) override { advance(f, x, t, dt); }
   int order() const override { return Order; }
   DiagramStepFunction diagram_step() const override { return &step_diagram; }
 
  private:
+  /// One step of `f`: any OdeSystem through its virtual call, or the diagram's system, whose
+  /// class is final, so that the call is direct and its stage inlines into the stepper.
+  template <class System>
+  void advance(System& f, State& x, double t, double dt) {
+    stepper_.do_step([&f](const State& xs, State& dxdt, double ts) { f(xs, dxdt, ts); }, x, t, dt);
+  }
   static void step_diagram(Solver& s, DiagramSystem& f, State& x, double t, double dt) {
-    static_cast<OdeintFixedStep&>(s).stepper_.do_step(
-        [&f](const State& xs, State& dxdt, double ts) { f.stage(xs, dxdt, ts); }, x, t, dt);
+    static_cast<OdeintFixedStep&>(s).advance(f, x, t, dt);
   }
   Stepper stepper_;
 };
