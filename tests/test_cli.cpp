@@ -284,8 +284,10 @@ TEST(Cli, ValidateAcceptsWhatRunWithTheSameOptionsAccepts) {
   EXPECT_EQ(v.status, 0) << v.err;
   EXPECT_FALSE(std::filesystem::exists(dir / "abs.csv"));  // validate writes nothing
   EXPECT_FALSE(std::filesystem::exists(dir / "out"));
-  const auto big = run_cli("validate " + example() + out + " --max-buffer-mb 1");
-  EXPECT_EQ(big.status, 0) << big.err;
+  for (const char* mb : {"1", "1e30"}) {
+    const auto big = run_cli("validate " + example() + out + " --max-buffer-mb " + mb);
+    EXPECT_EQ(big.status, 0) << mb << ": " << big.err;
+  }
 }
 
 // ---- where sinks may write ---------------------------------------------------------------------

@@ -45,7 +45,8 @@ const std::vector<std::pair<std::string, std::string>> kReservedOutputs = {
     {"metrics.json.partial", "the run's metrics report"}};
 
 /// Where and how much a build may write and allocate: `run` and `validate` take the same, so
-/// validate accepts exactly what run would.
+/// validate builds the graph as run would (run alone then checks for gnuplot where the graph
+/// has plots, and the output folder).
 struct BuildFlags {
   std::string out_dir;
   bool allow_outside = false;
@@ -64,8 +65,10 @@ void add_build_options(CLI::App* cmd, BuildFlags& b) {
 /// The build options of `b` for `graph`; fills in the default output folder.
 bf::BuildOptions build_options(BuildFlags& b, const std::string& graph) {
   if (b.out_dir.empty()) b.out_dir = "out/" + std::filesystem::path(graph).stem().string();
+  // Any limit from 2^64 bytes on is no limit (and would not convert to size_t).
+  const double bytes = b.max_buffer_mb * 1048576.0;
   return {.output_dir = b.out_dir,
-          .max_buffer_bytes = static_cast<std::size_t>(b.max_buffer_mb * 1048576.0),
+          .max_buffer_bytes = bytes < 0x1p64 ? static_cast<std::size_t>(bytes) : SIZE_MAX,
           .allow_outside_paths = b.allow_outside,
           .reserved_outputs = kReservedOutputs};
 }
