@@ -186,45 +186,49 @@ TEST(Delay, DelayEqualToDtRepeatsThePreviousSample) {
 
 TEST(Delay, UpdateKeepsTheOutputsExactlyWhereItSaysSo) {
   // Block::update_keeps_outputs: outputs(t_k) after update(t_k) adds sample k are the ones
-  // before it, bit for bit. Declared from delay/dt >= 5; checked at every major step from the
-  // start (initial output, the clamped stencils near sample 0) on, off the grid of dt too.
+  // before it, bit for bit, from delay/dt = 4 on (delay.cpp); the block declares it from 5.
+  // Checked at every major step from the start (the initial output, the clamped stencils near
+  // sample 0) on, on and off the grid of dt, for a scalar (the inline common path) and a
+  // width-2 signal (the general one).
   for (const char* interp : {"cubic", "linear"})
-    for (const double t_start : {0.0, 0.37})
-      for (const double ratio : {1.0, 1.5, 2.5, 3.0, 4.0, 4.5, 5.0, 5.3, 8.0, 40.5}) {
-        SCOPED_TRACE(std::string(interp) + ", t_start " + std::to_string(t_start) + ", delay/dt " +
-                     std::to_string(ratio));
-        DelayRun c;
-        c.interpolation = interp;
-        c.t_start = t_start;
-        c.t_end = t_start + 1;
-        c.delay = ratio * c.dt;
-        auto d = c.run();
-        Block& del = d->block("del");
-        const bool keeps = del.update_keeps_outputs();
-        EXPECT_EQ(keeps, ratio >= 5);
-        double u = 0, y = 0;
-        const ConstVec in[] = {ConstVec(&u, 1)};
-        const Vec out[] = {Vec(&y, 1)};
-        del.initialize(t_start, {});
-        std::int64_t changed = 0;
-        for (std::int64_t k = 0; k < 200; ++k) {
-          const double t = t_start + static_cast<double>(k) * c.dt;
-          del.outputs(t, {}, Inputs(in, 1), Outputs(out, 1));
-          const double before = y;
-          u = std::sin(3 * t) + 2;  // never 0, so a new sample always shows
-          del.update(t, {}, Inputs(in, 1));
-          del.outputs(t, {}, Inputs(in, 1), Outputs(out, 1));
-          changed += y != before;
-          if (keeps) {
-            EXPECT_EQ(y, before) << "t = " << t;
+    for (const double t_start : {0.0, 0.3713})
+      for (const std::size_t w : {1, 2})
+        for (const double ratio : {1.0, 1.5, 2.5, 3.0, 4.0, 4.5, 5.0, 5.3, 8.0, 40.5}) {
+          SCOPED_TRACE(std::string(interp) + ", t_start " + std::to_string(t_start) + ", width " +
+                       std::to_string(w) + ", delay/dt " + std::to_string(ratio));
+          DelayRun c;
+          c.interpolation = interp;
+          c.t_start = t_start;
+          c.t_end = t_start + 1;
+          c.delay = ratio * c.dt;
+          if (w == 2) c.amplitude = {1, 2};
+          auto d = c.run();
+          Block& del = d->block("del");
+          EXPECT_EQ(del.update_keeps_outputs(), ratio >= 5);
+          std::vector<double> u(w), y(w), before(w);
+          const ConstVec in[] = {ConstVec(u)};
+          const Vec out[] = {Vec(y)};
+          del.initialize(t_start, {});
+          std::int64_t changed = 0;
+          for (std::int64_t k = 0; k < 200; ++k) {
+            const double t = t_start + static_cast<double>(k) * c.dt;
+            del.outputs(t, {}, Inputs(in, 1), Outputs(out, 1));
+            before = y;
+            for (std::size_t e = 0; e < w; ++e)
+              u[e] = std::sin(3 * t + static_cast<double>(e)) + 2;  // never 0: a new sample shows
+            del.update(t, {}, Inputs(in, 1));
+            del.outputs(t, {}, Inputs(in, 1), Outputs(out, 1));
+            changed += y != before;
+          }
+          if (ratio >= 4) {
+            EXPECT_EQ(changed, 0);
+          }
+          // The comparison sees a change where there is one: a cubic stencil at delay/dt = 1.5
+          // reaches the sample the update adds, so the update moves the output at most steps.
+          if (ratio == 1.5 && std::string(interp) == "cubic") {
+            EXPECT_GT(changed, 100);
           }
         }
-        // The comparison sees a change where there is one: a cubic stencil at delay/dt = 1.5
-        // reaches the sample the update adds, so the update moves the output at most steps.
-        if (ratio == 1.5 && std::string(interp) == "cubic") {
-          EXPECT_GT(changed, 100);
-        }
-      }
 }
 
 TEST(Delay, DelayEqualToDtAtSolverStages) {

@@ -44,10 +44,11 @@ TEST(Faults, DivergenceStopsTheRunNamingBlockIndexAndTime) {
 
 TEST(Faults, DivergenceIsFoundAtEveryPlaceOfTheStatesAndSignals) {
   // constant (width w, a huge element j) -> gain 1e10 -> integrator (width w, whose output is
-  // its states and so is not checked again) -> sink. At t = 0 the gain's element j is Inf: the
-  // check reads the signals in pairs and a last single element, so every place of every width
-  // is tried. With the gain's overflow out of reach (k = 1), the integrator's state j passes
-  // 1.8e308 at t = 2 instead.
+  // its states and so is not checked again) -> sink. At t = 0 the gain's element j is Inf. The
+  // check reads in pairs and a last single element: the signals here are one range of 2w (the
+  // constant's and the gain's outputs), read in pairs at both halves of a pair; the states, w
+  // of them, also end in a single element for odd w. With the gain's overflow out of reach
+  // (k = 1), the integrator's state j passes 1.8e308 at t = 2 instead.
   for (int w = 1; w <= 5; ++w)
     for (int j = 0; j < w; ++j)
       for (const bool in_state : {false, true}) {
