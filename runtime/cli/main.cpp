@@ -208,7 +208,7 @@ int main(int argc, char** argv) {
   run->add_flag("--no-plots", no_plots, "do not draw the graph's \"plots\"");
 
   CLI::App* validate = app.add_subcommand(
-      "validate", "check a graph without running it: what `run` with these options accepts");
+      "validate", "check a graph without running it, built as `run` with these options builds it");
   add_graph_options(validate, validate_g);
   add_build_options(validate, validate_b);
 

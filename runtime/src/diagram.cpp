@@ -120,8 +120,8 @@ void Diagram::prepare() {
   }
   // changed: outputs that may differ from the major step's at the same (t, x), because the block
   // or a feedthrough ancestor updated its discrete state since (unless the block declares that
-  // its update keeps its outputs at that t). Nodes are in evaluation order,
-  // in which feedthrough drivers come first.
+  // its update keeps its outputs at that t). Nodes are in evaluation order, in which
+  // feedthrough drivers come first.
   // on_x: outputs that depend on the continuous state, directly or through feedthrough inputs.
   std::vector<char> changed(n, 0), on_x(n, 0);
   for (std::size_t k = 0; k < n; ++k) {
