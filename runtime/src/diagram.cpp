@@ -285,8 +285,7 @@ void Diagram::check_finite(double t) const {
   // The states, then the signals that are not copies of states (prepare()).
   for (ConstVec v : check_ranges_) {
     const double* p = v.data();
-    for (const double* const pairs_end = p + (v.size() & ~std::size_t{1}); p != pairs_end;
-         p += 2) {
+    for (const double* const pairs_end = p + (v.size() & ~std::size_t{1}); p != pairs_end; p += 2) {
       Pair w;
       std::memcpy(&w, p, sizeof w);
       acc |= (w & kExponents) + kOnes;
