@@ -341,9 +341,11 @@ class DiagramAssembler {
         if (!p["title"].is_string()) fail(where + "/title", "must be a string");
         plot.title = p["title"].get<std::string>();
       }
-      if (const std::string other = claim(options_.output_dir / plot.out, where + "/out");
-          !other.empty())
-        fail(where + "/out", "'" + plot.out + "' is also written by " + other);
+      // The figure, and the .partial file gnuplot draws it into before it is moved into place.
+      for (const std::string& file : {plot.out, plot.out + ".partial"})
+        if (const std::string other = claim(options_.output_dir / file, where + "/out");
+            !other.empty())
+          fail(where + "/out", "'" + file + "' is also written by " + other);
       d_->plots_.push_back(std::move(plot));
     }
   }
