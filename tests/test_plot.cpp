@@ -250,13 +250,25 @@ TEST(GraphPlots, AColumnThatIsNotInTheCsvNamesThePlotEntry) {
   EXPECT_TRUE(std::filesystem::exists(dir / "out/sig.csv"));
 }
 
-TEST(GraphPlots, ACsvNoSinkWroteIsReported) {
+// A plot of a file that no sink writes is refused before the run, by validate too: found after
+// the run it would cost the run, and a file of that name from an earlier run would be drawn.
+TEST(GraphPlots, ACsvNoSinkWritesIsRefusedBeforeTheRun) {
   TempDir dir;
-  write_file(dir / "g.json",
-             plotted_graph(json::array({{{"csv", "other.csv"}, {"out", "a.png"}}})).dump());
-  const auto r = run_cli("run " + (dir / "g.json").string() + " --out " + (dir / "out").string());
-  EXPECT_EQ(r.status, 2);
-  EXPECT_THAT(r.err, testing::HasSubstr("/plots/0/csv: no file 'other.csv'"));
+  write_file(dir / "g.json", plotted_graph(json::array({{{"csv", "sig.csv"}, {"out", "a.png"}},
+                                                        {{"csv", "sigs.csv"}, {"out", "b.png"}}}))
+                                 .dump());
+  write_file(dir / "out/sigs.csv", "t,src.y\n0,1\n");  // an earlier run's, not this graph's
+  for (const std::string cmd : {"run", "validate"}) {
+    const auto r =
+        run_cli(cmd + " " + (dir / "g.json").string() + " --out " + (dir / "out").string());
+    EXPECT_EQ(r.status, 2) << cmd;
+    EXPECT_EQ(r.err, (dir / "g.json").string() +
+                         ": /plots/1/csv: 'sigs.csv' is not a file that a sink of this graph "
+                         "writes (sinks write: sig.csv) (did you mean 'sig.csv'?)\n")
+        << cmd;
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir / "out/sig.csv")) << "refused before the run";
+  EXPECT_FALSE(std::filesystem::exists(dir / "out/b.png"));
 }
 
 TEST(GraphPlots, MissingGnuplotStopsBeforeRunning) {

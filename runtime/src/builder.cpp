@@ -27,25 +27,12 @@ struct Connection {
   std::size_t index = 0;  // position in /connections
 };
 
-std::string pointer_escape(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    if (c == '~')
-      out += "~0";
-    else if (c == '/')
-      out += "~1";
-    else
-      out += c;
-  }
-  return out;
-}
-
 void check_keys(const std::string& file, const std::string& where, const json& obj,
                 const std::vector<std::string>& allowed) {
   for (const auto& [k, v] : obj.items())
     if (std::find(allowed.begin(), allowed.end(), k) == allowed.end())
       throw GraphError(
-          file, where + "/" + pointer_escape(k),
+          file, where + "/" + json_pointer_token(k),
           "unknown key '" + k + "' (expected: " + join(allowed) + ")" + did_you_mean(k, allowed));
 }
 
@@ -80,6 +67,7 @@ class DiagramAssembler {
     check_drivers();
     resolve_widths();
     configure_blocks();
+    check_plot_sources();
     schedule();
     describe_connections();
     layout();
@@ -163,7 +151,7 @@ class DiagramAssembler {
     if (!blocks.is_object() || blocks.empty())
       fail("/blocks", "must be a non-empty object of block id -> {\"type\": ..., \"params\": ...}");
     for (const auto& [id, entry] : blocks.items()) {
-      const std::string where = "/blocks/" + pointer_escape(id);
+      const std::string where = "/blocks/" + json_pointer_token(id);
       // '.' separates block and port, ',' CSV columns; quotes, backslashes and backquotes would
       // have to survive CSV headers, DOT and gnuplot scripts.
       if (id.empty() || id.find_first_of(". \t\n\r=,\"\\`") != std::string::npos)
@@ -193,7 +181,7 @@ class DiagramAssembler {
         known.push_back(p.name);
       for (const auto& [k, v] : given.items())
         if (std::find(known.begin(), known.end(), k) == known.end())
-          fail(where + "/params/" + pointer_escape(k),
+          fail(where + "/params/" + json_pointer_token(k),
                "unknown parameter '" + k + "' for " + type_name +
                    (known.empty() ? " (it takes none)" : " (parameters: " + join(known) + ")") +
                    did_you_mean(k, known));
@@ -433,7 +421,7 @@ class DiagramAssembler {
     for (std::size_t b = 0; b < n; ++b)
       for (std::size_t p = 0; p < out_w_[b].size(); ++p)
         if (out_w_[b][p] <= 0)
-          fail("/blocks/" + pointer_escape(nodes_[b].id),
+          fail("/blocks/" + json_pointer_token(nodes_[b].id),
                "cannot infer the width of output '" + port_name({b, p}, false) +
                    "': nothing upstream fixes it (give a source or an initial value a width)");
     for (const Connection& c : connections_) {
@@ -449,8 +437,34 @@ class DiagramAssembler {
 
   /// Records that `who` writes `file`; returns who wrote it first, or "" when it was free.
   std::string claim(const std::filesystem::path& file, const std::string& who) {
-    const auto [it, inserted] = outputs_.emplace(file.lexically_normal(), who);
+    const auto [it, inserted] = outputs_.emplace(file_identity(file), who);
     return inserted ? std::string() : it->second;
+  }
+  /// One name for every spelling of a file: absolute, with ".", ".." and the symbolic links of
+  /// its existing folders resolved (out/a.csv, ./out/a.csv and /abs/out/a.csv are one file).
+  static std::filesystem::path file_identity(const std::filesystem::path& file) {
+    std::error_code ec;
+    auto p = std::filesystem::weakly_canonical(std::filesystem::absolute(file, ec), ec);
+    return ec ? file.lexically_normal() : p;
+  }
+
+  /// A plot draws a file that a sink of this graph writes: any other would be found missing only
+  /// after the run, or be an earlier run's file.
+  void check_plot_sources() {
+    for (const PlotSpec& plot : d_->plots_) {
+      const auto it = outputs_.find(file_identity(options_.output_dir / plot.csv));
+      if (it != outputs_.end() && it->second.starts_with("block '")) continue;
+      std::vector<std::string> written;
+      for (const auto& [file, who] : outputs_)
+        if (who.starts_with("block '") && file.extension() != ".partial")
+          written.push_back(
+              file.lexically_relative(file_identity(options_.output_dir)).generic_string());
+      fail(plot.pointer + "/csv", "'" + plot.csv +
+                                      "' is not a file that a sink of this graph writes" +
+                                      (written.empty() ? std::string(" (no sink writes a file)")
+                                                       : " (sinks write: " + join(written) + ")") +
+                                      did_you_mean(plot.csv, written));
+    }
   }
 
   void configure_blocks() {
@@ -478,9 +492,9 @@ class DiagramAssembler {
       } catch (const GraphError&) {
         throw;
       } catch (const std::exception& e) {
-        fail("/blocks/" + pointer_escape(nodes_[b].id), "block '" + nodes_[b].id + "' (" +
-                                                            nodes_[b].type +
-                                                            ") cannot be configured: " + e.what());
+        fail("/blocks/" + json_pointer_token(nodes_[b].id),
+             "block '" + nodes_[b].id + "' (" + nodes_[b].type +
+                 ") cannot be configured: " + e.what());
       }
       // The runtime reads states in place of outputs declared as states: they must be there.
       const Block& block = *nodes_[b].block;

@@ -90,7 +90,7 @@ class GraphSax {
     if (!inserted && duplicate.empty()) {
       std::string where;
       for (std::size_t i = 1; i < stack_.size(); ++i)
-        where += "/" + escape(stack_[i].token);
+        where += "/" + json_pointer_token(stack_[i].token);
       duplicate = "\"" + it->first + "\" appears twice in " + (where.empty() ? "/" : where);
     }
     key_ = &it->first;
@@ -139,12 +139,6 @@ class GraphSax {
   bool close() {
     stack_.pop_back();
     return true;
-  }
-  static std::string escape(const std::string& token) {
-    std::string out;
-    for (char ch : token)
-      out += ch == '~' ? "~0" : ch == '/' ? "~1" : std::string(1, ch);
-    return out;
   }
 
   std::vector<Frame> stack_;
@@ -215,7 +209,10 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
       throw GraphError("", where,
                        "no simulation key '" + tail + "' (known: " + join(keys) + ")" +
                            did_you_mean(tail, keys));
-    spec.doc["simulation"][tail] = value;
+    json& sim = spec.doc["simulation"];
+    if (!sim.is_null() && !sim.is_object())
+      throw GraphError(spec.file, "/simulation", "must be an object");
+    sim[tail] = value;
     return;
   }
   json& blocks = spec.doc["blocks"];
@@ -229,6 +226,12 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
                          did_you_mean(head, ids));
   }
   json& block = blocks[head];
+  // The builder's own messages for what cannot take a parameter, here before the assignment.
+  const std::string at = "/blocks/" + json_pointer_token(head);
+  if (!block.is_object())
+    throw GraphError(spec.file, at, "must be an object {\"type\": ..., \"params\": ...}");
+  if (block.contains("params") && !block["params"].is_object())
+    throw GraphError(spec.file, at + "/params", "must be an object");
   if (registry && block.is_object() && block.contains("type") && block["type"].is_string()) {
     if (const BlockType* type = registry->find(block["type"].get<std::string>())) {
       std::vector<std::string> names;

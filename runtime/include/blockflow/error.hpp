@@ -58,6 +58,10 @@ class RunError : public Error {
 /// The candidate closest to `word` by edit distance, or "" when none is reasonably close.
 std::string closest_match(std::string_view word, const std::vector<std::string>& candidates);
 
+/// `token` as one reference token of a JSON pointer (RFC 6901: '~' as "~0", '/' as "~1"), e.g.
+/// a block id in "/blocks/<id>".
+std::string json_pointer_token(std::string_view token);
+
 /// "a, b, c" for error messages.
 std::string join(const std::vector<std::string>& items, std::string_view sep = ", ");
 
