@@ -282,6 +282,25 @@ TEST(CsvSource, DataErrorsNameFileAndLine) {
   EXPECT_EQ(csv_error("# c\nt,v\n\n0,1,5\n1,2,6\n"), ":4: has 3 columns, the header (line 2) 2");
 }
 
+// A UTF-8 byte-order mark (spreadsheets write one) is not part of the first field: a file that
+// starts with one reads as the same file without, with its header or without one.
+TEST(CsvSource, AByteOrderMarkIsNotPartOfTheFirstLine) {
+  TempDir dir;
+  const std::string bom = "\xEF\xBB\xBF";
+  for (const std::string header : {"", "t,v\n", "# c\nt,v\n"}) {
+    SCOPED_TRACE(header);
+    write_file(dir / "s.csv", bom + header + "0,0\n1,10\n2,20\n");
+    auto d = run_source("csv_source", csv_params(dir / "s.csv", "linear"), false,
+                        {{"t_start", 0}, {"t_end", 2}, {"dt", 0.5}});
+    const Recording& r = d->recording("sink");
+    ASSERT_EQ(r.rows(), 5u);
+    for (std::size_t i = 0; i < r.rows(); ++i)
+      EXPECT_DOUBLE_EQ(r.at(i, 1), 5.0 * static_cast<double>(i)) << i;  // the ramp from 0
+  }
+  // elsewhere those bytes are text, and not a number
+  EXPECT_EQ(csv_error("0,1\n" + bom + "1,2\n"), ":2: column 1: '\\xef\\xbb\\xbf1' is not a number");
+}
+
 TEST(CsvSource, PathsOutsideTheGraphFolderAreRefused) {
   expect_error(error_of(one("csv_source", {{"path", "/etc/passwd"}})), "/blocks/src/params/path",
                "must be relative to the graph's folder");
@@ -295,6 +314,11 @@ TEST(CsvSource, ParameterErrors) {
   expect_error(error_of(one("csv_source", {{"path", ""}}), builtins(), kOutside),
                "/blocks/src/params/path", "must not be empty");
   TempDir dir;
+  std::filesystem::create_directories(dir / "data");
+  expect_error(
+      error_of(one("csv_source", {{"path", (dir / "data").string()}}), builtins(), kOutside),
+      "/blocks/src/params/path",
+      "'" + (dir / "data").string() + "' is a folder, expected a CSV file");
   write_file(dir / "s.csv", "0,1\n1,2\n");
   expect_error(
       error_of(one("csv_source", {{"path", (dir / "s.csv").string()}, {"interpolation", "spline"}}),

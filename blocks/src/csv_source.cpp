@@ -33,13 +33,15 @@ class CsvSource final : public Batched<CsvSource> {
               : std::filesystem::path(p.string("path"));
     // The width comes from the first data line; the whole file is read by configure(), once the
     // buffer limit is known.
+    if (std::error_code ec; std::filesystem::is_directory(path_, ec))
+      p.fail("path", "'" + path_.string() + "' is a folder, expected a CSV file");
     std::ifstream in(path_);
     if (!in) p.fail("path", "cannot open '" + path_.string() + "'");
     std::string line;
     std::vector<std::string_view> fields;
     std::size_t lineno = 0, header_line = 0, header_columns = 0;
     while (std::getline(in, line)) {
-      ++lineno;
+      if (++lineno == 1) csv::drop_byte_order_mark(line);
       if (blank_or_comment(line)) continue;
       split_fields(line, fields);
       double v;
@@ -78,7 +80,7 @@ class CsvSource final : public Batched<CsvSource> {
     bool header_skipped = false;
     const double per_row = 8.0 * (1 + w_ * (cubic_ ? 2 : 1));
     while (std::getline(in, line)) {
-      ++lineno;
+      if (++lineno == 1) csv::drop_byte_order_mark(line);
       if (blank_or_comment(line)) continue;
       split_fields(line, fields);
       double v;

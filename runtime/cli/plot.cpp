@@ -109,7 +109,7 @@ void render_plot(const PlotRequest& r) {
   std::size_t lineno = 0;
   bool found = false;
   while (!found && std::getline(in, header)) {
-    ++lineno;
+    if (++lineno == 1) csv::drop_byte_order_mark(header);
     found = !csv::blank_or_comment(header);
   }
   if (!found) bad(r, "/csv", "'" + r.csv.string() + "' has no header line \"t,...\"");

@@ -31,6 +31,12 @@ inline void split_fields(std::string_view line, std::vector<std::string_view>& o
   }
 }
 
+/// Drops the UTF-8 byte-order mark that some programs (spreadsheets) write before a file's first
+/// line: it is not part of the line's first field. Called on the first line only.
+inline void drop_byte_order_mark(std::string& first_line) {
+  if (first_line.starts_with("\xEF\xBB\xBF")) first_line.erase(0, 3);
+}
+
 /// True for a line with nothing but white space, or whose first other character is '#'.
 inline bool blank_or_comment(std::string_view line) {
   const auto p = line.find_first_not_of(" \t\r");
