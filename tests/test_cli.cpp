@@ -317,5 +317,107 @@ TEST(Cli, SinkPathOutsideTheOutputFolderIsRefused) {
   expect_delayed_sine(read_csv(dir / "abs.csv"), 0.5, 1);
 }
 
+// One writer per file, however its path is spelled: a sink given the metrics report's file by an
+// absolute path, through "." and "..", or two sinks on one file, relative and absolute.
+TEST(Cli, OneWriterPerFileWhateverTheSpelling) {
+  TempDir dir;
+  const auto out = dir / "out";
+  std::filesystem::create_directories(out / "sub");
+  const std::string base =
+      "run " + example() + " --out " + out.string() + " --allow-outside-paths --set sink.path=";
+  for (const std::string& path : {(out / "metrics.json").string(),
+                                  (dir / "." / "out" / "sub" / ".." / "metrics.json").string()}) {
+    const auto r = run_cli(base + path);
+    EXPECT_EQ(r.status, 2) << path;
+    EXPECT_TRUE(one_line(r.err)) << r.err;
+    EXPECT_TRUE(contains(r.err, example() + ": /blocks/sink/params/path: '" + path +
+                                    "' is also written by the run's metrics report"))
+        << r.err;
+  }
+  TempDir g;
+  write_file(
+      g / "g.json",
+      graph({{"t_end", 1}, {"dt", 0.1}},
+            {{"src", {{"type", "sine"}}},
+             {"a", {{"type", "csv_sink"}, {"params", {{"path", "a.csv"}}}}},
+             {"b", {{"type", "csv_sink"}, {"params", {{"path", (out / "a.csv").string()}}}}}},
+            {{{"from", "src.y"}, {"to", "a.u"}}, {{"from", "src.y"}, {"to", "b.u"}}})
+          .dump());
+  const auto r = run_cli("validate " + (g / "g.json").string() + " --out " + out.string() +
+                         " --allow-outside-paths");
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_TRUE(contains(r.err, "/blocks/b/params/path: '" + (out / "a.csv").string() +
+                                  "' is also written by block 'a'"))
+      << r.err;
+}
+
+// --set on a graph whose block, params or simulation is not an object: the builder's message
+// for that place (exit 2, one line), not a failure inside the JSON library.
+TEST(Cli, SetOnAGraphOfTheWrongShape) {
+  TempDir dir;
+  struct Case {
+    json doc;
+    std::string set, message;
+  };
+  const json sine = {{"type", "sine"}};
+  const std::vector<Case> cases = {
+      {graph({{"t_end", 1}, {"dt", 0.1}}, {{"src", 5}}, json::array()), "src.amplitude=2",
+       "/blocks/src: must be an object"},
+      {graph({{"t_end", 1}, {"dt", 0.1}}, {{"src", {{"type", "sine"}, {"params", {1}}}}},
+             json::array()),
+       "src.amplitude=2", "/blocks/src/params: must be an object"},
+      {graph(json("fast"), {{"src", sine}}, json::array()), "simulation.dt=0.1",
+       "/simulation: must be an object"},
+  };
+  for (const Case& c : cases) {
+    write_file(dir / "g.json", c.doc.dump());
+    for (const char* cmd : {"run", "validate", "dot"}) {
+      const auto r = run_cli(std::string(cmd) + " " + (dir / "g.json").string() + " --out " +
+                             (dir / "out").string() + " --set " + c.set);
+      EXPECT_EQ(r.status, 2) << cmd << " " << c.set << ": " << r.err;
+      EXPECT_TRUE(one_line(r.err)) << r.err;
+      EXPECT_EQ(r.err.rfind((dir / "g.json").string() + ": " + c.message, 0), 0u) << r.err;
+    }
+  }
+}
+
+// Options may come before the graph: each --set and --plugin-path takes one value.
+TEST(Cli, OptionsBeforeTheGraph) {
+  TempDir dir;
+  const auto r =
+      run_cli("run --set delay.delay=0.3 --plugin-path " + dir.path().string() +
+              " --set simulation.t_end=5 --out " + dir.path().string() + " " + example());
+  ASSERT_EQ(r.status, 0) << r.err;
+  expect_delayed_sine(read_csv(dir / "out.csv"), 0.3, 5);
+  EXPECT_EQ(run_cli("validate --set delay.delay=0.3 " + example()).status, 0);
+}
+
+// An earlier run's metrics report, whole or partial, never stays beside a new run's data: a
+// failed run and a run with no metrics block remove both files.
+TEST(Cli, NoEarlierMetricsStayBesideANewRun) {
+  TempDir dir;
+  const auto out = dir / "out";
+  // x' = 1000 x from x0 = 1 overflows a double near t = 0.71.
+  const auto blowup = dir / "blowup.json";
+  write_file(blowup, graph({{"t_end", 2}, {"dt", 0.001}},
+                           {{"i", {{"type", "integrator"}, {"params", {{"x0", {1}}}}}},
+                            {"g", {{"type", "gain"}, {"params", {{"k", 1000}}}}},
+                            {"m", {{"type", "metrics"}}}},
+                           {{{"from", "i.y"}, {"to", "g.u"}},
+                            {{"from", "g.y"}, {"to", "i.u"}},
+                            {{"from", "i.y"}, {"to", "m.estimate"}},
+                            {{"from", "g.y"}, {"to", "m.reference"}}})
+                         .dump());
+  for (const auto& [graph_file, status] :
+       {std::pair{example(), 0}, std::pair{blowup.string(), 1}}) {
+    write_file(out / "metrics.json", "{\"from\": \"an earlier run\"}\n");
+    write_file(out / "metrics.json.partial", "{\"from\": \"an earlier run\"}\n");
+    const auto r = run_cli("run " + graph_file + " --out " + out.string());
+    EXPECT_EQ(r.status, status) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(out / "metrics.json")) << graph_file;
+    EXPECT_FALSE(std::filesystem::exists(out / "metrics.json.partial")) << graph_file;
+  }
+}
+
 }  // namespace
 }  // namespace blockflow::test

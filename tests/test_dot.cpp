@@ -118,6 +118,55 @@ TEST(Dot, QuotesIdsAndValuesThatNeedIt) {
   EXPECT_THAT(d.node_labels.at("sink"), testing::HasSubstr("a 'quoted' name.csv"));
 }
 
+// DOT's keywords cannot name a node unquoted: blocks called node, Edge, graph ... are still
+// drawn, each its own node, with its id in the label.
+TEST(Dot, BlocksNamedLikeDotKeywordsAreDrawn) {
+  if (std::system("command -v dot >/dev/null 2>&1") != 0) GTEST_SKIP() << "graphviz not installed";
+  TempDir dir;
+  json blocks = json::object(), connections = json::array();
+  const std::vector<std::string> ids = {"node", "Edge", "graph", "DIGRAPH", "subgraph", "strict"};
+  for (std::size_t i = 0; i < ids.size(); ++i) {
+    blocks[ids[i]] = {{"type", i == 0 ? "sine" : "gain"}};
+    if (i > 0) connections.push_back({{"from", ids[i - 1] + ".y"}, {"to", ids[i] + ".u"}});
+  }
+  write_file(dir / "g.json", graph({{"t_end", 1}, {"dt", 0.1}}, blocks, connections).dump());
+  const auto r = run_cli("dot " + (dir / "g.json").string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  const Dot d = parse_dot(r.out);
+  EXPECT_EQ(d.node_labels.size(), ids.size()) << r.out;
+  EXPECT_EQ(d.edges.size(), ids.size() - 1) << r.out;
+  for (const std::string& id : ids)
+    EXPECT_TRUE(d.node_labels.count("\"" + id + ".\"")) << id << " in " << r.out;
+  write_file(dir / "g.dot", r.out);
+  const std::string cmd = "dot -Tsvg -o " + (dir / "g.svg").string() + " " +
+                          (dir / "g.dot").string() + " 2>" + (dir / "err").string();
+  EXPECT_EQ(std::system(cmd.c_str()), 0) << read_file(dir / "err");
+  for (const std::string& id : ids)  // each block's label, once
+    EXPECT_THAT(read_file(dir / "g.svg"), testing::HasSubstr(">" + id + "</text>"));
+}
+
+// dot builds the graph as run does, with run's options on paths and buffers.
+TEST(Dot, TakesRunsBuildOptions) {
+  TempDir dir;
+  write_file(dir / "data.csv", "t,y\n0,1\n1,2\n");
+  write_file(dir / "g" / "g.json",
+             graph({{"t_end", 1}, {"dt", 0.1}},
+                   {{"src", {{"type", "csv_source"}, {"params", {{"path", "../data.csv"}}}}},
+                    {"sink", {{"type", "memory_sink"}}}},
+                   json::array({{{"from", "src.y"}, {"to", "sink.u"}}}))
+                 .dump());
+  const std::string g = (dir / "g" / "g.json").string();
+  const auto refused = run_cli("dot " + g);
+  EXPECT_EQ(refused.status, 2);
+  EXPECT_THAT(refused.err, testing::HasSubstr("--allow-outside-paths"));
+  const auto r = run_cli("dot " + g + " --allow-outside-paths");
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(parse_dot(r.out).node_labels.size(), 2u);
+  const auto small = run_cli("dot " + g + " --allow-outside-paths --max-buffer-mb 1e-9");
+  EXPECT_EQ(small.status, 2) << small.err;
+  EXPECT_THAT(small.err, testing::HasSubstr("MiB limit"));
+}
+
 TEST(Dot, RendersWithGraphvizWhenInstalled) {
   if (std::system("command -v dot >/dev/null 2>&1") != 0) GTEST_SKIP() << "graphviz not installed";
   TempDir dir;

@@ -21,7 +21,7 @@ namespace blockflow::cli {
 namespace {
 
 struct BlockVertex {
-  std::string id, label, tooltip;
+  std::string name, label, tooltip;  // name: the DOT node's, see node_name()
 };
 struct ConnectionEdge {
   std::string label, style;
@@ -40,6 +40,24 @@ std::string dot_safe(std::string s) {
     else if (c == '\n' || c == '\r' || c == '\t')
       c = ' ';
   return s;
+}
+
+/// write_graphviz writes a name or value unquoted where DOT allows it, and so writes DOT's
+/// keywords (in any case) bare, where they are a syntax error: such a text gets `mark` appended,
+/// which makes write_graphviz quote it.
+std::string unless_keyword(std::string s, char mark) {
+  std::string lower;
+  for (char c : s)
+    lower += static_cast<char>(c >= 'A' && c <= 'Z' ? c - 'A' + 'a' : c);
+  for (const char* keyword : {"node", "edge", "graph", "digraph", "subgraph", "strict"})
+    if (lower == keyword) return s + mark;
+  return s;
+}
+
+/// The DOT name of block `id`: the id itself, or for a keyword the id and a '.', which no block
+/// id contains, so that no other block has the name ("node."). The label shows the id.
+std::string node_name(const std::string& id) {
+  return unless_keyword(id, '.');
 }
 
 std::string short_value(const json& v) {
@@ -68,10 +86,13 @@ void write_dot(std::ostream& out, const Diagram& d, const GraphSpec& spec) {
         label += "\\n" + dot_safe(k) + " = " + short_value(v);
       }
     }
-    std::string tooltip = entry.contains("description") && entry["description"].is_string()
-                              ? dot_safe(entry["description"].get<std::string>())
-                              : dot_safe(id);
-    vertex[id] = boost::add_vertex(BlockVertex{id, label, tooltip}, g);
+    // A space after a keyword: the text on hover is the same.
+    std::string tooltip =
+        unless_keyword(entry.contains("description") && entry["description"].is_string()
+                           ? dot_safe(entry["description"].get<std::string>())
+                           : dot_safe(id),
+                       ' ');
+    vertex[id] = boost::add_vertex(BlockVertex{node_name(id), label, tooltip}, g);
   }
   for (const ConnectionInfo& c : d.connections())
     boost::add_edge(
@@ -83,7 +104,7 @@ void write_dot(std::ostream& out, const Diagram& d, const GraphSpec& spec) {
         g);
 
   boost::dynamic_properties dp;
-  dp.property("node_id", boost::get(&BlockVertex::id, g));
+  dp.property("node_id", boost::get(&BlockVertex::name, g));
   dp.property("label", boost::get(&BlockVertex::label, g));
   dp.property("tooltip", boost::get(&BlockVertex::tooltip, g));
   dp.property("shape",

@@ -36,7 +36,8 @@ void add_graph_options(CLI::App* cmd, GraphOptions& g) {
   cmd->add_option("graph", g.graph, "graph file (JSON, format blockflow-graph/1)")->required();
   cmd->add_option("--set", g.sets,
                   "override a parameter: <block>.<param>=<json> or simulation.<key>=<json>")
-      ->type_name("KEY=JSON");
+      ->type_name("KEY=JSON")
+      ->allow_extra_args(false);  // one value each, so `run --set k=v g.json` leaves the graph
 }
 
 /// What `run` writes in the output folder besides the graph's sinks and plots.
@@ -159,16 +160,17 @@ void print_reports(const std::vector<std::pair<std::string, bf::json>>& reports)
   }
 }
 
-/// Writes every report to <out>/metrics.json (nothing when there are none). After a run that
-/// did not complete, to metrics.json.partial, like the sinks' files, and a metrics.json of an
-/// earlier run is removed: it would not describe the data beside it.
+/// Writes every report to <out>/metrics.json (nothing when there are none); after a run that
+/// did not complete, to metrics.json.partial, like the sinks' files. An earlier run's report,
+/// whole or partial, is removed either way: it would not describe the data beside it.
 std::filesystem::path write_reports(const std::filesystem::path& out,
                                     const std::vector<std::pair<std::string, bf::json>>& reports,
                                     bool completed) {
   const auto path = out / "metrics.json";
   const auto tmp = out / "metrics.json.partial";
   std::error_code ec;
-  if (!completed) std::filesystem::remove(path, ec);
+  std::filesystem::remove(path, ec);
+  std::filesystem::remove(tmp, ec);
   if (reports.empty()) return {};
   bf::json all = bf::json::object();
   for (const auto& [id, r] : reports)
@@ -224,7 +226,9 @@ int main(int argc, char** argv) {
   GraphOptions dot_g;
   CLI::App* dot = app.add_subcommand(
       "dot", "print the diagram as Graphviz DOT (blockflow dot g.json | dot -Tsvg -o g.svg)");
+  BuildFlags dot_b;
   add_graph_options(dot, dot_g);
+  add_build_options(dot, dot_b);  // the graph builds as run would build it
 
   std::string plot_csv, plot_out;
   bf::cli::PlotRequest plot_req;
@@ -244,7 +248,8 @@ int main(int argc, char** argv) {
     cmd->add_option("--plugin-path", plugin_dirs,
                     "also load plugins from DIR (repeatable; before BLOCKFLOW_PLUGIN_PATH and "
                     "the installed plugins)")
-        ->type_name("DIR");
+        ->type_name("DIR")
+        ->allow_extra_args(false);
 
   try {
     app.parse(argc, argv);
@@ -284,8 +289,7 @@ int main(int argc, char** argv) {
     }
     if (*dot) {
       bf::GraphSpec spec = load(dot_g, registry);
-      auto d = bf::Diagram::build(spec, registry,
-                                  {.output_dir = ".", .reserved_outputs = kReservedOutputs});
+      auto d = bf::Diagram::build(spec, registry, build_options(dot_b, dot_g.graph));
       bf::cli::write_dot(std::cout, *d, spec);
       return 0;
     }
