@@ -351,6 +351,31 @@ TEST(Cli, OneWriterPerFileWhateverTheSpelling) {
       << r.err;
 }
 
+// A sink on the file a csv_source reads would replace the data with the run's output: refused,
+// whichever of the two blocks is configured first (in the order of their ids), and the data
+// stay as they were.
+TEST(Cli, ASinkOnTheFileASourceReadsIsRefused) {
+  for (const auto& [source, sink] : {std::pair{"a_src", "z_sink"}, std::pair{"z_src", "a_sink"}}) {
+    TempDir dir;
+    const std::string data = "t,v\n0,1\n1,2\n";
+    write_file(dir / "rec.csv", data);
+    write_file(dir / "g.json",
+               graph({{"t_end", 1}, {"dt", 0.1}},
+                     {{source, {{"type", "csv_source"}, {"params", {{"path", "rec.csv"}}}}},
+                      {sink, {{"type", "csv_sink"}, {"params", {{"path", "rec.csv"}}}}}},
+                     {{{"from", std::string(source) + ".y"}, {"to", std::string(sink) + ".u"}}})
+                   .dump());
+    const auto r = run_cli("run " + (dir / "g.json").string() + " --out " + dir.path().string());
+    EXPECT_EQ(r.status, 2) << r.err;
+    EXPECT_TRUE(one_line(r.err)) << r.err;
+    EXPECT_TRUE(contains(r.err, (dir / "g.json").string() + ": /blocks/" + source +
+                                    "/params/path: '" + (dir / "rec.csv").string() +
+                                    "' is written by block '" + sink + "' in this run"))
+        << r.err;
+    EXPECT_EQ(read_file(dir / "rec.csv"), data);
+  }
+}
+
 // --set on a graph whose block, params or simulation is not an object: the builder's message
 // for that place (exit 2, one line), not a failure inside the JSON library.
 TEST(Cli, SetOnAGraphOfTheWrongShape) {

@@ -68,6 +68,7 @@ class CsvSource final : public Batched<CsvSource> {
 
  protected:
   void do_configure(const Configuration& c) override {
+    if (c.reads_file) c.reads_file(path_, "path");
     const std::size_t limit = c.build->max_buffer_bytes;
     w_ = columns_ - 1;
     t_.clear();

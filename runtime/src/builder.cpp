@@ -67,6 +67,7 @@ class DiagramAssembler {
     check_drivers();
     resolve_widths();
     configure_blocks();
+    check_inputs_are_not_written();
     check_plot_sources();
     schedule();
     describe_connections();
@@ -467,6 +468,18 @@ class DiagramAssembler {
     }
   }
 
+  /// No block writes a file that a block reads (Configuration::reads_file), whichever of the
+  /// two was configured first.
+  void check_inputs_are_not_written() {
+    for (const Input& in : inputs_)
+      if (const auto it = outputs_.find(in.identity);
+          it != outputs_.end() && it->second.starts_with("block '"))
+        fail("/blocks/" + json_pointer_token(nodes_[in.block].id) + "/params/" +
+                 json_pointer_token(in.param),
+             "'" + in.file.string() + "' is written by " + it->second +
+                 " in this run, which would replace the data it reads");
+  }
+
   void configure_blocks() {
     for (std::size_t b = 0; b < nodes_.size(); ++b) {
       std::vector<std::string> sources;
@@ -486,6 +499,9 @@ class DiagramAssembler {
                       [this, b](std::size_t port) {
                         return "/connections/" +
                                std::to_string(connections_[*drivers_[b][port]].index);
+                      },
+                      [this, b](const std::filesystem::path& file, const std::string& param) {
+                        inputs_.push_back({file_identity(file), file, b, param});
                       }};
       try {
         nodes_[b].block->configure(c);
@@ -603,6 +619,12 @@ class DiagramAssembler {
   std::map<std::string, std::size_t> index_;
   /// Files that sinks, plots and the caller will write (lexically normal) -> who writes each.
   std::map<std::filesystem::path, std::string> outputs_;
+  struct Input {
+    std::filesystem::path identity, file;  // file_identity(file), and as the block named it
+    std::size_t block = 0;
+    std::string param;
+  };
+  std::vector<Input> inputs_;  // files that blocks read (Configuration::reads_file)
   std::vector<std::vector<std::optional<std::size_t>>> drivers_;  // per block, per input
   std::vector<Connection> connections_;
   std::vector<std::vector<int>> in_w_, out_w_;

@@ -75,6 +75,10 @@ struct Configuration {
   /// The JSON pointer of the connection that drives input `port` ("/connections/3"), for
   /// errors about that signal (a width that does not fit). Valid during configure() only.
   std::function<std::string(std::size_t port)> input_pointer;
+  /// Declares that the block reads `file` (a source's data), named by its parameter `param`:
+  /// the build refuses the graph when a block of the run writes that file, which would replace
+  /// the data with the run's output. Valid during configure() only.
+  std::function<void(const std::filesystem::path& file, const std::string& param)> reads_file;
 
   /// Throws GraphError at the connection driving input `port` of the block whose graph is
   /// `file` (Params::file()).
