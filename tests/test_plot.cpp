@@ -278,7 +278,16 @@ TEST(GraphPlots, MissingGnuplotStopsBeforeRunning) {
   auto r = run_cli("run " + (dir / "g.json").string() + " --out " + (dir / "out").string(),
                    "BLOCKFLOW_GNUPLOT=/nonexistent/gnuplot");
   EXPECT_EQ(r.status, 1);
-  EXPECT_THAT(r.err, testing::HasSubstr("gnuplot is not installed"));
+  EXPECT_THAT(r.err, testing::HasSubstr("the graph declares 1 plots, but "
+                                        "BLOCKFLOW_GNUPLOT='/nonexistent/gnuplot' is not an "
+                                        "executable file"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "out/sig.csv"));
+  // no gnuplot on PATH
+  r = run_cli("run " + (dir / "g.json").string() + " --out " + (dir / "out").string(),
+              "PATH=" + dir.path().string() + " BLOCKFLOW_GNUPLOT=");
+  EXPECT_EQ(r.status, 1);
+  EXPECT_THAT(r.err,
+              testing::HasSubstr("the graph declares 1 plots, but gnuplot is not installed"));
   EXPECT_FALSE(std::filesystem::exists(dir / "out/sig.csv"));
   r = run_cli("run " + (dir / "g.json").string() + " --no-plots --out " + (dir / "out").string(),
               "BLOCKFLOW_GNUPLOT=/nonexistent/gnuplot");

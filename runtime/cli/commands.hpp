@@ -35,6 +35,9 @@ void render_plot(const PlotRequest& request);
 
 /// The gnuplot executable ($BLOCKFLOW_GNUPLOT, else "gnuplot" on PATH); "" when there is none.
 std::string find_gnuplot();
+/// Why find_gnuplot() finds none, for messages: not installed, or $BLOCKFLOW_GNUPLOT names no
+/// executable file.
+std::string why_no_gnuplot();
 
 /// Draws the graph's "plots" after a completed run into `out_dir`; returns the files written.
 std::vector<std::filesystem::path> render_graph_plots(const Diagram& d, const std::string& graph,

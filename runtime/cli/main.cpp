@@ -314,8 +314,8 @@ int main(int argc, char** argv) {
     const bool draw = !d->plots().empty() && !no_plots;
     if (draw && bf::cli::find_gnuplot().empty())
       throw bf::RunError("the graph declares " + std::to_string(d->plots().size()) +
-                         " plots but gnuplot is not installed (Debian: apt-get install "
-                         "gnuplot-nox); --no-plots runs without them");
+                         " plots, but " + bf::cli::why_no_gnuplot() +
+                         "; --no-plots runs without them");
     std::error_code ec;
     std::filesystem::create_directories(out_dir, ec);
     if (ec) {

@@ -100,6 +100,14 @@ std::string find_gnuplot() {
   return "";
 }
 
+std::string why_no_gnuplot() {
+  if (const char* env = std::getenv("BLOCKFLOW_GNUPLOT"); env && *env)
+    return "BLOCKFLOW_GNUPLOT='" + std::string(env) +
+           "' is not an executable file (unset, gnuplot is looked up on PATH)";
+  return "gnuplot is not installed (Debian: apt-get install gnuplot-nox; or set "
+         "BLOCKFLOW_GNUPLOT)";
+}
+
 void render_plot(const PlotRequest& r) {
   std::ifstream in(r.csv);
   if (!in) bad(r, "/csv", "cannot read '" + r.csv.string() + "': " + std::strerror(errno));
@@ -191,10 +199,7 @@ void render_plot(const PlotRequest& r) {
   if (ext != ".png" && ext != ".svg")
     bad(r, "/out", "the figure must end in .png or .svg, got '" + r.out.string() + "'");
   const std::string gnuplot = find_gnuplot();
-  if (gnuplot.empty())
-    throw RunError("cannot draw '" + r.out.string() +
-                   "': gnuplot is not installed (Debian: apt-get install gnuplot-nox; or set "
-                   "BLOCKFLOW_GNUPLOT)");
+  if (gnuplot.empty()) throw RunError("cannot draw '" + r.out.string() + "': " + why_no_gnuplot());
 
   const int n = static_cast<int>(panels.size());
   const int width = 900, height = std::max(420, 70 + 250 * n);
