@@ -374,6 +374,20 @@ TEST(Cli, ASinkOnTheFileASourceReadsIsRefused) {
         << r.err;
     EXPECT_EQ(read_file(dir / "rec.csv"), data);
   }
+  // nor what the run writes besides its sinks: the metrics report
+  TempDir dir;
+  write_file(dir / "metrics.json", "t,v\n0,1\n1,2\n");
+  write_file(dir / "g.json",
+             graph({{"t_end", 1}, {"dt", 0.1}},
+                   {{"src", {{"type", "csv_source"}, {"params", {{"path", "metrics.json"}}}}},
+                    {"sink", {{"type", "memory_sink"}}}},
+                   {{{"from", "src.y"}, {"to", "sink.u"}}})
+                 .dump());
+  const auto r = run_cli("run " + (dir / "g.json").string() + " --out " + dir.path().string());
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_TRUE(contains(r.err, "/blocks/src/params/path: '" + (dir / "metrics.json").string() +
+                                  "' is written by the run's metrics report in this run"))
+      << r.err;
 }
 
 // --set on a graph whose block, params or simulation is not an object: the builder's message

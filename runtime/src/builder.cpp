@@ -436,10 +436,11 @@ class DiagramAssembler {
     }
   }
 
-  /// Records that `who` writes `file`; returns who wrote it first, or "" when it was free.
-  std::string claim(const std::filesystem::path& file, const std::string& who) {
-    const auto [it, inserted] = outputs_.emplace(file_identity(file), who);
-    return inserted ? std::string() : it->second;
+  /// Records that `who` (a block when `block`) writes `file`; returns who wrote it first, or ""
+  /// when it was free.
+  std::string claim(const std::filesystem::path& file, const std::string& who, bool block = false) {
+    const auto [it, inserted] = outputs_.emplace(file_identity(file), Writer{who, block});
+    return inserted ? std::string() : it->second.who;
   }
   /// One name for every spelling of a file: absolute, with ".", ".." and the symbolic links of
   /// its existing folders resolved (out/a.csv, ./out/a.csv and /abs/out/a.csv are one file).
@@ -454,10 +455,10 @@ class DiagramAssembler {
   void check_plot_sources() {
     for (const PlotSpec& plot : d_->plots_) {
       const auto it = outputs_.find(file_identity(options_.output_dir / plot.csv));
-      if (it != outputs_.end() && it->second.starts_with("block '")) continue;
+      if (it != outputs_.end() && it->second.block) continue;
       std::vector<std::string> written;
-      for (const auto& [file, who] : outputs_)
-        if (who.starts_with("block '") && file.extension() != ".partial")
+      for (const auto& [file, writer] : outputs_)
+        if (writer.block && file.extension() != ".partial")
           written.push_back(
               file.lexically_relative(file_identity(options_.output_dir)).generic_string());
       fail(plot.pointer + "/csv", "'" + plot.csv +
@@ -468,15 +469,14 @@ class DiagramAssembler {
     }
   }
 
-  /// No block writes a file that a block reads (Configuration::reads_file), whichever of the
-  /// two was configured first.
+  /// Nothing the run writes is a file that a block reads (Configuration::reads_file), whichever
+  /// of the two was configured first.
   void check_inputs_are_not_written() {
     for (const Input& in : inputs_)
-      if (const auto it = outputs_.find(in.identity);
-          it != outputs_.end() && it->second.starts_with("block '"))
+      if (const auto it = outputs_.find(in.identity); it != outputs_.end())
         fail("/blocks/" + json_pointer_token(nodes_[in.block].id) + "/params/" +
                  json_pointer_token(in.param),
-             "'" + in.file.string() + "' is written by " + it->second +
+             "'" + in.file.string() + "' is written by " + it->second.who +
                  " in this run, which would replace the data it reads");
   }
 
@@ -494,7 +494,7 @@ class DiagramAssembler {
                         return it == index_.end() ? nullptr : nodes_[it->second].block.get();
                       },
                       [this, b](const std::filesystem::path& file) {
-                        return claim(file, "block '" + nodes_[b].id + "'");
+                        return claim(file, "block '" + nodes_[b].id + "'", /*block=*/true);
                       },
                       [this, b](std::size_t port) {
                         return "/connections/" +
@@ -618,7 +618,11 @@ class DiagramAssembler {
   std::vector<Diagram::Node> nodes_;
   std::map<std::string, std::size_t> index_;
   /// Files that sinks, plots and the caller will write (lexically normal) -> who writes each.
-  std::map<std::filesystem::path, std::string> outputs_;
+  struct Writer {
+    std::string who;     // for messages: "block 's1'", "/plots/0/out", ...
+    bool block = false;  // a block of the graph (a sink), not a plot or the caller
+  };
+  std::map<std::filesystem::path, Writer> outputs_;  // by file_identity()
   struct Input {
     std::filesystem::path identity, file;  // file_identity(file), and as the block named it
     std::size_t block = 0;
