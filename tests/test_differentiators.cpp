@@ -4,6 +4,7 @@
 #include <cmath>
 #include <complex>
 #include <numbers>
+#include <random>
 
 #include "block_helpers.hpp"
 #include "blockflow/differentiator/chain.hpp"
@@ -67,6 +68,64 @@ TEST(Gains, DefaultKIsBinomial) {
   EXPECT_EQ(differentiator::binomial_gains(1), (std::vector<double>{1}));
   for (auto r : differentiator::polynomial_roots(differentiator::binomial_gains(6)))
     EXPECT_NEAR(std::abs(r + 1.0), 0.0, 0.1);  // a 6-fold root at -1, perturbed by round-off
+}
+
+/// s^n + k_1 s^(n-1) + ... + k_n with the given roots, multiplied out in doubles.
+std::vector<double> monic_with_roots(const std::vector<std::complex<double>>& roots) {
+  std::vector<std::complex<double>> c = {1.0};
+  for (auto r : roots) {
+    c.push_back(0.0);
+    for (std::size_t i = c.size() - 1; i > 0; --i)
+      c[i] -= r * c[i - 1];
+  }
+  std::vector<double> k;
+  for (std::size_t i = 1; i < c.size(); ++i)
+    k.push_back(c[i].real());
+  return k;
+}
+
+// The Hurwitz test is exact: roots on the imaginary axis are refused however the eigenvalues
+// round, and a tight stable cluster, whose computed eigenvalues cross the axis, is accepted.
+TEST(Gains, HurwitzTestIsExact) {
+  using differentiator::is_hurwitz;
+  for (int n = 1; n <= differentiator::kMaxOrder; ++n)
+    EXPECT_TRUE(is_hurwitz(differentiator::binomial_gains(n))) << n;
+  EXPECT_TRUE(is_hurwitz({2, 1}));      // (s + 1)^2
+  EXPECT_FALSE(is_hurwitz({1, 1, 1}));  // (s + 1)(s^2 + 1): roots +-i
+  EXPECT_FALSE(is_hurwitz({1, 9, 9}));  // (s + 1)(s^2 + 9): roots +-3i
+  EXPECT_FALSE(is_hurwitz({0, 1}));     // s^2 + 1
+  EXPECT_FALSE(is_hurwitz({1, 0}));     // a root at 0
+  EXPECT_FALSE(is_hurwitz({1, -2}));    // a root at 1
+  EXPECT_FALSE(is_hurwitz({1, 1, 1, 0.5}));
+  EXPECT_FALSE(is_hurwitz({std::nan(""), 1}));
+  // (s + 0.01)^12: the companion matrix's eigenvalues scatter to Re = +0.0015.
+  std::vector<double> cluster = differentiator::binomial_gains(12);
+  for (std::size_t i = 0; i < cluster.size(); ++i)
+    cluster[i] *= std::pow(0.01, static_cast<double>(i + 1));
+  EXPECT_TRUE(is_hurwitz(cluster));
+  // Against the roots themselves, over orders: roots at least 0.05 from the axis on either
+  // side, so that rounding the coefficients cannot move one across it.
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> re(0.05, 2), im(0.05, 2);
+  for (int trial = 0; trial < 400; ++trial) {
+    const int n = 1 + trial % 8;
+    const bool stable = trial % 3 != 0;
+    std::vector<std::complex<double>> roots;
+    while (static_cast<int>(roots.size()) < n) {
+      if (n - roots.size() >= 2 && rng() % 2 == 0) {  // a complex pair
+        const std::complex<double> r(-re(rng), im(rng));
+        roots.push_back(r);
+        roots.push_back(std::conj(r));
+      } else {
+        roots.push_back(-re(rng));
+      }
+    }
+    if (!stable) {  // the last root (with its conjugate) into the right half-plane
+      roots.back() = {-roots.back().real(), roots.back().imag()};
+      if (roots.back().imag() != 0) roots[n - 2] = std::conj(roots.back());
+    }
+    EXPECT_EQ(is_hurwitz(monic_with_roots(roots)), stable) << "trial " << trial;
+  }
 }
 
 // ---- closed-form steady state ------------------------------------------------------------------
@@ -242,6 +301,15 @@ TEST_P(ParamErrors, AreReportedAtTheParameter) {
   EXPECT_THAT(param_error(t, {{"k", {1, -2}}, {"order", 2}}),
               testing::AllOf(testing::HasSubstr("/blocks/diff/params/k"),
                              testing::HasSubstr("not Hurwitz"), testing::HasSubstr("1+0i")));
+  EXPECT_THAT(param_error(t, {{"k", {1, 1, 1}}, {"order", 3}}),
+              testing::AllOf(testing::HasSubstr("/blocks/diff/params/k"),
+                             testing::HasSubstr("not Hurwitz: roots with Re >= 0: 0+1i, 0-1i")));
+  EXPECT_THAT(param_error(t, {{"R", 1e100}}),
+              testing::AllOf(testing::HasSubstr("/blocks/diff/params/R"),
+                             testing::HasSubstr("overflows a double at R = 1e+100")));
+  EXPECT_THAT(param_error(t, {{"R", {{"R0", 1e30}, {"p", 7}, {"t_max", 1e12}}}}),
+              testing::AllOf(testing::HasSubstr("/blocks/diff/params/R"),
+                             testing::HasSubstr("overflows a double at R = 1e+114")));
   EXPECT_THAT(param_error(t, {{"k", {4, 6, 4}}}),
               testing::HasSubstr("must have order = 4 elements, got 3"));
   EXPECT_THAT(param_error(t, {{"order", 0}}), testing::HasSubstr("/blocks/diff/params/order"));

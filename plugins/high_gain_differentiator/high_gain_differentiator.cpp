@@ -14,6 +14,7 @@ class HighGainDifferentiator final : public Batched<HighGainDifferentiator<N>> {
 
  public:
   explicit HighGainDifferentiator(const Params& p) : cfg_(parse_chain(p)), gains_(cfg_.k, 0.0) {
+    check_gains_finite(p, gains_, cfg_.R);
     this->declare_input("u", 1, /*feedthrough=*/false);
     this->declare_output("x", cfg_.order);
     this->declare_states(static_cast<std::size_t>(cfg_.order));

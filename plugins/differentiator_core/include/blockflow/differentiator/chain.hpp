@@ -19,6 +19,7 @@
 #include <vector>
 
 #include <Eigen/Dense>
+#include <boost/multiprecision/cpp_int.hpp>
 
 #include "blockflow/params.hpp"
 #include "blockflow/registry.hpp"
@@ -40,6 +41,8 @@ struct GainSchedule {
   }
   /// R is R0 at t and after.
   bool constant_at(double t) const { return !scheduled || t > t_max; }
+  /// The largest R of the run: R0, or R0 t_max^p where that is larger.
+  double largest() const { return scheduled ? std::max(R0, R0 * std::pow(t_max, p)) : R0; }
 };
 
 /// The order as a compile-time constant: the loops below take either a std::size_t or this, so
@@ -103,6 +106,19 @@ class ShiftedGains {
   std::vector<double> a_;  // a_ij = k_j D^(j-i) / (j-i)!, upper triangle
 };
 
+/// Refuses, at the parameter R, gains that overflow a double at the schedule's largest R: the
+/// run would be NaN from its first step. The gains grow with R (their coefficients are positive
+/// for Hurwitz k and a shift D >= 0), so the largest R decides.
+inline void check_gains_finite(const Params& p, const ShiftedGains& gains, const GainSchedule& R) {
+  const double largest = R.largest();
+  const std::vector<double> g = gains.evaluate(largest);
+  for (std::size_t i = 0; i < g.size(); ++i)
+    if (!std::isfinite(g[i]))
+      p.fail("R", "gain g_" + std::to_string(i + 1) +
+                      " overflows a double at R = " + Params::show(largest) + " (it grows as R^" +
+                      std::to_string(i + 1) + "): take a smaller R or a lower order");
+}
+
 /// f.template operator()<N>() for N = n, 1 <= n <= kMaxOrder: how a block picks, once, the
 /// kernel specialised on its order.
 template <class F>
@@ -149,6 +165,32 @@ inline std::vector<std::complex<double>> polynomial_roots(const std::vector<doub
   for (Eigen::Index i = 0; i < n; ++i)
     roots.push_back(es.eigenvalues()(i));
   return roots;
+}
+
+/// Whether s^n + k_1 s^(n-1) + ... + k_n is strictly Hurwitz (every root has Re < 0), decided
+/// exactly: the Routh array over the rationals that the doubles k are, all of its first column
+/// positive. A root on the imaginary axis (s^3 + s^2 + s + 1) is refused, and a stable cluster of
+/// roots that the companion matrix's eigenvalues scatter across the axis ((s + 0.01)^12) is not.
+inline bool is_hurwitz(const std::vector<double>& k) {
+  using Rational = boost::multiprecision::cpp_rational;
+  for (double v : k)
+    if (!std::isfinite(v)) return false;
+  // Rows of the Routh array: [a0, a2, a4, ...] and [a1, a3, ...] for a = (1, k_1, ..., k_n).
+  const std::size_t n = k.size();
+  std::vector<Rational> upper, lower;
+  for (std::size_t i = 0; i <= n; ++i)
+    (i % 2 == 0 ? upper : lower).push_back(i == 0 ? Rational(1) : Rational(k[i - 1]));
+  for (std::size_t row = 1; row <= n; ++row) {
+    if (lower.empty() || lower[0] <= 0) return false;
+    std::vector<Rational> next;
+    for (std::size_t j = 0; j + 1 < upper.size(); ++j) {
+      const Rational b = j + 1 < lower.size() ? lower[j + 1] : Rational(0);
+      next.push_back(upper[j + 1] - upper[0] * b / lower[0]);
+    }
+    upper = std::move(lower);
+    lower = std::move(next);
+  }
+  return true;
 }
 
 /// Binomial coefficients of (s + 1)^n without the leading 1: all roots at -1.
@@ -205,11 +247,18 @@ inline ChainConfig parse_chain(const Params& p) {
   } else {
     c.k = binomial_gains(c.order);
   }
-  std::vector<std::string> bad;
-  for (auto r : polynomial_roots(c.k))
-    if (!(r.real() < 0)) bad.push_back(format_root(r));
-  if (!bad.empty())
-    p.fail("k", "s^n + k_1 s^(n-1) + ... + k_n is not Hurwitz: roots with Re >= 0: " + join(bad));
+  if (!is_hurwitz(c.k)) {
+    // The decision is exact; the roots named are the eigenvalues nearest the right half-plane,
+    // with a real part within rounding of 0 shown as 0.
+    std::vector<std::string> bad;
+    for (auto r : polynomial_roots(c.k)) {
+      const double tiny = 1e-9 * std::max(1.0, std::abs(r));
+      if (std::abs(r.real()) < tiny) r.real(0);
+      if (!(r.real() < 0)) bad.push_back(format_root(r));
+    }
+    p.fail("k", "s^n + k_1 s^(n-1) + ... + k_n is not Hurwitz: roots with Re >= 0: " +
+                    (bad.empty() ? std::string("(none found numerically)") : join(bad)));
+  }
   const json& R = p.raw("R");
   if (R.is_object()) {
     for (const auto& [key, v] : R.items())
