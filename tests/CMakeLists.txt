@@ -27,7 +27,7 @@ set_tests_properties(install_and_external_plugin PROPERTIES TIMEOUT 300)
 
 # Broken and throwing plugin fixtures, in their own folder (never on the default search path).
 set(BLOCKFLOW_FIXTURE_PLUGIN_DIR ${CMAKE_CURRENT_BINARY_DIR}/plugin_fixtures)
-foreach(fixture wrong_abi no_symbols throwing)
+foreach(fixture wrong_abi no_symbols throwing register_throws)
   add_library(fixture_${fixture} MODULE fixtures/${fixture}.cpp)
   set_target_properties(fixture_${fixture} PROPERTIES PREFIX "" OUTPUT_NAME ${fixture}
                         LIBRARY_OUTPUT_DIRECTORY ${BLOCKFLOW_FIXTURE_PLUGIN_DIR})
@@ -35,7 +35,7 @@ foreach(fixture wrong_abi no_symbols throwing)
 endforeach()
 target_compile_definitions(test_plugins PRIVATE
   BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
-add_dependencies(test_plugins fixture_wrong_abi fixture_no_symbols fixture_throwing
+add_dependencies(test_plugins fixture_wrong_abi fixture_no_symbols fixture_throwing fixture_register_throws
                  high_gain_differentiator two_step_differentiator)
 foreach(t test_differentiators test_paper_graphs test_compensation)
   add_dependencies(${t} high_gain_differentiator two_step_differentiator)

@@ -57,9 +57,38 @@ TEST(Plugins, FileThatIsNotALibraryDoesNotCrashTheLoader) {
   load_plugins(r, {dir.path()});
   // The bad file is recorded with a reason; the good one next to it still loads.
   ASSERT_EQ(r.failed_plugins().count((dir / "garbage.so").string()), 1u);
+  // with the dynamic loader's own reason
   EXPECT_THAT(r.failed_plugins().at((dir / "garbage.so").string()),
-              testing::HasSubstr("cannot load"));
+              testing::AllOf(testing::HasSubstr("cannot load " + (dir / "garbage.so").string()),
+                             testing::AnyOf(testing::HasSubstr("file too short"),
+                                            testing::HasSubstr("invalid ELF header"))));
   EXPECT_NE(r.find("throws_in_step"), nullptr);
+}
+
+// A registration that throws anything is a plugin that failed to load, not an abort.
+TEST(Plugins, RegistrationThrowingANonStandardExceptionIsRecorded) {
+  Registry r;
+  load_plugins(r, {kFixtures});
+  const auto file = (kFixtures / "register_throws.so").string();
+  ASSERT_EQ(r.failed_plugins().count(file), 1u);
+  EXPECT_THAT(r.failed_plugins().at(file),
+              testing::HasSubstr("registration failed: it threw something that is not a "
+                                 "std::exception"));
+  const auto cli = run_cli("blocks --plugin-path " + kFixtures.string());
+  EXPECT_EQ(cli.status, 0) << cli.err;
+  EXPECT_THAT(cli.out, testing::HasSubstr("not loaded: " + file));
+}
+
+// A --plugin-path that is not a folder is a typo: exit 2, one line.
+TEST(Plugins, PluginPathThatIsNoFolderIsRefused) {
+  TempDir dir;
+  write_file(dir / "file.so", "");
+  for (const auto& [path, why] : {std::pair{(dir / "nope").string(), "no such folder"},
+                                  std::pair{(dir / "file.so").string(), "not a folder"}}) {
+    const auto r = run_cli("blocks --plugin-path " + path);
+    EXPECT_EQ(r.status, 2);
+    EXPECT_EQ(r.err, "blockflow: --plugin-path " + path + ": " + why + "\n");
+  }
 }
 
 TEST(Plugins, BadPluginsInAFolderAreRecordedAndLoadingGoesOn) {

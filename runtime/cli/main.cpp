@@ -262,6 +262,13 @@ int main(int argc, char** argv) {
     return kExitBadInput;
   }
 
+  // A folder named on the command line that is not there is a typo, not an empty folder.
+  for (const std::string& dir : plugin_dirs)
+    if (std::error_code ec; !std::filesystem::is_directory(dir, ec)) {
+      std::cerr << "blockflow: --plugin-path " << dir << ": "
+                << (std::filesystem::exists(dir, ec) ? "not a folder" : "no such folder") << "\n";
+      return kExitBadInput;
+    }
   bf::Registry registry;
   bf::register_builtin_blocks(registry);
   bf::load_plugins(registry, {plugin_dirs.begin(), plugin_dirs.end()});

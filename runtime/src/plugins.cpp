@@ -3,6 +3,8 @@
 #include <cstdlib>
 #include <set>
 
+#include <dlfcn.h>
+
 #include <boost/dll/runtime_symbol_info.hpp>
 #include <boost/dll/shared_library.hpp>
 
@@ -23,6 +25,19 @@ struct PluginFactory {
     return BlockPtr(b.release(), BlockDeleter{library});
   }
 };
+
+/// Why the dynamic loader refuses `file` (an ELF header that is not one, a library it needs
+/// that is not found): Boost.DLL clears dlerror() and reports only EBADF, so the loader is asked
+/// once more for its reason.
+std::string loader_reason(const std::filesystem::path& file) {
+  ::dlerror();
+  if (void* h = ::dlopen(file.c_str(), RTLD_NOW | RTLD_LOCAL)) {
+    ::dlclose(h);
+    return "the dynamic loader refused it";
+  }
+  const char* why = ::dlerror();
+  return why ? why : "the dynamic loader refused it";
+}
 
 }  // namespace
 
@@ -54,7 +69,7 @@ void load_plugin(Registry& registry, const std::filesystem::path& file) {
   auto lib = std::make_shared<boost::dll::shared_library>();
   boost::dll::fs::error_code ec;
   lib->load(file, boost::dll::load_mode::rtld_local | boost::dll::load_mode::rtld_now, ec);
-  if (ec) throw Error("cannot load " + file.string() + ": " + ec.message());
+  if (ec) throw Error("cannot load " + file.string() + ": " + loader_reason(file));
   if (!lib->has("blockflow_plugin_abi") || !lib->has("blockflow_plugin_register"))
     throw Error(file.string() +
                 ": not a blockflow plugin (no blockflow_plugin_abi/blockflow_plugin_register "
@@ -69,6 +84,10 @@ void load_plugin(Registry& registry, const std::filesystem::path& file) {
     lib->get_alias<PluginRegisterFn>("blockflow_plugin_register")(staging);
   } catch (const std::exception& e) {
     throw Error(file.string() + ": registration failed: " + e.what());
+  } catch (...) {
+    throw Error(file.string() +
+                ": registration failed: it threw something that is not a "
+                "std::exception");
   }
   for (const auto& [name, type] : staging.types())
     if (registry.find(name))
