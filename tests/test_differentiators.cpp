@@ -321,6 +321,8 @@ TEST_P(ParamErrors, AreReportedAtTheParameter) {
                              testing::HasSubstr("must be >= 1")));
   EXPECT_THAT(param_error(t, {{"R", {{"R0", 100}, {"p", 7}, {"tmax", 1}}}}),
               testing::HasSubstr("unknown key 'tmax'"));
+  EXPECT_THAT(param_error(t, {{"R", {{"R0", 100}, {"p", 7}, {"t/max", 1}}}}),
+              testing::HasSubstr("/blocks/diff/params/R/t~1max: unknown key 't/max'"));
   EXPECT_THAT(param_error(t, {{"R", "fast"}}), testing::HasSubstr("must be a number"));
 }
 

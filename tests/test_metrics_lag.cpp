@@ -89,6 +89,13 @@ TEST(MetricsLag, ParameterErrors) {
                "must be a whole multiple of dt");
   expect_error(error_of(lag_graph(0, 0, {{"max_lag", 0.01}, {"lag_step", 0.02}})), at + "max_lag",
                "must be >= lag_step (0.02)");
+  // a step beyond any whole number of dt, and a window beyond any buffer, in plain numbers
+  expect_error(error_of(lag_graph(0, 0, {{"max_lag", 1}, {"lag_step", 1e30}})), at + "max_lag",
+               "must be >= lag_step (1e+30), got 1");
+  // (two rings of 1e303 samples of 9 bytes each at the least)
+  expect_error(error_of(lag_graph(0, 0, {{"max_lag", 1e300}})), at + "max_lag",
+               "needs lag buffers of " + Params::show(2 * 1e303 * 9 / 1048576.0) +
+                   " MiB (max_lag/dt = 1e+303 samples x width 1)");
   expect_error(error_of(lag_graph(0, 0, {{"max_lag", 1}, {"lag_step", -1}})), at + "lag_step",
                "must be > 0");
 }

@@ -309,5 +309,39 @@ TEST(Noise, PeriodMustBeAWholeMultipleOfDt) {
   EXPECT_THROW(c.run(), GraphError);
 }
 
+// A period longer than the run (even beyond any whole number of steps) holds draw 0 throughout.
+TEST(Noise, PeriodLongerThanTheRunHoldsTheFirstDraw) {
+  NoiseRun c;
+  auto every_step = c.run();
+  for (double period : {1e6, 1e300}) {
+    c.period = period;
+    auto held = c.run();
+    const Recording& r = held->recording("rec");
+    ASSERT_EQ(r.rows(), 101u);
+    for (std::size_t k = 0; k < r.rows(); ++k)
+      EXPECT_EQ(r.at(k, 1), every_step->recording("rec").at(1, 1)) << period << " k=" << k;
+  }
+}
+
+// An element of a per-element parameter that fails is named by its place in the array.
+TEST(Noise, AFailingElementIsNamedByItsIndex) {
+  NoiseRun c;
+  c.sigma = {1, -1};
+  try {
+    c.run();
+    ADD_FAILURE() << "expected a GraphError";
+  } catch (const GraphError& e) {
+    EXPECT_EQ(e.pointer(), "/blocks/n/params/sigma/1");
+    EXPECT_EQ(e.message(), "must be >= 0, got -1");
+  }
+  c.sigma = -1;
+  try {
+    c.run();
+    ADD_FAILURE() << "expected a GraphError";
+  } catch (const GraphError& e) {
+    EXPECT_EQ(e.pointer(), "/blocks/n/params/sigma");
+  }
+}
+
 }  // namespace
 }  // namespace blockflow::test

@@ -159,6 +159,8 @@ TEST(AnalyticSources, ParameterErrors) {
                "not both");
   expect_error(error_of(one("chirp", json::object())), "/blocks/src/params/f0", "give f0 and f1");
   expect_error(error_of(one("chirp", {{"f0", 1}})), "/blocks/src/params/f1", "is required with f0");
+  expect_error(error_of(one("chirp", {{"f0", 1}, {"f1", 2}, {"duration", {1, 0}}})),
+               "/blocks/src/params/duration/1", "must be > 0");
   expect_error(error_of(one("chirp", {{"f0", 1}, {"f1", 2}, {"duration", 0}})),
                "/blocks/src/params/duration", "must be > 0");
   expect_error(error_of(one("chirp", {{"f0", 1}, {"f1", 2}, {"after", "stop"}})),

@@ -110,8 +110,22 @@ class Metrics final : public Batched<Metrics> {
   }
 
   void configure_lag(const BuildInfo& b) {
+    auto refuse = [&](double bytes) {
+      params_.fail("max_lag", "needs lag buffers of " + Params::show(bytes / 1048576.0) +
+                                  " MiB (max_lag/dt = " + Params::show(max_lag_ / b.dt) +
+                                  " samples x width " + std::to_string(w_) + "), more than the " +
+                                  std::to_string(b.max_buffer_bytes / 1048576.0) + " MiB limit");
+    };
+    // Two rings of max_lag/dt samples at the least: refused before the counts below become
+    // integers, which a huge max_lag or lag_step would overflow.
+    if (const double least = 2 * (max_lag_ / b.dt) * (8.0 * static_cast<double>(w_) + 1);
+        least > static_cast<double>(b.max_buffer_bytes))
+      refuse(least);
     std::int64_t stride;  // h / dt
     if (lag_step_ > 0) {
+      if (lag_step_ > max_lag_)
+        params_.fail("max_lag", "must be >= lag_step (" + Params::show(lag_step_) + "), got " +
+                                    Params::show(max_lag_));
       const double ratio = lag_step_ / b.dt;
       if (std::abs(ratio - std::round(ratio)) > 1e-9 * ratio || ratio < 0.5)
         params_.fail("lag_step", "must be a whole multiple of dt (" + Params::show(b.dt) +
@@ -129,11 +143,7 @@ class Metrics final : public Batched<Metrics> {
     const double bytes = 2 * static_cast<double>(std::bit_ceil(static_cast<std::uint64_t>(span))) *
                              (8.0 * static_cast<double>(w_) + 1) +
                          (2 * k + 1) * 8.0 * static_cast<double>(w_ + 1);
-    if (bytes > static_cast<double>(b.max_buffer_bytes))
-      params_.fail("max_lag", "needs lag buffers of " + std::to_string(bytes / 1048576.0) +
-                                  " MiB (max_lag/dt = " + Params::show(max_lag_ / b.dt) +
-                                  " samples x width " + std::to_string(w_) + "), more than the " +
-                                  std::to_string(b.max_buffer_bytes / 1048576.0) + " MiB limit");
+    if (bytes > static_cast<double>(b.max_buffer_bytes)) refuse(bytes);
     // Shifts reach max_lag on both sides: keep the estimate's samples whose partners exist.
     const double margin = k * static_cast<double>(stride) * b.dt * (1 - 1e-12);
     lag_from_ = std::max(t_from_, b.t_start + margin);

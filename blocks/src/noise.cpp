@@ -60,7 +60,8 @@ class SampledNoise : public Block {
         seed_(static_cast<std::uint64_t>(p.integer("seed", 0, (std::int64_t{1} << 53)))),
         period_(p.non_negative("period")) {
     for (std::size_t i = 0; i < scale_.size(); ++i)
-      if (scale_[i] < 0) p.fail_at(scale_key, "must be >= 0, got " + Params::show(scale_[i]));
+      if (scale_[i] < 0)
+        p.fail_element(scale_key, i, "must be >= 0, got " + Params::show(scale_[i]));
     declare_input("u");
     declare_output("y");
     declare_update();
@@ -76,7 +77,8 @@ class SampledNoise : public Block {
       if (std::abs(ratio - std::round(ratio)) > 1e-9 * ratio || ratio < 0.5)
         params_.fail("period", "must be a whole multiple of dt (" + Params::show(b.dt) + "), got " +
                                    Params::show(period_));
-      steps_per_draw_ = static_cast<std::int64_t>(std::round(ratio));
+      // A period beyond 2^62 steps is never reached, and would not convert.
+      steps_per_draw_ = static_cast<std::int64_t>(std::min(std::round(ratio), 0x1p62));
     }
   }
   void do_initialize(double, Vec) override {

@@ -180,7 +180,8 @@ class Chirp final : public Batched<Chirp, AnalyticSource> {
     bias_ = fit_width(p, "bias", p.numbers("bias"), w);
     duration_ = fit_width(p, "duration", p.numbers("duration"), w);
     for (std::size_t i = 0; i < w; ++i)
-      if (!(duration_[i] > 0)) p.fail("duration", "must be > 0, got " + Params::show(duration_[i]));
+      if (!(duration_[i] > 0))
+        p.fail_element("duration", i, "must be > 0, got " + Params::show(duration_[i]));
     const double scale = hz ? 2 * std::numbers::pi : 1.0;
     w0_ = fit_width(p, k0, p.numbers(k0), w);
     w1_ = fit_width(p, k1, p.numbers(k1), w);

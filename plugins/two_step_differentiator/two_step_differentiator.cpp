@@ -147,7 +147,7 @@ class TwoStepDifferentiator : public Block {
       return;
     }
     if (!v.contains("tune"))
-      p.fail_at("delta_g/" + v.begin().key(),
+      p.fail_at("delta_g/" + json_pointer_token(v.begin().key()),
                 "unknown key '" + v.begin().key() + "': delta_g " + expected);
     mode_ = Mode::kTune;
     const json& t = v["tune"];
@@ -156,7 +156,7 @@ class TwoStepDifferentiator : public Block {
                 "must be an object {\"omega\": w, \"filter\": \"<id>\"}, got " + t.dump());
     for (const auto& [key, val] : t.items())
       if (key != "omega" && key != "filter" && key != "element" && key != "range")
-        p.fail_at("delta_g/tune/" + key,
+        p.fail_at("delta_g/tune/" + json_pointer_token(key),
                   "unknown key '" + key + "' (expected omega, filter, element, range)");
     Params s(t, p.file(), p.pointer() + "/delta_g/tune");
     omega_ = s.positive("omega");

@@ -116,6 +116,13 @@ class Params {
   [[noreturn]] void fail_at(const std::string& sub, const std::string& message) const {
     throw GraphError(file_, pointer_ + "/" + sub, message);
   }
+  /// Fails at element `i` of parameter `key` when the graph gives an array there ("k/2"), at
+  /// the parameter when it gives one number for every element.
+  [[noreturn]] void fail_element(const std::string& key, std::size_t i,
+                                 const std::string& message) const {
+    if (raw(key).is_array()) fail_at(key + "/" + std::to_string(i), message);
+    fail(key, message);
+  }
   const std::string& file() const { return file_; }
   const std::string& pointer() const { return pointer_; }
 

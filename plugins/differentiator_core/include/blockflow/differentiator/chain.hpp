@@ -263,7 +263,8 @@ inline ChainConfig parse_chain(const Params& p) {
   if (R.is_object()) {
     for (const auto& [key, v] : R.items())
       if (key != "R0" && key != "p" && key != "t_max")
-        p.fail_at("R/" + key, "unknown key '" + key + "' (expected R0, p, t_max)");
+        p.fail_at("R/" + json_pointer_token(key),
+                  "unknown key '" + key + "' (expected R0, p, t_max)");
     Params s(R, p.file(), p.pointer() + "/R");
     c.R.scheduled = true;
     c.R.R0 = s.positive("R0");
