@@ -54,6 +54,20 @@ TEST(Select, PicksElementsByIndex) {
   EXPECT_EQ(last_row(*d), (std::vector<double>{13, 10, 10, 12}));
 }
 
+// A mux whose inputs' widths add up past the largest int is refused at the mux, in words.
+TEST(Mux, AWidthBeyondIntIsRefused) {
+  json blocks = {{"c", constant(std::vector<double>(2048, 1.0))},
+                 {"wide", {{"type", "mux"}, {"params", {{"inputs", 1024}}}}},
+                 {"wider", {{"type", "mux"}, {"params", {{"inputs", 1024}}}}}};
+  json conns = json::array();
+  for (int i = 0; i < 1024; ++i) {
+    conns.push_back({{"from", "c.y"}, {"to", "wide.u" + std::to_string(i)}});      // 2^21 wide
+    conns.push_back({{"from", "wide.y"}, {"to", "wider.u" + std::to_string(i)}});  // 2^31
+  }
+  expect_error(error_of(graph(kSim, blocks, conns)), "/blocks/wider",
+               "the inputs' widths add up to more than the largest width, 2147483647");
+}
+
 json with(const std::string& type, json params, json value = {1, 2, 3}) {
   return graph(
       kSim,

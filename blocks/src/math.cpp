@@ -1,4 +1,6 @@
 // Math blocks: gain, sum, mux, product, saturation and select.
+#include <limits>
+
 #include "blockflow/block.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
@@ -113,7 +115,12 @@ class Mux final : public Batched<Mux> {
 
  protected:
   void do_propagate_widths(std::span<const int> in, std::span<int> out) const override {
-    propagate_when_all_known(in, out, [](int w, int v) { return w + v; });  // the total
+    propagate_when_all_known(in, out, [](int w, int v) {  // the total
+      if (w > std::numeric_limits<int>::max() - v)
+        throw Error("the inputs' widths add up to more than the largest width, " +
+                    std::to_string(std::numeric_limits<int>::max()));
+      return w + v;
+    });
   }
   void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
     double* out = y[0].data();

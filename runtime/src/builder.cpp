@@ -414,7 +414,11 @@ class DiagramAssembler {
       work.pop_back();
       queued[b] = 0;
       before = out_w_[b];
-      nodes_[b].block->propagate_widths(in_w_[b], out_w_[b]);
+      try {
+        nodes_[b].block->propagate_widths(in_w_[b], out_w_[b]);
+      } catch (const std::exception& e) {  // a width beyond int (a mux of very wide inputs)
+        fail("/blocks/" + json_pointer_token(nodes_[b].id), e.what());
+      }
       for (std::size_t i : fanout[b])
         if (before[connections_[i].from.port] != out_w_[b][connections_[i].from.port])
           feed(connections_[i]);
