@@ -5,8 +5,6 @@
 #include <cmath>
 #include <complex>
 
-#include <Eigen/Dense>
-
 #include "blockflow/block.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
@@ -143,16 +141,14 @@ class TransferFunction final : public Batched<TransferFunction> {
       a[i] = den_[i] / a0;
     for (std::size_t i = 0; i < num_.size(); ++i)
       b[n + 1 - num_.size() + i] = num_[i] / a0;
-    A_ = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(n));
-    B_ = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(n));
-    C_ = Eigen::RowVectorXd::Zero(static_cast<Eigen::Index>(n));
-    for (Eigen::Index i = 0; i < static_cast<Eigen::Index>(n); ++i) {
-      const auto k = static_cast<std::size_t>(i) + 1;
-      A_(0, i) = -a[k];
-      if (i > 0) A_(i, i - 1) = 1;
-      C_(i) = b[k] - a[k] * b[0];
+    // The companion matrix A has the row -a[1..n] on top and ones below its diagonal, B = e_1:
+    // kept as that row (n numbers, not n x n), and applied in O(n).
+    top_.resize(n);
+    C_.resize(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      top_[i] = -a[i + 1];
+      C_[i] = b[i + 1] - a[i + 1] * b[0];
     }
-    if (n > 0) B_(0) = 1;
     D_ = b[0];
     feedthrough_ = num_.size() == den_.size();
     declare_input("u", kInherit, feedthrough_);
@@ -179,7 +175,7 @@ class TransferFunction final : public Batched<TransferFunction> {
       const double* xe = x.data() + e * n_;
       double v = feedthrough_ ? D_ * u[0][e] : 0.0;
       for (std::size_t k = 0; k < n_; ++k)
-        v += C_(static_cast<Eigen::Index>(k)) * xe[k];
+        v += C_[k] * xe[k];
       y[0][e] = v;
     }
   }
@@ -188,22 +184,20 @@ class TransferFunction final : public Batched<TransferFunction> {
       const double* xe = x.data() + e * n_;
       double* de = dx.data() + e * n_;
       const double ue = u[0][e];
-      for (std::size_t r = 0; r < n_; ++r) {
-        const auto ri = static_cast<Eigen::Index>(r);
-        double v = B_(ri) * ue;
-        for (std::size_t k = 0; k < n_; ++k)
-          v += A_(ri, static_cast<Eigen::Index>(k)) * xe[k];
-        de[r] = v;
-      }
+      if (n_ == 0) continue;
+      double v = ue;  // dx_1 = -a_1 x_1 - ... - a_n x_n + u
+      for (std::size_t k = 0; k < n_; ++k)
+        v += top_[k] * xe[k];
+      for (std::size_t r = n_; r-- > 1;)  // dx_r = x_(r-1)
+        de[r] = xe[r - 1];
+      de[0] = v;
     }
   }
 
  private:
   std::vector<double> num_, den_;
   std::size_t n_ = 0, w_ = 0;
-  Eigen::MatrixXd A_;
-  Eigen::VectorXd B_;
-  Eigen::RowVectorXd C_;
+  std::vector<double> top_, C_;  // the first row of A; C
   double D_ = 0;
   bool feedthrough_ = false;
   double group_delay_ = 0;
