@@ -322,9 +322,11 @@ TEST(Cli, SinkPathOutsideTheOutputFolderIsRefused) {
 TEST(Cli, OneWriterPerFileWhateverTheSpelling) {
   TempDir dir;
   const auto out = dir / "out";
+  // The output folder relative to the working folder, the sinks' paths absolute.
+  const auto out_relative = std::filesystem::relative(out.parent_path()) / "out";
   std::filesystem::create_directories(out / "sub");
-  const std::string base =
-      "run " + example() + " --out " + out.string() + " --allow-outside-paths --set sink.path=";
+  const std::string base = "run " + example() + " --out " + out_relative.string() +
+                           " --allow-outside-paths --set sink.path=";
   for (const std::string& path : {(out / "metrics.json").string(),
                                   (dir / "." / "out" / "sub" / ".." / "metrics.json").string()}) {
     const auto r = run_cli(base + path);
@@ -343,7 +345,7 @@ TEST(Cli, OneWriterPerFileWhateverTheSpelling) {
              {"b", {{"type", "csv_sink"}, {"params", {{"path", (out / "a.csv").string()}}}}}},
             {{{"from", "src.y"}, {"to", "a.u"}}, {{"from", "src.y"}, {"to", "b.u"}}})
           .dump());
-  const auto r = run_cli("validate " + (g / "g.json").string() + " --out " + out.string() +
+  const auto r = run_cli("validate " + (g / "g.json").string() + " --out " + out_relative.string() +
                          " --allow-outside-paths");
   EXPECT_EQ(r.status, 2) << r.err;
   EXPECT_TRUE(contains(r.err, "/blocks/b/params/path: '" + (out / "a.csv").string() +
@@ -423,12 +425,14 @@ TEST(Cli, SetOnAGraphOfTheWrongShape) {
 // Options may come before the graph: each --set and --plugin-path takes one value.
 TEST(Cli, OptionsBeforeTheGraph) {
   TempDir dir;
-  const auto r =
-      run_cli("run --set delay.delay=0.3 --plugin-path " + dir.path().string() +
-              " --set simulation.t_end=5 --out " + dir.path().string() + " " + example());
+  // An option that takes a list of values would take the graph as one more.
+  const auto r = run_cli("run --set delay.delay=0.3 --set simulation.t_end=5 " + example() +
+                         " --out " + dir.path().string() + " --plugin-path " + dir.path().string());
   ASSERT_EQ(r.status, 0) << r.err;
   expect_delayed_sine(read_csv(dir / "out.csv"), 0.3, 5);
-  EXPECT_EQ(run_cli("validate --set delay.delay=0.3 " + example()).status, 0);
+  const auto p = run_cli("validate --plugin-path " + dir.path().string() + " " + example() +
+                         " --set delay.delay=0.3");
+  EXPECT_EQ(p.status, 0) << p.err;
 }
 
 // An earlier run's metrics report, whole or partial, never stays beside a new run's data: a
