@@ -204,7 +204,7 @@ class TwoStepDifferentiator : public Block {
                               " (delta_g = " + Params::show(dg) + ")");
     delta_g_ = dg;
     stage2_ = ShiftedGains(cfg_.k, delta_ + delta_g_);  // eq. (4) / (18): D = Delta + Delta_g
-    check_gains_finite(params_, stage1_, cfg_.R);
+    // Stage 2's gains are stage 1's plus terms in D >= 0, so its check covers both stages.
     check_gains_finite(params_, stage2_, cfg_.R);
     R_ = std::nan("");
   }

@@ -460,11 +460,11 @@ class DiagramAssembler {
     for (const PlotSpec& plot : d_->plots_) {
       const auto it = outputs_.find(file_identity(options_.output_dir / plot.csv));
       if (it != outputs_.end() && it->second.block) continue;
+      const auto out_dir = file_identity(options_.output_dir);
       std::vector<std::string> written;
       for (const auto& [file, writer] : outputs_)
         if (writer.block && file.extension() != ".partial")
-          written.push_back(
-              file.lexically_relative(file_identity(options_.output_dir)).generic_string());
+          written.push_back(file.lexically_relative(out_dir).generic_string());
       fail(plot.pointer + "/csv", "'" + plot.csv +
                                       "' is not a file that a sink of this graph writes" +
                                       (written.empty() ? std::string(" (no sink writes a file)")
