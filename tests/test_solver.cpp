@@ -1,6 +1,7 @@
 // Order of accuracy of the fixed-step solvers on a closed loop of several blocks with a known exact
 // solution, and the solver named in the simulation block.
 #include <cmath>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -182,6 +183,58 @@ TEST(Solver, MakeSolverStepsAndOrders) {
     euler->step(f, x, 0.0, h);
     EXPECT_EQ(x[0], 1 + h);
     EXPECT_EQ(f.calls, 1);
+  }
+}
+
+/// A unit step through n first-order lowpasses (tau each), every output recorded at every step.
+std::unique_ptr<Diagram> lowpass_chain(int n, double tau, const std::string& solver) {
+  json blocks = {{"u", {{"type", "constant"}, {"params", {{"value", 1}}}}}};
+  json connections = json::array();
+  json inputs = json::array();
+  std::string from = "u.y";
+  for (int i = 0; i < n; ++i) {
+    const std::string id = "l" + std::to_string(i);
+    blocks[id] = {{"type", "lowpass"}, {"params", {{"tau", tau}}}};
+    connections.push_back({{"from", from}, {"to", id + ".u"}});
+    connections.push_back({{"from", id + ".y"}, {"to", "rec." + id}});
+    inputs.push_back(id);
+    from = id + ".y";
+  }
+  blocks["rec"] = {{"type", "memory_sink"}, {"params", {{"inputs", inputs}}}};
+  return build(graph({{"t_end", 1}, {"dt", 1e-3}, {"solver", solver}}, blocks, connections));
+}
+
+TEST(Solver, EveryNumberOfStatesStepsAlike) {
+  // The runtime's solvers step diagrams of up to 16 states with loops of that size fixed at
+  // compile time, larger ones with loops over the size. Stage k of the chain is the lowpass of
+  // order k + 1: y_k(t) = 1 - e^(-t/tau) sum_{j <= k} (t/tau)^j / j!, whatever comes after it,
+  // so every size has a closed form, and the first stages of a chain of any length are the same
+  // numbers, bit for bit, as those of a longer chain stepped by the other loops.
+  const double tau = 0.25;
+  for (const std::string solver : {"rk4", "euler"}) {
+    const int longest = 24;
+    auto reference = lowpass_chain(longest, tau, solver);
+    reference->run();
+    const Recording& ref = reference->recording("rec");
+    for (const int n : {1, 2, 3, 7, 8, 15, 16, 17, 23}) {
+      auto d = lowpass_chain(n, tau, solver);
+      d->run();
+      const Recording& r = d->recording("rec");
+      ASSERT_EQ(r.rows(), ref.rows());
+      for (std::size_t row = 0; row < r.rows(); row += 97) {
+        const double s = r.at(row, 0) / tau;
+        double term = 1, sum = 0;
+        for (int k = 0; k < n; ++k) {
+          sum += term;
+          term *= s / (k + 1);
+          const std::size_t col = static_cast<std::size_t>(k) + 1;
+          ASSERT_EQ(r.at(row, col), ref.at(row, col))
+              << solver << ", " << n << " states, stage " << k << ", row " << row;
+          EXPECT_NEAR(r.at(row, col), 1 - std::exp(-s) * sum, solver == "rk4" ? 1e-11 : 2e-3)
+              << solver << ", " << n << " states, stage " << k << ", t = " << r.at(row, 0);
+        }
+      }
+    }
   }
 }
 

@@ -339,7 +339,7 @@ RunSummary Diagram::run(const RunOptions& options) {
     major_fresh_ = fresh_valid_ = false;
     major_step(info.t_start);
     summary.status = RunStatus::kCompleted;
-    const DiagramStepFunction solver_step = diagram_step_function(*solver_);
+    const DiagramStepFunction solver_step = diagram_step_function(*solver_, x_.size());
     for (k = 0; k < info.steps; ++k) {
       const double t = info.t_start + static_cast<double>(k) * info.dt;
       const double t_next = info.t_start + static_cast<double>(k + 1) * info.dt;

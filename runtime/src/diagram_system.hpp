@@ -20,16 +20,35 @@ inline void Diagram::run_calls(const CallList& list, double t, const double* x, 
 /// for where the stage is (diagram.cpp explains which).
 class DiagramSystem final : public OdeSystem {
  public:
+  /// Where a stage is. A solver that knows its method's stages says so (the stage times are fixed
+  /// by its tableau, and an explicit method's first stage is at the step's own t and x);
+  /// otherwise the stage finds out from t and x.
+  enum class At : unsigned char {
+    kUnknown,
+    kStepStart,  ///< the step's own t and x, just after Diagram::major_step at that t
+    kNewTime,    ///< a stage state at a time no earlier stage of the step had
+    kSameTime,   ///< a stage state at the time of the stage before it
+  };
+
   explicit DiagramSystem(Diagram& d) : d_(d) {}
   /// One stage. The class is final, so a caller that knows it is a DiagramSystem (the runtime's
   /// solvers) calls this directly and inlines it.
   [[gnu::always_inline]] void operator()(const State& x, State& dxdt, double t) override {
+    stage(At::kUnknown, x, dxdt, t);
+  }
+  /// One stage `at` a known place: inlined with `at` a constant, the choice of program folds away.
+  [[gnu::always_inline]] void stage(At at, const State& x, State& dxdt, double t) {
+    if (at == At::kUnknown) {
+      at = d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_ ? At::kStepStart
+           : d_.fresh_valid_ && t == d_.fresh_t_               ? At::kSameTime
+                                                               : At::kNewTime;
+    }
     // The first stage is at x_ and reads states there; the others read the stage's states.
     const Diagram::CallList* program = &d_.stage_program_;
-    if (d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_) {
+    if (at == At::kStepStart) {
       program = &d_.first_program_;
     } else {
-      if (d_.fresh_valid_ && t == d_.fresh_t_) program = &d_.same_t_program_;
+      if (at == At::kSameTime) program = &d_.same_t_program_;
       if (x.data() != d_.stage_base_) [[unlikely]]
         d_.rebind_stage_reads(x.data());
     }
@@ -45,9 +64,11 @@ class DiagramSystem final : public OdeSystem {
 
 /// One step of `solver` over the diagram's system. For the runtime's own solvers (make_solver)
 /// the stages are inlined into the stepper instead of a virtual call each (on the paper's
-/// diagram 80 of 1 343 instructions a step); any other Solver is stepped through Solver::step.
+/// diagram 80 of 1 343 instructions a step), and small diagrams get loops of their size; any
+/// other Solver is stepped through Solver::step. The function steps states of `states` values
+/// only, with `solver` until the next call for it.
 using DiagramStepFunction = void (*)(Solver& solver, DiagramSystem& f, State& x, double t,
                                      double dt);
-DiagramStepFunction diagram_step_function(const Solver& solver);
+DiagramStepFunction diagram_step_function(Solver& solver, std::size_t states);
 
 }  // namespace blockflow

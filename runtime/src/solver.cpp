@@ -1,5 +1,10 @@
 #include "blockflow/solver.hpp"
 
+#include <array>
+#include <cstddef>
+#include <utility>
+#include <variant>
+
 #include <boost/numeric/odeint/algebra/default_operations.hpp>
 #include <boost/numeric/odeint/algebra/range_algebra.hpp>
 #include <boost/numeric/odeint/stepper/euler.hpp>
@@ -28,14 +33,27 @@ namespace odeint = boost::numeric::odeint;
 /// and the same vector (the in-place update x = x + ...) or distinct ones, never partly
 /// overlapping, so the loops vectorise as they are; without the declaration the compiler checks
 /// for overlap at run time and takes its scalar fallback when x is both input and output.
+///
+/// `Size` > 0 fixes the number of states at compile time: the loops become straight-line vector
+/// code, with no trip count, remainder or loop control (on the paper's diagram, 8 states, that
+/// control was about a tenth of a step's instructions). `Size` = 0 loops over s1.size().
+template <std::size_t Size>
 struct StateAlgebra : odeint::range_algebra {
+  template <class S>
+  static std::size_t size(const S& s) {
+    if constexpr (Size == 0) {
+      return s.size();
+    } else {
+      return Size;
+    }
+  }
   template <class S1, class S2, class S3, class Op>
   static void for_each3(S1& s1, S2& s2, S3& s3, Op op) {
     auto* a = s1.data();
     const auto* b = s2.data();
     const auto* c = s3.data();
     BLOCKFLOW_NO_LOOP_DEPENDENCY
-    for (std::size_t i = 0, n = s1.size(); i < n; ++i)
+    for (std::size_t i = 0, n = size(s1); i < n; ++i)
       op(a[i], b[i], c[i]);
   }
   template <class S1, class S2, class S3, class S4, class S5, class S6, class Op>
@@ -43,52 +61,109 @@ struct StateAlgebra : odeint::range_algebra {
     auto* a = s1.data();
     const auto *b = s2.data(), *c = s3.data(), *d = s4.data(), *e = s5.data(), *f = s6.data();
     BLOCKFLOW_NO_LOOP_DEPENDENCY
-    for (std::size_t i = 0, n = s1.size(); i < n; ++i)
+    for (std::size_t i = 0, n = size(s1); i < n; ++i)
       op(a[i], b[i], c[i], d[i], e[i], f[i]);
   }
 };
 
+/// Diagrams of 1 to kFixedSizes states are stepped with the loops' size fixed at compile time.
+/// The paper's two-step differentiator has 2 n states: 16 covers it up to n = 8.
+constexpr std::size_t kFixedSizes = 16;
+
 /// The runtime's solvers: each also steps a diagram with its stages inlined.
 class RuntimeSolver : public Solver {
  public:
-  virtual DiagramStepFunction diagram_step() const = 0;
+  /// The step function for a diagram of `states` states; it steps only that size, until the
+  /// next call.
+  virtual DiagramStepFunction diagram_step(std::size_t states) = 0;
 };
 
-/// Any odeint fixed-step stepper over State.
-template <class Stepper, int Order>
+/// Any odeint fixed-step stepper over State. `Method` names it: `Method::Stepper<Algebra>` is the
+/// stepper type, `Method::order` its order and `Method::stages` where its stages are, in the order
+/// the stepper evaluates them.
+template <class Method>
 class OdeintFixedStep final : public RuntimeSolver {
  public:
-  void step(OdeSystem& f, State& x, double t, double dt) override { advance(f, x, t, dt); }
-  int order() const override { return Order; }
-  DiagramStepFunction diagram_step() const override { return &step_diagram; }
+  void step(OdeSystem& f, State& x, double t, double dt) override {
+    any_size_.do_step([&f](const State& xs, State& dxdt, double ts) { f(xs, dxdt, ts); }, x, t, dt);
+  }
+  int order() const override { return Method::order; }
+  DiagramStepFunction diagram_step(std::size_t states) override {
+    return fixed_size_step(states, std::make_index_sequence<kFixedSizes + 1>{});
+  }
 
  private:
-  /// One step of `f`: any OdeSystem through its virtual call, or the diagram's system, whose
-  /// class is final, so that the call is direct and its stage inlines into the stepper.
-  template <class System>
-  void advance(System& f, State& x, double t, double dt) {
-    stepper_.do_step([&f](const State& xs, State& dxdt, double ts) { f(xs, dxdt, ts); }, x, t, dt);
+  template <std::size_t Size>
+  using Stepper = typename Method::template Stepper<StateAlgebra<Size>>;
+  template <std::size_t... Size>
+  static std::variant<Stepper<Size>...> fixed_steppers(std::index_sequence<Size...>);
+  /// A stepper per fixed size; index 0 (any size) is never used.
+  using FixedSteppers = decltype(fixed_steppers(std::make_index_sequence<kFixedSizes + 1>{}));
+
+  template <std::size_t... Size>
+  DiagramStepFunction fixed_size_step(std::size_t states, std::index_sequence<Size...>) {
+    DiagramStepFunction fn = &step_diagram<0>;
+    ((Size > 0 && states == Size ? (fixed_.template emplace<Size>(), fn = &step_diagram<Size>)
+                                 : fn),
+     ...);
+    return fn;
   }
+
+  /// One step of the diagram's system, whose class is final, so that each stage is a direct call
+  /// that inlines into the stepper, told where it is. `n` counts the stages: a local that
+  /// nothing else sees, so that after inlining each stage's place is a constant.
+  template <class S>
+  static void advance(S& stepper, DiagramSystem& f, State& x, double t, double dt) {
+    std::size_t n = 0;
+    // Inlined into every stage, which GCC would not do for all four in a step of unrolled loops.
+    auto stage = [&f, &n ](const State& xs, State& dxdt, double ts) __attribute__((always_inline)) {
+      const auto at = n < Method::stages.size() ? Method::stages[n] : DiagramSystem::At::kUnknown;
+      ++n;
+      f.stage(at, xs, dxdt, ts);
+    };
+    stepper.do_step(stage, x, t, dt);
+  }
+  template <std::size_t Size>
   static void step_diagram(Solver& s, DiagramSystem& f, State& x, double t, double dt) {
-    static_cast<OdeintFixedStep&>(s).advance(f, x, t, dt);
+    auto& self = static_cast<OdeintFixedStep&>(s);
+    if constexpr (Size == 0) {
+      advance(self.any_size_, f, x, t, dt);
+    } else {
+      advance(std::get<Size>(self.fixed_), f, x, t, dt);
+    }
   }
-  Stepper stepper_;
+
+  Stepper<0> any_size_;
+  FixedSteppers fixed_;
 };
 
-using Euler = OdeintFixedStep<
-    odeint::euler<State, double, State, double, StateAlgebra, odeint::default_operations>, 1>;
+using At = DiagramSystem::At;
+
+struct EulerMethod {
+  template <class Algebra>
+  using Stepper = odeint::euler<State, double, State, double, Algebra, odeint::default_operations>;
+  static constexpr int order = 1;
+  static constexpr std::array stages = {At::kStepStart};
+};
 // The classic RK4 written out: x + dt/2 k1, x + dt/2 k2, x + dt k3. odeint's generic
 // runge_kutta4 is the same method through the Butcher tableau, and also sums its zeros (0 k1 in
 // the third stage, 0 k1 + 0 k2 in the fourth): about 80 more instructions a step over 8 states.
 // (Not bit-identical: it weighs by dt * (1/6) where classic divides, dt / 6; about an ulp.)
-using Rk4 = OdeintFixedStep<odeint::runge_kutta4_classic<State, double, State, double, StateAlgebra,
-                                                         odeint::default_operations>,
-                            4>;
+struct Rk4Method {
+  template <class Algebra>
+  using Stepper = odeint::runge_kutta4_classic<State, double, State, double, Algebra,
+                                               odeint::default_operations>;
+  static constexpr int order = 4;
+  // At t, t + dt/2, t + dt/2 and t + dt (the same t + dt/2 twice: odeint computes it once).
+  static constexpr std::array stages = {At::kStepStart, At::kNewTime, At::kSameTime, At::kNewTime};
+};
+using Euler = OdeintFixedStep<EulerMethod>;
+using Rk4 = OdeintFixedStep<Rk4Method>;
 
 }  // namespace
 
-DiagramStepFunction diagram_step_function(const Solver& solver) {
-  if (const auto* own = dynamic_cast<const RuntimeSolver*>(&solver)) return own->diagram_step();
+DiagramStepFunction diagram_step_function(Solver& solver, std::size_t states) {
+  if (auto* own = dynamic_cast<RuntimeSolver*>(&solver)) return own->diagram_step(states);
   return [](Solver& s, DiagramSystem& f, State& x, double t, double dt) { s.step(f, x, t, dt); };
 }
 
