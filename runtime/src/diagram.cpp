@@ -155,12 +155,30 @@ void Diagram::prepare() {
     }
     outputs_are_states[k] = all;
   }
-  check_ranges_.assign(1, ConstVec(x_));
+  // What the check reads: the states, then the runs of signals that are not copies of states, as
+  // pairs of adjacent values. A run's odd one out is paired with its neighbour in the same
+  // vector, which is a state copy (finite when the states are: written from them at the major
+  // step, or never) or another checked value; only a vector of one value is read alone.
+  check_pairs_.clear();
+  check_singles_.clear();
+  auto add_run = [this](const std::vector<double>& v, std::size_t i, std::size_t j) {
+    for (; i + 1 < j; i += 2)
+      check_pairs_.push_back(v.data() + i);
+    if (i == j) return;
+    if (i + 1 < v.size()) {
+      check_pairs_.push_back(v.data() + i);
+    } else if (i > 0) {
+      check_pairs_.push_back(v.data() + i - 1);
+    } else {
+      check_singles_.push_back(v.data() + i);
+    }
+  };
+  add_run(x_, 0, x_.size());
   for (std::size_t i = 0; i < signals_.size();) {
     std::size_t j = i;
     while (j < signals_.size() && state_of[j] == kNone)
       ++j;
-    if (j > i) check_ranges_.emplace_back(signals_.data() + i, j - i);
+    add_run(signals_, i, j);
     i = j + 1;
   }
   // Two sets of input views: at the major step (and the first stage, which is at x_), reads of
@@ -274,24 +292,21 @@ void Diagram::major_step(double t) {
 void Diagram::check_finite(double t) const {
   // A double is NaN or infinite exactly when its exponent bits are all ones; adding one to the
   // masked exponent then carries into the sign bit. Integer operations only, two elements at a
-  // time in one 128-bit word (GCC's and Clang's vector types), every range folded into that
-  // word and tested once at the end. The ranges are short (a few states, a few signals), where
-  // the compiler's own vectorised loop spends more on its set-up and reduction per range than
+  // time in one 128-bit word (GCC's and Clang's vector types), every pair folded into that word
+  // and tested once at the end. One flat list of pairs (prepare()): the ranges are short (a few
+  // states, a few signals), where a loop per range spends more on its set-up and remainder than
   // on the elements.
   using Pair = std::uint64_t __attribute__((vector_size(16)));
   constexpr std::uint64_t kExponent = 0x7ff0000000000000, kOne = 0x0010000000000000;
   constexpr Pair kExponents = {kExponent, kExponent}, kOnes = {kOne, kOne};
   Pair acc = {0, 0};
-  // The states, then the signals that are not copies of states (prepare()).
-  for (ConstVec v : check_ranges_) {
-    const double* p = v.data();
-    for (const double* const pairs_end = p + (v.size() & ~std::size_t{1}); p != pairs_end; p += 2) {
-      Pair w;
-      std::memcpy(&w, p, sizeof w);
-      acc |= (w & kExponents) + kOnes;
-    }
-    if (v.size() & 1) acc |= (Pair{std::bit_cast<std::uint64_t>(*p), 0} & kExponents) + kOnes;
+  for (const double* p : check_pairs_) {
+    Pair w;
+    std::memcpy(&w, p, sizeof w);
+    acc |= (w & kExponents) + kOnes;
   }
+  for (const double* p : check_singles_)
+    acc |= (Pair{std::bit_cast<std::uint64_t>(*p), 0} & kExponents) + kOnes;
   if (((acc[0] | acc[1]) >> 63) != 0) [[unlikely]]
     report_non_finite(t);
 }

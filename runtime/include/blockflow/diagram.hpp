@@ -194,9 +194,10 @@ class Diagram {
   CallList first_program_;          // ... at the stage that repeats the major step's (t, x)
   CallList same_t_program_;         // ... at a stage at the previous stage's t: x-dependent ones
   std::vector<Call> update_calls_;  // nodes with a discrete update
-  std::vector<ConstVec> check_ranges_;  // what check_finite() reads: x_, then signals
-  double major_t_ = 0;                  // time of the last major step
-  bool major_fresh_ = false;            // no solver evaluation since the last major step
+  std::vector<const double*> check_pairs_;    // what check_finite() reads: two values at each
+  std::vector<const double*> check_singles_;  // ... and one at each
+  double major_t_ = 0;                        // time of the last major step
+  bool major_fresh_ = false;                  // no solver evaluation since the last major step
   // The outputs that stages evaluate and that do not depend on x hold their values at fresh_t_
   // (under the current discrete state) when fresh_valid_.
   double fresh_t_ = 0;
