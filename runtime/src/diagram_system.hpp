@@ -37,11 +37,13 @@ class DiagramSystem final : public OdeSystem {
     stage(At::kUnknown, x, dxdt, t);
   }
   /// One stage `at` a known place: inlined with `at` a constant, the choice of program folds away.
+  /// A solver that names the places calls stages_done() after the last stage of its step.
   [[gnu::always_inline]] void stage(At at, const State& x, State& dxdt, double t) {
     if (at == At::kUnknown) {
       at = d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_ ? At::kStepStart
            : d_.fresh_valid_ && t == d_.fresh_t_               ? At::kSameTime
                                                                : At::kNewTime;
+      stages_done(t);
     }
     // The first stage is at x_ and reads states there; the others read the stage's states.
     const Diagram::CallList* program = &d_.stage_program_;
@@ -52,10 +54,14 @@ class DiagramSystem final : public OdeSystem {
       if (x.data() != d_.stage_base_) [[unlikely]]
         d_.rebind_stage_reads(x.data());
     }
+    d_.run_calls(*program, t, x.data(), dxdt.data());
+  }
+  /// What the major step and an unknown stage need to know: a stage has run since the major step,
+  /// the last one at `t`.
+  [[gnu::always_inline]] void stages_done(double t) {
     d_.major_fresh_ = false;
     d_.fresh_valid_ = true;
     d_.fresh_t_ = t;
-    d_.run_calls(*program, t, x.data(), dxdt.data());
   }
 
  private:

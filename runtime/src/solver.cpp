@@ -115,13 +115,16 @@ class OdeintFixedStep final : public RuntimeSolver {
   template <class S>
   static void advance(S& stepper, DiagramSystem& f, State& x, double t, double dt) {
     std::size_t n = 0;
+    double last = t;
     // Inlined into every stage, which GCC would not do for all four in a step of unrolled loops.
-    auto stage = [&f, &n ](const State& xs, State& dxdt, double ts) __attribute__((always_inline)) {
+    auto stage = [&](const State& xs, State& dxdt, double ts) __attribute__((always_inline)) {
       const auto at = n < Method::stages.size() ? Method::stages[n] : DiagramSystem::At::kUnknown;
       ++n;
+      last = ts;
       f.stage(at, xs, dxdt, ts);
     };
     stepper.do_step(stage, x, t, dt);
+    f.stages_done(last);
   }
   template <std::size_t Size>
   static void step_diagram(Solver& s, DiagramSystem& f, State& x, double t, double dt) {
