@@ -206,9 +206,9 @@ std::unique_ptr<Diagram> lowpass_chain(int n, double tau, const std::string& sol
 
 TEST(Solver, EveryNumberOfStatesStepsAlike) {
   // The runtime's solvers step diagrams of up to 16 states with loops of that size fixed at
-  // compile time, larger ones with loops over the size. Stage k of the chain is the lowpass of
+  // compile time, larger ones with loops over the size. Lowpass k of the chain is the lowpass of
   // order k + 1: y_k(t) = 1 - e^(-t/tau) sum_{j <= k} (t/tau)^j / j!, whatever comes after it,
-  // so every size has a closed form, and the first stages of a chain of any length are the same
+  // so every size has a closed form, and the first lowpasses of a chain of any length are the same
   // numbers, bit for bit, as those of a longer chain stepped by the other loops.
   const double tau = 0.25;
   for (const std::string solver : {"rk4", "euler"}) {
@@ -216,7 +216,7 @@ TEST(Solver, EveryNumberOfStatesStepsAlike) {
     auto reference = lowpass_chain(longest, tau, solver);
     reference->run();
     const Recording& ref = reference->recording("rec");
-    for (const int n : {1, 2, 3, 7, 8, 15, 16, 17, 23}) {
+    for (int n = 1; n < longest; ++n) {
       auto d = lowpass_chain(n, tau, solver);
       d->run();
       const Recording& r = d->recording("rec");
@@ -229,9 +229,9 @@ TEST(Solver, EveryNumberOfStatesStepsAlike) {
           term *= s / (k + 1);
           const std::size_t col = static_cast<std::size_t>(k) + 1;
           ASSERT_EQ(r.at(row, col), ref.at(row, col))
-              << solver << ", " << n << " states, stage " << k << ", row " << row;
+              << solver << ", " << n << " states, lowpass " << k << ", row " << row;
           EXPECT_NEAR(r.at(row, col), 1 - std::exp(-s) * sum, solver == "rk4" ? 1e-11 : 2e-3)
-              << solver << ", " << n << " states, stage " << k << ", t = " << r.at(row, 0);
+              << solver << ", " << n << " states, lowpass " << k << ", t = " << r.at(row, 0);
         }
       }
     }

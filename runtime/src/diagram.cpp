@@ -14,7 +14,7 @@
 //     method), only those of them that have a discrete update that may change their outputs at
 //     that t (Block::update_keeps_outputs), or read such a block through feedthrough inputs: the
 //     others would recompute the values the major step just wrote;
-//   - at a stage at the same t as the previous one (RK4's second and third), only those that
+//   - at a stage at the same t as the previous one (RK4's third, at the second's), only those that
 //     depend on x: that have states or read such a block through feedthrough inputs.
 //   - never the outputs of a block whose outputs are all states (Block::output_states): every
 //     reader reads those states in place, in x_ at the major step and the first stage, in the

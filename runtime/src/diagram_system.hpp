@@ -31,13 +31,14 @@ class DiagramSystem final : public OdeSystem {
   };
 
   explicit DiagramSystem(Diagram& d) : d_(d) {}
-  /// One stage. The class is final, so a caller that knows it is a DiagramSystem (the runtime's
-  /// solvers) calls this directly and inlines it.
+  /// One stage, for any Solver: it finds out where it is from t and x.
   [[gnu::always_inline]] void operator()(const State& x, State& dxdt, double t) override {
     stage(At::kUnknown, x, dxdt, t);
   }
-  /// One stage `at` a known place: inlined with `at` a constant, the choice of program folds away.
-  /// A solver that names the places calls stages_done() after the last stage of its step.
+  /// One stage `at` a known place. The class is final, so the runtime's solvers, which know they
+  /// step a DiagramSystem, call this directly and inline it with `at` a constant: the choice of
+  /// program folds away. A solver that names the places calls stages_done() after the last stage
+  /// of its step.
   [[gnu::always_inline]] void stage(At at, const State& x, State& dxdt, double t) {
     if (at == At::kUnknown) {
       at = d_.major_fresh_ && &x == &d_.x_ && t == d_.major_t_ ? At::kStepStart

@@ -103,8 +103,13 @@ class OdeintFixedStep final : public RuntimeSolver {
   template <std::size_t... Size>
   DiagramStepFunction fixed_size_step(std::size_t states, std::index_sequence<Size...>) {
     DiagramStepFunction fn = &step_diagram<0>;
-    ((Size > 0 && states == Size ? (fixed_.template emplace<Size>(), fn = &step_diagram<Size>)
-                                 : fn),
+    // Kept from run to run: the diagram's stage views point into the stepper's stage state.
+    auto pick = [&](auto size) {
+      constexpr std::size_t kSize = decltype(size)::value;
+      if (fixed_.index() != kSize) fixed_.template emplace<kSize>();
+      fn = &step_diagram<kSize>;
+    };
+    ((Size > 0 && states == Size ? pick(std::integral_constant<std::size_t, Size>{}) : void()),
      ...);
     return fn;
   }

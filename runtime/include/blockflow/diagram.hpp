@@ -197,7 +197,8 @@ class Diagram {
   std::vector<const double*> check_pairs_;    // what check_finite() reads: two values at each
   std::vector<const double*> check_singles_;  // ... and one at each
   double major_t_ = 0;                        // time of the last major step
-  bool major_fresh_ = false;                  // no solver evaluation since the last major step
+  bool major_fresh_ = false;  // no solver evaluation since the last major step (the runtime's
+                              // solvers: until the step's stages are done)
   // The outputs that stages evaluate and that do not depend on x hold their values at fresh_t_
   // (under the current discrete state) when fresh_valid_.
   double fresh_t_ = 0;
