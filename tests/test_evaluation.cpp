@@ -53,17 +53,20 @@ class Probe final : public Block {
   bool stateful_, extra_;
 };
 
-/// y = u (or with a state x' = u, y = x), batched; throws from outputs() at t >= `fail_at`
-/// (never by default).
+/// y = u (or with a state x' = u, y = x), batched; throws from outputs() at t >= `fail_at` and
+/// from its discrete update at t >= `update_fails_at` (never by default; no update without it).
 class Relay final : public Batched<Relay> {
   friend Batched<Relay>;
 
  public:
   explicit Relay(const Params& p)
-      : fail_at_(p.number("fail_at")), stateful_(p.boolean("stateful")) {
+      : fail_at_(p.number("fail_at")),
+        update_fails_at_(p.number("update_fails_at")),
+        stateful_(p.boolean("stateful")) {
     declare_input("u", 1, /*feedthrough=*/!stateful_);
     declare_output("y", 1);
     if (stateful_) declare_states(1);
+    if (update_fails_at_ < 1e300) declare_update();
   }
 
  protected:
@@ -76,9 +79,12 @@ class Relay final : public Batched<Relay> {
     Witness::note();
     dx[0] = u[0][0];
   }
+  void do_update(double t, ConstVec, Inputs) override {
+    if (t >= update_fails_at_) throw Error("relay's update failed on purpose");
+  }
 
  private:
-  double fail_at_;
+  double fail_at_, update_fails_at_;
   bool stateful_;
 };
 
@@ -96,6 +102,7 @@ const Registry& probe_registry() {
     reg.add({.name = "relay",
              .doc = "test relay, batched",
              .params = {{"fail_at", 1e300, "throw from outputs() from this time on"},
+                        {"update_fails_at", 1e300, "throw from update() from this time on"},
                         {"stateful", false, "x' = u, y = x instead of y = u"}},
              .inputs = {{"u", "1", ""}},
              .outputs = {{"y", "1", ""}},
@@ -477,6 +484,30 @@ TEST(Batches, AFailingBlockInsideABatchIsNamed) {
   EXPECT_GE(d->num_batches(), 1u);
   EXPECT_THAT(error, testing::HasSubstr("block 'r2' (relay"));
   EXPECT_THAT(error, testing::HasSubstr("relay failed on purpose"));
+}
+
+TEST(Batches, AFailingCallOutsideABatchOrAFailingUpdateIsNamed) {
+  // sine -> r -> integrator, with blocks called before and after r at every stage and major
+  // step: r alone is no batch, so the loop that called it names it. And a block whose discrete
+  // update fails, between two others that have updates.
+  const json blocks = {{"src", {{"type", "sine"}}},
+                       {"r", {{"type", "relay"}}},
+                       {"int", {{"type", "integrator"}}},
+                       {"after", {{"type", "relay"}, {"params", {{"update_fails_at", 1e299}}}}},
+                       {"sink", {{"type", "memory_sink"}}}};
+  const json conns =
+      connect({{"src.y", "r.u"}, {"r.y", "int.u"}, {"int.y", "after.u"}, {"after.y", "sink.u"}});
+  for (const char* failing : {"fail_at", "update_fails_at"}) {
+    SCOPED_TRACE(failing);
+    json b = blocks;
+    b["r"]["params"] = {{failing, 0.505}};
+    auto d = build(graph({{"t_end", 1}, {"dt", 0.01}}, b, conns), {}, probe_registry());
+    const std::string error = run_error_of(*d);
+    EXPECT_THAT(error, testing::HasSubstr("block 'r' (relay"));
+    EXPECT_THAT(error, testing::HasSubstr("failed on purpose"));
+    EXPECT_THAT(error, testing::HasSubstr(std::string(failing) == "fail_at" ? "at t = 0.5"
+                                                                            : "at t = 0.51"));
+  }
 }
 
 TEST(Batches, TheCallFunctionsOfAnyBlockMakeEachCallInOrder) {

@@ -280,9 +280,13 @@ void Diagram::major_step(double t) {
   const double* x = x_.data();
   run_calls(fresh_valid_ && t == fresh_t_ ? major_rest_ : major_calls_, t, x, nullptr);
   check_finite(t);
-  for (const Call& c : update_calls_) {
-    current_ = c.node;
-    c.block->update(t, ConstVec(x + c.x_offset, c.nx), Inputs(c.in, c.n_in));
+  const Call* c = update_calls_.data();
+  try {
+    for (const Call* const end = c + update_calls_.size(); c != end; ++c)
+      c->block->update(t, ConstVec(x + c->x_offset, c->nx), Inputs(c->in, c->n_in));
+  } catch (...) {
+    current_ = c->node;
+    throw;
   }
   major_t_ = t;
   major_fresh_ = true;
@@ -342,6 +346,9 @@ RunSummary Diagram::run(const RunOptions& options) {
       }
     }
   };
+  // The time a failure is reported at: the major step's, or the start of the step whose stages
+  // failed.
+  double failing_t = info.t_start;
   try {
     if (!prepared_) prepare();
     std::fill(x_.begin(), x_.end(), 0.0);
@@ -355,28 +362,30 @@ RunSummary Diagram::run(const RunOptions& options) {
     major_step(info.t_start);
     summary.status = RunStatus::kCompleted;
     const DiagramStepFunction solver_step = diagram_step_function(*solver_, x_.size());
+    const std::atomic<bool>* const stop = options.stop;
+    const bool report_progress = options.progress && options.progress_every > 0;
     for (k = 0; k < info.steps; ++k) {
       const double t = info.t_start + static_cast<double>(k) * info.dt;
       const double t_next = info.t_start + static_cast<double>(k + 1) * info.dt;
+      failing_t = t;  // the stages of the step from t
       if (!x_.empty()) solver_step(*solver_, system, x_, t, t_next - t);
+      failing_t = t_next;
       major_step(t_next);
-      if (options.stop && options.stop->load(std::memory_order_relaxed)) [[unlikely]] {
+      if (stop && stop->load(std::memory_order_relaxed)) [[unlikely]] {
         summary.status = RunStatus::kInterrupted;
         ++k;
         break;
       }
-      if (options.progress && options.progress_every > 0 && (k + 1) % options.progress_every == 0)
-        options.progress(info.t_start + static_cast<double>(k + 1) * info.dt,
-                         static_cast<double>(k + 1) / static_cast<double>(info.steps));
+      if (report_progress && (k + 1) % options.progress_every == 0)
+        options.progress(t_next, static_cast<double>(k + 1) / static_cast<double>(info.steps));
     }
     finish_all(summary.status);
   } catch (const std::exception& e) {
     finish_all(RunStatus::kFailed);
-    const double t = info.t_start + static_cast<double>(k) * info.dt;
     if (dynamic_cast<const RunError*>(&e)) throw;
     const Node& n = nodes_[current_];
     throw RunError("block '" + n.id + "' (" + n.type + ", " + n.origin +
-                   ") failed at t = " + Params::show(t) + ": " + e.what());
+                   ") failed at t = " + Params::show(failing_t) + ": " + e.what());
   }
   summary.steps = k;
   summary.t_final = info.t_start + static_cast<double>(k) * info.dt;

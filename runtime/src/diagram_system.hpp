@@ -9,10 +9,15 @@
 namespace blockflow {
 
 inline void Diagram::run_calls(const CallList& list, double t, const double* x, double* dx) {
-  const Call* const end = list.data() + list.size();
-  for (const Call* c = list.data(); c != end; c += c->run) {
-    current_ = c->node;
-    c->fn(c, t, x, dx, current_);
+  const Call* c = list.data();
+  const Call* const end = c + list.size();
+  // The failing block is named from the call that threw, so the loop stores nothing for it.
+  try {
+    for (; c != end; c += c->run)
+      c->fn(c, t, x, dx, current_);
+  } catch (...) {
+    if (c->run == 1) current_ = c->node;  // a batch sets `current_` to each of its calls
+    throw;
   }
 }
 

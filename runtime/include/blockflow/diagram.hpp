@@ -172,7 +172,7 @@ class Diagram {
   std::vector<std::size_t> update_nodes_;  // nodes with a discrete update
   std::vector<double> signals_;            // every output port, contiguous
   std::vector<double> x_;                  // every continuous state, contiguous
-  std::size_t current_ = 0;                // node being called, to name it in errors
+  std::size_t current_ = 0;                // node whose call failed, to name it in errors
 
   // Derived by prepare(); nothing here allocates once a run has started.
   bool prepared_ = false;
