@@ -39,10 +39,16 @@ class Sine final : public Batched<Sine> {
     bias_ = fit_width(p, "bias", p.numbers("bias"), w);
     declare_output("y", static_cast<int>(w));
     if (m_ > 0) declare_output("dy", m_ * static_cast<int>(w));
+    scalar_ = w == 1 && m_ == 0;
+    if (scalar_) one_ = {a_[0], omega_[0], phase_[0], bias_[0]};
   }
 
  protected:
   void do_outputs(double t, ConstVec, Inputs, Outputs y) override {
+    if (scalar_) {  // one wave, no derivatives: its parameters kept in the block, no loop
+      y[0][0] = one_.a * std::sin(one_.omega * t + one_.phase) + one_.bias;
+      return;
+    }
     Vec out = y[0];
     const std::size_t w = out.size();
     if (m_ == 0) {  // no cosine to compute
@@ -67,6 +73,10 @@ class Sine final : public Batched<Sine> {
 
  private:
   int m_;
+  bool scalar_ = false;
+  struct {
+    double a, omega, phase, bias;
+  } one_{};
   std::vector<double> a_, omega_, phase_, bias_;
 };
 
