@@ -30,7 +30,12 @@ class RingHistory {
   void clear() { count_ = 0; }
   /// Appends u (width w) as sample count().
   void push(std::span<const double> u) {
-    std::copy(u.begin(), u.end(), &data_[(count_ & mask_) * w_]);
+    double* to = &data_[(count_ & mask_) * w_];
+    if (w_ == 1) [[likely]] {
+      *to = u[0];  // a scalar signal, the usual case: no call to copy one value
+    } else {
+      std::copy(u.begin(), u.end(), to);
+    }
     ++count_;
   }
 
