@@ -276,10 +276,38 @@ void Diagram::mark_batches(std::vector<Call>& calls) {
   }
 }
 
+namespace {
+
+/// Whether every value that the check reads is finite. A double is NaN or infinite exactly when
+/// its exponent bits are all ones; adding one to the masked exponent then carries into the sign
+/// bit. Integer operations only, two values at a time in one 128-bit word (GCC's and Clang's
+/// vector types), every pair folded into that word and tested once at the end. One flat list of
+/// pairs (prepare()): the ranges are short (a few states, a few signals), where a loop per range
+/// spends more on its set-up and remainder than on the values. In this file, so that it inlines
+/// into the major step.
+bool all_finite(const std::vector<const double*>& pairs,
+                const std::vector<const double*>& singles) {
+  using Pair = std::uint64_t __attribute__((vector_size(16)));
+  constexpr std::uint64_t kExponent = 0x7ff0000000000000, kOne = 0x0010000000000000;
+  constexpr Pair kExponents = {kExponent, kExponent}, kOnes = {kOne, kOne};
+  Pair acc = {0, 0};
+  for (const double* p : pairs) {
+    Pair w;
+    std::memcpy(&w, p, sizeof w);
+    acc |= (w & kExponents) + kOnes;
+  }
+  for (const double* p : singles)
+    acc |= (Pair{std::bit_cast<std::uint64_t>(*p), 0} & kExponents) + kOnes;
+  return ((acc[0] | acc[1]) >> 63) == 0;
+}
+
+}  // namespace
+
 void Diagram::major_step(double t) {
   const double* x = x_.data();
   run_calls(fresh_valid_ && t == fresh_t_ ? major_rest_ : major_calls_, t, x, nullptr);
-  check_finite(t);
+  if (!all_finite(check_pairs_, check_singles_)) [[unlikely]]
+    report_non_finite(t);
   const Call* c = update_calls_.data();
   try {
     for (const Call* const end = c + update_calls_.size(); c != end; ++c)
@@ -291,28 +319,6 @@ void Diagram::major_step(double t) {
   major_t_ = t;
   major_fresh_ = true;
   fresh_valid_ = false;  // the updates may have changed what the outputs would be
-}
-
-void Diagram::check_finite(double t) const {
-  // A double is NaN or infinite exactly when its exponent bits are all ones; adding one to the
-  // masked exponent then carries into the sign bit. Integer operations only, two elements at a
-  // time in one 128-bit word (GCC's and Clang's vector types), every pair folded into that word
-  // and tested once at the end. One flat list of pairs (prepare()): the ranges are short (a few
-  // states, a few signals), where a loop per range spends more on its set-up and remainder than
-  // on the elements.
-  using Pair = std::uint64_t __attribute__((vector_size(16)));
-  constexpr std::uint64_t kExponent = 0x7ff0000000000000, kOne = 0x0010000000000000;
-  constexpr Pair kExponents = {kExponent, kExponent}, kOnes = {kOne, kOne};
-  Pair acc = {0, 0};
-  for (const double* p : check_pairs_) {
-    Pair w;
-    std::memcpy(&w, p, sizeof w);
-    acc |= (w & kExponents) + kOnes;
-  }
-  for (const double* p : check_singles_)
-    acc |= (Pair{std::bit_cast<std::uint64_t>(*p), 0} & kExponents) + kOnes;
-  if (((acc[0] | acc[1]) >> 63) != 0) [[unlikely]]
-    report_non_finite(t);
 }
 
 void Diagram::report_non_finite(double t) const {
@@ -328,7 +334,7 @@ void Diagram::report_non_finite(double t) const {
                          n.type + ") output '" + n.block->output_ports()[p].name + "'[" +
                          std::to_string(i) + "] is " + Params::show(n.out[p][i]));
   }
-  throw RunError("diverged at t = " + Params::show(t));  // not reached: check_finite found one
+  throw RunError("diverged at t = " + Params::show(t));  // not reached: all_finite found one
 }
 
 RunSummary Diagram::run(const RunOptions& options) {

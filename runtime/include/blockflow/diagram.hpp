@@ -156,7 +156,6 @@ class Diagram {
   /// solver that keeps its stage vector in one place, as odeint's steppers do).
   void rebind_stage_reads(const double* x);
   void major_step(double t);
-  void check_finite(double t) const;
   /// Throws RunError naming the first non-finite state or output (the slow path, out of line).
   [[noreturn, gnu::cold, gnu::noinline]] void report_non_finite(double t) const;
 
@@ -194,7 +193,7 @@ class Diagram {
   CallList first_program_;          // ... at the stage that repeats the major step's (t, x)
   CallList same_t_program_;         // ... at a stage at the previous stage's t: x-dependent ones
   std::vector<Call> update_calls_;  // nodes with a discrete update
-  std::vector<const double*> check_pairs_;    // what check_finite() reads: two values at each
+  std::vector<const double*> check_pairs_;    // what the check reads: two values at each
   std::vector<const double*> check_singles_;  // ... and one at each
   double major_t_ = 0;                        // time of the last major step
   bool major_fresh_ = false;  // no solver evaluation since the last major step (the runtime's
