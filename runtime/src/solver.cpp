@@ -95,10 +95,10 @@ class OdeintFixedStep final : public RuntimeSolver {
  private:
   template <std::size_t Size>
   using Stepper = typename Method::template Stepper<StateAlgebra<Size>>;
-  template <std::size_t... Size>
-  static std::variant<Stepper<Size>...> fixed_steppers(std::index_sequence<Size...>);
-  /// A stepper per fixed size; index 0 (any size) is never used.
-  using FixedSteppers = decltype(fixed_steppers(std::make_index_sequence<kFixedSizes + 1>{}));
+  template <std::size_t... I>
+  static std::variant<std::monostate, Stepper<I + 1>...> fixed_steppers(std::index_sequence<I...>);
+  /// The stepper of size k at index k; none until a run picks one.
+  using FixedSteppers = decltype(fixed_steppers(std::make_index_sequence<kFixedSizes>{}));
 
   template <std::size_t... Size>
   DiagramStepFunction fixed_size_step(std::size_t states, std::index_sequence<Size...>) {
