@@ -464,6 +464,47 @@ TEST(Batches, AChainOfFirstOrderLowpassesIsTheHigherOrderLowpassBitForBit) {
   EXPECT_GT(std::abs(r.at(r.rows() - 1, 1)), 0.05);  // the signal got through
 }
 
+TEST(Batches, EachCallOfABatchHasItsOwnBlocksConstants) {
+  // A run of lowpasses and a run of gains, each block with its own parameter, which the calls
+  // read from their records (call constants). Step into lowpasses with distinct tau_i in series:
+  // y(t) = 1 - sum_i tau_i^(n-1) / prod_(j != i) (tau_i - tau_j) e^(-t/tau_i); the gains multiply.
+  const std::vector<double> taus = {0.1, 0.25, 0.4}, ks = {2, -3, 0.5};
+  json blocks = {{"u", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                 {"sink", {{"type", "memory_sink"}, {"params", {{"inputs", {"l", "g1", "g3"}}}}}}};
+  json conns = json::array({{{"from", "u.y"}, {"to", "l0.u"}},
+                            {{"from", "l2.y"}, {"to", "sink.l"}},
+                            {{"from", "u.y"}, {"to", "g1.u"}},
+                            {{"from", "g1.y"}, {"to", "sink.g1"}},
+                            {{"from", "g3.y"}, {"to", "sink.g3"}}});
+  for (std::size_t i = 0; i < 3; ++i) {
+    const std::string l = "l" + std::to_string(i), g = "g" + std::to_string(i + 1);
+    blocks[l] = {{"type", "lowpass"}, {"params", {{"tau", taus[i]}}}};
+    blocks[g] = {{"type", "gain"}, {"params", {{"k", ks[i]}}}};
+    if (i > 0) {
+      conns.push_back({{"from", "l" + std::to_string(i - 1) + ".y"}, {"to", l + ".u"}});
+      conns.push_back({{"from", "g" + std::to_string(i) + ".y"}, {"to", g + ".u"}});
+    }
+  }
+  auto d = build(graph({{"t_end", 2}, {"dt", 1e-3}}, blocks, conns));
+  d->run();
+  EXPECT_GE(d->num_batches(), 4u);  // the gains at major steps, the lowpasses at 3 stage kinds
+  const Recording& r = d->recording("sink");
+  ASSERT_EQ(r.rows(), 2001u);
+  for (std::size_t j = 0; j < r.rows(); j += 50) {
+    const double t = r.at(j, 0);
+    double y = 1;
+    for (std::size_t i = 0; i < 3; ++i) {
+      double den = 1;
+      for (std::size_t m = 0; m < 3; ++m)
+        if (m != i) den *= taus[i] - taus[m];
+      y -= taus[i] * taus[i] / den * std::exp(-t / taus[i]);
+    }
+    ASSERT_NEAR(r.at(j, 1), y, 1e-9) << "t = " << t;
+    ASSERT_EQ(r.at(j, 2), 2.0);
+    ASSERT_EQ(r.at(j, 3), -3.0);  // 2 * -3 * 0.5
+  }
+}
+
 TEST(Batches, AFailingBlockInsideABatchIsNamed) {
   // sine -> r1 -> r2 -> r3 -> integrator: the relays are needed at every stage and form one
   // batch; r2 fails from t = 0.5 on, and the error names r2, not the batch's first block.

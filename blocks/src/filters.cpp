@@ -49,22 +49,35 @@ class Lowpass final : public Batched<Lowpass> {
     for (std::size_t i = 0; i < w_; ++i)
       std::fill_n(x0.begin() + static_cast<std::ptrdiff_t>(i * m_), m_, initial_[i]);
   }
+  void do_outputs(double t, ConstVec x, Inputs u, Outputs y) override {
+    do_outputs(call_constants(), t, x, u, y);
+  }
+  void do_derivatives(double t, ConstVec x, Inputs u, Vec dx) override {
+    do_derivatives(call_constants(), t, x, u, dx);
+  }
+
+ private:
+  /// What the calls read of the block, kept in their records (Batched): a chain of lowpasses
+  /// reads its records, its states and its inputs, and not the blocks.
+  struct CallConstants {
+    double inv_tau;
+    bool scalar;  ///< first order on a scalar signal
+  };
+  CallConstants call_constants() const { return {inv_tau_, scalar_}; }
   // First order on a scalar signal, the usual case, inline; the loops over width and order out
   // of line, so that the common path saves no registers.
-  void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
-    if (scalar_)
+  void do_outputs(const CallConstants& k, double, ConstVec x, Inputs, Outputs y) const {
+    if (k.scalar)
       y[0][0] = x[0];
     else
       outputs_of_chains(x, y[0]);
   }
-  void do_derivatives(double, ConstVec x, Inputs u, Vec dx) override {
-    if (scalar_)
-      dx[0] = (u[0][0] - x[0]) * inv_tau_;
+  void do_derivatives(const CallConstants& k, double, ConstVec x, Inputs u, Vec dx) const {
+    if (k.scalar)
+      dx[0] = (u[0][0] - x[0]) * k.inv_tau;
     else
       derivatives_of_chains(x, u[0], dx);
   }
-
- private:
   [[gnu::noinline]] void outputs_of_chains(ConstVec x, Vec y) const {
     for (std::size_t i = 0; i < w_; ++i)
       y[i] = x[i * m_ + m_ - 1];
@@ -79,7 +92,6 @@ class Lowpass final : public Batched<Lowpass> {
     }
   }
 
-  // What the stepping loop reads first, next to the block's header; the parameters after.
   bool scalar_ = false;
   double inv_tau_ = 1;
   std::size_t w_ = 0;

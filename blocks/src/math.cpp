@@ -36,11 +36,22 @@ class Gain final : public Batched<Gain> {
     scalar_ = k_.size() == 1;
     k0_ = k_[0];
   }
-  void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
+  void do_outputs(double t, ConstVec x, Inputs u, Outputs y) override {
+    do_outputs(call_constants(), t, x, u, y);
+  }
+
+ private:
+  /// What the calls read of the block, kept in their records (Batched).
+  struct CallConstants {
+    double k;     ///< the gain, when it is one number
+    bool scalar;  ///< k is one number
+  };
+  CallConstants call_constants() const { return {k0_, scalar_}; }
+  void do_outputs(const CallConstants& c, double, ConstVec, Inputs u, Outputs y) const {
     const double* in = u[0].data();
     double* out = y[0].data();
-    if (scalar_) {  // the usual case: k inside the block, no loop
-      *out = k0_ * *in;
+    if (c.scalar) {  // the usual case: k in the call record, no loop
+      *out = c.k * *in;
       return;
     }
     const double* k = k_.data();
@@ -48,8 +59,6 @@ class Gain final : public Batched<Gain> {
       out[i] = k[i] * in[i];
   }
 
- private:
-  // What outputs() reads first, next to the block's header; the parameters after.
   bool scalar_ = false;
   double k0_ = 0;
   Params params_;

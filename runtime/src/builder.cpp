@@ -2,6 +2,7 @@
 // check on user input happens here, once; the stepping loop then trusts its data.
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <filesystem>
 #include <map>
 
@@ -581,6 +582,9 @@ class DiagramAssembler {
       fail("/blocks", "the diagram's signals and states would need " +
                           std::to_string(bytes / 1048576.0) + " MiB, more than the limit of " +
                           std::to_string(options_.max_buffer_bytes / 1048576.0) + " MiB");
+    if (nx > UINT32_MAX || nodes_.size() > UINT32_MAX)  // the call records' 32-bit indices
+      fail("/blocks", "the diagram has " + std::to_string(nodes_.size()) + " blocks and " +
+                          std::to_string(nx) + " states; the limit is 4294967295 of each");
     d_->signals_.assign(nsig, 0.0);
     double* sig = d_->signals_.data();
     auto signal_of = [&](Endpoint e) {

@@ -202,9 +202,10 @@ void Diagram::prepare() {
     c.out = out_views_.data() + out_views_.size();
     c.n_in = static_cast<std::uint32_t>(node.in.size());
     c.n_out = static_cast<std::uint32_t>(node.out.size());
-    c.x_offset = node.x_offset;
-    c.nx = node.nx;
-    c.node = k;
+    c.x_offset = static_cast<std::uint32_t>(node.x_offset);
+    c.nx = static_cast<std::uint32_t>(node.nx);
+    c.node = static_cast<std::uint32_t>(k);
+    c.block->copy_call_constants(c.constants);
     stage_calls[k] = c;
     stage_calls[k].in = stage_in_views_.data() + stage_in_views_.size();
     for (const ConstVec& v : node.in) {
@@ -235,11 +236,12 @@ void Diagram::prepare() {
     if (needed[k] && on_x[k]) same_t_program_.push_back(stage_calls[k]);
   }
   // Every stage ends with the derivatives, which read the outputs evaluated before them.
+  const std::size_t outputs_in[] = {stage_program_.size(), first_program_.size(),
+                                    same_t_program_.size()};
   for (std::size_t k : state_nodes_) {
     for (auto [program, c] :
          {std::pair{&stage_program_, stage_calls[k]}, std::pair{&first_program_, calls[k]},
           std::pair{&same_t_program_, stage_calls[k]}}) {
-      c.derivatives = true;
       c.fn = c.block->call_function(true, false);
       program->push_back(c);
     }
@@ -248,9 +250,11 @@ void Diagram::prepare() {
     update_calls_.push_back(calls[k]);
   // Runs of two or more consecutive calls of one kind to blocks of one Batched type are made as
   // one batch call.
-  for (auto* list :
-       {&major_calls_, &major_rest_, &stage_program_, &first_program_, &same_t_program_})
-    mark_batches(*list);
+  mark_batches(major_calls_, major_calls_.size());
+  mark_batches(major_rest_, major_rest_.size());
+  mark_batches(stage_program_, outputs_in[0]);
+  mark_batches(first_program_, outputs_in[1]);
+  mark_batches(same_t_program_, outputs_in[2]);
   prepared_ = true;
 }
 
@@ -260,14 +264,16 @@ void Diagram::rebind_stage_reads(const double* x) {
     stage_in_views_[r.view] = ConstVec(x + r.state, stage_in_views_[r.view].size());
 }
 
-void Diagram::mark_batches(std::vector<Call>& calls) {
+void Diagram::mark_batches(std::vector<Call>& calls, std::size_t outputs) {
   // One batch function: one Batched type (each has its own functions, so two plugins' classes
   // of one name never batch together), and one kind of call.
-  auto batch_function = [](const Call& c) { return c.block->call_function(c.derivatives, true); };
+  auto batch_function = [&](std::size_t i) {
+    return calls[i].block->call_function(/*derivatives=*/i >= outputs, true);
+  };
   for (std::size_t i = 0; i < calls.size();) {
     std::size_t j = i + 1;
-    if (const CallFunction batch = batch_function(calls[i])) {
-      while (j < calls.size() && j - i < UINT32_MAX && batch_function(calls[j]) == batch)
+    if (const CallFunction batch = batch_function(i)) {
+      while (j < calls.size() && j - i < UINT32_MAX && batch_function(j) == batch)
         ++j;
       if (j - i > 1) calls[i].fn = batch;
     }

@@ -13,9 +13,12 @@
 // whole diagram. Public entry points are non-virtual and forward to protected do_* hooks.
 #pragma once
 
+#include <array>
+#include <bit>
 #include <complex>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <filesystem>
 #include <functional>
 #include <memory>
@@ -128,6 +131,9 @@ enum class RunStatus { kCompleted, kFailed, kInterrupted };
 
 struct BlockCall;
 
+/// Room in a call record for a block's call constants (Batched).
+inline constexpr std::size_t kCallConstantsSize = 16;
+
 /// Makes the call `*c` of the stepping loop, or the batch of c->run calls that starts at it:
 /// outputs, or derivatives into dx. Sets `current` to each call's node before making it when
 /// there are several. Block::call_function gives the runtime one for each block and kind.
@@ -144,18 +150,23 @@ struct BlockCall {
   const ConstVec* in = nullptr;
   const Vec* out = nullptr;
   std::uint32_t n_in = 0, n_out = 0;
-  std::size_t x_offset = 0, nx = 0;
-  std::size_t node = 0;      ///< the block's index in the diagram, for error messages
-  bool derivatives = false;  ///< derivatives() rather than outputs()
+  std::uint32_t x_offset = 0, nx = 0;  // a diagram has fewer than 2^32 states (Diagram::build)
+  std::uint32_t node = 0;              ///< the block's index in the diagram, for error messages
   /// At the first call of a batch: how many calls, from this one on, the runtime makes as one
   /// batch; 1 elsewhere.
   std::uint32_t run = 1;
+  /// The block's call constants, for a Batched type that has them (Block::copy_call_constants):
+  /// what its calls read of the block, kept in the record that the loop walks anyway.
+  alignas(8) std::byte constants[kCallConstantsSize] = {};
 
   ConstVec x(const double* states) const { return {states + x_offset, nx}; }
   Inputs inputs() const { return {in, n_in}; }
   Outputs outputs() const { return {out, n_out}; }
   Vec dx(double* derivatives) const { return {derivatives + x_offset, nx}; }
 };
+// 72 bytes on 64-bit targets (9 x 8): the loop's `c += c->run` is then two instructions, where
+// 80 bytes would take three.
+static_assert(sizeof(void*) != 8 || sizeof(BlockCall) == 72);
 
 /// Whether a diagram places its blocks one after another in storage of its own (Block's
 /// operator new). Not under AddressSanitizer: there every block comes from the heap, so that a
@@ -229,6 +240,12 @@ class Block {
   CallFunction call_function(bool derivatives, bool batch) const {
     return do_call_function(derivatives, batch);
   }
+  /// Writes the block's call constants into `to` and returns true, for a Batched type that has
+  /// them; false otherwise. Whoever makes a call record for a block sets its constants with this
+  /// (the call functions read them there). Valid after configure(), and fixed from then on.
+  bool copy_call_constants(std::span<std::byte, kCallConstantsSize> to) const {
+    return do_copy_call_constants(to);
+  }
   /// End of a run; sinks close their files (renamed into place only when completed).
   void finish(RunStatus status) { do_finish(status); }
 
@@ -277,6 +294,9 @@ class Block {
   /// Calls through the virtual hooks, one block at a time; Batched<B> replaces them with
   /// direct calls and loops over runs of B.
   virtual CallFunction do_call_function(bool derivatives, bool batch) const;
+  virtual bool do_copy_call_constants(std::span<std::byte, kCallConstantsSize>) const {
+    return false;
+  }
   virtual void do_finish(RunStatus) {}
 
  private:
@@ -316,6 +336,19 @@ inline CallFunction Block::do_call_function(bool derivatives, bool batch) const 
 /// The runtime batches blocks whose call functions are the same function, so a plugin's Batched
 /// type belongs in an anonymous namespace like any block (two plugins' classes of one name are
 /// then never taken for one type).
+///
+/// **Call constants.** A block in a long run costs the loop a cache line of its object per call
+/// for the few values its hook reads (on a chain of 10 000 lowpasses, which no longer fits in
+/// L2, about a third of the memory traffic). B can declare them instead: a trivially copyable
+/// `CallConstants` of at most kCallConstantsSize bytes, `CallConstants call_constants() const`,
+/// and hooks that take them first,
+///
+///   void do_outputs(const CallConstants&, double t, ConstVec x, Inputs u, Outputs y);
+///   void do_derivatives(const CallConstants&, double t, ConstVec x, Inputs u, Vec dx);
+///
+/// (either or both), to which its virtual hooks forward call_constants(). The runtime keeps a
+/// copy in each call record, and the call functions pass that copy. The constants are fixed
+/// once the block is configured: the diagram copies them when it prepares its first run.
 template <class B, class Base = Block>
 class Batched : public Base {
   static_assert(std::is_base_of_v<Block, Base>, "Batched<B, Base>: Base derives from Block");
@@ -329,27 +362,88 @@ class Batched : public Base {
     if (derivatives) return batch ? &derivatives_run : &derivatives_one;
     return batch ? &outputs_run : &outputs_one;
   }
+  bool do_copy_call_constants(std::span<std::byte, kCallConstantsSize> to) const final {
+    if constexpr (kHasConstants<B>) {
+      using K = typename B::CallConstants;
+      static_assert(std::is_trivially_copyable_v<K> && sizeof(K) <= kCallConstantsSize &&
+                        alignof(K) <= alignof(BlockCall),
+                    "B::CallConstants: trivially copyable, at most kCallConstantsSize bytes");
+      const K k = static_cast<const B*>(this)->call_constants();
+      std::memcpy(to.data(), &k, sizeof k);
+      return true;
+    } else {
+      return false;
+    }
+  }
 
  private:
+  /// Whether Self (B) has call constants; whether its outputs (derivatives) hook takes them.
+  template <class Self>
+  static constexpr bool kHasConstants = requires {
+    typename Self::CallConstants;
+  };
+  template <class Self, bool kDerivatives>
+  static constexpr bool takes_constants() {
+    if constexpr (!kHasConstants<Self>) {
+      return false;
+    } else if constexpr (kDerivatives) {
+      return requires(Self & b, const typename Self::CallConstants& k, ConstVec x, Inputs u,
+                      Vec dx) {
+        b.do_derivatives(k, 0.0, x, u, dx);
+      };
+    } else {
+      return requires(Self & b, const typename Self::CallConstants& k, ConstVec x, Inputs u,
+                      Outputs y) {
+        b.do_outputs(k, 0.0, x, u, y);
+      };
+    }
+  }
+  template <class Self, bool kDerivatives>
+  static constexpr bool kTakesConstants = takes_constants<Self, kDerivatives>();
+
+  /// One call: B's hook with the record's copy of its constants where it takes them.
+  [[gnu::always_inline]] static void outputs_of(const BlockCall* c, double t, const double* x) {
+    B& b = *static_cast<B*>(c->block);
+    if constexpr (kTakesConstants<B, false>)
+      b.do_outputs(constants(c), t, c->x(x), c->inputs(), c->outputs());
+    else
+      b.do_outputs(t, c->x(x), c->inputs(), c->outputs());
+  }
+  [[gnu::always_inline]] static void derivatives_of(const BlockCall* c, double t, const double* x,
+                                                    double* dx) {
+    B& b = *static_cast<B*>(c->block);
+    if constexpr (kTakesConstants<B, true>)
+      b.do_derivatives(constants(c), t, c->x(x), c->inputs(), c->dx(dx));
+    else
+      b.do_derivatives(t, c->x(x), c->inputs(), c->dx(dx));
+  }
+  template <class Self = B>
+  static typename Self::CallConstants constants(const BlockCall* c) {
+    using K = typename Self::CallConstants;
+    std::array<std::byte, sizeof(K)> bytes;
+    std::memcpy(bytes.data(), c->constants, sizeof(K));
+    return std::bit_cast<K>(bytes);
+  }
+
   static void outputs_one(const BlockCall* c, double t, const double* x, double*, std::size_t&) {
-    static_cast<B*>(c->block)->do_outputs(t, c->x(x), c->inputs(), c->outputs());
+    outputs_of(c, t, x);
   }
   static void derivatives_one(const BlockCall* c, double t, const double* x, double* dx,
                               std::size_t&) {
-    static_cast<B*>(c->block)->do_derivatives(t, c->x(x), c->inputs(), c->dx(dx));
+    derivatives_of(c, t, x, dx);
   }
   static void outputs_run(const BlockCall* c, double t, const double* x, double*,
                           std::size_t& current) {
     for (const BlockCall* const end = c + c->run; c != end; ++c) {
       current = c->node;
-      static_cast<B*>(c->block)->do_outputs(t, c->x(x), c->inputs(), c->outputs());
+      outputs_of(c, t, x);
     }
   }
   static void derivatives_run(const BlockCall* c, double t, const double* x, double* dx,
                               std::size_t& current) {
     for (const BlockCall* const end = c + c->run; c != end; ++c) {
       current = c->node;
-      static_cast<B*>(c->block)->do_derivatives(t, c->x(x), c->inputs(), c->dx(dx));
+      derivatives_of(c, t, x, dx);
     }
   }
 };

@@ -146,8 +146,9 @@ class Diagram {
   void prepare();
   std::size_t index_of(const std::string& id) const;
   /// Sets each call's `run`, how many calls from it on are made as one batch, and a batch's
-  /// first call's `fn` to the batch function.
-  static void mark_batches(std::vector<Call>& calls);
+  /// first call's `fn` to the batch function. The first `outputs` calls are outputs() calls,
+  /// the rest derivatives() calls.
+  static void mark_batches(std::vector<Call>& calls, std::size_t outputs);
   /// Makes the calls in order; derivatives go to dx. Inlined into the stage and the major step
   /// (defined in runtime/src/diagram_system.hpp): one call layer less per stage.
   [[gnu::always_inline]] inline void run_calls(const CallList& list, double t, const double* x,

@@ -19,8 +19,9 @@
 namespace blockflow {
 
 // 2: batch hooks; 3: claim_output; 4: call functions; 5: output states (Block's layout);
-// 6: update_keeps_outputs (Block's layout); 7: Configuration::reads_file
-inline constexpr int kPluginAbiVersion = 7;
+// 6: update_keeps_outputs (Block's layout); 7: Configuration::reads_file; 8: call constants
+// (BlockCall's layout, Block's virtual functions)
+inline constexpr int kPluginAbiVersion = 8;
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();
