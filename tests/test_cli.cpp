@@ -163,6 +163,34 @@ TEST(Cli, MalformedGraphFile) {
   }
 }
 
+TEST(Cli, BytesFromTheInputAreShownEscapedAndJsonOutputStaysValid) {
+  // A malformed file's bytes quoted in the message (a byte that is not UTF-8), and a key that
+  // holds terminal escapes: the error line shows them as \xHH, and --json prints a document
+  // (nlohmann refuses to dump bytes that are not UTF-8: this used to abort).
+  TempDir dir;
+  const auto bad = dir / "bytes.json";
+  write_file(bad, "{\"blocks\": \"\xff\xfe\" }");
+  const auto keys = dir / "keys.json";
+  write_file(keys,
+             "{\"format\": \"blockflow-graph/1\", \"blocks\": {\"\\u001b[31mx\": {}, "
+             "\"\\u001b[31mx\": {}}}");
+  for (const auto& [g, shown] :
+       {std::pair{bad, std::string("\\xFF")}, std::pair{keys, std::string("\\x1B[31mx")}}) {
+    SCOPED_TRACE(g.filename().string());
+    const auto r = run_cli("run " + g.string() + " --out " + dir.path().string());
+    EXPECT_EQ(r.status, 2);
+    EXPECT_TRUE(one_line(r.err)) << r.err;
+    EXPECT_NE(r.err.find(shown), std::string::npos) << r.err;
+    for (char c : r.err.substr(0, r.err.size() - 1))
+      ASSERT_TRUE(static_cast<unsigned char>(c) >= 0x20 && c != 0x7f) << r.err;
+    const auto j = run_cli("run --json " + g.string() + " --out " + dir.path().string());
+    EXPECT_EQ(j.status, 2);
+    const json doc = json::parse(j.out);
+    EXPECT_EQ(doc["status"], "invalid");
+    EXPECT_NE(doc["error"].get<std::string>().find(shown), std::string::npos) << j.out;
+  }
+}
+
 TEST(Cli, InvalidGraphFile) {
   TempDir dir;
   const auto g = dir / "typo.json";

@@ -50,6 +50,30 @@ json valid() {
 // A number as Params::show prints it: "-1" or "-1.0".
 const std::string kMinusOne = "-1(\\.0)?";
 
+TEST(ErrorText, PrintableLineEscapesControlsAndBytesThatAreNotUtf8) {
+  EXPECT_EQ(printable_line("plain text, 'quoted' / ~"), "plain text, 'quoted' / ~");
+  EXPECT_EQ(printable_line("a\nb\rc\td"), "a\\nb\\rc\\td");
+  EXPECT_EQ(printable_line("\x1b[31mred\x07\x7f"), "\\x1B[31mred\\x07\\x7F");
+  EXPECT_EQ(printable_line(std::string("nul\0byte", 8)), "nul\\x00byte");
+  // Well-formed UTF-8 stays: 2, 3 and 4 bytes, the first and last of each length.
+  for (const char* ok : {"\xc2\x80", "caf\xc3\xa9", "\xe2\x82\xac", "\xef\xbf\xbf",
+                         "\xf0\x9f\x98\x80", "\xf4\x8f\xbf\xbf"})
+    EXPECT_EQ(printable_line(ok), ok);
+  // Not UTF-8: a lone continuation, a lead byte cut short, overlong forms, a surrogate, above
+  // U+10FFFF, bytes that never occur.
+  EXPECT_EQ(printable_line("\x80"), "\\x80");
+  EXPECT_EQ(printable_line("\xe2\x82"), "\\xE2\\x82");
+  EXPECT_EQ(printable_line("\xc0\xaf"), "\\xC0\\xAF");
+  EXPECT_EQ(printable_line("\xe0\x80\xaf"), "\\xE0\\x80\\xAF");
+  EXPECT_EQ(printable_line("\xed\xa0\x80"), "\\xED\\xA0\\x80");
+  EXPECT_EQ(printable_line("\xf4\x90\x80\x80"), "\\xF4\\x90\\x80\\x80");
+  EXPECT_EQ(printable_line("\xff\xfe"), "\\xFF\\xFE");
+  // Every exception of the runtime carries such a line.
+  EXPECT_STREQ(GraphError("g.json", "/blocks/\x1b", "bad\nvalue \xff").what(),
+               "g.json: /blocks/\\x1B: bad\\nvalue \\xFF");
+  EXPECT_STREQ(RunError("block 'a\x07' failed").what(), "block 'a\\x07' failed");
+}
+
 TEST(GraphErrors, ValidGraphBuilds) {
   auto d = build(valid());
   EXPECT_EQ(d->num_blocks(), 3u);

@@ -186,9 +186,16 @@ std::filesystem::path write_reports(const std::filesystem::path& out,
 }
 
 /// `run --json` when the run could not start or failed: status and the error, nothing else.
+/// JSON for stdout. A path from the command line may hold bytes that are not UTF-8, which
+/// nlohmann refuses to dump: they become U+FFFD instead of a crash.
+std::string dump_for_output(const bf::json& j) {
+  return j.dump(2, ' ', false, bf::json::error_handler_t::replace);
+}
+
 void print_json_failure(const std::string& graph, const std::string& status,
                         const std::string& error) {
-  std::cout << bf::json{{"graph", graph}, {"status", status}, {"error", error}}.dump(2) << "\n";
+  std::cout << dump_for_output(bf::json{{"graph", graph}, {"status", status}, {"error", error}})
+            << "\n";
 }
 
 }  // namespace
@@ -366,7 +373,7 @@ int main(int argc, char** argv) {
         plot_error = e.what();
         plot_status = kExitBadInput;
       } catch (const std::exception& e) {
-        plot_error = std::string("blockflow: ") + e.what();
+        plot_error = "blockflow: " + bf::printable_line(e.what());
         plot_status = kExitRunFailed;
       }
       record.plot_seconds = since(t_plot);
@@ -377,7 +384,7 @@ int main(int argc, char** argv) {
       record.error = plot_error;
     }
     if (json_out) {
-      std::cout << bf::cli::run_record_json(record).dump(2) << "\n";
+      std::cout << dump_for_output(bf::cli::run_record_json(record)) << "\n";
     } else if (!quiet) {
       std::cout << run_g.graph << ": " << s.steps << " steps of " << d->solver_name()
                 << " to t = " << s.t_final << " in " << s.wall_seconds << " s\n";
@@ -407,9 +414,9 @@ int main(int argc, char** argv) {
     std::cerr << "blockflow: " << e.what() << "\n";
     if (json_out) print_json_failure(run_g.graph, "failed", e.what());
     return kExitRunFailed;
-  } catch (const std::exception& e) {
-    std::cerr << "blockflow: " << e.what() << "\n";
-    if (json_out) print_json_failure(run_g.graph, "failed", e.what());
+  } catch (const std::exception& e) {  // not blockflow's own: its text is not checked
+    std::cerr << "blockflow: " << bf::printable_line(e.what()) << "\n";
+    if (json_out) print_json_failure(run_g.graph, "failed", bf::printable_line(e.what()));
     return kExitRunFailed;
   }
 }

@@ -13,10 +13,15 @@
 
 namespace blockflow {
 
-/// Root of blockflow's exceptions.
+/// `text` as one line safe to print: line breaks, tabs and other control characters as
+/// \n, \r, \t or \xHH, and bytes that are not UTF-8 as \xHH; valid UTF-8 stays as it is. A
+/// message may quote a key, a value or a path from the input, which may hold anything.
+std::string printable_line(std::string_view text);
+
+/// Root of blockflow's exceptions. what() is one printable line (printable_line).
 class Error : public std::runtime_error {
  public:
-  using std::runtime_error::runtime_error;
+  explicit Error(std::string_view what) : std::runtime_error(printable_line(what)) {}
 };
 
 /// Bad input: a graph, a parameter or an option. what() is one line:
@@ -40,11 +45,7 @@ class GraphError : public Error {
     if (!file.empty()) s += file + ": ";
     if (!pointer.empty()) s += pointer + ": ";
     s += message;
-    // One line, even when a key or a value quoted in it holds a line break.
-    std::string line;
-    for (char c : s)
-      line += c == '\n' ? std::string("\\n") : c == '\r' ? std::string("\\r") : std::string(1, c);
-    return line;
+    return s;
   }
   std::string file_, pointer_, message_;
 };
