@@ -189,6 +189,12 @@ TEST(Cli, BytesFromTheInputAreShownEscapedAndJsonOutputStaysValid) {
     EXPECT_EQ(doc["status"], "invalid");
     EXPECT_NE(doc["error"].get<std::string>().find(shown), std::string::npos) << j.out;
   }
+  // A graph path that is not UTF-8 (Linux paths are bytes): the document still prints.
+  const auto odd = dir / "odd\xff.json";
+  write_file(odd, "{");
+  const auto j = run_cli("run --json " + odd.string() + " --out " + dir.path().string());
+  EXPECT_EQ(j.status, 2);
+  EXPECT_EQ(json::parse(j.out)["status"], "invalid") << j.out;
 }
 
 TEST(Cli, InvalidGraphFile) {

@@ -88,6 +88,33 @@ class Relay final : public Batched<Relay> {
   bool stateful_;
 };
 
+/// y = factor u, batched, with `factor` as its call constant: the batch calls read it from their
+/// call records only, so a record without it gives y = 0.
+class Scale final : public Batched<Scale> {
+  friend Batched<Scale>;
+
+ public:
+  explicit Scale(const Params& p) : factor_(p.number("factor")) {
+    declare_input("u", 1);
+    declare_output("y", 1);
+  }
+
+ protected:
+  void do_outputs(double t, ConstVec x, Inputs u, Outputs y) override {
+    do_outputs(call_constants(), t, x, u, y);
+  }
+
+ private:
+  struct CallConstants {
+    double factor;
+  };
+  CallConstants call_constants() const { return {factor_}; }
+  void do_outputs(const CallConstants& k, double, ConstVec, Inputs u, Outputs y) const {
+    y[0][0] = k.factor * u[0][0];
+  }
+  double factor_;
+};
+
 const Registry& probe_registry() {
   static const Registry r = [] {
     Registry reg = builtins_and(
@@ -107,6 +134,12 @@ const Registry& probe_registry() {
              .inputs = {{"u", "1", ""}},
              .outputs = {{"y", "1", ""}},
              .factory = [](const Params& p) { return make_block<Relay>(p); }});
+    reg.add({.name = "scale",
+             .doc = "test gain whose factor is a call constant",
+             .params = {{"factor", 1, "y = factor u"}},
+             .inputs = {{"u", "1", ""}},
+             .outputs = {{"y", "1", ""}},
+             .factory = [](const Params& p) { return make_block<Scale>(p); }});
     return reg;
   }();
   return r;
@@ -465,29 +498,43 @@ TEST(Batches, AChainOfFirstOrderLowpassesIsTheHigherOrderLowpassBitForBit) {
 }
 
 TEST(Batches, EachCallOfABatchHasItsOwnBlocksConstants) {
-  // A run of lowpasses and a run of gains, each block with its own parameter, which the calls
+  // Runs of lowpasses, gains and test scales, each block with its own parameter, which the calls
   // read from their records (call constants). Step into lowpasses with distinct tau_i in series:
-  // y(t) = 1 - sum_i tau_i^(n-1) / prod_(j != i) (tau_i - tau_j) e^(-t/tau_i); the gains multiply.
-  const std::vector<double> taus = {0.1, 0.25, 0.4}, ks = {2, -3, 0.5};
-  json blocks = {{"u", {{"type", "constant"}, {"params", {{"value", 1}}}}},
-                 {"sink", {{"type", "memory_sink"}, {"params", {{"inputs", {"l", "g1", "g3"}}}}}}};
+  // y(t) = 1 - sum_i tau_i^(n-1) / prod_(j != i) (tau_i - tau_j) e^(-t/tau_i); the gains and the
+  // scales multiply. A scale reads its factor from its record only: the chain of scales gives 0
+  // if the diagram did not copy the constants there.
+  const std::vector<double> taus = {0.1, 0.25, 0.4}, ks = {2, -3, 0.5}, factors = {1.5, 4, -2};
+  json blocks = {
+      {"u", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+      {"sink", {{"type", "memory_sink"}, {"params", {{"inputs", {"l", "g1", "g3", "s3"}}}}}}};
   json conns = json::array({{{"from", "u.y"}, {"to", "l0.u"}},
                             {{"from", "l2.y"}, {"to", "sink.l"}},
                             {{"from", "u.y"}, {"to", "g1.u"}},
                             {{"from", "g1.y"}, {"to", "sink.g1"}},
-                            {{"from", "g3.y"}, {"to", "sink.g3"}}});
+                            {{"from", "g3.y"}, {"to", "sink.g3"}},
+                            {{"from", "u.y"}, {"to", "s1.u"}},
+                            {{"from", "s3.y"}, {"to", "sink.s3"}}});
   for (std::size_t i = 0; i < 3; ++i) {
-    const std::string l = "l" + std::to_string(i), g = "g" + std::to_string(i + 1);
+    const std::string n = std::to_string(i + 1), before = std::to_string(i);
+    const std::string l = "l" + before;
     blocks[l] = {{"type", "lowpass"}, {"params", {{"tau", taus[i]}}}};
-    blocks[g] = {{"type", "gain"}, {"params", {{"k", ks[i]}}}};
+    blocks["g" + n] = {{"type", "gain"}, {"params", {{"k", ks[i]}}}};
+    blocks["s" + n] = {{"type", "scale"}, {"params", {{"factor", factors[i]}}}};
     if (i > 0) {
       conns.push_back({{"from", "l" + std::to_string(i - 1) + ".y"}, {"to", l + ".u"}});
-      conns.push_back({{"from", "g" + std::to_string(i) + ".y"}, {"to", g + ".u"}});
+      conns.push_back({{"from", "g" + before + ".y"}, {"to", "g" + n + ".u"}});
+      conns.push_back({{"from", "s" + before + ".y"}, {"to", "s" + n + ".u"}});
     }
   }
-  auto d = build(graph({{"t_end", 2}, {"dt", 1e-3}}, blocks, conns));
+  auto d = build(graph({{"t_end", 2}, {"dt", 1e-3}}, blocks, conns), {}, probe_registry());
+  std::byte constants[kCallConstantsSize];
+  EXPECT_TRUE(d->block("l0").copy_call_constants(constants));
+  EXPECT_TRUE(d->block("s1").copy_call_constants(constants));
+  EXPECT_FALSE(d->block("u").copy_call_constants(constants));  // a type without them
   d->run();
-  EXPECT_GE(d->num_batches(), 4u);  // the gains at major steps, the lowpasses at 3 stage kinds
+  // The gains and the scales at the major step and at a major step after a stage at its t, the
+  // lowpasses' derivatives in the three stage programs.
+  EXPECT_EQ(d->num_batches(), 7u);
   const Recording& r = d->recording("sink");
   ASSERT_EQ(r.rows(), 2001u);
   for (std::size_t j = 0; j < r.rows(); j += 50) {
@@ -501,7 +548,8 @@ TEST(Batches, EachCallOfABatchHasItsOwnBlocksConstants) {
     }
     ASSERT_NEAR(r.at(j, 1), y, 1e-9) << "t = " << t;
     ASSERT_EQ(r.at(j, 2), 2.0);
-    ASSERT_EQ(r.at(j, 3), -3.0);  // 2 * -3 * 0.5
+    ASSERT_EQ(r.at(j, 3), -3.0);   // 2 * -3 * 0.5
+    ASSERT_EQ(r.at(j, 4), -12.0);  // 1.5 * 4 * -2
   }
 }
 

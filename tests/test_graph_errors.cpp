@@ -31,10 +31,7 @@ void expect_error(const GraphError& e, const std::string& file, const std::strin
   std::string prefix;
   if (!file.empty()) prefix += file + ": ";
   if (!pointer.empty()) prefix += pointer + ": ";
-  std::string one_line;  // line breaks in keys or values are shown as \n
-  for (char c : prefix + e.message())
-    one_line += c == '\n' ? std::string("\\n") : c == '\r' ? std::string("\\r") : std::string(1, c);
-  EXPECT_EQ(std::string(e.what()), one_line);
+  EXPECT_EQ(std::string(e.what()), printable_line(prefix + e.message()));  // line breaks as \n
   EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos) << e.what();
 }
 
@@ -55,13 +52,22 @@ TEST(ErrorText, PrintableLineEscapesControlsAndBytesThatAreNotUtf8) {
   EXPECT_EQ(printable_line("a\nb\rc\td"), "a\\nb\\rc\\td");
   EXPECT_EQ(printable_line("\x1b[31mred\x07\x7f"), "\\x1B[31mred\\x07\\x7F");
   EXPECT_EQ(printable_line(std::string("nul\0byte", 8)), "nul\\x00byte");
-  // Well-formed UTF-8 stays: 2, 3 and 4 bytes, the first and last of each length.
-  for (const char* ok : {"\xc2\x80", "caf\xc3\xa9", "\xe2\x82\xac", "\xef\xbf\xbf",
+  // Well-formed UTF-8 stays: 2, 3 and 4 bytes, the first and last of each length (the first of
+  // 2 bytes after the C1 controls).
+  for (const char* ok : {"\xc2\xa0", "caf\xc3\xa9", "\xe2\x82\xac", "\xef\xbf\xbf",
                          "\xf0\x9f\x98\x80", "\xf4\x8f\xbf\xbf"})
     EXPECT_EQ(printable_line(ok), ok);
   // Not UTF-8: a lone continuation, a lead byte cut short, overlong forms, a surrogate, above
   // U+10FFFF, bytes that never occur.
   EXPECT_EQ(printable_line("\x80"), "\\x80");
+  // C1 controls and the line separators, well-formed but not printable.
+  EXPECT_EQ(printable_line("a\xc2\x9b"
+                           "31m"),
+            "a\\xC2\\x9B"
+            "31m");
+  EXPECT_EQ(printable_line("\xc2\x85\xc2\x80\xc2\x9f"), "\\xC2\\x85\\xC2\\x80\\xC2\\x9F");
+  EXPECT_EQ(printable_line("\xe2\x80\xa8\xe2\x80\xa9\xe2\x80\xa7"),
+            "\\xE2\\x80\\xA8\\xE2\\x80\\xA9\xe2\x80\xa7");
   EXPECT_EQ(printable_line("\xe2\x82"), "\\xE2\\x82");
   EXPECT_EQ(printable_line("\xc0\xaf"), "\\xC0\\xAF");
   EXPECT_EQ(printable_line("\xe0\x80\xaf"), "\\xE0\\x80\\xAF");

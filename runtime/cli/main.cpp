@@ -185,13 +185,13 @@ std::filesystem::path write_reports(const std::filesystem::path& out,
   return path;
 }
 
-/// `run --json` when the run could not start or failed: status and the error, nothing else.
 /// JSON for stdout. A path from the command line may hold bytes that are not UTF-8, which
 /// nlohmann refuses to dump: they become U+FFFD instead of a crash.
 std::string dump_for_output(const bf::json& j) {
   return j.dump(2, ' ', false, bf::json::error_handler_t::replace);
 }
 
+/// `run --json` when the run could not start or failed: status and the error, nothing else.
 void print_json_failure(const std::string& graph, const std::string& status,
                         const std::string& error) {
   std::cout << dump_for_output(bf::json{{"graph", graph}, {"status", status}, {"error", error}})

@@ -272,8 +272,9 @@ void Diagram::mark_batches(std::vector<Call>& calls, std::size_t outputs) {
   };
   for (std::size_t i = 0; i < calls.size();) {
     std::size_t j = i + 1;
+    const std::size_t kind_end = i < outputs ? outputs : calls.size();  // no batch spans both
     if (const CallFunction batch = batch_function(i)) {
-      while (j < calls.size() && j - i < UINT32_MAX && batch_function(j) == batch)
+      while (j < kind_end && j - i < UINT32_MAX && batch_function(j) == batch)
         ++j;
       if (j - i > 1) calls[i].fn = batch;
     }

@@ -48,6 +48,14 @@ std::size_t utf8_sequence(std::string_view s) {
     if (byte(i) < 0x80 || byte(i) > 0xbf) return 0;
   return n;
 }
+
+/// Whether a UTF-8 sequence is a C1 control (U+0080-U+009F: U+009B opens a terminal escape as
+/// ESC [ does, U+0085 is a line break) or U+2028/U+2029 (line and paragraph separators).
+bool is_control_or_break(std::string_view seq) {
+  return (seq.size() == 2 && static_cast<unsigned char>(seq[0]) == 0xc2 &&
+          static_cast<unsigned char>(seq[1]) < 0xa0) ||
+         seq == "\xe2\x80\xa8" || seq == "\xe2\x80\xa9";
+}
 }  // namespace
 
 std::string printable_line(std::string_view text) {
@@ -62,7 +70,8 @@ std::string printable_line(std::string_view text) {
     } else if (c == '\n' || c == '\r' || c == '\t') {
       out += c == '\n' ? "\\n" : c == '\r' ? "\\r" : "\\t";
       ++i;
-    } else if (const std::size_t n = c >= 0x80 ? utf8_sequence(text.substr(i)) : 0; n > 0) {
+    } else if (const std::size_t n = c >= 0x80 ? utf8_sequence(text.substr(i)) : 0;
+               n > 0 && !is_control_or_break(text.substr(i, n))) {
       out.append(text.substr(i, n));
       i += n;
     } else {

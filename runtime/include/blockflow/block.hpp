@@ -150,7 +150,7 @@ struct BlockCall {
   const ConstVec* in = nullptr;
   const Vec* out = nullptr;
   std::uint32_t n_in = 0, n_out = 0;
-  std::uint32_t x_offset = 0, nx = 0;  // a diagram has fewer than 2^32 states (Diagram::build)
+  std::uint32_t x_offset = 0, nx = 0;  // the builder refuses 2^32 states or blocks
   std::uint32_t node = 0;              ///< the block's index in the diagram, for error messages
   /// At the first call of a batch: how many calls, from this one on, the runtime makes as one
   /// batch; 1 elsewhere.
@@ -367,7 +367,11 @@ class Batched : public Base {
       using K = typename B::CallConstants;
       static_assert(std::is_trivially_copyable_v<K> && sizeof(K) <= kCallConstantsSize &&
                         alignof(K) <= alignof(BlockCall),
-                    "B::CallConstants: trivially copyable, at most kCallConstantsSize bytes");
+                    "B::CallConstants: trivially copyable, at most kCallConstantsSize bytes, "
+                    "aligned to at most 8");
+      static_assert(kTakesConstants<B, false> || kTakesConstants<B, true>,
+                    "B::CallConstants: no hook takes them (do_outputs or do_derivatives with "
+                    "const CallConstants& first)");
       const K k = static_cast<const B*>(this)->call_constants();
       std::memcpy(to.data(), &k, sizeof k);
       return true;

@@ -14,8 +14,9 @@
 namespace blockflow {
 
 /// `text` as one line safe to print: line breaks, tabs and other control characters as
-/// \n, \r, \t or \xHH, and bytes that are not UTF-8 as \xHH; valid UTF-8 stays as it is. A
-/// message may quote a key, a value or a path from the input, which may hold anything.
+/// \n, \r, \t or \xHH (C1 controls and U+2028/U+2029 as the \xHH of their UTF-8 bytes), and
+/// bytes that are not UTF-8 as \xHH; other UTF-8 stays as it is. A message may quote a key, a
+/// value or a path from the input, which may hold anything.
 std::string printable_line(std::string_view text);
 
 /// Root of blockflow's exceptions. what() is one printable line (printable_line).
