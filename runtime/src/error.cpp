@@ -22,9 +22,7 @@ std::size_t edit_distance(std::string_view a, std::string_view b) {
   }
   return row[b.size()];
 }
-}  // namespace
 
-namespace {
 /// The length of the well-formed UTF-8 sequence at the start of `s` (RFC 3629: no overlong
 /// forms, no surrogates, nothing above U+10FFFF), or 0.
 std::size_t utf8_sequence(std::string_view s) {
