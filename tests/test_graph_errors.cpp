@@ -60,6 +60,12 @@ TEST(ErrorText, PrintableLineEscapesControlsAndBytesThatAreNotUtf8) {
   // Not UTF-8: a lone continuation, a lead byte cut short, overlong forms, a surrogate, above
   // U+10FFFF, bytes that never occur.
   EXPECT_EQ(printable_line("\x80"), "\\x80");
+  EXPECT_EQ(printable_line("\xe2\x82"), "\\xE2\\x82");
+  EXPECT_EQ(printable_line("\xc0\xaf"), "\\xC0\\xAF");
+  EXPECT_EQ(printable_line("\xe0\x80\xaf"), "\\xE0\\x80\\xAF");
+  EXPECT_EQ(printable_line("\xed\xa0\x80"), "\\xED\\xA0\\x80");
+  EXPECT_EQ(printable_line("\xf4\x90\x80\x80"), "\\xF4\\x90\\x80\\x80");
+  EXPECT_EQ(printable_line("\xff\xfe"), "\\xFF\\xFE");
   // C1 controls and the line separators, well-formed but not printable.
   EXPECT_EQ(printable_line("a\xc2\x9b"
                            "31m"),
@@ -68,12 +74,6 @@ TEST(ErrorText, PrintableLineEscapesControlsAndBytesThatAreNotUtf8) {
   EXPECT_EQ(printable_line("\xc2\x85\xc2\x80\xc2\x9f"), "\\xC2\\x85\\xC2\\x80\\xC2\\x9F");
   EXPECT_EQ(printable_line("\xe2\x80\xa8\xe2\x80\xa9\xe2\x80\xa7"),
             "\\xE2\\x80\\xA8\\xE2\\x80\\xA9\xe2\x80\xa7");
-  EXPECT_EQ(printable_line("\xe2\x82"), "\\xE2\\x82");
-  EXPECT_EQ(printable_line("\xc0\xaf"), "\\xC0\\xAF");
-  EXPECT_EQ(printable_line("\xe0\x80\xaf"), "\\xE0\\x80\\xAF");
-  EXPECT_EQ(printable_line("\xed\xa0\x80"), "\\xED\\xA0\\x80");
-  EXPECT_EQ(printable_line("\xf4\x90\x80\x80"), "\\xF4\\x90\\x80\\x80");
-  EXPECT_EQ(printable_line("\xff\xfe"), "\\xFF\\xFE");
   // Every exception of the runtime carries such a line.
   EXPECT_STREQ(GraphError("g.json", "/blocks/\x1b", "bad\nvalue \xff").what(),
                "g.json: /blocks/\\x1B: bad\\nvalue \\xFF");
