@@ -53,6 +53,7 @@ json harness(const BlockType& type, const json& given, double t_end) {
       merged[p.name] = required_value(type.name, p.name);
   }
   if (type.name == "csv_sink") merged["path"] = "bench_csv_sink.csv";
+  if (type.name == "npy_sink") merged["path"] = "bench_npy_sink.npy";
   // A probe instance tells the ports (their names can depend on the parameters).
   BuildInfo folders;
   folders.output_dir = folders.input_dir = scratch_dir();
@@ -136,6 +137,7 @@ void register_block_benchmarks() {
   variants.push_back({"sine", "derivatives=3", {{"derivatives", 3}}});
   variants.push_back({"transport_delay", "linear", {{"interpolation", "linear"}}});
   variants.push_back({"csv_sink", "every=10", {{"every", 10}}});
+  variants.push_back({"npy_sink", "every=10", {{"every", 10}}});
   const json schedule = {{"R0", 100}, {"p", 7}, {"t_max", 1}};
   for (const char* t : {"high_gain_differentiator", "two_step_differentiator"})
     if (registry().find(t)) variants.push_back({t, "R=100t^7", {{"R", schedule}}});

@@ -35,8 +35,8 @@ json paper_with_sink(double t_end, json sink) {
                    {{"from", "diff.stage2"}, {"to", "sink.estimate"}}}));
 }
 
-json csv_sink(const std::string& path, std::int64_t every) {
-  return {{"type", "csv_sink"},
+json file_sink(const std::string& type, const std::string& path, std::int64_t every) {
+  return {{"type", type},
           {"params", {{"path", path}, {"every", every}, {"inputs", {"measured", "estimate"}}}}};
 }
 
@@ -88,7 +88,11 @@ void output_benchmarks() {
     run_loop(state, *d);
   })->Unit(benchmark::kMillisecond);
   register_benchmark("output/csv every=10, 5 signals", [t_end](benchmark::State& state) {
-    auto d = build(paper_with_sink(t_end, csv_sink("output_bench.csv", 10)));
+    auto d = build(paper_with_sink(t_end, file_sink("csv_sink", "output_bench.csv", 10)));
+    run_loop(state, *d);
+  })->Unit(benchmark::kMillisecond);
+  register_benchmark("output/npy every=10, 5 signals", [t_end](benchmark::State& state) {
+    auto d = build(paper_with_sink(t_end, file_sink("npy_sink", "output_bench.npy", 10)));
     run_loop(state, *d);
   })->Unit(benchmark::kMillisecond);
   // The target is on the work (CPU of the process, all threads); the wall-clock rows add the
@@ -100,6 +104,10 @@ void output_benchmarks() {
            .unit = "ns/step",
            .target = "ratio < 1.20",
            .met = [](double, double ratio) { return ratio < 1.2; }});
+  add_row({.name = "output/npy every=10, 5 signals",
+           .baseline = "output/null sink",
+           .work = steps,
+           .unit = "ns/step"});
   add_row({.name = "output/null sink",
            .label = "output/null sink, wall clock",
            .clock = Clock::kWall,
@@ -144,8 +152,9 @@ void memory_benchmarks() {
     const std::string name = "memory/blockflow run " + std::to_string(steps) + " steps";
     register_benchmark(name,
                        [steps](benchmark::State& state) {
-                         const json doc = paper_with_sink(static_cast<double>(steps) * kDt,
-                                                          csv_sink("memory_bench.csv", 100));
+                         const json doc =
+                             paper_with_sink(static_cast<double>(steps) * kDt,
+                                             file_sink("csv_sink", "memory_bench.csv", 100));
                          double rss = 0;
                          for (auto _ : state) {
                            try {

@@ -110,18 +110,22 @@ struct CommandResult {
   std::string out, err;
 };
 
-/// Runs the real blockflow executable with `args` (a shell-quoted string), capturing output.
-inline CommandResult run_cli(const std::string& args, const std::string& env = "") {
+/// Runs a shell command line, capturing its output.
+inline CommandResult run_command(const std::string& command) {
   TempDir tmp;
   const auto out = tmp / "stdout", err = tmp / "stderr";
-  const std::string cmd = env + " " + BLOCKFLOW_EXE + " " + args + " >" + out.string() + " 2>" +
-                          err.string() + " </dev/null";
+  const std::string cmd = command + " >" + out.string() + " 2>" + err.string() + " </dev/null";
   const int raw = std::system(cmd.c_str());
   CommandResult r;
   r.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
   r.out = read_file(out);
   r.err = read_file(err);
   return r;
+}
+
+/// Runs the real blockflow executable with `args` (a shell-quoted string), capturing output.
+inline CommandResult run_cli(const std::string& args, const std::string& env = "") {
+  return run_command(env + " " + BLOCKFLOW_EXE + " " + args);
 }
 
 inline std::filesystem::path source_dir() {

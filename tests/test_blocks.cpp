@@ -1,9 +1,11 @@
-// Each built-in block against closed-form answers, read back through memory_sink recordings.
+// Each built-in block against closed-form answers, read back through memory_sink recordings; the
+// file sinks against memory_sink.
 #include <algorithm>
 #include <atomic>
 #include <bit>
 #include <charconv>
 #include <cmath>
+#include <cstring>
 #include <numbers>
 #include <string>
 #include <vector>
@@ -494,6 +496,223 @@ TEST(CsvSink, WritesRowsOfTheLongestNumbersAndAHeaderLongerThanItsBuffer) {
 INSTANTIATE_TEST_SUITE_P(Shapes, CsvMatchesMemory,
                          testing::Values(std::pair{1, 40000}, std::pair{20, 5000},
                                          std::pair{40000, 3}));
+
+// ---- npy_sink: NumPy's .npy format -----------------------------------------------------------
+
+/// A .npy file taken apart by the format's definition (numpy/lib/format.py): the magic string
+/// "\x93NUMPY", a major and a minor version byte, the header's length (2 bytes little-endian in
+/// version 1, 4 in version 2), the header, then the data.
+struct NpyFile {
+  int major = 0, minor = 0;
+  std::size_t data_offset = 0;  // where the data starts: preamble and header
+  std::string dict;             // the header without its padding and final '\n'
+  std::vector<double> data;
+};
+
+NpyFile parse_npy(const std::string& bytes) {
+  NpyFile f;
+  if (bytes.size() < 12 || bytes.compare(0, 6, "\x93NUMPY") != 0) {
+    ADD_FAILURE() << "not a .npy file (" << bytes.size() << " bytes)";
+    return f;
+  }
+  const auto byte = [&](std::size_t i) {
+    return std::size_t{static_cast<unsigned char>(bytes[i])};
+  };
+  f.major = static_cast<int>(byte(6));
+  f.minor = static_cast<int>(byte(7));
+  const std::size_t preamble = f.major == 1 ? 10 : 12;
+  std::size_t length = byte(8) | byte(9) << 8;
+  if (f.major != 1) length |= byte(10) << 16 | byte(11) << 24;
+  f.data_offset = preamble + length;
+  if (f.data_offset > bytes.size()) {
+    ADD_FAILURE() << "header runs past the file";
+    return f;
+  }
+  std::string header = bytes.substr(preamble, length);
+  EXPECT_EQ(header.back(), '\n') << "the header ends in a newline";
+  header.pop_back();
+  f.dict = header.substr(0, header.find_last_not_of(' ') + 1);
+  const std::size_t n = bytes.size() - f.data_offset;
+  EXPECT_EQ(n % sizeof(double), 0u) << "whole doubles";
+  f.data.resize(n / sizeof(double));
+  std::memcpy(f.data.data(), bytes.data() + f.data_offset, f.data.size() * sizeof(double));
+  return f;
+}
+
+/// The header's dictionary for records of float64 fields of these names (each already a Python
+/// string literal) and `rows` records.
+std::string dict_for(const std::vector<std::string>& literals, std::size_t rows) {
+  const char* f8 = std::endian::native == std::endian::little ? "'<f8'" : "'>f8'";
+  std::string d = "{'descr': [";
+  for (std::size_t i = 0; i < literals.size(); ++i)
+    d += (i ? ", (" : "(") + literals[i] + ", " + f8 + ")";
+  return d + "], 'fortran_order': False, 'shape': (" + std::to_string(rows) + ",), }";
+}
+
+/// Python literals of CSV-style column names: "t", then `source` or `source[i]`.
+std::vector<std::string> literals_of(const std::string& source, int w) {
+  std::vector<std::string> v = {"'t'"};
+  for (int i = 0; i < w; ++i)
+    v.push_back("'" + source + (w == 1 ? "" : "[" + std::to_string(i) + "]") + "'");
+  return v;
+}
+
+/// Bit for bit, so that -0 and NaN count.
+bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
+}
+
+json npy_sink(const std::string& path) {
+  return {{"type", "npy_sink"}, {"params", {{"path", path}}}};
+}
+
+class NpyMatchesMemory : public testing::TestWithParam<std::pair<int, int>> {};
+
+TEST_P(NpyMatchesMemory, BitForBitOverManyFlushesWithTheHeaderTheFormatDefines) {
+  // The rows go through a 64 KiB buffer: many flushes for 40 001 rows of 2 doubles and 5 001
+  // of 21; a row of 40 001 doubles is larger than the buffer, and its names make a header
+  // longer than version 1.0 can count (65 535 bytes), so the file is version 2.0.
+  const auto [w, steps] = GetParam();
+  TempDir dir;
+  std::vector<double> phase;
+  for (int i = 0; i < w; ++i)
+    phase.push_back(0.1 * i);
+  auto d = build(graph(sim(steps * 1e-3, 1e-3),
+                       {{"s", {{"type", "sine"}, {"params", {{"phase", phase}}}}},
+                        {"n", {{"type", "gaussian_noise"}, {"params", {{"seed", 5}}}}},
+                        {"mem", sink({"u"})},
+                        {"npy", npy_sink("r.npy")}},
+                       {{{"from", "s.y"}, {"to", "n.u"}},
+                        {{"from", "n.y"}, {"to", "mem.u"}},
+                        {{"from", "n.y"}, {"to", "npy.u"}}}),
+                 {.output_dir = dir.path()});
+  for (int run = 0; run < 2; ++run) {
+    ASSERT_EQ(d->run().status, RunStatus::kCompleted);
+    const Recording& r = d->recording("mem");
+    ASSERT_EQ(r.rows(), static_cast<std::size_t>(steps + 1));
+    EXPECT_FALSE(std::filesystem::exists(dir / "r.npy.partial"));
+    const NpyFile f = parse_npy(read_file(dir / "r.npy"));
+    const std::string dict = dict_for(literals_of("n.y", w), r.rows());
+    // Version 1.0 counts the header's bytes in 16 bits.
+    EXPECT_EQ(f.major, dict.size() < 65000 ? 1 : 2) << "run " << run;
+    EXPECT_EQ(f.minor, 0);
+    EXPECT_EQ(f.data_offset % 64, 0u) << "the data starts 64-byte aligned, as numpy writes it";
+    EXPECT_EQ(f.dict, dict) << "run " << run;
+    EXPECT_TRUE(same_bits(f.data, r.data)) << "run " << run;
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Shapes, NpyMatchesMemory,
+                         testing::Values(std::pair{1, 40000}, std::pair{20, 5000},
+                                         std::pair{40000, 3}));
+
+TEST(NpySink, TheFileSaysHowManyRowsItHoldsAfterEveryFlushAndAfterAStop) {
+  // While the run goes, the .partial file holds whole rows and a header that counts them, so a
+  // run that is killed leaves a file numpy reads; a run that stops ends its file the same way.
+  TempDir dir;
+  auto d =
+      build(graph(sim(20, 1e-3),
+                  {{"s", {{"type", "sine"}}}, {"mem", sink({"u"})}, {"npy", npy_sink("r.npy")}},
+                  {{{"from", "s.y"}, {"to", "mem.u"}}, {{"from", "s.y"}, {"to", "npy.u"}}}),
+            {.output_dir = dir.path()});
+  const std::string final_bytes = [&] {
+    d->run();
+    return read_file(dir / "r.npy");
+  }();
+  const NpyFile complete = parse_npy(final_bytes);
+  ASSERT_EQ(complete.data.size(), 2u * 20001);
+  std::size_t grew = 0, last_rows = 0;
+  RunOptions watching;
+  watching.progress_every = 500;
+  watching.progress = [&](double, double) {
+    const NpyFile f = parse_npy(read_file(dir / "r.npy.partial"));
+    const std::size_t rows = f.data.size() / 2;
+    EXPECT_EQ(f.dict, dict_for({"'t'", "'s.y'"}, rows));
+    EXPECT_EQ(f.data_offset, complete.data_offset);
+    // The rows so far are the complete run's first rows.
+    EXPECT_TRUE(std::equal(f.data.begin(), f.data.end(), complete.data.begin()));
+    grew += rows > last_rows;
+    last_rows = rows;
+  };
+  ASSERT_EQ(d->run(watching).status, RunStatus::kCompleted);
+  EXPECT_EQ(grew, 4u) << "20 001 rows, 4096 of 16 bytes to the 64 KiB buffer: 4 flushes in the run";
+  EXPECT_EQ(read_file(dir / "r.npy"), final_bytes);
+
+  const std::atomic<bool> stop{true};
+  RunOptions stopping;
+  stopping.stop = &stop;
+  ASSERT_EQ(d->run(stopping).status, RunStatus::kInterrupted);
+  EXPECT_FALSE(std::filesystem::exists(dir / "r.npy"));
+  const NpyFile stopped = parse_npy(read_file(dir / "r.npy.partial"));
+  EXPECT_EQ(stopped.dict, dict_for({"'t'", "'s.y'"}, 2));  // t = 0 and t = 0.001
+  EXPECT_TRUE(same_bits(stopped.data,
+                        std::vector<double>(complete.data.begin(), complete.data.begin() + 4)));
+}
+
+bool have_numpy() {
+  return std::system("/usr/bin/python3 -c 'import numpy' >/dev/null 2>&1") == 0;
+}
+
+TEST(NpySink, NumpyLoadsTheNamesAndTheNumbers) {
+  // Block ids may hold quotes, non-ASCII letters and control characters; the header is ASCII,
+  // so they travel as Python escapes. numpy must give back the names csv_sink writes and every
+  // double bit for bit (the script prints them as their 64-bit patterns).
+  ASSERT_TRUE(have_numpy()) << "python3-numpy is missing: run scripts/setup-deps";
+  const std::string odd = "it's-\xc3\xa9-\xe6\xb8\xa9\xe5\xba\xa6-\xf0\x9f\x8c\xa1-\x01";
+  TempDir dir;
+  auto d = build(graph(sim(1, 0.01),
+                       {{odd, {{"type", "constant"}, {"params", {{"value", {-0.0, 1e-300, 3}}}}}},
+                        {"s", {{"type", "sine"}}},
+                        {"mem", sink({"a", "b"})},
+                        {"npy", {{"type", "npy_sink"}, {"params", {{"inputs", {"a", "b"}}}}}},
+                        {"csv", {{"type", "csv_sink"}, {"params", {{"inputs", {"a", "b"}}}}}}},
+                       {{{"from", odd + ".y"}, {"to", "mem.a"}},
+                        {{"from", "s.y"}, {"to", "mem.b"}},
+                        {{"from", odd + ".y"}, {"to", "npy.a"}},
+                        {{"from", "s.y"}, {"to", "npy.b"}},
+                        {{"from", odd + ".y"}, {"to", "csv.a"}},
+                        {{"from", "s.y"}, {"to", "csv.b"}}}),
+                 {.output_dir = dir.path()});
+  ASSERT_EQ(d->run().status, RunStatus::kCompleted);
+  write_file(dir / "read.py",
+             "import json, sys, numpy\n"
+             "a = numpy.load(sys.argv[1])\n"
+             "bits = a.view(numpy.uint64).reshape(len(a), -1)\n"
+             "print(json.dumps({'names': list(a.dtype.names), 'shape': list(a.shape),\n"
+             "                  'bits': [[int(x) for x in row] for row in bits]}))\n");
+  const auto r = run_command("/usr/bin/python3 " + (dir / "read.py").string() + " " +
+                             (dir / "out.npy").string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  const json got = json::parse(r.out);
+  const std::string csv = read_file(dir / "out.csv");
+  std::vector<std::string> names;
+  for (std::size_t p = 0, q; p <= csv.find('\n'); p = q + 1) {
+    q = csv.find_first_of(",\n", p);
+    names.push_back(csv.substr(p, q - p));
+  }
+  EXPECT_EQ(got["names"].get<std::vector<std::string>>(), names);
+  EXPECT_EQ(names.at(1), odd + ".y[0]");
+  const Recording& m = d->recording("mem");
+  ASSERT_EQ(got["shape"], json::array({m.rows()}));
+  std::vector<double> values;
+  for (const auto& row : got["bits"])
+    for (const auto& b : row)
+      values.push_back(std::bit_cast<double>(b.get<std::uint64_t>()));
+  EXPECT_TRUE(same_bits(values, m.data));
+}
+
+TEST(NpySink, RefusesToRecordOneSignalTwice) {
+  // A record's fields need distinct names; csv_sink takes the same signal twice, npy_sink says
+  // why it cannot, at build time.
+  const std::string e = error_of([] {
+    build(graph(sim(1, 0.1),
+                {{"s", {{"type", "sine"}}},
+                 {"npy", {{"type", "npy_sink"}, {"params", {{"inputs", {"a", "b"}}}}}}},
+                {{{"from", "s.y"}, {"to", "npy.a"}}, {{"from", "s.y"}, {"to", "npy.b"}}}));
+  });
+  EXPECT_THAT(e, testing::HasSubstr("/blocks/npy/params/inputs"));
+  EXPECT_THAT(e, testing::HasSubstr("records 's.y' twice"));
+}
 
 // ---- width inheritance ----------------------------------------------------------------------
 

@@ -1,8 +1,11 @@
-// Sinks: csv_sink streams rows to a file, memory_sink keeps them for the C++ API. Both record
-// every `every`-th major step of the inputs named in `inputs`.
+// Sinks: csv_sink and npy_sink stream rows to a file, memory_sink keeps them for the C++ API. All
+// three record every `every`-th major step of the inputs named in `inputs`.
 #include <algorithm>
+#include <bit>
 #include <cerrno>
 #include <cstdio>
+#include <cstring>
+#include <limits>
 #include <system_error>
 
 #include <dragonbox/dragonbox_to_chars.h>
@@ -72,17 +75,26 @@ class RecordingSink : public Block {
   std::size_t rows_expected_ = 0;
 };
 
-/// Streams the rows to <path>.partial as text, formatted as they are recorded into a buffer that
-/// goes to the file when the next row might not fit, so memory stays the same whatever the run
-/// length; renamed to <path> when the run completes.
-class CsvSink final : public RecordingSink {
+/// What both file sinks share: the rows go into a buffer that goes to <path>.partial when the next
+/// row might not fit, so memory stays the same whatever the run length; the file is renamed to
+/// <path> when the run completes, and a run that stops leaves every row recorded in the .partial.
+class FileSink : public RecordingSink {
  public:
-  explicit CsvSink(const Params& p) : RecordingSink(p) {}  // path: checked in configure_sink
-  ~CsvSink() override { close(); }
+  ~FileSink() override { close(); }
 
   std::vector<std::filesystem::path> output_files() const override { return {written_}; }
 
  protected:
+  /// `column_bytes`: the most bytes one column of a row takes.
+  FileSink(const Params& p, std::size_t column_bytes)
+      : RecordingSink(p), column_bytes_(column_bytes) {}  // path: checked in configure_sink
+
+  /// The bytes the file starts with when `rows` rows follow. A header that counts the rows must
+  /// keep its length whatever `rows` is: it is written again over itself after each flush.
+  virtual std::string file_header(std::int64_t rows) const = 0;
+  /// Whether file_header() depends on the rows, and so is written again after each flush.
+  virtual bool header_counts_rows() const { return false; }
+
   void configure_sink(const Configuration& c) override {
     const BuildInfo& b = *c.build;
     target_ = params_.path_inside("path", b.output_dir, b.allow_outside_paths, "the output folder");
@@ -107,31 +119,31 @@ class CsvSink final : public RecordingSink {
     if (target_.has_parent_path()) std::filesystem::create_directories(target_.parent_path(), ec);
     file_ = std::fopen(partial_.c_str(), "wb");
     if (!file_) throw write_error(errno);
-    // Unbuffered: text_ is the buffer, and stdio would only copy it.
+    // Unbuffered: buffer_ is the buffer, and stdio would only copy it.
     std::setvbuf(file_, nullptr, _IONBF, 0);
     written_ = partial_;
-    row_bytes_ = 25 * columns_.size();
-    // Room for the header (column names have no length limit) and for any one row.
-    const std::string header = join(columns_, ",") + "\n";
-    text_.resize(std::max({kTextBytes, row_bytes_, header.size()}));
-    p_ = std::copy(header.begin(), header.end(), text_.data());
+    rows_in_file_ = 0;
+    rows_in_buffer_ = 0;
+    row_bytes_ = column_bytes_ * columns_.size();
+    buffer_.resize(std::max(kBufferBytes, row_bytes_));
+    p_ = buffer_.data();
+    // The header goes now, so that the file is one of its kind from the start (a CSV file with
+    // its column names, a .npy file of no rows), even after a run that is killed.
+    const std::string header = file_header(0);
+    errno = 0;
+    if (std::fwrite(header.data(), 1, header.size(), file_) != header.size())
+      throw write_error(errno != 0 ? errno : EIO);
   }
 
-  /// Formats the row at the end of text_, which goes to the file when the next row might not
-  /// fit. Shortest round-trip digits in Dragonbox's own layout (1.25E-3, -3.5E0, 0E0), which
-  /// every CSV reader takes: 20 ns a number, against 40 for std::to_chars and 30 for Dragonbox's
-  /// digits laid out as std::to_chars lays them out (fixed where shorter).
-  void write_row(double t, Inputs u) override {
-    if (static_cast<std::size_t>(text_.data() + text_.size() - p_) < row_bytes_) [[unlikely]]
+  /// Where the next row goes: room for row_bytes_ from there on. The row ends with end_row().
+  char* row_start() {
+    if (static_cast<std::size_t>(buffer_.data() + buffer_.size() - p_) < row_bytes_) [[unlikely]]
       if (const int error = flush(); error != 0) throw write_error(error);
-    char* p = jkj::dragonbox::to_chars_n(t, p_);
-    for (std::size_t k = 0; k < u.size(); ++k)
-      for (double v : u[k]) {
-        *p++ = ',';
-        p = jkj::dragonbox::to_chars_n(v, p);
-      }
-    *p++ = '\n';
-    p_ = p;
+    return p_;
+  }
+  void end_row(char* end) {
+    p_ = end;
+    ++rows_in_buffer_;
   }
 
   void do_finish(RunStatus status) override {
@@ -154,19 +166,32 @@ class CsvSink final : public RecordingSink {
   }
 
  private:
-  // 64 KiB of text, about 550 rows of 6 numbers, a write() each.
-  static constexpr std::size_t kTextBytes = std::size_t{1} << 16;
+  // 64 KiB, about 550 CSV rows of 6 numbers or 1365 binary ones, a write() each.
+  static constexpr std::size_t kBufferBytes = std::size_t{1} << 16;
 
   RunError write_error(int err) const {
     return RunError("cannot write '" + partial_.string() +
                     "': " + std::generic_category().message(err));
   }
-  /// Writes the text so far; the errno of a failed write, or 0.
+  /// Writes the rows so far, then the header over itself if it counts them, so that the file
+  /// holds whole rows and says how many after every flush; the errno of a failure, or 0.
   int flush() noexcept {
-    const auto n = static_cast<std::size_t>(p_ - text_.data());
-    p_ = text_.data();
+    const auto n = static_cast<std::size_t>(p_ - buffer_.data());
+    p_ = buffer_.data();
     errno = 0;
-    if (std::fwrite(text_.data(), 1, n, file_) != n) return errno != 0 ? errno : EIO;
+    if (std::fwrite(buffer_.data(), 1, n, file_) != n) return errno != 0 ? errno : EIO;
+    rows_in_file_ += rows_in_buffer_;
+    rows_in_buffer_ = 0;
+    if (!header_counts_rows()) return 0;
+    try {
+      const std::string header = file_header(rows_in_file_);
+      if (std::fseek(file_, 0, SEEK_SET) != 0 ||
+          std::fwrite(header.data(), 1, header.size(), file_) != header.size() ||
+          std::fseek(file_, 0, SEEK_END) != 0)
+        return errno != 0 ? errno : EIO;
+    } catch (const std::bad_alloc&) {
+      return ENOMEM;
+    }
     return 0;
   }
   /// Closes the file; the errno of a failed close, or 0.
@@ -177,13 +202,143 @@ class CsvSink final : public RecordingSink {
     return error;
   }
 
+  std::size_t column_bytes_;
   std::filesystem::path target_, partial_, written_;
   std::FILE* file_ = nullptr;
-  std::vector<char> text_;  // rows formatted and not yet written: [text_.data(), p_)
+  std::vector<char> buffer_;  // rows made and not yet written: [buffer_.data(), p_)
   char* p_ = nullptr;
-  /// Room a row may take: the longest shortest double is 24 characters
+  std::size_t row_bytes_ = 0;  // room a row may take
+  std::int64_t rows_in_file_ = 0, rows_in_buffer_ = 0;
+};
+
+/// Rows as text, "t" and the columns' names first.
+class CsvSink final : public FileSink {
+ public:
+  /// A column takes at most 25 bytes: the longest shortest double is 24 characters
   /// (-2.2250738585072014E-308), then ',' or '\n'.
-  std::size_t row_bytes_ = 0;
+  explicit CsvSink(const Params& p) : FileSink(p, 25) {}
+
+ protected:
+  std::string file_header(std::int64_t) const override { return join(columns_, ",") + "\n"; }
+
+  /// Shortest round-trip digits in Dragonbox's own layout (1.25E-3, -3.5E0, 0E0), which every
+  /// CSV reader takes: 20 ns a number, against 40 for std::to_chars and 30 for Dragonbox's
+  /// digits laid out as std::to_chars lays them out (fixed where shorter).
+  void write_row(double t, Inputs u) override {
+    char* p = jkj::dragonbox::to_chars_n(t, row_start());
+    for (std::size_t k = 0; k < u.size(); ++k)
+      for (double v : u[k]) {
+        *p++ = ',';
+        p = jkj::dragonbox::to_chars_n(v, p);
+      }
+    *p++ = '\n';
+    end_row(p);
+  }
+};
+
+/// Rows as the doubles themselves, in NumPy's .npy format (version 1.0, or 2.0 when the names
+/// make the header longer than 65 535 bytes): a one-dimensional array of records with a float64
+/// field per column, named as the CSV header names them. numpy.load(path)["t"] is the time;
+/// numpy asks for max_header_size= when the names take more than 10 000 bytes (about 400).
+class NpySink final : public FileSink {
+ public:
+  explicit NpySink(const Params& p) : FileSink(p, sizeof(double)) {}
+
+ protected:
+  void configure_sink(const Configuration& c) override {
+    // A record cannot have two fields of one name (numpy.load refuses the file).
+    for (std::size_t i = 1; i < columns_.size(); ++i)
+      for (std::size_t j = 0; j < i; ++j)
+        if (columns_[i] == columns_[j])
+          params_.fail("inputs", "records '" + columns_[i] +
+                                     "' twice: a .npy record cannot have two fields of one name");
+    // The header's text up to the row count, and the fields' layout: written once.
+    std::string fields;
+    for (const auto& name : columns_)
+      fields += "(" + python_literal(name) + ", '" + kFloat64 + "'), ";
+    fields.resize(fields.size() - 2);
+    header_start_ = "{'descr': [" + fields + "], 'fortran_order': False, 'shape': (";
+    // Every header is padded to the length it takes with the largest row count, rounded up to
+    // 64 bytes as numpy writes them. Version 1.0 gives that length in 16 bits, 2.0 in 32.
+    const std::size_t dict =
+        header_start_.size() + std::to_string(std::numeric_limits<std::int64_t>::max()).size() + 5;
+    const auto padded = [&](std::size_t preamble) { return (preamble + dict + 1 + 63) / 64 * 64; };
+    version_ = padded(10) - 10 <= 0xffff ? 1 : 2;
+    header_bytes_ = padded(preamble());
+    FileSink::configure_sink(c);
+  }
+
+  bool header_counts_rows() const override { return true; }
+
+  std::string file_header(std::int64_t rows) const override {
+    std::string h = "\x93NUMPY";
+    h += static_cast<char>(version_);
+    h += '\0';
+    const auto len = static_cast<std::uint32_t>(header_bytes_ - preamble());
+    for (std::size_t i = 0; i < preamble() - 8; ++i)
+      h += static_cast<char>((len >> (8 * i)) & 0xff);
+    h += header_start_ + std::to_string(rows) + ",), }";
+    h.resize(header_bytes_ - 1, ' ');
+    h += '\n';
+    return h;
+  }
+
+  void write_row(double t, Inputs u) override {
+    char* p = row_start();
+    std::memcpy(p, &t, sizeof t);
+    p += sizeof t;
+    for (std::size_t k = 0; k < u.size(); ++k) {
+      std::memcpy(p, u[k].data(), u[k].size_bytes());
+      p += u[k].size_bytes();
+    }
+    end_row(p);
+  }
+
+ private:
+  static constexpr const char* kFloat64 =
+      std::endian::native == std::endian::little ? "<f8" : ">f8";
+
+  /// `s` as a Python string literal in ASCII, as the header's text must be: UTF-8 sequences as
+  /// \u or \U escapes, other bytes outside printable ASCII as \x escapes.
+  static std::string python_literal(const std::string& s) {
+    std::string out = "'";
+    for (std::size_t i = 0; i < s.size();) {
+      const auto c = static_cast<unsigned char>(s[i]);
+      // The code point of a well-formed sequence at i (n bytes), else the byte itself.
+      const std::size_t n = c >= 0xf0 ? 4 : c >= 0xe0 ? 3 : c >= 0xc0 ? 2 : 1;
+      std::uint32_t cp = n == 4 ? c & 0x07u : n == 3 ? c & 0x0fu : n == 2 ? c & 0x1fu : c;
+      bool whole = n > 1 && c < 0xf5 && i + n <= s.size();
+      for (std::size_t k = 1; whole && k < n; ++k) {
+        const auto next = static_cast<unsigned char>(s[i + k]);
+        whole = (next & 0xc0u) == 0x80u;
+        cp = cp << 6 | (next & 0x3fu);
+      }
+      if (!whole) cp = c;
+      i += whole ? n : 1;
+      char escape[12];
+      if (cp == '\\' || cp == '\'') {
+        out += '\\';
+        out += static_cast<char>(cp);
+      } else if (cp >= 0x20 && cp < 0x7f) {
+        out += static_cast<char>(cp);
+      } else {
+        std::snprintf(escape, sizeof escape,
+                      cp < 0x100     ? "\\x%02x"
+                      : cp < 0x10000 ? "\\u%04x"
+                                     : "\\U%08x",
+                      cp);
+        out += escape;
+      }
+    }
+    return out + "'";
+  }
+
+  /// The magic, the version and the header's length.
+  std::size_t preamble() const { return version_ == 1 ? 10 : 12; }
+
+  std::string header_start_;
+  std::size_t header_bytes_ = 0;
+  int version_ = 1;
 };
 
 class MemorySink final : public RecordingSink {
@@ -236,6 +391,19 @@ void register_sinks(Registry& r) {
          .inputs = {{"<inputs>", "inherited", "one port per name in `inputs`"}},
          .outputs = {},
          .factory = [](const Params& p) { return make_block<CsvSink>(p); },
+         .variable_ports = "inputs"});
+  r.add({.name = "npy_sink",
+         .doc =
+             "Writes t and its inputs to a NumPy .npy file: an array of records with a float64 "
+             "field per column, named as csv_sink names its columns (numpy.load(path)[\"t\"]); "
+             "the numbers themselves, so recording costs next to nothing (with more than about 400 "
+             "columns numpy.load needs max_header_size=); written as "
+             "<path>.partial, whose header counts the rows written so far, and renamed into "
+             "place when the run completes.",
+         .params = with({{"path", "out.npy", "file, relative to the run's output folder"}}),
+         .inputs = {{"<inputs>", "inherited", "one port per name in `inputs`"}},
+         .outputs = {},
+         .factory = [](const Params& p) { return make_block<NpySink>(p); },
          .variable_ports = "inputs"});
   r.add({.name = "memory_sink",
          .doc = "Keeps t and its inputs in memory, for the C++ API (Diagram::recording).",
