@@ -110,6 +110,9 @@ struct CommandResult {
   std::string out, err;
 };
 
+/// Debian's Python, where setup-deps installs python3-jsonschema and python3-numpy.
+inline constexpr const char* kPython = "/usr/bin/python3";
+
 /// Runs a shell command line, capturing its output.
 inline CommandResult run_command(const std::string& command) {
   TempDir tmp;

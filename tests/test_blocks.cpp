@@ -566,6 +566,39 @@ json npy_sink(const std::string& path) {
   return {{"type", "npy_sink"}, {"params", {{"path", path}}}};
 }
 
+bool have_numpy() {
+  return run_command(std::string(kPython) + " -c 'import numpy'").status == 0;
+}
+
+/// What numpy.load makes of `file`: its field names, shape and the 64-bit patterns of its
+/// numbers, as JSON (null and a test failure when it cannot load the file).
+json numpy_load(const std::filesystem::path& file) {
+  TempDir tmp;
+  write_file(tmp / "read.py",
+             "import json, sys, numpy\n"
+             "a = numpy.load(sys.argv[1], max_header_size=1 << 24)\n"
+             "bits = a.view(numpy.uint64).reshape(len(a), -1)\n"
+             "print(json.dumps({'names': list(a.dtype.names), 'shape': list(a.shape),\n"
+             "                  'bits': [[int(x) for x in row] for row in bits]}))\n");
+  const auto r = run_command(std::string(kPython) + " '" + (tmp / "read.py").string() + "' '" +
+                             file.string() + "'");
+  if (r.status != 0) {
+    ADD_FAILURE() << "numpy.load(" << file << "): " << r.err;
+    return nullptr;
+  }
+  return json::parse(r.out);
+}
+
+/// The doubles of numpy_load()'s patterns, row after row.
+std::vector<double> numpy_values(const json& loaded) {
+  std::vector<double> v;
+  if (loaded.is_null()) return v;
+  for (const auto& row : loaded["bits"])
+    for (const auto& b : row)
+      v.push_back(std::bit_cast<double>(b.get<std::uint64_t>()));
+  return v;
+}
+
 class NpyMatchesMemory : public testing::TestWithParam<std::pair<int, int>> {};
 
 TEST_P(NpyMatchesMemory, BitForBitOverManyFlushesWithTheHeaderTheFormatDefines) {
@@ -627,6 +660,9 @@ TEST(NpySink, TheFileSaysHowManyRowsItHoldsAfterEveryFlushAndAfterAStop) {
   watching.progress = [&](double, double) {
     const NpyFile f = parse_npy(read_file(dir / "r.npy.partial"));
     const std::size_t rows = f.data.size() / 2;
+    if (rows == 8192)  // after the second flush: a file as a killed run would leave it, for numpy
+      std::filesystem::copy_file(dir / "r.npy.partial", dir / "mid-run.npy",
+                                 std::filesystem::copy_options::overwrite_existing);
     EXPECT_EQ(f.dict, dict_for({"'t'", "'s.y'"}, rows));
     EXPECT_EQ(f.data_offset, complete.data_offset);
     // The rows so far are the complete run's first rows.
@@ -637,6 +673,12 @@ TEST(NpySink, TheFileSaysHowManyRowsItHoldsAfterEveryFlushAndAfterAStop) {
   ASSERT_EQ(d->run(watching).status, RunStatus::kCompleted);
   EXPECT_EQ(grew, 4u) << "20 001 rows, 4096 of 16 bytes to the 64 KiB buffer: 4 flushes in the run";
   EXPECT_EQ(read_file(dir / "r.npy"), final_bytes);
+  ASSERT_TRUE(have_numpy()) << "python3-numpy is missing: run scripts/setup-deps";
+  const json mid = numpy_load(dir / "mid-run.npy");
+  ASSERT_FALSE(mid.is_null());
+  EXPECT_EQ(mid["shape"], json::array({8192}));
+  EXPECT_TRUE(same_bits(numpy_values(mid), std::vector<double>(complete.data.begin(),
+                                                               complete.data.begin() + 2 * 8192)));
 
   const std::atomic<bool> stop{true};
   RunOptions stopping;
@@ -649,16 +691,12 @@ TEST(NpySink, TheFileSaysHowManyRowsItHoldsAfterEveryFlushAndAfterAStop) {
                         std::vector<double>(complete.data.begin(), complete.data.begin() + 4)));
 }
 
-bool have_numpy() {
-  return std::system("/usr/bin/python3 -c 'import numpy' >/dev/null 2>&1") == 0;
-}
-
 TEST(NpySink, NumpyLoadsTheNamesAndTheNumbers) {
   // Block ids may hold quotes, non-ASCII letters and control characters; the header is ASCII,
   // so they travel as Python escapes. numpy must give back the names csv_sink writes and every
   // double bit for bit (the script prints them as their 64-bit patterns).
   ASSERT_TRUE(have_numpy()) << "python3-numpy is missing: run scripts/setup-deps";
-  const std::string odd = "it's-\xc3\xa9-\xe6\xb8\xa9\xe5\xba\xa6-\xf0\x9f\x8c\xa1-\x01";
+  const std::string odd = "it's-\xc3\xa9-\xe6\xb8\xa9\xe5\xba\xa6-\xf0\x9f\x8c\xa1-\x01-\xc2\x85";
   TempDir dir;
   auto d = build(graph(sim(1, 0.01),
                        {{odd, {{"type", "constant"}, {"params", {{"value", {-0.0, 1e-300, 3}}}}}},
@@ -674,16 +712,8 @@ TEST(NpySink, NumpyLoadsTheNamesAndTheNumbers) {
                         {{"from", "s.y"}, {"to", "csv.b"}}}),
                  {.output_dir = dir.path()});
   ASSERT_EQ(d->run().status, RunStatus::kCompleted);
-  write_file(dir / "read.py",
-             "import json, sys, numpy\n"
-             "a = numpy.load(sys.argv[1])\n"
-             "bits = a.view(numpy.uint64).reshape(len(a), -1)\n"
-             "print(json.dumps({'names': list(a.dtype.names), 'shape': list(a.shape),\n"
-             "                  'bits': [[int(x) for x in row] for row in bits]}))\n");
-  const auto r = run_command("/usr/bin/python3 " + (dir / "read.py").string() + " " +
-                             (dir / "out.npy").string());
-  ASSERT_EQ(r.status, 0) << r.err;
-  const json got = json::parse(r.out);
+  const json got = numpy_load(dir / "out.npy");
+  ASSERT_FALSE(got.is_null());
   const std::string csv = read_file(dir / "out.csv");
   std::vector<std::string> names;
   for (std::size_t p = 0, q; p <= csv.find('\n'); p = q + 1) {
@@ -694,11 +724,38 @@ TEST(NpySink, NumpyLoadsTheNamesAndTheNumbers) {
   EXPECT_EQ(names.at(1), odd + ".y[0]");
   const Recording& m = d->recording("mem");
   ASSERT_EQ(got["shape"], json::array({m.rows()}));
-  std::vector<double> values;
-  for (const auto& row : got["bits"])
-    for (const auto& b : row)
-      values.push_back(std::bit_cast<double>(b.get<std::uint64_t>()));
-  EXPECT_TRUE(same_bits(values, m.data));
+  EXPECT_TRUE(same_bits(numpy_values(got), m.data));
+}
+
+TEST(NpySink, NumpyLoadsHeadersOnBothSidesOfVersion1sLimit) {
+  // Version 1.0 counts the header's bytes in 16 bits: the largest header it can hold, padded
+  // to 64 bytes, is 65 536 bytes with the preamble. The sink reserves 19 digits for the row
+  // count, so a name one byte longer than the one that fills that exactly needs version 2.0.
+  // numpy loads both, and the data starts where the header says.
+  ASSERT_TRUE(have_numpy()) << "python3-numpy is missing: run scripts/setup-deps";
+  // The header with a 19-digit count: 10 bytes of preamble, the dictionary, '\n'; with a block
+  // id of n characters the dictionary is fixed + n bytes long.
+  const std::size_t fixed = dict_for({"'t'", "'.y'"}, 1000000000000000000).size();
+  const std::size_t fits = 65536 - 10 - 1 - fixed;  // the longest id version 1.0 takes
+  for (const std::size_t n : {fits - 1, fits, fits + 1, fits + 64}) {
+    const std::string id(n, 'b');
+    TempDir dir;
+    auto d = build(
+        graph(sim(0.02, 0.01),
+              {{id, {{"type", "constant"}, {"params", {{"value", 0.5}}}}},
+               {"mem", sink({"u"})},
+               {"npy", npy_sink("r.npy")}},
+              {{{"from", id + ".y"}, {"to", "mem.u"}}, {{"from", id + ".y"}, {"to", "npy.u"}}}),
+        {.output_dir = dir.path()});
+    ASSERT_EQ(d->run().status, RunStatus::kCompleted);
+    const NpyFile f = parse_npy(read_file(dir / "r.npy"));
+    EXPECT_EQ(f.major, n <= fits ? 1 : 2) << n;
+    EXPECT_EQ(f.data_offset, n <= fits ? 65536u : (12 + fixed + n + 1 + 63) / 64 * 64) << n;
+    const json got = numpy_load(dir / "r.npy");
+    ASSERT_FALSE(got.is_null()) << n;
+    EXPECT_EQ(got["names"], json::array({"t", id + ".y"}));
+    EXPECT_TRUE(same_bits(numpy_values(got), d->recording("mem").data)) << n;
+  }
 }
 
 TEST(NpySink, RefusesToRecordOneSignalTwice) {
@@ -712,6 +769,14 @@ TEST(NpySink, RefusesToRecordOneSignalTwice) {
   });
   EXPECT_THAT(e, testing::HasSubstr("/blocks/npy/params/inputs"));
   EXPECT_THAT(e, testing::HasSubstr("records 's.y' twice"));
+  // Names that are not UTF-8 (possible through the C++ API only: graph files are UTF-8) cannot
+  // be a header's text.
+  const std::string bad = "\xff";
+  const std::string e2 = error_of([&] {
+    build(graph(sim(1, 0.1), {{bad, {{"type", "sine"}}}, {"npy", npy_sink("r.npy")}},
+                {{{"from", bad + ".y"}, {"to", "npy.u"}}}));
+  });
+  EXPECT_THAT(e2, testing::HasSubstr("/blocks/npy/params/inputs: column '\\xFF.y' is not UTF-8"));
 }
 
 // ---- width inheritance ----------------------------------------------------------------------

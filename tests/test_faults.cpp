@@ -151,14 +151,11 @@ TEST_P(Interrupt, FlushesRowsToAPartialFileAndExitsWith1) {
 
 INSTANTIATE_TEST_SUITE_P(Signals, Interrupt, testing::Values(SIGINT, SIGTERM));
 
-// A full disk is a clear error, not a truncated file that looks complete: found mid-run (200 s
-// of rows overflow the sink's buffers) and at the end (a short run's rows are all still in the
-// buffers when it finishes). The parameter is t_end.
-class FullDisk : public testing::TestWithParam<double> {};
-
-TEST_P(FullDisk, IsAClearErrorNotATruncatedFile) {
+// A full disk is a clear error, not a truncated file that looks complete. /dev/full refuses the
+// header, which goes to the file as the run starts.
+TEST(Faults, AFullDiskIsAClearErrorNotATruncatedFile) {
   TempDir dir;
-  write_file(dir / "g.json", long_sine_graph(GetParam(), 1e-3, 1).dump());
+  write_file(dir / "g.json", long_sine_graph(0.05, 1e-3, 1).dump());
   const auto out = dir / "out";
   std::filesystem::create_directories(out);
   std::filesystem::create_symlink("/dev/full", out / "s.csv.partial");
@@ -168,7 +165,54 @@ TEST_P(FullDisk, IsAClearErrorNotATruncatedFile) {
   EXPECT_FALSE(std::filesystem::exists(out / "s.csv"));
 }
 
-INSTANTIATE_TEST_SUITE_P(MidRunAndAtTheEnd, FullDisk, testing::Values(200.0, 0.05));
+// A write that fails after the header, mid-run (200 s of rows overflow the sink's buffer) or at
+// the end (a 1 s run's rows are all still in the buffer when it finishes), under a file size
+// limit of 4 KiB (`ulimit -f 8`, 512-byte blocks in Debian's sh; SIGXFSZ ignored, so the
+// write fails with EFBIG). The .partial keeps whole rows and says so: the CSV file ends where
+// the limit cut it, and its header is whole; the .npy header counts the rows that reached the
+// file, so numpy loads it.
+class WriteFails : public testing::TestWithParam<std::tuple<std::string, double>> {};
+
+TEST_P(WriteFails, MidRunOrAtTheEndIsAClearErrorAndThePartialFileStaysReadable) {
+  const auto& [type, t_end] = GetParam();
+  const std::string file = type == "npy_sink" ? "s.npy" : "s.csv";
+  TempDir dir;
+  write_file(
+      dir / "g.json",
+      graph(
+          {{"t_end", t_end}, {"dt", 1e-3}},
+          {{"src", {{"type", "sine"}}},
+           {"c", {{"type", "constant"}, {"params", {{"value", 2}}}}},
+           {"sink", {{"type", type}, {"params", {{"path", file}, {"inputs", {"a", "b"}}}}}}},
+          json::array({{{"from", "src.y"}, {"to", "sink.a"}}, {{"from", "c.y"}, {"to", "sink.b"}}}))
+          .dump());
+  const auto out = dir / "out";
+  auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string(),
+                   "trap '' XFSZ; ulimit -f 8;");
+  EXPECT_EQ(r.status, 1) << r.err;
+  EXPECT_THAT(r.err, testing::HasSubstr("cannot write"));
+  EXPECT_THAT(r.err, testing::HasSubstr("File too large"));
+  EXPECT_FALSE(std::filesystem::exists(out / file));
+  const auto partial = out / (file + ".partial");
+  ASSERT_TRUE(std::filesystem::exists(partial));
+  EXPECT_EQ(std::filesystem::file_size(partial), 4096u) << "written up to the limit";
+  if (type == "csv_sink") {
+    EXPECT_EQ(read_file(partial).rfind("t,src.y,c.y\n0E0,0E0,2E0\n", 0), 0u);
+    return;
+  }
+  const std::string rows_of = std::string(kPython) +
+                              " -c 'import numpy, sys; print(len(numpy.load(sys.argv[1])))' '" +
+                              partial.string() + "'";
+  const auto loaded = run_command(rows_of);
+  ASSERT_EQ(loaded.status, 0) << loaded.err;
+  // 4096 bytes: the header (10 bytes, the dictionary up to the count 94, 24 for the count and
+  // what follows it, '\n', padded to 192), then 162 whole rows of 24 bytes and part of one.
+  EXPECT_EQ(loaded.out, "162\n");
+}
+
+INSTANTIATE_TEST_SUITE_P(SinksMidRunAndAtTheEnd, WriteFails,
+                         testing::Combine(testing::Values("csv_sink", "npy_sink"),
+                                          testing::Values(200.0, 1.0)));
 
 TEST(Faults, SameGraphSameSeedsGiveByteIdenticalOutputs) {
   TempDir a, b;

@@ -12,7 +12,6 @@ namespace blockflow::test {
 namespace {
 
 const std::filesystem::path kSchema = "docs/schema/blockflow-graph-1.schema.json";
-const char* kPython = "/usr/bin/python3";
 
 /// graphs/**/*.json and the external plugin's graph.
 std::vector<std::filesystem::path> shipped_graphs() {

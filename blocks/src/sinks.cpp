@@ -1,12 +1,19 @@
 // Sinks: csv_sink and npy_sink stream rows to a file, memory_sink keeps them for the C++ API. All
 // three record every `every`-th major step of the inputs named in `inputs`.
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cerrno>
+#include <charconv>
 #include <cstdio>
 #include <cstring>
 #include <limits>
+#include <span>
+#include <string_view>
 #include <system_error>
+#include <unordered_set>
+
+#include <unistd.h>
 
 #include <dragonbox/dragonbox_to_chars.h>
 
@@ -77,7 +84,8 @@ class RecordingSink : public Block {
 
 /// What both file sinks share: the rows go into a buffer that goes to <path>.partial when the next
 /// row might not fit, so memory stays the same whatever the run length; the file is renamed to
-/// <path> when the run completes, and a run that stops leaves every row recorded in the .partial.
+/// <path> when the run completes. A run that stops leaves every row recorded in the .partial; a
+/// run that is killed or fails to write leaves the rows of its last whole write.
 class FileSink : public RecordingSink {
  public:
   ~FileSink() override { close(); }
@@ -89,11 +97,21 @@ class FileSink : public RecordingSink {
   FileSink(const Params& p, std::size_t column_bytes)
       : RecordingSink(p), column_bytes_(column_bytes) {}  // path: checked in configure_sink
 
-  /// The bytes the file starts with when `rows` rows follow. A header that counts the rows must
-  /// keep its length whatever `rows` is: it is written again over itself after each flush.
-  virtual std::string file_header(std::int64_t rows) const = 0;
-  /// Whether file_header() depends on the rows, and so is written again after each flush.
-  virtual bool header_counts_rows() const { return false; }
+  /// The bytes the file starts with, before any row.
+  virtual std::string file_header() const = 0;
+
+  /// A header that counts its rows is written again from its count on after each flush: the
+  /// count's text for `rows` rows and the rest of the header, into `out`. Its place in the file
+  /// and its length, 0 for a header that does not count its rows. Such a sink writes rows of
+  /// exactly row_bytes_, so that the rows on disk can be counted after a failed write.
+  static constexpr std::size_t kCountBytes = 128;
+  struct CountText {
+    std::size_t offset = 0, size = 0;
+  };
+  virtual CountText row_count(std::int64_t /*rows*/,
+                              std::span<char, kCountBytes> /*out*/) const noexcept {
+    return {};
+  }
 
   void configure_sink(const Configuration& c) override {
     const BuildInfo& b = *c.build;
@@ -124,15 +142,17 @@ class FileSink : public RecordingSink {
     written_ = partial_;
     rows_in_file_ = 0;
     rows_in_buffer_ = 0;
+    error_ = 0;
     row_bytes_ = column_bytes_ * columns_.size();
     buffer_.resize(std::max(kBufferBytes, row_bytes_));
     p_ = buffer_.data();
     // The header goes now, so that the file is one of its kind from the start (a CSV file with
     // its column names, a .npy file of no rows), even after a run that is killed.
-    const std::string header = file_header(0);
+    const std::string header = file_header();
+    header_size_ = header.size();
     errno = 0;
     if (std::fwrite(header.data(), 1, header.size(), file_) != header.size())
-      throw write_error(errno != 0 ? errno : EIO);
+      throw write_error(error_ = errno != 0 ? errno : EIO);
   }
 
   /// Where the next row goes: room for row_bytes_ from there on. The row ends with end_row().
@@ -173,26 +193,40 @@ class FileSink : public RecordingSink {
     return RunError("cannot write '" + partial_.string() +
                     "': " + std::generic_category().message(err));
   }
-  /// Writes the rows so far, then the header over itself if it counts them, so that the file
-  /// holds whole rows and says how many after every flush; the errno of a failure, or 0.
+  /// Writes the rows so far, then the header's row count if it has one, so that after every
+  /// flush the file holds whole rows and says how many. Once a write has failed nothing more
+  /// goes to the file: the errno of that failure, or 0.
   int flush() noexcept {
+    if (error_ != 0) return error_;
     const auto n = static_cast<std::size_t>(p_ - buffer_.data());
     p_ = buffer_.data();
-    errno = 0;
-    if (std::fwrite(buffer_.data(), 1, n, file_) != n) return errno != 0 ? errno : EIO;
-    rows_in_file_ += rows_in_buffer_;
+    const std::int64_t rows = rows_in_buffer_;
     rows_in_buffer_ = 0;
-    if (!header_counts_rows()) return 0;
-    try {
-      const std::string header = file_header(rows_in_file_);
-      if (std::fseek(file_, 0, SEEK_SET) != 0 ||
-          std::fwrite(header.data(), 1, header.size(), file_) != header.size() ||
-          std::fseek(file_, 0, SEEK_END) != 0)
-        return errno != 0 ? errno : EIO;
-    } catch (const std::bad_alloc&) {
-      return ENOMEM;
+    errno = 0;
+    if (std::fwrite(buffer_.data(), 1, n, file_) == n) {
+      rows_in_file_ += rows;
+      error_ = write_row_count();
+      return error_;
     }
-    return 0;
+    error_ = errno != 0 ? errno : EIO;
+    // Some of the rows may have reached the file: a count says how many whole ones did.
+    const long at = std::ftell(file_);
+    const std::size_t on_disk = at > 0 ? static_cast<std::size_t>(at) : 0;
+    rows_in_file_ = on_disk > header_size_ && row_bytes_ > 0
+                        ? static_cast<std::int64_t>((on_disk - header_size_) / row_bytes_)
+                        : 0;
+    write_row_count();
+    return error_;
+  }
+  /// Writes the header's row count, if it has one, in place; the errno of a failure, or 0.
+  int write_row_count() noexcept {
+    std::array<char, kCountBytes> text;
+    const CountText c = row_count(rows_in_file_, text);
+    if (c.size == 0) return 0;
+    errno = 0;
+    const auto written =
+        ::pwrite(::fileno(file_), text.data(), c.size, static_cast<off_t>(c.offset));
+    return written == static_cast<ssize_t>(c.size) ? 0 : errno != 0 ? errno : EIO;
   }
   /// Closes the file; the errno of a failed close, or 0.
   int close() noexcept {
@@ -208,7 +242,9 @@ class FileSink : public RecordingSink {
   std::vector<char> buffer_;  // rows made and not yet written: [buffer_.data(), p_)
   char* p_ = nullptr;
   std::size_t row_bytes_ = 0;  // room a row may take
+  std::size_t header_size_ = 0;
   std::int64_t rows_in_file_ = 0, rows_in_buffer_ = 0;
+  int error_ = 0;  // of the first write that failed
 };
 
 /// Rows as text, "t" and the columns' names first.
@@ -219,7 +255,7 @@ class CsvSink final : public FileSink {
   explicit CsvSink(const Params& p) : FileSink(p, 25) {}
 
  protected:
-  std::string file_header(std::int64_t) const override { return join(columns_, ",") + "\n"; }
+  std::string file_header() const override { return join(columns_, ",") + "\n"; }
 
   /// Shortest round-trip digits in Dragonbox's own layout (1.25E-3, -3.5E0, 0E0), which every
   /// CSV reader takes: 20 ns a number, against 40 for std::to_chars and 30 for Dragonbox's
@@ -239,19 +275,30 @@ class CsvSink final : public FileSink {
 /// Rows as the doubles themselves, in NumPy's .npy format (version 1.0, or 2.0 when the names
 /// make the header longer than 65 535 bytes): a one-dimensional array of records with a float64
 /// field per column, named as the CSV header names them. numpy.load(path)["t"] is the time;
-/// numpy asks for max_header_size= when the names take more than 10 000 bytes (about 400).
+/// numpy.load asks for max_header_size= when the header is over 10 000 bytes (some 400 columns
+/// of names like diff.stage2[0]).
 class NpySink final : public FileSink {
  public:
   explicit NpySink(const Params& p) : FileSink(p, sizeof(double)) {}
 
  protected:
   void configure_sink(const Configuration& c) override {
-    // A record cannot have two fields of one name (numpy.load refuses the file).
-    for (std::size_t i = 1; i < columns_.size(); ++i)
-      for (std::size_t j = 0; j < i; ++j)
-        if (columns_[i] == columns_[j])
-          params_.fail("inputs", "records '" + columns_[i] +
-                                     "' twice: a .npy record cannot have two fields of one name");
+    // A record cannot have two fields of one name (numpy.load refuses the file), and the names
+    // are text (a header holds them as Python strings).
+    std::unordered_set<std::string_view> seen;
+    for (const std::string& name : columns_) {
+      if (!seen.insert(name).second)
+        params_.fail("inputs", "records '" + name +
+                                   "' twice: a .npy record cannot have two fields of one name");
+      for (std::size_t i = 0; i < name.size(); ++i)
+        if (static_cast<unsigned char>(name[i]) >= 0x80) {
+          const std::size_t n = utf8_sequence(std::string_view(name).substr(i));
+          if (n == 0)
+            params_.fail("inputs",
+                         "column '" + name + "' is not UTF-8 text, which a .npy header needs");
+          i += n - 1;
+        }
+    }
     // The header's text up to the row count, and the fields' layout: written once.
     std::string fields;
     for (const auto& name : columns_)
@@ -268,19 +315,29 @@ class NpySink final : public FileSink {
     FileSink::configure_sink(c);
   }
 
-  bool header_counts_rows() const override { return true; }
-
-  std::string file_header(std::int64_t rows) const override {
+  std::string file_header() const override {
     std::string h = "\x93NUMPY";
     h += static_cast<char>(version_);
     h += '\0';
     const auto len = static_cast<std::uint32_t>(header_bytes_ - preamble());
     for (std::size_t i = 0; i < preamble() - 8; ++i)
       h += static_cast<char>((len >> (8 * i)) & 0xff);
-    h += header_start_ + std::to_string(rows) + ",), }";
-    h.resize(header_bytes_ - 1, ' ');
-    h += '\n';
-    return h;
+    h += header_start_;
+    std::array<char, kCountBytes> count;
+    const CountText c = row_count(0, count);
+    return h.append(count.data(), c.size);
+  }
+
+  /// "<rows>,), }", spaces to the header's length, and its final '\n'.
+  CountText row_count(std::int64_t rows, std::span<char, kCountBytes> out) const noexcept override {
+    const CountText c{.offset = preamble() + header_start_.size(),
+                      .size = header_bytes_ - preamble() - header_start_.size()};
+    BLOCKFLOW_ASSERT(c.size <= out.size());  // 19 digits, ",), }", < 64 of padding, '\n'
+    char* p = std::to_chars(out.data(), out.data() + out.size(), rows).ptr;
+    p = std::copy_n(",), }", 5, p);
+    std::fill(p, out.data() + c.size - 1, ' ');
+    out[c.size - 1] = '\n';
+    return c;
   }
 
   void write_row(double t, Inputs u) override {
@@ -299,29 +356,27 @@ class NpySink final : public FileSink {
       std::endian::native == std::endian::little ? "<f8" : ">f8";
 
   /// `s` as a Python string literal in ASCII, as the header's text must be: UTF-8 sequences as
-  /// \u or \U escapes, other bytes outside printable ASCII as \x escapes.
-  static std::string python_literal(const std::string& s) {
+  /// \u or \U escapes of their code points, other bytes outside printable ASCII as \x escapes
+  /// (which Python reads as U+0000-U+00FF).
+  static std::string python_literal(std::string_view s) {
     std::string out = "'";
     for (std::size_t i = 0; i < s.size();) {
       const auto c = static_cast<unsigned char>(s[i]);
-      // The code point of a well-formed sequence at i (n bytes), else the byte itself.
-      const std::size_t n = c >= 0xf0 ? 4 : c >= 0xe0 ? 3 : c >= 0xc0 ? 2 : 1;
-      std::uint32_t cp = n == 4 ? c & 0x07u : n == 3 ? c & 0x0fu : n == 2 ? c & 0x1fu : c;
-      bool whole = n > 1 && c < 0xf5 && i + n <= s.size();
-      for (std::size_t k = 1; whole && k < n; ++k) {
-        const auto next = static_cast<unsigned char>(s[i + k]);
-        whole = (next & 0xc0u) == 0x80u;
-        cp = cp << 6 | (next & 0x3fu);
+      const std::size_t n = c >= 0x80 ? utf8_sequence(s.substr(i)) : 0;
+      std::uint32_t cp = c;
+      if (n > 0) {
+        cp = c & (0x7fu >> n);  // the lead byte's bits
+        for (std::size_t k = 1; k < n; ++k)
+          cp = cp << 6 | (static_cast<unsigned char>(s[i + k]) & 0x3fu);
       }
-      if (!whole) cp = c;
-      i += whole ? n : 1;
-      char escape[12];
+      i += n > 0 ? n : 1;
       if (cp == '\\' || cp == '\'') {
         out += '\\';
         out += static_cast<char>(cp);
       } else if (cp >= 0x20 && cp < 0x7f) {
         out += static_cast<char>(cp);
       } else {
+        char escape[12];
         std::snprintf(escape, sizeof escape,
                       cp < 0x100     ? "\\x%02x"
                       : cp < 0x10000 ? "\\u%04x"
@@ -393,13 +448,12 @@ void register_sinks(Registry& r) {
          .factory = [](const Params& p) { return make_block<CsvSink>(p); },
          .variable_ports = "inputs"});
   r.add({.name = "npy_sink",
-         .doc =
-             "Writes t and its inputs to a NumPy .npy file: an array of records with a float64 "
-             "field per column, named as csv_sink names its columns (numpy.load(path)[\"t\"]); "
-             "the numbers themselves, so recording costs next to nothing (with more than about 400 "
-             "columns numpy.load needs max_header_size=); written as "
-             "<path>.partial, whose header counts the rows written so far, and renamed into "
-             "place when the run completes.",
+         .doc = "Writes t and its inputs to a NumPy .npy file: an array of records with a float64 "
+                "field per column, named as csv_sink names its columns (numpy.load(path)[\"t\"]); "
+                "the numbers themselves, so recording costs next to nothing (a header over 10 000 "
+                "bytes, some 400 columns, needs numpy.load(path, max_header_size=...)); written as "
+                "<path>.partial, whose header counts the rows written so far, and renamed into "
+                "place when the run completes.",
          .params = with({{"path", "out.npy", "file, relative to the run's output folder"}}),
          .inputs = {{"<inputs>", "inherited", "one port per name in `inputs`"}},
          .outputs = {},

@@ -23,8 +23,15 @@ std::size_t edit_distance(std::string_view a, std::string_view b) {
   return row[b.size()];
 }
 
-/// The length of the well-formed UTF-8 sequence at the start of `s` (RFC 3629: no overlong
-/// forms, no surrogates, nothing above U+10FFFF), or 0.
+/// Whether a UTF-8 sequence is a C1 control (U+0080-U+009F: U+009B opens a terminal escape as
+/// ESC [ does, U+0085 is a line break) or U+2028/U+2029 (line and paragraph separators).
+bool is_control_or_break(std::string_view seq) {
+  return (seq.size() == 2 && static_cast<unsigned char>(seq[0]) == 0xc2 &&
+          static_cast<unsigned char>(seq[1]) < 0xa0) ||
+         seq == "\xe2\x80\xa8" || seq == "\xe2\x80\xa9";
+}
+}  // namespace
+
 std::size_t utf8_sequence(std::string_view s) {
   const auto byte = [&](std::size_t i) { return static_cast<unsigned char>(s[i]); };
   const unsigned char b0 = byte(0);
@@ -46,15 +53,6 @@ std::size_t utf8_sequence(std::string_view s) {
     if (byte(i) < 0x80 || byte(i) > 0xbf) return 0;
   return n;
 }
-
-/// Whether a UTF-8 sequence is a C1 control (U+0080-U+009F: U+009B opens a terminal escape as
-/// ESC [ does, U+0085 is a line break) or U+2028/U+2029 (line and paragraph separators).
-bool is_control_or_break(std::string_view seq) {
-  return (seq.size() == 2 && static_cast<unsigned char>(seq[0]) == 0xc2 &&
-          static_cast<unsigned char>(seq[1]) < 0xa0) ||
-         seq == "\xe2\x80\xa8" || seq == "\xe2\x80\xa9";
-}
-}  // namespace
 
 std::string printable_line(std::string_view text) {
   static constexpr char kHex[] = "0123456789ABCDEF";

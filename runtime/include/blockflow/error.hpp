@@ -13,6 +13,10 @@
 
 namespace blockflow {
 
+/// The length of the well-formed UTF-8 sequence at the start of `s` (RFC 3629: no overlong
+/// forms, no surrogates, nothing above U+10FFFF), or 0.
+std::size_t utf8_sequence(std::string_view s);
+
 /// `text` as one line safe to print: line breaks, tabs and other control characters as
 /// \n, \r, \t or \xHH (C1 controls and U+2028/U+2029 as the \xHH of their UTF-8 bytes), and
 /// bytes that are not UTF-8 as \xHH; other UTF-8 stays as it is. A message may quote a key, a
