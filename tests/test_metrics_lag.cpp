@@ -1,5 +1,6 @@
-// metrics on signals with a known error, bias and lag, the lag's definition (sign, grid and
-// sub-step refinement), its bounded buffer, its parameter errors, and the CLI's lag column.
+// metrics on signals with a known error, bias and lag, its window, the lag's definition
+// (sign, grid and sub-step refinement), its bounded buffer, its parameter errors, and the CLI's
+// lag column.
 #include <cmath>
 
 #include "block_helpers.hpp"
@@ -78,6 +79,34 @@ TEST(MetricsLag, BufferIsBoundedAndChecked) {
   EXPECT_NE(e.message().find("more than the 1.000000 MiB limit"), std::string::npos);
   // The window's length does not matter: a long run with a short max_lag fits in 1 MiB.
   EXPECT_NO_THROW(build(lag_graph(0, 0, {{"max_lag", 0.1}}, 500), {.max_buffer_bytes = 1 << 20}));
+}
+
+TEST(Metrics, TheWindowStartsWithTheRunUnlessTFromSaysOtherwise) {
+  // t_start = -2: an error of 1 before t = 0 and none after. Without t_from the window holds
+  // every step from t_start on (so the error is seen); t_from = 0 leaves it out.
+  const auto doc = [](json params) {
+    return graph(
+        {{"t_start", -2}, {"t_end", 2}, {"dt", 0.5}},
+        {{"est", {{"type", "step"}, {"params", {{"time", 0}, {"before", 1}, {"after", 0}}}}},
+         {"ref", {{"type", "constant"}, {"params", {{"value", 0}}}}},
+         {"m", {{"type", "metrics"}, {"params", std::move(params)}}}},
+        json::array({{{"from", "est.y"}, {"to", "m.estimate"}},
+                     {{"from", "ref.y"}, {"to", "m.reference"}}}));
+  };
+  const json whole = report(doc(json::object()));
+  EXPECT_EQ(whole["t_from"], -2.0);
+  EXPECT_EQ(whole["samples"], 9);  // t = -2, -1.5, ..., 2
+  EXPECT_EQ(whole["elements"][0]["max_abs_error"], 1.0);
+  const json late = report(doc({{"t_from", 0}}));
+  EXPECT_EQ(late["t_from"], 0.0);
+  EXPECT_EQ(late["samples"], 5);
+  EXPECT_EQ(late["elements"][0]["max_abs_error"], 0.0);
+  expect_error(error_of(graph({{"t_start", 5}, {"t_end", 6}, {"dt", 0.5}},
+                              {{"c", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                               {"m", {{"type", "metrics"}, {"params", {{"t_to", 4}}}}}},
+                              json::array({{{"from", "c.y"}, {"to", "m.estimate"}},
+                                           {{"from", "c.y"}, {"to", "m.reference"}}}))),
+               "/blocks/m/params/t_to", "must be > the start of the run (t_start = 5), got 4");
 }
 
 TEST(MetricsLag, ParameterErrors) {

@@ -30,14 +30,14 @@ class Metrics final : public Batched<Metrics> {
  public:
   explicit Metrics(const Params& p)
       : params_(p),
-        t_from_(p.number("t_from")),
+        t_from_(p.has("t_from") ? p.number("t_from") : -std::numeric_limits<double>::infinity()),
         t_to_(p.has("t_to") ? p.number("t_to") : std::numeric_limits<double>::infinity()),
         max_lag_(p.has("max_lag") ? p.positive("max_lag") : 0.0) {
     if (p.has("lag_step")) {
       if (!p.has("max_lag")) p.fail("lag_step", "needs max_lag");
       lag_step_ = p.positive("lag_step");
     }
-    if (!(t_to_ > t_from_))
+    if (p.has("t_from") && !(t_to_ > t_from_))
       p.fail("t_to",
              "must be > t_from (" + Params::show(t_from_) + "), got " + Params::show(t_to_));
     declare_input("estimate", kInherit, /*feedthrough=*/false);
@@ -77,6 +77,13 @@ class Metrics final : public Batched<Metrics> {
     if (t_from_ > c.build->t_end)
       params_.fail("t_from",
                    "is after the end of the run (t_end = " + Params::show(c.build->t_end) + ")");
+    // Without t_from the window starts with the run, which may be before t = 0.
+    if (!params_.has("t_from")) {
+      t_from_ = c.build->t_start;
+      if (!(t_to_ > t_from_))
+        params_.fail("t_to", "must be > the start of the run (t_start = " + Params::show(t_from_) +
+                                 "), got " + Params::show(t_to_));
+    }
     w_ = static_cast<std::size_t>(c.input_widths[0]);
     sources_.assign(c.input_sources.begin(), c.input_sources.end());
     if (max_lag_ > 0) configure_lag(*c.build);
@@ -238,7 +245,8 @@ void register_metrics(Registry& r) {
          .doc = "Compares estimate with reference over [t_from, t_to]: per element max |error|, "
                 "RMSE and bias (mean error), error = estimate - reference; with max_lag also the "
                 "lag that best aligns them and the RMSE at that lag.",
-         .params = {{"t_from", 0.0, "start of the window, s"},
+         .params = {{"t_from", nullptr, "start of the window, s (default: the start of the run)",
+                     true},
                     {"t_to", nullptr, "end of the window, s (default: the end of the run)", true},
                     {"max_lag", nullptr,
                      "also report lag, argmin over tau in [-max_lag, max_lag] of the RMS of "
