@@ -398,6 +398,23 @@ TEST(CsvSink, AnEarlierRunsFileIsGoneWhileTheNextRunGoes) {
   EXPECT_DOUBLE_EQ(v[2 * 100 + 1], std::sin(1.0));
 }
 
+/// w sines -> gaussian_noise -> memory_sink "mem" and `file_sink` (block "file", writing into
+/// `dir`), `steps` steps of 1 ms.
+std::unique_ptr<Diagram> noise_into(const TempDir& dir, int w, int steps, json file_sink) {
+  std::vector<double> phase;
+  for (int i = 0; i < w; ++i)
+    phase.push_back(0.1 * i);
+  return build(graph(sim(steps * 1e-3, 1e-3),
+                     {{"s", {{"type", "sine"}, {"params", {{"phase", phase}}}}},
+                      {"n", {{"type", "gaussian_noise"}, {"params", {{"seed", 5}}}}},
+                      {"mem", sink({"u"})},
+                      {"file", std::move(file_sink)}},
+                     {{{"from", "s.y"}, {"to", "n.u"}},
+                      {{"from", "n.y"}, {"to", "mem.u"}},
+                      {{"from", "n.y"}, {"to", "file.u"}}}),
+               {.output_dir = dir.path()});
+}
+
 class CsvMatchesMemory : public testing::TestWithParam<std::pair<int, int>> {};
 
 TEST_P(CsvMatchesMemory, BitForBitOverManyBufferFlushes) {
@@ -406,18 +423,7 @@ TEST_P(CsvMatchesMemory, BitForBitOverManyBufferFlushes) {
   // wider than the buffer's default size, and again on a second run of the same diagram.
   const auto [w, steps] = GetParam();
   TempDir dir;
-  std::vector<double> phase;
-  for (int i = 0; i < w; ++i)
-    phase.push_back(0.1 * i);
-  auto d = build(graph(sim(steps * 1e-3, 1e-3),
-                       {{"s", {{"type", "sine"}, {"params", {{"phase", phase}}}}},
-                        {"n", {{"type", "gaussian_noise"}, {"params", {{"seed", 5}}}}},
-                        {"mem", sink({"u"})},
-                        {"csv", {{"type", "csv_sink"}, {"params", {{"path", "c.csv"}}}}}},
-                       {{{"from", "s.y"}, {"to", "n.u"}},
-                        {{"from", "n.y"}, {"to", "mem.u"}},
-                        {{"from", "n.y"}, {"to", "csv.u"}}}),
-                 {.output_dir = dir.path()});
+  auto d = noise_into(dir, w, steps, {{"type", "csv_sink"}, {"params", {{"path", "c.csv"}}}});
   for (int run = 0; run < 2; ++run) {
     std::filesystem::remove(dir / "c.csv");
     ASSERT_EQ(d->run().status, RunStatus::kCompleted);
@@ -607,18 +613,7 @@ TEST_P(NpyMatchesMemory, BitForBitOverManyFlushesWithTheHeaderTheFormatDefines) 
   // longer than version 1.0 can count (65 535 bytes), so the file is version 2.0.
   const auto [w, steps] = GetParam();
   TempDir dir;
-  std::vector<double> phase;
-  for (int i = 0; i < w; ++i)
-    phase.push_back(0.1 * i);
-  auto d = build(graph(sim(steps * 1e-3, 1e-3),
-                       {{"s", {{"type", "sine"}, {"params", {{"phase", phase}}}}},
-                        {"n", {{"type", "gaussian_noise"}, {"params", {{"seed", 5}}}}},
-                        {"mem", sink({"u"})},
-                        {"npy", npy_sink("r.npy")}},
-                       {{{"from", "s.y"}, {"to", "n.u"}},
-                        {{"from", "n.y"}, {"to", "mem.u"}},
-                        {{"from", "n.y"}, {"to", "npy.u"}}}),
-                 {.output_dir = dir.path()});
+  auto d = noise_into(dir, w, steps, npy_sink("r.npy"));
   for (int run = 0; run < 2; ++run) {
     ASSERT_EQ(d->run().status, RunStatus::kCompleted);
     const Recording& r = d->recording("mem");

@@ -435,37 +435,38 @@ std::vector<ParamSpec> with(std::vector<ParamSpec> extra) {
   return extra;
 }
 
+/// A sink's type: its ports are named by its "inputs" parameter.
+template <class Sink>
+BlockType sink_type(std::string name, std::string doc, std::vector<ParamSpec> params) {
+  return {.name = std::move(name),
+          .doc = std::move(doc),
+          .params = with(std::move(params)),
+          .inputs = {{"<inputs>", "inherited", "one port per name in `inputs`"}},
+          .outputs = {},
+          .factory = [](const Params& p) { return make_block<Sink>(p); },
+          .variable_ports = "inputs"};
+}
+
 }  // namespace
 
 void register_sinks(Registry& r) {
-  r.add({.name = "csv_sink",
-         .doc = "Writes t and its inputs to a CSV file (shortest round-trip numbers, as 1.25E-3), "
-                "formatted as they are recorded; written as <path>.partial and renamed into "
-                "place when the run completes.",
-         .params = with({{"path", "out.csv", "file, relative to the run's output folder"}}),
-         .inputs = {{"<inputs>", "inherited", "one port per name in `inputs`"}},
-         .outputs = {},
-         .factory = [](const Params& p) { return make_block<CsvSink>(p); },
-         .variable_ports = "inputs"});
-  r.add({.name = "npy_sink",
-         .doc = "Writes t and its inputs to a NumPy .npy file: an array of records with a float64 "
-                "field per column, named as csv_sink names its columns (numpy.load(path)[\"t\"]); "
-                "the numbers themselves, so recording costs next to nothing (a header over 10 000 "
-                "bytes, some 400 columns, needs numpy.load(path, max_header_size=...)); written as "
-                "<path>.partial, whose header counts the rows written so far, and renamed into "
-                "place when the run completes.",
-         .params = with({{"path", "out.npy", "file, relative to the run's output folder"}}),
-         .inputs = {{"<inputs>", "inherited", "one port per name in `inputs`"}},
-         .outputs = {},
-         .factory = [](const Params& p) { return make_block<NpySink>(p); },
-         .variable_ports = "inputs"});
-  r.add({.name = "memory_sink",
-         .doc = "Keeps t and its inputs in memory, for the C++ API (Diagram::recording).",
-         .params = with({}),
-         .inputs = {{"<inputs>", "inherited", "one port per name in `inputs`"}},
-         .outputs = {},
-         .factory = [](const Params& p) { return make_block<MemorySink>(p); },
-         .variable_ports = "inputs"});
+  r.add(sink_type<CsvSink>(
+      "csv_sink",
+      "Writes t and its inputs to a CSV file (shortest round-trip numbers, as 1.25E-3), formatted "
+      "as they are recorded; written as <path>.partial and renamed into place when the run "
+      "completes.",
+      {{"path", "out.csv", "file, relative to the run's output folder"}}));
+  r.add(sink_type<NpySink>(
+      "npy_sink",
+      "Writes t and its inputs to a NumPy .npy file: an array of records with a float64 field per "
+      "column, named as csv_sink names its columns (numpy.load(path)[\"t\"]); the numbers "
+      "themselves, so recording costs next to nothing (a header over 10 000 bytes, some 400 "
+      "columns, needs numpy.load(path, max_header_size=...)); written as <path>.partial, whose "
+      "header counts the rows written so far, and renamed into place when the run completes.",
+      {{"path", "out.npy", "file, relative to the run's output folder"}}));
+  r.add(sink_type<MemorySink>(
+      "memory_sink", "Keeps t and its inputs in memory, for the C++ API (Diagram::recording).",
+      {}));
 }
 
 }  // namespace blockflow::builtin
