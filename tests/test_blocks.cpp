@@ -541,7 +541,8 @@ NpyFile parse_npy(const std::string& bytes) {
   const std::size_t n = bytes.size() - f.data_offset;
   EXPECT_EQ(n % sizeof(double), 0u) << "whole doubles";
   f.data.resize(n / sizeof(double));
-  std::memcpy(f.data.data(), bytes.data() + f.data_offset, f.data.size() * sizeof(double));
+  if (!f.data.empty())  // (memcpy takes no null pointer, even for no bytes)
+    std::memcpy(f.data.data(), bytes.data() + f.data_offset, f.data.size() * sizeof(double));
   return f;
 }
 
@@ -565,7 +566,8 @@ std::vector<std::string> literals_of(const std::string& source, int w) {
 
 /// Bit for bit, so that -0 and NaN count.
 bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
+  return a.size() == b.size() &&
+         (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0);
 }
 
 json npy_sink(const std::string& path) {
