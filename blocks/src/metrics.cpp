@@ -30,16 +30,12 @@ class Metrics final : public Batched<Metrics> {
  public:
   explicit Metrics(const Params& p)
       : params_(p),
-        t_from_(p.has("t_from") ? p.number("t_from") : -std::numeric_limits<double>::infinity()),
         t_to_(p.has("t_to") ? p.number("t_to") : std::numeric_limits<double>::infinity()),
         max_lag_(p.has("max_lag") ? p.positive("max_lag") : 0.0) {
     if (p.has("lag_step")) {
       if (!p.has("max_lag")) p.fail("lag_step", "needs max_lag");
       lag_step_ = p.positive("lag_step");
     }
-    if (p.has("t_from") && !(t_to_ > t_from_))
-      p.fail("t_to",
-             "must be > t_from (" + Params::show(t_from_) + "), got " + Params::show(t_to_));
     declare_input("estimate", kInherit, /*feedthrough=*/false);
     declare_input("reference", kInherit, /*feedthrough=*/false);
     declare_update();
@@ -74,16 +70,16 @@ class Metrics final : public Batched<Metrics> {
                        std::to_string(c.input_widths[0]) + ") and reference (" +
                        c.input_sources[1] + ", width " + std::to_string(c.input_widths[1]) +
                        ") must have equal widths");
+    // Without t_from the window starts with the run, which may be before t = 0.
+    const bool given = params_.has("t_from");
+    t_from_ = given ? params_.number("t_from") : c.build->t_start;
+    if (!(t_to_ > t_from_))
+      params_.fail("t_to",
+                   (given ? "must be > t_from (" : "must be > the start of the run (t_start = ") +
+                       Params::show(t_from_) + "), got " + Params::show(t_to_));
     if (t_from_ > c.build->t_end)
       params_.fail("t_from",
                    "is after the end of the run (t_end = " + Params::show(c.build->t_end) + ")");
-    // Without t_from the window starts with the run, which may be before t = 0.
-    if (!params_.has("t_from")) {
-      t_from_ = c.build->t_start;
-      if (!(t_to_ > t_from_))
-        params_.fail("t_to", "must be > the start of the run (t_start = " + Params::show(t_from_) +
-                                 "), got " + Params::show(t_to_));
-    }
     w_ = static_cast<std::size_t>(c.input_widths[0]);
     sources_.assign(c.input_sources.begin(), c.input_sources.end());
     if (max_lag_ > 0) configure_lag(*c.build);
@@ -223,7 +219,7 @@ class Metrics final : public Batched<Metrics> {
   }
 
   Params params_;
-  double t_from_, t_to_;
+  double t_from_ = 0, t_to_;  // t_from_: set in configure
   double max_lag_ = 0, lag_step_ = 0;
   double lag_from_ = 0, lag_to_ = 0;  // the estimate's times used for the lag
   std::size_t K_ = 0, stride_ = 1;    // shifts j in [-K, K], tau_j = j*h, h = stride*dt
