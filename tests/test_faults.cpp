@@ -167,10 +167,9 @@ TEST(Faults, AFullDiskIsAClearErrorNotATruncatedFile) {
 
 // A write that fails after the header, mid-run (200 s of rows overflow the sink's buffer) or at
 // the end (a 1 s run's rows are all still in the buffer when it finishes), under a file size
-// limit of 4 KiB (`ulimit -f 8`, 512-byte blocks in Debian's sh; SIGXFSZ ignored, so the
-// write fails with EFBIG). The .partial keeps whole rows and says so: the CSV file ends where
-// the limit cut it, and its header is whole; the .npy header counts the rows that reached the
-// file, so numpy loads it.
+// limit of 4096 bytes (util-linux `prlimit`; SIGXFSZ ignored, so the write fails with EFBIG). The
+// .partial keeps whole rows and says so: the CSV file ends where the limit cut it, and its header
+// is whole; the .npy header counts the rows that reached the file, so numpy loads it.
 class WriteFails : public testing::TestWithParam<std::tuple<std::string, double>> {};
 
 TEST_P(WriteFails, MidRunOrAtTheEndIsAClearErrorAndThePartialFileStaysReadable) {
@@ -188,7 +187,7 @@ TEST_P(WriteFails, MidRunOrAtTheEndIsAClearErrorAndThePartialFileStaysReadable) 
           .dump());
   const auto out = dir / "out";
   auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string(),
-                   "trap '' XFSZ; ulimit -f 8;");
+                   "trap '' XFSZ; prlimit --fsize=4096 --");
   EXPECT_EQ(r.status, 1) << r.err;
   EXPECT_THAT(r.err, testing::HasSubstr("cannot write"));
   EXPECT_THAT(r.err, testing::HasSubstr("File too large"));
