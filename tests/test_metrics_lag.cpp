@@ -109,6 +109,53 @@ TEST(Metrics, TheWindowStartsWithTheRunUnlessTFromSaysOtherwise) {
                "/blocks/m/params/t_to", "must be > the start of the run (t_start = 5), got 4");
 }
 
+/// metrics "m" on estimate = ramp(slope), reference = 0: error = slope * t.
+json ramp_error(double slope, json sim, json metrics_params) {
+  return graph(std::move(sim),
+               {{"est", {{"type", "ramp"}, {"params", {{"slope", slope}}}}},
+                {"ref", {{"type", "constant"}, {"params", {{"value", 0}}}}},
+                {"m", {{"type", "metrics"}, {"params", std::move(metrics_params)}}}},
+               json::array({{{"from", "est.y"}, {"to", "m.estimate"}},
+                            {{"from", "ref.y"}, {"to", "m.reference"}}}));
+}
+
+TEST(Metrics, TheWindowsEndsAreTheGridPointsTheyName) {
+  // Grid times t_start + k dt round away from the decimals they stand for (3 x 0.1 is
+  // 0.30000000000000004, above 0.3): each window [k_from/10, k_to/10] takes its grid points.
+  for (int k_to = 1; k_to <= 9; ++k_to)
+    for (int k_from = 0; k_from < k_to; ++k_from) {
+      const double t_from = k_from / 10.0, t_to = k_to / 10.0;
+      const json r =
+          report(ramp_error(1, {{"t_end", 1}, {"dt", 0.1}}, {{"t_from", t_from}, {"t_to", t_to}}));
+      EXPECT_EQ(r["samples"], k_to - k_from + 1) << t_from << " .. " << t_to;
+      EXPECT_DOUBLE_EQ(r["elements"][0]["max_abs_error"].get<double>(), t_to);
+      EXPECT_NEAR(r["elements"][0]["bias"].get<double>(), (t_from + t_to) / 2, 1e-15);
+    }
+}
+
+TEST(Metrics, RmseAndBiasOfErrorsWhoseSquaresOverflowADouble) {
+  // error = s t at t = 0, 0.5, 1: rmse = s sqrt((0 + 0.25 + 1) / 3), bias = s / 2, for s from
+  // 1e-300 (squares below the smallest double) to 1e300 (squares above the largest).
+  for (double s : {1e-300, 1e-160, 1.0, 1e150, 1e160, 1e300}) {
+    const json e =
+        report(ramp_error(s, {{"t_end", 1}, {"dt", 0.5}}, json::object()))["elements"][0];
+    EXPECT_DOUBLE_EQ(e["max_abs_error"].get<double>(), s);
+    ASSERT_TRUE(e["rmse"].is_number()) << s;
+    EXPECT_NEAR(e["rmse"].get<double>() / s, std::sqrt(1.25 / 3), 1e-15) << s;
+    EXPECT_NEAR(e["bias"].get<double>() / s, 0.5, 1e-15) << s;
+  }
+  // Errors of both sizes in one window: 1 and 1e300.
+  const json both = report(graph(
+      {{"t_end", 1}, {"dt", 1}},
+      {{"est", {{"type", "step"}, {"params", {{"time", 0.5}, {"before", 1}, {"after", 1e300}}}}},
+       {"ref", {{"type", "constant"}, {"params", {{"value", 0}}}}},
+       {"m", {{"type", "metrics"}}}},
+      json::array({{{"from", "est.y"}, {"to", "m.estimate"}},
+                   {{"from", "ref.y"}, {"to", "m.reference"}}})))["elements"][0];
+  EXPECT_DOUBLE_EQ(both["rmse"].get<double>(), 1e300 / std::sqrt(2.0));
+  EXPECT_DOUBLE_EQ(both["bias"].get<double>(), 0.5e300);
+}
+
 TEST(MetricsLag, ParameterErrors) {
   const std::string at = "/blocks/m/params/";
   expect_error(error_of(lag_graph(0, 0, {{"max_lag", 0}})), at + "max_lag", "must be > 0");

@@ -24,6 +24,39 @@
 namespace blockflow::builtin {
 namespace {
 
+/// Sums of errors and of their squares that neither overflow nor underflow, whatever the
+/// errors' size: errors from 2^250 on are summed scaled by 2^-600, errors below 2^-250 squared
+/// scaled by 2^600, so that no square leaves the range of a double (2^-1022 .. 2^1024).
+struct ErrorSums {
+  static constexpr double kBig = 0x1p250, kSmall = 0x1p-250;
+  double sum = 0, sum_large = 0;              // of e, of e 2^-600
+  double sq = 0, sq_large = 0, sq_small = 0;  // of e^2, (e 2^-600)^2, (e 2^600)^2
+  void add(double e) {
+    const double a = std::abs(e);
+    if (a >= kBig) [[unlikely]] {
+      const double scaled = e * 0x1p-600;
+      sum_large += scaled;
+      sq_large += scaled * scaled;
+      return;
+    }
+    sum += e;
+    if (a < kSmall) [[unlikely]] {
+      const double scaled = e * 0x1p600;
+      sq_small += scaled * scaled;
+      return;
+    }
+    sq += e * e;
+  }
+  double mean(double n) const {
+    return sum_large == 0 ? sum / n : (sum_large / n + sum / n * 0x1p-600) * 0x1p600;
+  }
+  double rms(double n) const {
+    if (sq_large != 0) return std::sqrt(sq_large / n + sq / n * 0x1p-600 * 0x1p-600) * 0x1p600;
+    if (sq != 0) return std::sqrt(sq / n + sq_small / n * 0x1p-600 * 0x1p-600);
+    return std::sqrt(sq_small / n) * 0x1p-600;
+  }
+};
+
 class Metrics final : public Batched<Metrics> {
   friend Batched<Metrics>;
 
@@ -48,8 +81,8 @@ class Metrics final : public Batched<Metrics> {
       json e = {{"estimate", name(0, i)},
                 {"reference", name(1, i)},
                 {"max_abs_error", count_ ? json(max_abs_[i]) : json()},
-                {"rmse", count_ ? json(std::sqrt(sum_sq_[i] / n)) : json()},
-                {"bias", count_ ? json(sum_[i] / n) : json()}};
+                {"rmse", count_ ? json(sums_[i].rms(n)) : json()},
+                {"bias", count_ ? json(sums_[i].mean(n)) : json()}};
       if (K_ > 0) add_lag(e, i);
       elements.push_back(std::move(e));
     }
@@ -80,6 +113,7 @@ class Metrics final : public Batched<Metrics> {
     if (t_from_ > c.build->t_end)
       params_.fail("t_from",
                    "is after the end of the run (t_end = " + Params::show(c.build->t_end) + ")");
+    tolerance_ = 1e-9 * c.build->dt;
     w_ = static_cast<std::size_t>(c.input_widths[0]);
     sources_.assign(c.input_sources.begin(), c.input_sources.end());
     if (max_lag_ > 0) configure_lag(*c.build);
@@ -87,22 +121,22 @@ class Metrics final : public Batched<Metrics> {
   void do_initialize(double, Vec) override {
     count_ = 0;
     max_abs_.assign(w_, 0.0);
-    sum_.assign(w_, 0.0);
-    sum_sq_.assign(w_, 0.0);
+    sums_.assign(w_, ErrorSums{});
     step_ = 0;
     lag_sum_.assign((2 * K_ + 1) * w_, 0.0);
     lag_count_.assign(2 * K_ + 1, 0);
   }
   void do_update(double t, ConstVec, Inputs u) override {
-    const bool in_window = t >= t_from_ && t <= t_to_;
-    if (K_ > 0) update_lag(t >= lag_from_ && t <= lag_to_, u);
+    // Grid times t_start + k dt differ from their decimal values by rounding (3 x 0.1 >
+    // 0.3): the window's ends take the grid points within 1e-9 dt of them.
+    const bool in_window = t >= t_from_ - tolerance_ && t <= t_to_ + tolerance_;
+    if (K_ > 0) update_lag(t >= lag_from_ - tolerance_ && t <= lag_to_ + tolerance_, u);
     if (!in_window) return;
     ++count_;
     for (std::size_t i = 0; i < w_; ++i) {
       const double e = u[0][i] - u[1][i];
       max_abs_[i] = std::max(max_abs_[i], std::abs(e));
-      sum_[i] += e;
-      sum_sq_[i] += e * e;
+      sums_[i].add(e);
     }
   }
   void do_outputs(double, ConstVec, Inputs, Outputs) override {}
@@ -220,6 +254,7 @@ class Metrics final : public Batched<Metrics> {
 
   Params params_;
   double t_from_ = 0, t_to_;  // t_from_: set in configure
+  double tolerance_ = 0;      // of the window's ends
   double max_lag_ = 0, lag_step_ = 0;
   double lag_from_ = 0, lag_to_ = 0;  // the estimate's times used for the lag
   std::size_t K_ = 0, stride_ = 1;    // shifts j in [-K, K], tau_j = j*h, h = stride*dt
@@ -231,7 +266,8 @@ class Metrics final : public Batched<Metrics> {
   std::size_t w_ = 0;
   std::vector<std::string> sources_;
   std::int64_t count_ = 0;
-  std::vector<double> max_abs_, sum_, sum_sq_;
+  std::vector<double> max_abs_;
+  std::vector<ErrorSums> sums_;
 };
 
 }  // namespace
