@@ -7,7 +7,6 @@ add_library(blockflow::differentiator_core ALIAS blockflow_differentiator_core)
 target_include_directories(blockflow_differentiator_core INTERFACE
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/differentiator_core/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_link_libraries(blockflow_differentiator_core INTERFACE Eigen3::Eigen)
 
 foreach(plugin high_gain_differentiator two_step_differentiator)
   blockflow_add_plugin(${plugin} SOURCES ${plugin}/${plugin}.cpp

@@ -4,6 +4,7 @@ add_library(blockflow_runtime SHARED
   src/diagram.cpp
   src/error.cpp
   src/graph.cpp
+  src/linear.cpp
   src/plugins.cpp
   src/registry.cpp
   src/solver.cpp
@@ -14,7 +15,7 @@ target_include_directories(blockflow_runtime PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(blockflow_runtime
   PUBLIC nlohmann_json::nlohmann_json Boost::headers
-  PRIVATE blockflow_warnings ${CMAKE_DL_LIBS})
+  PRIVATE blockflow_warnings Eigen3::Eigen ${CMAKE_DL_LIBS})
 target_compile_definitions(blockflow_runtime PUBLIC BOOST_DLL_USE_STD_FS)
 set_target_properties(blockflow_runtime PROPERTIES
   VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}

@@ -37,7 +37,7 @@ target_compile_definitions(test_plugins PRIVATE
   BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
 add_dependencies(test_plugins fixture_wrong_abi fixture_no_symbols fixture_throwing fixture_register_throws
                  high_gain_differentiator two_step_differentiator)
-foreach(t test_differentiators test_paper_graphs test_compensation)
+foreach(t test_differentiators test_paper_graphs test_compensation test_step_stability)
   add_dependencies(${t} high_gain_differentiator two_step_differentiator)
   target_link_libraries(${t} PRIVATE blockflow::differentiator_core)
 endforeach()

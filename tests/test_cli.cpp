@@ -351,6 +351,54 @@ TEST(Cli, SinkPathOutsideTheOutputFolderIsRefused) {
   expect_delayed_sine(read_csv(dir / "abs.csv"), 0.5, 1);
 }
 
+// A path spelled inside the output folder may still lead out of it, or onto what the run must
+// keep; each is refused before the run (exit 2), and nothing is written.
+TEST(Cli, SinkPathsThatLeadOutOfTheFolderOrOntoTheGraphAreRefused) {
+  TempDir dir;
+  const auto out = dir / "out";
+  std::filesystem::create_directories(out / "sub");
+  std::filesystem::create_directories(dir / "elsewhere");
+  std::filesystem::create_symlink(dir / "elsewhere", out / "link");
+  const std::string graph = (dir / "g.json").string();
+  write_file(graph, read_file(example()));
+  const auto refused = [&](const std::string& args, const std::string& message) {
+    const auto v = run_cli("validate " + graph + " --out " + out.string() + " " + args);
+    EXPECT_EQ(v.status, 2) << args << ": " << v.err;
+    EXPECT_TRUE(one_line(v.err)) << v.err;
+    EXPECT_TRUE(contains(v.err, graph + ": " + message)) << v.err;
+    const auto r = run_cli("run " + graph + " --out " + out.string() + " " + args);
+    EXPECT_EQ(r.status, 2) << args << ": " << r.err;
+  };
+  // Through a symbolic link among its folders.
+  refused("--set sink.path=link/x.csv",
+          "/blocks/sink/params/path: must stay inside the output folder, but 'link/x.csv' leads "
+          "through a symbolic link to '" +
+              (dir / "elsewhere/x.csv").string() + "' (--allow-outside-paths permits it)");
+  EXPECT_FALSE(std::filesystem::exists(dir / "elsewhere/x.csv"));
+  // An existing folder: found by validate, not when the run starts.
+  refused("--set sink.path=sub", "/blocks/sink/params/path: '" + (out / "sub").string() +
+                                     "' is a folder, expected a file");
+  // A NUL, which would cut "x.csv\0a" and "x.csv\0b" to one file that two sinks write.
+  refused("--set 'sink.path=\"x.csv\\u0000a\"'",
+          "/blocks/sink/params/path: must not contain a NUL character");
+  // A name that its .partial makes too long.
+  refused("--set sink.path=" + std::string(250, 'a') + ".csv",
+          "/blocks/sink/params/path: names a file too long for its .partial");
+  // The graph's own file, written over by its sink when the output folder is the graph's.
+  const auto r =
+      run_cli("run " + graph + " --out " + dir.path().string() + " --set sink.path=g.json");
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_TRUE(contains(r.err, graph + ": /blocks/sink: '" + graph +
+                                  "' is the graph's own file, and block 'sink' would replace it"))
+      << r.err;
+  EXPECT_EQ(read_file(graph), read_file(example()));
+  // With the flag, the link may be followed.
+  const auto allowed = run_cli("run " + graph + " --out " + out.string() +
+                               " --set sink.path=link/x.csv --allow-outside-paths");
+  EXPECT_EQ(allowed.status, 0) << allowed.err;
+  EXPECT_TRUE(std::filesystem::exists(dir / "elsewhere/x.csv"));
+}
+
 // One writer per file, however its path is spelled: a sink given the metrics report's file by an
 // absolute path, through "." and "..", or two sinks on one file, relative and absolute.
 TEST(Cli, OneWriterPerFileWhateverTheSpelling) {

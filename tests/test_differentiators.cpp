@@ -66,7 +66,7 @@ TEST(Gains, ScheduleIsEquation16) {
 TEST(Gains, DefaultKIsBinomial) {
   EXPECT_EQ(differentiator::binomial_gains(4), (std::vector<double>{4, 6, 4, 1}));
   EXPECT_EQ(differentiator::binomial_gains(1), (std::vector<double>{1}));
-  for (auto r : differentiator::polynomial_roots(differentiator::binomial_gains(6)))
+  for (auto r : polynomial_roots(differentiator::binomial_gains(6)))
     EXPECT_NEAR(std::abs(r + 1.0), 0.0, 0.1);  // a 6-fold root at -1, perturbed by round-off
 }
 

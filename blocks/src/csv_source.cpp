@@ -34,7 +34,7 @@ class CsvSource final : public Batched<CsvSource> {
     // The width comes from the first data line; the whole file is read by configure(), once the
     // buffer limit is known.
     if (std::error_code ec; std::filesystem::is_directory(path_, ec))
-      p.fail("path", "'" + path_.string() + "' is a folder, expected a CSV file");
+      p.fail("path", "'" + path_.string() + "' is a folder, expected a file");
     std::ifstream in(path_);
     if (!in) p.fail("path", "cannot open '" + path_.string() + "'");
     std::string line;

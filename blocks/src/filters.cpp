@@ -4,8 +4,11 @@
 // frequency response, so a differentiator can read Delta_g from them (eqs. 17-18).
 #include <cmath>
 #include <complex>
+#include <span>
+#include <vector>
 
 #include "blockflow/block.hpp"
+#include "blockflow/linear.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
 
@@ -32,6 +35,8 @@ class Lowpass final : public Batched<Lowpass> {
   /// arg H(j omega) = -m atan(omega tau), so -d arg H/d omega = m tau / (1 + omega^2 tau^2),
   /// m tau at omega -> 0 (also the first moment of the impulse response).
   double group_delay() const override { return static_cast<double>(m_) * tau_; }
+  /// -1/tau, m-fold.
+  std::vector<cplx> eigenvalues() const override { return {cplx(-1 / tau_)}; }
   std::optional<cplx> frequency_response(double omega) const override {
     return std::pow(cplx(1, omega * tau_), -static_cast<int>(m_));
   }
@@ -162,6 +167,7 @@ class TransferFunction final : public Batched<TransferFunction> {
       C_[i] = b[i + 1] - a[i + 1] * b[0];
     }
     D_ = b[0];
+    poles_ = polynomial_roots(std::span(a).subspan(1));
     feedthrough_ = num_.size() == den_.size();
     declare_input("u", kInherit, feedthrough_);
     declare_output("y");
@@ -171,6 +177,8 @@ class TransferFunction final : public Batched<TransferFunction> {
   /// non-zero coefficients (for N(0), D(0) != 0: D'(0)/D(0) - N'(0)/N(0), the first moment of
   /// the impulse response divided by its area). May be negative (phase lead).
   double group_delay() const override { return group_delay_; }
+  /// The poles: the roots of the denominator.
+  std::vector<cplx> eigenvalues() const override { return poles_; }
   std::optional<cplx> frequency_response(double omega) const override {
     const cplx s(0, omega);
     return polyval(num_, s) / polyval(den_, s);
@@ -213,6 +221,7 @@ class TransferFunction final : public Batched<TransferFunction> {
   double D_ = 0;
   bool feedthrough_ = false;
   double group_delay_ = 0;
+  std::vector<cplx> poles_;
 };
 
 }  // namespace

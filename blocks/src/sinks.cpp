@@ -5,6 +5,7 @@
 #include <bit>
 #include <cerrno>
 #include <charconv>
+#include <climits>
 #include <cstdio>
 #include <cstring>
 #include <limits>
@@ -118,6 +119,12 @@ class FileSink : public RecordingSink {
     target_ = params_.path_inside("path", b.output_dir, b.allow_outside_paths, "the output folder");
     partial_ = target_;
     partial_ += ".partial";
+    // The .partial's name is the longer one: refused now, not when the run starts.
+    if (const std::size_t n = partial_.filename().native().size(); n > NAME_MAX)
+      params_.fail("path", "names a file too long for its .partial: '" +
+                               partial_.filename().string() + "' is " + std::to_string(n) +
+                               " bytes, over the " + std::to_string(NAME_MAX) +
+                               " a file name may have");
     // Two writers of one file would mix their rows (and the second rename would fail).
     for (const auto* file : {&target_, &partial_})
       if (const std::string other = c.claim_output ? c.claim_output(*file) : ""; !other.empty())

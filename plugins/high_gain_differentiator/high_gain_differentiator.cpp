@@ -21,6 +21,8 @@ class HighGainDifferentiator final : public Batched<HighGainDifferentiator<N>> {
     this->declare_output_states(0, 0);
   }
 
+  std::vector<std::complex<double>> eigenvalues() const override { return chain_eigenvalues(cfg_); }
+
  protected:
   void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
     std::copy(x.begin(), x.end(), y[0].begin());

@@ -57,6 +57,8 @@ class TwoStepDifferentiator : public Block {
     declare_output_states(1, n_);  // stage2 = x_{.,2}
   }
 
+  std::vector<std::complex<double>> eigenvalues() const override { return chain_eigenvalues(cfg_); }
+
   json summary() const override {
     if (mode_ == Mode::kNumber) return nullptr;
     json r = {{"type", "two_step_differentiator"},
@@ -204,8 +206,10 @@ class TwoStepDifferentiator : public Block {
                               " (delta_g = " + Params::show(dg) + ")");
     delta_g_ = dg;
     stage2_ = ShiftedGains(cfg_.k, delta_ + delta_g_);  // eq. (4) / (18): D = Delta + Delta_g
-    // Stage 2's gains are stage 1's plus terms in D >= 0, so its check covers both stages.
-    check_gains_finite(params_, stage2_, cfg_.R);
+    // Stage 2's gains are stage 1's plus terms in D >= 0: stage 1 first, for the message.
+    check_gains_finite(params_, stage1_, cfg_.R);
+    check_gains_finite(params_, stage2_, cfg_.R, delta_ + delta_g_,
+                       delta_g_ > delta_ ? at : std::string("delta"));
     R_ = std::nan("");
   }
 

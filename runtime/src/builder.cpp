@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <filesystem>
 #include <map>
 
@@ -68,6 +69,7 @@ class DiagramAssembler {
     check_drivers();
     resolve_widths();
     configure_blocks();
+    check_step_stability();
     check_inputs_are_not_written();
     check_plot_sources();
     schedule();
@@ -443,8 +445,10 @@ class DiagramAssembler {
 
   /// Records that `who` (a block when `block`) writes `file`; returns who wrote it first, or ""
   /// when it was free.
-  std::string claim(const std::filesystem::path& file, const std::string& who, bool block = false) {
-    const auto [it, inserted] = outputs_.emplace(file_identity(file), Writer{who, block});
+  std::string claim(const std::filesystem::path& file, const std::string& who,
+                    const std::optional<std::string>& block = std::nullopt) {
+    const auto [it, inserted] =
+        outputs_.emplace(file_identity(file), Writer{who, block.has_value(), block.value_or("")});
     return inserted ? std::string() : it->second.who;
   }
   /// One name for every spelling of a file: absolute, with ".", ".." and the symbolic links of
@@ -476,7 +480,60 @@ class DiagramAssembler {
 
   /// Nothing the run writes is a file that a block reads (Configuration::reads_file), whichever
   /// of the two was configured first.
+  /// Refuses a step at which the solver makes a decaying mode of a block grow (|R(lambda dt)| >
+  /// 1 for Re lambda < 0, R the method's stability function): such a run diverges, or stays
+  /// finite and wrong until it does. The message names the largest step that would do.
+  void check_step_stability() {
+    const Solver& solver = *d_->solver_;
+    const double dt = d_->info_.dt;
+    const auto growth = [&](std::complex<double> lambda, double h) {
+      return std::abs(solver.amplification(lambda * h).value_or(1.0));
+    };
+    for (const auto& node : nodes_) {
+      std::complex<double> worst;
+      double worst_growth = 1;
+      for (const auto lambda : node.block->eigenvalues())
+        if (lambda.real() < 0 && std::isfinite(std::abs(lambda)) &&
+            growth(lambda, dt) > worst_growth)
+          worst = lambda, worst_growth = growth(lambda, dt);
+      // A factor of 1 + 1e-9 a step is rounding at the edge of the stable region, not growth.
+      if (!(worst_growth > 1 + 1e-9)) continue;
+      double stable = 0, unstable = dt;  // the largest stable step, by bisection
+      for (int i = 0; i < 60; ++i) {
+        const double h = 0.5 * (stable + unstable);
+        (growth(worst, h) <= 1 ? stable : unstable) = h;
+      }
+      const auto g3 = [](double v) {  // 3 significant digits
+        char text[32];
+        std::snprintf(text, sizeof text, "%.3g", v);
+        return std::string(text);
+      };
+      const double digit = std::pow(10.0, std::floor(std::log10(stable)) - 2);
+      stable = std::floor(stable * (1 + 1e-12) / digit) * digit;  // the bisection ends below
+      // Multiple roots come out of the eigenvalue solver split by up to about 1% (8-fold).
+      if (std::abs(worst.imag()) < 1e-2 * std::abs(worst)) worst.imag(0);
+      const std::string eigenvalue = worst.imag() == 0
+                                         ? g3(worst.real())
+                                         : g3(worst.real()) + (worst.imag() < 0 ? " - " : " + ") +
+                                               g3(std::abs(worst.imag())) + "i";
+      fail("/blocks/" + json_pointer_token(node.id),
+           "has a mode of eigenvalue " + eigenvalue + " 1/s, which " + d_->solver_name_ +
+               " at dt = " + Params::show(dt) + " makes grow " + g3(worst_growth) +
+               "-fold a step instead of decay: the run would diverge. Take dt <= " + g3(stable) +
+               ", or slower dynamics");
+    }
+  }
+
   void check_inputs_are_not_written() {
+    // The graph file is read before the run, but a sink that replaced it would lose the graph.
+    if (std::error_code ec; std::filesystem::is_regular_file(spec_.file, ec))
+      for (const auto& [file, writer] : outputs_)
+        if (file == file_identity(spec_.file))
+          fail(writer.block                  ? "/blocks/" + json_pointer_token(writer.id)
+               : writer.who.starts_with('/') ? writer.who
+                                             : "",
+               "'" + spec_.file + "' is the graph's own file, and " + writer.who +
+                   " would replace it");
     for (const Input& in : inputs_)
       if (const auto it = outputs_.find(in.identity); it != outputs_.end())
         fail("/blocks/" + json_pointer_token(nodes_[in.block].id) + "/params/" +
@@ -499,7 +556,7 @@ class DiagramAssembler {
                         return it == index_.end() ? nullptr : nodes_[it->second].block.get();
                       },
                       [this, b](const std::filesystem::path& file) {
-                        return claim(file, "block '" + nodes_[b].id + "'", /*block=*/true);
+                        return claim(file, "block '" + nodes_[b].id + "'", nodes_[b].id);
                       },
                       [this, b](std::size_t port) {
                         return "/connections/" +
@@ -629,6 +686,7 @@ class DiagramAssembler {
   struct Writer {
     std::string who;     // for messages: "block 's1'", "/plots/0/out", ...
     bool block = false;  // a block of the graph (a sink), not a plot or the caller
+    std::string id;      // the block's
   };
   std::map<std::filesystem::path, Writer> outputs_;  // by file_identity()
   struct Input {

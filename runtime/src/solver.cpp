@@ -88,6 +88,9 @@ class OdeintFixedStep final : public RuntimeSolver {
     any_size_.do_step([&f](const State& xs, State& dxdt, double ts) { f(xs, dxdt, ts); }, x, t, dt);
   }
   int order() const override { return Method::order; }
+  std::optional<std::complex<double>> amplification(std::complex<double> z) const override {
+    return Method::amplification(z);
+  }
   DiagramStepFunction diagram_step(std::size_t states) override {
     return fixed_size_step(states, std::make_index_sequence<kFixedSizes + 1>{});
   }
@@ -152,6 +155,7 @@ struct EulerMethod {
   using Stepper = odeint::euler<State, double, State, double, Algebra, odeint::default_operations>;
   static constexpr int order = 1;
   static constexpr std::array stages = {At::kStepStart};
+  static std::complex<double> amplification(std::complex<double> z) { return 1.0 + z; }
 };
 // The classic RK4 written out: x + dt/2 k1, x + dt/2 k2, x + dt k3. odeint's generic
 // runge_kutta4 is the same method through the Butcher tableau, and also sums its zeros (0 k1 in
@@ -162,6 +166,11 @@ struct Rk4Method {
   using Stepper = odeint::runge_kutta4_classic<State, double, State, double, Algebra,
                                                odeint::default_operations>;
   static constexpr int order = 4;
+  /// 1 + z + z^2/2 + z^3/6 + z^4/24, the Taylor polynomial of e^z: on the negative real axis
+  /// the step is stable up to z = -2.785.
+  static std::complex<double> amplification(std::complex<double> z) {
+    return 1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6 + z / 24.0)));
+  }
   // At t, t + dt/2, t + dt/2 and t + dt (the same t + dt/2 twice: odeint computes it once).
   static constexpr std::array stages = {At::kStepStart, At::kNewTime, At::kSameTime, At::kNewTime};
 };

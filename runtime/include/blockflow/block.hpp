@@ -262,6 +262,11 @@ class Block {
   virtual std::optional<std::complex<double>> frequency_response(double /*omega*/) const {
     return std::nullopt;
   }
+  /// Eigenvalues (1/s) of the block's own linear dynamics, for dynamics that change over the run
+  /// (a gain schedule) the fastest ones; empty when the block has none or does not know them.
+  /// Valid after configure. The builder refuses a step at which the solver would make a decaying
+  /// mode grow: the run would diverge, or stay finite and wrong until it did.
+  virtual std::vector<std::complex<double>> eigenvalues() const { return {}; }
 
  protected:
   std::size_t declare_input(std::string name, int width = kInherit, bool feedthrough = true) {

@@ -4,6 +4,7 @@
 // -1".
 #pragma once
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
@@ -127,27 +128,41 @@ class Params {
   const std::string& pointer() const { return pointer_; }
 
   /// The file named by string parameter `key`, resolved against `base`. Unless `allow_outside`,
-  /// an absolute path or one with a ".." component is refused: a graph file may not read or
-  /// write outside the run's folders. A path that names a folder ("sub/", ".") is refused too.
+  /// an absolute path, one with a ".." component and one that a symbolic link among its folders
+  /// takes out of `base` are refused: a graph file may not read or write outside the run's
+  /// folders. A path that names a folder ("sub/", ".", or an existing folder) is refused too, and
+  /// so is a NUL character, which the operating system would take as the end of the name.
   /// @throws GraphError.
   /// `base_name` describes `base` in messages ("the output folder").
   std::filesystem::path path_inside(const std::string& key, const std::filesystem::path& base,
                                     bool allow_outside, const std::string& base_name) const {
+    namespace fs = std::filesystem;
     const std::string s = string(key);
     if (s.empty()) fail(key, "must not be empty");
-    const std::filesystem::path rel(s);
+    if (s.find('\0') != std::string::npos)
+      fail(key, "must not contain a NUL character (\\u0000), which would end the file's name");
+    const fs::path rel(s);
     if (!rel.has_filename() || rel.filename() == "." || rel.filename() == "..")
       fail(key, "must name a file, got the folder '" + s + "'");
-    if (!allow_outside) {
-      if (rel.is_absolute())
-        fail(key, "must be relative to " + base_name + ", got '" + s +
-                      "' (--allow-outside-paths permits it)");
-      for (const auto& part : rel)
-        if (part == "..")
-          fail(key, "must stay inside " + base_name + ", got '" + s +
-                        "' (--allow-outside-paths permits it)");
+    const fs::path file = base / rel;
+    std::error_code ec;
+    if (fs::is_directory(file, ec))
+      fail(key, "'" + file.string() + "' is a folder, expected a file");
+    if (allow_outside) return file;
+    const std::string permit = "' (--allow-outside-paths permits it)";
+    if (rel.is_absolute()) fail(key, "must be relative to " + base_name + ", got '" + s + permit);
+    for (const auto& part : rel)
+      if (part == "..") fail(key, "must stay inside " + base_name + ", got '" + s + permit);
+    // Spelled inside, it may still lead outside through a link among its existing folders.
+    fs::path root = fs::weakly_canonical(fs::absolute(base, ec), ec);
+    if (!root.has_filename()) root = root.parent_path();  // "out/" -> "out"
+    const fs::path real = ec ? fs::path() : fs::weakly_canonical(fs::absolute(file, ec), ec);
+    if (!ec) {
+      if (std::mismatch(root.begin(), root.end(), real.begin(), real.end()).first != root.end())
+        fail(key, "must stay inside " + base_name + ", but '" + s +
+                      "' leads through a symbolic link to '" + real.string() + permit);
     }
-    return base / rel;
+    return file;
   }
 
   /// Shortest round-trip text of a number: "-1", "0.3", "1e-05", "NaN", "Inf".

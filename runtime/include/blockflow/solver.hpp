@@ -4,7 +4,9 @@
 // here without changing a block.
 #pragma once
 
+#include <complex>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -26,6 +28,11 @@ class Solver {
   virtual void step(OdeSystem& f, State& x, double t, double dt) = 0;
   /// Convergence order of the method (1 for euler, 4 for rk4).
   virtual int order() const = 0;
+  /// The method's stability function: what one step multiplies the solution of x' = lambda x by,
+  /// at z = lambda dt (1 + z for euler); nullopt when not known, which skips the step-size check.
+  virtual std::optional<std::complex<double>> amplification(std::complex<double> /*z*/) const {
+    return std::nullopt;
+  }
 };
 
 /// "euler" or "rk4". @throws Error for an unknown name.

@@ -18,9 +18,9 @@
 #include <utility>
 #include <vector>
 
-#include <Eigen/Dense>
 #include <boost/multiprecision/cpp_int.hpp>
 
+#include "blockflow/linear.hpp"
 #include "blockflow/params.hpp"
 #include "blockflow/registry.hpp"
 
@@ -109,14 +109,22 @@ class ShiftedGains {
 /// Refuses, at the parameter R, gains that overflow a double at the schedule's largest R: the
 /// run would be NaN from its first step. The gains grow with R (their coefficients are positive
 /// for Hurwitz k and a shift D >= 0), so the largest R decides.
-inline void check_gains_finite(const Params& p, const ShiftedGains& gains, const GainSchedule& R) {
+/// `shift`: D, for gains shifted by D > 0, whose overflow is refused at `shift_key`.
+inline void check_gains_finite(const Params& p, const ShiftedGains& gains, const GainSchedule& R,
+                               double shift = 0, const std::string& shift_key = "") {
   const double largest = R.largest();
   const std::vector<double> g = gains.evaluate(largest);
   for (std::size_t i = 0; i < g.size(); ++i)
-    if (!std::isfinite(g[i]))
-      p.fail("R", "gain g_" + std::to_string(i + 1) +
-                      " overflows a double at R = " + Params::show(largest) + " (it grows as R^" +
-                      std::to_string(i + 1) + "): take a smaller R or a lower order");
+    if (!std::isfinite(g[i])) {
+      const std::string gain =
+          "gain g_" + std::to_string(i + 1) + " overflows a double at R = " + Params::show(largest);
+      if (shift > 0)
+        p.fail(shift_key, gain + " shifted by D = " + Params::show(shift) +
+                              " (it grows as R^n D^(n-" + std::to_string(i + 1) +
+                              ")): take a smaller shift, R or order");
+      p.fail("R", gain + " (it grows as R^" + std::to_string(i + 1) +
+                      "): take a smaller R or a lower order");
+    }
 }
 
 /// f.template operator()<N>() for N = n, 1 <= n <= kMaxOrder: how a block picks, once, the
@@ -150,21 +158,6 @@ inline std::complex<double> chain_response(const std::vector<double>& g,
   for (std::size_t m = i; m < n; ++m)
     num += g[m] * std::pow(s, static_cast<int>(n - 1 - m + i));
   return num / P;
-}
-
-/// Roots of s^n + k_1 s^(n-1) + ... + k_n (eigenvalues of the companion matrix).
-inline std::vector<std::complex<double>> polynomial_roots(const std::vector<double>& k) {
-  const auto n = static_cast<Eigen::Index>(k.size());
-  Eigen::MatrixXd C = Eigen::MatrixXd::Zero(n, n);
-  for (Eigen::Index j = 0; j < n; ++j)
-    C(0, j) = -k[static_cast<std::size_t>(j)];
-  for (Eigen::Index i = 1; i < n; ++i)
-    C(i, i - 1) = 1;
-  Eigen::EigenSolver<Eigen::MatrixXd> es(C, /*computeEigenvectors=*/false);
-  std::vector<std::complex<double>> roots;
-  for (Eigen::Index i = 0; i < n; ++i)
-    roots.push_back(es.eigenvalues()(i));
-  return roots;
 }
 
 /// Whether s^n + k_1 s^(n-1) + ... + k_n is strictly Hurwitz (every root has Re < 0), decided
@@ -210,6 +203,18 @@ struct ChainConfig {
   std::vector<double> k;
   GainSchedule R;
 };
+
+/// Eigenvalues of a chain driven by its own error (the high-gain differentiator, the first stage
+/// of the two-step one) at the schedule's largest R: its characteristic polynomial is s^n +
+/// g_1 s^(n-1) + ... + g_n with g_i = k_i R^i, whose roots are R times those of s^n + k_1 s^(n-1)
+/// + ... + k_n. A second stage, integrators driven by the first stage's error, adds n zeros.
+inline std::vector<std::complex<double>> chain_eigenvalues(const ChainConfig& c) {
+  std::vector<std::complex<double>> roots = polynomial_roots(c.k);
+  const double R = c.R.largest();
+  for (auto& r : roots)
+    r *= R;
+  return roots;
+}
 
 inline std::vector<ParamSpec> chain_param_specs() {
   return {{"order", 4,
