@@ -689,11 +689,11 @@ TEST(NpySink, TheFileSaysHowManyRowsItHoldsAfterEveryFlushAndAfterAStop) {
 }
 
 TEST(NpySink, NumpyLoadsTheNamesAndTheNumbers) {
-  // Block ids may hold quotes, non-ASCII letters and control characters; the header is ASCII,
-  // so they travel as Python escapes. numpy must give back the names csv_sink writes and every
-  // double bit for bit (the script prints them as their 64-bit patterns).
+  // Block ids may hold quotes and non-ASCII letters (not control characters); the header is
+  // ASCII, so they travel as Python escapes. numpy must give back the names csv_sink writes and
+  // every double bit for bit (the script prints them as their 64-bit patterns).
   ASSERT_TRUE(have_numpy()) << "python3-numpy is missing: run scripts/setup-deps";
-  const std::string odd = "it's-\xc3\xa9-\xe6\xb8\xa9\xe5\xba\xa6-\xf0\x9f\x8c\xa1-\x01-\xc2\x85";
+  const std::string odd = "it's-\xc3\xa9-\xe6\xb8\xa9\xe5\xba\xa6-\xf0\x9f\x8c\xa1-\xc3\xbf";
   TempDir dir;
   auto d = build(graph(sim(1, 0.01),
                        {{odd, {{"type", "constant"}, {"params", {{"value", {-0.0, 1e-300, 3}}}}}},
@@ -767,13 +767,13 @@ TEST(NpySink, RefusesToRecordOneSignalTwice) {
   EXPECT_THAT(e, testing::HasSubstr("/blocks/npy/params/inputs"));
   EXPECT_THAT(e, testing::HasSubstr("records 's.y' twice"));
   // Names that are not UTF-8 (possible through the C++ API only: graph files are UTF-8) cannot
-  // be a header's text.
+  // be a header's text; the builder refuses such a block id before the sink sees it.
   const std::string bad = "\xff";
   const std::string e2 = error_of([&] {
     build(graph(sim(1, 0.1), {{bad, {{"type", "sine"}}}, {"npy", npy_sink("r.npy")}},
                 {{{"from", bad + ".y"}, {"to", "npy.u"}}}));
   });
-  EXPECT_THAT(e2, testing::HasSubstr("/blocks/npy/params/inputs: column '\\xFF.y' is not UTF-8"));
+  EXPECT_THAT(e2, testing::HasSubstr("/blocks/\\xFF: block id '\\xFF' must be"));
 }
 
 // ---- width inheritance ----------------------------------------------------------------------

@@ -258,6 +258,42 @@ TEST(Cli, UsageErrors) {
     EXPECT_EQ(r.status, 2) << "'" << args << "'";
     EXPECT_FALSE(r.err.empty()) << "'" << args << "'";
   }
+  // Each says what is wrong with which argument.
+  for (const auto& [args, message] :
+       {std::pair{"frobnicate",
+                  "blockflow: unknown command 'frobnicate' (commands: run, "
+                  "validate, blocks, dot, plot)\n"},
+        std::pair{"valdate x.json",
+                  "blockflow: unknown command 'valdate' (commands: run, "
+                  "validate, blocks, dot, plot) (did you mean 'validate'?)\n"},
+        std::pair{"run ''", "graph: must not be empty"},
+        std::pair{"run x.json --out ''", "--out: must not be empty"},
+        std::pair{"run x.json --max-buffer-mb 0", "--max-buffer-mb: must be > 0 MiB, got 0"},
+        std::pair{"run x.json --max-buffer-mb nan", "--max-buffer-mb: must be > 0 MiB, got nan"},
+        std::pair{"run x.json --max-buffer-mb abc",
+                  "--max-buffer-mb: must be a number of MiB, got 'abc'"}}) {
+    const auto r = run_cli(args);
+    EXPECT_EQ(r.status, 2) << args;
+    EXPECT_TRUE(contains(r.err, message)) << args << ": " << r.err;
+  }
+  const auto version = run_cli("--version");
+  EXPECT_EQ(version.status, 0);
+  EXPECT_THAT(version.out, testing::MatchesRegex("blockflow [0-9]+\\.[0-9]+\\.[0-9]+\n"));
+}
+
+// The default output folder is out/<the graph's name without .json>, below out/ whatever the name
+// ("..." would make it out/..), and the summary's time has every digit it needs.
+TEST(Cli, DefaultOutputFolderAndTheSummarysTime) {
+  TempDir dir;
+  const std::string graph = (dir / "...").string();
+  write_file(graph, read_file(example()));
+  const auto r = run_command("cd " + dir.path().string() + " && " + BLOCKFLOW_EXE +
+                             " run ... --set simulation.t_start=1000000000 --set "
+                             "simulation.t_end=1000000001");
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_TRUE(std::filesystem::exists(dir / "out/.../out.csv"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "out/out.csv"));
+  EXPECT_TRUE(contains(r.out, "1000 steps of rk4 to t = 1000000001 in ")) << r.out;
 }
 
 // ---- information ---------------------------------------------------------------------------

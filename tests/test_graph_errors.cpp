@@ -205,6 +205,13 @@ TEST(GraphErrors, SimulationValuesMustBeFiniteNumbers) {
   expect_error(error_of(doc), "test.json", "/simulation/t_end", "must be a number, got \"10\"");
   doc = valid();
   doc["simulation"]["dt"] = nullptr;
+  expect_error(error_of(doc), "test.json", "/simulation/dt", "^must be a number, got null$");
+  doc = valid();
+  doc["simulation"]["t_start"] = nullptr;  // optional, but not null
+  expect_error(error_of(doc), "test.json", "/simulation/t_start",
+               "must be a number, got null \\(leave it out for 0\\)");
+  doc = valid();
+  doc["simulation"].erase("dt");
   expect_error(error_of(doc), "test.json", "/simulation", "\"dt\" is required");
   doc = valid();
   doc["simulation"]["t_start"] = -std::numeric_limits<double>::infinity();
@@ -281,13 +288,24 @@ TEST(GraphErrors, BlocksMustBeANonEmptyObject) {
 }
 
 TEST(GraphErrors, BadBlockIds) {
-  for (const char* id : {"a.b", "a b", "x=1", "a,b", "q\"x", "a\\b", "a`b", "a\nb"}) {
+  // Also white space and control characters beyond ASCII (U+0085, U+00A0, U+3000), a NUL and
+  // the invisible U+200B and U+FEFF: what a reader of a CSV header would not see.
+  for (const std::string& id :
+       {std::string("a.b"), std::string("a b"), std::string("x=1"), std::string("a,b"),
+        std::string("q\"x"), std::string("a\\b"), std::string("a`b"), std::string("a\nb"),
+        std::string("a\x01"), std::string("a\0b", 3), std::string("a\x7f"),
+        std::string("a\xc2\x85"), std::string("a\xc2\xa0z"), std::string("a\xe3\x80\x80z"),
+        std::string("a\xe2\x80\x8bz"), std::string("\xef\xbb\xbfz")}) {
     json doc = valid();
     doc["blocks"][id] = {{"type", "sine"}};
-    expect_error(error_of(doc), "test.json", std::string("/blocks/") + id,
-                 "must be non-empty and contain no '\\.', '=', ',', '\"', '\\\\', '`' or white "
-                 "space");
+    expect_error(error_of(doc), "test.json", "/blocks/" + json_pointer_token(id),
+                 "must be non-empty and contain no '\\.', '=', ',', '\"', '\\\\', '`', white "
+                 "space or control characters");
   }
+  // Letters of any script are ids.
+  json letters = valid();
+  letters["blocks"]["\xc3\xa9t\xc3\xa9-\xe6\xb8\xa9\xe5\xba\xa6"] = {{"type", "sine"}};
+  EXPECT_NO_THROW(build(letters));
   // A '/' in an id is escaped in the JSON pointer.
   json doc = valid();
   doc["blocks"]["a/b"] = {{"type", "sinee"}};

@@ -91,6 +91,18 @@ TEST(Plugins, PluginPathThatIsNoFolderIsRefused) {
   }
 }
 
+// BLOCKFLOW_PLUGIN_PATH is a search path, whose folders may be missing: a warning each, and the
+// command goes on.
+TEST(Plugins, APluginPathFolderThatIsMissingIsAWarning) {
+  TempDir dir;
+  const auto r = run_cli("blocks", "BLOCKFLOW_PLUGIN_PATH=" + (dir / "nope").string() + ":");
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(r.err, "blockflow: warning: BLOCKFLOW_PLUGIN_PATH names " + (dir / "nope").string() +
+                       ": no such folder\n");
+  EXPECT_THAT(r.out, testing::HasSubstr("two_step_differentiator"))
+      << "the installed plugins still load";
+}
+
 TEST(Plugins, BadPluginsInAFolderAreRecordedAndLoadingGoesOn) {
   Registry r;
   register_builtin_blocks(r);

@@ -370,12 +370,7 @@ class NpySink final : public FileSink {
     for (std::size_t i = 0; i < s.size();) {
       const auto c = static_cast<unsigned char>(s[i]);
       const std::size_t n = c >= 0x80 ? utf8_sequence(s.substr(i)) : 0;
-      std::uint32_t cp = c;
-      if (n > 0) {
-        cp = c & (0x7fu >> n);  // the lead byte's bits
-        for (std::size_t k = 1; k < n; ++k)
-          cp = cp << 6 | (static_cast<unsigned char>(s[i + k]) & 0x3fu);
-      }
+      const std::uint32_t cp = n > 0 ? utf8_code_point(s.substr(i), n) : c;
       i += n > 0 ? n : 1;
       if (cp == '\\' || cp == '\'') {
         out += '\\';

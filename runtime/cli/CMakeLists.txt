@@ -1,4 +1,5 @@
 add_executable(blockflow main.cpp dot.cpp plot.cpp progress.cpp schema.cpp)
 target_link_libraries(blockflow PRIVATE blockflow::runtime blockflow::blocks CLI11::CLI11
                       blockflow_warnings)
+target_compile_definitions(blockflow PRIVATE BLOCKFLOW_VERSION="${PROJECT_VERSION}")
 install(TARGETS blockflow RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -1,6 +1,8 @@
 // The blockflow command line: a thin layer over the library API.
 // Exit status: 0 success, 1 failure while running, 2 bad input or usage.
+#include <algorithm>
 #include <atomic>
+#include <charconv>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
@@ -27,13 +29,20 @@ extern "C" void on_signal(int) {
   g_stop.store(true);
 }
 
+/// Refuses an empty argument ("" for a file or folder), which would otherwise mean a default.
+const CLI::Validator kNonEmpty(
+    [](const std::string& s) { return s.empty() ? std::string("must not be empty") : ""; }, "",
+    "non-empty");
+
 struct GraphOptions {
   std::string graph;
   std::vector<std::string> sets;
 };
 
 void add_graph_options(CLI::App* cmd, GraphOptions& g) {
-  cmd->add_option("graph", g.graph, "graph file (JSON, format blockflow-graph/1)")->required();
+  cmd->add_option("graph", g.graph, "graph file (JSON, format blockflow-graph/1)")
+      ->required()
+      ->check(kNonEmpty);
   cmd->add_option("--set", g.sets,
                   "override a parameter: <block>.<param>=<json> or simulation.<key>=<json>")
       ->type_name("KEY=JSON")
@@ -55,17 +64,33 @@ struct BuildFlags {
 };
 
 void add_build_options(CLI::App* cmd, BuildFlags& b) {
-  cmd->add_option("--out", b.out_dir, "output folder (default: out/<graph name>)");
+  cmd->add_option("--out", b.out_dir, "output folder (default: out/<graph name>)")
+      ->check(kNonEmpty);
   cmd->add_flag("--allow-outside-paths", b.allow_outside,
                 "let sinks write outside the output folder");
   cmd->add_option("--max-buffer-mb", b.max_buffer_mb,
                   "refuse a block that would allocate more than this (MiB)")
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Validator(
+          [](const std::string& s) -> std::string {
+            double v = 0;
+            const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+            if (ec == std::errc::invalid_argument || end != s.data() + s.size())
+              return "must be a number of MiB, got '" + s + "'";
+            if (!(v > 0)) return "must be > 0 MiB, got " + s;  // NaN too
+            return "";
+          },
+          "MIB", "positive number"));
 }
 
 /// The build options of `b` for `graph`; fills in the default output folder.
 bf::BuildOptions build_options(BuildFlags& b, const std::string& graph) {
-  if (b.out_dir.empty()) b.out_dir = "out/" + std::filesystem::path(graph).stem().string();
+  if (b.out_dir.empty()) {
+    // out/<stem>, unless the stem would name a folder that is not below out/ ("..." -> "..").
+    const std::filesystem::path file = std::filesystem::path(graph).filename();
+    std::string name = file.stem().string();
+    if (name.empty() || name == "." || name == "..") name = file.string();
+    b.out_dir = "out/" + name;
+  }
   // Any limit from 2^64 bytes on is no limit (and would not convert to size_t).
   const double bytes = b.max_buffer_mb * 1048576.0;
   return {.output_dir = b.out_dir,
@@ -203,6 +228,7 @@ void print_json_failure(const std::string& graph, const std::string& status,
 int main(int argc, char** argv) {
   CLI::App app{"blockflow: run JSON block diagrams (format blockflow-graph/1)"};
   app.require_subcommand(1);
+  app.set_version_flag("--version", "blockflow " BLOCKFLOW_VERSION);
 
   GraphOptions run_g, validate_g;
   BuildFlags run_b, validate_b;
@@ -258,11 +284,25 @@ int main(int argc, char** argv) {
         ->type_name("DIR")
         ->allow_extra_args(false);
 
+  // A first word that names no command: CLI11 would only ask for a subcommand.
+  if (argc > 1 && argv[1][0] != '-') {
+    std::vector<std::string> commands;
+    for (const CLI::App* sub : app.get_subcommands({}))
+      commands.push_back(sub->get_name());
+    if (std::find(commands.begin(), commands.end(), argv[1]) == commands.end()) {
+      std::cerr << "blockflow: unknown command '" << argv[1]
+                << "' (commands: " << bf::join(commands) << ")"
+                << bf::did_you_mean(argv[1], commands) << "\n";
+      return kExitBadInput;
+    }
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
     return app.exit(e);
   } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
     app.exit(e);
@@ -276,6 +316,11 @@ int main(int argc, char** argv) {
                 << (std::filesystem::exists(dir, ec) ? "not a folder" : "no such folder") << "\n";
       return kExitBadInput;
     }
+  // A PATH-like variable may name folders that are not there; say so, and go on.
+  for (const auto& dir : bf::plugin_path_from_environment())
+    if (std::error_code ec; !std::filesystem::is_directory(dir, ec))
+      std::cerr << "blockflow: warning: BLOCKFLOW_PLUGIN_PATH names " << dir.string() << ": "
+                << (std::filesystem::exists(dir, ec) ? "not a folder" : "no such folder") << "\n";
   bf::Registry registry;
   bf::register_builtin_blocks(registry);
   bf::load_plugins(registry, {plugin_dirs.begin(), plugin_dirs.end()});
@@ -387,7 +432,7 @@ int main(int argc, char** argv) {
       std::cout << dump_for_output(bf::cli::run_record_json(record)) << "\n";
     } else if (!quiet) {
       std::cout << run_g.graph << ": " << s.steps << " steps of " << d->solver_name()
-                << " to t = " << s.t_final << " in " << s.wall_seconds << " s\n";
+                << " to t = " << bf::Params::show(s.t_final) << " in " << s.wall_seconds << " s\n";
       if (s.status == bf::RunStatus::kInterrupted && !s.reports.empty())
         std::cout << "interrupted: the metrics below cover t <= " << s.t_final << " only\n";
       print_reports(s.reports);

@@ -84,6 +84,11 @@ class DiagramAssembler {
   }
 
   double sim_number(const json& sim, const char* key, const json& fallback) {
+    if (sim.contains(key) && sim[key].is_null())
+      fail(std::string("/simulation/") + key,
+           fallback.is_null() ? "must be a number, got null"
+                              : "must be a number, got null (leave it out for " +
+                                    Params::show(fallback.get<double>()) + ")");
     const json& v = sim.contains(key) ? sim[key] : fallback;
     if (v.is_null()) fail("/simulation", std::string("\"") + key + "\" is required");
     if (!v.is_number())
@@ -148,6 +153,29 @@ class DiagramAssembler {
     d_->solver_name_ = solver;
   }
 
+  /// Whether `s` holds white space, a control character or an invisible format character
+  /// (U+200B-U+200D, U+2060, U+FEFF), ASCII or not: what a reader of a CSV header or an error
+  /// message would not see.
+  static bool has_blank(std::string_view s) {
+    for (std::size_t i = 0; i < s.size();) {
+      const auto c = static_cast<unsigned char>(s[i]);
+      if (c < 0x80) {
+        if (c <= 0x20 || c == 0x7f) return true;
+        ++i;
+        continue;
+      }
+      const std::size_t n = utf8_sequence(s.substr(i));
+      if (n == 0) return true;
+      const std::uint32_t cp = utf8_code_point(s.substr(i), n);
+      if ((cp >= 0x80 && cp <= 0xa0) || cp == 0x1680 || (cp >= 0x2000 && cp <= 0x200d) ||
+          cp == 0x2028 || cp == 0x2029 || cp == 0x202f || cp == 0x205f || cp == 0x2060 ||
+          cp == 0x3000 || cp == 0xfeff)
+        return true;
+      i += n;
+    }
+    return false;
+  }
+
   void read_blocks() {
     const json& doc = spec_.doc;
     if (!doc.contains("blocks")) fail("/blocks", "is required: an object of block id -> block");
@@ -158,14 +186,17 @@ class DiagramAssembler {
       const std::string where = "/blocks/" + json_pointer_token(id);
       // '.' separates block and port, ',' CSV columns; quotes, backslashes and backquotes would
       // have to survive CSV headers, DOT and gnuplot scripts.
-      if (id.empty() || id.find_first_of(". \t\n\r=,\"\\`") != std::string::npos)
+      if (id.empty() || id.find_first_of(".=,\"\\`") != std::string::npos || has_blank(id))
         fail(where, "block id '" + id +
-                        "' must be non-empty and contain no '.', '=', ',', '\"', '\\', '`' or "
-                        "white space");
+                        "' must be non-empty and contain no '.', '=', ',', '\"', '\\', '`', "
+                        "white space or control characters");
       if (!entry.is_object()) fail(where, "must be an object {\"type\": ..., \"params\": ...}");
       check_keys(file_, where, entry, {"type", "params", "description"});
-      if (!entry.contains("type") || !entry["type"].is_string())
+      if (!entry.contains("type"))
         fail(where + "/type", "is required: a block type name (see `blockflow blocks`)");
+      if (!entry["type"].is_string())
+        fail(where + "/type",
+             "must be a block type name (see `blockflow blocks`), got " + entry["type"].dump());
       const std::string type_name = entry["type"].get<std::string>();
       const BlockType* type = registry_.find(type_name);
       if (!type) {
@@ -226,8 +257,9 @@ class DiagramAssembler {
 
   Endpoint endpoint(const json& conn, const char* key, std::size_t ci, bool input) {
     const std::string where = "/connections/" + std::to_string(ci) + "/" + key;
-    if (!conn.contains(key) || !conn[key].is_string())
-      fail(where, std::string("is required: \"<block id>.<port>\""));
+    if (!conn.contains(key)) fail(where, std::string("is required: \"<block id>.<port>\""));
+    if (!conn[key].is_string())
+      fail(where, "must be a string \"<block id>.<port>\", got " + conn[key].dump());
     const std::string s = conn[key].get<std::string>();
     auto dot = s.rfind('.');
     if (dot == std::string::npos || dot == 0 || dot + 1 == s.size())

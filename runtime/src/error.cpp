@@ -54,6 +54,13 @@ std::size_t utf8_sequence(std::string_view s) {
   return n;
 }
 
+std::uint32_t utf8_code_point(std::string_view s, std::size_t n) {
+  std::uint32_t cp = static_cast<unsigned char>(s[0]) & (0x7fu >> n);  // the lead byte's bits
+  for (std::size_t k = 1; k < n; ++k)
+    cp = cp << 6 | (static_cast<unsigned char>(s[k]) & 0x3fu);
+  return cp;
+}
+
 std::string printable_line(std::string_view text) {
   static constexpr char kHex[] = "0123456789ABCDEF";
   std::string out;

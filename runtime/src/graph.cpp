@@ -168,6 +168,7 @@ GraphSpec parse_graph(const std::string& text, const std::string& file) {
 }
 
 GraphSpec load_graph(const std::filesystem::path& path) {
+  if (path.empty()) throw GraphError("", "", "the graph file's name is empty");
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec))
     throw GraphError(path.string(), "", "is a directory, expected a graph file");

@@ -48,11 +48,10 @@ std::filesystem::path default_plugin_dir() {
   return lib.parent_path() / "blockflow" / "plugins";
 }
 
-std::vector<std::filesystem::path> plugin_search_path(
-    const std::vector<std::filesystem::path>& extra) {
-  std::vector<std::filesystem::path> dirs(extra.begin(), extra.end());
+std::vector<std::filesystem::path> plugin_path_from_environment() {
+  std::vector<std::filesystem::path> dirs;
   if (const char* env = std::getenv("BLOCKFLOW_PLUGIN_PATH")) {
-    std::string s = env;
+    const std::string s = env;
     std::size_t start = 0;
     while (start <= s.size()) {
       std::size_t end = s.find(':', start);
@@ -61,6 +60,14 @@ std::vector<std::filesystem::path> plugin_search_path(
       start = end + 1;
     }
   }
+  return dirs;
+}
+
+std::vector<std::filesystem::path> plugin_search_path(
+    const std::vector<std::filesystem::path>& extra) {
+  std::vector<std::filesystem::path> dirs(extra.begin(), extra.end());
+  for (auto& dir : plugin_path_from_environment())
+    dirs.push_back(std::move(dir));
   if (auto d = default_plugin_dir(); !d.empty()) dirs.push_back(d);
   return dirs;
 }

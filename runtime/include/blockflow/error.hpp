@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cassert>
+#include <cstdint>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -16,6 +17,8 @@ namespace blockflow {
 /// The length of the well-formed UTF-8 sequence at the start of `s` (RFC 3629: no overlong
 /// forms, no surrogates, nothing above U+10FFFF), or 0.
 std::size_t utf8_sequence(std::string_view s);
+/// The code point of the `n`-byte sequence at the start of `s`, n = utf8_sequence(s) > 0.
+std::uint32_t utf8_code_point(std::string_view s, std::size_t n);
 
 /// `text` as one line safe to print: line breaks, tabs and other control characters as
 /// \n, \r, \t or \xHH (C1 controls and U+2028/U+2029 as the \xHH of their UTF-8 bytes), and

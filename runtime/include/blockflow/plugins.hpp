@@ -15,7 +15,11 @@
 
 namespace blockflow {
 
-/// The folders searched for plugins, in order (existing or not).
+/// The folders BLOCKFLOW_PLUGIN_PATH names (':'-separated, empty entries skipped).
+std::vector<std::filesystem::path> plugin_path_from_environment();
+
+/// The folders searched for plugins, in order (existing or not): `extra`, then
+/// BLOCKFLOW_PLUGIN_PATH's, then default_plugin_dir().
 std::vector<std::filesystem::path> plugin_search_path(
     const std::vector<std::filesystem::path>& extra = {});
 
