@@ -235,19 +235,25 @@ TEST(GraphPlots, AreDrawnAfterTheRun) {
             json::array({(dir2 / "all.png").string(), (dir2 / "figs/dy.svg").string()}));
 }
 
-TEST(GraphPlots, AColumnThatIsNotInTheCsvNamesThePlotEntry) {
+// The sink's columns are known once the graph is built: a plot of one it does not record is
+// refused before the run (by validate too), not after the run has been paid for.
+TEST(GraphPlots, AColumnThatIsNotInTheCsvNamesThePlotEntryBeforeTheRun) {
   TempDir dir;
   write_file(dir / "g.json",
              plotted_graph(json::array({{{"csv", "sig.csv"},
                                          {"out", "a.png"},
                                          {"columns", json::array({"src.y", "src.ddy"})}}}))
                  .dump());
-  const auto r = run_cli("run " + (dir / "g.json").string() + " --out " + (dir / "out").string());
-  EXPECT_EQ(r.status, 2);
-  EXPECT_THAT(r.err, testing::HasSubstr((dir / "g.json").string() + ": /plots/0/columns/1: no "
-                                                                    "column 'src.ddy'"));
-  // the run itself completed and wrote its CSV
-  EXPECT_TRUE(std::filesystem::exists(dir / "out/sig.csv"));
+  for (const std::string cmd : {"run", "validate"}) {
+    const auto r =
+        run_cli(cmd + " " + (dir / "g.json").string() + " --out " + (dir / "out").string());
+    EXPECT_EQ(r.status, 2) << cmd;
+    EXPECT_THAT(r.err, testing::HasSubstr((dir / "g.json").string() +
+                                          ": /plots/0/columns/1: no column 'src.ddy'"))
+        << cmd;
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir / "out/sig.csv")) << "refused before the run";
+  EXPECT_FALSE(std::filesystem::exists(dir / "out/sig.csv.partial"));
 }
 
 // A plot of a file that no sink writes is refused before the run, by validate too: found after

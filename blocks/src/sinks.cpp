@@ -43,6 +43,8 @@ class RecordingSink : public Block {
     declare_update();
   }
 
+  std::vector<std::string> recorded_columns() const override { return columns_; }
+
  protected:
   void do_configure(const Configuration& c) override {
     columns_ = {"t"};

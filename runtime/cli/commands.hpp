@@ -39,6 +39,11 @@ std::string find_gnuplot();
 /// executable file.
 std::string why_no_gnuplot();
 
+/// Checks, before the run, that every column the graph's "plots" name is one their sinks record.
+/// @throws GraphError.
+void check_graph_plots(const Diagram& d, const std::string& graph,
+                       const std::filesystem::path& out_dir);
+
 /// Draws the graph's "plots" after a completed run into `out_dir`; returns the files written.
 std::vector<std::filesystem::path> render_graph_plots(const Diagram& d, const std::string& graph,
                                                       const std::filesystem::path& out_dir);

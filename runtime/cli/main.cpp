@@ -355,6 +355,7 @@ int main(int argc, char** argv) {
     if (*validate) {
       bf::GraphSpec spec = load(validate_g, registry);
       auto d = bf::Diagram::build(spec, registry, build_options(validate_b, validate_g.graph));
+      bf::cli::check_graph_plots(*d, spec.file, validate_b.out_dir);
       std::cout << validate_g.graph << ": ok (" << d->num_blocks() << " blocks, " << d->num_states()
                 << " states, " << d->info().steps << " steps of " << d->solver_name() << ")\n";
       return 0;
@@ -371,6 +372,7 @@ int main(int argc, char** argv) {
     bf::cli::RunRecord record{.graph = run_g.graph, .diagram = d.get(), .out_dir = out_dir};
     record.build_seconds = since(t0);
     const bool draw = !d->plots().empty() && !no_plots;
+    if (draw) bf::cli::check_graph_plots(*d, spec.file, out_dir);
     if (draw && bf::cli::find_gnuplot().empty())
       throw bf::RunError("the graph declares " + std::to_string(d->plots().size()) +
                          " plots, but " + bf::cli::why_no_gnuplot() +

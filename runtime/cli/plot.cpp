@@ -87,6 +87,37 @@ std::string panel_label(int index) {
   throw GraphError("", "", message);
 }
 
+/// The columns of `names` ("t" first) that `r` draws: every one, or those it names (a name or a
+/// group name, in the given order). @throws GraphError for a name that is no column.
+std::vector<Column> choose_columns(const PlotRequest& r, const std::vector<std::string>& names) {
+  std::vector<Column> all;
+  for (std::size_t i = 1; i < names.size(); ++i)
+    all.push_back(parse_column(names[i], i + 1));
+  if (r.columns.empty()) return all;
+  std::vector<Column> chosen;
+  for (std::size_t k = 0; k < r.columns.size(); ++k) {
+    const std::string& want = r.columns[k];
+    bool found = false;
+    for (const Column& c : all)
+      if (c.name == want || c.group == want) {
+        bool dup = false;
+        for (const Column& d : chosen)
+          dup = dup || d.position == c.position;
+        if (!dup) chosen.push_back(c);
+        found = true;
+      }
+    if (!found) {
+      std::vector<std::string> known;
+      for (const Column& c : all)
+        known.push_back(c.name);
+      bad(r, "/columns/" + std::to_string(k),
+          "no column '" + want + "' in '" + r.csv.string() + "'" + did_you_mean(want, known) +
+              " (columns: " + join(known) + ")");
+    }
+  }
+  return chosen;
+}
+
 }  // namespace
 
 std::string find_gnuplot() {
@@ -149,36 +180,7 @@ void render_plot(const PlotRequest& r) {
   }
   if (rows < 2) bad(r, "/csv", "'" + r.csv.string() + "' has fewer than two rows to draw");
 
-  std::vector<Column> all;
-  for (std::size_t i = 1; i < names.size(); ++i)
-    all.push_back(parse_column(names[i], i + 1));
-
-  // The columns to draw: every one, or those named (a name or a group name, in the given order).
-  std::vector<Column> chosen;
-  if (r.columns.empty()) {
-    chosen = all;
-  } else {
-    for (std::size_t k = 0; k < r.columns.size(); ++k) {
-      const std::string& want = r.columns[k];
-      bool found = false;
-      for (const Column& c : all)
-        if (c.name == want || c.group == want) {
-          bool dup = false;
-          for (const Column& d : chosen)
-            dup = dup || d.position == c.position;
-          if (!dup) chosen.push_back(c);
-          found = true;
-        }
-      if (!found) {
-        std::vector<std::string> known;
-        for (const Column& c : all)
-          known.push_back(c.name);
-        bad(r, "/columns/" + std::to_string(k),
-            "no column '" + want + "' in '" + r.csv.string() + "'" + did_you_mean(want, known) +
-                " (columns: " + join(known) + ")");
-      }
-    }
-  }
+  std::vector<Column> chosen = choose_columns(r, names);
   std::map<int, std::vector<Column>> panels;
   std::map<std::string, std::size_t> group_color;  // one colour per signal across all panels
   std::size_t longest = 0;
@@ -283,6 +285,14 @@ void render_plot(const PlotRequest& r) {
   }
   std::filesystem::rename(partial, r.out, ec);
   if (ec) throw RunError("cannot write '" + r.out.string() + "': " + ec.message());
+}
+
+void check_graph_plots(const Diagram& d, const std::string& graph,
+                       const std::filesystem::path& out_dir) {
+  for (const PlotSpec& p : d.plots())
+    if (!p.columns.empty())
+      choose_columns({out_dir / p.csv, out_dir / p.out, p.columns, p.title, graph, p.pointer},
+                     d.block(p.sink).recorded_columns());
 }
 
 std::vector<std::filesystem::path> render_graph_plots(const Diagram& d, const std::string& graph,

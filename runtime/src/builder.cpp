@@ -494,9 +494,12 @@ class DiagramAssembler {
   /// A plot draws a file that a sink of this graph writes: any other would be found missing only
   /// after the run, or be an earlier run's file.
   void check_plot_sources() {
-    for (const PlotSpec& plot : d_->plots_) {
+    for (PlotSpec& plot : d_->plots_) {
       const auto it = outputs_.find(file_identity(options_.output_dir / plot.csv));
-      if (it != outputs_.end() && it->second.block) continue;
+      if (it != outputs_.end() && it->second.block) {
+        plot.sink = it->second.id;
+        continue;
+      }
       const auto out_dir = file_identity(options_.output_dir);
       std::vector<std::string> written;
       for (const auto& [file, writer] : outputs_)

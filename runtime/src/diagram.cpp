@@ -69,6 +69,10 @@ Block& Diagram::block(const std::string& id) {
   return *nodes_[index_of(id)].block;
 }
 
+const Block& Diagram::block(const std::string& id) const {
+  return *nodes_[index_of(id)].block;
+}
+
 const std::string& Diagram::block_type(const std::string& id) const {
   return nodes_[index_of(id)].type;
 }

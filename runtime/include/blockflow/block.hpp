@@ -253,6 +253,8 @@ class Block {
   virtual const Recording* recording() const { return nullptr; }
   /// A result to report after the run (metrics), as a JSON object; null for most blocks.
   virtual nlohmann::json summary() const { return nullptr; }
+  /// The columns a sink records, "t" first (after configure); empty for other blocks.
+  virtual std::vector<std::string> recorded_columns() const { return {}; }
   /// Files this block wrote in the last run (sinks), for the run summary.
   virtual std::vector<std::filesystem::path> output_files() const { return {}; }
   /// Low-frequency group delay of a linear block in seconds, or a negative value if not linear.

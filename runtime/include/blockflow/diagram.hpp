@@ -79,6 +79,7 @@ struct PlotSpec {
   std::vector<std::string> columns;  ///< columns (or column groups) to draw; empty: all
   std::string title;                 ///< empty: the CSV file's name
   std::string pointer;               ///< "/plots/<i>", for messages
+  std::string sink;                  ///< the id of the block that writes csv
 };
 
 /// A connection as the builder resolved it, for pictures and tools (not used while stepping).
@@ -114,6 +115,7 @@ class Diagram {
   std::size_t num_signals() const { return signals_.size(); }
   /// @throws Error for an unknown id.
   Block& block(const std::string& id);
+  const Block& block(const std::string& id) const;
   const std::string& block_type(const std::string& id) const;
   /// The recording of a sink that keeps one (memory_sink). @throws Error otherwise.
   const Recording& recording(const std::string& id) const;
