@@ -242,6 +242,8 @@ TEST(Cli, UnknownSetKeys) {
            {"delay.initial=[1,1e999]", "--set delay.initial=[1,1e999]: a number is out of range"},
            {"delay.initial={\"a\":1,\"a\":2}",
             "--set delay.initial={\"a\":1,\"a\":2}: the key \"a\" appears twice in /"},
+           // an array or object cut short is not taken as a string
+           {"delay.initial=[1,2", "--set delay.initial=[1,2: the value is not valid JSON: "},
        }) {
     const auto r = run_cli(base + "'" + c.set + "'");  // the shell keeps the JSON quotes
     EXPECT_EQ(r.status, 2) << c.set;

@@ -76,7 +76,7 @@ TEST(MetricsLag, BufferIsBoundedAndChecked) {
   GraphError e =
       error_of(lag_graph(0, 0, {{"max_lag", 100}}, 200), builtins(), {.max_buffer_bytes = 1 << 20});
   expect_error(e, "/blocks/m/params/max_lag", "needs lag buffers of ");
-  EXPECT_NE(e.message().find("more than the 1.000000 MiB limit"), std::string::npos);
+  EXPECT_NE(e.message().find("more than the 1 MiB limit"), std::string::npos);
   // The window's length does not matter: a long run with a short max_lag fits in 1 MiB.
   EXPECT_NO_THROW(build(lag_graph(0, 0, {{"max_lag", 0.1}}, 500), {.max_buffer_bytes = 1 << 20}));
 }
@@ -170,8 +170,7 @@ TEST(MetricsLag, ParameterErrors) {
                "must be >= lag_step (1e+30), got 1");
   // (two rings of 1e303 samples of 9 bytes each at the least)
   expect_error(error_of(lag_graph(0, 0, {{"max_lag", 1e300}})), at + "max_lag",
-               "needs lag buffers of " + Params::show(2 * 1e303 * 9 / 1048576.0) +
-                   " MiB (max_lag/dt = 1e+303 samples x width 1)");
+               "needs lag buffers of 1.72e+298 MiB (max_lag/dt = 1e+303 samples x width 1)");
   expect_error(error_of(lag_graph(0, 0, {{"max_lag", 1}, {"lag_step", -1}})), at + "lag_step",
                "must be > 0");
 }

@@ -111,8 +111,8 @@ TEST(VariableDelay, RefusesABufferOverTheLimitSayingHowMuch) {
   // 1000 s / 1 ms = 1e6 samples -> 2^20 x 3 x 8 bytes = 24 MiB.
   GraphError e =
       error_of(vd_graph({{"max_delay", 1000}}), builtins(), {.max_buffer_bytes = 1 << 20});
-  expect_error(e, "/blocks/vd/params/max_delay", "needs a history buffer of 24.000000 MiB");
-  EXPECT_NE(e.message().find("more than the 1.000000 MiB limit"), std::string::npos) << e.message();
+  expect_error(e, "/blocks/vd/params/max_delay", "needs a history buffer of 24 MiB");
+  EXPECT_NE(e.message().find("more than the 1 MiB limit"), std::string::npos) << e.message();
 }
 
 TEST(VariableDelay, ParameterErrors) {

@@ -94,8 +94,7 @@ class CsvSource final : public Batched<CsvSource> {
                               std::to_string(columns_) + " (time and " + std::to_string(w_) +
                               " values)");
       if (per_row * static_cast<double>(t_.size() + 1) > static_cast<double>(limit))
-        fail_line(lineno, "the data need more than the " + std::to_string(limit / 1048576.0) +
-                              " MiB buffer limit");
+        fail_line(lineno, "the data need more than the " + mebibytes(limit) + " buffer limit");
       for (std::size_t k = 0; k < columns_; ++k) {
         const std::string col = "column " + std::to_string(k + 1);
         if (!parse_number(fields[k], v))

@@ -148,10 +148,10 @@ class Metrics final : public Batched<Metrics> {
 
   void configure_lag(const BuildInfo& b) {
     auto refuse = [&](double bytes) {
-      params_.fail("max_lag", "needs lag buffers of " + Params::show(bytes / 1048576.0) +
-                                  " MiB (max_lag/dt = " + Params::show(max_lag_ / b.dt) +
+      params_.fail("max_lag", "needs lag buffers of " + mebibytes(bytes) +
+                                  " (max_lag/dt = " + Params::show(max_lag_ / b.dt) +
                                   " samples x width " + std::to_string(w_) + "), more than the " +
-                                  std::to_string(b.max_buffer_bytes / 1048576.0) + " MiB limit");
+                                  mebibytes(b.max_buffer_bytes) + " limit");
     };
     // Two rings of max_lag/dt samples at the least: refused before the counts below become
     // integers, which a huge max_lag or lag_step would overflow.

@@ -161,12 +161,10 @@ inline std::uint64_t history_capacity(const Params& p, const std::string& key, d
     capacity = std::bit_ceil(static_cast<std::uint64_t>(need));
     bytes = static_cast<double>(capacity) * 8.0 * width;
   }
-  const double mib = bytes / 1048576.0;
   if (!(bytes <= limit))
-    p.fail(key, "needs a history buffer of " +
-                    (mib < 1e12 ? std::to_string(mib) : Params::show(mib)) + " MiB (" + key +
+    p.fail(key, "needs a history buffer of " + mebibytes(bytes) + " (" + key +
                     "/dt = " + Params::show(samples) + " samples x width " + std::to_string(w) +
-                    "), more than the " + std::to_string(max_bytes / 1048576.0) + " MiB limit");
+                    "), more than the " + mebibytes(max_bytes) + " limit");
   return capacity;
 }
 

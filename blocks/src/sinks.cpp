@@ -410,10 +410,8 @@ class MemorySink final : public RecordingSink {
     const BuildInfo& b = *c.build;
     const double bytes = static_cast<double>(rows_expected_) * columns_.size() * 8.0;
     if (bytes > static_cast<double>(b.max_buffer_bytes))
-      params_.fail("every", "recording would need " + std::to_string(bytes / 1048576.0) +
-                                " MiB, more than the " +
-                                std::to_string(b.max_buffer_bytes / 1048576.0) +
-                                " MiB limit: record less often");
+      params_.fail("every", "recording would need " + mebibytes(bytes) + ", more than the " +
+                                mebibytes(b.max_buffer_bytes) + " limit: record less often");
     rec_.columns = columns_;
   }
   void start_sink() override {

@@ -671,9 +671,8 @@ class DiagramAssembler {
     }
     const double bytes = 8.0 * static_cast<double>(nsig + nx);
     if (bytes > static_cast<double>(options_.max_buffer_bytes))
-      fail("/blocks", "the diagram's signals and states would need " +
-                          std::to_string(bytes / 1048576.0) + " MiB, more than the limit of " +
-                          std::to_string(options_.max_buffer_bytes / 1048576.0) + " MiB");
+      fail("/blocks", "the diagram's signals and states would need " + mebibytes(bytes) +
+                          ", more than the limit of " + mebibytes(options_.max_buffer_bytes));
     if (nx > UINT32_MAX || nodes_.size() > UINT32_MAX)  // the call records' 32-bit indices
       fail("/blocks", "the diagram has " + std::to_string(nodes_.size()) + " blocks and " +
                           std::to_string(nx) + " states; the limit is 4294967295 of each");

@@ -1,6 +1,7 @@
 #include "blockflow/error.hpp"
 
 #include <algorithm>
+#include <cstdio>
 
 #include "blockflow/block.hpp"
 
@@ -52,6 +53,14 @@ std::size_t utf8_sequence(std::string_view s) {
   for (std::size_t i = 2; i < n; ++i)
     if (byte(i) < 0x80 || byte(i) > 0xbf) return 0;
   return n;
+}
+
+std::string mebibytes(double bytes) {
+  const double mib = bytes / 1048576.0;
+  char text[48];
+  // Whole MiB from 1000 on (1024, not 1.02e+03), 3 digits below, powers of ten far above.
+  std::snprintf(text, sizeof text, mib >= 1000 && mib < 1e15 ? "%.0f MiB" : "%.3g MiB", mib);
+  return text;
 }
 
 std::uint32_t utf8_code_point(std::string_view s, std::size_t n) {

@@ -200,6 +200,10 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
     value = std::move(sax.root);
   } else if (sax.error_id == 406) {
     throw GraphError("", where, "a number is out of range: " + parse_reason(sax.error));
+  } else if (const auto first = text.find_first_not_of(" \t");
+             first != std::string::npos && (text[first] == '[' || text[first] == '{')) {
+    // Meant as an array or an object: as a string it would be refused for its type instead.
+    throw GraphError("", where, "the value is not valid JSON: " + parse_reason(sax.error));
   } else {
     value = text;
   }
@@ -216,12 +220,15 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
     sim[tail] = value;
     return;
   }
+  if (!spec.doc.contains("blocks") || !spec.doc["blocks"].is_object())
+    throw GraphError(spec.file, "/blocks",
+                     spec.doc.contains("blocks") ? "must be an object of block id -> block"
+                                                 : "is required: an object of block id -> block");
   json& blocks = spec.doc["blocks"];
-  if (!blocks.is_object() || !blocks.contains(head)) {
+  if (!blocks.contains(head)) {
     std::vector<std::string> ids;
-    if (blocks.is_object())
-      for (const auto& [id, b] : blocks.items())
-        ids.push_back(id);
+    for (const auto& [id, b] : blocks.items())
+      ids.push_back(id);
     throw GraphError("", where,
                      "no block '" + head + "' in " + spec.file + " (blocks: " + join(ids) + ")" +
                          did_you_mean(head, ids));

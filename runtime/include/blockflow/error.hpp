@@ -17,6 +17,12 @@ namespace blockflow {
 /// The length of the well-formed UTF-8 sequence at the start of `s` (RFC 3629: no overlong
 /// forms, no surrogates, nothing above U+10FFFF), or 0.
 std::size_t utf8_sequence(std::string_view s);
+/// `bytes` in MiB for messages, with the unit: "24 MiB", "0.0977 MiB", "1024 MiB", "1.72e+298
+/// MiB".
+std::string mebibytes(double bytes);
+inline std::string mebibytes(std::size_t bytes) {
+  return mebibytes(static_cast<double>(bytes));
+}
 /// The code point of the `n`-byte sequence at the start of `s`, n = utf8_sequence(s) > 0.
 std::uint32_t utf8_code_point(std::string_view s, std::size_t n);
 
