@@ -244,6 +244,7 @@ TEST(Cli, UnknownSetKeys) {
             "--set delay.initial={\"a\":1,\"a\":2}: the key \"a\" appears twice in /"},
            // an array or object cut short is not taken as a string
            {"delay.initial=[1,2", "--set delay.initial=[1,2: the value is not valid JSON: "},
+           {"source.amplitude={", "--set source.amplitude={: the value is not valid JSON: "},
        }) {
     const auto r = run_cli(base + "'" + c.set + "'");  // the shell keeps the JSON quotes
     EXPECT_EQ(r.status, 2) << c.set;
@@ -277,6 +278,13 @@ TEST(Cli, UsageErrors) {
     const auto r = run_cli(args);
     EXPECT_EQ(r.status, 2) << args;
     EXPECT_TRUE(contains(r.err, message)) << args << ": " << r.err;
+  }
+  // A string parameter takes text that only looks like JSON; huge limits are no limit.
+  for (const std::string& args : {"validate " + example() + " --set 'sink.path=[run1].csv'",
+                                 "validate " + example() + " --max-buffer-mb 1e999",
+                                 "validate " + example() + " --max-buffer-mb +5"}) {
+    const auto r = run_cli(args);
+    EXPECT_EQ(r.status, 0) << args << ": " << r.err;
   }
   const auto version = run_cli("--version");
   EXPECT_EQ(version.status, 0);

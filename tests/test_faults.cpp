@@ -151,18 +151,20 @@ TEST_P(Interrupt, FlushesRowsToAPartialFileAndExitsWith1) {
 
 INSTANTIATE_TEST_SUITE_P(Signals, Interrupt, testing::Values(SIGINT, SIGTERM));
 
-// A full disk is a clear error, not a truncated file that looks complete. /dev/full refuses the
-// header, which goes to the file as the run starts.
-TEST(Faults, AFullDiskIsAClearErrorNotATruncatedFile) {
+// A symbolic link left where the sink's .partial goes is replaced, not written through: it
+// could point at any file outside the output folder.
+TEST(Faults, ALinkAtThePartialsNameIsReplacedNotFollowed) {
   TempDir dir;
   write_file(dir / "g.json", long_sine_graph(0.05, 1e-3, 1).dump());
+  write_file(dir / "precious.txt", "keep me\n");
   const auto out = dir / "out";
   std::filesystem::create_directories(out);
-  std::filesystem::create_symlink("/dev/full", out / "s.csv.partial");
+  std::filesystem::create_symlink(dir / "precious.txt", out / "s.csv.partial");
   auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string());
-  EXPECT_EQ(r.status, 1);
-  EXPECT_THAT(r.err, testing::HasSubstr("No space left on device"));
-  EXPECT_FALSE(std::filesystem::exists(out / "s.csv"));
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(read_file(dir / "precious.txt"), "keep me\n");
+  EXPECT_TRUE(std::filesystem::is_regular_file(out / "s.csv"));
+  EXPECT_FALSE(std::filesystem::is_symlink(out / "s.csv"));
 }
 
 // A write that fails after the header, mid-run (200 s of rows overflow the sink's buffer) or at

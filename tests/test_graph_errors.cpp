@@ -290,12 +290,26 @@ TEST(GraphErrors, BlocksMustBeANonEmptyObject) {
 TEST(GraphErrors, BadBlockIds) {
   // Also white space and control characters beyond ASCII (U+0085, U+00A0, U+3000), a NUL and
   // the invisible U+200B and U+FEFF: what a reader of a CSV header would not see.
-  for (const std::string& id :
-       {std::string("a.b"), std::string("a b"), std::string("x=1"), std::string("a,b"),
-        std::string("q\"x"), std::string("a\\b"), std::string("a`b"), std::string("a\nb"),
-        std::string("a\x01"), std::string("a\0b", 3), std::string("a\x7f"),
-        std::string("a\xc2\x85"), std::string("a\xc2\xa0z"), std::string("a\xe3\x80\x80z"),
-        std::string("a\xe2\x80\x8bz"), std::string("\xef\xbb\xbfz")}) {
+  for (const std::string& id : {std::string("a.b"),
+                                std::string("a b"),
+                                std::string("x=1"),
+                                std::string("a,b"),
+                                std::string("q\"x"),
+                                std::string("a\\b"),
+                                std::string("a`b"),
+                                std::string("a\nb"),
+                                std::string("a\x01"),
+                                std::string("a\0b", 3),
+                                std::string("a\x7f"),
+                                std::string("a\xc2\x85"),
+                                std::string("a\xc2\xa0z"),
+                                std::string("a\xe3\x80\x80z"),
+                                std::string("a\xe2\x80\x8bz"),
+                                std::string("\xef\xbb\xbfz"),
+                                std::string("a\xc2\xadz"),
+                                std::string("a\xe2\x80\x8ez"),
+                                std::string("a\xe2\x80\xaez"),
+                                std::string("a\xe2\x81\xa6z")}) {
     json doc = valid();
     doc["blocks"][id] = {{"type", "sine"}};
     expect_error(error_of(doc), "test.json", "/blocks/" + json_pointer_token(id),
@@ -305,6 +319,7 @@ TEST(GraphErrors, BadBlockIds) {
   // Letters of any script are ids.
   json letters = valid();
   letters["blocks"]["\xc3\xa9t\xc3\xa9-\xe6\xb8\xa9\xe5\xba\xa6"] = {{"type", "sine"}};
+  letters["blocks"]["\xd9\x85\xe2\x80\x8c\xd9\x87"] = {{"type", "sine"}};  // a joiner (U+200C)
   EXPECT_NO_THROW(build(letters));
   // A '/' in an id is escaped in the JSON pointer.
   json doc = valid();

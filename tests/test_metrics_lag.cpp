@@ -133,6 +133,14 @@ TEST(Metrics, TheWindowsEndsAreTheGridPointsTheyName) {
     }
 }
 
+TEST(Metrics, TheWindowsEndsHoldFarFromTZero) {
+  // At t = 1e9 the doubles are 1.2e-7 apart, far more than 1e-9 dt: t_to = 1e9 + 0.3 still
+  // takes the grid point it names.
+  const json r = report(ramp_error(1, {{"t_start", 1e9}, {"t_end", 1e9 + 1}, {"dt", 0.1}},
+                                   {{"t_from", 1e9 + 0.1}, {"t_to", 1e9 + 0.3}}));
+  EXPECT_EQ(r["samples"], 3);
+}
+
 TEST(Metrics, RmseAndBiasOfErrorsWhoseSquaresOverflowADouble) {
   // error = s t at t = 0, 0.5, 1: rmse = s sqrt((0 + 0.25 + 1) / 3), bias = s / 2, for s from
   // 1e-300 (squares below the smallest double) to 1e300 (squares above the largest).
@@ -154,6 +162,11 @@ TEST(Metrics, RmseAndBiasOfErrorsWhoseSquaresOverflowADouble) {
                    {{"from", "ref.y"}, {"to", "m.reference"}}})))["elements"][0];
   EXPECT_DOUBLE_EQ(both["rmse"].get<double>(), 1e300 / std::sqrt(2.0));
   EXPECT_DOUBLE_EQ(both["bias"].get<double>(), 0.5e300);
+  // The lag's sums too: an estimate 1e200 above a sine is best aligned anywhere, at an RMSE of
+  // 1e200, not at an infinite one.
+  const json lag = report(lag_graph(0, 1e200, {{"t_from", 2}, {"max_lag", 0.5}}));
+  ASSERT_TRUE(lag["elements"][0]["rmse_at_lag"].is_number()) << lag.dump();
+  EXPECT_NEAR(lag["elements"][0]["rmse_at_lag"].get<double>() / 1e200, 1.0, 1e-12);
 }
 
 TEST(MetricsLag, ParameterErrors) {

@@ -319,8 +319,7 @@ TEST(CsvSource, ParameterErrors) {
   std::filesystem::create_directories(dir / "data");
   expect_error(
       error_of(one("csv_source", {{"path", (dir / "data").string()}}), builtins(), kOutside),
-      "/blocks/src/params/path",
-      "'" + (dir / "data").string() + "' is a folder, expected a file");
+      "/blocks/src/params/path", "'" + (dir / "data").string() + "' is a folder, expected a file");
   write_file(dir / "s.csv", "0,1\n1,2\n");
   expect_error(
       error_of(one("csv_source", {{"path", (dir / "s.csv").string()}, {"interpolation", "spline"}}),

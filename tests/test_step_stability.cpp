@@ -87,6 +87,53 @@ TEST(StepStability, ALowpassIsRefusedJustBeyondTheBoundAndRunsJustWithinIt) {
                "0.0278, or slower dynamics");
 }
 
+/// The dt that a refusal's message says would do.
+double suggested_dt(const GraphError& e) {
+  const std::string m = e.message();
+  const auto at = m.find("Take dt <= ");
+  EXPECT_NE(at, std::string::npos) << m;
+  return std::stod(m.substr(at + 11));
+}
+
+TEST(StepStability, TheSuggestedStepSuitsEveryModeOfEveryBlock) {
+  // A fast real mode (lowpass, -3000) that grows the most at dt = 1e-3, and a lightly damped
+  // pair (-1 +- 100i) that needs the smaller step under euler (dt <= 2/10001): the step named
+  // is the smaller one, and the graph builds with it.
+  const json blocks = {{"source", {{"type", "sine"}}},
+                       {"lp", {{"type", "lowpass"}, {"params", {{"tau", 1.0 / 3000}}}}},
+                       {"tf",
+                        {{"type", "transfer_function"},
+                         {"params", {{"numerator", {1}}, {"denominator", {1, 2, 10001}}}}}},
+                       {"rec", {{"type", "memory_sink"}, {"params", {{"inputs", {"a", "b"}}}}}}};
+  const json connections = {{{"from", "source.y"}, {"to", "lp.u"}},
+                            {{"from", "source.y"}, {"to", "tf.u"}},
+                            {{"from", "lp.y"}, {"to", "rec.a"}},
+                            {{"from", "tf.y"}, {"to", "rec.b"}}};
+  const auto doc = [&](double dt) {
+    return graph({{"t_end", 100 * dt}, {"dt", dt}, {"solver", "euler"}}, blocks, connections);
+  };
+  const GraphError e = error_of(doc(1e-3));
+  EXPECT_EQ(e.pointer(), "/blocks/tf") << e.message();
+  const double dt = suggested_dt(e);
+  EXPECT_LE(dt, 2.0 / 10001);
+  EXPECT_GT(dt, 0.99 * 2.0 / 10001);
+  EXPECT_NO_THROW(build(doc(dt)));
+}
+
+TEST(StepStability, UndampedModesAreTheModelsNotRefused) {
+  // (s^2 + 1)(s^2 + 4): poles +-i and +-2i, whose computed real parts are rounding either
+  // side of 0; euler grows them, rk4 barely damps them, and neither is refused for it.
+  for (const std::string solver : {"euler", "rk4"})
+    EXPECT_NO_THROW(
+        build(through({{"type", "transfer_function"},
+                       {"params", {{"numerator", {1}}, {"denominator", {1, 0, 5, 0, 4}}}}},
+                      0.1, solver)))
+        << solver;
+  // A time constant no double step can follow: -1/tau is not finite.
+  expect_error(error_of(through({{"type", "lowpass"}, {"params", {{"tau", 1e-310}}}}, 0.01)),
+               "/blocks/f", "eigenvalue is not a finite number (-Inf 1/s)");
+}
+
 TEST(StepStability, TransferFunctionsAreCheckedAtTheirPoles) {
   // (s^2 + 2 zeta w s + w^2): poles -zeta w +- i w sqrt(1 - zeta^2); lightly damped, they leave
   // rk4's region (up to about 2.8 i along the axis) once w dt passes it.

@@ -24,37 +24,46 @@
 namespace blockflow::builtin {
 namespace {
 
-/// Sums of errors and of their squares that neither overflow nor underflow, whatever the
-/// errors' size: errors from 2^250 on are summed scaled by 2^-600, errors below 2^-250 squared
-/// scaled by 2^600, so that no square leaves the range of a double (2^-1022 .. 2^1024).
-struct ErrorSums {
+/// A sum of squares that neither overflows nor underflows, whatever the terms' size: terms from
+/// 2^250 on are squared scaled by 2^-600, terms below 2^-250 scaled by 2^600, so that no square
+/// leaves the range of a double (2^-1022 .. 2^1024).
+struct SquareSum {
   static constexpr double kBig = 0x1p250, kSmall = 0x1p-250;
-  double sum = 0, sum_large = 0;              // of e, of e 2^-600
-  double sq = 0, sq_large = 0, sq_small = 0;  // of e^2, (e 2^-600)^2, (e 2^600)^2
+  double sq = 0, large = 0, small = 0;  // of e^2, (e 2^-600)^2, (e 2^600)^2
   void add(double e) {
     const double a = std::abs(e);
     if (a >= kBig) [[unlikely]] {
-      const double scaled = e * 0x1p-600;
-      sum_large += scaled;
-      sq_large += scaled * scaled;
-      return;
+      large += (e * 0x1p-600) * (e * 0x1p-600);
+    } else if (a < kSmall) [[unlikely]] {
+      small += (e * 0x1p600) * (e * 0x1p600);
+    } else {
+      sq += e * e;
     }
-    sum += e;
-    if (a < kSmall) [[unlikely]] {
-      const double scaled = e * 0x1p600;
-      sq_small += scaled * scaled;
-      return;
-    }
-    sq += e * e;
+  }
+  /// sqrt(sum / n).
+  double rms(double n) const {
+    if (large != 0) return std::sqrt(large / n + sq / n * 0x1p-600 * 0x1p-600) * 0x1p600;
+    if (sq != 0) return std::sqrt(sq / n + small / n * 0x1p-600 * 0x1p-600);
+    return std::sqrt(small / n) * 0x1p-600;
+  }
+};
+
+/// The sums behind an element's RMSE and bias; errors from 2^250 on are summed scaled by 2^-600,
+/// so that their sum cannot overflow either.
+struct ErrorSums {
+  double sum = 0, sum_large = 0;  // of e, of e 2^-600
+  SquareSum squares;
+  void add(double e) {
+    if (std::abs(e) >= SquareSum::kBig) [[unlikely]]
+      sum_large += e * 0x1p-600;
+    else
+      sum += e;
+    squares.add(e);
   }
   double mean(double n) const {
     return sum_large == 0 ? sum / n : (sum_large / n + sum / n * 0x1p-600) * 0x1p600;
   }
-  double rms(double n) const {
-    if (sq_large != 0) return std::sqrt(sq_large / n + sq / n * 0x1p-600 * 0x1p-600) * 0x1p600;
-    if (sq != 0) return std::sqrt(sq / n + sq_small / n * 0x1p-600 * 0x1p-600);
-    return std::sqrt(sq_small / n) * 0x1p-600;
-  }
+  double rms(double n) const { return squares.rms(n); }
 };
 
 class Metrics final : public Batched<Metrics> {
@@ -113,7 +122,9 @@ class Metrics final : public Batched<Metrics> {
     if (t_from_ > c.build->t_end)
       params_.fail("t_from",
                    "is after the end of the run (t_end = " + Params::show(c.build->t_end) + ")");
-    tolerance_ = 1e-9 * c.build->dt;
+    // 1e-9 dt, or a few of the doubles' spacing where the run's times are large.
+    const double t_far = std::max(std::abs(c.build->t_start), std::abs(c.build->t_end));
+    tolerance_ = std::max(1e-9 * c.build->dt, 4 * (std::nextafter(t_far, HUGE_VAL) - t_far));
     w_ = static_cast<std::size_t>(c.input_widths[0]);
     sources_.assign(c.input_sources.begin(), c.input_sources.end());
     if (max_lag_ > 0) configure_lag(*c.build);
@@ -123,12 +134,12 @@ class Metrics final : public Batched<Metrics> {
     max_abs_.assign(w_, 0.0);
     sums_.assign(w_, ErrorSums{});
     step_ = 0;
-    lag_sum_.assign((2 * K_ + 1) * w_, 0.0);
+    lag_sum_.assign((2 * K_ + 1) * w_, SquareSum{});
     lag_count_.assign(2 * K_ + 1, 0);
   }
   void do_update(double t, ConstVec, Inputs u) override {
     // Grid times t_start + k dt differ from their decimal values by rounding (3 x 0.1 >
-    // 0.3): the window's ends take the grid points within 1e-9 dt of them.
+    // 0.3): the window's ends take the grid points within tolerance_ of them.
     const bool in_window = t >= t_from_ - tolerance_ && t <= t_to_ + tolerance_;
     if (K_ > 0) update_lag(t >= lag_from_ - tolerance_ && t <= lag_to_ + tolerance_, u);
     if (!in_window) return;
@@ -213,29 +224,30 @@ class Metrics final : public Batched<Metrics> {
       const std::uint64_t k = (n - back) & mask;
       if (in_lag_window) {  // tau = +j h: estimate_n - reference_{n-back}
         const double* r = &ref_ring_[k * w_];
-        double* acc = &lag_sum_[(K_ + j) * w_];
+        SquareSum* acc = &lag_sum_[(K_ + j) * w_];
         for (std::size_t i = 0; i < w_; ++i)
-          acc[i] += (e_now[i] - r[i]) * (e_now[i] - r[i]);
+          acc[i].add(e_now[i] - r[i]);
         ++lag_count_[K_ + j];
       }
       if (j > 0 && win_ring_[k]) {  // tau = -j h: estimate_{n-back} - reference_n
         const double* e = &est_ring_[k * w_];
-        double* acc = &lag_sum_[(K_ - j) * w_];
+        SquareSum* acc = &lag_sum_[(K_ - j) * w_];
         for (std::size_t i = 0; i < w_; ++i)
-          acc[i] += (e[i] - r_now[i]) * (e[i] - r_now[i]);
+          acc[i].add(e[i] - r_now[i]);
         ++lag_count_[K_ - j];
       }
     }
   }
 
   void add_lag(json& e, std::size_t i) const {
-    auto mse = [&](std::size_t slot) {
-      return lag_sum_[slot * w_ + i] / static_cast<double>(lag_count_[slot]);
+    // RMS values (their squares could overflow); the same minimum as the mean squares'.
+    auto rms = [&](std::size_t slot) {
+      return lag_sum_[slot * w_ + i].rms(static_cast<double>(lag_count_[slot]));
     };
     std::size_t best = 0;
     bool found = false;
     for (std::size_t slot = 0; slot <= 2 * K_; ++slot)
-      if (lag_count_[slot] > 0 && (!found || mse(slot) < mse(best))) best = slot, found = true;
+      if (lag_count_[slot] > 0 && (!found || rms(slot) < rms(best))) best = slot, found = true;
     if (!found) {
       e["lag"] = nullptr;
       e["rmse_at_lag"] = nullptr;
@@ -243,12 +255,19 @@ class Metrics final : public Batched<Metrics> {
     }
     double offset = 0;  // parabolic refinement, in steps of h
     if (best > 0 && best < 2 * K_ && lag_count_[best - 1] > 0 && lag_count_[best + 1] > 0) {
-      const double m0 = mse(best - 1), m1 = mse(best), m2 = mse(best + 1);
+      // The vertex of the parabola through the mean squares, which scaling all three by
+      // 1/rms(best)^2 does not move.
+      const double r1 = rms(best);
+      const auto m = [&](std::size_t slot) {
+        const double r = r1 > 0 ? rms(slot) / r1 : rms(slot);
+        return r * r;
+      };
+      const double m0 = m(best - 1), m1 = m(best), m2 = m(best + 1);
       const double curv = m0 - 2 * m1 + m2;
       if (curv > 0) offset = std::clamp(0.5 * (m0 - m2) / curv, -0.5, 0.5);
     }
     e["lag"] = (static_cast<double>(best) - static_cast<double>(K_) + offset) * h_;
-    e["rmse_at_lag"] = std::sqrt(std::max(0.0, mse(best)));
+    e["rmse_at_lag"] = rms(best);
     e["lag_at_limit"] = best == 0 || best == 2 * K_;
   }
 
@@ -260,7 +279,8 @@ class Metrics final : public Batched<Metrics> {
   std::size_t K_ = 0, stride_ = 1;    // shifts j in [-K, K], tau_j = j*h, h = stride*dt
   double h_ = 0;
   std::uint64_t ring_ = 0, step_ = 0;
-  std::vector<double> est_ring_, ref_ring_, lag_sum_;
+  std::vector<double> est_ring_, ref_ring_;
+  std::vector<SquareSum> lag_sum_;
   std::vector<char> win_ring_;
   std::vector<std::int64_t> lag_count_;
   std::size_t w_ = 0;

@@ -123,7 +123,8 @@ class FileSink : public RecordingSink {
     partial_ += ".partial";
     // The .partial's name is the longer one: refused now, not when the run starts.
     if (const std::size_t n = partial_.filename().native().size(); n > NAME_MAX)
-      params_.fail("path", "names a file too long for its .partial: '" +
+      params_.fail("path", "names a file too long" +
+                               std::string(n - 8 > NAME_MAX ? "" : " for its .partial") + ": '" +
                                partial_.filename().string() + "' is " + std::to_string(n) +
                                " bytes, over the " + std::to_string(NAME_MAX) +
                                " a file name may have");
@@ -144,7 +145,11 @@ class FileSink : public RecordingSink {
     // nothing (ext4 writes a file renamed over another out at once: about 0.2 ms per 2 MB here).
     std::filesystem::remove(target_, ec);
     if (target_.has_parent_path()) std::filesystem::create_directories(target_.parent_path(), ec);
-    file_ = std::fopen(partial_.c_str(), "wb");
+    // A new file, never through what is there: a symbolic link left at the .partial's name
+    // would have the run truncate and write whatever it points to ("x": O_EXCL, which also
+    // refuses to follow a link).
+    std::filesystem::remove(partial_, ec);
+    file_ = std::fopen(partial_.c_str(), "wbx");
     if (!file_) throw write_error(errno);
     // Unbuffered: buffer_ is the buffer, and stdio would only copy it.
     std::setvbuf(file_, nullptr, _IONBF, 0);

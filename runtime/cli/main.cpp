@@ -2,10 +2,10 @@
 // Exit status: 0 success, 1 failure while running, 2 bad input or usage.
 #include <algorithm>
 #include <atomic>
-#include <charconv>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <iostream>
 #include <optional>
@@ -72,9 +72,10 @@ void add_build_options(CLI::App* cmd, BuildFlags& b) {
                   "refuse a block that would allocate more than this (MiB)")
       ->check(CLI::Validator(
           [](const std::string& s) -> std::string {
-            double v = 0;
-            const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
-            if (ec == std::errc::invalid_argument || end != s.data() + s.size())
+            // strtod: "+5", and 1e999 as infinity (no limit).
+            char* end = nullptr;
+            const double v = std::strtod(s.c_str(), &end);
+            if (s.empty() || end != s.c_str() + s.size())
               return "must be a number of MiB, got '" + s + "'";
             if (!(v > 0)) return "must be > 0 MiB, got " + s;  // NaN too
             return "";
@@ -268,7 +269,7 @@ int main(int argc, char** argv) {
   CLI::App* plot = app.add_subcommand(
       "plot",
       "draw a run's CSV with gnuplot: one panel per signal index, width-1 signals in panel 0");
-  plot->add_option("csv", plot_csv, "a CSV file written by csv_sink")->required();
+  plot->add_option("csv", plot_csv, "a CSV file written by csv_sink")->required()->check(kNonEmpty);
   plot->add_option("--out,-o", plot_out,
                    "the figure, FILE.png or FILE.svg (default: CSV name .png)");
   plot->add_option("--columns", plot_req.columns,
@@ -436,7 +437,8 @@ int main(int argc, char** argv) {
       std::cout << run_g.graph << ": " << s.steps << " steps of " << d->solver_name()
                 << " to t = " << bf::Params::show(s.t_final) << " in " << s.wall_seconds << " s\n";
       if (s.status == bf::RunStatus::kInterrupted && !s.reports.empty())
-        std::cout << "interrupted: the metrics below cover t <= " << s.t_final << " only\n";
+        std::cout << "interrupted: the metrics below cover t <= " << bf::Params::show(s.t_final)
+                  << " only\n";
       print_reports(s.reports);
       for (const auto& f : s.output_files)
         std::cout << "wrote " << f.string() << "\n";
@@ -448,7 +450,7 @@ int main(int argc, char** argv) {
       return plot_status;
     }
     if (s.status == bf::RunStatus::kInterrupted) {
-      std::cerr << "blockflow: interrupted at t = " << s.t_final
+      std::cerr << "blockflow: interrupted at t = " << bf::Params::show(s.t_final)
                 << "; outputs so far are in the .partial files\n";
       return kExitRunFailed;
     }

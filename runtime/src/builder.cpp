@@ -153,9 +153,10 @@ class DiagramAssembler {
     d_->solver_name_ = solver;
   }
 
-  /// Whether `s` holds white space, a control character or an invisible format character
-  /// (U+200B-U+200D, U+2060, U+FEFF), ASCII or not: what a reader of a CSV header or an error
-  /// message would not see.
+  /// Whether `s` holds white space, a control character or an invisible format character, ASCII
+  /// or not (the soft hyphen, U+200B, the bidirectional controls, U+2060-U+2064, U+FEFF): what a
+  /// reader of a CSV header or an error message would not see. The joiners U+200C and U+200D,
+  /// which words of some scripts need, are letters' company and stay.
   static bool has_blank(std::string_view s) {
     for (std::size_t i = 0; i < s.size();) {
       const auto c = static_cast<unsigned char>(s[i]);
@@ -167,9 +168,10 @@ class DiagramAssembler {
       const std::size_t n = utf8_sequence(s.substr(i));
       if (n == 0) return true;
       const std::uint32_t cp = utf8_code_point(s.substr(i), n);
-      if ((cp >= 0x80 && cp <= 0xa0) || cp == 0x1680 || (cp >= 0x2000 && cp <= 0x200d) ||
-          cp == 0x2028 || cp == 0x2029 || cp == 0x202f || cp == 0x205f || cp == 0x2060 ||
-          cp == 0x3000 || cp == 0xfeff)
+      if ((cp >= 0x80 && cp <= 0xa0) || cp == 0xad || cp == 0x1680 || cp == 0x180e ||
+          (cp >= 0x2000 && cp <= 0x200b) || cp == 0x200e || cp == 0x200f ||
+          (cp >= 0x2028 && cp <= 0x202f) || (cp >= 0x205f && cp <= 0x2064) ||
+          (cp >= 0x2066 && cp <= 0x206f) || cp == 0x3000 || cp == 0xfeff)
         return true;
       i += n;
     }
@@ -309,24 +311,19 @@ class DiagramAssembler {
   }
 
   /// A file name relative to the output folder, checked like a sink's path.
-  std::string relative_file(const json& v, const std::string& where) {
+  /// A plot's file `key`, under the rules of a sink's path (Params::path_inside), as written.
+  std::string relative_file(const json& plot, const std::string& key, const std::string& where) {
+    const json& v = plot[key];
     if (!v.is_string() || v.get<std::string>().empty())
-      fail(where, "must be a non-empty file name relative to the output folder, got " + v.dump());
-    const std::string s = v.get<std::string>();
-    if (options_.allow_outside_paths) return s;
-    const std::filesystem::path p(s);
-    if (p.is_absolute())
-      fail(where, "must be relative to the output folder, got '" + s +
-                      "' (--allow-outside-paths permits it)");
-    for (const auto& part : p)
-      if (part == "..")
-        fail(where, "must stay inside the output folder, got '" + s +
-                        "' (--allow-outside-paths permits it)");
-    return s;
+      fail(where + "/" + key,
+           "must be a non-empty file name relative to the output folder, got " + v.dump());
+    Params(plot, file_, where)
+        .path_inside(key, options_.output_dir, options_.allow_outside_paths, "the output folder");
+    return v.get<std::string>();
   }
 
-  /// The optional "plots": [{"csv", "out", "columns"?, "title"?}]; only their shape is checked
-  /// here (the CLI draws them after a run and checks the columns against the CSV header).
+  /// The optional "plots": [{"csv", "out", "columns"?, "title"?}]: their shape and paths here;
+  /// the CLI checks their columns against their sinks' before the run and draws them after it.
   void read_plots() {
     const json& doc = spec_.doc;
     if (!doc.contains("plots")) return;
@@ -342,10 +339,10 @@ class DiagramAssembler {
       PlotSpec plot;
       plot.pointer = where;
       if (!p.contains("csv")) fail(where, "\"csv\" is required: the file a csv_sink writes");
-      plot.csv = relative_file(p["csv"], where + "/csv");
+      plot.csv = relative_file(p, "csv", where);
       if (!p.contains("out"))
         fail(where, "\"out\" is required: the figure, <name>.png or <name>.svg");
-      plot.out = relative_file(p["out"], where + "/out");
+      plot.out = relative_file(p, "out", where);
       const std::string ext = std::filesystem::path(plot.out).extension().string();
       if (ext != ".png" && ext != ".svg")
         fail(where + "/out", "must end in .png or .svg, got '" + plot.out + "'");
@@ -513,52 +510,64 @@ class DiagramAssembler {
     }
   }
 
-  /// Nothing the run writes is a file that a block reads (Configuration::reads_file), whichever
-  /// of the two was configured first.
   /// Refuses a step at which the solver makes a decaying mode of a block grow (|R(lambda dt)| >
   /// 1 for Re lambda < 0, R the method's stability function): such a run diverges, or stays
-  /// finite and wrong until it does. The message names the largest step that would do.
+  /// finite and wrong until it does. The message names the block whose modes need the smallest
+  /// step, and that step, under which every block's modes decay.
   void check_step_stability() {
     const Solver& solver = *d_->solver_;
     const double dt = d_->info_.dt;
     const auto growth = [&](std::complex<double> lambda, double h) {
       return std::abs(solver.amplification(lambda * h).value_or(1.0));
     };
-    for (const auto& node : nodes_) {
-      std::complex<double> worst;
-      double worst_growth = 1;
-      for (const auto lambda : node.block->eigenvalues())
-        if (lambda.real() < 0 && std::isfinite(std::abs(lambda)) &&
-            growth(lambda, dt) > worst_growth)
-          worst = lambda, worst_growth = growth(lambda, dt);
-      // A factor of 1 + 1e-9 a step is rounding at the edge of the stable region, not growth.
-      if (!(worst_growth > 1 + 1e-9)) continue;
-      double stable = 0, unstable = dt;  // the largest stable step, by bisection
-      for (int i = 0; i < 60; ++i) {
-        const double h = 0.5 * (stable + unstable);
-        (growth(worst, h) <= 1 ? stable : unstable) = h;
+    struct Worst {
+      const Diagram::Node* node = nullptr;
+      std::complex<double> lambda;
+      double stable = 0;  // the largest stable step for lambda
+    } worst;
+    for (const auto& node : nodes_)
+      for (const auto lambda : node.block->eigenvalues()) {
+        if (!std::isfinite(std::abs(lambda)))
+          fail("/blocks/" + json_pointer_token(node.id),
+               "has a mode whose eigenvalue is not a finite number (" +
+                   Params::show(lambda.real()) + " 1/s): no step is small enough");
+        // Decaying modes only; a real part within rounding of 0 (undamped oscillators, whose
+        // computed roots scatter across the axis) is the model's, as is growth.
+        if (!(lambda.real() < -1e-8 * std::abs(lambda))) continue;
+        // A factor of 1 + 1e-9 a step is rounding at the edge of the stable region.
+        if (!(growth(lambda, dt) > 1 + 1e-9)) continue;
+        double stable = 0, unstable = dt;  // by bisection
+        for (int i = 0; i < 60; ++i) {
+          const double h = 0.5 * (stable + unstable);
+          (growth(lambda, h) <= 1 ? stable : unstable) = h;
+        }
+        if (!worst.node || stable < worst.stable) worst = {&node, lambda, stable};
       }
-      const auto g3 = [](double v) {  // 3 significant digits
-        char text[32];
-        std::snprintf(text, sizeof text, "%.3g", v);
-        return std::string(text);
-      };
-      const double digit = std::pow(10.0, std::floor(std::log10(stable)) - 2);
-      stable = std::floor(stable * (1 + 1e-12) / digit) * digit;  // the bisection ends below
-      // Multiple roots come out of the eigenvalue solver split by up to about 1% (8-fold).
-      if (std::abs(worst.imag()) < 1e-2 * std::abs(worst)) worst.imag(0);
-      const std::string eigenvalue = worst.imag() == 0
-                                         ? g3(worst.real())
-                                         : g3(worst.real()) + (worst.imag() < 0 ? " - " : " + ") +
-                                               g3(std::abs(worst.imag())) + "i";
-      fail("/blocks/" + json_pointer_token(node.id),
-           "has a mode of eigenvalue " + eigenvalue + " 1/s, which " + d_->solver_name_ +
-               " at dt = " + Params::show(dt) + " makes grow " + g3(worst_growth) +
-               "-fold a step instead of decay: the run would diverge. Take dt <= " + g3(stable) +
-               ", or slower dynamics");
-    }
+    if (!worst.node) return;
+    const auto g3 = [](double v) {  // 3 significant digits
+      char text[32];
+      std::snprintf(text, sizeof text, "%.3g", v);
+      return std::string(text);
+    };
+    const double digit = std::pow(10.0, std::floor(std::log10(worst.stable)) - 2);
+    // Down to 3 digits: the bisection ends just below the bound.
+    const double stable = std::floor(worst.stable * (1 + 1e-12) / digit) * digit;
+    std::complex<double> lambda = worst.lambda;
+    // Multiple roots come out of the eigenvalue solver split by about 1% (8-fold) and more.
+    if (std::abs(lambda.imag()) < 1e-2 * std::abs(lambda)) lambda.imag(0);
+    const std::string eigenvalue = lambda.imag() == 0
+                                       ? g3(lambda.real())
+                                       : g3(lambda.real()) + (lambda.imag() < 0 ? " - " : " + ") +
+                                             g3(std::abs(lambda.imag())) + "i";
+    fail("/blocks/" + json_pointer_token(worst.node->id),
+         "has a mode of eigenvalue " + eigenvalue + " 1/s, which " + d_->solver_name_ +
+             " at dt = " + Params::show(dt) + " makes grow " + g3(growth(worst.lambda, dt)) +
+             "-fold a step instead of decay: the run would diverge. Take dt <= " + g3(stable) +
+             ", or slower dynamics");
   }
 
+  /// Nothing the run writes is a file that a block reads (Configuration::reads_file), whichever
+  /// of the two was configured first.
   void check_inputs_are_not_written() {
     // The graph file is read before the run, but a sink that replaced it would lose the graph.
     if (std::error_code ec; std::filesystem::is_regular_file(spec_.file, ec))

@@ -58,9 +58,15 @@ std::size_t utf8_sequence(std::string_view s) {
 std::string mebibytes(double bytes) {
   const double mib = bytes / 1048576.0;
   char text[48];
-  // Whole MiB from 1000 on (1024, not 1.02e+03), 3 digits below, powers of ten far above.
-  std::snprintf(text, sizeof text, mib >= 1000 && mib < 1e15 ? "%.0f MiB" : "%.3g MiB", mib);
-  return text;
+  // Two decimals from 1 MiB on (1024, 1024.3: a need and a limit near each other stay apart),
+  // 3 digits below, powers of ten far above; no trailing zeros.
+  std::snprintf(text, sizeof text, mib >= 1 && mib < 1e15 ? "%.2f" : "%.3g", mib);
+  std::string s = text;
+  if (s.find('.') != std::string::npos && s.find('e') == std::string::npos) {
+    s.erase(s.find_last_not_of('0') + 1);
+    if (s.back() == '.') s.pop_back();
+  }
+  return s + " MiB";
 }
 
 std::uint32_t utf8_code_point(std::string_view s, std::size_t n) {

@@ -200,13 +200,14 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
     value = std::move(sax.root);
   } else if (sax.error_id == 406) {
     throw GraphError("", where, "a number is out of range: " + parse_reason(sax.error));
-  } else if (const auto first = text.find_first_not_of(" \t");
-             first != std::string::npos && (text[first] == '[' || text[first] == '{')) {
-    // Meant as an array or an object: as a string it would be refused for its type instead.
-    throw GraphError("", where, "the value is not valid JSON: " + parse_reason(sax.error));
   } else {
     value = text;
   }
+  // Text that opens an array or an object but is not JSON was meant as one, unless the
+  // parameter takes a string ("[run1].csv"): said below, where the parameter is known.
+  const auto first = text.find_first_not_of(" \t");
+  const bool broken_json =
+      value.is_string() && first != std::string::npos && (text[first] == '[' || text[first] == '{');
   std::string head = key.substr(0, dot), tail = key.substr(dot + 1);
   if (head == "simulation") {
     static const std::vector<std::string> keys = {"t_start", "t_end", "dt", "solver"};
@@ -245,10 +246,16 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
       std::vector<std::string> names;
       for (const auto& p : type->params)
         names.push_back(p.name);
-      if (std::find(names.begin(), names.end(), tail) == names.end())
+      const auto it = std::find(names.begin(), names.end(), tail);
+      if (it == names.end())
         throw GraphError("", where,
                          "block '" + head + "' (" + type->name + ") has no parameter '" + tail +
                              "' (parameters: " + join(names) + ")" + did_you_mean(tail, names));
+      const json& default_value =
+          type->params[static_cast<std::size_t>(it - names.begin())].default_value;
+      if (broken_json && !default_value.is_null() && !default_value.is_string()) {
+        throw GraphError("", where, "the value is not valid JSON: " + parse_reason(sax.error));
+      }
     }
   }
   block["params"][tail] = value;

@@ -17,7 +17,7 @@ namespace blockflow {
 /// The length of the well-formed UTF-8 sequence at the start of `s` (RFC 3629: no overlong
 /// forms, no surrogates, nothing above U+10FFFF), or 0.
 std::size_t utf8_sequence(std::string_view s);
-/// `bytes` in MiB for messages, with the unit: "24 MiB", "0.0977 MiB", "1024 MiB", "1.72e+298
+/// `bytes` in MiB for messages, with the unit: "24 MiB", "0.0977 MiB", "1024.3 MiB", "1.72e+298
 /// MiB".
 std::string mebibytes(double bytes);
 inline std::string mebibytes(std::size_t bytes) {
