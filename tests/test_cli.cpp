@@ -281,8 +281,8 @@ TEST(Cli, UsageErrors) {
   }
   // A string parameter takes text that only looks like JSON; huge limits are no limit.
   for (const std::string& args : {"validate " + example() + " --set 'sink.path=[run1].csv'",
-                                 "validate " + example() + " --max-buffer-mb 1e999",
-                                 "validate " + example() + " --max-buffer-mb +5"}) {
+                                  "validate " + example() + " --max-buffer-mb 1e999",
+                                  "validate " + example() + " --max-buffer-mb +5"}) {
     const auto r = run_cli(args);
     EXPECT_EQ(r.status, 0) << args << ": " << r.err;
   }

@@ -288,28 +288,30 @@ TEST(GraphErrors, BlocksMustBeANonEmptyObject) {
 }
 
 TEST(GraphErrors, BadBlockIds) {
-  // Also white space and control characters beyond ASCII (U+0085, U+00A0, U+3000), a NUL and
-  // the invisible U+200B and U+FEFF: what a reader of a CSV header would not see.
-  for (const std::string& id : {std::string("a.b"),
-                                std::string("a b"),
-                                std::string("x=1"),
-                                std::string("a,b"),
-                                std::string("q\"x"),
-                                std::string("a\\b"),
-                                std::string("a`b"),
-                                std::string("a\nb"),
-                                std::string("a\x01"),
-                                std::string("a\0b", 3),
-                                std::string("a\x7f"),
-                                std::string("a\xc2\x85"),
-                                std::string("a\xc2\xa0z"),
-                                std::string("a\xe3\x80\x80z"),
-                                std::string("a\xe2\x80\x8bz"),
-                                std::string("\xef\xbb\xbfz"),
-                                std::string("a\xc2\xadz"),
-                                std::string("a\xe2\x80\x8ez"),
-                                std::string("a\xe2\x80\xaez"),
-                                std::string("a\xe2\x81\xa6z")}) {
+  // Also white space and control characters beyond ASCII (U+0085, U+00A0, U+3000), a NUL, the
+  // invisible U+200B, U+FEFF and soft hyphen, and bidirectional controls (U+200E, U+202E,
+  // U+2066): what a reader of a CSV header would not see.
+  using namespace std::string_literals;
+  for (const std::string& id : {"a.b"s,
+                                "a b"s,
+                                "x=1"s,
+                                "a,b"s,
+                                "q\"x"s,
+                                "a\\b"s,
+                                "a`b"s,
+                                "a\nb"s,
+                                "a\x01"s,
+                                "a\0b"s,
+                                "a\x7f"s,
+                                "a\xc2\x85"s,
+                                "a\xc2\xa0z"s,
+                                "a\xe3\x80\x80z"s,
+                                "a\xe2\x80\x8bz"s,
+                                "\xef\xbb\xbfz"s,
+                                "a\xc2\xadz"s,
+                                "a\xe2\x80\x8ez"s,
+                                "a\xe2\x80\xaez"s,
+                                "a\xe2\x81\xa6z"s}) {
     json doc = valid();
     doc["blocks"][id] = {{"type", "sine"}};
     expect_error(error_of(doc), "test.json", "/blocks/" + json_pointer_token(id),

@@ -310,7 +310,6 @@ class DiagramAssembler {
     }
   }
 
-  /// A file name relative to the output folder, checked like a sink's path.
   /// A plot's file `key`, under the rules of a sink's path (Params::path_inside), as written.
   std::string relative_file(const json& plot, const std::string& key, const std::string& where) {
     const json& v = plot[key];
