@@ -307,9 +307,10 @@ TEST_P(ParamErrors, AreReportedAtTheParameter) {
   EXPECT_THAT(param_error(t, {{"R", 1e100}}),
               testing::AllOf(testing::HasSubstr("/blocks/diff/params/R"),
                              testing::HasSubstr("overflows a double at R = 1e+100")));
-  EXPECT_THAT(param_error(t, {{"R", {{"R0", 1e30}, {"p", 7}, {"t_max", 1e12}}}}),
+  // The schedule's largest R within the run (to t = 1 here, long before t_max): 1e80 1^7.
+  EXPECT_THAT(param_error(t, {{"R", {{"R0", 1e80}, {"p", 7}, {"t_max", 1e12}}}}),
               testing::AllOf(testing::HasSubstr("/blocks/diff/params/R"),
-                             testing::HasSubstr("overflows a double at R = 1e+114")));
+                             testing::HasSubstr("overflows a double at R = 1e+80")));
   EXPECT_THAT(param_error(t, {{"k", {4, 6, 4}}}),
               testing::HasSubstr("must have order = 4 elements, got 3"));
   EXPECT_THAT(param_error(t, {{"order", 0}}), testing::HasSubstr("/blocks/diff/params/order"));

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <complex>
 #include <numbers>
+#include <tuple>
 
 #include "block_helpers.hpp"
 
@@ -159,6 +160,15 @@ TEST(StepStability, DifferentiatorsAreCheckedAtTheirLargestGain) {
   c.R = {.R0 = 10, .p = 2, .t_max = 3, .scheduled = true};  // R0 t_max^p = 90
   for (const cplx r : differentiator::chain_eigenvalues(c))
     EXPECT_NEAR(std::abs(r + 90.0), 0, 1e-2);
+  // Over the run's span only: a run to t = 2 reaches R0 2^p = 40; one from t = 4 only R0; one
+  // that ends at t = 0 has R = 0 throughout.
+  for (const auto& [t_first, t_last, R] :
+       {std::tuple{0.0, 2.0, 40.0}, std::tuple{4.0, 9.0, 10.0}, std::tuple{0.0, 9.0, 90.0},
+        std::tuple{-1.0, 0.0, 0.0}}) {
+    c.R.t_first = t_first;
+    c.R.t_last = t_last;
+    EXPECT_DOUBLE_EQ(c.R.largest(), R) << t_first << " .. " << t_last;
+  }
   // Through the plugin: R = 100 t^2 up to t_max = 1 (largest R 100, eigenvalues -100) is
   // refused at dt = 0.03 (z = -3 < -2.785) and built at dt = 0.025.
   const auto diff = [](double dt) {
@@ -173,6 +183,22 @@ TEST(StepStability, DifferentiatorsAreCheckedAtTheirLargestGain) {
   EXPECT_NO_THROW(build(diff(0.025), {}, with_plugins()));
   expect_error(error_of(diff(0.03), with_plugins()), "/blocks/d",
                "has a mode of eigenvalue -100 1/s, which rk4 at dt = 0.03");
+  // R = 100 t^2 up to t_max = 2: a run to t = 1 reaches R = 100 and builds at dt = 0.025; a
+  // run to t = 2.5 reaches 400 and is refused at that step.
+  const auto ramp = [](double t_end) {
+    return graph(
+        {{"t_end", t_end}, {"dt", 0.025}},
+        {{"source", {{"type", "sine"}}},
+         {"d",
+          {{"type", "two_step_differentiator"},
+           {"params",
+            {{"order", 2}, {"delta", 0.1}, {"R", {{"R0", 100}, {"p", 2}, {"t_max", 2}}}}}}},
+         {"rec", {{"type", "memory_sink"}, {"params", {{"inputs", {"u"}}}}}}},
+        {{{"from", "source.y"}, {"to", "d.u"}}, {{"from", "d.stage2"}, {"to", "rec.u"}}});
+  };
+  EXPECT_NO_THROW(build(ramp(1), {}, with_plugins()));
+  expect_error(error_of(ramp(2.5), with_plugins()), "/blocks/d",
+               "has a mode of eigenvalue -400 1/s");
 }
 
 TEST(PolynomialRoots, CoefficientsNearTheLimitsOfADouble) {

@@ -535,7 +535,10 @@ class DiagramAssembler {
         if (!(lambda.real() < -1e-8 * std::abs(lambda))) continue;
         // A factor of 1 + 1e-9 a step is rounding at the edge of the stable region.
         if (!(growth(lambda, dt) > 1 + 1e-9)) continue;
-        double stable = 0, unstable = dt;  // by bisection
+        // Halve to a stable step (a fast mode may need many halvings), then bisect.
+        double unstable = dt, stable = dt / 2;
+        while (stable > 0 && growth(lambda, stable) > 1)
+          unstable = stable, stable /= 2;
         for (int i = 0; i < 60; ++i) {
           const double h = 0.5 * (stable + unstable);
           (growth(lambda, h) <= 1 ? stable : unstable) = h;
@@ -543,6 +546,10 @@ class DiagramAssembler {
         if (!worst.node || stable < worst.stable) worst = {&node, lambda, stable};
       }
     if (!worst.node) return;
+    if (!(worst.stable > 0))
+      fail("/blocks/" + json_pointer_token(worst.node->id),
+           "has a mode of eigenvalue " + Params::show(worst.lambda.real()) +
+               " 1/s, too fast for any step a double can hold");
     const auto g3 = [](double v) {  // 3 significant digits
       char text[32];
       std::snprintf(text, sizeof text, "%.3g", v);

@@ -34,6 +34,8 @@ struct GainSchedule {
   double p = 0;
   double t_max = 0;
   bool scheduled = false;
+  /// The run's span, for largest(): unbounded unless the graph's simulation is known.
+  double t_first = -HUGE_VAL, t_last = HUGE_VAL;
 
   double operator()(double t) const {
     if (constant_at(t)) return R0;
@@ -41,8 +43,15 @@ struct GainSchedule {
   }
   /// R is R0 at t and after.
   bool constant_at(double t) const { return !scheduled || t > t_max; }
-  /// The largest R of the run: R0, or R0 t_max^p where that is larger.
-  double largest() const { return scheduled ? std::max(R0, R0 * std::pow(t_max, p)) : R0; }
+  /// The largest R over the run's span [t_first, t_last]: R0 t^p grows up to t_max (p >= 1),
+  /// then R0 holds; a run that ends before t_max never reaches R0 t_max^p, nor R0.
+  double largest() const {
+    if (!scheduled) return R0;
+    double R = 0;
+    if (t_first <= t_max) R = R0 * std::pow(std::max(std::min(t_last, t_max), 0.0), p);
+    if (t_last > t_max) R = std::max(R, R0);
+    return R;
+  }
 };
 
 /// The order as a compile-time constant: the loops below take either a std::size_t or this, so
@@ -276,6 +285,10 @@ inline ChainConfig parse_chain(const Params& p) {
     c.R.p = s.number("p");
     if (c.R.p < 1) s.fail("p", "must be >= 1 (eq. 16), got " + Params::show(c.R.p));
     c.R.t_max = s.positive("t_max");
+    if (const BuildInfo* b = p.build()) {
+      c.R.t_first = b->t_start;
+      c.R.t_last = b->t_end;
+    }
   } else {
     c.R.R0 = p.positive("R");
   }
