@@ -148,10 +148,11 @@ TEST(PlotCommand, RefusesUnknownColumnsAndBadFiles) {
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, testing::HasSubstr(".png or .svg"));
 
-  // A folder that does not exist: gnuplot's reason, on one printable line (no image bytes).
+  // A folder that does not exist: the reason, on one printable line.
   r = run_cli("plot " + csv.string() + " --out " + (dir / "no/such/f.png").string());
   EXPECT_EQ(r.status, 1);
-  EXPECT_THAT(r.err, testing::HasSubstr("cannot open file"));
+  EXPECT_THAT(r.err, testing::HasSubstr("cannot create '" + (dir / "no/such/f.png").string() +
+                                        ".partial': No such file or directory"));
   EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
   EXPECT_TRUE(std::all_of(r.err.begin(), r.err.end() - 1, [](char c) {
     return std::isprint(static_cast<unsigned char>(c));
@@ -363,6 +364,82 @@ TEST(GraphPlots, AreKeptOnTheDiagram) {
   EXPECT_EQ(d->plots()[0].title, "T");
   EXPECT_EQ(d->plots()[0].pointer, "/plots/0");
 }
+
+// A link left at a figure's .partial (symbolic or hard), or a hard link at the figure itself, is
+// replaced, never written through: it could point at any file outside the output folder. (A
+// symbolic link at the figure's name that leads outside is refused before the run, as for a
+// sink's file: GraphPlots.ASymbolicLinkAtTheFigureLeadingOutsideIsRefused.)
+class LinkAtTheFigure : public testing::TestWithParam<std::tuple<bool, std::string>> {};
+
+TEST_P(LinkAtTheFigure, IsReplacedNotFollowed) {
+  const auto& [hard, name] = GetParam();
+  TempDir dir;
+  write_file(dir / "g.json",
+             plotted_graph(json::array({{{"csv", "sig.csv"}, {"out", "fig.png"}}})).dump());
+  write_file(dir / "precious.txt", "keep me\n");
+  const auto out = dir / "out";
+  std::filesystem::create_directories(out);
+  if (hard)
+    std::filesystem::create_hard_link(dir / "precious.txt", out / name);
+  else
+    std::filesystem::create_symlink(dir / "precious.txt", out / name);
+  const auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(read_file(dir / "precious.txt"), "keep me\n");
+  EXPECT_FALSE(std::filesystem::is_symlink(out / "fig.png"));
+  expect_png(out / "fig.png");
+  EXPECT_FALSE(std::filesystem::exists(out / "fig.png.partial"));
+}
+
+INSTANTIATE_TEST_SUITE_P(SymbolicOrHard, LinkAtTheFigure,
+                         testing::Values(std::tuple{false, "fig.png.partial"},
+                                         std::tuple{true, "fig.png.partial"},
+                                         std::tuple{true, "fig.png"}));
+
+TEST(GraphPlots, ASymbolicLinkAtTheFigureLeadingOutsideIsRefused) {
+  TempDir dir;
+  write_file(dir / "g.json",
+             plotted_graph(json::array({{{"csv", "sig.csv"}, {"out", "fig.png"}}})).dump());
+  write_file(dir / "precious.txt", "keep me\n");
+  const auto out = dir / "out";
+  std::filesystem::create_directories(out);
+  std::filesystem::create_symlink(dir / "precious.txt", out / "fig.png");
+  const auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string());
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_THAT(r.err, testing::HasSubstr("/plots/0/out"));
+  EXPECT_THAT(r.err, testing::HasSubstr("symbolic link"));
+  EXPECT_EQ(read_file(dir / "precious.txt"), "keep me\n");
+}
+
+// gnuplot reads a file name beginning with '<' as a command to run and '|' as a pipe, "-" and
+// "+" as its special files: every name reaches it as the file it names.
+class FileNamesGnuplotWouldRun : public testing::TestWithParam<std::string> {};
+
+TEST_P(FileNamesGnuplotWouldRun, AreReadAndWrittenAsFiles) {
+  TempDir dir;
+  const std::string name = GetParam();
+  const auto marker = dir / "ran";
+  write_file(dir / "data.csv", read_file(write_run_csv(dir)));
+  // The CSV given to `blockflow plot`, and the figure, under such a name, run from their folder.
+  std::filesystem::copy_file(dir / "data.csv", dir / name);
+  const std::string in_dir = "cd '" + dir.path().string() + "' && ";
+  auto r = run_command(in_dir + BLOCKFLOW_EXE + " plot --out='" + name + ".png' -- '" + name + "'");
+  ASSERT_EQ(r.status, 0) << r.err;
+  expect_png(dir / (name + ".png"));
+  EXPECT_FALSE(std::filesystem::exists(marker)) << "a command in the file name ran";
+  // A graph's plots under an output folder of such a name (in a folder of its own).
+  write_file(dir / "run" / "g.json",
+             plotted_graph(json::array({{{"csv", "sig.csv"}, {"out", "fig.png"}}})).dump());
+  r = run_command("cd '" + (dir / "run").string() + "' && " + BLOCKFLOW_EXE +
+                  " run g.json --out='" + name + "'");
+  ASSERT_EQ(r.status, 0) << r.err;
+  expect_png(dir / "run" / name / "fig.png");
+  EXPECT_FALSE(std::filesystem::exists(marker)) << "a command in the folder's name ran";
+}
+
+INSTANTIATE_TEST_SUITE_P(ShellAndSpecialFiles, FileNamesGnuplotWouldRun,
+                         testing::Values("<touch ran;cat data.csv", "|touch ran", "-", "+",
+                                         "<data.csv"));
 
 TEST(PaperFigures, ScriptRegeneratesFigures1To10) {
   TempDir dir;

@@ -39,7 +39,8 @@ std::string find_gnuplot();
 /// executable file.
 std::string why_no_gnuplot();
 
-/// Checks, before the run, that every column the graph's "plots" name is one their sinks record.
+/// Checks, before the run, that every column the graph's "plots" name is one their sinks record,
+/// and that each figure has no more panels than one image holds.
 /// @throws GraphError.
 void check_graph_plots(const Diagram& d, const std::string& graph,
                        const std::filesystem::path& out_dir);

@@ -8,12 +8,16 @@
 #include <cctype>
 #include <cerrno>
 #include <cmath>
+#include <csignal>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <map>
 #include <sstream>
 
+#include <fcntl.h>
+#include <spawn.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -66,12 +70,100 @@ std::string gp_quote(const std::string& s) {
   return out + "\"";
 }
 
-/// A POSIX shell single-quoted word.
-std::string sh_quote(const std::string& s) {
-  std::string out = "'";
-  for (char c : s)
-    out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
+[[noreturn]] void bad(const PlotRequest& r, const std::string& sub, const std::string& message) {
+  if (!r.graph_file.empty()) throw GraphError(r.graph_file, r.pointer + sub, message);
+  throw GraphError("", "", message);
+}
+
+/// A file name as gnuplot must be given it: absolute, so that a name beginning with '<' or '|'
+/// (which gnuplot would run as a shell command) or one that is "-" or "+" (its special files) is
+/// read as the file it names. A line break would not survive the script: refused.
+std::string gp_file(const PlotRequest& r, const std::filesystem::path& file) {
+  const std::string name = std::filesystem::absolute(file).lexically_normal().string();
+  if (name.find_first_of("\n\r") != std::string::npos)
+    bad(r, "/csv", "cannot draw a file whose name holds a line break: '" + file.string() + "'");
+  return gp_quote(name);
+}
+
+/// Closes a descriptor when it goes out of scope.
+struct Descriptor {
+  int fd = -1;
+  ~Descriptor() {
+    if (fd >= 0) ::close(fd);
+  }
+};
+
+/// A new file at `path` for writing, never through what was there: whatever is at `path` (an
+/// earlier run's file, a symbolic or hard link left there) is removed first, and the file is made
+/// with O_EXCL | O_NOFOLLOW, so a link planted in between makes this fail instead of being
+/// followed.
+int create_fresh(const std::filesystem::path& path) {
+  std::error_code ec;
+  std::filesystem::remove(path, ec);
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0644);
+  if (fd < 0) throw RunError("cannot create '" + path.string() + "': " + std::strerror(errno));
+  return fd;
+}
+
+/// Runs gnuplot on `script` with its standard output (where it draws, as no `set output` names
+/// a file) going to `image_fd`; returns its exit status and its messages, on one line.
+std::pair<int, std::string> run_gnuplot(const std::string& gnuplot, const std::string& script,
+                                        int image_fd) {
+  char log_name[] = "/tmp/blockflow-gnuplot-XXXXXX";
+  Descriptor log{::mkstemp(log_name)};
+  if (log.fd < 0)
+    throw RunError(std::string("cannot create a temporary file: ") + std::strerror(errno));
+  ::unlink(log_name);  // open and private: nobody else can reach it by name
+  int in[2];
+  if (::pipe2(in, O_CLOEXEC) != 0)
+    throw RunError(std::string("cannot start gnuplot: ") + std::strerror(errno));
+  Descriptor read_end{in[0]}, write_end{in[1]};
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_adddup2(&actions, read_end.fd, STDIN_FILENO);
+  posix_spawn_file_actions_adddup2(&actions, image_fd, STDOUT_FILENO);
+  posix_spawn_file_actions_adddup2(&actions, log.fd, STDERR_FILENO);
+  char* argv[] = {const_cast<char*>(gnuplot.c_str()), nullptr};
+  pid_t pid = 0;
+  const int err = ::posix_spawn(&pid, gnuplot.c_str(), &actions, nullptr, argv, environ);
+  posix_spawn_file_actions_destroy(&actions);
+  if (err != 0) throw RunError("cannot start gnuplot '" + gnuplot + "': " + std::strerror(err));
+  ::close(read_end.fd);
+  read_end.fd = -1;
+  // gnuplot may stop reading (an error), which would raise SIGPIPE here: ignored for the write.
+  struct sigaction ignore {
+  }, previous{};
+  ignore.sa_handler = SIG_IGN;
+  ::sigaction(SIGPIPE, &ignore, &previous);
+  for (std::size_t done = 0; done < script.size();) {
+    const ssize_t n = ::write(write_end.fd, script.data() + done, script.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    done += static_cast<std::size_t>(n);
+  }
+  ::close(write_end.fd);
+  write_end.fd = -1;
+  ::sigaction(SIGPIPE, &previous, nullptr);
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  // One line: runs of white space (gnuplot pads its messages) become one space, and bytes that
+  // are not printable are dropped.
+  std::string line;
+  ::lseek(log.fd, 0, SEEK_SET);
+  char buf[4096];
+  for (ssize_t n; (n = ::read(log.fd, buf, sizeof buf)) > 0 && line.size() < 4096;)
+    for (ssize_t i = 0; i < n; ++i) {
+      const auto u = static_cast<unsigned char>(buf[i]);
+      if (std::isspace(u)) {
+        if (!line.empty() && line.back() != ' ') line += ' ';
+      } else if (std::isprint(u)) {
+        line += buf[i];
+      }
+    }
+  while (!line.empty() && line.back() == ' ')
+    line.pop_back();
+  return {status, line};
 }
 
 std::string panel_label(int index) {
@@ -80,11 +172,6 @@ std::string panel_label(int index) {
   const int mod100 = index % 100, mod10 = index % 10;
   const char* s = (mod100 >= 11 && mod100 <= 13) || mod10 > 3 ? suffix[0] : suffix[mod10];
   return "[" + std::to_string(index) + "] " + std::to_string(index) + s + " derivative";
-}
-
-[[noreturn]] void bad(const PlotRequest& r, const std::string& sub, const std::string& message) {
-  if (!r.graph_file.empty()) throw GraphError(r.graph_file, r.pointer + sub, message);
-  throw GraphError("", "", message);
 }
 
 /// The columns of `names` ("t" first) that `r` draws: every one, or those it names (a name or a
@@ -116,6 +203,27 @@ std::vector<Column> choose_columns(const PlotRequest& r, const std::vector<std::
     }
   }
   return chosen;
+}
+
+/// The most panels one figure holds: a panel is 250 pixels high, and cairo draws no image above
+/// 32 767 pixels.
+constexpr std::size_t kMaxPanels = 100;
+
+/// The number of panels the columns `chosen` make (one per signal index, width-1 ones in panel
+/// 0). @throws GraphError when that is more than a figure can hold.
+std::size_t count_panels(const PlotRequest& r, const std::vector<Column>& chosen) {
+  std::vector<int> indices;
+  for (const Column& c : chosen)
+    indices.push_back(std::max(c.index, 0));
+  std::sort(indices.begin(), indices.end());
+  const auto n =
+      static_cast<std::size_t>(std::unique(indices.begin(), indices.end()) - indices.begin());
+  if (n > kMaxPanels)
+    bad(r, r.columns.empty() ? "/csv" : "/columns",
+        "the figure would have " + std::to_string(n) +
+            " panels (one per signal index), more than " + std::to_string(kMaxPanels) +
+            " fit in one image: name fewer in \"columns\"");
+  return n;
 }
 
 }  // namespace
@@ -181,6 +289,7 @@ void render_plot(const PlotRequest& r) {
   if (rows < 2) bad(r, "/csv", "'" + r.csv.string() + "' has fewer than two rows to draw");
 
   std::vector<Column> chosen = choose_columns(r, names);
+  count_panels(r, chosen);
   std::map<int, std::vector<Column>> panels;
   std::map<std::string, std::size_t> group_color;  // one colour per signal across all panels
   std::size_t longest = 0;
@@ -214,8 +323,7 @@ void render_plot(const PlotRequest& r) {
   else
     gp << "set terminal svg size " << width << "," << height
        << " noenhanced font 'sans,10' linewidth 1.5 background '#ffffff'\n";
-  gp << "set output " << gp_quote(partial.string()) << "\n"
-     << "set datafile separator ','\n"
+  gp << "set datafile separator ','\n"
      << "set datafile columnheaders\n"
      << "set grid\n"
      << "set key outside right top\n"
@@ -224,6 +332,7 @@ void render_plot(const PlotRequest& r) {
      << "set multiplot layout " << n << ",1 title "
      << gp_quote(r.title.empty() ? r.csv.filename().string() : r.title) << "\n";
   const std::string xlabel = names[0] == "t" ? "t [s]" : names[0];
+  const std::string data = gp_file(r, r.csv);
   int k = 0;
   for (const auto& [index, cols] : panels) {
     gp << "set ylabel " << gp_quote(panel_label(index)) << "\n";
@@ -234,52 +343,28 @@ void render_plot(const PlotRequest& r) {
     gp << "plot ";
     for (std::size_t j = 0; j < cols.size(); ++j) {
       const bool reference = is_reference(cols[j]);
-      gp << (j ? ", " : "") << gp_quote(j ? "" : r.csv.string()) << " using 1:" << cols[j].position
+      gp << (j ? ", " : "") << (j ? gp_quote("") : data) << " using 1:" << cols[j].position
          << " with lines linecolor rgb '"
          << palette[group_color.at(cols[j].group) % std::size(palette)] << "'"
          << (reference ? " dashtype 2" : "") << " title " << gp_quote(cols[j].name);
     }
     gp << "\n";
   }
-  gp << "unset multiplot\nset output\n";
+  gp << "unset multiplot\n";
 
-  char log_name[] = "/tmp/blockflow-gnuplot-XXXXXX";
-  const int fd = ::mkstemp(log_name);
-  if (fd < 0)
-    throw RunError(std::string("cannot create a temporary file: ") + std::strerror(errno));
-  ::close(fd);
-  // gnuplot's messages only: when it cannot open the output it writes the image to stdout.
-  const std::string cmd = sh_quote(gnuplot) + " >/dev/null 2>" + sh_quote(log_name);
-  std::FILE* pipe = ::popen(cmd.c_str(), "w");
-  if (!pipe) {
-    std::remove(log_name);
-    throw RunError("cannot start gnuplot '" + gnuplot + "': " + std::strerror(errno));
-  }
-  const std::string script = gp.str();
-  std::fwrite(script.data(), 1, script.size(), pipe);
-  const int status = ::pclose(pipe);
-  std::ifstream log_in(log_name);
-  std::string log((std::istreambuf_iterator<char>(log_in)), std::istreambuf_iterator<char>());
-  std::remove(log_name);
+  // The figure is drawn into a .partial that blockflow made itself (never through a link left
+  // at its name), then renamed into place: a link at the figure's own name is replaced, not
+  // followed.
+  Descriptor image{create_fresh(partial)};
+  const auto [status, log] = run_gnuplot(gnuplot, gp.str(), image.fd);
+  struct stat written {};
+  const bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0 &&
+                  ::fstat(image.fd, &written) == 0 && written.st_size > 0 && ::fsync(image.fd) == 0;
+  ::close(image.fd);
+  image.fd = -1;
   std::error_code ec;
-  const bool ok = status != -1 && WIFEXITED(status) && WEXITSTATUS(status) == 0 &&
-                  std::filesystem::file_size(partial, ec) > 0 && !ec;
   if (!ok) {
     std::filesystem::remove(partial, ec);
-    // One line: runs of white space (gnuplot pads its messages) become one space, and bytes
-    // that are not printable are dropped.
-    std::string line;
-    for (char c : log) {
-      const auto u = static_cast<unsigned char>(c);
-      if (std::isspace(u)) {
-        if (!line.empty() && line.back() != ' ') line += ' ';
-      } else if (std::isprint(u)) {
-        line += c;
-      }
-    }
-    while (!line.empty() && line.back() == ' ')
-      line.pop_back();
-    log = line;
     throw RunError("gnuplot failed to draw '" + r.out.string() + "'" +
                    (log.empty() ? std::string() : ": " + log));
   }
@@ -289,10 +374,10 @@ void render_plot(const PlotRequest& r) {
 
 void check_graph_plots(const Diagram& d, const std::string& graph,
                        const std::filesystem::path& out_dir) {
-  for (const PlotSpec& p : d.plots())
-    if (!p.columns.empty())
-      choose_columns({out_dir / p.csv, out_dir / p.out, p.columns, p.title, graph, p.pointer},
-                     d.block(p.sink).recorded_columns());
+  for (const PlotSpec& p : d.plots()) {
+    const PlotRequest r{out_dir / p.csv, out_dir / p.out, p.columns, p.title, graph, p.pointer};
+    count_panels(r, choose_columns(r, d.block(p.sink).recorded_columns()));
+  }
 }
 
 std::vector<std::filesystem::path> render_graph_plots(const Diagram& d, const std::string& graph,
