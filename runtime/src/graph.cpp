@@ -9,6 +9,10 @@ namespace blockflow {
 
 namespace {
 
+/// How deep arrays and objects may nest in a graph file or a --set value: the shipped graphs
+/// need 5 levels; a document nested 100 000 deep would exhaust the stack of whatever walks it.
+constexpr std::size_t kMaxJsonDepth = 256;
+
 /// "line L, column C" of a byte offset.
 std::string line_column(const std::string& text, std::size_t byte) {
   std::size_t line = 1, col = 1;
@@ -51,6 +55,7 @@ class GraphSax {
   std::size_t error_byte = 0;  ///< where the offending token starts
   std::string error;           ///< nlohmann's message, empty when parsing succeeded
   int error_id = 0;            ///< nlohmann's exception id (406: a number out of range)
+  std::string too_deep;        ///< the pointer of the first container nested beyond kMaxDepth
 
   bool null() {
     put(nullptr);
@@ -132,6 +137,12 @@ class GraphSax {
     if (!stack_.empty())
       token =
           stack_.back().value->is_object() ? *key_ : std::to_string(stack_.back().value->size());
+    if (stack_.size() == kMaxJsonDepth) {
+      for (std::size_t i = 1; i < stack_.size(); ++i)
+        too_deep += "/" + json_pointer_token(stack_[i].token);
+      too_deep += "/" + json_pointer_token(token);
+      return false;
+    }
     json* v = put(std::move(empty));
     stack_.push_back({v, std::move(token)});
     return true;
@@ -147,13 +158,41 @@ class GraphSax {
   json* slot_ = nullptr;
 };
 
+/// Where the nesting of a container nested too deep starts, from its pointer: up to the run of
+/// one token that repeats to the end ("/format/0/0/.../0" -> "/format/0"), and at most 16 levels.
+std::string nesting_start(const std::string& pointer) {
+  std::vector<std::string> tokens;
+  for (std::size_t at = 0; at < pointer.size();) {
+    const std::size_t next = pointer.find('/', at + 1);
+    tokens.push_back(pointer.substr(at, next - at));
+    at = next == std::string::npos ? pointer.size() : next;
+  }
+  while (tokens.size() > 1 && tokens.back() == tokens[tokens.size() - 2])
+    tokens.pop_back();
+  std::string start;
+  for (std::size_t i = 0; i < tokens.size() && i < 16; ++i)
+    start += tokens[i];
+  return tokens.size() > 16 ? start + "/..." : start;
+}
+
+std::string too_deep_message() {
+  return "nested deeper than " + std::to_string(kMaxJsonDepth) + " arrays and objects";
+}
+
 }  // namespace
 
 GraphSpec parse_graph(const std::string& text, const std::string& file) {
   GraphSpec spec;
   spec.file = file;
+  // nlohmann's lexer takes a NUL byte for the end of the input and would ignore what follows:
+  // the document is the whole file.
+  if (const auto nul = text.find('\0'); nul != std::string::npos)
+    throw GraphError(file, line_column(text, nul),
+                     "a NUL byte: a graph file is JSON text, every byte of it");
   GraphSax sax;
   if (!json::sax_parse(text, &sax)) {
+    if (!sax.too_deep.empty())
+      throw GraphError(file, nesting_start(sax.too_deep), "the JSON is " + too_deep_message());
     throw GraphError(file, line_column(text, sax.error_byte),
                      "malformed JSON: " + parse_reason(sax.error));
   }
@@ -194,7 +233,11 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
   // is not JSON is taken as a string (a bare word: --set sink.path=run.csv).
   json value;
   GraphSax sax;
-  if (json::sax_parse(text, &sax)) {
+  const bool parsed = json::sax_parse(text, &sax);
+  if (!sax.too_deep.empty())
+    throw GraphError("", where + " at " + nesting_start(sax.too_deep),
+                     "the value is " + too_deep_message());
+  if (parsed) {
     if (!sax.duplicate.empty())
       throw GraphError("", where, "the key " + sax.duplicate + " (keys must be unique)");
     value = std::move(sax.root);
