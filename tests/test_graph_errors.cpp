@@ -52,11 +52,15 @@ TEST(ErrorText, PrintableLineEscapesControlsAndBytesThatAreNotUtf8) {
   EXPECT_EQ(printable_line("a\nb\rc\td"), "a\\nb\\rc\\td");
   EXPECT_EQ(printable_line("\x1b[31mred\x07\x7f"), "\\x1B[31mred\\x07\\x7F");
   EXPECT_EQ(printable_line(std::string("nul\0byte", 8)), "nul\\x00byte");
-  // Well-formed UTF-8 stays: 2, 3 and 4 bytes, the first and last of each length (the first of
-  // 2 bytes after the C1 controls).
-  for (const char* ok : {"\xc2\xa0", "caf\xc3\xa9", "\xe2\x82\xac", "\xef\xbf\xbf",
-                         "\xf0\x9f\x98\x80", "\xf4\x8f\xbf\xbf"})
+  // Well-formed UTF-8 that shows stays: 2, 3 and 4 bytes, the first and last visible ones of
+  // each length (the first of 2 bytes after the C1 controls; U+FFFD before the noncharacters
+  // U+FFFE and U+FFFF; U+EFFFD before the planes of private use).
+  for (const char* ok : {"\xc2\xa0", "caf\xc3\xa9", "\xe2\x82\xac", "\xef\xbf\xbd",
+                         "\xf0\x9f\x98\x80", "\xf3\xaf\xbf\xbd"})
     EXPECT_EQ(printable_line(ok), ok);
+  // Noncharacters and private use, well-formed but showing nothing of their own.
+  EXPECT_EQ(printable_line("\xef\xbf\xbf"), "\\xEF\\xBF\\xBF");
+  EXPECT_EQ(printable_line("\xf4\x8f\xbf\xbf"), "\\xF4\\x8F\\xBF\\xBF");
   // Not UTF-8: a lone continuation, a lead byte cut short, overlong forms, a surrogate, above
   // U+10FFFF, bytes that never occur.
   EXPECT_EQ(printable_line("\x80"), "\\x80");
@@ -316,13 +320,17 @@ TEST(GraphErrors, BadBlockIds) {
     doc["blocks"][id] = {{"type", "sine"}};
     expect_error(error_of(doc), "test.json", "/blocks/" + json_pointer_token(id),
                  "must be non-empty and contain no '\\.', '=', ',', '\"', '\\\\', '`', white "
-                 "space or control characters");
+                 "space, control or invisible characters");
   }
   // Letters of any script are ids.
   json letters = valid();
   letters["blocks"]["\xc3\xa9t\xc3\xa9-\xe6\xb8\xa9\xe5\xba\xa6"] = {{"type", "sine"}};
-  letters["blocks"]["\xd9\x85\xe2\x80\x8c\xd9\x87"] = {{"type", "sine"}};  // a joiner (U+200C)
+  letters["blocks"]["\xd9\x85\xd9\x87"] = {{"type", "sine"}};
   EXPECT_NO_THROW(build(letters));
+  // The joiners too are invisible: "a" and "a" + U+200D would be two columns that look the same.
+  json joined = valid();
+  joined["blocks"]["\xd9\x85\xe2\x80\x8c\xd9\x87"] = {{"type", "sine"}};  // U+200C
+  EXPECT_THROW(build(joined), GraphError);
   // A '/' in an id is escaped in the JSON pointer.
   json doc = valid();
   doc["blocks"]["a/b"] = {{"type", "sinee"}};

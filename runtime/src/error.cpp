@@ -8,29 +8,33 @@
 namespace blockflow {
 
 namespace {
-std::size_t edit_distance(std::string_view a, std::string_view b) {
-  std::vector<std::size_t> row(b.size() + 1);
-  for (std::size_t j = 0; j <= b.size(); ++j)
+/// The edit distance of `a` and `b` when it is below `bound`, else `bound`: only the diagonal
+/// band of the table within `bound` of the corner is filled, and the work stops when a row is
+/// all at the bound, so the cost is O(min(|a|, |b|) * bound), not O(|a| * |b|).
+std::size_t edit_distance(std::string_view a, std::string_view b, std::size_t bound) {
+  if (a.size() > b.size()) std::swap(a, b);
+  if (b.size() - a.size() >= bound) return bound;
+  std::vector<std::size_t> row(b.size() + 1, bound);
+  for (std::size_t j = 0; j <= b.size() && j < bound; ++j)
     row[j] = j;
   for (std::size_t i = 1; i <= a.size(); ++i) {
-    std::size_t diag = row[0];
-    row[0] = i;
-    for (std::size_t j = 1; j <= b.size(); ++j) {
-      std::size_t up = row[j];
-      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diag + (a[i - 1] == b[j - 1] ? 0 : 1)});
+    const std::size_t lo = i >= bound ? i - bound + 1 : 1;
+    const std::size_t hi = std::min(b.size(), i + bound - 1);
+    std::size_t diag = row[lo - 1];
+    row[lo - 1] = lo == 1 && i < bound ? i : bound;
+    std::size_t best = row[lo - 1];
+    for (std::size_t j = lo; j <= hi; ++j) {
+      const std::size_t up = row[j];
+      row[j] = std::min({bound, up + 1, row[j - 1] + 1, diag + (a[i - 1] == b[j - 1] ? 0 : 1)});
+      best = std::min(best, row[j]);
       diag = up;
     }
+    if (hi < b.size()) row[hi + 1] = bound;
+    if (best >= bound) return bound;
   }
-  return row[b.size()];
+  return std::min(row[b.size()], bound);
 }
 
-/// Whether a UTF-8 sequence is a C1 control (U+0080-U+009F: U+009B opens a terminal escape as
-/// ESC [ does, U+0085 is a line break) or U+2028/U+2029 (line and paragraph separators).
-bool is_control_or_break(std::string_view seq) {
-  return (seq.size() == 2 && static_cast<unsigned char>(seq[0]) == 0xc2 &&
-          static_cast<unsigned char>(seq[1]) < 0xa0) ||
-         seq == "\xe2\x80\xa8" || seq == "\xe2\x80\xa9";
-}
 }  // namespace
 
 std::size_t utf8_sequence(std::string_view s) {
@@ -53,6 +57,24 @@ std::size_t utf8_sequence(std::string_view s) {
   for (std::size_t i = 2; i < n; ++i)
     if (byte(i) < 0x80 || byte(i) > 0xbf) return 0;
   return n;
+}
+
+bool is_invisible(std::uint32_t cp) {
+  // Ranges of code points, sorted: Cc (C1), Cf, Zl, Zp and Unicode's Default_Ignorable_Code_Point
+  // (DerivedCoreProperties.txt), private use, and the noncharacters FDD0-FDEF.
+  static constexpr std::uint32_t kRanges[][2] = {
+      {0x80, 0x9f},       {0xad, 0xad},       {0x34f, 0x34f},     {0x600, 0x605},
+      {0x61c, 0x61c},     {0x6dd, 0x6dd},     {0x70f, 0x70f},     {0x890, 0x891},
+      {0x8e2, 0x8e2},     {0x115f, 0x1160},   {0x17b4, 0x17b5},   {0x180b, 0x180f},
+      {0x200b, 0x200f},   {0x2028, 0x202e},   {0x2060, 0x206f},   {0x3164, 0x3164},
+      {0xe000, 0xf8ff},   {0xfdd0, 0xfdef},   {0xfe00, 0xfe0f},   {0xfeff, 0xfeff},
+      {0xffa0, 0xffa0},   {0xfff0, 0xfffb},   {0x110bd, 0x110bd}, {0x110cd, 0x110cd},
+      {0x13430, 0x1343f}, {0x1bca0, 0x1bca3}, {0x1d173, 0x1d17a}, {0xe0000, 0xe0fff},
+      {0xf0000, 0x10ffff}};
+  if ((cp & 0xfffe) == 0xfffe) return true;  // U+xFFFE and U+xFFFF of every plane
+  const auto* it = std::upper_bound(std::begin(kRanges), std::end(kRanges), cp,
+                                    [](std::uint32_t c, const auto& r) { return c < r[0]; });
+  return it != std::begin(kRanges) && cp <= (*(it - 1))[1];
 }
 
 std::string mebibytes(double bytes) {
@@ -89,7 +111,7 @@ std::string printable_line(std::string_view text) {
       out += c == '\n' ? "\\n" : c == '\r' ? "\\r" : "\\t";
       ++i;
     } else if (const std::size_t n = c >= 0x80 ? utf8_sequence(text.substr(i)) : 0;
-               n > 0 && !is_control_or_break(text.substr(i, n))) {
+               n > 0 && !is_invisible(utf8_code_point(text.substr(i), n))) {
       out.append(text.substr(i, n));
       i += n;
     } else {
@@ -104,9 +126,10 @@ std::string printable_line(std::string_view text) {
 
 std::string closest_match(std::string_view word, const std::vector<std::string>& candidates) {
   std::string best;
-  std::size_t best_d = std::max<std::size_t>(2, word.size() / 3) + 1;
+  // A third of the word's length, 2 at least and 8 at most: a typo, not another word.
+  std::size_t best_d = std::clamp<std::size_t>(word.size() / 3, 2, 8) + 1;
   for (const auto& c : candidates) {
-    std::size_t d = edit_distance(word, c);
+    const std::size_t d = edit_distance(word, c, best_d);
     if (d < best_d) {
       best_d = d;
       best = c;

@@ -26,8 +26,14 @@ inline std::string mebibytes(std::size_t bytes) {
 /// The code point of the `n`-byte sequence at the start of `s`, n = utf8_sequence(s) > 0.
 std::uint32_t utf8_code_point(std::string_view s, std::size_t n);
 
+/// Whether code point `cp` shows nothing of its own where it stands: a C1 control, a format
+/// character (the bidirectional controls, U+200B, U+FEFF, the tags U+E0001-U+E007F, ...), a line
+/// or paragraph separator, a default-ignorable code point (U+3164, the variation selectors, ...),
+/// a private-use code point or a noncharacter.
+bool is_invisible(std::uint32_t cp);
+
 /// `text` as one line safe to print: line breaks, tabs and other control characters as
-/// \n, \r, \t or \xHH (C1 controls and U+2028/U+2029 as the \xHH of their UTF-8 bytes), and
+/// \n, \r, \t or \xHH (invisible code points, is_invisible, as the \xHH of their UTF-8 bytes), and
 /// bytes that are not UTF-8 as \xHH; other UTF-8 stays as it is. A message may quote a key, a
 /// value or a path from the input, which may hold anything.
 std::string printable_line(std::string_view text);
