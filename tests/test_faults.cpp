@@ -169,12 +169,13 @@ TEST(Faults, ALinkAtThePartialsNameIsReplacedNotFollowed) {
 
 // A write that fails after the header, mid-run (200 s of rows overflow the sink's buffer) or at
 // the end (a 1 s run's rows are all still in the buffer when it finishes), under a file size
-// limit of 4096 bytes (util-linux `prlimit`; SIGXFSZ ignored, so the write fails with EFBIG). The
-// .partial keeps whole rows and says so: the CSV file ends where the limit cut it, and its header
-// is whole; the .npy header counts the rows that reached the file, so numpy loads it.
+// limit of 4096 bytes (util-linux `prlimit`). blockflow ignores SIGXFSZ itself, so the write fails
+// with EFBIG and is reported as any failed write: exit 1, the block and the file named. The
+// .partial keeps whole rows only: the CSV file is cut back to its last whole row; the .npy file
+// to its last whole record, and its header counts them, so numpy loads it.
 class WriteFails : public testing::TestWithParam<std::tuple<std::string, double>> {};
 
-TEST_P(WriteFails, MidRunOrAtTheEndIsAClearErrorAndThePartialFileStaysReadable) {
+TEST_P(WriteFails, MidRunOrAtTheEndIsAClearErrorAndThePartialFileKeepsWholeRows) {
   const auto& [type, t_end] = GetParam();
   const std::string file = type == "npy_sink" ? "s.npy" : "s.csv";
   TempDir dir;
@@ -189,25 +190,35 @@ TEST_P(WriteFails, MidRunOrAtTheEndIsAClearErrorAndThePartialFileStaysReadable) 
           .dump());
   const auto out = dir / "out";
   auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string(),
-                   "trap '' XFSZ; prlimit --fsize=4096 --");
+                   "prlimit --fsize=4096 --");
   EXPECT_EQ(r.status, 1) << r.err;
-  EXPECT_THAT(r.err, testing::HasSubstr("cannot write"));
+  EXPECT_THAT(r.err, testing::HasSubstr("block 'sink' (" + type + ", built-in)"));
+  EXPECT_THAT(r.err, testing::HasSubstr("cannot write '" + (out / file).string() + ".partial'"));
   EXPECT_THAT(r.err, testing::HasSubstr("File too large"));
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
   EXPECT_FALSE(std::filesystem::exists(out / file));
   const auto partial = out / (file + ".partial");
   ASSERT_TRUE(std::filesystem::exists(partial));
-  EXPECT_EQ(std::filesystem::file_size(partial), 4096u) << "written up to the limit";
+  const auto size = std::filesystem::file_size(partial);
+  EXPECT_LE(size, 4096u);
   if (type == "csv_sink") {
-    EXPECT_EQ(read_file(partial).rfind("t,src.y,c.y\n0E0,0E0,2E0\n", 0), 0u);
+    const std::string csv = read_file(partial);
+    EXPECT_EQ(csv.rfind("t,src.y,c.y\n0E0,0E0,2E0\n", 0), 0u);
+    EXPECT_GT(size, 4096u - 64) << "cut back by less than a row";
+    ASSERT_EQ(csv.back(), '\n') << "ends in a whole row";
+    std::istringstream rows(csv);
+    for (std::string row; std::getline(rows, row);)
+      EXPECT_EQ(std::count(row.begin(), row.end(), ','), 2) << row;
     return;
   }
+  // 4096 bytes: the header (10 bytes, the dictionary up to the count 94, 24 for the count and
+  // what follows it, '\n', padded to 192), then 162 whole rows of 24 bytes.
+  EXPECT_EQ(size, 192u + 162u * 24u);
   const std::string rows_of = std::string(kPython) +
                               " -c 'import numpy, sys; print(len(numpy.load(sys.argv[1])))' '" +
                               partial.string() + "'";
   const auto loaded = run_command(rows_of);
   ASSERT_EQ(loaded.status, 0) << loaded.err;
-  // 4096 bytes: the header (10 bytes, the dictionary up to the count 94, 24 for the count and
-  // what follows it, '\n', padded to 192), then 162 whole rows of 24 bytes and part of one.
   EXPECT_EQ(loaded.out, "162\n");
 }
 

@@ -156,7 +156,10 @@ class FileSink : public RecordingSink {
     written_ = partial_;
     rows_in_file_ = 0;
     rows_in_buffer_ = 0;
+    bytes_in_file_ = 0;
     error_ = 0;
+    std::array<char, kCountBytes> count;
+    counts_rows_ = row_count(0, count).size != 0;
     row_bytes_ = column_bytes_ * columns_.size();
     buffer_.resize(std::max(kBufferBytes, row_bytes_));
     p_ = buffer_.data();
@@ -219,16 +222,35 @@ class FileSink : public RecordingSink {
     errno = 0;
     if (std::fwrite(buffer_.data(), 1, n, file_) == n) {
       rows_in_file_ += rows;
+      bytes_in_file_ += n;
       error_ = write_row_count();
       return error_;
     }
     error_ = errno != 0 ? errno : EIO;
-    // Some of the rows may have reached the file: a count says how many whole ones did.
+    // Some of the rows may have reached the file, the last of them perhaps in part: the file is
+    // cut back to its last whole row, and a count says how many whole ones there are.
     const long at = std::ftell(file_);
     const std::size_t on_disk = at > 0 ? static_cast<std::size_t>(at) : 0;
-    rows_in_file_ = on_disk > header_size_ && row_bytes_ > 0
-                        ? static_cast<std::int64_t>((on_disk - header_size_) / row_bytes_)
-                        : 0;
+    const std::size_t before = header_size_ + bytes_in_file_;
+    const std::size_t reached = on_disk > before ? std::min(on_disk - before, n) : 0;
+    std::size_t whole = 0;
+    std::int64_t whole_rows = 0;
+    if (counts_rows_) {  // rows of exactly row_bytes_
+      whole_rows = static_cast<std::int64_t>(reached / row_bytes_);
+      whole = static_cast<std::size_t>(whole_rows) * row_bytes_;
+    } else {  // text rows, each ending in '\n'
+      for (std::size_t i = 0; i < reached; ++i)
+        if (buffer_[i] == '\n') {
+          whole = i + 1;
+          ++whole_rows;
+        }
+    }
+    if (whole < reached) {
+      const int cut = ::ftruncate(::fileno(file_), static_cast<off_t>(before + whole));
+      (void)cut;  // if even that fails, the count (when there is one) still says how many rows
+    }
+    bytes_in_file_ += whole;
+    rows_in_file_ += whole_rows;
     write_row_count();
     return error_;
   }
@@ -258,7 +280,9 @@ class FileSink : public RecordingSink {
   std::size_t row_bytes_ = 0;  // room a row may take
   std::size_t header_size_ = 0;
   std::int64_t rows_in_file_ = 0, rows_in_buffer_ = 0;
-  int error_ = 0;  // of the first write that failed
+  std::size_t bytes_in_file_ = 0;  // of rows, after the header
+  bool counts_rows_ = false;       // a header with a row count: rows of exactly row_bytes_
+  int error_ = 0;                  // of the first write that failed
 };
 
 /// Rows as text, "t" and the columns' names first.

@@ -6,9 +6,14 @@
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <iostream>
 #include <optional>
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
 
 #include <CLI/CLI.hpp>
 
@@ -52,7 +57,49 @@ void add_graph_options(CLI::App* cmd, GraphOptions& g) {
 /// What `run` writes in the output folder besides the graph's sinks and plots.
 const std::vector<std::pair<std::string, std::string>> kReservedOutputs = {
     {"metrics.json", "the run's metrics report"},
-    {"metrics.json.partial", "the run's metrics report"}};
+    {"metrics.json.partial", "the run's metrics report"},
+    {".blockflow.lock", "the run's lock on its output folder"}};
+
+/// Holds `<out>/.blockflow.lock` locked (flock) for as long as it lives, so that two runs never
+/// write one folder at once: each would remove and rename the other's files. The file holds the
+/// holder's pid, for the message that refuses a second run.
+class OutputLock {
+ public:
+  explicit OutputLock(const std::filesystem::path& dir) {
+    const auto file = dir / ".blockflow.lock";
+    fd_ = ::open(file.c_str(), O_RDWR | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0644);
+    if (fd_ < 0)
+      throw bf::RunError("cannot lock the output folder '" + dir.string() + "': cannot open '" +
+                         file.string() + "': " + std::strerror(errno));
+    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+      const int err = errno;
+      char text[32] = {};
+      const ssize_t n = ::pread(fd_, text, sizeof text - 1, 0);
+      std::string pid(text, n > 0 ? static_cast<std::size_t>(n) : 0);
+      pid.erase(std::find_if(pid.begin(), pid.end(), [](char c) { return c < '0' || c > '9'; }),
+                pid.end());
+      ::close(fd_);
+      if (err == EWOULDBLOCK)
+        throw bf::GraphError("", "",
+                             "the output folder '" + dir.string() +
+                                 "' is in use by another blockflow run" +
+                                 (pid.empty() ? std::string() : " (pid " + pid + ")") +
+                                 "; wait for it or choose another --out");
+      throw bf::RunError("cannot lock the output folder '" + dir.string() +
+                         "': " + std::strerror(err));
+    }
+    const std::string pid = std::to_string(::getpid()) + "\n";
+    if (::ftruncate(fd_, 0) != 0 || ::pwrite(fd_, pid.data(), pid.size(), 0) < 0) {
+      // the lock holds without the pid; a refused run then names no pid
+    }
+  }
+  ~OutputLock() { ::close(fd_); }  // the lock goes with the descriptor; the file stays
+  OutputLock(const OutputLock&) = delete;
+  OutputLock& operator=(const OutputLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
 
 /// Where and how much a build may write and allocate: `run` and `validate` take the same, so
 /// validate builds the graph as run would (run alone then checks for gnuplot where the graph
@@ -227,6 +274,9 @@ void print_json_failure(const std::string& graph, const std::string& status,
 }  // namespace
 
 int main(int argc, char** argv) {
+  // A write beyond a file-size limit (ulimit -f) fails with EFBIG, reported as any failed
+  // write, instead of killing the process without a word.
+  std::signal(SIGXFSZ, SIG_IGN);
   CLI::App app{"blockflow: run JSON block diagrams (format blockflow-graph/1)"};
   app.require_subcommand(1);
   app.set_version_flag("--version", "blockflow " BLOCKFLOW_VERSION);
@@ -306,7 +356,12 @@ int main(int argc, char** argv) {
   } catch (const CLI::CallForVersion& e) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
-    app.exit(e);
+    // One line, as every error: CLI11's own adds a second ("Run with --help ...").
+    std::string command = "blockflow";
+    for (const CLI::App* sub : app.get_subcommands())
+      command += " " + sub->get_name();
+    std::cerr << "blockflow: " << bf::printable_line(e.what()) << " (see `" << command
+              << " --help`)\n";
     return kExitBadInput;
   }
 
@@ -386,6 +441,7 @@ int main(int argc, char** argv) {
       if (json_out) print_json_failure(run_g.graph, "failed", "cannot create output folder");
       return kExitRunFailed;
     }
+    const OutputLock lock(out_dir);  // before anything in the folder is removed or written
     std::signal(SIGINT, on_signal);
     std::signal(SIGTERM, on_signal);
     bf::RunOptions run_options{.stop = &g_stop};

@@ -43,8 +43,7 @@ namespace blockflow {
 Diagram::~Diagram() = default;
 
 std::size_t Diagram::index_of(const std::string& id) const {
-  for (std::size_t k = 0; k < nodes_.size(); ++k)
-    if (nodes_[k].id == id) return k;
+  if (const auto it = node_index_.find(id); it != node_index_.end()) return it->second;
   std::vector<std::string> ids = schedule();
   throw Error("no block '" + id + "'" + did_you_mean(id, ids) + " (blocks: " + join(ids) + ")");
 }
@@ -312,6 +311,12 @@ bool all_finite(const std::vector<const double*>& pairs,
   return ((acc[0] | acc[1]) >> 63) == 0;
 }
 
+/// A divergence found by the diagram itself, which names the block: reported as it is.
+class Divergence : public RunError {
+ public:
+  using RunError::RunError;
+};
+
 }  // namespace
 
 void Diagram::major_step(double t) {
@@ -336,16 +341,17 @@ void Diagram::report_non_finite(double t) const {
   for (const Node& n : nodes_) {
     for (std::size_t i = 0; i < n.nx; ++i)
       if (!std::isfinite(x_[n.x_offset + i]))
-        throw RunError("diverged at t = " + Params::show(t) + ": block '" + n.id + "' (" + n.type +
-                       ") state " + std::to_string(i) + " is " + Params::show(x_[n.x_offset + i]));
+        throw Divergence("diverged at t = " + Params::show(t) + ": block '" + n.id + "' (" +
+                         n.type + ") state " + std::to_string(i) + " is " +
+                         Params::show(x_[n.x_offset + i]));
     for (std::size_t p = 0; p < n.out.size(); ++p)
       for (std::size_t i = 0; i < n.out[p].size(); ++i)
         if (!std::isfinite(n.out[p][i]))
-          throw RunError("diverged at t = " + Params::show(t) + ": block '" + n.id + "' (" +
-                         n.type + ") output '" + n.block->output_ports()[p].name + "'[" +
-                         std::to_string(i) + "] is " + Params::show(n.out[p][i]));
+          throw Divergence("diverged at t = " + Params::show(t) + ": block '" + n.id + "' (" +
+                           n.type + ") output '" + n.block->output_ports()[p].name + "'[" +
+                           std::to_string(i) + "] is " + Params::show(n.out[p][i]));
   }
-  throw RunError("diverged at t = " + Params::show(t));  // not reached: all_finite found one
+  throw Divergence("diverged at t = " + Params::show(t));  // not reached: all_finite found one
 }
 
 RunSummary Diagram::run(const RunOptions& options) {
@@ -355,9 +361,10 @@ RunSummary Diagram::run(const RunOptions& options) {
   DiagramSystem system(*this);
   std::int64_t k = 0;
   auto finish_all = [&](RunStatus status) {
-    for (Node& n : nodes_) {
+    for (std::size_t i = 0; i < nodes_.size(); ++i) {
       try {
-        n.block->finish(status);
+        if (status == RunStatus::kCompleted) current_ = i;
+        nodes_[i].block->finish(status);
       } catch (const std::exception&) {
         if (status == RunStatus::kCompleted) throw;  // a failed run reports its first error
       }
@@ -399,7 +406,7 @@ RunSummary Diagram::run(const RunOptions& options) {
     finish_all(summary.status);
   } catch (const std::exception& e) {
     finish_all(RunStatus::kFailed);
-    if (dynamic_cast<const RunError*>(&e)) throw;
+    if (dynamic_cast<const Divergence*>(&e)) throw;
     const Node& n = nodes_[current_];
     throw RunError("block '" + n.id + "' (" + n.type + ", " + n.origin +
                    ") failed at t = " + Params::show(failing_t) + ": " + e.what());
