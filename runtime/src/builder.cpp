@@ -71,6 +71,7 @@ class DiagramAssembler {
     configure_blocks();
     check_step_stability();
     check_inputs_are_not_written();
+    check_outputs_can_be_written();
     check_plot_sources();
     schedule();
     describe_connections();
@@ -153,10 +154,10 @@ class DiagramAssembler {
     d_->solver_name_ = solver;
   }
 
-  /// Whether `s` holds white space, a control character or an invisible format character, ASCII
-  /// or not (the soft hyphen, U+200B, the bidirectional controls, U+2060-U+2064, U+FEFF): what a
-  /// reader of a CSV header or an error message would not see. The joiners U+200C and U+200D,
-  /// which words of some scripts need, are letters' company and stay.
+  /// Whether `s` holds white space, a control character or an invisible code point, ASCII or
+  /// not (is_invisible: the soft hyphen, U+200B, the joiners, the bidirectional controls, U+061C,
+  /// U+3164, the tags U+E0000-U+E0FFF, ...): what a reader of a CSV header or an error message
+  /// would not see, so that "a" and "a<U+061C>" would be two columns that look the same.
   static bool has_blank(std::string_view s) {
     for (std::size_t i = 0; i < s.size();) {
       const auto c = static_cast<unsigned char>(s[i]);
@@ -168,10 +169,8 @@ class DiagramAssembler {
       const std::size_t n = utf8_sequence(s.substr(i));
       if (n == 0) return true;
       const std::uint32_t cp = utf8_code_point(s.substr(i), n);
-      if ((cp >= 0x80 && cp <= 0xa0) || cp == 0xad || cp == 0x1680 || cp == 0x180e ||
-          (cp >= 0x2000 && cp <= 0x200b) || cp == 0x200e || cp == 0x200f ||
-          (cp >= 0x2028 && cp <= 0x202f) || (cp >= 0x205f && cp <= 0x2064) ||
-          (cp >= 0x2066 && cp <= 0x206f) || cp == 0x3000 || cp == 0xfeff)
+      if (is_invisible(cp) || cp == 0xa0 || cp == 0x1680 || (cp >= 0x2000 && cp <= 0x200a) ||
+          cp == 0x202f || cp == 0x205f || cp == 0x3000)
         return true;
       i += n;
     }
@@ -191,7 +190,7 @@ class DiagramAssembler {
       if (id.empty() || id.find_first_of(".=,\"\\`") != std::string::npos || has_blank(id))
         fail(where, "block id '" + id +
                         "' must be non-empty and contain no '.', '=', ',', '\"', '\\', '`', "
-                        "white space or control characters");
+                        "white space, control or invisible characters");
       if (!entry.is_object()) fail(where, "must be an object {\"type\": ..., \"params\": ...}");
       check_keys(file_, where, entry, {"type", "params", "description"});
       if (!entry.contains("type"))
@@ -592,6 +591,48 @@ class DiagramAssembler {
                  " in this run, which would replace the data it reads");
   }
 
+  /// What would make the run fail only when it writes: an output folder that is a file or that
+  /// a link takes out of the working folder, a folder where a file is to go, a file where a
+  /// folder is to be made.
+  void check_outputs_can_be_written() {
+    namespace fs = std::filesystem;
+    std::error_code ec;
+    const fs::path& out = options_.output_dir;
+    if (fs::exists(out, ec) && !fs::is_directory(out, ec))
+      throw GraphError("", "", "the output folder '" + out.string() + "' is a file");
+    if (!options_.allow_outside_paths) {
+      // out/<graph name> by default, or what --out says: spelled inside the working folder, it
+      // may lead elsewhere through a link (one committed with the graphs, say).
+      const fs::path cwd = fs::weakly_canonical(fs::current_path(ec), ec);
+      const fs::path spelled = (cwd / out).lexically_normal();
+      const fs::path real = fs::weakly_canonical(spelled, ec);
+      const auto inside = [&](const fs::path& p) {
+        return std::mismatch(cwd.begin(), cwd.end(), p.begin(), p.end()).first == cwd.end();
+      };
+      if (!ec && inside(spelled) && !inside(real))
+        throw GraphError("", "",
+                         "the output folder '" + out.string() +
+                             "' leads through a symbolic link to '" + real.string() +
+                             "', outside the working folder (--allow-outside-paths permits it)");
+    }
+    for (const auto& [file, writer] : outputs_) {
+      const std::string where = writer.block ? "/blocks/" + json_pointer_token(writer.id)
+                                : writer.who.starts_with('/') ? writer.who
+                                                              : "";
+      if (fs::is_directory(file, ec))
+        fail(where, "'" + file.string() + "' is a folder, so " + writer.who +
+                        " cannot write its file there");
+      for (fs::path p = file.parent_path(); !p.empty() && p != p.parent_path();
+           p = p.parent_path()) {
+        if (!fs::exists(p, ec)) continue;
+        if (!fs::is_directory(p, ec))
+          fail(where, "'" + p.string() + "' is a file, so " + writer.who + " cannot write '" +
+                          file.string() + "' below it");
+        break;
+      }
+    }
+  }
+
   void configure_blocks() {
     for (std::size_t b = 0; b < nodes_.size(); ++b) {
       std::vector<std::string> sources;
@@ -714,8 +755,10 @@ class DiagramAssembler {
       node.nx = node.block->num_states();
     }
     d_->x_.assign(nx, 0.0);
-    for (std::size_t b : order_)
+    for (std::size_t b : order_) {
+      d_->node_index_.emplace(nodes_[b].id, d_->nodes_.size());
       d_->nodes_.push_back(std::move(nodes_[b]));
+    }
     for (std::size_t k = 0; k < d_->nodes_.size(); ++k) {
       const Diagram::Node& node = d_->nodes_[k];
       if (!node.out.empty()) d_->output_nodes_.push_back(k);

@@ -16,6 +16,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "blockflow/block.hpp"
@@ -175,6 +176,7 @@ class Diagram {
   std::vector<double> signals_;            // every output port, contiguous
   std::vector<double> x_;                  // every continuous state, contiguous
   std::size_t current_ = 0;                // node whose call failed, to name it in errors
+  std::unordered_map<std::string, std::size_t> node_index_;  // id -> its place in nodes_
 
   // Derived by prepare(); nothing here allocates once a run has started.
   bool prepared_ = false;
