@@ -27,7 +27,7 @@ set_tests_properties(install_and_external_plugin PROPERTIES TIMEOUT 300)
 
 # Broken and throwing plugin fixtures, in their own folder (never on the default search path).
 set(BLOCKFLOW_FIXTURE_PLUGIN_DIR ${CMAKE_CURRENT_BINARY_DIR}/plugin_fixtures)
-foreach(fixture wrong_abi no_symbols throwing register_throws)
+foreach(fixture wrong_abi no_symbols throwing register_throws abi_throws throws_non_std)
   add_library(fixture_${fixture} MODULE fixtures/${fixture}.cpp)
   set_target_properties(fixture_${fixture} PROPERTIES PREFIX "" OUTPUT_NAME ${fixture}
                         LIBRARY_OUTPUT_DIRECTORY ${BLOCKFLOW_FIXTURE_PLUGIN_DIR})
@@ -36,7 +36,11 @@ endforeach()
 target_compile_definitions(test_plugins PRIVATE
   BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
 add_dependencies(test_plugins fixture_wrong_abi fixture_no_symbols fixture_throwing fixture_register_throws
+                 fixture_abi_throws fixture_throws_non_std
                  high_gain_differentiator two_step_differentiator)
+target_compile_definitions(test_faults PRIVATE
+  BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
+add_dependencies(test_faults fixture_throws_non_std)
 foreach(t test_differentiators test_paper_graphs test_compensation test_step_stability)
   add_dependencies(${t} high_gain_differentiator two_step_differentiator)
   target_link_libraries(${t} PRIVATE blockflow::differentiator_core)

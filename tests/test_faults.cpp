@@ -248,5 +248,42 @@ TEST(Faults, MemoryStaysFlatOverTenMillionSteps) {
                                  << " KiB at 1e7";
 }
 
+// A plugin block that throws something that is not a std::exception (`throw 42;`) from
+// outputs, derivatives or update stops the run with an error naming it (exit 1), never
+// std::terminate.
+json non_std_throwing_graph(const std::string& type) {
+  return graph(
+      {{"t_end", 1}, {"dt", 0.01}},
+      {{"c", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+       {"bad", {{"type", type}, {"params", {{"at", 0.5}}}}},
+       {"sink", {{"type", "csv_sink"}, {"params", {{"path", "bad.csv"}}}}}},
+      json::array({{{"from", "c.y"}, {"to", "bad.u"}}, {{"from", "bad.y"}, {"to", "sink.u"}}}));
+}
+
+TEST(Faults, NonStandardExceptionFromABlockIsARunErrorNamingIt) {
+  const std::filesystem::path fixtures = BLOCKFLOW_FIXTURE_PLUGIN_DIR;
+  Registry r;
+  register_builtin_blocks(r);
+  load_plugin(r, fixtures / "throws_non_std.so");
+  for (const std::string type : {"int_in_outputs", "int_in_derivatives", "int_in_update"}) {
+    SCOPED_TRACE(type);
+    // at the major step at t = 0.5, or in a solver stage of the step from t = 0.49
+    const std::string what = "block 'bad' \\(" + type +
+                             ", throws_non_std\\.so\\) failed at t = 0\\.(5|49): it threw "
+                             "something that is not a std::exception";
+    TempDir out;
+    auto d = build(non_std_throwing_graph(type), {.output_dir = out.path()}, r);
+    EXPECT_THAT(run_error_of(*d), testing::MatchesRegex(what));
+    EXPECT_FALSE(std::filesystem::exists(out / "bad.csv")) << "a failed run is marked partial";
+    // Through the real CLI: exit 1 and that one line.
+    TempDir dir;
+    write_file(dir / "g.json", non_std_throwing_graph(type).dump());
+    const auto cli = run_cli("run " + (dir / "g.json").string() + " --quiet --out " +
+                             (dir / "out").string() + " --plugin-path " + fixtures.string());
+    EXPECT_EQ(cli.status, 1) << cli.err;
+    EXPECT_THAT(cli.err, testing::MatchesRegex("blockflow: " + what + "\n"));
+  }
+}
+
 }  // namespace
 }  // namespace blockflow::test

@@ -181,6 +181,58 @@ TEST(Plugins, ThrowWhileSteppingIsARunErrorNamingBlockPluginAndTime) {
   EXPECT_THAT(error, testing::ContainsRegex("t = 0\\.99|t = 1[^0-9]"));
 }
 
+// Something that is not a std::exception, from a plugin's ABI function, is a plugin that failed
+// to load, not std::terminate.
+TEST(Plugins, AbiFunctionThrowingANonStandardExceptionIsRecorded) {
+  const auto file = (kFixtures / "abi_throws.so").string();
+  Registry r;
+  try {
+    load_plugin(r, file);
+    FAIL() << "loaded it";
+  } catch (const Error& e) {
+    EXPECT_EQ(std::string(e.what()), file +
+                                         ": its blockflow_plugin_abi failed: it threw something "
+                                         "that is not a std::exception");
+  }
+  const auto cli = run_cli("blocks --plugin-path " + kFixtures.string());
+  EXPECT_EQ(cli.status, 0) << cli.err;
+  EXPECT_THAT(cli.out, testing::HasSubstr("not loaded: " + file + ": " + file +
+                                          ": its blockflow_plugin_abi failed"));
+  EXPECT_THAT(cli.out, testing::HasSubstr("int_in_update  (throws_non_std.so)"));
+}
+
+// A factory or configure() that throws something that is not a std::exception is bad input
+// (exit 2) naming the block and the plugin.
+TEST(Plugins, NonStandardExceptionAtBuildNamesBlockAndPlugin) {
+  Registry r;
+  register_builtin_blocks(r);
+  load_plugin(r, kFixtures / "throws_non_std.so");
+  for (const auto& [type, what] :
+       {std::pair{"int_in_constructor",
+                  "block type 'int_in_constructor' (throws_non_std.so) failed to construct: it "
+                  "threw something that is not a std::exception"},
+        std::pair{"int_in_configure",
+                  "block 'bad' (int_in_configure, throws_non_std.so) cannot be configured: it "
+                  "threw something that is not a std::exception"}}) {
+    SCOPED_TRACE(type);
+    try {
+      build(throwing_graph(type), {}, r);
+      FAIL() << "built it";
+    } catch (const GraphError& e) {
+      EXPECT_EQ(e.pointer(), "/blocks/bad");
+      EXPECT_THAT(e.what(), testing::HasSubstr(what));
+    }
+    TempDir dir;
+    write_file(dir / "g.json", throwing_graph(type).dump());
+    for (const std::string command : {"validate", "run"}) {
+      const auto cli = run_cli(command + " " + (dir / "g.json").string() + " --out " +
+                               (dir / "out").string() + " --plugin-path " + kFixtures.string());
+      EXPECT_EQ(cli.status, 2) << command << ": " << cli.err;
+      EXPECT_THAT(cli.err, testing::HasSubstr(what)) << command;
+    }
+  }
+}
+
 TEST(Plugins, LibraryStaysLoadedWhileItsBlocksLive) {
   std::unique_ptr<Diagram> d;
   {

@@ -243,6 +243,9 @@ class DiagramAssembler {
       } catch (const std::exception& e) {
         fail(where, "block type '" + type_name + "' (" + type->origin +
                         ") failed to construct: " + e.what());
+      } catch (...) {  // a plugin's `throw 42;`
+        fail(where, "block type '" + type_name + "' (" + type->origin +
+                        ") failed to construct: it threw something that is not a std::exception");
       }
       if (!block)
         fail(where, "block type '" + type_name + "' (" + type->origin + ") made no block");
@@ -623,6 +626,10 @@ class DiagramAssembler {
         fail("/blocks/" + json_pointer_token(nodes_[b].id),
              "block '" + nodes_[b].id + "' (" + nodes_[b].type +
                  ") cannot be configured: " + e.what());
+      } catch (...) {
+        fail("/blocks/" + json_pointer_token(nodes_[b].id),
+             "block '" + nodes_[b].id + "' (" + nodes_[b].type + ", " + nodes_[b].origin +
+                 ") cannot be configured: it threw something that is not a std::exception");
       }
       // The runtime reads states in place of outputs declared as states: they must be there.
       const Block& block = *nodes_[b].block;

@@ -358,7 +358,7 @@ RunSummary Diagram::run(const RunOptions& options) {
     for (Node& n : nodes_) {
       try {
         n.block->finish(status);
-      } catch (const std::exception&) {
+      } catch (...) {
         if (status == RunStatus::kCompleted) throw;  // a failed run reports its first error
       }
     }
@@ -366,6 +366,12 @@ RunSummary Diagram::run(const RunOptions& options) {
   // The time a failure is reported at: the major step's, or the start of the step whose stages
   // failed.
   double failing_t = info.t_start;
+  // The error for a failure of the block that ran last.
+  auto failure = [&](const std::string& what) {
+    const Node& n = nodes_[current_];
+    return RunError("block '" + n.id + "' (" + n.type + ", " + n.origin +
+                    ") failed at t = " + Params::show(failing_t) + ": " + what);
+  };
   try {
     if (!prepared_) prepare();
     std::fill(x_.begin(), x_.end(), 0.0);
@@ -400,9 +406,10 @@ RunSummary Diagram::run(const RunOptions& options) {
   } catch (const std::exception& e) {
     finish_all(RunStatus::kFailed);
     if (dynamic_cast<const RunError*>(&e)) throw;
-    const Node& n = nodes_[current_];
-    throw RunError("block '" + n.id + "' (" + n.type + ", " + n.origin +
-                   ") failed at t = " + Params::show(failing_t) + ": " + e.what());
+    throw failure(e.what());
+  } catch (...) {  // a plugin's `throw 42;`: still the block's failure, not std::terminate
+    finish_all(RunStatus::kFailed);
+    throw failure("it threw something that is not a std::exception");
   }
   summary.steps = k;
   summary.t_final = info.t_start + static_cast<double>(k) * info.dt;

@@ -81,7 +81,16 @@ void load_plugin(Registry& registry, const std::filesystem::path& file) {
     throw Error(file.string() +
                 ": not a blockflow plugin (no blockflow_plugin_abi/blockflow_plugin_register "
                 "symbols; see BLOCKFLOW_PLUGIN in blockflow/plugin.hpp)");
-  const int abi = lib->get_alias<PluginAbiFn>("blockflow_plugin_abi")();
+  int abi = 0;
+  try {
+    abi = lib->get_alias<PluginAbiFn>("blockflow_plugin_abi")();
+  } catch (const std::exception& e) {
+    throw Error(file.string() + ": its blockflow_plugin_abi failed: " + e.what());
+  } catch (...) {
+    throw Error(file.string() +
+                ": its blockflow_plugin_abi failed: it threw something that is not a "
+                "std::exception");
+  }
   if (abi != kPluginAbiVersion)
     throw Error(file.string() + ": built for plugin ABI version " + std::to_string(abi) +
                 ", this runtime has version " + std::to_string(kPluginAbiVersion) +
