@@ -2,6 +2,7 @@ add_library(blockflow_runtime SHARED
   src/block_arena.cpp
   src/builder.cpp
   src/diagram.cpp
+  src/elf_check.cpp
   src/error.cpp
   src/graph.cpp
   src/linear.cpp

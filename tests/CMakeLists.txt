@@ -35,6 +35,7 @@ foreach(fixture wrong_abi no_symbols throwing register_throws abi_throws throws_
 endforeach()
 target_compile_definitions(test_plugins PRIVATE
   BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
+target_include_directories(test_plugins PRIVATE ${PROJECT_SOURCE_DIR}/runtime/src)  # elf_check.hpp
 add_dependencies(test_plugins fixture_wrong_abi fixture_no_symbols fixture_throwing fixture_register_throws
                  fixture_abi_throws fixture_throws_non_std
                  high_gain_differentiator two_step_differentiator)

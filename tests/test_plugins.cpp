@@ -1,8 +1,16 @@
 // Plugin loading: discovery, the ABI check, broken libraries, throwing blocks, and the library
 // staying loaded while blocks it made exist.
+#include <elf.h>
+#include <link.h>
+
+#include <cstddef>
 #include <cstdlib>
+#include <cstring>
+
+#include <unistd.h>
 
 #include "blockflow/plugin.hpp"
+#include "elf_check.hpp"
 #include "support.hpp"
 
 namespace blockflow::test {
@@ -57,12 +65,143 @@ TEST(Plugins, FileThatIsNotALibraryDoesNotCrashTheLoader) {
   load_plugins(r, {dir.path()});
   // The bad file is recorded with a reason; the good one next to it still loads.
   ASSERT_EQ(r.failed_plugins().count((dir / "garbage.so").string()), 1u);
-  // with the dynamic loader's own reason
   EXPECT_THAT(r.failed_plugins().at((dir / "garbage.so").string()),
-              testing::AllOf(testing::HasSubstr("cannot load " + (dir / "garbage.so").string()),
-                             testing::AnyOf(testing::HasSubstr("file too short"),
-                                            testing::HasSubstr("invalid ELF header"))));
+              testing::AllOf(testing::HasSubstr((dir / "garbage.so").string()),
+                             testing::HasSubstr("not an ELF shared object")));
   EXPECT_NE(r.find("throws_in_step"), nullptr);
+}
+
+/// One bad copy of a real plugin library: its file name, its bytes and what its reason must say.
+struct Corruption {
+  std::string name, bytes, reason;
+};
+
+template <typename T>
+void poke(std::string& bytes, std::size_t offset, T value) {
+  std::memcpy(bytes.data() + offset, &value, sizeof value);
+}
+
+/// The end of the last PT_LOAD segment's bytes in the file `elf`, a well-formed library.
+std::size_t end_of_last_load_segment(const std::string& elf) {
+  ElfW(Ehdr) h;
+  std::memcpy(&h, elf.data(), sizeof h);
+  std::size_t end = 0;
+  for (std::size_t i = 0; i < h.e_phnum; ++i) {
+    ElfW(Phdr) ph;
+    std::memcpy(&ph, elf.data() + h.e_phoff + i * sizeof ph, sizeof ph);
+    if (ph.p_type == PT_LOAD) end = std::max<std::size_t>(end, ph.p_offset + ph.p_filesz);
+  }
+  return end;
+}
+
+/// Truncated and altered copies of a real plugin (fixtures' throwing.so), and files that are no
+/// ELF at all, each with the start of the reason it must be refused for.
+std::vector<Corruption> corruptions() {
+  const std::string good = read_file(kFixtures / "throwing.so");
+  const std::size_t n = good.size(), page = 4096;
+  EXPECT_GT(n, 2 * page) << "the fixture is too small for these cases";
+  std::vector<Corruption> out;
+  out.push_back({"empty.so", "", "not an ELF shared object"});
+  std::mt19937 rng(12345);
+  std::string random(8192, '\0');
+  for (char& c : random)
+    c = static_cast<char>(rng());
+  out.push_back({"random.so", random, "not an ELF shared object"});
+  out.push_back({"magic_only.so", good.substr(0, 4), "truncated"});
+  out.push_back({"header_only.so", good.substr(0, 64), "truncated"});
+  out.push_back({"half.so", good.substr(0, n / 2), "truncated"});
+  out.push_back({"less_a_page.so", good.substr(0, n - page), "truncated"});
+  out.push_back({"less_a_byte.so", good.substr(0, n - 1), "truncated"});
+  // Just short of the last loadable segment: what dlopen maps and then dies reading (SIGBUS).
+  const std::size_t load_end = end_of_last_load_segment(good);
+  out.push_back({"segment_short.so", good.substr(0, load_end - 1),
+                 "ends at byte " + std::to_string(load_end) + ", the file has " +
+                     std::to_string(load_end - 1) + " bytes"});
+  std::string machine = good;
+  const std::uint16_t other = elf_runtime_machine() == EM_AARCH64 ? EM_X86_64 : EM_AARCH64;
+  poke(machine, offsetof(ElfW(Ehdr), e_machine), other);
+  out.push_back({"machine.so", machine,
+                 std::string("built for ") + (other == EM_AARCH64 ? "AArch64" : "x86-64") +
+                     ", this runtime is "});
+  std::string elf_class = good;
+  elf_class[EI_CLASS] = sizeof(void*) == 8 ? ELFCLASS32 : ELFCLASS64;
+  out.push_back({"class.so", elf_class, sizeof(void*) == 8 ? "built as 32-bit ELF" : "64-bit"});
+  std::string order = good;
+  order[EI_DATA] = order[EI_DATA] == ELFDATA2LSB ? ELFDATA2MSB : ELFDATA2LSB;
+  out.push_back({"byte_order.so", order, "this runtime is"});
+  std::string exec = good;
+  poke(exec, offsetof(ElfW(Ehdr), e_type), std::uint16_t{ET_EXEC});
+  out.push_back({"executable.so", exec, "not an ELF shared object: its ELF type is an executable"});
+  std::string segment = good;
+  {
+    ElfW(Ehdr) h;
+    std::memcpy(&h, segment.data(), sizeof h);
+    ElfW(Phdr) ph;
+    const std::size_t at = h.e_phoff + 2 * sizeof ph;  // segment 2's offset past the end
+    std::memcpy(&ph, segment.data() + at, sizeof ph);
+    ph.p_offset = n;
+    ph.p_filesz = 1;
+    std::memcpy(segment.data() + at, &ph, sizeof ph);
+  }
+  out.push_back({"segment_past_end.so", segment,
+                 "truncated: segment 2 ends at byte " + std::to_string(n + 1) + ", the file has " +
+                     std::to_string(n) + " bytes"});
+  return out;
+}
+
+TEST(ElfCheck, RealLibrariesPass) {
+  for (const auto& dir : {kFixtures, default_plugin_dir()})
+    for (const auto& entry : std::filesystem::directory_iterator(dir)) {
+      if (entry.path().extension() == ".so") {
+        EXPECT_EQ(elf_shared_object_problem(entry.path()), "") << entry.path();
+      }
+    }
+}
+
+TEST(ElfCheck, EveryCorruptionIsFoundWithItsReason) {
+  TempDir dir;
+  for (const auto& c : corruptions()) {
+    SCOPED_TRACE(c.name);
+    write_file(dir / c.name, c.bytes);
+    const std::string why = elf_shared_object_problem(dir / c.name);
+    EXPECT_THAT(why, testing::HasSubstr(c.reason));
+    EXPECT_EQ(why.find('\n'), std::string::npos) << "one line";
+  }
+  EXPECT_EQ(elf_shared_object_problem(dir.path()), "not a regular file");
+  EXPECT_THAT(elf_shared_object_problem(dir / "missing.so"), testing::HasSubstr("cannot open"));
+}
+
+// A corrupt or truncated library (dlopen of which dies of SIGBUS) is a plugin that is not loaded:
+// every command still works, and `blocks` names each file with its reason.
+TEST(Plugins, CorruptLibrariesAreNotLoadedAndEveryCommandStillWorks) {
+  TempDir dir;
+  const auto cases = corruptions();
+  for (const auto& c : cases)
+    write_file(dir / c.name, c.bytes);
+  std::filesystem::copy_file(kFixtures / "throwing.so", dir / "throwing.so");
+  const auto blocks = run_cli("blocks --plugin-path " + dir.path().string());
+  ASSERT_EQ(blocks.status, 0) << blocks.err;
+  EXPECT_THAT(blocks.out, testing::HasSubstr("sine  (built-in)"));
+  EXPECT_THAT(blocks.out,
+              testing::HasSubstr("two_step_differentiator  (two_step_differentiator.so)"));
+  EXPECT_THAT(blocks.out, testing::HasSubstr("throws_in_step  (throwing.so)"));
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.name);
+    const std::string file = (dir / c.name).string();
+    EXPECT_THAT(blocks.out, testing::HasSubstr("not loaded: " + file + ": " + file + ": "));
+    const auto line = blocks.out.find("not loaded: " + file + ": ");
+    if (line != std::string::npos) {
+      EXPECT_THAT(blocks.out.substr(line, blocks.out.find('\n', line) - line),
+                  testing::HasSubstr(c.reason));
+    }
+  }
+  const std::string graph = (source_dir() / "graphs/examples/delayed_sine.json").string();
+  const auto validate = run_cli("validate " + graph + " --plugin-path " + dir.path().string());
+  EXPECT_EQ(validate.status, 0) << validate.err;
+  EXPECT_THAT(validate.out, testing::HasSubstr(": ok ("));
+  const auto run = run_cli("run " + graph + " --quiet --out " + (dir / "out").string() +
+                           " --plugin-path " + dir.path().string());
+  EXPECT_EQ(run.status, 0) << run.err;
 }
 
 // A registration that throws anything is a plugin that failed to load, not an abort.

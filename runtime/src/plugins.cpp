@@ -9,6 +9,7 @@
 #include <boost/dll/shared_library.hpp>
 
 #include "blockflow/plugin.hpp"
+#include "elf_check.hpp"
 
 namespace blockflow {
 
@@ -73,6 +74,9 @@ std::vector<std::filesystem::path> plugin_search_path(
 }
 
 void load_plugin(Registry& registry, const std::filesystem::path& file) {
+  // dlopen maps a truncated file's segments anyway and dies of SIGBUS reading them.
+  if (std::string why = elf_shared_object_problem(file); !why.empty())
+    throw Error(file.string() + ": " + why);
   auto lib = std::make_shared<boost::dll::shared_library>();
   boost::dll::fs::error_code ec;
   lib->load(file, boost::dll::load_mode::rtld_local | boost::dll::load_mode::rtld_now, ec);
