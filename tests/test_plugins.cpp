@@ -260,13 +260,177 @@ TEST(Plugins, WorldWritableFolderIsRefused) {
   load_plugins(r, {dir.path()});
   EXPECT_EQ(r.find("throws_in_step"), nullptr);
   ASSERT_EQ(r.failed_plugins().count(dir.path().string()), 1u);
-  EXPECT_THAT(r.failed_plugins().at(dir.path().string()), testing::HasSubstr("world-writable"));
+  EXPECT_EQ(r.failed_plugins().at(dir.path().string()),
+            "'" + dir.path().string() +
+                "' is writable by others (mode 0777, no sticky bit); refusing to load code below "
+                "it");
   // The CLI warns about it, naming the folder, and still runs.
   auto cli =
       run_cli("run " + (source_dir() / "graphs/examples/delayed_sine.json").string() +
               " --quiet --out " + (dir / "out").string() + " --plugin-path " + dir.path().string());
   EXPECT_EQ(cli.status, 0) << cli.err;
   EXPECT_THAT(cli.err, testing::HasSubstr("warning: plugin folder " + dir.path().string()));
+}
+
+namespace fs = std::filesystem;
+
+/// A folder `dir`/`name` of mode `mode` holding a copy of fixtures' throwing.so.
+fs::path plugin_folder(const fs::path& dir, const std::string& name, fs::perms mode) {
+  const fs::path p = dir / name;
+  fs::create_directories(p);
+  fs::copy_file(kFixtures / "throwing.so", p / "throwing.so");
+  fs::permissions(p, mode);
+  return p;
+}
+
+/// The reason load_plugins records for `key` ("" and a test failure when it loaded it).
+std::string refusal(const fs::path& folder, const std::string& key) {
+  Registry r;
+  load_plugins(r, {folder});
+  EXPECT_EQ(r.find("throws_in_step"), nullptr) << "loaded code from " << folder;
+  auto it = r.failed_plugins().find(key);
+  if (it == r.failed_plugins().end()) {
+    ADD_FAILURE() << key << " is not recorded as refused";
+    return "";
+  }
+  return it->second;
+}
+
+bool loads(const fs::path& folder) {
+  Registry r;
+  load_plugins(r, {folder});
+  return r.find("throws_in_step") != nullptr;
+}
+
+TEST(PluginTrust, FolderWritableByItsGroupIsRefused) {
+  TempDir dir;
+  const auto p = plugin_folder(dir.path(), "group", fs::perms(0775));
+  EXPECT_EQ(refusal(p, p.string()), "'" + p.string() +
+                                        "' is writable by its group (mode 0775, no sticky bit); "
+                                        "refusing to load code below it");
+}
+
+// /tmp's sticky bit stops others from replacing what is there, not from adding a library.
+TEST(PluginTrust, StickyBitDoesNotExcuseTheFolderThatHoldsTheLibraries) {
+  TempDir dir;
+  const auto p = plugin_folder(dir.path(), "sticky", fs::perms(01777));
+  EXPECT_EQ(
+      refusal(p, p.string()),
+      "'" + p.string() + "' is writable by others (mode 1777); refusing to load code below it");
+}
+
+TEST(PluginTrust, FolderBelowAWritableFolderIsRefused) {
+  TempDir dir;
+  for (const auto& [mode, who] : {std::pair{fs::perms(0777), "others (mode 0777"},
+                                  std::pair{fs::perms(0770), "its group (mode 0770"}}) {
+    SCOPED_TRACE(who);
+    TempDir root;
+    const auto open = root / "open";
+    const auto p = plugin_folder(open / "deeper", "plugins", fs::perms(0755));
+    fs::permissions(open, mode);
+    EXPECT_EQ(refusal(p, p.string()), "'" + open.string() + "' is writable by " + who +
+                                          ", no sticky bit); refusing to load code below it");
+  }
+  // With the sticky bit, as /tmp has, the folder above is fine.
+  TempDir root;
+  const auto p = plugin_folder(root / "sticky", "plugins", fs::perms(0755));
+  fs::permissions(root / "sticky", fs::perms(01777));
+  EXPECT_TRUE(loads(p));
+}
+
+TEST(PluginTrust, FolderOwnedByAnotherUserIsRefused) {
+  if (::geteuid() != 0) GTEST_SKIP() << "needs root to give a folder to another user";
+  TempDir root;
+  const auto p = plugin_folder(root / "theirs", "plugins", fs::perms(0755));
+  ASSERT_EQ(::chown((root / "theirs").c_str(), 12345, 12345), 0);
+  EXPECT_EQ(refusal(p, p.string()), "'" + (root / "theirs").string() +
+                                        "' is owned by uid 12345, neither root nor this user "
+                                        "(uid 0); refusing to load code below it");
+  ASSERT_EQ(::chown((root / "theirs").c_str(), 0, 0), 0);
+  EXPECT_TRUE(loads(p));
+  ASSERT_EQ(::chown(p.c_str(), 12345, 12345), 0);  // the plugin folder itself
+  EXPECT_THAT(refusal(p, p.string()),
+              testing::HasSubstr("'" + p.string() + "' is owned by uid 12345"));
+  ASSERT_EQ(::chown(p.c_str(), 0, 0), 0);
+  ASSERT_EQ(::chown((p / "throwing.so").c_str(), 12345, 12345), 0);  // the library
+  EXPECT_THAT(refusal(p, (p / "throwing.so").string()),
+              testing::HasSubstr("'" + (p / "throwing.so").string() + "' is owned by uid 12345"));
+}
+
+TEST(PluginTrust, LibraryWritableByOthersOrItsGroupIsRefused) {
+  for (const auto& [mode, who] : {std::pair{fs::perms(0666), "others (mode 0666)"},
+                                  std::pair{fs::perms(0775), "its group (mode 0775)"}}) {
+    SCOPED_TRACE(who);
+    TempDir root;
+    const auto p = plugin_folder(root.path(), "plugins", fs::perms(0755));
+    const auto lib = p / "throwing.so";
+    fs::permissions(lib, mode);
+    EXPECT_EQ(refusal(p, lib.string()), lib.string() + ": '" + lib.string() + "' is writable by " +
+                                            who + "; refusing to load it");
+    // load_plugin refuses it too.
+    Registry r;
+    EXPECT_THROW(load_plugin(r, lib), Error);
+    EXPECT_TRUE(r.types().empty());
+  }
+}
+
+// The CLI warns about a refused library on every command, as it does about a refused folder.
+TEST(PluginTrust, CliWarnsAboutARefusedLibraryAndGoesOn) {
+  TempDir root;
+  const auto p = plugin_folder(root.path(), "plugins", fs::perms(0755));
+  const auto lib = p / "throwing.so";
+  fs::permissions(lib, fs::perms(0666));
+  const std::string sine = (source_dir() / "graphs/examples/delayed_sine.json").string();
+  const std::string warning = "blockflow: warning: plugin not loaded: " + lib.string() + ": '" +
+                              lib.string() +
+                              "' is writable by others (mode 0666); refusing to load it\n";
+  for (const auto& [args, env] : {std::pair<std::string, std::string>{
+                                      "validate " + sine + " --plugin-path " + p.string(), ""},
+                                  {"validate " + sine, "BLOCKFLOW_PLUGIN_PATH=" + p.string()},
+                                  {"run " + sine + " --quiet --out " + (root / "out").string() +
+                                       " --plugin-path " + p.string(),
+                                   ""}}) {
+    SCOPED_TRACE(args + " " + env);
+    const auto r = run_cli(args, env);
+    EXPECT_EQ(r.status, 0) << r.err;
+    EXPECT_EQ(r.err, warning);
+  }
+  // A graph that needs a type from it is refused as bad input, pointing at the failed plugins.
+  write_file(root / "g.json", graph({{"t_end", 1}, {"dt", 0.1}},
+                                    {{"bad", {{"type", "throws_in_constructor"}}}}, json::array())
+                                  .dump());
+  const auto v = run_cli("validate " + (root / "g.json").string() + " --plugin-path " + p.string());
+  EXPECT_EQ(v.status, 2);
+  EXPECT_THAT(v.err, testing::HasSubstr("unknown block type 'throws_in_constructor'"));
+  EXPECT_THAT(v.err, testing::HasSubstr("plugins that failed to load: 1"));
+}
+
+TEST(PluginTrust, LinkToALibraryInAnUntrustedFolderIsRefused) {
+  TempDir root;
+  const auto bad = plugin_folder(root.path(), "bad", fs::perms(0777));
+  const auto good = root / "good";
+  fs::create_directories(good);
+  fs::create_symlink(bad / "throwing.so", good / "throwing.so");
+  EXPECT_EQ(refusal(good, (good / "throwing.so").string()),
+            (good / "throwing.so").string() + ": a link to '" + (bad / "throwing.so").string() +
+                "': '" + bad.string() +
+                "' is writable by others (mode 0777, no sticky bit); refusing to load it");
+  // A link to a library in a folder that passes loads.
+  const auto fine = plugin_folder(root.path(), "fine", fs::perms(0755));
+  const auto other = root / "other";
+  fs::create_directories(other);
+  fs::create_symlink(fine / "throwing.so", other / "throwing.so");
+  EXPECT_TRUE(loads(other));
+  // A folder that is a link is judged where it leads.
+  fs::create_directory_symlink(bad, root / "link_to_bad");
+  EXPECT_THAT(refusal(root / "link_to_bad", (root / "link_to_bad").string()),
+              testing::StartsWith("'" + bad.string() + "' is writable by others"));
+  // And the CLI says so for the link it was given.
+  const auto cli = run_cli("blocks --plugin-path " + good.string());
+  EXPECT_EQ(cli.status, 0) << cli.err;
+  EXPECT_THAT(cli.err, testing::HasSubstr("blockflow: warning: plugin not loaded: " +
+                                          (good / "throwing.so").string() + ": a link to"));
+  EXPECT_THAT(cli.out, testing::Not(testing::HasSubstr("throws_in_step  (throwing.so)")));
 }
 
 TEST(Plugins, SearchPathOrderIsCommandLineThenEnvironmentThenDefault) {

@@ -325,11 +325,14 @@ int main(int argc, char** argv) {
   bf::Registry registry;
   bf::register_builtin_blocks(registry);
   bf::load_plugins(registry, {plugin_dirs.begin(), plugin_dirs.end()});
-  // A refused folder is a warning on every command; a broken plugin file only shows in `blocks`
-  // and in the error for a type it would have provided.
+  // A refused folder or file (one that others could have written) is a warning on every
+  // command; a broken plugin file only shows in `blocks` and in the error for a type it would
+  // have provided.
   for (const auto& [where, reason] : registry.failed_plugins())
     if (std::filesystem::is_directory(where))
       std::cerr << "blockflow: warning: plugin folder " << where << " not used: " << reason << "\n";
+    else if (reason.ends_with("; refusing to load it"))
+      std::cerr << "blockflow: warning: plugin not loaded: " << reason << "\n";
 
   try {
     if (*blocks) {

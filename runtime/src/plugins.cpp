@@ -1,9 +1,12 @@
 #include "blockflow/plugins.hpp"
 
+#include <cstdio>
 #include <cstdlib>
 #include <set>
 
 #include <dlfcn.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <boost/dll/runtime_symbol_info.hpp>
 #include <boost/dll/shared_library.hpp>
@@ -40,6 +43,58 @@ std::string loader_reason(const std::filesystem::path& file) {
   return why ? why : "the dynamic loader refused it";
 }
 
+std::string mode_text(mode_t mode) {
+  char buf[8];
+  std::snprintf(buf, sizeof buf, "%04o", static_cast<unsigned>(mode & 07777));
+  return buf;
+}
+
+/// What is wrong with `path` (lstat's `st`) as a file or folder that code is loaded from or below,
+/// or "": owned by a user other than root and this one, or writable by others or its group. A
+/// sticky bit excuses the write bits only of an ancestor (`holds_code` false), as on /tmp:
+/// there no one can rename or remove what another user made; in the folder that holds the
+/// libraries anyone could still add one.
+std::string trust_problem(const std::filesystem::path& path, const struct stat& st,
+                          bool holds_code) {
+  if (st.st_uid != 0 && st.st_uid != ::geteuid())
+    return "'" + path.string() + "' is owned by uid " + std::to_string(st.st_uid) +
+           ", neither root nor this user (uid " + std::to_string(::geteuid()) + ")";
+  const bool sticky = (st.st_mode & S_ISVTX) != 0 && S_ISDIR(st.st_mode);
+  if ((st.st_mode & (S_IWOTH | S_IWGRP)) != 0 && (holds_code || !sticky))
+    return "'" + path.string() + "' is writable by " +
+           ((st.st_mode & S_IWOTH) != 0 ? "others" : "its group") + " (mode " +
+           mode_text(st.st_mode) + (S_ISDIR(st.st_mode) && !sticky ? ", no sticky bit" : "") + ")";
+  return "";
+}
+
+/// What makes the folder `dir` (canonical) untrustworthy to load code from: the folder itself
+/// or any folder above it up to `/` (trust_problem), or "".
+std::string folder_problem(const std::filesystem::path& dir) {
+  bool holds_code = true;
+  for (std::filesystem::path p = dir;; p = p.parent_path()) {
+    struct stat st {};
+    if (::lstat(p.c_str(), &st) != 0) return "cannot stat '" + p.string() + "'";
+    if (std::string why = trust_problem(p, st, holds_code); !why.empty()) return why;
+    if (p.parent_path() == p) return "";  // `/`
+    holds_code = false;
+  }
+}
+
+/// Why the plugin library `file` must not be loaded (trust_problem of the file it resolves to
+/// and of that file's folders), or "". A link names where it leads.
+std::string file_trust_problem(const std::filesystem::path& file) {
+  std::error_code ec;
+  const std::filesystem::path real = std::filesystem::canonical(file, ec);
+  if (ec) return "cannot resolve it: " + ec.message();
+  struct stat st {};
+  std::string why = ::stat(real.c_str(), &st) != 0 ? "cannot stat '" + real.string() + "'"
+                                                   : trust_problem(real, st, true);
+  if (why.empty()) why = folder_problem(real.parent_path());
+  if (why.empty()) return "";
+  const bool link = std::filesystem::is_symlink(file, ec);
+  return (link ? "a link to '" + real.string() + "': " : "") + why + "; refusing to load it";
+}
+
 }  // namespace
 
 std::filesystem::path default_plugin_dir() {
@@ -74,6 +129,9 @@ std::vector<std::filesystem::path> plugin_search_path(
 }
 
 void load_plugin(Registry& registry, const std::filesystem::path& file) {
+  // The file and every folder above where it really is, as for load_plugins' folders.
+  if (std::string why = file_trust_problem(file); !why.empty())
+    throw Error(file.string() + ": " + why);
   // dlopen maps a truncated file's segments anyway and dies of SIGBUS reading them.
   if (std::string why = elf_shared_object_problem(file); !why.empty())
     throw Error(file.string() + ": " + why);
@@ -127,12 +185,13 @@ void load_plugins(Registry& registry, const std::vector<std::filesystem::path>& 
   for (const auto& dir : plugin_search_path(extra)) {
     std::error_code ec;
     if (!std::filesystem::is_directory(dir, ec)) continue;
-    auto canonical = std::filesystem::weakly_canonical(dir, ec);
-    if (!seen.insert(ec ? dir : canonical).second) continue;
-    const auto perms = std::filesystem::status(dir, ec).permissions();
-    if ((perms & std::filesystem::perms::others_write) != std::filesystem::perms::none) {
-      registry.failed_plugins()[dir.string()] =
-          "folder is world-writable; refusing to load code from it";
+    const auto canonical = std::filesystem::canonical(dir, ec);
+    if (ec) continue;
+    if (!seen.insert(canonical).second) continue;
+    // The folder's real place and every folder above it: whoever can write to one of them can
+    // put other code in place of these libraries.
+    if (std::string why = folder_problem(canonical); !why.empty()) {
+      registry.failed_plugins()[dir.string()] = why + "; refusing to load code below it";
       continue;
     }
     std::vector<std::filesystem::path> files;
