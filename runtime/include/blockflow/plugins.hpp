@@ -31,8 +31,10 @@ std::filesystem::path default_plugin_dir();
 void load_plugin(Registry& registry, const std::filesystem::path& file);
 
 /// Loads every "*.so" file of every folder on the search path. A file that fails is recorded in
-/// registry.failed_plugins() (file -> reason) and loading goes on; a world-writable folder is
-/// skipped and recorded the same way.
+/// registry.failed_plugins() (file -> reason) and loading goes on. A folder or file that another
+/// user could have written (docs/writing-a-plugin.md, "Search path and failures") is skipped
+/// and recorded the same way, as is a file that is not a whole ELF shared object for this
+/// machine.
 void load_plugins(Registry& registry, const std::vector<std::filesystem::path>& extra = {});
 
 }  // namespace blockflow
