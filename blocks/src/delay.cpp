@@ -43,7 +43,7 @@ class TransportDelay final : public Batched<TransportDelay> {
     declare_update_keeps_outputs(delay_ * inv_dt_ >= 5);
     // Samples needed: the delay span plus the interpolation stencil.
     history_.assign(history_capacity(params_, "delay", std::ceil(delay_ * inv_dt_) + 4,
-                                     delay_ * inv_dt_, w_, b.max_buffer_bytes),
+                                     delay_ * inv_dt_, w_, b),
                     w_);
   }
 

@@ -158,17 +158,16 @@ class Metrics final : public Batched<Metrics> {
   }
 
   void configure_lag(const BuildInfo& b) {
-    auto refuse = [&](double bytes) {
-      params_.fail("max_lag", "needs lag buffers of " + mebibytes(bytes) +
-                                  " (max_lag/dt = " + Params::show(max_lag_ / b.dt) +
-                                  " samples x width " + std::to_string(w_) + "), more than the " +
-                                  mebibytes(b.max_buffer_bytes) + " limit");
+    const auto need = [&](double bytes) {
+      return "needs lag buffers of " + mebibytes(bytes) +
+             " (max_lag/dt = " + Params::show(max_lag_ / b.dt) + " samples x width " +
+             std::to_string(w_) + ")";
     };
     // Two rings of max_lag/dt samples at the least: refused before the counts below become
     // integers, which a huge max_lag or lag_step would overflow.
     if (const double least = 2 * (max_lag_ / b.dt) * (8.0 * static_cast<double>(w_) + 1);
-        least > static_cast<double>(b.max_buffer_bytes))
-      refuse(least);
+        !b.buffer_refusal(least).empty())
+      params_.fail("max_lag", need(least) + ", " + b.buffer_refusal(least));
     std::int64_t stride;  // h / dt
     if (lag_step_ > 0) {
       if (lag_step_ > max_lag_)
@@ -191,7 +190,7 @@ class Metrics final : public Batched<Metrics> {
     const double bytes = 2 * static_cast<double>(std::bit_ceil(static_cast<std::uint64_t>(span))) *
                              (8.0 * static_cast<double>(w_) + 1) +
                          (2 * k + 1) * 8.0 * static_cast<double>(w_ + 1);
-    if (bytes > static_cast<double>(b.max_buffer_bytes)) refuse(bytes);
+    charge_buffer(params_, "max_lag", b, bytes, need(bytes));
     // Shifts reach max_lag on both sides: keep the estimate's samples whose partners exist.
     const double margin = k * static_cast<double>(stride) * b.dt * (1 - 1e-12);
     lag_from_ = std::max(t_from_, b.t_start + margin);

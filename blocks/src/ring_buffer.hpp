@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "blockflow/params.hpp"
+#include "util.hpp"
 
 namespace blockflow::builtin {
 
@@ -149,22 +150,22 @@ class RingHistory {
   std::vector<double> data_;
 };
 
-/// The capacity (the next power of two) for `need` samples of width w. Fails parameter `key`
-/// (the delay that sized the buffer, `samples` = key/dt) when that history would take more than
-/// max_bytes. A `need` beyond any integer type is refused on its lower bound need * 8 w.
+/// The capacity (the next power of two) for `need` samples of width w, charged to the run's
+/// buffers (BuildInfo::budget). Fails parameter `key` (the delay that sized the buffer, `samples`
+/// = key/dt) when that history does not fit in what is left of the limit. A `need` beyond any
+/// integer type is refused on its lower bound need * 8 w.
 inline std::uint64_t history_capacity(const Params& p, const std::string& key, double need,
-                                      double samples, std::size_t w, std::size_t max_bytes) {
-  const double width = static_cast<double>(w), limit = static_cast<double>(max_bytes);
+                                      double samples, std::size_t w, const BuildInfo& b) {
+  const double width = static_cast<double>(w);
   double bytes = need * 8.0 * width;  // at least this: capacity >= need
   std::uint64_t capacity = 0;
   if (need < 0x1p62) {
     capacity = std::bit_ceil(static_cast<std::uint64_t>(need));
     bytes = static_cast<double>(capacity) * 8.0 * width;
   }
-  if (!(bytes <= limit))
-    p.fail(key, "needs a history buffer of " + mebibytes(bytes) + " (" + key +
-                    "/dt = " + Params::show(samples) + " samples x width " + std::to_string(w) +
-                    "), more than the " + mebibytes(max_bytes) + " limit");
+  charge_buffer(p, key, b, bytes,
+                "needs a history buffer of " + mebibytes(bytes) + " (" + key + "/dt = " +
+                    Params::show(samples) + " samples x width " + std::to_string(w) + ")");
   return capacity;
 }
 

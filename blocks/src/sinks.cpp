@@ -414,9 +414,10 @@ class MemorySink final : public RecordingSink {
   void configure_sink(const Configuration& c) override {
     const BuildInfo& b = *c.build;
     const double bytes = static_cast<double>(rows_expected_) * columns_.size() * 8.0;
-    if (bytes > static_cast<double>(b.max_buffer_bytes))
-      params_.fail("every", "recording would need " + mebibytes(bytes) + ", more than the " +
-                                mebibytes(b.max_buffer_bytes) + " limit: record less often");
+    if (const std::string why = b.buffer_refusal(bytes); !why.empty())
+      params_.fail("every",
+                   "recording would need " + mebibytes(bytes) + ", " + why + ": record less often");
+    b.charge_buffer(bytes);
     rec_.columns = columns_;
   }
   void start_sink() override {

@@ -5,9 +5,26 @@
 #include <string>
 #include <vector>
 
+#include "blockflow/block.hpp"
 #include "blockflow/params.hpp"
 
 namespace blockflow::builtin {
+
+/// Charges `bytes` to the run's buffers (BuildInfo::budget) before they are allocated, or fails
+/// parameter `key` with `need` ("needs a history buffer of 24 MiB (...)") and why they do not
+/// fit: more than the limit, or more than the signals and the blocks before leave of it.
+inline void charge_buffer(const Params& p, const std::string& key, const BuildInfo& b, double bytes,
+                          const std::string& need) {
+  if (const std::string why = b.buffer_refusal(bytes); !why.empty()) p.fail(key, need + ", " + why);
+  b.charge_buffer(bytes);
+}
+
+/// The same from a block's constructor, with the build its Params belong to (Params::build();
+/// a block made outside a build is held to BuildInfo's default limit alone).
+inline void charge_buffer(const Params& p, const std::string& key, double bytes,
+                          const std::string& need) {
+  charge_buffer(p, key, p.build() ? *p.build() : BuildInfo{}, bytes, need);
+}
 
 /// Broadcasts a vector parameter of length 1 to `width`, or checks that its length is `width`.
 inline std::vector<double> fit_width(const Params& p, const std::string& key, std::vector<double> v,

@@ -47,9 +47,7 @@ class VariableDelay final : public Batched<VariableDelay> {
     // Samples needed: the largest delay span plus the interpolation stencil. Checked before
     // anything is allocated.
     const double need = std::ceil(max_delay_ * inv_dt_) + 4;
-    history_.assign(
-        history_capacity(params_, "max_delay", need, max_delay_ * inv_dt_, w_, b.max_buffer_bytes),
-        w_);
+    history_.assign(history_capacity(params_, "max_delay", need, max_delay_ * inv_dt_, w_, b), w_);
   }
 
   void do_initialize(double, Vec) override { history_.clear(); }

@@ -68,6 +68,7 @@ class DiagramAssembler {
     read_plots();
     check_drivers();
     resolve_widths();
+    charge_signals();
     configure_blocks();
     check_step_stability();
     check_inputs_are_not_written();
@@ -139,6 +140,8 @@ class DiagramAssembler {
         options_.input_dir ? *options_.input_dir : std::filesystem::path(file_).parent_path();
     if (info.input_dir.empty()) info.input_dir = ".";
     info.max_buffer_bytes = options_.max_buffer_bytes;
+    d_->budget_ = MemoryBudget(options_.max_buffer_bytes);
+    info.budget = &d_->budget_;
     info.allow_outside_paths = options_.allow_outside_paths;
     std::string solver = "rk4";
     if (sim.contains("solver")) {
@@ -592,6 +595,19 @@ class DiagramAssembler {
                  " in this run, which would replace the data it reads");
   }
 
+  /// Charges the signals (every output port) to the run's budget before the blocks are
+  /// configured: what a block allocates per element of its signals is then bounded too.
+  void charge_signals() {
+    double nsig = 0;
+    for (const auto& widths : out_w_)
+      for (int w : widths)
+        nsig += w;
+    const double bytes = 8.0 * nsig;
+    if (const std::string why = d_->budget_.refusal(bytes); !why.empty())
+      fail("/blocks", "the diagram's signals would need " + mebibytes(bytes) + ", " + why);
+    d_->budget_.charge(bytes);
+  }
+
   void configure_blocks() {
     for (std::size_t b = 0; b < nodes_.size(); ++b) {
       std::vector<std::string> sources;
@@ -684,10 +700,12 @@ class DiagramAssembler {
       x_offset[b] = nx;
       nx += nodes_[b].block->num_states();
     }
-    const double bytes = 8.0 * static_cast<double>(nsig + nx);
-    if (bytes > static_cast<double>(options_.max_buffer_bytes))
-      fail("/blocks", "the diagram's signals and states would need " + mebibytes(bytes) +
-                          ", more than the limit of " + mebibytes(options_.max_buffer_bytes));
+    // The signals are charged before the blocks were configured (charge_signals).
+    const double bytes = 8.0 * static_cast<double>(nx);
+    if (const std::string why = d_->budget_.refusal(bytes, "the signals and the blocks");
+        !why.empty())
+      fail("/blocks", "the diagram's states would need " + mebibytes(bytes) + ", " + why);
+    d_->budget_.charge(bytes);
     if (nx > UINT32_MAX || nodes_.size() > UINT32_MAX)  // the call records' 32-bit indices
       fail("/blocks", "the diagram has " + std::to_string(nodes_.size()) + " blocks and " +
                           std::to_string(nx) + " states; the limit is 4294967295 of each");

@@ -13,6 +13,7 @@
 // whole diagram. Public entry points are non-virtual and forward to protected do_* hooks.
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <bit>
 #include <complex>
@@ -26,6 +27,7 @@
 #include <optional>
 #include <span>
 #include <string>
+#include <string_view>
 #include <type_traits>
 #include <vector>
 
@@ -47,6 +49,42 @@ struct PortSpec {
   bool feedthrough = true;  ///< inputs only: y depends on this input at the same instant
 };
 
+/// The memory a run may take for what grows with its input, BuildOptions::max_buffer_bytes
+/// (`--max-buffer-mb`) in all: delay histories, recordings and their column names, tables read
+/// from files or parameters, realisations, the diagram's signals and states. The build charges
+/// it as blocks are made and configured; each block asks, before it allocates, whether what is
+/// left holds its need, and charges it. Build time only: a run allocates nothing more.
+class MemoryBudget {
+ public:
+  explicit MemoryBudget(std::size_t limit) : limit_(limit) {}
+  std::size_t limit() const { return limit_; }
+  std::size_t used() const { return used_; }
+  std::size_t remaining() const { return limit_ - used_; }
+  /// Whether `bytes` more fit in what is left (false for NaN).
+  bool fits(double bytes) const { return bytes <= static_cast<double>(remaining()); }
+  /// "" when `bytes` more fit; otherwise why not, to follow what needs them ("needs a history
+  /// buffer of 512 MiB, "): "more than the 600 MiB limit (--max-buffer-mb)" when nothing is
+  /// charged yet, else "and the signals and the blocks before it already take 100 MiB: 612 MiB
+  /// in all, more than the 600 MiB limit (--max-buffer-mb)", `others` naming what took them.
+  std::string refusal(double bytes,
+                      std::string_view others = "the signals and the blocks before it") const {
+    if (fits(bytes)) return {};
+    const std::string limit = "more than the " + mebibytes(limit_) + " limit (--max-buffer-mb)";
+    if (used_ == 0) return limit;
+    return "and " + std::string(others) + " already take " + mebibytes(used_) + ": " +
+           mebibytes(static_cast<double>(used_) + bytes) + " in all, " + limit;
+  }
+  /// Takes `bytes` that fit (refusal() said so).
+  void charge(double bytes) {
+    BLOCKFLOW_ASSERT(fits(bytes));
+    used_ += std::min(remaining(), static_cast<std::size_t>(std::max(bytes, 0.0)));
+  }
+
+ private:
+  std::size_t limit_;
+  std::size_t used_ = 0;
+};
+
 /// The run's time grid and limits, fixed when the diagram is built.
 struct BuildInfo {
   double t_start = 0;
@@ -55,8 +93,21 @@ struct BuildInfo {
   std::int64_t steps = 0;                     ///< number of major steps, (t_end - t_start) / dt
   std::filesystem::path output_dir = ".";     ///< where sinks write
   std::filesystem::path input_dir = ".";      ///< where sources read (the graph file's folder)
-  std::size_t max_buffer_bytes = 1ull << 30;  ///< refuse blocks that would allocate more
+  std::size_t max_buffer_bytes = 1ull << 30;  ///< the limit of `budget`, for messages
   bool allow_outside_paths = false;  ///< let sinks and sources leave output_dir / input_dir
+  /// What is left of max_buffer_bytes for the whole run, charged by every block that allocates
+  /// with its input; nullptr outside Diagram::build (a block made on its own), where each block
+  /// is held to max_buffer_bytes alone. Use buffer_refusal() and charge_buffer().
+  MemoryBudget* budget = nullptr;
+
+  /// "" when `bytes` more fit in the run's buffers, else why not (MemoryBudget::refusal).
+  std::string buffer_refusal(double bytes) const {
+    return budget ? budget->refusal(bytes) : MemoryBudget(max_buffer_bytes).refusal(bytes);
+  }
+  /// Charges `bytes` that buffer_refusal() accepted to the run's budget.
+  void charge_buffer(double bytes) const {
+    if (budget) budget->charge(bytes);
+  }
 };
 
 class Block;

@@ -46,6 +46,8 @@ struct BuildOptions {
   /// Folder that relative source paths (csv_source) resolve against; by default the folder of
   /// the graph file.
   std::optional<std::filesystem::path> input_dir;
+  /// The most the run may take for what grows with the graph, every block's buffers, the
+  /// signals and the states together (MemoryBudget; the CLI's --max-buffer-mb).
   std::size_t max_buffer_bytes = std::size_t{1} << 30;
   bool allow_outside_paths = false;
   /// Files the caller writes itself in output_dir (name -> who, for messages), which no sink or
@@ -163,6 +165,7 @@ class Diagram {
   [[noreturn, gnu::cold, gnu::noinline]] void report_non_finite(double t) const;
 
   BuildInfo info_;
+  MemoryBudget budget_{0};  // the run's buffers, charged by the build; info_.budget points here
   std::vector<ConnectionInfo> connections_;  // described by the builder; never read by run()
   std::vector<PlotSpec> plots_;
   std::string solver_name_;

@@ -1,0 +1,127 @@
+// Untrusted input within bounds: the buffer limit (BuildOptions::max_buffer_bytes,
+// --max-buffer-mb) is the run's total, checked before anything is allocated, and `validate`
+// neither hangs nor takes long on any input.
+#include <chrono>
+
+#include <fcntl.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+#include "support.hpp"
+
+namespace blockflow::test {
+namespace {
+
+const json kSim = {{"t_end", 1}, {"dt", 0.001}};
+
+GraphError error_of(const json& doc, const BuildOptions& opts = {}) {
+  try {
+    build(doc, opts);
+  } catch (const GraphError& e) {
+    return e;
+  }
+  ADD_FAILURE() << "expected a GraphError";
+  return GraphError("", "", "");
+}
+
+/// `blockflow validate` on `graph` with `args`, stopped after 20 s; its time in seconds and the
+/// largest resident set of the children so far in KiB (each test runs in a process of its own).
+struct Timed {
+  CommandResult r;
+  double seconds = 0;
+  long max_rss_kib = 0;
+};
+Timed validate(const std::filesystem::path& graph, const std::string& args = "") {
+  const auto start = std::chrono::steady_clock::now();
+  Timed t;
+  t.r = run_command("timeout 20 " + std::string(BLOCKFLOW_EXE) + " validate " + graph.string() +
+                    " " + args);
+  t.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  rusage u{};
+  getrusage(RUSAGE_CHILDREN, &u);
+  t.max_rss_kib = u.ru_maxrss;
+  return t;
+}
+
+void write_graph(const std::filesystem::path& file, const json& doc) {
+  write_file(file, doc.dump());
+}
+
+// ---- the limit is the run's total -------------------------------------------------------------
+
+/// `n` transport delays in a chain, each with 2^17 samples (1 MiB) of history.
+json chain_of_delays(int n) {
+  json blocks = {{"src", {{"type", "sine"}}}}, conns = json::array();
+  std::string prev = "src";
+  for (int i = 1; i <= n; ++i) {
+    const std::string id = "d" + std::to_string(i);
+    blocks[id] = {{"type", "transport_delay"}, {"params", {{"delay", 131}}}};
+    conns.push_back({{"from", prev + ".y"}, {"to", id + ".u"}});
+    prev = id;
+  }
+  blocks["sink"] = {{"type", "memory_sink"}, {"params", {{"inputs", {"u"}}}}};
+  conns.push_back({{"from", prev + ".y"}, {"to", "sink.u"}});
+  return graph(kSim, blocks, conns);
+}
+
+TEST(BufferLimit, IsTheTotalOfAllBlocks) {
+  const BuildOptions limit{.max_buffer_bytes = 3 * 1048576 + 524288};  // 3.5 MiB
+  // Three fit: 3 MiB of histories, the signals and a recording of 1001 rows.
+  EXPECT_NO_THROW(build(chain_of_delays(3), limit));
+  // Six delays, each of them well under the limit: the fourth is the one over it.
+  const GraphError e = error_of(chain_of_delays(6), limit);
+  EXPECT_EQ(e.pointer(), "/blocks/d4/params/delay") << e.what();
+  EXPECT_THAT(e.message(), testing::HasSubstr("needs a history buffer of 1 MiB"));
+  EXPECT_THAT(e.message(), testing::HasSubstr("the signals and the blocks before it already take "
+                                              "3 MiB: 4 MiB in all, more than the 3.5 MiB limit "
+                                              "(--max-buffer-mb)"));
+  // The same through the CLI, in MiB.
+  TempDir dir;
+  write_graph(dir / "six.json", chain_of_delays(6));
+  const Timed t = validate(dir / "six.json", "--max-buffer-mb 3.5");
+  EXPECT_EQ(t.r.status, 2) << t.r.err;
+  EXPECT_THAT(t.r.err, testing::HasSubstr("/blocks/d4/params/delay: needs a history buffer"));
+  EXPECT_THAT(t.r.err, testing::HasSubstr("more than the 3.5 MiB limit"));
+}
+
+TEST(BufferLimit, CountsEveryKindOfBlockTogether) {
+  // A variable delay, a metrics block with lag buffers and a recording: each alone fits.
+  const json blocks = {
+      {"src", {{"type", "sine"}}},
+      {"d", {{"type", "constant"}, {"params", {{"value", 0.5}}}}},
+      {"vd", {{"type", "variable_delay"}, {"params", {{"max_delay", 60}}}}},  // 2^16 x 8: 0.5 MiB
+      {"m", {{"type", "metrics"}, {"params", {{"max_lag", 30}}}}},  // 2 rings of 2^15: 0.56 MiB
+      {"rec", {{"type", "memory_sink"}, {"params", {{"inputs", {"u"}}}}}}};
+  const json conns = {{{"from", "src.y"}, {"to", "vd.u"}},
+                      {{"from", "d.y"}, {"to", "vd.delay"}},
+                      {{"from", "vd.y"}, {"to", "m.estimate"}},
+                      {{"from", "src.y"}, {"to", "m.reference"}},
+                      {{"from", "vd.y"}, {"to", "rec.u"}}};
+  const json doc = graph({{"t_end", 60}, {"dt", 0.001}}, blocks, conns);  // recording: 0.92 MiB
+  EXPECT_NO_THROW(build(doc, {.max_buffer_bytes = 3 << 20}));
+  const GraphError e = error_of(doc, {.max_buffer_bytes = 3 << 19});
+  EXPECT_THAT(e.message(), testing::HasSubstr("already take")) << e.what();
+  EXPECT_THAT(e.message(), testing::HasSubstr("more than the 1.5 MiB limit")) << e.what();
+}
+
+TEST(BufferLimit, CountsTheStates) {
+  // 1100 lowpasses of order 64: 70400 states, 0.537 MiB, after 0.5 MiB of history.
+  json blocks = {{"src", {{"type", "sine"}}},
+                 {"d", {{"type", "transport_delay"}, {"params", {{"delay", 65}}}}}};
+  json conns = {{{"from", "src.y"}, {"to", "d.u"}}};
+  for (int i = 0; i < 1100; ++i) {
+    const std::string id = "f" + std::to_string(i);
+    blocks[id] = {{"type", "lowpass"}, {"params", {{"tau", 1}, {"order", 64}}}};
+    conns.push_back({{"from", "src.y"}, {"to", id + ".u"}});
+  }
+  const GraphError e = error_of(graph(kSim, blocks, conns), {.max_buffer_bytes = 1 << 20});
+  EXPECT_EQ(e.pointer(), "/blocks") << e.what();
+  EXPECT_THAT(e.message(), testing::HasSubstr("the diagram's states would need 0.537 MiB, and the "
+                                              "signals and the blocks already take 0.508 MiB"));
+}
+
+}  // namespace
+}  // namespace blockflow::test
