@@ -123,5 +123,58 @@ TEST(BufferLimit, CountsTheStates) {
                                               "signals and the blocks already take 0.508 MiB"));
 }
 
+// ---- what grows with the input is counted before it is made -----------------------------------
+
+/// A csv_sink of `inputs` inputs, each the same signal of width 100 x `width` (a mux of 100
+/// copies of a constant).
+json wide_sink(int width, int inputs) {
+  json blocks = {{"c", {{"type", "constant"}, {"params", {{"value", std::vector<int>(width, 0)}}}}},
+                 {"mux", {{"type", "mux"}, {"params", {{"inputs", 100}}}}}};
+  json conns = json::array();
+  for (int i = 0; i < 100; ++i)
+    conns.push_back({{"from", "c.y"}, {"to", "mux.u" + std::to_string(i)}});
+  std::vector<std::string> names;
+  for (int i = 0; i < inputs; ++i) {
+    names.push_back("s" + std::to_string(i));
+    conns.push_back({{"from", "mux.y"}, {"to", "sink." + names.back()}});
+  }
+  blocks["sink"] = {{"type", "csv_sink"}, {"params", {{"path", "wide.csv"}, {"inputs", names}}}};
+  return graph(kSim, blocks, conns);
+}
+
+TEST(BufferLimit, AWideCsvSinkIsRefusedBeforeItsColumnNamesAreMade) {
+  // 20 million columns (20 inputs of width 1 million) from a graph of 25 kB: their names alone
+  // took gigabytes and seconds before the sink was refused.
+  TempDir dir;
+  const json doc = wide_sink(10000, 20);
+  write_graph(dir / "wide.json", doc);
+  ASSERT_LT(doc.dump().size(), 30000u);
+  const Timed t = validate(dir / "wide.json", "--out " + (dir / "out").string());
+  EXPECT_EQ(t.r.status, 2) << t.r.err;
+  EXPECT_THAT(t.r.err, testing::HasSubstr("/blocks/sink/params/inputs: its 20000001 columns' "
+                                          "names and buffers need"));
+  EXPECT_THAT(t.r.err, testing::HasSubstr("more than the 1024 MiB limit")) << t.r.err;
+  EXPECT_LT(t.seconds, 1.0);
+  EXPECT_LT(t.max_rss_kib, 200 * 1024) << "the names were made";
+  // Columns of a width-1000 signal ("mux.y[999]"): 24 bytes of text and a std::string each, and
+  // 25 bytes of row buffer; a sink that fits is not refused.
+  EXPECT_NO_THROW(build(wide_sink(10, 1), {.output_dir = dir / "out"}));
+  const GraphError e =
+      error_of(wide_sink(10, 1), {.output_dir = dir / "out", .max_buffer_bytes = 64 << 10});
+  EXPECT_EQ(e.pointer(), "/blocks/sink/params/inputs") << e.what();
+}
+
+TEST(BufferLimit, AnNpySinkAndAMemorySinkCountTheirNamesToo) {
+  for (const char* type : {"npy_sink", "memory_sink"}) {
+    json doc = wide_sink(10000, 20);
+    doc["blocks"]["sink"]["type"] = type;
+    if (std::string(type) == "memory_sink") doc["blocks"]["sink"]["params"].erase("path");
+    const auto start = std::chrono::steady_clock::now();
+    const GraphError e = error_of(doc, {.output_dir = "/nonexistent"});
+    EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 1.0);
+    EXPECT_EQ(e.pointer(), "/blocks/sink/params/inputs") << type << ": " << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace blockflow::test

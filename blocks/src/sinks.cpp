@@ -47,6 +47,17 @@ class RecordingSink : public Block {
 
  protected:
   void do_configure(const Configuration& c) override {
+    // The columns' names are counted before they are made: a wide signal has millions of them.
+    double columns = 1, text = 1;  // "t"
+    for (std::size_t p = 0; p < c.input_widths.size(); ++p) {
+      const double w = c.input_widths[p], n = static_cast<double>(c.input_sources[p].size());
+      columns += w;
+      text += c.input_widths[p] == 1 ? n : w * (n + 2) + index_digits(c.input_widths[p]);
+    }
+    const double bytes = columns * (sizeof(std::string) + 1) + text + buffer_bytes(columns, text);
+    charge_buffer(params_, "inputs", *c.build, bytes,
+                  "its " + std::to_string(static_cast<std::uint64_t>(columns)) +
+                      " columns' names and buffers need " + mebibytes(bytes));
     columns_ = {"t"};
     for (std::size_t p = 0; p < c.input_widths.size(); ++p) {
       if (c.input_widths[p] == 1) {
@@ -73,9 +84,20 @@ class RecordingSink : public Block {
   }
   void do_outputs(double, ConstVec, Inputs, Outputs) override {}
 
+  /// The bytes the sink keeps for `columns` columns whose names have `text` bytes in all, beyond
+  /// the names themselves (a header, a row buffer).
+  virtual double buffer_bytes(double /*columns*/, double /*text*/) const { return 0; }
   virtual void configure_sink(const Configuration&) {}
   virtual void start_sink() {}
   virtual void write_row(double t, Inputs u) = 0;
+
+  /// The digits of 0, 1, ..., w - 1 in all: the indices of a width-w signal's column names.
+  static double index_digits(int w) {
+    double digits = 0;
+    for (double lo = 0, hi = 10, d = 1; lo < w; lo = hi, hi *= 10, ++d)
+      digits += (std::min(hi, static_cast<double>(w)) - lo) * d;
+    return digits;
+  }
 
   Params params_;
   std::int64_t every_;
@@ -102,6 +124,13 @@ class FileSink : public RecordingSink {
 
   /// The bytes the file starts with, before any row.
   virtual std::string file_header() const = 0;
+
+  /// The header (at most the names and a separator each) and the row buffer.
+  double buffer_bytes(double columns, double text) const override {
+    return text + columns +
+           std::max(static_cast<double>(kBufferBytes),
+                    static_cast<double>(column_bytes_) * columns);
+  }
 
   /// A header that counts its rows is written again from its count on after each flush: the
   /// count's text for `rows` rows and the rest of the header, into `out`. Its place in the file
@@ -296,6 +325,13 @@ class NpySink final : public FileSink {
   explicit NpySink(const Params& p) : FileSink(p, sizeof(double)) {}
 
  protected:
+  /// Besides the file's header and row buffer, the header's text twice (the fields, and the
+  /// text up to the row count): each name's byte is at most 4 characters there (\xHH), and a
+  /// field adds 16 more.
+  double buffer_bytes(double columns, double text) const override {
+    return FileSink::buffer_bytes(columns, text) + 2 * (4 * text + 16 * columns);
+  }
+
   void configure_sink(const Configuration& c) override {
     // A record cannot have two fields of one name (numpy.load refuses the file), and the names
     // are text (a header holds them as Python strings).
@@ -411,6 +447,10 @@ class MemorySink final : public RecordingSink {
   const Recording* recording() const override { return &rec_; }
 
  protected:
+  /// The recording's copy of the names (its rows are charged in configure_sink).
+  double buffer_bytes(double columns, double text) const override {
+    return columns * (sizeof(std::string) + 1) + text;
+  }
   void configure_sink(const Configuration& c) override {
     const BuildInfo& b = *c.build;
     const double bytes = static_cast<double>(rows_expected_) * columns_.size() * 8.0;
