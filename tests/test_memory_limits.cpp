@@ -176,5 +176,27 @@ TEST(BufferLimit, AnNpySinkAndAMemorySinkCountTheirNamesToo) {
   }
 }
 
+TEST(BufferLimit, APolynomialIsRefusedBeforeItsRowsArePadded) {
+  // One row of 20000 coefficients among 2000 of one: 305 MiB once padded, from 48 kB of JSON.
+  json rows = json::array({std::vector<int>(20000, 1)});
+  for (int i = 0; i < 2000; ++i)
+    rows.push_back({1});
+  const json doc = graph({{"t_end", 1}, {"dt", 1}},
+                         {{"p", {{"type", "polynomial"}, {"params", {{"coefficients", rows}}}}},
+                          {"sink", {{"type", "memory_sink"}, {"params", {{"inputs", {"u"}}}}}}},
+                         {{{"from", "p.y"}, {"to", "sink.u"}}});
+  const GraphError e = error_of(doc, {.max_buffer_bytes = 1 << 20});
+  EXPECT_EQ(e.pointer(), "/blocks/p/params/coefficients") << e.what();
+  EXPECT_THAT(e.message(), testing::HasSubstr("needs a table of 305.33 MiB (2001 rows padded to "
+                                              "the longest, 20000 coefficients"));
+  // Rows of one length fit as before.
+  EXPECT_NO_THROW(build(
+      graph({{"t_end", 1}, {"dt", 1}},
+            {{"p", {{"type", "polynomial"}, {"params", {{"coefficients", {{1, 2}, {3, 4}}}}}}},
+             {"sink", {{"type", "memory_sink"}, {"params", {{"inputs", {"u"}}}}}}},
+            {{{"from", "p.y"}, {"to", "sink.u"}}}),
+      {.max_buffer_bytes = 1 << 20}));
+}
+
 }  // namespace
 }  // namespace blockflow::test

@@ -115,6 +115,13 @@ class Polynomial final : public Batched<Polynomial, AnalyticSource> {
     // Derivative d of each row, highest power first, padded to one stride: coef_[(i*(m+1)+d)*L].
     for (const auto& r : rows)
       len_ = std::max(len_, r.size());
+    // Checked before the padding: one long row among many short ones would multiply the graph.
+    const double bytes =
+        8.0 * static_cast<double>(rows.size()) * (m_ + 1) * static_cast<double>(len_);
+    charge_buffer(p, "coefficients", bytes,
+                  "needs a table of " + mebibytes(bytes) + " (" + std::to_string(rows.size()) +
+                      " rows padded to the longest, " + std::to_string(len_) + " coefficients, x " +
+                      std::to_string(m_ + 1) + " for the derivatives)");
     coef_.assign(rows.size() * static_cast<std::size_t>(m_ + 1) * len_, 0.0);
     for (std::size_t i = 0; i < rows.size(); ++i) {
       std::vector<double> q = rows[i];
