@@ -198,5 +198,37 @@ TEST(BufferLimit, APolynomialIsRefusedBeforeItsRowsArePadded) {
       {.max_buffer_bytes = 1 << 20}));
 }
 
+TEST(TransferFunction, AHugeOrderIsRefusedQuickly) {
+  // Thousands of coefficients were an O(n^3) eigenvalue solve: minutes.
+  TempDir dir;
+  const json doc =
+      graph(kSim,
+            {{"src", {{"type", "sine"}}},
+             {"tf",
+              {{"type", "transfer_function"},
+               {"params", {{"numerator", {1}}, {"denominator", std::vector<double>(5000, 1.0)}}}}},
+             {"sink", {{"type", "memory_sink"}, {"params", {{"inputs", {"u"}}}}}}},
+            {{{"from", "src.y"}, {"to", "tf.u"}}, {{"from", "tf.y"}, {"to", "sink.u"}}});
+  write_graph(dir / "tf.json", doc);
+  const Timed t = validate(dir / "tf.json");
+  EXPECT_EQ(t.r.status, 2) << t.r.err;
+  EXPECT_THAT(t.r.err, testing::HasSubstr("/blocks/tf/params/denominator: has 5000 coefficients: "
+                                          "the order (its length minus 1) must be in [0, 64], "
+                                          "got 4999"));
+  EXPECT_LT(t.seconds, 2.0);
+  // Order 64 is taken, and its realisation is counted against the limit.
+  json ok = doc;
+  ok["blocks"]["tf"]["params"]["denominator"] = std::vector<double>(65, 1.0);
+  ok["blocks"]["tf"]["params"]["denominator"][64] = 0.5;
+  try {
+    build(ok);
+  } catch (const GraphError& e) {  // such a denominator may well not be stable at this dt
+    EXPECT_THAT(e.message(), testing::Not(testing::HasSubstr("order"))) << e.what();
+  }
+  const GraphError small = error_of(ok, {.max_buffer_bytes = 64 << 10});
+  EXPECT_EQ(small.pointer(), "/blocks/tf/params/denominator") << small.what();
+  EXPECT_THAT(small.message(), testing::HasSubstr("its realisation (order 64) needs"));
+}
+
 }  // namespace
 }  // namespace blockflow::test

@@ -135,8 +135,17 @@ class TransferFunction final : public Batched<TransferFunction> {
   friend Batched<TransferFunction>;
 
  public:
+  /// The largest order (degree of D): the poles come from an n x n eigenvalue problem,
+  /// O(n^3), and roots of polynomials of higher degree are lost to rounding anyway.
+  static constexpr std::size_t kMaxOrder = 64;
+
   explicit TransferFunction(const Params& p) : num_(p.numbers("numerator")) {
     den_ = p.numbers("denominator");
+    if (den_.size() - 1 > kMaxOrder)
+      p.fail("denominator", "has " + std::to_string(den_.size()) +
+                                " coefficients: the order (its length minus 1) must be in [0, " +
+                                std::to_string(kMaxOrder) + "], got " +
+                                std::to_string(den_.size() - 1));
     if (den_[0] == 0)
       p.fail_at(p.raw("denominator").is_array() ? "denominator/0" : "denominator",
                 "leading coefficient must be non-zero (the denominator's degree is its length "
@@ -152,6 +161,12 @@ class TransferFunction final : public Batched<TransferFunction> {
                               " > denominator degree " + std::to_string(n) +
                               " (H(s) must be proper to be realised)");
     n_ = n;
+    // The realisation's vectors and the eigenvalue solver's: the companion matrix, its Hessenberg
+    // and Schur forms and their transformations (n x n each), and some vectors of n.
+    const double order = static_cast<double>(n);
+    const double bytes = 8.0 * (6 * order * order + 16 * order);
+    charge_buffer(p, "denominator", bytes,
+                  "its realisation (order " + std::to_string(n) + ") needs " + mebibytes(bytes));
     const double a0 = den_[0];
     std::vector<double> a(n + 1), b(n + 1, 0.0);
     for (std::size_t i = 0; i <= n; ++i)
@@ -238,16 +253,18 @@ void register_filters(Registry& r) {
          .inputs = {{"u", "inherited", "input (not direct feedthrough)"}},
          .outputs = {{"y", "as u", "the filtered input"}},
          .factory = [](const Params& p) { return make_block<Lowpass>(p); }});
-  r.add({.name = "transfer_function",
-         .doc = "Linear filter H(s) = N(s)/D(s) per element, coefficients highest power first; "
-                "must be proper (deg N <= deg D); direct feedthrough only when deg N = deg D. "
-                "Group delay: -d arg H/d omega at omega -> 0, from the coefficients.",
-         .params = {{"numerator", nullptr, "coefficients of N(s), highest power first"},
-                    {"denominator", nullptr,
-                     "coefficients of D(s), highest power first (leading one non-zero)"}},
-         .inputs = {{"u", "inherited", "input"}},
-         .outputs = {{"y", "as u", "the filtered input (zero initial state)"}},
-         .factory = [](const Params& p) { return make_block<TransferFunction>(p); }});
+  r.add(
+      {.name = "transfer_function",
+       .doc = "Linear filter H(s) = N(s)/D(s) per element, coefficients highest power first; "
+              "must be proper (deg N <= deg D); direct feedthrough only when deg N = deg D. "
+              "Group delay: -d arg H/d omega at omega -> 0, from the coefficients.",
+       .params = {{"numerator", nullptr, "coefficients of N(s), highest power first"},
+                  {"denominator", nullptr,
+                   "coefficients of D(s), highest power first (leading one non-zero); at most 65: "
+                   "order 64"}},
+       .inputs = {{"u", "inherited", "input"}},
+       .outputs = {{"y", "as u", "the filtered input (zero initial state)"}},
+       .factory = [](const Params& p) { return make_block<TransferFunction>(p); }});
 }
 
 }  // namespace blockflow::builtin
