@@ -230,5 +230,95 @@ TEST(TransferFunction, AHugeOrderIsRefusedQuickly) {
   EXPECT_THAT(small.message(), testing::HasSubstr("its realisation (order 64) needs"));
 }
 
+// ---- csv_source: regular files only, every line bounded ---------------------------------------
+
+json csv_graph(const std::string& path) {
+  return graph(kSim,
+               {{"src", {{"type", "csv_source"}, {"params", {{"path", path}}}}},
+                {"sink", {{"type", "memory_sink"}, {"params", {{"inputs", {"u"}}}}}}},
+               {{{"from", "src.y"}, {"to", "sink.u"}}});
+}
+
+TEST(CsvSourceFile, AFifoIsRefusedInsteadOfWaitedFor) {
+  TempDir dir;
+  ASSERT_EQ(::mkfifo((dir / "data.csv").c_str(), 0600), 0);
+  write_graph(dir / "g.json", csv_graph("data.csv"));
+  const Timed t = validate(dir / "g.json");  // a hang is killed after 20 s: status 124
+  EXPECT_EQ(t.r.status, 2) << t.r.err;
+  EXPECT_EQ(t.r.err, (dir / "g.json").string() + ": /blocks/src/params/path: '" +
+                         (dir / "data.csv").string() +
+                         "' is a FIFO, expected a regular CSV file\n");
+  EXPECT_LT(t.seconds, 2.0);
+}
+
+TEST(CsvSourceFile, DevicesAndSocketsAreRefused) {
+  TempDir dir;
+  write_graph(dir / "g.json", csv_graph("/dev/zero"));
+  Timed t = validate(dir / "g.json", "--allow-outside-paths");
+  EXPECT_EQ(t.r.status, 2) << t.r.err;
+  EXPECT_THAT(t.r.err, testing::HasSubstr("'/dev/zero' is a character device, expected a regular "
+                                          "CSV file"));
+  EXPECT_LT(t.seconds, 2.0);
+  // A socket cannot even be opened.
+  const int s = ::socket(AF_UNIX, SOCK_STREAM, 0);
+  ASSERT_GE(s, 0);
+  sockaddr_un addr{};
+  addr.sun_family = AF_UNIX;
+  const std::string name = (dir / "sock.csv").string();
+  ASSERT_LT(name.size(), sizeof addr.sun_path);
+  std::copy(name.begin(), name.end(), addr.sun_path);
+  ASSERT_EQ(::bind(s, reinterpret_cast<const sockaddr*>(&addr), sizeof addr), 0);
+  const GraphError e = error_of(csv_graph(name), {.allow_outside_paths = true});
+  ::close(s);
+  EXPECT_EQ(e.pointer(), "/blocks/src/params/path");
+  EXPECT_THAT(e.message(), testing::HasSubstr("is a socket, expected a regular CSV file"));
+}
+
+TEST(CsvSourceFile, AnEndlessLineIsRefusedWithoutBeingRead) {
+  // 2 GB of a sparse file with no line break: cheap to make, and once read whole into one line.
+  TempDir dir;
+  {
+    const int fd = ::open((dir / "data.csv").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    ASSERT_GE(fd, 0);
+    ASSERT_EQ(::ftruncate(fd, off_t{2} << 30), 0);
+    ::close(fd);
+  }
+  write_graph(dir / "g.json", csv_graph("data.csv"));
+  const Timed t = validate(dir / "g.json", "--max-buffer-mb 1");
+  EXPECT_EQ(t.r.status, 2) << t.r.err;
+  EXPECT_THAT(t.r.err, testing::HasSubstr("/blocks/src/params/path: " +
+                                          (dir / "data.csv").string() + ":1: is longer than"));
+  EXPECT_THAT(t.r.err, testing::HasSubstr("of the 1 MiB limit (--max-buffer-mb)"));
+  EXPECT_LT(t.seconds, 1.0);
+  EXPECT_LT(t.max_rss_kib, 100 * 1024);
+  // After a first line that fits, a later one is held to what the data before it leave.
+  std::string text = "t,y\n0,1\n1,2\n" + std::string(600000, '1') + "\n";
+  write_file(dir / "long.csv", text);
+  const GraphError e = error_of(csv_graph((dir / "long.csv").string()),
+                                {.max_buffer_bytes = 1 << 20, .allow_outside_paths = true});
+  EXPECT_THAT(e.message(), testing::HasSubstr("long.csv:4: is longer than")) << e.what();
+}
+
+TEST(CsvSourceFile, ItsDataAreChargedToTheRunsBudget) {
+  // 20000 rows (0.31 MiB of data) and a 0.5 MiB delay history: each fits in 0.75 MiB, both not.
+  TempDir dir;
+  std::string text;
+  for (int i = 0; i < 20000; ++i)
+    text += std::to_string(i) + ",1\n";
+  write_file(dir / "a.csv", text);
+  json doc = csv_graph("a.csv");
+  doc["blocks"]["z"] = {{"type", "transport_delay"}, {"params", {{"delay", 65}}}};
+  doc["connections"].push_back({{"from", "src.y"}, {"to", "z.u"}});
+  doc["blocks"]["sink"]["params"]["inputs"] = {"u", "v"};
+  doc["connections"].push_back({{"from", "z.y"}, {"to", "sink.v"}});
+  const BuildOptions limit{.input_dir = dir.path(), .max_buffer_bytes = 3 << 18};
+  const GraphError e = error_of(doc, limit);
+  EXPECT_EQ(e.pointer(), "/blocks/z/params/delay") << e.what();
+  EXPECT_THAT(e.message(), testing::HasSubstr("needs a history buffer of 0.5 MiB"));
+  EXPECT_THAT(e.message(), testing::HasSubstr("already take 0.328 MiB")) << e.what();
+  doc["blocks"]["z"]["params"]["delay"] = 30;  // 0.25 MiB
+  EXPECT_NO_THROW(build(doc, limit));
+}
+
 }  // namespace
 }  // namespace blockflow::test

@@ -3,8 +3,15 @@
 // skipped). Time stamps may be non-uniform but must increase strictly; every value must be a
 // finite number. Between samples the signal is interpolated linearly or by a natural cubic
 // spline; outside [t_first, t_last] it holds the end value or is zero.
+#include <cerrno>
 #include <cmath>
-#include <fstream>
+#include <cstring>
+#include <memory>
+#include <utility>
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include "blockflow/block.hpp"
 #include "blockflow/blocks/csv.hpp"
@@ -17,6 +24,82 @@ namespace {
 using csv::blank_or_comment;
 using csv::parse_number;
 using csv::split_fields;
+
+/// What a file that is not a regular one is, for messages.
+std::string file_kind(mode_t mode) {
+  if (S_ISFIFO(mode)) return "a FIFO";
+  if (S_ISDIR(mode)) return "a folder";
+  if (S_ISCHR(mode)) return "a character device";
+  if (S_ISBLK(mode)) return "a block device";
+  if (S_ISSOCK(mode)) return "a socket";
+  return "not a regular file";
+}
+
+/// A file descriptor, closed with its owner.
+class FileDescriptor {
+ public:
+  FileDescriptor() = default;
+  explicit FileDescriptor(int fd) : fd_(fd) {}
+  FileDescriptor(const FileDescriptor&) = delete;
+  FileDescriptor(FileDescriptor&& o) noexcept : fd_(std::exchange(o.fd_, -1)) {}
+  FileDescriptor& operator=(const FileDescriptor&) = delete;
+  FileDescriptor& operator=(FileDescriptor&& o) noexcept {
+    std::swap(fd_, o.fd_);
+    return *this;
+  }
+  ~FileDescriptor() { close(); }
+  int get() const { return fd_; }
+  void close() {
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = -1;
+  }
+
+ private:
+  int fd_ = -1;
+};
+
+/// The lines of a file read through its descriptor, each refused beyond a length given with it.
+class LineReader {
+ public:
+  explicit LineReader(int fd) : fd_(fd), buffer_(new char[kBufferBytes]) {}
+  enum class Result { kLine, kEnd, kTooLong, kError };
+  /// The next line into `line`, without its '\n' (the last one may have none): kEnd after the
+  /// last, kTooLong as soon as the line has more than `longest` bytes, kError (errno) when a
+  /// read fails.
+  Result next(std::string& line, std::size_t longest) {
+    line.clear();
+    bool any = false;
+    while (true) {
+      if (pos_ == end_) {
+        ssize_t n;
+        do
+          n = ::read(fd_, buffer_.get(), kBufferBytes);
+        while (n < 0 && errno == EINTR);
+        if (n < 0) return Result::kError;
+        if (n == 0) return any ? Result::kLine : Result::kEnd;
+        pos_ = 0;
+        end_ = static_cast<std::size_t>(n);
+      }
+      any = true;
+      const char* from = buffer_.get() + pos_;
+      const auto* nl = static_cast<const char*>(std::memchr(from, '\n', end_ - pos_));
+      const std::size_t take = nl ? static_cast<std::size_t>(nl - from) : end_ - pos_;
+      if (take > longest - line.size()) return Result::kTooLong;
+      line.append(from, take);
+      pos_ += take;
+      if (nl) {
+        ++pos_;
+        return Result::kLine;
+      }
+    }
+  }
+
+ private:
+  static constexpr std::size_t kBufferBytes = std::size_t{1} << 16;
+  int fd_;
+  std::unique_ptr<char[]> buffer_;
+  std::size_t pos_ = 0, end_ = 0;
+};
 
 class CsvSource final : public Batched<CsvSource> {
   friend Batched<CsvSource>;
@@ -31,92 +114,15 @@ class CsvSource final : public Batched<CsvSource> {
     const BuildInfo* b = p.build();
     path_ = b ? p.path_inside("path", b->input_dir, b->allow_outside_paths, "the graph's folder")
               : std::filesystem::path(p.string("path"));
-    // The width comes from the first data line; the whole file is read by configure(), once the
-    // buffer limit is known.
-    if (std::error_code ec; std::filesystem::is_directory(path_, ec))
-      p.fail("path", "'" + path_.string() + "' is a folder, expected a file");
-    std::ifstream in(path_);
-    if (!in) p.fail("path", "cannot open '" + path_.string() + "'");
-    std::string line;
-    std::vector<std::string_view> fields;
-    std::size_t lineno = 0, header_line = 0, header_columns = 0;
-    while (std::getline(in, line)) {
-      if (++lineno == 1) csv::drop_byte_order_mark(line);
-      if (blank_or_comment(line)) continue;
-      split_fields(line, fields);
-      double v;
-      if (!parse_number(fields[0], v) && !header_seen_) {  // a header line
-        header_seen_ = true;
-        header_line = lineno;
-        header_columns = fields.size();
-        continue;
-      }
-      columns_ = fields.size();
-      break;
-    }
-    // A header names the columns: one that disagrees with the rows is a mislabelled file.
-    if (header_seen_ && columns_ > 0 && header_columns != columns_)
-      p.fail("path", where(lineno) + "has " + std::to_string(columns_) +
-                         " columns, the header (line " + std::to_string(header_line) + ") " +
-                         std::to_string(header_columns));
-    if (columns_ < 2)
-      p.fail("path", where(0) + (columns_ == 0 ? "has no data rows"
-                                               : "needs a time column and at least one value "
-                                                 "column, got 1 column"));
-    declare_output("y", static_cast<int>(columns_ - 1));
+    // The whole file is read here, in one pass through the descriptor that open() checked: the
+    // width comes from the first data line, and the data are charged to the run's buffers.
+    read(b ? *b : BuildInfo{});
+    declare_output("y", static_cast<int>(w_));
   }
 
  protected:
   void do_configure(const Configuration& c) override {
     if (c.reads_file) c.reads_file(path_, "path");
-    const std::size_t limit = c.build->max_buffer_bytes;
-    w_ = columns_ - 1;
-    t_.clear();
-    v_.clear();
-    std::ifstream in(path_);
-    if (!in) params_.fail("path", "cannot open '" + path_.string() + "'");
-    std::string line;
-    std::vector<std::string_view> fields;
-    std::size_t lineno = 0, prev_line = 0;
-    bool header_skipped = false;
-    const double per_row = 8.0 * (1 + w_ * (cubic_ ? 2 : 1));
-    while (std::getline(in, line)) {
-      if (++lineno == 1) csv::drop_byte_order_mark(line);
-      if (blank_or_comment(line)) continue;
-      split_fields(line, fields);
-      double v;
-      if (t_.empty() && header_seen_ && !header_skipped) {
-        header_skipped = true;
-        continue;
-      }
-      if (fields.size() != columns_)
-        fail_line(lineno, "has " + std::to_string(fields.size()) + " columns, expected " +
-                              std::to_string(columns_) + " (time and " + std::to_string(w_) +
-                              " values)");
-      if (per_row * static_cast<double>(t_.size() + 1) > static_cast<double>(limit))
-        fail_line(lineno, "the data need more than the " + mebibytes(limit) + " buffer limit");
-      for (std::size_t k = 0; k < columns_; ++k) {
-        const std::string col = "column " + std::to_string(k + 1);
-        if (!parse_number(fields[k], v))
-          fail_line(lineno, col + ": " + csv::quoted(fields[k]) + " is not a number");
-        if (!std::isfinite(v))
-          fail_line(lineno, col + ": non-finite value " + csv::quoted(fields[k]));
-        if (k == 0) {
-          if (!t_.empty() && !(v > t_.back()))
-            fail_line(lineno, "time " + Params::show(v) + " is not after the previous time " +
-                                  Params::show(t_.back()) + " (line " + std::to_string(prev_line) +
-                                  "): time stamps must increase strictly");
-          t_.push_back(v);
-        } else {
-          v_.push_back(v);
-        }
-      }
-      prev_line = lineno;
-    }
-    if (t_.size() < 2)
-      params_.fail("path",
-                   where(0) + "needs at least 2 data rows, got " + std::to_string(t_.size()));
-    if (cubic_) spline();
     cursor_ = 0;
   }
 
@@ -155,6 +161,127 @@ class CsvSource final : public Batched<CsvSource> {
   }
   [[noreturn]] void fail_line(std::size_t line, const std::string& msg) const {
     params_.fail("path", where(line) + msg);
+  }
+
+  /// Reads the file: an optional header, then rows of columns_ numbers, all held to what is
+  /// left of the run's buffers (BuildInfo::budget), which they are charged to.
+  void read(const BuildInfo& b) {
+    const FileDescriptor file = open();
+    const std::size_t room = b.budget ? b.budget->remaining() : b.max_buffer_bytes;
+    LineReader in(file.get());
+    std::string line;
+    std::vector<std::string_view> fields;
+    std::size_t lineno = 0, prev_line = 0, header_line = 0, header_columns = 0;
+    // A row's time and values, and with the spline its second derivatives and the solver's two
+    // vectors.
+    double per_row = 0;
+    const auto data_bytes = [&](std::size_t rows) { return per_row * static_cast<double>(rows); };
+    while (read_line(in, line, lineno + 1,
+                     room - std::min(room, static_cast<std::size_t>(data_bytes(t_.size()))), b)) {
+      if (++lineno == 1) csv::drop_byte_order_mark(line);
+      if (blank_or_comment(line)) continue;
+      split_fields(line, fields);
+      double v;
+      if (columns_ == 0) {                                   // before the first data line
+        if (!parse_number(fields[0], v) && !header_seen_) {  // a header line
+          header_seen_ = true;
+          header_line = lineno;
+          header_columns = fields.size();
+          continue;
+        }
+        columns_ = fields.size();
+        // A header names the columns: one that disagrees with the rows is a mislabelled file.
+        if (header_seen_ && header_columns != columns_)
+          fail_line(lineno, "has " + std::to_string(columns_) + " columns, the header (line " +
+                                std::to_string(header_line) + ") " +
+                                std::to_string(header_columns));
+        if (columns_ < 2)
+          params_.fail("path", where(0) +
+                                   "needs a time column and at least one value column, "
+                                   "got 1 column");
+        w_ = columns_ - 1;
+        per_row = 8.0 * (1 + static_cast<double>(w_) * (cubic_ ? 2 : 1)) + (cubic_ ? 16.0 : 0.0);
+      }
+      if (fields.size() != columns_)
+        fail_line(lineno, "has " + std::to_string(fields.size()) + " columns, expected " +
+                              std::to_string(columns_) + " (time and " + std::to_string(w_) +
+                              " values)");
+      if (const double need = data_bytes(t_.size() + 1); !b.buffer_refusal(need).empty())
+        fail_line(lineno, "the data up to this line need " + mebibytes(need) + ", " +
+                              b.buffer_refusal(need));
+      for (std::size_t k = 0; k < columns_; ++k) {
+        const std::string col = "column " + std::to_string(k + 1);
+        if (!parse_number(fields[k], v))
+          fail_line(lineno, col + ": " + csv::quoted(fields[k]) + " is not a number");
+        if (!std::isfinite(v))
+          fail_line(lineno, col + ": non-finite value " + csv::quoted(fields[k]));
+        if (k == 0) {
+          if (!t_.empty() && !(v > t_.back()))
+            fail_line(lineno, "time " + Params::show(v) + " is not after the previous time " +
+                                  Params::show(t_.back()) + " (line " + std::to_string(prev_line) +
+                                  "): time stamps must increase strictly");
+          t_.push_back(v);
+        } else {
+          v_.push_back(v);
+        }
+      }
+      prev_line = lineno;
+    }
+    if (columns_ == 0) params_.fail("path", where(0) + "has no data rows");
+    if (t_.size() < 2)
+      params_.fail("path",
+                   where(0) + "needs at least 2 data rows, got " + std::to_string(t_.size()));
+    t_.shrink_to_fit();
+    v_.shrink_to_fit();
+    b.charge_buffer(data_bytes(t_.size()));
+    if (cubic_) spline();
+  }
+
+  /// Opens path_ without waiting (a FIFO with no writer would block open() and read()), and
+  /// refuses anything but a regular file: a FIFO or a device never ends, and a folder has no
+  /// lines. What is read is what was checked: the descriptor, not the name again.
+  FileDescriptor open() const {
+    const Params& p = params_;
+    FileDescriptor file(::open(path_.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC));
+    struct stat st {};
+    if (file.get() < 0) {
+      const int error = errno;
+      // A socket cannot be opened at all: say what it is.
+      if (::stat(path_.c_str(), &st) == 0 && !S_ISREG(st.st_mode))
+        p.fail("path", "'" + path_.string() + "' is " + file_kind(st.st_mode) +
+                           ", expected a regular CSV file");
+      p.fail("path", "cannot open '" + path_.string() + "': " + std::strerror(error));
+    }
+    if (::fstat(file.get(), &st) != 0)
+      p.fail("path", "cannot open '" + path_.string() + "': " + std::strerror(errno));
+    if (!S_ISREG(st.st_mode))
+      p.fail("path", "'" + path_.string() + "' is " + file_kind(st.st_mode) +
+                         ", expected a regular CSV file");
+    return file;
+  }
+
+  /// The next line of `in` as line `lineno`, or false at the end of the file. A line takes up
+  /// to 17 bytes a character with its fields (each a 16-byte view), and all of that must fit in
+  /// `room`, what is left of the buffer limit: a file of one endless line is refused after
+  /// that much, not read whole.
+  bool read_line(LineReader& in, std::string& line, std::size_t lineno, std::size_t room,
+                 const BuildInfo& b) const {
+    const Params& p = params_;
+    const std::size_t longest = room / 17;
+    switch (in.next(line, longest)) {
+      case LineReader::Result::kLine:
+        return true;
+      case LineReader::Result::kEnd:
+        return false;
+      case LineReader::Result::kTooLong:
+        p.fail("path", where(lineno) + "is longer than " + mebibytes(longest) +
+                           ", the most a line may take of the " + mebibytes(room) +
+                           " left of the " + mebibytes(b.max_buffer_bytes) +
+                           " limit (--max-buffer-mb) with its fields");
+      case LineReader::Result::kError:
+        break;
+    }
+    p.fail("path", "cannot read '" + path_.string() + "': " + std::strerror(errno));
   }
 
   /// Index i with t_[i] <= t < t_[i+1], for t_[0] < t < t_[n-1]; starts from the last answer,
