@@ -69,7 +69,7 @@ void add_build_options(CLI::App* cmd, BuildFlags& b) {
   cmd->add_flag("--allow-outside-paths", b.allow_outside,
                 "let sinks write outside the output folder");
   cmd->add_option("--max-buffer-mb", b.max_buffer_mb,
-                  "refuse a block that would allocate more than this (MiB)")
+                  "the most the run's buffers may take, all blocks together (MiB)")
       ->check(CLI::Validator(
           [](const std::string& s) -> std::string {
             // strtod: "+5", and 1e999 as infinity (no limit).
