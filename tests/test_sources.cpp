@@ -334,7 +334,8 @@ TEST(CsvSource, ParameterErrors) {
   write_file(dir / "big.csv", big);
   GraphError e = error_of(one("csv_source", {{"path", (dir / "big.csv").string()}}), builtins(),
                           {.max_buffer_bytes = 1024, .allow_outside_paths = true});
-  expect_error(e, "/blocks/src/params/path", "the data up to this line need");
+  // Refused as the data fill the limit: at a row, or at the line they leave no room for.
+  expect_error(e, "/blocks/src/params/path", "after the data before it (");
 }
 
 }  // namespace

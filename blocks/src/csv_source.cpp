@@ -176,8 +176,7 @@ class CsvSource final : public Batched<CsvSource> {
     // vectors.
     double per_row = 0;
     const auto data_bytes = [&](std::size_t rows) { return per_row * static_cast<double>(rows); };
-    while (read_line(in, line, lineno + 1,
-                     room - std::min(room, static_cast<std::size_t>(data_bytes(t_.size()))), b)) {
+    while (read_line(in, line, lineno + 1, room, data_bytes(t_.size()), b)) {
       if (++lineno == 1) csv::drop_byte_order_mark(line);
       if (blank_or_comment(line)) continue;
       split_fields(line, fields);
@@ -262,12 +261,13 @@ class CsvSource final : public Batched<CsvSource> {
 
   /// The next line of `in` as line `lineno`, or false at the end of the file. A line takes up
   /// to 17 bytes a character with its fields (each a 16-byte view), and all of that must fit in
-  /// `room`, what is left of the buffer limit: a file of one endless line is refused after
-  /// that much, not read whole.
+  /// what `room`, what was left of the buffer limit, leaves after the `data` read so far: a file
+  /// of one endless line is refused after that much, not read whole.
   bool read_line(LineReader& in, std::string& line, std::size_t lineno, std::size_t room,
-                 const BuildInfo& b) const {
+                 double data, const BuildInfo& b) const {
     const Params& p = params_;
-    const std::size_t longest = room / 17;
+    const std::size_t left = room - std::min(room, static_cast<std::size_t>(data));
+    const std::size_t longest = left / 17;
     switch (in.next(line, longest)) {
       case LineReader::Result::kLine:
         return true;
@@ -275,9 +275,10 @@ class CsvSource final : public Batched<CsvSource> {
         return false;
       case LineReader::Result::kTooLong:
         p.fail("path", where(lineno) + "is longer than " + mebibytes(longest) +
-                           ", the most a line may take of the " + mebibytes(room) +
+                           ", the most a line may take with its fields of the " + mebibytes(left) +
                            " left of the " + mebibytes(b.max_buffer_bytes) +
-                           " limit (--max-buffer-mb) with its fields");
+                           " limit (--max-buffer-mb)" +
+                           (data > 0 ? " after the data before it (" + mebibytes(data) + ")" : ""));
       case LineReader::Result::kError:
         break;
     }
