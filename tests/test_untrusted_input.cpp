@@ -3,9 +3,11 @@
 // the block for a fault, nothing written outside --out, nothing lost). Real CLI runs throughout.
 #include <fcntl.h>
 #include <sys/file.h>
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <chrono>
+#include <ctime>
 #include <random>
 #include <string>
 #include <vector>
@@ -183,34 +185,53 @@ TEST(ClosestMatch, AgreesWithTheFullEditDistanceTable) {
 }
 
 TEST(ClosestMatch, ThousandsOfLongIdsTakeAMomentNotSeconds) {
-  // 5000 ids of 2000 characters: the full tables took 14 s; the band within the bound, well
-  // under one (the bound here leaves a margin of ten).
+  // 5000 ids of 2000 characters: the full tables took 14 s of CPU; the band within the bound
+  // takes well under one (the bound here leaves a margin of ten). CPU time, not wall time: the
+  // machine may be busy with other tests.
   std::vector<std::string> ids;
   for (int k = 0; k < 5000; ++k)
     ids.push_back(std::string(2000, 'b') + std::to_string(k));
-  const auto t0 = std::chrono::steady_clock::now();
+  const std::clock_t c0 = std::clock();
   EXPECT_EQ(closest_match(std::string(2000, 'b') + "x4999", ids), std::string(2000, 'b') + "4999");
-  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  EXPECT_LT(s, 3.0);
+  EXPECT_LT(static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC, 3.0);
 }
 
-TEST(Dot, AHundredThousandBlockChainIsLinear) {
-  json blocks = {{"b0", {{"type", "sine"}}}};
-  json conns = json::array();
-  const int n = 100000;
-  for (int k = 1; k < n; ++k) {
-    blocks["b" + std::to_string(k)] = {{"type", "gain"}};
-    conns.push_back(
-        {{"from", "b" + std::to_string(k - 1) + ".y"}, {"to", "b" + std::to_string(k) + ".u"}});
-  }
+/// CPU seconds that children of this process took to finish `command`.
+double child_cpu_seconds(const std::string& command, CommandResult& result) {
+  auto used = [] {
+    rusage ru{};
+    ::getrusage(RUSAGE_CHILDREN, &ru);
+    return static_cast<double>(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) +
+           1e-6 * static_cast<double>(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
+  };
+  const double before = used();
+  result = run_command(command);
+  return used() - before;
+}
+
+TEST(Dot, ChainsOfManyBlocksTakeTimeInProportion) {
+  // dot on a chain of 100 000 blocks took over 20 s (a linear type lookup per block): 4 times
+  // the blocks now take about 4 times the CPU time (16 times, were it quadratic).
   TempDir dir;
-  write_file(dir / "chain.json", graph({{"t_end", 1}, {"dt", 0.1}}, blocks, conns).dump());
-  const auto t0 = std::chrono::steady_clock::now();
-  const auto r = run_cli("dot " + quoted(dir / "chain.json") + " --out " + quoted(dir / "out"));
-  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  ASSERT_EQ(r.status, 0) << r.err;
-  EXPECT_THAT(r.out, HasSubstr("b99999"));
-  EXPECT_LT(s, 15.0) << "over 20 s with a linear lookup per block";
+  double seconds[2] = {};
+  const int sizes[2] = {25000, 100000};
+  for (int i = 0; i < 2; ++i) {
+    json blocks = {{"b0", {{"type", "sine"}}}};
+    json conns = json::array();
+    for (int k = 1; k < sizes[i]; ++k) {
+      blocks["b" + std::to_string(k)] = {{"type", "gain"}};
+      conns.push_back(
+          {{"from", "b" + std::to_string(k - 1) + ".y"}, {"to", "b" + std::to_string(k) + ".u"}});
+    }
+    write_file(dir / "chain.json", graph({{"t_end", 1}, {"dt", 0.1}}, blocks, conns).dump());
+    CommandResult r;
+    seconds[i] = child_cpu_seconds(std::string(BLOCKFLOW_EXE) + " dot " +
+                                       quoted(dir / "chain.json") + " --out " + quoted(dir / "out"),
+                                   r);
+    ASSERT_EQ(r.status, 0) << r.err;
+    EXPECT_THAT(r.out, HasSubstr("b" + std::to_string(sizes[i] - 1)));
+  }
+  EXPECT_LT(seconds[1], 8 * seconds[0]) << seconds[0] << " s, then " << seconds[1] << " s";
 }
 
 // ---- Usage errors are one line ------------------------------------------------------------------
