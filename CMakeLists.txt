@@ -37,10 +37,12 @@ target_compile_options(blockflow_warnings INTERFACE -Wall -Wextra -Wpedantic
                        $<$<AND:$<CXX_COMPILER_ID:GNU>,$<VERSION_LESS:$<CXX_COMPILER_VERSION>,13>>:-Wno-restrict>
                        $<$<BOOL:${BLOCKFLOW_WERROR}>:-Werror>)
 
+# The layers, each using only those above it: the runtime library, the built-in blocks on it, the
+# plugins on it, and the command-line program over all of them.
 add_subdirectory(runtime)
 add_subdirectory(blocks)
-add_subdirectory(runtime/cli)
 add_subdirectory(plugins)
+add_subdirectory(cli)
 
 if(BLOCKFLOW_BUILD_TESTS)
   enable_testing()

@@ -1,4 +1,5 @@
-// The blockflow command line: a thin layer over the library API.
+// The blockflow command line: an application over runtime/, blocks/ and plugins/ (it registers
+// the built-in blocks and loads the plugins), a thin layer over the library API.
 // Exit status: 0 success, 1 failure while running, 2 bad input or usage.
 #include <algorithm>
 #include <atomic>
