@@ -1,14 +1,15 @@
 add_library(blockflow_runtime SHARED
+  src/block.cpp
   src/block_arena.cpp
   src/builder.cpp
   src/diagram.cpp
   src/elf_check.cpp
-  src/error.cpp
   src/graph.cpp
   src/linear.cpp
   src/plugins.cpp
   src/registry.cpp
   src/solver.cpp
+  src/text.cpp
 )
 add_library(blockflow::runtime ALIAS blockflow_runtime)
 target_include_directories(blockflow_runtime PUBLIC

@@ -1,9 +1,8 @@
-#include "blockflow/error.hpp"
+// Text for messages (text.hpp).
+#include "blockflow/text.hpp"
 
 #include <algorithm>
 #include <cstdio>
-
-#include "blockflow/block.hpp"
 
 namespace blockflow {
 
@@ -152,12 +151,6 @@ std::string join(const std::vector<std::string>& items, std::string_view sep) {
     s += items[i];
   }
   return s;
-}
-
-std::size_t Recording::column(const std::string& name) const {
-  for (std::size_t i = 0; i < columns.size(); ++i)
-    if (columns[i] == name) return i;
-  throw Error("no column '" + name + "' (columns: " + join(columns) + ")");
 }
 
 }  // namespace blockflow
