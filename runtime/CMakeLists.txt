@@ -1,15 +1,22 @@
 add_library(blockflow_runtime SHARED
   src/block.cpp
   src/block_arena.cpp
+  src/block_configuration.cpp
   src/builder.cpp
   src/diagram.cpp
   src/elf_check.cpp
   src/graph.cpp
+  src/graph_reader.cpp
+  src/layout.cpp
   src/linear.cpp
+  src/output_claims.cpp
   src/plugins.cpp
   src/registry.cpp
+  src/schedule.cpp
   src/solver.cpp
+  src/step_stability.cpp
   src/text.cpp
+  src/width_propagation.cpp
 )
 add_library(blockflow::runtime ALIAS blockflow_runtime)
 target_include_directories(blockflow_runtime PUBLIC

@@ -1,0 +1,60 @@
+#include "block_configuration.hpp"
+
+#include <exception>
+#include <filesystem>
+
+#include "output_claims.hpp"
+
+namespace blockflow::assembly {
+
+void configure_blocks(const std::string& file, Wiring& w, const Widths& widths,
+                      const BuildInfo& info, OutputClaims& claims) {
+  for (std::size_t b = 0; b < w.nodes.size(); ++b) {
+    std::vector<std::string> sources;
+    for (const auto& drv : w.drivers[b])
+      sources.push_back(w.port_name(w.connections[*drv].from, false));
+    Configuration c{widths.in[b],
+                    widths.out[b],
+                    sources,
+                    &info,
+                    [&w](const std::string& id) -> const Block* {
+                      auto it = w.index.find(id);
+                      return it == w.index.end() ? nullptr : w.nodes[it->second].block.get();
+                    },
+                    [&claims, &w, b](const std::filesystem::path& file) {
+                      return claims.claim(file, "block '" + w.nodes[b].id + "'", w.nodes[b].id);
+                    },
+                    [&w, b](std::size_t port) {
+                      return "/connections/" +
+                             std::to_string(w.connections[*w.drivers[b][port]].index);
+                    },
+                    [&claims, &w, b](const std::filesystem::path& file, const std::string& param) {
+                      claims.reads(file, w.nodes[b].id, param);
+                    }};
+    try {
+      w.nodes[b].block->configure(c);
+    } catch (const GraphError&) {
+      throw;
+    } catch (const std::exception& e) {
+      fail(file, "/blocks/" + json_pointer_token(w.nodes[b].id),
+           "block '" + w.nodes[b].id + "' (" + w.nodes[b].type +
+               ") cannot be configured: " + e.what());
+    } catch (...) {
+      fail(file, "/blocks/" + json_pointer_token(w.nodes[b].id),
+           "block '" + w.nodes[b].id + "' (" + w.nodes[b].type + ", " + w.nodes[b].origin +
+               ") cannot be configured: it threw something that is not a std::exception");
+    }
+    // The runtime reads states in place of outputs declared as states: they must be there.
+    const Block& block = *w.nodes[b].block;
+    for (std::size_t p = 0; p < widths.out[b].size(); ++p)
+      if (const auto first = block.output_states(p);
+          first && (*first >= block.num_states() ||
+                    static_cast<std::size_t>(widths.out[b][p]) > block.num_states() - *first))
+        throw Error("block type '" + w.nodes[b].type + "' (block '" + w.nodes[b].id +
+                    "') declares its output '" + block.output_ports()[p].name + "' as states " +
+                    std::to_string(*first) + ".." +
+                    std::to_string(*first + static_cast<std::size_t>(widths.out[b][p]) - 1) +
+                    " but has " + std::to_string(block.num_states()) + " states");
+  }
+}
+}  // namespace blockflow::assembly

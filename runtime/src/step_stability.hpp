@@ -1,0 +1,21 @@
+// The search for a step at which the solver makes a decaying mode of a block grow.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "assembly.hpp"
+#include "blockflow/solver.hpp"
+
+namespace blockflow::assembly {
+
+/// Refuses a step at which the solver makes a decaying mode of a block grow (|R(lambda dt)| >
+/// 1 for Re lambda < 0, R the method's stability function): such a run diverges, or stays
+/// finite and wrong until it does. The message names the block whose modes need the smallest
+/// step, and that step, under which every block's modes decay.
+/// @throws GraphError (of graph `file`) at the block.
+void check_step_stability(const std::string& file, const Solver& solver,
+                          const std::string& solver_name, double dt,
+                          const std::vector<DiagramAssembler::Node>& nodes);
+
+}  // namespace blockflow::assembly
