@@ -1,36 +1,17 @@
-// Analytic sources: step, ramp, polynomial, chirp and sum_of_sines. Like sine, each can also
-// output its exact time derivatives 1..m on a port dy (param `derivatives` = m), derivative-major:
-// dy[(d-1)*w + i] = d^d y_i / dt^d.
+// Analytic sources: step, ramp, polynomial, chirp and sum_of_sines. Like sine, each is an
+// AnalyticSource (analytic_source.hpp): it can also output its exact time derivatives 1..m on a
+// port dy (param `derivatives` = m), derivative-major: dy[(d-1)*w + i] = d^d y_i / dt^d.
 #include <cmath>
 #include <complex>
 #include <numbers>
 
+#include "analytic_source.hpp"
 #include "blockflow/block.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
 
 namespace blockflow::builtin {
 namespace {
-
-constexpr int kMaxDerivatives = 16;
-
-/// Reads `derivatives` and declares y (width w) and, when m > 0, dy (width m*w).
-class AnalyticSource : public Block {
- protected:
-  AnalyticSource(const Params& p)
-      : m_(static_cast<int>(p.integer("derivatives", 0, kMaxDerivatives))) {}
-  void declare_ports(std::size_t w) {
-    w_ = w;
-    declare_output("y", static_cast<int>(w));
-    if (m_ > 0) declare_output("dy", m_ * static_cast<int>(w));
-  }
-  /// Slot of d^d y_i / dt^d (d >= 1) in dy.
-  double& dy(Outputs y, int d, std::size_t i) const {
-    return y[1][static_cast<std::size_t>(d - 1) * w_ + i];
-  }
-  int m_;
-  std::size_t w_ = 1;
-};
 
 /// y = before for t < time, after for t >= time (Simulink's Step). Its derivatives are 0 at
 /// every t != time (the jump's impulse is not represented).

@@ -1,6 +1,7 @@
-// Sources: constant and sine.
+// Sources: constant, and sine (an AnalyticSource, as the sources of signals.cpp are).
 #include <cmath>
 
+#include "analytic_source.hpp"
 #include "blockflow/block.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
@@ -26,19 +27,18 @@ class Constant final : public Batched<Constant> {
 };
 
 /// y = amplitude * sin(omega * t + phase) + bias, elementwise for vector parameters; dy holds the
-/// exact time derivatives 1..m, derivative-major: dy[(d-1)*w + i] = d^d y_i / dt^d.
-class Sine final : public Batched<Sine> {
-  friend Batched<Sine>;
+/// exact time derivatives 1..m (AnalyticSource).
+class Sine final : public Batched<Sine, AnalyticSource> {
+  friend Batched<Sine, AnalyticSource>;
 
  public:
-  explicit Sine(const Params& p) : m_(static_cast<int>(p.integer("derivatives", 0, 16))) {
+  explicit Sine(const Params& p) : Batched(p) {
     const std::size_t w = common_length(p, {"amplitude", "omega", "phase", "bias"});
     a_ = fit_width(p, "amplitude", p.numbers("amplitude"), w);
     omega_ = fit_width(p, "omega", p.numbers("omega"), w);
     phase_ = fit_width(p, "phase", p.numbers("phase"), w);
     bias_ = fit_width(p, "bias", p.numbers("bias"), w);
-    declare_output("y", static_cast<int>(w));
-    if (m_ > 0) declare_output("dy", m_ * static_cast<int>(w));
+    declare_ports(w);
     scalar_ = w == 1 && m_ == 0;
     if (scalar_) one_ = {a_[0], omega_[0], phase_[0], bias_[0]};
   }
@@ -50,13 +50,12 @@ class Sine final : public Batched<Sine> {
       return;
     }
     Vec out = y[0];
-    const std::size_t w = out.size();
     if (m_ == 0) {  // no cosine to compute
-      for (std::size_t i = 0; i < w; ++i)
+      for (std::size_t i = 0; i < w_; ++i)
         out[i] = a_[i] * std::sin(omega_[i] * t + phase_[i]) + bias_[i];
       return;
     }
-    for (std::size_t i = 0; i < w; ++i) {
+    for (std::size_t i = 0; i < w_; ++i) {
       const double arg = omega_[i] * t + phase_[i];
       const double s = std::sin(arg);
       out[i] = a_[i] * s + bias_[i];
@@ -66,13 +65,12 @@ class Sine final : public Batched<Sine> {
       double scale = a_[i];
       for (int d = 1; d <= m_; ++d) {
         scale *= omega_[i];
-        y[1][static_cast<std::size_t>(d - 1) * w + i] = scale * cycle[(d - 1) % 4];
+        dy(y, d, i) = scale * cycle[(d - 1) % 4];
       }
     }
   }
 
  private:
-  int m_;
   bool scalar_ = false;
   struct {
     double a, omega, phase, bias;
