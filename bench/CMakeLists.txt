@@ -13,8 +13,19 @@ function(blockflow_add_benchmark name)
   # Benchmarks are always optimised, whatever the tree's build type (asserts stay as configured).
   target_compile_options(${name} PRIVATE $<$<NOT:$<CONFIG:Release>>:-O2>)
   target_compile_definitions(${name} PRIVATE BLOCKFLOW_EXE="$<TARGET_FILE:blockflow>")
-  add_dependencies(${name} blockflow high_gain_differentiator two_step_differentiator)
+  add_dependencies(${name} blockflow high_gain_differentiator two_step_differentiator
+                   bench_leaky_integrator)
+  target_compile_definitions(${name} PRIVATE
+    BLOCKFLOW_BENCH_PLUGIN_DIR="${CMAKE_CURRENT_BINARY_DIR}/plugins")
 endfunction()
+
+# The plugin of docs/writing-a-plugin.md, built from its very file, in a folder of its own: the
+# plain block that the scaling rows compare with the built-in lowpass.
+add_library(bench_leaky_integrator MODULE ${PROJECT_SOURCE_DIR}/tests/external_plugin/leaky_integrator.cpp)
+set_target_properties(bench_leaky_integrator PROPERTIES PREFIX "" OUTPUT_NAME leaky_integrator
+  CXX_VISIBILITY_PRESET hidden LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/plugins)
+target_link_libraries(bench_leaky_integrator PRIVATE blockflow::sdk)
+target_compile_options(bench_leaky_integrator PRIVATE $<$<NOT:$<CONFIG:Release>>:-O2>)
 
 blockflow_add_benchmark(blockflow_bench SOURCES
   main.cpp

@@ -4,6 +4,8 @@
 //            (the integrator gives the diagram a state, so the gains run at RK4 stages)
 //   lowpass: sine -> N x lowpass (first order, one state each) -> null sink
 //            (every block has a state: outputs and derivatives at every stage)
+//   leaky:   the same chain of the plugin that docs/writing-a-plugin.md writes, a plain block
+//            (dx/dt = -a x + u, y = x, a = 1/tau): compared with the lowpass of the same N
 #include <cmath>
 
 #include "support.hpp"
@@ -30,15 +32,17 @@ json gain_chain(int n, double t_end, double dt) {
 
 namespace {
 
-/// The lowpass chain of `n` first-order lowpass blocks (ids sort in chain order).
-json lowpass_chain(int n, double t_end, double dt) {
+/// The chain of `n` first-order lowpass blocks, or of the docs' leaky integrators doing the same
+/// work (ids sort in chain order).
+json lowpass_chain(int n, double t_end, double dt, bool leaky = false) {
   json blocks = {{"src", {{"type", "sine"}}}, {"zsink", null_sink({"u"})}};
   json conns = json::array();
   std::string prev = "src.y";
   char id[32];
   for (int i = 0; i < n; ++i) {
     std::snprintf(id, sizeof id, "l%05d", i);
-    blocks[id] = {{"type", "lowpass"}, {"params", {{"tau", 0.02}}}};
+    blocks[id] = leaky ? json{{"type", "leaky_integrator"}, {"params", {{"a", 50}}}}
+                       : json{{"type", "lowpass"}, {"params", {{"tau", 0.02}}}};
     conns.push_back({{"from", prev}, {"to", std::string(id) + ".u"}});
     prev = std::string(id) + ".y";
   }
@@ -48,19 +52,31 @@ json lowpass_chain(int n, double t_end, double dt) {
 
 void add(const std::string& family, int n) {
   const double dt = 1e-3;
-  const bool gain = family == "gain";
+  const bool gain = family == "gain", leaky = family == "leaky";
   const int blocks = gain ? n + 3 : n + 2;
   // About 2e6 block-steps per run (at least 20 steps); a handful in the smoke run.
   const auto steps = options().smoke ? 5 : std::max<std::int64_t>(20, 2000000 / blocks);
   const double t_end = static_cast<double>(steps) * dt;
   const std::string name = "scaling/" + family + " N=" + std::to_string(n);
   register_benchmark(name, [=](benchmark::State& state) {
-    auto d = build(gain ? gain_chain(n, t_end, dt) : lowpass_chain(n, t_end, dt));
+    auto d = build(gain ? gain_chain(n, t_end, dt) : lowpass_chain(n, t_end, dt, leaky));
     if (static_cast<int>(d->num_blocks()) != blocks) state.SkipWithError("unexpected block count");
     run_loop(state, *d);
     state.counters["blocks"] = blocks;
   })->Unit(benchmark::kMillisecond);
   const std::string base = "scaling/" + family + " N=10";
+  if (leaky) {
+    // The plain block against the built-in one doing the same work, at the same N.
+    add_row({.name = name,
+             .baseline = "scaling/lowpass N=" + std::to_string(n),
+             .figure = Figure::kNsPerBlockStep,
+             .work = static_cast<double>(steps) * blocks,
+             .unit = "ns/block/step",
+             .target = "<= 1.25x the lowpass",
+             .met = [](double, double ratio) { return ratio <= 1.25; },
+             .note = "the docs' plugin, " + std::to_string(blocks) + " blocks"});
+    return;
+  }
   add_row({.name = name,
            .baseline = n == 10 ? "" : base,
            .figure = Figure::kNsPerBlockStep,
@@ -80,6 +96,8 @@ void register_scaling_benchmarks() {
   for (const char* family : {"gain", "lowpass"})
     for (int n : {1, 10, 100, 1000, 10000})
       add(family, n);
+  for (int n : {10, 1000, 10000})
+    add("leaky", n);
 }
 
 }  // namespace blockflow::bench

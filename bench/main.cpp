@@ -167,7 +167,7 @@ const Registry& registry() {
   static const Registry r = [] {
     Registry reg;
     register_builtin_blocks(reg);
-    load_plugins(reg);
+    load_plugins(reg, {BLOCKFLOW_BENCH_PLUGIN_DIR});  // and the docs' leaky_integrator
     return reg;
   }();
   return r;

@@ -8,7 +8,7 @@
 namespace blockflow::test {
 namespace {
 
-class Aligned final : public Block {
+class Aligned : public Block {
  public:
   explicit Aligned(const Params&) { declare_output("y", 1); }
   alignas(64) double lane[8] = {};

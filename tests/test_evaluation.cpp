@@ -55,9 +55,7 @@ class Probe final : public Block {
 
 /// y = u (or with a state x' = u, y = x), batched; throws from outputs() at t >= `fail_at` and
 /// from its discrete update at t >= `update_fails_at` (never by default; no update without it).
-class Relay final : public Batched<Relay> {
-  friend Batched<Relay>;
-
+class Relay : public Block {
  public:
   explicit Relay(const Params& p)
       : fail_at_(p.number("fail_at")),
@@ -88,11 +86,9 @@ class Relay final : public Batched<Relay> {
   bool stateful_;
 };
 
-/// y = factor u, batched, with `factor` as its call constant: the batch calls read it from their
-/// call records only, so a record without it gives y = 0.
-class Scale final : public Batched<Scale> {
-  friend Batched<Scale>;
-
+/// y = factor u, a block as plain as the docs show one: each call of a batch must read its own
+/// block's factor.
+class Scale : public Block {
  public:
   explicit Scale(const Params& p) : factor_(p.number("factor")) {
     declare_input("u", 1);
@@ -100,18 +96,9 @@ class Scale final : public Batched<Scale> {
   }
 
  protected:
-  void do_outputs(double t, ConstVec x, Inputs u, Outputs y) override {
-    do_outputs(call_constants(), t, x, u, y);
-  }
+  void do_outputs(double, ConstVec, Inputs u, Outputs y) override { y[0][0] = factor_ * u[0][0]; }
 
  private:
-  struct CallConstants {
-    double factor;
-  };
-  CallConstants call_constants() const { return {factor_}; }
-  void do_outputs(const CallConstants& k, double, ConstVec, Inputs u, Outputs y) const {
-    y[0][0] = k.factor * u[0][0];
-  }
   double factor_;
 };
 
@@ -125,7 +112,7 @@ const Registry& probe_registry() {
                     {"extra", false, "a second output z = 3 y, not a state"}},
          .inputs = {{"u", "1", ""}},
          .outputs = {{"y", "1", ""}, {"z", "1", "with extra: 3 y"}},
-         .factory = [](const Params& p) { return make_block<Probe>(p); }});
+         .factory = [](const Params& p) { return BlockPtr(new Probe(p)); }});  // virtual calls
     reg.add({.name = "relay",
              .doc = "test relay, batched",
              .params = {{"fail_at", 1e300, "throw from outputs() from this time on"},
@@ -135,7 +122,7 @@ const Registry& probe_registry() {
              .outputs = {{"y", "1", ""}},
              .factory = [](const Params& p) { return make_block<Relay>(p); }});
     reg.add({.name = "scale",
-             .doc = "test gain whose factor is a call constant",
+             .doc = "test gain, a plain block",
              .params = {{"factor", 1, "y = factor u"}},
              .inputs = {{"u", "1", ""}},
              .outputs = {{"y", "1", ""}},
@@ -468,7 +455,7 @@ TEST(Evaluation, EulerEvaluatesAtEveryMajorStep) {
   EXPECT_EQ(Probe::calls, 1 + kSteps);
 }
 
-// ---- batches: runs of blocks of one Batched type are evaluated in one call ------------------
+// ---- batches: runs of blocks of one type are evaluated in one call ------------------
 
 TEST(Batches, AChainOfFirstOrderLowpassesIsTheHigherOrderLowpassBitForBit) {
   // Three first-order lowpass blocks in series (one batch of outputs, one of derivatives) solve
@@ -497,12 +484,11 @@ TEST(Batches, AChainOfFirstOrderLowpassesIsTheHigherOrderLowpassBitForBit) {
   EXPECT_GT(std::abs(r.at(r.rows() - 1, 1)), 0.05);  // the signal got through
 }
 
-TEST(Batches, EachCallOfABatchHasItsOwnBlocksConstants) {
-  // Runs of lowpasses, gains and test scales, each block with its own parameter, which the calls
-  // read from their records (call constants). Step into lowpasses with distinct tau_i in series:
+TEST(Batches, EachCallOfABatchReadsItsOwnBlocksParameters) {
+  // Runs of lowpasses, gains and test scales, each block with its own parameter. Step into
+  // lowpasses with distinct tau_i in series:
   // y(t) = 1 - sum_i tau_i^(n-1) / prod_(j != i) (tau_i - tau_j) e^(-t/tau_i); the gains and the
-  // scales multiply. A scale reads its factor from its record only: the chain of scales gives 0
-  // if the diagram did not copy the constants there.
+  // scales multiply.
   const std::vector<double> taus = {0.1, 0.25, 0.4}, ks = {2, -3, 0.5}, factors = {1.5, 4, -2};
   json blocks = {
       {"u", {{"type", "constant"}, {"params", {{"value", 1}}}}},
@@ -527,10 +513,6 @@ TEST(Batches, EachCallOfABatchHasItsOwnBlocksConstants) {
     }
   }
   auto d = build(graph({{"t_end", 2}, {"dt", 1e-3}}, blocks, conns), {}, probe_registry());
-  std::byte constants[kCallConstantsSize];
-  EXPECT_TRUE(d->block("l0").copy_call_constants(constants));
-  EXPECT_TRUE(d->block("s1").copy_call_constants(constants));
-  EXPECT_FALSE(d->block("u").copy_call_constants(constants));  // a type without them
   d->run();
   // The gains and the scales at the major step and at a major step after a stage at its t, the
   // lowpasses' derivatives in the three stage programs.
@@ -600,9 +582,9 @@ TEST(Batches, AFailingCallOutsideABatchOrAFailingUpdateIsNamed) {
 }
 
 TEST(Batches, TheCallFunctionsOfAnyBlockMakeEachCallInOrder) {
-  // Block::call_function on two calls built by hand, for a type that is not batched (probe: one
-  // call at a time, through the virtual hooks) and one that is (relay: Batched's direct calls,
-  // and its loop over a run). The calls are in series, u -> first -> a -> second -> b, so a call
+  // Block::call_function on two calls built by hand, for a block not made by make_block (probe:
+  // one call at a time, through the virtual hooks) and one that is (relay: make_block's direct
+  // calls, and its loop over a run). The calls are in series, u -> first -> a -> second -> b, so a call
   // made out of order reads a stale a, and a call skipped leaves its output or derivative slot
   // at 0. Each block notes the `current` it sees: in a batch, its own call's node, set before
   // the call.

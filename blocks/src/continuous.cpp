@@ -7,9 +7,7 @@ namespace blockflow::builtin {
 namespace {
 
 /// dx/dt = u, y = x, x(t_start) = x0. No direct feedthrough: it breaks algebraic loops.
-class Integrator final : public Batched<Integrator> {
-  friend Batched<Integrator>;  // runs of integrators are evaluated in one loop
-
+class Integrator : public Block {
  public:
   explicit Integrator(const Params& p) : params_(p), x0_(p.numbers("x0")) {
     declare_input("u", kInherit, /*feedthrough=*/false);

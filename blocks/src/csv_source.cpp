@@ -101,9 +101,7 @@ class LineReader {
   std::size_t pos_ = 0, end_ = 0;
 };
 
-class CsvSource final : public Batched<CsvSource> {
-  friend Batched<CsvSource>;
-
+class CsvSource : public Block {
  public:
   explicit CsvSource(const Params& p)
       : params_(p),

@@ -10,9 +10,7 @@
 namespace blockflow::builtin {
 namespace {
 
-class TransportDelay final : public Batched<TransportDelay> {
-  friend Batched<TransportDelay>;
-
+class TransportDelay : public Block {
  public:
   explicit TransportDelay(const Params& p)
       : params_(p),

@@ -20,9 +20,7 @@ using cplx = std::complex<double>;
 /// y = u / (tau s + 1)^m per element: a cascade of m first-order lags,
 ///   dx_1/dt = (u - x_1)/tau,  dx_k/dt = (x_{k-1} - x_k)/tau,  y = x_m,
 /// every state starting at `initial` (the steady state for a constant input = initial).
-class Lowpass final : public Batched<Lowpass> {
-  friend Batched<Lowpass>;  // runs of lowpasses are evaluated in one loop
-
+class Lowpass : public Block {
  public:
   explicit Lowpass(const Params& p)
       : params_(p),
@@ -54,35 +52,22 @@ class Lowpass final : public Batched<Lowpass> {
     for (std::size_t i = 0; i < w_; ++i)
       std::fill_n(x0.begin() + static_cast<std::ptrdiff_t>(i * m_), m_, initial_[i]);
   }
-  void do_outputs(double t, ConstVec x, Inputs u, Outputs y) override {
-    do_outputs(call_constants(), t, x, u, y);
-  }
-  void do_derivatives(double t, ConstVec x, Inputs u, Vec dx) override {
-    do_derivatives(call_constants(), t, x, u, dx);
-  }
-
- private:
-  /// What the calls read of the block, kept in their records (Batched): a chain of lowpasses
-  /// reads its records, its states and its inputs, and not the blocks.
-  struct CallConstants {
-    double inv_tau;
-    bool scalar;  ///< first order on a scalar signal
-  };
-  CallConstants call_constants() const { return {inv_tau_, scalar_}; }
   // First order on a scalar signal, the usual case, inline; the loops over width and order out
   // of line, so that the common path saves no registers.
-  void do_outputs(const CallConstants& k, double, ConstVec x, Inputs, Outputs y) const {
-    if (k.scalar)
+  void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
+    if (scalar_)
       y[0][0] = x[0];
     else
       outputs_of_chains(x, y[0]);
   }
-  void do_derivatives(const CallConstants& k, double, ConstVec x, Inputs u, Vec dx) const {
-    if (k.scalar)
-      dx[0] = (u[0][0] - x[0]) * k.inv_tau;
+  void do_derivatives(double, ConstVec x, Inputs u, Vec dx) override {
+    if (scalar_)
+      dx[0] = (u[0][0] - x[0]) * inv_tau_;
     else
       derivatives_of_chains(x, u[0], dx);
   }
+
+ private:
   [[gnu::noinline]] void outputs_of_chains(ConstVec x, Vec y) const {
     for (std::size_t i = 0; i < w_; ++i)
       y[i] = x[i * m_ + m_ - 1];
@@ -131,9 +116,7 @@ double phase_slope_at_zero(const std::vector<double>& c) {
 ///   D(s) = s^n + a_1 s^(n-1) + ... + a_n (normalised), N(s) = b_0 s^n + ... + b_n,
 ///   A = [-a_1 ... -a_n; I 0], B = e_1, C_i = b_i - a_i b_0, D = b_0,
 /// zero initial state.
-class TransferFunction final : public Batched<TransferFunction> {
-  friend Batched<TransferFunction>;
-
+class TransferFunction : public Block {
  public:
   /// The largest order (degree of D): the poles come from an n x n eigenvalue problem,
   /// O(n^3), and roots of polynomials of higher degree are lost to rounding anyway.

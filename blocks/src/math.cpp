@@ -21,9 +21,7 @@ void propagate_when_all_known(std::span<const int> in, std::span<int> out, Combi
 }
 
 /// y = k .* u (k a number or one factor per element).
-class Gain final : public Batched<Gain> {
-  friend Batched<Gain>;  // runs of gains are evaluated in one loop
-
+class Gain : public Block {
  public:
   explicit Gain(const Params& p) : params_(p), k_(p.numbers("k")) {
     declare_input("u");
@@ -36,22 +34,11 @@ class Gain final : public Batched<Gain> {
     scalar_ = k_.size() == 1;
     k0_ = k_[0];
   }
-  void do_outputs(double t, ConstVec x, Inputs u, Outputs y) override {
-    do_outputs(call_constants(), t, x, u, y);
-  }
-
- private:
-  /// What the calls read of the block, kept in their records (Batched).
-  struct CallConstants {
-    double k;     ///< the gain, when it is one number
-    bool scalar;  ///< k is one number
-  };
-  CallConstants call_constants() const { return {k0_, scalar_}; }
-  void do_outputs(const CallConstants& c, double, ConstVec, Inputs u, Outputs y) const {
+  void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
     const double* in = u[0].data();
     double* out = y[0].data();
-    if (c.scalar) {  // the usual case: k in the call record, no loop
-      *out = c.k * *in;
+    if (scalar_) {  // the usual case: no loop
+      *out = k0_ * *in;
       return;
     }
     const double* k = k_.data();
@@ -59,6 +46,7 @@ class Gain final : public Batched<Gain> {
       out[i] = k[i] * in[i];
   }
 
+ private:
   bool scalar_ = false;
   double k0_ = 0;
   Params params_;
@@ -66,9 +54,7 @@ class Gain final : public Batched<Gain> {
 };
 
 /// y = sum of +-u_i, one input u0, u1, ... per character of `signs`.
-class Sum final : public Batched<Sum> {
-  friend Batched<Sum>;
-
+class Sum : public Block {
  public:
   explicit Sum(const Params& p) : params_(p) {
     const std::string s = p.string("signs");
@@ -111,9 +97,7 @@ class Sum final : public Batched<Sum> {
 };
 
 /// y = [u0; u1; ...]: stacks its inputs into one vector.
-class Mux final : public Batched<Mux> {
-  friend Batched<Mux>;
-
+class Mux : public Block {
  public:
   explicit Mux(const Params& p) {
     const auto n = p.integer("inputs", 1, 1024);
@@ -140,9 +124,7 @@ class Mux final : public Batched<Mux> {
 
 /// y = u0 .* u1 .* ... elementwise, or with `inputs` a string of '*' and '/' (Simulink's
 /// Product): y = u0^(+-1) .* u1^(+-1) ...; an input of width 1 multiplies every element.
-class Product final : public Batched<Product> {
-  friend Batched<Product>;
-
+class Product : public Block {
  public:
   explicit Product(const Params& p) : params_(p) {
     std::string ops;
@@ -193,9 +175,7 @@ class Product final : public Batched<Product> {
 };
 
 /// y = min(max(u, lower), upper) elementwise.
-class Saturation final : public Batched<Saturation> {
-  friend Batched<Saturation>;
-
+class Saturation : public Block {
  public:
   explicit Saturation(const Params& p)
       : params_(p), lower_(p.numbers("lower")), upper_(p.numbers("upper")) {
@@ -227,9 +207,7 @@ class Saturation final : public Batched<Saturation> {
 };
 
 /// y = [u[i_0], u[i_1], ...] for the 0-based index list `indices` (repeats allowed).
-class Select final : public Batched<Select> {
-  friend Batched<Select>;
-
+class Select : public Block {
  public:
   explicit Select(const Params& p) : params_(p) {
     const json& j = p.raw("indices");

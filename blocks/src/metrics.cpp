@@ -66,9 +66,7 @@ struct ErrorSums {
   double rms(double n) const { return squares.rms(n); }
 };
 
-class Metrics final : public Batched<Metrics> {
-  friend Batched<Metrics>;
-
+class Metrics : public Block {
  public:
   explicit Metrics(const Params& p)
       : params_(p),

@@ -117,11 +117,9 @@ class SampledNoise : public Block {
   std::vector<double> w_;
 };
 
-class GaussianNoise final : public Batched<GaussianNoise, SampledNoise> {
-  friend Batched<GaussianNoise, SampledNoise>;
-
+class GaussianNoise : public SampledNoise {
  public:
-  explicit GaussianNoise(const Params& p) : Batched(p, "sigma") {}
+  explicit GaussianNoise(const Params& p) : SampledNoise(p, "sigma") {}
 
  protected:
   void reseed(std::uint64_t seed) override { stream_.seed(seed); }
@@ -133,11 +131,9 @@ class GaussianNoise final : public Batched<GaussianNoise, SampledNoise> {
 
 /// w = 2 U - 1 with U = (mt19937_64 >> 11) * 2^-53 in [0, 1): uniform on [-1, 1), so the noise
 /// a*w lies in [-a, a). Like the normal stream, identical on every conforming platform.
-class UniformNoise final : public Batched<UniformNoise, SampledNoise> {
-  friend Batched<UniformNoise, SampledNoise>;
-
+class UniformNoise : public SampledNoise {
  public:
-  explicit UniformNoise(const Params& p) : Batched(p, "a") {}
+  explicit UniformNoise(const Params& p) : SampledNoise(p, "a") {}
 
  protected:
   void reseed(std::uint64_t seed) override { engine_.seed(seed); }

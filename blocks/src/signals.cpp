@@ -15,11 +15,9 @@ namespace {
 
 /// y = before for t < time, after for t >= time (Simulink's Step). Its derivatives are 0 at
 /// every t != time (the jump's impulse is not represented).
-class Step final : public Batched<Step, AnalyticSource> {
-  friend Batched<Step, AnalyticSource>;
-
+class Step : public AnalyticSource {
  public:
-  explicit Step(const Params& p) : Batched(p) {
+  explicit Step(const Params& p) : AnalyticSource(p) {
     const std::size_t w = common_length(p, {"time", "before", "after"});
     time_ = fit_width(p, "time", p.numbers("time"), w);
     before_ = fit_width(p, "before", p.numbers("before"), w);
@@ -41,11 +39,9 @@ class Step final : public Batched<Step, AnalyticSource> {
 };
 
 /// y = initial + slope * max(0, t - start_time) (Simulink's Ramp).
-class Ramp final : public Batched<Ramp, AnalyticSource> {
-  friend Batched<Ramp, AnalyticSource>;
-
+class Ramp : public AnalyticSource {
  public:
-  explicit Ramp(const Params& p) : Batched(p) {
+  explicit Ramp(const Params& p) : AnalyticSource(p) {
     const std::size_t w = common_length(p, {"slope", "start_time", "initial"});
     slope_ = fit_width(p, "slope", p.numbers("slope"), w);
     start_ = fit_width(p, "start_time", p.numbers("start_time"), w);
@@ -69,11 +65,9 @@ class Ramp final : public Batched<Ramp, AnalyticSource> {
 
 /// y_i = c_0 t^n + c_1 t^(n-1) + ... + c_n (coefficients highest power first, as MATLAB's
 /// polyval); an array of arrays gives one polynomial per element.
-class Polynomial final : public Batched<Polynomial, AnalyticSource> {
-  friend Batched<Polynomial, AnalyticSource>;
-
+class Polynomial : public AnalyticSource {
  public:
-  explicit Polynomial(const Params& p) : Batched(p) {
+  explicit Polynomial(const Params& p) : AnalyticSource(p) {
     const json& c = p.raw("coefficients");
     std::vector<std::vector<double>> rows;
     if (c.is_array() && !c.empty() && c[0].is_array()) {
@@ -148,11 +142,9 @@ class Polynomial final : public Batched<Polynomial, AnalyticSource> {
 /// Linear chirp: y = amplitude * sin(phi(t)) + bias with instantaneous angular frequency
 /// phi'(t) = omega0 + (omega1 - omega0) t / duration on [0, duration]; omega0 before t = 0 and,
 /// after the sweep, omega1 ("hold", phase-continuous) or the sweep continued ("continue").
-class Chirp final : public Batched<Chirp, AnalyticSource> {
-  friend Batched<Chirp, AnalyticSource>;
-
+class Chirp : public AnalyticSource {
  public:
-  explicit Chirp(const Params& p) : Batched(p) {
+  explicit Chirp(const Params& p) : AnalyticSource(p) {
     const bool hz = p.has("f0") || p.has("f1");
     const bool rad = p.has("omega0") || p.has("omega1");
     if (hz && rad)
@@ -214,11 +206,9 @@ class Chirp final : public Batched<Chirp, AnalyticSource> {
 };
 
 /// y = bias + sum_k amplitudes_k sin(omegas_k t + phases_k): one scalar signal.
-class SumOfSines final : public Batched<SumOfSines, AnalyticSource> {
-  friend Batched<SumOfSines, AnalyticSource>;
-
+class SumOfSines : public AnalyticSource {
  public:
-  explicit SumOfSines(const Params& p) : Batched(p) {
+  explicit SumOfSines(const Params& p) : AnalyticSource(p) {
     const std::size_t n = common_length(p, {"amplitudes", "omegas", "phases"});
     a_ = fit_width(p, "amplitudes", p.numbers("amplitudes"), n);
     omega_ = fit_width(p, "omegas", p.numbers("omegas"), n);

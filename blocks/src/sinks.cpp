@@ -315,7 +315,7 @@ class FileSink : public RecordingSink {
 };
 
 /// Rows as text, "t" and the columns' names first.
-class CsvSink final : public FileSink {
+class CsvSink : public FileSink {
  public:
   /// A column takes at most 25 bytes: the longest shortest double is 24 characters
   /// (-2.2250738585072014E-308), then ',' or '\n'.
@@ -344,7 +344,7 @@ class CsvSink final : public FileSink {
 /// field per column, named as the CSV header names them. numpy.load(path)["t"] is the time;
 /// numpy.load asks for max_header_size= when the header is over 10 000 bytes (some 400 columns
 /// of names like diff.stage2[0]).
-class NpySink final : public FileSink {
+class NpySink : public FileSink {
  public:
   explicit NpySink(const Params& p) : FileSink(p, sizeof(double)) {}
 
@@ -465,7 +465,7 @@ class NpySink final : public FileSink {
   int version_ = 1;
 };
 
-class MemorySink final : public RecordingSink {
+class MemorySink : public RecordingSink {
  public:
   explicit MemorySink(const Params& p) : RecordingSink(p) {}
   const Recording* recording() const override { return &rec_; }

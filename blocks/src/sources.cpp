@@ -9,9 +9,7 @@
 namespace blockflow::builtin {
 namespace {
 
-class Constant final : public Batched<Constant> {
-  friend Batched<Constant>;
-
+class Constant : public Block {
  public:
   explicit Constant(const Params& p) : value_(p.numbers("value")) {
     declare_output("y", static_cast<int>(value_.size()));
@@ -28,11 +26,9 @@ class Constant final : public Batched<Constant> {
 
 /// y = amplitude * sin(omega * t + phase) + bias, elementwise for vector parameters; dy holds the
 /// exact time derivatives 1..m (AnalyticSource).
-class Sine final : public Batched<Sine, AnalyticSource> {
-  friend Batched<Sine, AnalyticSource>;
-
+class Sine : public AnalyticSource {
  public:
-  explicit Sine(const Params& p) : Batched(p) {
+  explicit Sine(const Params& p) : AnalyticSource(p) {
     const std::size_t w = common_length(p, {"amplitude", "omega", "phase", "bias"});
     a_ = fit_width(p, "amplitude", p.numbers("amplitude"), w);
     omega_ = fit_width(p, "omega", p.numbers("omega"), w);

@@ -11,9 +11,7 @@
 namespace blockflow::builtin {
 namespace {
 
-class VariableDelay final : public Batched<VariableDelay> {
-  friend Batched<VariableDelay>;
-
+class VariableDelay : public Block {
  public:
   explicit VariableDelay(const Params& p)
       : params_(p),

@@ -9,9 +9,7 @@ namespace blockflow::differentiator {
 namespace {
 
 template <std::size_t N>
-class HighGainDifferentiator final : public Batched<HighGainDifferentiator<N>> {
-  friend Batched<HighGainDifferentiator<N>>;
-
+class HighGainDifferentiator : public Block {
  public:
   explicit HighGainDifferentiator(const Params& p) : cfg_(parse_chain(p)), gains_(cfg_.k, 0.0) {
     check_gains_finite(p, gains_, cfg_.R);

@@ -292,11 +292,9 @@ class TwoStepDifferentiator : public Block {
 
 /// The block for order N: the derivatives with the loops unrolled.
 template <std::size_t N>
-class TwoStepOfOrder final : public Batched<TwoStepOfOrder<N>, TwoStepDifferentiator> {
-  friend Batched<TwoStepOfOrder<N>, TwoStepDifferentiator>;
-
+class TwoStepOfOrder : public TwoStepDifferentiator {
  public:
-  using Batched<TwoStepOfOrder<N>, TwoStepDifferentiator>::Batched;
+  using TwoStepDifferentiator::TwoStepDifferentiator;
 
  protected:
   void do_derivatives(double t, ConstVec x, Inputs u, Vec dx) override {

@@ -208,7 +208,6 @@ void Diagram::prepare() {
     c.x_offset = static_cast<std::uint32_t>(node.x_offset);
     c.nx = static_cast<std::uint32_t>(node.nx);
     c.node = static_cast<std::uint32_t>(k);
-    c.block->copy_call_constants(c.constants);
     stage_calls[k] = c;
     stage_calls[k].in = stage_in_views_.data() + stage_in_views_.size();
     for (const ConstVec& v : node.in) {
@@ -251,8 +250,8 @@ void Diagram::prepare() {
   }
   for (std::size_t k : update_nodes_)
     update_calls_.push_back(calls[k]);
-  // Runs of two or more consecutive calls of one kind to blocks of one Batched type are made as
-  // one batch call.
+  // Runs of two or more consecutive calls of one kind to blocks of one type (make_block) are made
+  // as one batch call.
   mark_batches(major_calls_, major_calls_.size());
   mark_batches(major_rest_, major_rest_.size());
   mark_batches(stage_program_, outputs_in[0]);
@@ -268,7 +267,7 @@ void Diagram::rebind_stage_reads(const double* x) {
 }
 
 void Diagram::mark_batches(std::vector<Call>& calls, std::size_t outputs) {
-  // One batch function: one Batched type (each has its own functions, so two plugins' classes
+  // One batch function: one block type (each has its own functions, so two plugins' classes
   // of one name never batch together), and one kind of call.
   auto batch_function = [&](std::size_t i) {
     return calls[i].block->call_function(/*derivatives=*/i >= outputs, true);

@@ -4,18 +4,16 @@
 
 namespace {
 
-class LeakyIntegrator final : public blockflow::Block {
+class LeakyIntegrator : public blockflow::Block {
  public:
   explicit LeakyIntegrator(const blockflow::Params& p) : a_(p.positive("a")) {
     declare_input("u", 1, /*feedthrough=*/false);
     declare_output("y", 1);
     declare_states(1);
+    declare_output_states(0, 0);  // y = x: no outputs code to write
   }
 
  protected:
-  void do_outputs(double, blockflow::ConstVec x, blockflow::Inputs, blockflow::Outputs y) override {
-    y[0][0] = x[0];
-  }
   void do_derivatives(double, blockflow::ConstVec x, blockflow::Inputs u,
                       blockflow::Vec dx) override {
     dx[0] = -a_ * x[0] + u[0][0];

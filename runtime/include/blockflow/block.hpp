@@ -182,9 +182,6 @@ enum class RunStatus { kCompleted, kFailed, kInterrupted };
 
 struct BlockCall;
 
-/// Room in a call record for a block's call constants (Batched).
-inline constexpr std::size_t kCallConstantsSize = 16;
-
 /// Makes the call `*c` of the stepping loop, or the batch of c->run calls that starts at it:
 /// outputs, or derivatives into dx. Sets `current` to each call's node before making it when
 /// there are several. Block::call_function gives the runtime one for each block and kind.
@@ -193,7 +190,7 @@ using CallFunction = void (*)(const BlockCall* c, double t, const double* x, dou
 
 /// One call of the stepping loop, as the runtime keeps it: the function that makes it, a block,
 /// its port views and its states' place in the diagram's state vector. The loop walks
-/// contiguous arrays of these and calls each one's `fn`. Batched<B> compiles this layout and
+/// contiguous arrays of these and calls each one's `fn`. make_block<B> compiles this layout and
 /// the call protocol into plugins: changing either needs a new kPluginAbiVersion.
 struct BlockCall {
   CallFunction fn = nullptr;
@@ -206,18 +203,14 @@ struct BlockCall {
   /// At the first call of a batch: how many calls, from this one on, the runtime makes as one
   /// batch; 1 elsewhere.
   std::uint32_t run = 1;
-  /// The block's call constants, for a Batched type that has them (Block::copy_call_constants):
-  /// what its calls read of the block, kept in the record that the loop walks anyway.
-  alignas(8) std::byte constants[kCallConstantsSize] = {};
 
   ConstVec x(const double* states) const { return {states + x_offset, nx}; }
   Inputs inputs() const { return {in, n_in}; }
   Outputs outputs() const { return {out, n_out}; }
   Vec dx(double* derivatives) const { return {derivatives + x_offset, nx}; }
 };
-// 72 bytes on 64-bit targets (9 x 8): the loop's `c += c->run` is then two instructions, where
-// 80 bytes would take three.
-static_assert(sizeof(void*) != 8 || sizeof(BlockCall) == 72);
+// 56 bytes on 64-bit targets (7 x 8).
+static_assert(sizeof(void*) != 8 || sizeof(BlockCall) == 56);
 
 /// Whether a diagram places its blocks one after another in storage of its own (Block's
 /// operator new). Not under AddressSanitizer: there every block comes from the heap, so that a
@@ -286,16 +279,11 @@ class Block {
   void update(double t, ConstVec x, Inputs u) { do_update(t, x, u); }
   /// The function the stepping loop calls to make this block's outputs() (or derivatives()) call,
   /// or with `batch`, a run of such calls to consecutive blocks of this block's type; nullptr
-  /// for `batch` when the type does not batch. Blocks of a Batched type have their own, which
-  /// call the block's hooks directly; any other block's call goes through its virtual hooks.
+  /// for `batch` when the type does not batch. A block made by make_block<B> has functions of
+  /// its type that call B's hooks directly, without a virtual call, and loop over runs of B; a
+  /// block made otherwise goes through its virtual hooks, one call at a time.
   CallFunction call_function(bool derivatives, bool batch) const {
     return do_call_function(derivatives, batch);
-  }
-  /// Writes the block's call constants into `to` and returns true, for a Batched type that has
-  /// them; false otherwise. Whoever makes a call record for a block sets its constants with this
-  /// (the call functions read them there). Valid after configure(), and fixed from then on.
-  bool copy_call_constants(std::span<std::byte, kCallConstantsSize> to) const {
-    return do_copy_call_constants(to);
   }
   /// End of a run; sinks close their files (renamed into place only when completed).
   void finish(RunStatus status) { do_finish(status); }
@@ -332,8 +320,9 @@ class Block {
   }
   void declare_states(std::size_t n) { num_states_ = n; }
   /// Output port `port` is the states from `first` on (once the states are declared, in the
-  /// constructor or configure()): outputs() still writes them, for a block with other outputs
-  /// and for callers outside a diagram.
+  /// constructor or configure()). Such a port needs no outputs() code: the default do_outputs
+  /// writes every port declared so (for callers outside a diagram; inside one, its readers read
+  /// the states in place).
   void declare_output_states(std::size_t port, std::size_t first) {
     if (output_states_.size() <= port) output_states_.resize(port + 1, kNoStates);
     output_states_[port] = first;
@@ -346,18 +335,19 @@ class Block {
   virtual void do_propagate_widths(std::span<const int> in, std::span<int> out) const;
   virtual void do_configure(const Configuration&) {}
   virtual void do_initialize(double /*t0*/, Vec /*x0*/) {}
-  virtual void do_outputs(double t, ConstVec x, Inputs u, Outputs y) = 0;
+  /// The default writes the ports declared as states (declare_output_states) and nothing else.
+  virtual void do_outputs(double t, ConstVec x, Inputs u, Outputs y);
   virtual void do_derivatives(double /*t*/, ConstVec /*x*/, Inputs /*u*/, Vec /*dx*/) {}
   virtual void do_update(double /*t*/, ConstVec /*x*/, Inputs /*u*/) {}
-  /// Calls through the virtual hooks, one block at a time; Batched<B> replaces them with
-  /// direct calls and loops over runs of B.
-  virtual CallFunction do_call_function(bool derivatives, bool batch) const;
-  virtual bool do_copy_call_constants(std::span<std::byte, kCallConstantsSize>) const {
-    return false;
-  }
   virtual void do_finish(RunStatus) {}
 
  private:
+  template <class B>
+  friend class DirectCalls;
+  /// Calls through the virtual hooks, one block at a time; make_block<B> replaces them with
+  /// direct calls of B's hooks and loops over runs of B.
+  virtual CallFunction do_call_function(bool derivatives, bool batch) const;
+
   static constexpr std::size_t kNoStates = static_cast<std::size_t>(-1);
   std::vector<PortSpec> inputs_, outputs_;
   std::vector<std::size_t> output_states_;  // per output port: its first state, or kNoStates
@@ -377,116 +367,52 @@ inline CallFunction Block::do_call_function(bool derivatives, bool batch) const 
   };
 }
 
-/// Base of a block type B (final) whose calls the runtime makes directly: B's own do_outputs /
-/// do_derivatives, called through B* so that the compiler inlines them into the function the
-/// stepping loop calls, instead of a virtual call behind it; and a run of consecutive instances
-/// of B as one loop of such calls. For small blocks, and for blocks that sit in runs (chains of
-/// gains or filters), the call is most of the cost. B befriends Batched<B>; Base is Block or a
-/// class between Block and B, whose constructors Batched takes over:
-///
-///   class Gain final : public Batched<Gain> {
-///     friend Batched<Gain>;
-///     ...
-///   };
-///   template <std::size_t N>
-///   class ChainOfOrder final : public Batched<ChainOfOrder<N>, Chain> { ... };
-///
-/// The runtime batches blocks whose call functions are the same function, so a plugin's Batched
-/// type belongs in an anonymous namespace like any block (two plugins' classes of one name are
-/// then never taken for one type).
-///
-/// **Call constants.** A block in a long run costs the loop a cache line of its object per call
-/// for the few values its hook reads (on a chain of 10 000 lowpasses, which no longer fits in
-/// L2, about a third of the memory traffic). B can declare them instead: a trivially copyable
-/// `CallConstants` of at most kCallConstantsSize bytes, `CallConstants call_constants() const`,
-/// and hooks that take them first,
-///
-///   void do_outputs(const CallConstants&, double t, ConstVec x, Inputs u, Outputs y);
-///   void do_derivatives(const CallConstants&, double t, ConstVec x, Inputs u, Vec dx);
-///
-/// (either or both), to which its virtual hooks forward call_constants(). The runtime keeps a
-/// copy in each call record, and the call functions pass that copy. The constants are fixed
-/// once the block is configured: the diagram copies them when it prepares its first run.
-template <class B, class Base = Block>
-class Batched : public Base {
-  static_assert(std::is_base_of_v<Block, Base>, "Batched<B, Base>: Base derives from Block");
+inline void Block::do_outputs(double, ConstVec x, Inputs, Outputs y) {
+  for (std::size_t p = 0; p < y.size() && p < output_states_.size(); ++p)
+    if (output_states_[p] != kNoStates)
+      std::copy_n(x.data() + output_states_[p], y[p].size(), y[p].data());
+}
 
- protected:
-  using Base::Base;
+inline void Block::do_propagate_widths(std::span<const int> in, std::span<int> out) const {
+  int w = 0;
+  for (std::size_t i = 0; i < in.size() && w == 0; ++i)
+    if (inputs_[i].width == kInherit) w = in[i];
+  if (w == 0) return;
+  for (std::size_t j = 0; j < out.size(); ++j)
+    if (out[j] == 0 && outputs_[j].width == kInherit) out[j] = w;
+}
 
-  CallFunction do_call_function(bool derivatives, bool batch) const final {
-    static_assert(std::is_final_v<B> && std::is_base_of_v<Batched, B>,
-                  "Batched<B> is the base of a final class B");
+/// Owns a block and keeps alive whatever its code lives in (a plugin's shared library): the
+/// block is destroyed first, then the library reference is dropped.
+struct BlockDeleter {
+  std::shared_ptr<const void> keep_alive;
+  void operator()(Block* b) const noexcept { delete b; }
+};
+using BlockPtr = std::unique_ptr<Block, BlockDeleter>;
+
+/// A block of type B as make_block<B> makes it: B itself, with call functions that call B's own
+/// hooks (qualified, so without a virtual call: the compiler inlines them into the function the
+/// stepping loop calls) and make a run of consecutive blocks of type B as one loop. Nothing for
+/// the author of B to write: any block type gets this by being made with make_block.
+template <class B>
+class DirectCalls final : public B {
+ public:
+  template <class... Args>
+  explicit DirectCalls(Args&&... args) : B(std::forward<Args>(args)...) {}
+
+ private:
+  CallFunction do_call_function(bool derivatives, bool batch) const override {
     if (derivatives) return batch ? &derivatives_run : &derivatives_one;
     return batch ? &outputs_run : &outputs_one;
   }
-  bool do_copy_call_constants(std::span<std::byte, kCallConstantsSize> to) const final {
-    if constexpr (kHasConstants<B>) {
-      using K = typename B::CallConstants;
-      static_assert(std::is_trivially_copyable_v<K> && sizeof(K) <= kCallConstantsSize &&
-                        alignof(K) <= alignof(BlockCall),
-                    "B::CallConstants: trivially copyable, at most kCallConstantsSize bytes, "
-                    "aligned to at most 8");
-      static_assert(kTakesConstants<B, false> || kTakesConstants<B, true>,
-                    "B::CallConstants: no hook takes them (do_outputs or do_derivatives with "
-                    "const CallConstants& first)");
-      const K k = static_cast<const B*>(this)->call_constants();
-      std::memcpy(to.data(), &k, sizeof k);
-      return true;
-    } else {
-      return false;
-    }
-  }
 
- private:
-  /// Whether Self (B) has call constants; whether its outputs (derivatives) hook takes them.
-  template <class Self>
-  static constexpr bool kHasConstants = requires {
-    typename Self::CallConstants;
-  };
-  template <class Self, bool kDerivatives>
-  static constexpr bool takes_constants() {
-    if constexpr (!kHasConstants<Self>) {
-      return false;
-    } else if constexpr (kDerivatives) {
-      return requires(Self & b, const typename Self::CallConstants& k, ConstVec x, Inputs u,
-                      Vec dx) {
-        b.do_derivatives(k, 0.0, x, u, dx);
-      };
-    } else {
-      return requires(Self & b, const typename Self::CallConstants& k, ConstVec x, Inputs u,
-                      Outputs y) {
-        b.do_outputs(k, 0.0, x, u, y);
-      };
-    }
-  }
-  template <class Self, bool kDerivatives>
-  static constexpr bool kTakesConstants = takes_constants<Self, kDerivatives>();
-
-  /// One call: B's hook with the record's copy of its constants where it takes them.
   [[gnu::always_inline]] static void outputs_of(const BlockCall* c, double t, const double* x) {
-    B& b = *static_cast<B*>(c->block);
-    if constexpr (kTakesConstants<B, false>)
-      b.do_outputs(constants(c), t, c->x(x), c->inputs(), c->outputs());
-    else
-      b.do_outputs(t, c->x(x), c->inputs(), c->outputs());
+    static_cast<DirectCalls*>(c->block)->B::do_outputs(t, c->x(x), c->inputs(), c->outputs());
   }
   [[gnu::always_inline]] static void derivatives_of(const BlockCall* c, double t, const double* x,
                                                     double* dx) {
-    B& b = *static_cast<B*>(c->block);
-    if constexpr (kTakesConstants<B, true>)
-      b.do_derivatives(constants(c), t, c->x(x), c->inputs(), c->dx(dx));
-    else
-      b.do_derivatives(t, c->x(x), c->inputs(), c->dx(dx));
+    static_cast<DirectCalls*>(c->block)->B::do_derivatives(t, c->x(x), c->inputs(), c->dx(dx));
   }
-  template <class Self = B>
-  static typename Self::CallConstants constants(const BlockCall* c) {
-    using K = typename Self::CallConstants;
-    std::array<std::byte, sizeof(K)> bytes;
-    std::memcpy(bytes.data(), c->constants, sizeof(K));
-    return std::bit_cast<K>(bytes);
-  }
-
   static void outputs_one(const BlockCall* c, double t, const double* x, double*, std::size_t&) {
     outputs_of(c, t, x);
   }
@@ -510,26 +436,17 @@ class Batched : public Base {
   }
 };
 
-inline void Block::do_propagate_widths(std::span<const int> in, std::span<int> out) const {
-  int w = 0;
-  for (std::size_t i = 0; i < in.size() && w == 0; ++i)
-    if (inputs_[i].width == kInherit) w = in[i];
-  if (w == 0) return;
-  for (std::size_t j = 0; j < out.size(); ++j)
-    if (out[j] == 0 && outputs_[j].width == kInherit) out[j] = w;
-}
-
-/// Owns a block and keeps alive whatever its code lives in (a plugin's shared library): the
-/// block is destroyed first, then the library reference is dropped.
-struct BlockDeleter {
-  std::shared_ptr<const void> keep_alive;
-  void operator()(Block* b) const noexcept { delete b; }
-};
-using BlockPtr = std::unique_ptr<Block, BlockDeleter>;
-
-template <class T, class... Args>
+/// Makes a block of type B from `args` (B's constructor's). The runtime calls the hooks of a
+/// block made this way directly, and runs of such blocks as one loop (DirectCalls<B>). B derives
+/// from Block, is not final (the runtime's class derives from it) and declares its hooks
+/// protected or public.
+template <class B, class... Args>
 BlockPtr make_block(Args&&... args) {
-  return BlockPtr(new T(std::forward<Args>(args)...));
+  static_assert(std::is_base_of_v<Block, B>, "make_block<B>: B derives from blockflow::Block");
+  static_assert(!std::is_final_v<B>,
+                "make_block<B>: B must not be final: the runtime derives from B to call its "
+                "hooks directly (see docs/writing-a-plugin.md)");
+  return BlockPtr(new DirectCalls<B>(std::forward<Args>(args)...));
 }
 
 }  // namespace blockflow

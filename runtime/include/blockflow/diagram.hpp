@@ -124,7 +124,7 @@ class Diagram {
   const Recording& recording(const std::string& id) const;
   /// Every connection with its resolved width, in the graph's order.
   const std::vector<ConnectionInfo>& connections() const { return connections_; }
-  /// Runs of consecutive like blocks that a stage or major step evaluates in one call (Batched),
+  /// Runs of consecutive like blocks that a stage or major step evaluates in one call (make_block),
   /// summed over the call lists; 0 before the first run.
   std::size_t num_batches() const;
   /// The graph's "plots" entries, checked for shape and paths.

@@ -21,8 +21,10 @@ namespace blockflow {
 // 2: batch hooks; 3: claim_output; 4: call functions; 5: output states (Block's layout);
 // 6: update_keeps_outputs (Block's layout); 7: Configuration::reads_file; 8: call constants
 // (BlockCall's layout, Block's virtual functions); 9: Block::eigenvalues, recorded_columns;
-// 10: BuildInfo::budget, the run's one memory budget (BuildInfo's layout)
-inline constexpr int kPluginAbiVersion = 10;
+// 10: BuildInfo::budget, the run's one memory budget (BuildInfo's layout); 11: make_block's
+// direct calls for every type, Batched and call constants gone (BlockCall's layout, Block's
+// virtual functions)
+inline constexpr int kPluginAbiVersion = 11;
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();
