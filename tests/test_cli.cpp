@@ -335,6 +335,50 @@ TEST(Cli, Help) {
     EXPECT_TRUE(contains(run.out, word));
 }
 
+// Every command that loads plugins says so in its help; plot draws a CSV and loads none.
+TEST(Cli, HelpListsPluginPathForEveryCommandThatLoadsPlugins) {
+  for (const char* command : {"run", "validate", "blocks", "dot"}) {
+    const auto r = run_cli(std::string(command) + " --help");
+    EXPECT_EQ(r.status, 0) << r.err;
+    EXPECT_TRUE(contains(r.out, "--plugin-path")) << command;
+  }
+}
+
+/// The column each whitespace-separated word of `line` starts at.
+std::vector<std::size_t> word_starts(const std::string& line) {
+  std::vector<std::size_t> starts;
+  for (std::size_t i = 0; i < line.size(); ++i)
+    if (line[i] != ' ' && (i == 0 || line[i - 1] == ' ')) starts.push_back(i);
+  return starts;
+}
+
+// The metrics table keeps its columns under their headers for ids of one character, whose
+// names are narrower than the headers, and for long ones.
+TEST(Cli, MetricsTableColumnsAlign) {
+  TempDir dir;
+  for (const std::string id : {"a", "a_block_id_much_wider_than_the_header"}) {
+    SCOPED_TRACE(id);
+    const auto file = dir / (id + ".json");
+    write_file(file, graph({{"t_end", 1}, {"dt", 0.1}},
+                           {{id, {{"type", "sine"}}},
+                            {"b", {{"type", "constant"}, {"params", {{"value", 0.5}}}}},
+                            {"m", {{"type", "metrics"}, {"params", {{"max_lag", 0.2}}}}}},
+                           {{{"from", id + ".y"}, {"to", "m.estimate"}},
+                            {{"from", "b.y"}, {"to", "m.reference"}}})
+                         .dump());
+    const auto r = run_cli("run " + file.string() + " --out " + (dir / "out").string());
+    ASSERT_EQ(r.status, 0) << r.err;
+    std::istringstream in(r.out);
+    std::string line;
+    while (std::getline(in, line) && line.rfind("metrics 'm'", 0) != 0) {
+    }
+    std::string header, row;
+    ASSERT_TRUE(std::getline(in, header) && std::getline(in, row)) << r.out;
+    EXPECT_EQ(word_starts(header).size(), 6u) << header;
+    EXPECT_EQ(word_starts(header), word_starts(row)) << header << "\n" << row;
+  }
+}
+
 TEST(Cli, ValidatePrintsOk) {
   // 3 blocks, no continuous state, 20 s / 0.001 s steps.
   const auto r = run_cli("validate " + example());

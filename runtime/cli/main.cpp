@@ -212,7 +212,9 @@ void print_reports(const std::vector<std::pair<std::string, bf::json>>& reports)
   for (const auto& [id, r] : reports) {
     if (r.value("type", "") != "metrics") continue;
     const bool lag = r.contains("max_lag") && !r["max_lag"].is_null();
-    std::size_t we = 9, wr = 9;
+    // Every column is two wider than its widest text, the header's included, so that
+    // fixed_width never has to add its one space to a text as wide as the column.
+    std::size_t we = std::string("estimate").size() + 2, wr = std::string("reference").size() + 2;
     for (const auto& e : r["elements"]) {
       we = std::max(we, e["estimate"].get<std::string>().size() + 2);
       wr = std::max(wr, e["reference"].get<std::string>().size() + 2);
