@@ -20,8 +20,10 @@ grep -q '^two_step_differentiator ' "$work/blocks.txt" \
 test -f "$work/prefix/share/blockflow/blockflow-graph-1.schema.json" \
   || { echo "the schema is not installed"; exit 1; }
 
+# Warning-free with the usual warnings and no flags of blockflow's own: the SDK's headers and the
+# documented designated-initialiser registration must stay so.
 cmake -S "$src_dir/tests/external_plugin" -B "$work/ext" -DCMAKE_PREFIX_PATH="$work/prefix" \
-  -DCMAKE_BUILD_TYPE=Release >/dev/null
+  -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS="-Wall -Wextra -Werror" >/dev/null
 cmake --build "$work/ext" >/dev/null
 
 check() {  # the last row must be t = 2, y = 3/2 (1 - exp(-4))

@@ -13,28 +13,30 @@
 
 namespace blockflow {
 
+// Every member has a default, so that a designated initialiser may leave any out without
+// -Wmissing-field-initializers (-Wextra) in a plugin's build.
 struct ParamSpec {
-  std::string name;
-  json default_value;  ///< null: the parameter is required (unless optional)
-  std::string doc;
+  std::string name{};
+  json default_value{};  ///< null: the parameter is required (unless optional)
+  std::string doc{};
   bool optional = false;  ///< may be absent, with no default (Params::has tells)
 };
 
 struct PortDoc {
-  std::string name;
-  std::string width;  ///< "1", "n", "inherited", ...
-  std::string doc;
+  std::string name{};
+  std::string width{};  ///< "1", "n", "inherited", ...
+  std::string doc{};
 };
 
 struct BlockType {
-  std::string name;
-  std::string doc;  ///< one line
-  std::vector<ParamSpec> params;
-  std::vector<PortDoc> inputs, outputs;
-  std::function<BlockPtr(const Params&)> factory;
+  std::string name{};
+  std::string doc{};  ///< one line
+  std::vector<ParamSpec> params{};
+  std::vector<PortDoc> inputs{}, outputs{};
+  std::function<BlockPtr(const Params&)> factory{};
   std::string origin = "built-in";  ///< "built-in" or the plugin file it came from
   /// Inputs whose names a block takes from a parameter (csv_sink's "inputs"), shown in docs.
-  std::string variable_ports;
+  std::string variable_ports{};
 };
 
 class Registry {
