@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs blockflow from the build tree, builds the out-of-tree plugin in
 # tests/external_plugin against the installed package, and runs a graph that uses it with the
-# installed blockflow: once with --plugin-path, once with the plugin installed into the tree.
+# installed blockflow: with --plugin-path, with the plugin installed into a prefix of its own
+# (found through BLOCKFLOW_PLUGIN_PATH), and with it installed into blockflow's tree.
 set -euo pipefail
 build_dir=$1
 src_dir=$2
@@ -19,6 +20,19 @@ grep -q '^two_step_differentiator ' "$work/blocks.txt" \
 # The graph format's schema is installed for editors.
 test -f "$work/prefix/share/blockflow/blockflow-graph-1.schema.json" \
   || { echo "the schema is not installed"; exit 1; }
+# The shipped graphs are installed, and their relative "$schema" finds the installed schema.
+graphs=0
+while IFS= read -r g; do
+  schema=$(sed -n 's/^ *"\$schema": *"\([^"]*\)".*/\1/p' "$g")
+  test -n "$schema" || { echo "$g: no \$schema"; exit 1; }
+  test -f "$(dirname "$g")/$schema" || { echo "$g: its \$schema $schema is not installed"; exit 1; }
+  graphs=$((graphs + 1))
+done < <(find "$work/prefix/share/blockflow/graphs" -name '*.json')
+test "$graphs" -ge 3 || { echo "only $graphs graphs installed"; exit 1; }
+cmp "$work/prefix/share/blockflow/docs/schema/blockflow-graph-1.schema.json" \
+  "$src_dir/docs/schema/blockflow-graph-1.schema.json"
+env -u BLOCKFLOW_PLUGIN_PATH "$bf" validate "$work/prefix/share/blockflow/graphs/examples/delayed_sine.json" \
+  --out "$work/validate" >/dev/null
 
 # Warning-free with the usual warnings and no flags of blockflow's own: the SDK's headers and the
 # documented designated-initialiser registration must stay so.
@@ -35,6 +49,21 @@ check() {  # the last row must be t = 2, y = 3/2 (1 - exp(-4))
 "$bf" run "$src_dir/tests/external_plugin/leaky.json" --plugin-path "$work/ext" \
   --out "$work/run1" --quiet
 check "$work/run1/leak.csv"
+
+# The plugin's types are in the JSON Schema of a blockflow that loads it.
+"$bf" blocks --schema --plugin-path "$work/ext" >"$work/schema.json"
+grep -q '"leaky_integrator"' "$work/schema.json" \
+  || { echo "blocks --schema --plugin-path does not list leaky_integrator"; exit 1; }
+
+# BLOCKFLOW_PLUGIN_INSTALL_DIR is below the plugin project's own prefix.
+cmake --install "$work/ext" --prefix "$work/other" >/dev/null
+test -f "$work/other/lib/blockflow/plugins/leaky_integrator.so" \
+  || { echo "the plugin is not installed below its own --prefix"; exit 1; }
+test ! -e "$work/prefix/lib/blockflow/plugins/leaky_integrator.so" \
+  || { echo "the plugin went into blockflow's prefix"; exit 1; }
+BLOCKFLOW_PLUGIN_PATH="$work/other/lib/blockflow/plugins" "$bf" run \
+  "$src_dir/tests/external_plugin/leaky.json" --out "$work/run_other" --quiet
+check "$work/run_other/leak.csv"
 
 cmake --install "$work/ext" --prefix "$work/prefix" >/dev/null
 env -u BLOCKFLOW_PLUGIN_PATH "$bf" run "$src_dir/tests/external_plugin/leaky.json" \
