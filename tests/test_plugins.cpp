@@ -65,8 +65,9 @@ TEST(Plugins, FileThatIsNotALibraryDoesNotCrashTheLoader) {
   load_plugins(r, {dir.path()});
   // The bad file is recorded with a reason; the good one next to it still loads.
   ASSERT_EQ(r.failed_plugins().count((dir / "garbage.so").string()), 1u);
+  // The reason does not name the file: the key and `blocks`' line do.
   EXPECT_THAT(r.failed_plugins().at((dir / "garbage.so").string()),
-              testing::AllOf(testing::HasSubstr((dir / "garbage.so").string()),
+              testing::AllOf(testing::Not(testing::HasSubstr((dir / "garbage.so").string())),
                              testing::HasSubstr("not an ELF shared object")));
   EXPECT_NE(r.find("throws_in_step"), nullptr);
 }
@@ -188,7 +189,9 @@ TEST(Plugins, CorruptLibrariesAreNotLoadedAndEveryCommandStillWorks) {
   for (const auto& c : cases) {
     SCOPED_TRACE(c.name);
     const std::string file = (dir / c.name).string();
-    EXPECT_THAT(blocks.out, testing::HasSubstr("not loaded: " + file + ": " + file + ": "));
+    EXPECT_THAT(blocks.out, testing::HasSubstr("not loaded: " + file + ": "));
+    EXPECT_THAT(blocks.out, testing::Not(testing::HasSubstr(file + ": " + file)))
+        << "the line names the file once";
     const auto line = blocks.out.find("not loaded: " + file + ": ");
     if (line != std::string::npos) {
       EXPECT_THAT(blocks.out.substr(line, blocks.out.find('\n', line) - line),
@@ -354,7 +357,7 @@ TEST(PluginTrust, FolderOwnedByAnotherUserIsRefused) {
   ASSERT_EQ(::chown(p.c_str(), 0, 0), 0);
   ASSERT_EQ(::chown((p / "throwing.so").c_str(), 12345, 12345), 0);  // the library
   EXPECT_THAT(refusal(p, (p / "throwing.so").string()),
-              testing::HasSubstr("'" + (p / "throwing.so").string() + "' is owned by uid 12345"));
+              testing::HasSubstr("the library is owned by uid 12345"));
 }
 
 TEST(PluginTrust, LibraryWritableByOthersOrItsGroupIsRefused) {
@@ -365,8 +368,8 @@ TEST(PluginTrust, LibraryWritableByOthersOrItsGroupIsRefused) {
     const auto p = plugin_folder(root.path(), "plugins", fs::perms(0755));
     const auto lib = p / "throwing.so";
     fs::permissions(lib, mode);
-    EXPECT_EQ(refusal(p, lib.string()), lib.string() + ": '" + lib.string() + "' is writable by " +
-                                            who + "; refusing to load it");
+    EXPECT_EQ(refusal(p, lib.string()),
+              "the library is writable by " + std::string(who) + "; refusing to load it");
     // load_plugin refuses it too.
     Registry r;
     EXPECT_THROW(load_plugin(r, lib), Error);
@@ -381,9 +384,9 @@ TEST(PluginTrust, CliWarnsAboutARefusedLibraryAndGoesOn) {
   const auto lib = p / "throwing.so";
   fs::permissions(lib, fs::perms(0666));
   const std::string sine = (source_dir() / "graphs/examples/delayed_sine.json").string();
-  const std::string warning = "blockflow: warning: plugin not loaded: " + lib.string() + ": '" +
-                              lib.string() +
-                              "' is writable by others (mode 0666); refusing to load it\n";
+  const std::string warning = "blockflow: warning: plugin not loaded: " + lib.string() +
+                              ": the library is writable by others (mode 0666); refusing to "
+                              "load it\n";
   for (const auto& [args, env] : {std::pair<std::string, std::string>{
                                       "validate " + sine + " --plugin-path " + p.string(), ""},
                                   {"validate " + sine, "BLOCKFLOW_PLUGIN_PATH=" + p.string()},
@@ -412,8 +415,7 @@ TEST(PluginTrust, LinkToALibraryInAnUntrustedFolderIsRefused) {
   fs::create_directories(good);
   fs::create_symlink(bad / "throwing.so", good / "throwing.so");
   EXPECT_EQ(refusal(good, (good / "throwing.so").string()),
-            (good / "throwing.so").string() + ": a link to '" + (bad / "throwing.so").string() +
-                "': '" + bad.string() +
+            "a link to '" + (bad / "throwing.so").string() + "': '" + bad.string() +
                 "' is writable by others (mode 0777, no sticky bit); refusing to load it");
   // A link to a library in a folder that passes loads.
   const auto fine = plugin_folder(root.path(), "fine", fs::perms(0755));
@@ -499,8 +501,8 @@ TEST(Plugins, AbiFunctionThrowingANonStandardExceptionIsRecorded) {
   }
   const auto cli = run_cli("blocks --plugin-path " + kFixtures.string());
   EXPECT_EQ(cli.status, 0) << cli.err;
-  EXPECT_THAT(cli.out, testing::HasSubstr("not loaded: " + file + ": " + file +
-                                          ": its blockflow_plugin_abi failed"));
+  EXPECT_THAT(cli.out,
+              testing::HasSubstr("not loaded: " + file + ": its blockflow_plugin_abi failed"));
   EXPECT_THAT(cli.out, testing::HasSubstr("int_in_update  (throws_non_std.so)"));
 }
 

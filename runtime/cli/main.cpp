@@ -389,7 +389,7 @@ int main(int argc, char** argv) {
     if (std::filesystem::is_directory(where))
       std::cerr << "blockflow: warning: plugin folder " << where << " not used: " << reason << "\n";
     else if (reason.ends_with("; refusing to load it"))
-      std::cerr << "blockflow: warning: plugin not loaded: " << reason << "\n";
+      std::cerr << "blockflow: warning: plugin not loaded: " << where << ": " << reason << "\n";
 
   try {
     if (*blocks) {

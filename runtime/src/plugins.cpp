@@ -89,9 +89,12 @@ std::string file_trust_problem(const std::filesystem::path& file) {
   struct stat st {};
   std::string why = ::stat(real.c_str(), &st) != 0 ? "cannot stat '" + real.string() + "'"
                                                    : trust_problem(real, st, true);
+  const bool link = std::filesystem::is_symlink(file, ec);
+  // The caller names the file: "the library is writable by others", not its path again.
+  if (const std::string self = "'" + real.string() + "' "; !link && why.starts_with(self))
+    why = "the library " + why.substr(self.size());
   if (why.empty()) why = folder_problem(real.parent_path());
   if (why.empty()) return "";
-  const bool link = std::filesystem::is_symlink(file, ec);
   return (link ? "a link to '" + real.string() + "': " : "") + why + "; refusing to load it";
 }
 
@@ -128,55 +131,70 @@ std::vector<std::filesystem::path> plugin_search_path(
   return dirs;
 }
 
-void load_plugin(Registry& registry, const std::filesystem::path& file) {
+namespace {
+
+/// load_plugin, its reasons without the file's name: the caller names the file.
+void load_plugin_file(Registry& registry, const std::filesystem::path& file) {
   // The file and every folder above where it really is, as for load_plugins' folders.
-  if (std::string why = file_trust_problem(file); !why.empty())
-    throw Error(file.string() + ": " + why);
+  if (std::string why = file_trust_problem(file); !why.empty()) throw Error(why);
   // dlopen maps a truncated file's segments anyway and dies of SIGBUS reading them.
-  if (std::string why = elf_shared_object_problem(file); !why.empty())
-    throw Error(file.string() + ": " + why);
+  if (std::string why = elf_shared_object_problem(file); !why.empty()) throw Error(why);
   auto lib = std::make_shared<boost::dll::shared_library>();
   boost::dll::fs::error_code ec;
   lib->load(file, boost::dll::load_mode::rtld_local | boost::dll::load_mode::rtld_now, ec);
-  if (ec) throw Error("cannot load " + file.string() + ": " + loader_reason(file));
+  if (ec) {
+    // The loader's own reason starts with the file's name, mostly.
+    std::string why = loader_reason(file);
+    if (why.starts_with(file.string() + ": ")) why.erase(0, file.string().size() + 2);
+    throw Error("cannot load it: " + why);
+  }
   if (!lib->has("blockflow_plugin_abi") || !lib->has("blockflow_plugin_register"))
-    throw Error(file.string() +
-                ": not a blockflow plugin (no blockflow_plugin_abi/blockflow_plugin_register "
-                "symbols; see BLOCKFLOW_PLUGIN in blockflow/plugin.hpp)");
+    throw Error(
+        "not a blockflow plugin (no blockflow_plugin_abi/blockflow_plugin_register "
+        "symbols; see BLOCKFLOW_PLUGIN in blockflow/plugin.hpp)");
   int abi = 0;
   try {
     abi = lib->get_alias<PluginAbiFn>("blockflow_plugin_abi")();
   } catch (const std::exception& e) {
-    throw Error(file.string() + ": its blockflow_plugin_abi failed: " + e.what());
+    throw Error(std::string("its blockflow_plugin_abi failed: ") + e.what());
   } catch (...) {
-    throw Error(file.string() +
-                ": its blockflow_plugin_abi failed: it threw something that is not a "
-                "std::exception");
+    throw Error(
+        "its blockflow_plugin_abi failed: it threw something that is not a "
+        "std::exception");
   }
   if (abi != kPluginAbiVersion)
-    throw Error(file.string() + ": built for plugin ABI version " + std::to_string(abi) +
+    throw Error("built for plugin ABI version " + std::to_string(abi) +
                 ", this runtime has version " + std::to_string(kPluginAbiVersion) +
                 "; rebuild the plugin against this blockflow");
   Registry staging;
   try {
     lib->get_alias<PluginRegisterFn>("blockflow_plugin_register")(staging);
   } catch (const std::exception& e) {
-    throw Error(file.string() + ": registration failed: " + e.what());
+    throw Error(std::string("registration failed: ") + e.what());
   } catch (...) {
-    throw Error(file.string() +
-                ": registration failed: it threw something that is not a "
-                "std::exception");
+    throw Error(
+        "registration failed: it threw something that is not a "
+        "std::exception");
   }
   for (const auto& [name, type] : staging.types())
-    if (registry.find(name))
-      throw Error(file.string() + ": block type '" + name + "' is already provided by " +
-                  registry.find(name)->origin);
+    if (const BlockType* taken = registry.find(name))
+      throw Error("block type '" + name + "' is already provided by " + taken->origin);
   std::shared_ptr<const void> keep = lib;
   for (auto& [name, type] : staging.take_types()) {
     BlockType t = std::move(type);
     t.origin = file.filename().string();
     t.factory = PluginFactory{keep, std::move(t.factory)};
     registry.add(std::move(t));
+  }
+}
+
+}  // namespace
+
+void load_plugin(Registry& registry, const std::filesystem::path& file) {
+  try {
+    load_plugin_file(registry, file);
+  } catch (const Error& e) {
+    throw Error(file.string() + ": " + e.what());
   }
 }
 
@@ -201,7 +219,7 @@ void load_plugins(Registry& registry, const std::vector<std::filesystem::path>& 
     std::sort(files.begin(), files.end());
     for (const auto& f : files) {
       try {
-        load_plugin(registry, f);
+        load_plugin_file(registry, f);
       } catch (const std::exception& e) {
         registry.failed_plugins()[f.string()] = e.what();
       }
