@@ -3,6 +3,7 @@
 #include <elf.h>
 #include <link.h>
 
+#include <algorithm>
 #include <cstddef>
 #include <cstdlib>
 #include <cstring>
@@ -40,6 +41,48 @@ TEST(Plugins, WrongAbiIsRefusedNamingFileAndBothVersions) {
                                              std::to_string(kPluginAbiVersion)));
   }
   EXPECT_TRUE(r.types().empty());
+}
+
+// A plugin refused for a type name that was taken: a graph naming another of its types is told
+// which plugin offers it and why that one is not loaded, at the block's type; unknown types
+// point at the plugin path.
+TEST(Plugins, TypeOfAPluginRefusedForATakenNameSaysWhy) {
+  const auto file = (kFixtures / "takes_a_builtin_name.so").string();
+  Registry r;
+  register_builtin_blocks(r);
+  load_plugins(r, {kFixtures});
+  ASSERT_EQ(r.failed_plugins().count(file), 1u);
+  EXPECT_EQ(r.failed_plugins().at(file), "block type 'gain' is already provided by built-in");
+  EXPECT_EQ(r.find("gain")->origin, "built-in");
+  EXPECT_EQ(r.find("only_in_takes_a_builtin_name"), nullptr);
+  TempDir dir;
+  for (const std::string type : {"only_in_takes_a_builtin_name", "not_offered_by_anyone"}) {
+    SCOPED_TRACE(type);
+    write_file(dir / "g.json", graph({{"t_end", 1}, {"dt", 0.1}},
+                                     {{"c", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                                      {"p", {{"type", type}}}},
+                                     {{{"from", "c.y"}, {"to", "p.u"}}})
+                                   .dump());
+    for (const char* command : {"validate", "run"}) {
+      const auto cli = run_cli(std::string(command) + " " + (dir / "g.json").string() + " --out " +
+                               (dir / "out").string() + " --plugin-path " + kFixtures.string());
+      EXPECT_EQ(cli.status, 2) << command;
+      EXPECT_EQ(std::count(cli.err.begin(), cli.err.end(), '\n'), 1) << cli.err;
+      if (type == "not_offered_by_anyone") {
+        EXPECT_THAT(cli.err, testing::HasSubstr("/blocks/p/type: unknown block type"));
+        EXPECT_THAT(cli.err,
+                    testing::HasSubstr("; if it comes from a plugin, the plugin may be missing: "
+                                       "`blockflow blocks --plugin-path DIR` lists what loads"));
+      } else {
+        EXPECT_THAT(cli.err, testing::HasSubstr(
+                                 "/blocks/p/type: block type 'only_in_takes_a_builtin_name' is "
+                                 "offered by the plugin " +
+                                 file +
+                                 ", which was not loaded: block type 'gain' is already provided "
+                                 "by built-in"));
+      }
+    }
+  }
 }
 
 TEST(Plugins, LibraryWithoutSymbolsIsNotAPlugin) {

@@ -203,10 +203,20 @@ class DiagramAssembler {
              "must be a block type name (see `blockflow blocks`), got " + entry["type"].dump());
       const std::string type_name = entry["type"].get<std::string>();
       const BlockType* type = registry_.find(type_name);
+      if (auto refused = registry_.refused_types().find(type_name);
+          !type && refused != registry_.refused_types().end()) {
+        const auto why = registry_.failed_plugins().find(refused->second);
+        fail(where + "/type",
+             "block type '" + type_name + "' is offered by the plugin " + refused->second +
+                 ", which was not loaded" +
+                 (why == registry_.failed_plugins().end() ? std::string() : ": " + why->second));
+      }
       if (!type) {
         std::string msg = "unknown block type '" + type_name + "'" +
                           did_you_mean(type_name, registry_.names()) +
-                          "; known: " + join(registry_.names());
+                          "; known: " + join(registry_.names()) +
+                          "; if it comes from a plugin, the plugin may be missing: `blockflow "
+                          "blocks --plugin-path DIR` lists what loads";
         if (!registry_.failed_plugins().empty())
           msg += "; plugins that failed to load: " +
                  std::to_string(registry_.failed_plugins().size()) + " (see `blockflow blocks`)";

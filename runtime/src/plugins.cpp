@@ -177,8 +177,12 @@ void load_plugin_file(Registry& registry, const std::filesystem::path& file) {
         "std::exception");
   }
   for (const auto& [name, type] : staging.types())
-    if (const BlockType* taken = registry.find(name))
+    if (const BlockType* taken = registry.find(name)) {
+      // Every type it offered, so that a graph naming any of them learns why it is missing.
+      for (const auto& [offered, unused] : staging.types())
+        if (!registry.find(offered)) registry.refused_types().emplace(offered, file.string());
       throw Error("block type '" + name + "' is already provided by " + taken->origin);
+    }
   std::shared_ptr<const void> keep = lib;
   for (auto& [name, type] : staging.take_types()) {
     BlockType t = std::move(type);

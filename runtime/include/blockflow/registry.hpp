@@ -53,10 +53,16 @@ class Registry {
   /// Plugins that could not be loaded, file -> reason (shown by `blockflow blocks`).
   std::map<std::string, std::string>& failed_plugins() { return failed_; }
   const std::map<std::string, std::string>& failed_plugins() const { return failed_; }
+  /// The types that refused plugins offered, type name -> plugin file (a key of
+  /// failed_plugins()), as far as they are known: those of a plugin refused for a type name that
+  /// was taken. The error for a graph that names one of them says why it is missing.
+  std::map<std::string, std::string>& refused_types() { return refused_types_; }
+  const std::map<std::string, std::string>& refused_types() const { return refused_types_; }
 
  private:
   std::map<std::string, BlockType> types_;
   std::map<std::string, std::string> failed_;
+  std::map<std::string, std::string> refused_types_;
 };
 
 }  // namespace blockflow
