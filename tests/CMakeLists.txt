@@ -28,7 +28,7 @@ set_tests_properties(install_and_external_plugin PROPERTIES TIMEOUT 300)
 # Broken and throwing plugin fixtures, in their own folder (never on the default search path).
 set(BLOCKFLOW_FIXTURE_PLUGIN_DIR ${CMAKE_CURRENT_BINARY_DIR}/plugin_fixtures)
 foreach(fixture wrong_abi no_symbols throwing register_throws abi_throws throws_non_std
-        takes_a_builtin_name)
+        forged_build no_build_info takes_a_builtin_name)
   add_library(fixture_${fixture} MODULE fixtures/${fixture}.cpp)
   set_target_properties(fixture_${fixture} PROPERTIES PREFIX "" OUTPUT_NAME ${fixture}
                         LIBRARY_OUTPUT_DIRECTORY ${BLOCKFLOW_FIXTURE_PLUGIN_DIR})
@@ -38,8 +38,8 @@ target_compile_definitions(test_plugins PRIVATE
   BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
 target_include_directories(test_plugins PRIVATE ${PROJECT_SOURCE_DIR}/runtime/src)  # elf_check.hpp
 add_dependencies(test_plugins fixture_wrong_abi fixture_no_symbols fixture_throwing fixture_register_throws
-                 fixture_abi_throws fixture_throws_non_std
-                 fixture_takes_a_builtin_name
+                 fixture_abi_throws fixture_throws_non_std fixture_forged_build
+                 fixture_no_build_info fixture_takes_a_builtin_name
                  high_gain_differentiator two_step_differentiator)
 target_compile_definitions(test_faults PRIVATE
   BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")

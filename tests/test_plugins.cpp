@@ -43,6 +43,51 @@ TEST(Plugins, WrongAbiIsRefusedNamingFileAndBothVersions) {
   EXPECT_TRUE(r.types().empty());
 }
 
+// A plugin of this ABI version built against another nlohmann-json (or standard library, or
+// with another compiler family) is refused, naming both builds, in one line.
+TEST(Plugins, AnotherBuildOfTheSameAbiIsRefusedNamingBoth) {
+  const auto file = (kFixtures / "forged_build.so").string();
+  Registry r;
+  try {
+    load_plugin(r, file);
+    FAIL() << "loaded a plugin built against another nlohmann-json";
+  } catch (const Error& e) {
+    EXPECT_EQ(std::string(e.what()),
+              file + ": built with " BLOCKFLOW_DETAIL_COMPILER ", " BLOCKFLOW_DETAIL_STDLIB
+                     ", nlohmann-json 2.1.1, this runtime with " BLOCKFLOW_PLUGIN_BUILD
+                     "; rebuild the plugin with the runtime's compiler, standard library and "
+                     "nlohmann-json");
+  }
+  EXPECT_TRUE(r.types().empty());
+  // The test's own build is the runtime's.
+  EXPECT_THAT(
+      BLOCKFLOW_PLUGIN_BUILD,
+      testing::HasSubstr(", nlohmann-json " + std::to_string(NLOHMANN_JSON_VERSION_MAJOR) + "."));
+  const auto cli = run_cli("blocks --plugin-path " + kFixtures.string());
+  EXPECT_EQ(cli.status, 0) << cli.err;
+  EXPECT_THAT(cli.out, testing::HasSubstr("not loaded: " + file +
+                                          ": built with " BLOCKFLOW_DETAIL_COMPILER
+                                          ", " BLOCKFLOW_DETAIL_STDLIB
+                                          ", nlohmann-json 2.1.1, this runtime with"));
+}
+
+// A library of this ABI version that does not say what it was built with predates the check.
+TEST(Plugins, PluginWithoutBuildInfoIsRefusedAsOlder) {
+  const auto file = (kFixtures / "no_build_info.so").string();
+  Registry r;
+  try {
+    load_plugin(r, file);
+    FAIL() << "loaded a plugin without blockflow_plugin_build";
+  } catch (const Error& e) {
+    EXPECT_EQ(std::string(e.what()),
+              file +
+                  ": built for an older plugin ABI (no blockflow_plugin_build symbol); "
+                  "rebuild the plugin against this blockflow");
+  }
+  // The project's plugins, made with BLOCKFLOW_PLUGIN, pass.
+  EXPECT_TRUE(with_plugins().failed_plugins().empty());
+}
+
 // A plugin refused for a type name that was taken: a graph naming another of its types is told
 // which plugin offers it and why that one is not loaded, at the block's type; unknown types
 // point at the plugin path.

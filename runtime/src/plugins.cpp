@@ -166,6 +166,24 @@ void load_plugin_file(Registry& registry, const std::filesystem::path& file) {
     throw Error("built for plugin ABI version " + std::to_string(abi) +
                 ", this runtime has version " + std::to_string(kPluginAbiVersion) +
                 "; rebuild the plugin against this blockflow");
+  // The same ABI version, but another compiler, standard library or nlohmann-json: their
+  // types' layouts may differ under the same names.
+  if (!lib->has("blockflow_plugin_build"))
+    throw Error(
+        "built for an older plugin ABI (no blockflow_plugin_build symbol); rebuild the plugin "
+        "against this blockflow");
+  std::string build;
+  try {
+    const char* text = lib->get_alias<PluginBuildFn>("blockflow_plugin_build")();
+    build = text ? std::string(text).substr(0, 200) : "(nothing)";
+  } catch (...) {
+    throw Error("its blockflow_plugin_build failed");
+  }
+  if (build != BLOCKFLOW_PLUGIN_BUILD)
+    throw Error("built with " + build +
+                ", this runtime with " BLOCKFLOW_PLUGIN_BUILD
+                "; rebuild the plugin with the runtime's compiler, standard library and "
+                "nlohmann-json");
   Registry staging;
   try {
     lib->get_alias<PluginRegisterFn>("blockflow_plugin_register")(staging);
