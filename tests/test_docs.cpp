@@ -60,6 +60,31 @@ TEST(Docs, BlocksMdIsTheCliOutput) {
       << "docs/blocks.md is stale: regenerate it with scripts/update-docs BUILD_DIR";
 }
 
+// Docs texts hold `|` (|x|) and `<...>` ("<id>"): in a table row every unescaped `|` ends a cell,
+// and outside code spans a `<` starts an HTML tag, so both are escaped.
+TEST(Docs, BlocksMarkdownEscapesTableCells) {
+  const auto r = run_cli("blocks --markdown");
+  ASSERT_EQ(r.status, 0) << r.err;
+  std::istringstream in(r.out);
+  std::string line;
+  std::size_t rows = 0;
+  while (std::getline(in, line)) {
+    bool code = false;
+    std::size_t pipes = 0;
+    for (std::size_t i = 0; i < line.size(); ++i) {
+      if (line[i] == '`') code = !code;
+      if (line[i] == '|' && (i == 0 || line[i - 1] != '\\')) ++pipes;
+      if (!code && line[i] == '<') ADD_FAILURE() << "a '<' outside code: " << line;
+    }
+    if (line.rfind("| ", 0) != 0) continue;
+    ++rows;
+    EXPECT_EQ(pipes, 5u) << line;
+  }
+  EXPECT_GT(rows, 50u);
+  EXPECT_THAT(r.out, testing::HasSubstr("{\"group_delay_of\": \"&lt;id&gt;\"}"));
+  EXPECT_THAT(r.out, testing::HasSubstr("error \\|F(jw)"));
+}
+
 TEST(Docs, PluginGuideShowsTheTestedPluginVerbatim) {
   const std::string md = read_file(source_dir() / "docs/writing-a-plugin.md");
   ASSERT_FALSE(md.empty());

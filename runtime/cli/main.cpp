@@ -158,6 +158,38 @@ std::string width_text(const std::string& w) {
   return w.empty() ? "" : " [" + w + "]";
 }
 
+/// `s` as Markdown text: `&`, `<` and `>` as entities (a `<id>` would be read as an HTML tag)
+/// and `|` as `\|` (it would end a table cell).
+std::string md_text(const std::string& s) {
+  std::string out;
+  for (const char c : s)
+    switch (c) {
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '|':
+        out += "\\|";
+        break;
+      default:
+        out += c;
+    }
+  return out;
+}
+
+/// `s` as a code span in a table cell: GFM reads `\|` as `|` even there, and nothing else.
+std::string md_code(const std::string& s) {
+  std::string out;
+  for (const char c : s)
+    out += c == '|' ? std::string("\\|") : std::string(1, c);
+  return "`" + out + "`";
+}
+
 void print_blocks(const bf::Registry& registry, bool markdown) {
   if (markdown)
     std::cout << "# Block types\n\nEvery block type of this build: its ports, parameters and "
@@ -165,18 +197,20 @@ void print_blocks(const bf::Registry& registry, bool markdown) {
                  "(`scripts/update-docs` rewrites it).\n\n";
   for (const auto& [name, t] : registry.types()) {
     if (markdown) {
-      std::cout << "## `" << name << "`\n\n" << t.doc << "\n\n";
+      std::cout << "## `" << name << "`\n\n" << md_text(t.doc) << "\n\n";
       if (t.origin != "built-in") std::cout << "From plugin `" << t.origin << "`.\n\n";
       std::cout << "| kind | name | width / default | description |\n|---|---|---|---|\n";
       for (const auto& p : t.inputs)
-        std::cout << "| input | `" << p.name << "` | " << p.width << " | " << p.doc << " |\n";
+        std::cout << "| input | " << md_code(p.name) << " | " << md_text(p.width) << " | "
+                  << md_text(p.doc) << " |\n";
       for (const auto& p : t.outputs)
-        std::cout << "| output | `" << p.name << "` | " << p.width << " | " << p.doc << " |\n";
+        std::cout << "| output | " << md_code(p.name) << " | " << md_text(p.width) << " | "
+                  << md_text(p.doc) << " |\n";
       for (const auto& p : t.params)
-        std::cout << "| param | `" << p.name << "` | "
+        std::cout << "| param | " << md_code(p.name) << " | "
                   << (p.default_value.is_null() ? (p.optional ? "optional" : "required")
-                                                : "`" + p.default_value.dump() + "`")
-                  << " | " << p.doc << " |\n";
+                                                : md_code(p.default_value.dump()))
+                  << " | " << md_text(p.doc) << " |\n";
       std::cout << "\n";
       continue;
     }
@@ -192,8 +226,9 @@ void print_blocks(const bf::Registry& registry, bool markdown) {
                 << ": " << p.doc << "\n";
   }
   for (const auto& [file, reason] : registry.failed_plugins())
-    std::cout << (markdown ? "- not loaded: `" : "not loaded: ") << file << (markdown ? "`" : "")
-              << ": " << reason << "\n";
+    std::cout << (markdown ? "- not loaded: " + md_code(file) + ": " + md_text(reason)
+                           : "not loaded: " + file + ": " + reason)
+              << "\n";
 }
 
 std::string fixed_width(const std::string& s, std::size_t w) {
