@@ -3,6 +3,7 @@
 #include <elf.h>
 #include <link.h>
 
+#include <algorithm>
 #include <cstddef>
 #include <cstdlib>
 #include <cstring>
@@ -42,6 +43,93 @@ TEST(Plugins, WrongAbiIsRefusedNamingFileAndBothVersions) {
   EXPECT_TRUE(r.types().empty());
 }
 
+// A plugin of this ABI version built against another nlohmann-json (or standard library, or
+// with another compiler family) is refused, naming both builds, in one line.
+TEST(Plugins, AnotherBuildOfTheSameAbiIsRefusedNamingBoth) {
+  const auto file = (kFixtures / "forged_build.so").string();
+  Registry r;
+  try {
+    load_plugin(r, file);
+    FAIL() << "loaded a plugin built against another nlohmann-json";
+  } catch (const Error& e) {
+    EXPECT_EQ(std::string(e.what()),
+              file + ": built with " BLOCKFLOW_DETAIL_COMPILER ", " BLOCKFLOW_DETAIL_STDLIB
+                     ", nlohmann-json 2.1.1, this runtime with " BLOCKFLOW_PLUGIN_BUILD
+                     "; rebuild the plugin with the runtime's compiler, standard library and "
+                     "nlohmann-json");
+  }
+  EXPECT_TRUE(r.types().empty());
+  // The test's own build is the runtime's.
+  EXPECT_THAT(
+      BLOCKFLOW_PLUGIN_BUILD,
+      testing::HasSubstr(", nlohmann-json " + std::to_string(NLOHMANN_JSON_VERSION_MAJOR) + "."));
+  const auto cli = run_cli("blocks --plugin-path " + kFixtures.string());
+  EXPECT_EQ(cli.status, 0) << cli.err;
+  EXPECT_THAT(cli.out, testing::HasSubstr("not loaded: " + file +
+                                          ": built with " BLOCKFLOW_DETAIL_COMPILER
+                                          ", " BLOCKFLOW_DETAIL_STDLIB
+                                          ", nlohmann-json 2.1.1, this runtime with"));
+}
+
+// A library of this ABI version that does not say what it was built with predates the check.
+TEST(Plugins, PluginWithoutBuildInfoIsRefusedAsOlder) {
+  const auto file = (kFixtures / "no_build_info.so").string();
+  Registry r;
+  try {
+    load_plugin(r, file);
+    FAIL() << "loaded a plugin without blockflow_plugin_build";
+  } catch (const Error& e) {
+    EXPECT_EQ(std::string(e.what()),
+              file +
+                  ": built for an older plugin ABI (no blockflow_plugin_build symbol); "
+                  "rebuild the plugin against this blockflow");
+  }
+  // The project's plugins, made with BLOCKFLOW_PLUGIN, pass.
+  EXPECT_TRUE(with_plugins().failed_plugins().empty());
+}
+
+// A plugin refused for a type name that was taken: a graph naming another of its types is told
+// which plugin offers it and why that one is not loaded, at the block's type; unknown types
+// point at the plugin path.
+TEST(Plugins, TypeOfAPluginRefusedForATakenNameSaysWhy) {
+  const auto file = (kFixtures / "takes_a_builtin_name.so").string();
+  Registry r;
+  register_builtin_blocks(r);
+  load_plugins(r, {kFixtures});
+  ASSERT_EQ(r.failed_plugins().count(file), 1u);
+  EXPECT_EQ(r.failed_plugins().at(file), "block type 'gain' is already provided by built-in");
+  EXPECT_EQ(r.find("gain")->origin, "built-in");
+  EXPECT_EQ(r.find("only_in_takes_a_builtin_name"), nullptr);
+  TempDir dir;
+  for (const std::string type : {"only_in_takes_a_builtin_name", "not_offered_by_anyone"}) {
+    SCOPED_TRACE(type);
+    write_file(dir / "g.json", graph({{"t_end", 1}, {"dt", 0.1}},
+                                     {{"c", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                                      {"p", {{"type", type}}}},
+                                     {{{"from", "c.y"}, {"to", "p.u"}}})
+                                   .dump());
+    for (const char* command : {"validate", "run"}) {
+      const auto cli = run_cli(std::string(command) + " " + (dir / "g.json").string() + " --out " +
+                               (dir / "out").string() + " --plugin-path " + kFixtures.string());
+      EXPECT_EQ(cli.status, 2) << command;
+      EXPECT_EQ(std::count(cli.err.begin(), cli.err.end(), '\n'), 1) << cli.err;
+      if (type == "not_offered_by_anyone") {
+        EXPECT_THAT(cli.err, testing::HasSubstr("/blocks/p/type: unknown block type"));
+        EXPECT_THAT(cli.err,
+                    testing::HasSubstr("; if it comes from a plugin, the plugin may be missing: "
+                                       "`blockflow blocks --plugin-path DIR` lists what loads"));
+      } else {
+        EXPECT_THAT(cli.err, testing::HasSubstr(
+                                 "/blocks/p/type: block type 'only_in_takes_a_builtin_name' is "
+                                 "offered by the plugin " +
+                                 file +
+                                 ", which was not loaded: block type 'gain' is already provided "
+                                 "by built-in"));
+      }
+    }
+  }
+}
+
 TEST(Plugins, LibraryWithoutSymbolsIsNotAPlugin) {
   Registry r;
   EXPECT_THROW(
@@ -65,8 +153,9 @@ TEST(Plugins, FileThatIsNotALibraryDoesNotCrashTheLoader) {
   load_plugins(r, {dir.path()});
   // The bad file is recorded with a reason; the good one next to it still loads.
   ASSERT_EQ(r.failed_plugins().count((dir / "garbage.so").string()), 1u);
+  // The reason does not name the file: the key and `blocks`' line do.
   EXPECT_THAT(r.failed_plugins().at((dir / "garbage.so").string()),
-              testing::AllOf(testing::HasSubstr((dir / "garbage.so").string()),
+              testing::AllOf(testing::Not(testing::HasSubstr((dir / "garbage.so").string())),
                              testing::HasSubstr("not an ELF shared object")));
   EXPECT_NE(r.find("throws_in_step"), nullptr);
 }
@@ -188,7 +277,9 @@ TEST(Plugins, CorruptLibrariesAreNotLoadedAndEveryCommandStillWorks) {
   for (const auto& c : cases) {
     SCOPED_TRACE(c.name);
     const std::string file = (dir / c.name).string();
-    EXPECT_THAT(blocks.out, testing::HasSubstr("not loaded: " + file + ": " + file + ": "));
+    EXPECT_THAT(blocks.out, testing::HasSubstr("not loaded: " + file + ": "));
+    EXPECT_THAT(blocks.out, testing::Not(testing::HasSubstr(file + ": " + file)))
+        << "the line names the file once";
     const auto line = blocks.out.find("not loaded: " + file + ": ");
     if (line != std::string::npos) {
       EXPECT_THAT(blocks.out.substr(line, blocks.out.find('\n', line) - line),
@@ -354,7 +445,7 @@ TEST(PluginTrust, FolderOwnedByAnotherUserIsRefused) {
   ASSERT_EQ(::chown(p.c_str(), 0, 0), 0);
   ASSERT_EQ(::chown((p / "throwing.so").c_str(), 12345, 12345), 0);  // the library
   EXPECT_THAT(refusal(p, (p / "throwing.so").string()),
-              testing::HasSubstr("'" + (p / "throwing.so").string() + "' is owned by uid 12345"));
+              testing::HasSubstr("the library is owned by uid 12345"));
 }
 
 TEST(PluginTrust, LibraryWritableByOthersOrItsGroupIsRefused) {
@@ -365,8 +456,8 @@ TEST(PluginTrust, LibraryWritableByOthersOrItsGroupIsRefused) {
     const auto p = plugin_folder(root.path(), "plugins", fs::perms(0755));
     const auto lib = p / "throwing.so";
     fs::permissions(lib, mode);
-    EXPECT_EQ(refusal(p, lib.string()), lib.string() + ": '" + lib.string() + "' is writable by " +
-                                            who + "; refusing to load it");
+    EXPECT_EQ(refusal(p, lib.string()),
+              "the library is writable by " + std::string(who) + "; refusing to load it");
     // load_plugin refuses it too.
     Registry r;
     EXPECT_THROW(load_plugin(r, lib), Error);
@@ -381,9 +472,9 @@ TEST(PluginTrust, CliWarnsAboutARefusedLibraryAndGoesOn) {
   const auto lib = p / "throwing.so";
   fs::permissions(lib, fs::perms(0666));
   const std::string sine = (source_dir() / "graphs/examples/delayed_sine.json").string();
-  const std::string warning = "blockflow: warning: plugin not loaded: " + lib.string() + ": '" +
-                              lib.string() +
-                              "' is writable by others (mode 0666); refusing to load it\n";
+  const std::string warning = "blockflow: warning: plugin not loaded: " + lib.string() +
+                              ": the library is writable by others (mode 0666); refusing to "
+                              "load it\n";
   for (const auto& [args, env] : {std::pair<std::string, std::string>{
                                       "validate " + sine + " --plugin-path " + p.string(), ""},
                                   {"validate " + sine, "BLOCKFLOW_PLUGIN_PATH=" + p.string()},
@@ -412,8 +503,7 @@ TEST(PluginTrust, LinkToALibraryInAnUntrustedFolderIsRefused) {
   fs::create_directories(good);
   fs::create_symlink(bad / "throwing.so", good / "throwing.so");
   EXPECT_EQ(refusal(good, (good / "throwing.so").string()),
-            (good / "throwing.so").string() + ": a link to '" + (bad / "throwing.so").string() +
-                "': '" + bad.string() +
+            "a link to '" + (bad / "throwing.so").string() + "': '" + bad.string() +
                 "' is writable by others (mode 0777, no sticky bit); refusing to load it");
   // A link to a library in a folder that passes loads.
   const auto fine = plugin_folder(root.path(), "fine", fs::perms(0755));
@@ -499,8 +589,8 @@ TEST(Plugins, AbiFunctionThrowingANonStandardExceptionIsRecorded) {
   }
   const auto cli = run_cli("blocks --plugin-path " + kFixtures.string());
   EXPECT_EQ(cli.status, 0) << cli.err;
-  EXPECT_THAT(cli.out, testing::HasSubstr("not loaded: " + file + ": " + file +
-                                          ": its blockflow_plugin_abi failed"));
+  EXPECT_THAT(cli.out,
+              testing::HasSubstr("not loaded: " + file + ": its blockflow_plugin_abi failed"));
   EXPECT_THAT(cli.out, testing::HasSubstr("int_in_update  (throws_non_std.so)"));
 }
 

@@ -13,28 +13,30 @@
 
 namespace blockflow {
 
+// Every member has a default, so that a designated initialiser may leave any out without
+// -Wmissing-field-initializers (-Wextra) in a plugin's build.
 struct ParamSpec {
-  std::string name;
-  json default_value;  ///< null: the parameter is required (unless optional)
-  std::string doc;
+  std::string name{};
+  json default_value{};  ///< null: the parameter is required (unless optional)
+  std::string doc{};
   bool optional = false;  ///< may be absent, with no default (Params::has tells)
 };
 
 struct PortDoc {
-  std::string name;
-  std::string width;  ///< "1", "n", "inherited", ...
-  std::string doc;
+  std::string name{};
+  std::string width{};  ///< "1", "n", "inherited", ...
+  std::string doc{};
 };
 
 struct BlockType {
-  std::string name;
-  std::string doc;  ///< one line
-  std::vector<ParamSpec> params;
-  std::vector<PortDoc> inputs, outputs;
-  std::function<BlockPtr(const Params&)> factory;
+  std::string name{};
+  std::string doc{};  ///< one line
+  std::vector<ParamSpec> params{};
+  std::vector<PortDoc> inputs{}, outputs{};
+  std::function<BlockPtr(const Params&)> factory{};
   std::string origin = "built-in";  ///< "built-in" or the plugin file it came from
   /// Inputs whose names a block takes from a parameter (csv_sink's "inputs"), shown in docs.
-  std::string variable_ports;
+  std::string variable_ports{};
 };
 
 class Registry {
@@ -51,10 +53,16 @@ class Registry {
   /// Plugins that could not be loaded, file -> reason (shown by `blockflow blocks`).
   std::map<std::string, std::string>& failed_plugins() { return failed_; }
   const std::map<std::string, std::string>& failed_plugins() const { return failed_; }
+  /// The types that refused plugins offered, type name -> plugin file (a key of
+  /// failed_plugins()), as far as they are known: those of a plugin refused for a type name that
+  /// was taken. The error for a graph that names one of them says why it is missing.
+  std::map<std::string, std::string>& refused_types() { return refused_types_; }
+  const std::map<std::string, std::string>& refused_types() const { return refused_types_; }
 
  private:
   std::map<std::string, BlockType> types_;
   std::map<std::string, std::string> failed_;
+  std::map<std::string, std::string> refused_types_;
 };
 
 }  // namespace blockflow
