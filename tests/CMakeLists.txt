@@ -34,6 +34,13 @@ foreach(fixture wrong_abi no_symbols throwing register_throws abi_throws throws_
                         LIBRARY_OUTPUT_DIRECTORY ${BLOCKFLOW_FIXTURE_PLUGIN_DIR})
   target_link_libraries(fixture_${fixture} PRIVATE blockflow::sdk)
 endforeach()
+# The plugin of docs/writing-a-plugin.md, from its very file: a block written the plain way.
+add_library(fixture_docs_leaky MODULE external_plugin/leaky_integrator.cpp)
+set_target_properties(fixture_docs_leaky PROPERTIES PREFIX "" OUTPUT_NAME leaky_integrator
+                      CXX_VISIBILITY_PRESET hidden
+                      LIBRARY_OUTPUT_DIRECTORY ${BLOCKFLOW_FIXTURE_PLUGIN_DIR})
+target_link_libraries(fixture_docs_leaky PRIVATE blockflow::sdk)
+add_dependencies(test_plugins fixture_docs_leaky)
 target_compile_definitions(test_plugins PRIVATE
   BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
 target_include_directories(test_plugins PRIVATE ${PROJECT_SOURCE_DIR}/runtime/src)  # elf_check.hpp

@@ -4,6 +4,7 @@
 #include <link.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <cstdlib>
 #include <cstring>
@@ -27,6 +28,37 @@ TEST(Plugins, ProjectPluginsAreFoundWithoutConfiguration) {
   EXPECT_EQ(r.find("two_step_differentiator")->origin, "two_step_differentiator.so");
   EXPECT_EQ(r.find("sine")->origin, "built-in");
   EXPECT_TRUE(r.failed_plugins().empty());
+}
+
+// The plugin that docs/writing-a-plugin.md writes, a plain Block made with make_block, gets the
+// runtime's direct calls: a chain of its blocks is evaluated as batches, and computes the
+// closed form. Three leaky integrators in series from a unit step, each 1/(s + a) with
+// a = 1/tau: x3(t) = tau^3 (1 - e^(-t/tau) (1 + t/tau + (t/tau)^2 / 2)).
+TEST(Plugins, ThePlainBlockOfTheDocsIsBatched) {
+  Registry r;
+  register_builtin_blocks(r);
+  load_plugin(r, kFixtures / "leaky_integrator.so");
+  const double tau = 0.25;
+  json blocks = {{"u", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                 {"sink", {{"type", "memory_sink"}}}};
+  for (const char* id : {"l1", "l2", "l3"})
+    blocks[id] = {{"type", "leaky_integrator"}, {"params", {{"a", 1 / tau}}}};
+  auto d = build(graph({{"t_end", 2}, {"dt", 1e-3}}, blocks,
+                       json::array({{{"from", "u.y"}, {"to", "l1.u"}},
+                                    {{"from", "l1.y"}, {"to", "l2.u"}},
+                                    {{"from", "l2.y"}, {"to", "l3.u"}},
+                                    {{"from", "l3.y"}, {"to", "sink.u"}}})),
+                 {}, r);
+  ASSERT_NE(d->block("l1").call_function(true, true), nullptr) << "no batch function";
+  EXPECT_EQ(d->block("l1").call_function(true, true), d->block("l3").call_function(true, true));
+  d->run();
+  EXPECT_GE(d->num_batches(), 3u) << "the chain's derivatives in each stage program";
+  const Recording& rec = d->recording("sink");
+  for (std::size_t i = 0; i < rec.rows(); i += 100) {
+    const double s = rec.at(i, 0) / tau;
+    ASSERT_NEAR(rec.at(i, 1), tau * tau * tau * (1 - std::exp(-s) * (1 + s + s * s / 2)), 1e-12)
+        << "t = " << rec.at(i, 0);
+  }
 }
 
 TEST(Plugins, WrongAbiIsRefusedNamingFileAndBothVersions) {
