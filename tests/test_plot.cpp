@@ -371,9 +371,9 @@ TEST(GraphPlots, AreKeptOnTheDiagram) {
 // sink's file: GraphPlots.ASymbolicLinkAtTheFigureLeadingOutsideIsRefused.)
 class LinkAtTheFigure : public testing::TestWithParam<std::tuple<bool, std::string>> {};
 
-TEST_P(LinkAtTheFigure, IsReplacedNotFollowed) {
-  const auto& [hard, name] = GetParam();
-  TempDir dir;
+/// Runs a graph that draws out/fig.png, with a link (hard or symbolic) at out/`name` to
+/// precious.txt beside the graph, a file outside the output folder.
+CommandResult run_with_a_link(const TempDir& dir, bool hard, const std::string& name) {
   write_file(dir / "g.json",
              plotted_graph(json::array({{{"csv", "sig.csv"}, {"out", "fig.png"}}})).dump());
   write_file(dir / "precious.txt", "keep me\n");
@@ -383,7 +383,14 @@ TEST_P(LinkAtTheFigure, IsReplacedNotFollowed) {
     std::filesystem::create_hard_link(dir / "precious.txt", out / name);
   else
     std::filesystem::create_symlink(dir / "precious.txt", out / name);
-  const auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string());
+  return run_cli("run " + (dir / "g.json").string() + " --out " + out.string());
+}
+
+TEST_P(LinkAtTheFigure, IsReplacedNotFollowed) {
+  const auto& [hard, name] = GetParam();
+  TempDir dir;
+  const auto out = dir / "out";
+  const auto r = run_with_a_link(dir, hard, name);
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_EQ(read_file(dir / "precious.txt"), "keep me\n");
   EXPECT_FALSE(std::filesystem::is_symlink(out / "fig.png"));
@@ -398,13 +405,7 @@ INSTANTIATE_TEST_SUITE_P(SymbolicOrHard, LinkAtTheFigure,
 
 TEST(GraphPlots, ASymbolicLinkAtTheFigureLeadingOutsideIsRefused) {
   TempDir dir;
-  write_file(dir / "g.json",
-             plotted_graph(json::array({{{"csv", "sig.csv"}, {"out", "fig.png"}}})).dump());
-  write_file(dir / "precious.txt", "keep me\n");
-  const auto out = dir / "out";
-  std::filesystem::create_directories(out);
-  std::filesystem::create_symlink(dir / "precious.txt", out / "fig.png");
-  const auto r = run_cli("run " + (dir / "g.json").string() + " --out " + out.string());
+  const auto r = run_with_a_link(dir, /*hard=*/false, "fig.png");
   EXPECT_EQ(r.status, 2) << r.err;
   EXPECT_THAT(r.err, testing::HasSubstr("/plots/0/out"));
   EXPECT_THAT(r.err, testing::HasSubstr("symbolic link"));
