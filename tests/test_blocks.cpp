@@ -37,7 +37,7 @@ std::vector<std::string> names_of(const std::string& source, int w) {
 
 /// what() of the blockflow::Error that f throws ("" and a failure when it throws none).
 template <class F>
-std::string error_of(F&& f) {
+std::string what_of(F&& f) {
   try {
     f();
   } catch (const Error& e) {
@@ -83,12 +83,12 @@ TEST(Recording, UnknownColumnAndNonRecordingBlockThrow) {
                   {{"c", {{"type", "constant"}, {"params", {{"value", 1}}}}}, {"rec", sink({"u"})}},
                   {{{"from", "c.y"}, {"to", "rec.u"}}}));
   d->run();
-  EXPECT_TRUE(contains(error_of([&] { d->recording("rec").column("c.z"); }),
+  EXPECT_TRUE(contains(what_of([&] { d->recording("rec").column("c.z"); }),
                        "no column 'c.z' (columns: t, c.y)"));
-  EXPECT_TRUE(contains(error_of([&] { d->recording("c"); }),
+  EXPECT_TRUE(contains(what_of([&] { d->recording("c"); }),
                        "block 'c' (constant) keeps no recording in memory"));
   EXPECT_TRUE(
-      contains(error_of([&] { d->recording("recc"); }), "no block 'recc' (did you mean 'rec'?)"));
+      contains(what_of([&] { d->recording("recc"); }), "no block 'recc' (did you mean 'rec'?)"));
 }
 
 TEST(Constant, ScalarIsHeldAtEveryStep) {
@@ -758,7 +758,7 @@ TEST(NpySink, NumpyLoadsHeadersOnBothSidesOfVersion1sLimit) {
 TEST(NpySink, RefusesToRecordOneSignalTwice) {
   // A record's fields need distinct names; csv_sink takes the same signal twice, npy_sink says
   // why it cannot, at build time.
-  const std::string e = error_of([] {
+  const std::string e = what_of([] {
     build(graph(sim(1, 0.1),
                 {{"s", {{"type", "sine"}}},
                  {"npy", {{"type", "npy_sink"}, {"params", {{"inputs", {"a", "b"}}}}}}},
@@ -769,7 +769,7 @@ TEST(NpySink, RefusesToRecordOneSignalTwice) {
   // Names that are not UTF-8 (possible through the C++ API only: graph files are UTF-8) cannot
   // be a header's text; the builder refuses such a block id before the sink sees it.
   const std::string bad = "\xff";
-  const std::string e2 = error_of([&] {
+  const std::string e2 = what_of([&] {
     build(graph(sim(1, 0.1), {{bad, {{"type", "sine"}}}, {"npy", npy_sink("r.npy")}},
                 {{{"from", bad + ".y"}, {"to", "npy.u"}}}));
   });

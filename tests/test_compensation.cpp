@@ -5,8 +5,8 @@
 #include <complex>
 #include <numbers>
 
-#include "block_helpers.hpp"
 #include "blockflow/differentiator/chain.hpp"
+#include "support.hpp"
 
 namespace blockflow::test {
 namespace {

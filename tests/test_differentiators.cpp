@@ -6,8 +6,8 @@
 #include <numbers>
 #include <random>
 
-#include "block_helpers.hpp"
 #include "blockflow/differentiator/chain.hpp"
+#include "support.hpp"
 
 namespace blockflow::test {
 namespace {

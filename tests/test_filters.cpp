@@ -5,7 +5,7 @@
 #include <complex>
 #include <limits>
 
-#include "block_helpers.hpp"
+#include "support.hpp"
 
 namespace blockflow::test {
 namespace {

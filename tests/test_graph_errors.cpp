@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-#include "block_helpers.hpp"
+#include "support.hpp"
 
 namespace blockflow::test {
 namespace {

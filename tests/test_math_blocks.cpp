@@ -1,5 +1,5 @@
 // product, saturation and select against their definitions, and their parameter errors.
-#include "block_helpers.hpp"
+#include "support.hpp"
 
 namespace blockflow::test {
 namespace {

@@ -17,16 +17,6 @@ namespace {
 
 const json kSim = {{"t_end", 1}, {"dt", 0.001}};
 
-GraphError error_of(const json& doc, const BuildOptions& opts = {}) {
-  try {
-    build(doc, opts);
-  } catch (const GraphError& e) {
-    return e;
-  }
-  ADD_FAILURE() << "expected a GraphError";
-  return GraphError("", "", "");
-}
-
 /// `blockflow validate` on `graph` with `args`, stopped after 20 s; its time in seconds and the
 /// largest resident set of the children so far in KiB (each test runs in a process of its own).
 struct Timed {
@@ -72,7 +62,7 @@ TEST(BufferLimit, IsTheTotalOfAllBlocks) {
   // Three fit: 3 MiB of histories, the signals and a recording of 1001 rows.
   EXPECT_NO_THROW(build(chain_of_delays(3), limit));
   // Six delays, each of them well under the limit: the fourth is the one over it.
-  const GraphError e = error_of(chain_of_delays(6), limit);
+  const GraphError e = error_of(chain_of_delays(6), builtins(), limit);
   EXPECT_EQ(e.pointer(), "/blocks/d4/params/delay") << e.what();
   EXPECT_THAT(e.message(), testing::HasSubstr("needs a history buffer of 1 MiB"));
   EXPECT_THAT(e.message(), testing::HasSubstr("the signals and the blocks before it already take "
@@ -102,7 +92,7 @@ TEST(BufferLimit, CountsEveryKindOfBlockTogether) {
                       {{"from", "vd.y"}, {"to", "rec.u"}}};
   const json doc = graph({{"t_end", 60}, {"dt", 0.001}}, blocks, conns);  // recording: 0.92 MiB
   EXPECT_NO_THROW(build(doc, {.max_buffer_bytes = 3 << 20}));
-  const GraphError e = error_of(doc, {.max_buffer_bytes = 3 << 19});
+  const GraphError e = error_of(doc, builtins(), {.max_buffer_bytes = 3 << 19});
   EXPECT_THAT(e.message(), testing::HasSubstr("already take")) << e.what();
   EXPECT_THAT(e.message(), testing::HasSubstr("more than the 1.5 MiB limit")) << e.what();
 }
@@ -117,7 +107,8 @@ TEST(BufferLimit, CountsTheStates) {
     blocks[id] = {{"type", "lowpass"}, {"params", {{"tau", 1}, {"order", 64}}}};
     conns.push_back({{"from", "src.y"}, {"to", id + ".u"}});
   }
-  const GraphError e = error_of(graph(kSim, blocks, conns), {.max_buffer_bytes = 1 << 20});
+  const GraphError e =
+      error_of(graph(kSim, blocks, conns), builtins(), {.max_buffer_bytes = 1 << 20});
   EXPECT_EQ(e.pointer(), "/blocks") << e.what();
   EXPECT_THAT(e.message(), testing::HasSubstr("the diagram's states would need 0.537 MiB, and the "
                                               "signals and the blocks already take 0.508 MiB"));
@@ -159,8 +150,8 @@ TEST(BufferLimit, AWideCsvSinkIsRefusedBeforeItsColumnNamesAreMade) {
   // Columns of a width-1000 signal ("mux.y[999]"): 24 bytes of text and a std::string each, and
   // 25 bytes of row buffer; a sink that fits is not refused.
   EXPECT_NO_THROW(build(wide_sink(10, 1), {.output_dir = dir / "out"}));
-  const GraphError e =
-      error_of(wide_sink(10, 1), {.output_dir = dir / "out", .max_buffer_bytes = 64 << 10});
+  const GraphError e = error_of(wide_sink(10, 1), builtins(),
+                                {.output_dir = dir / "out", .max_buffer_bytes = 64 << 10});
   EXPECT_EQ(e.pointer(), "/blocks/sink/params/inputs") << e.what();
 }
 
@@ -170,7 +161,7 @@ TEST(BufferLimit, AnNpySinkAndAMemorySinkCountTheirNamesToo) {
     doc["blocks"]["sink"]["type"] = type;
     if (std::string(type) == "memory_sink") doc["blocks"]["sink"]["params"].erase("path");
     const auto start = std::chrono::steady_clock::now();
-    const GraphError e = error_of(doc, {.output_dir = "/nonexistent"});
+    const GraphError e = error_of(doc, builtins(), {.output_dir = "/nonexistent"});
     EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 1.0);
     EXPECT_EQ(e.pointer(), "/blocks/sink/params/inputs") << type << ": " << e.what();
   }
@@ -185,7 +176,7 @@ TEST(BufferLimit, APolynomialIsRefusedBeforeItsRowsArePadded) {
                          {{"p", {{"type", "polynomial"}, {"params", {{"coefficients", rows}}}}},
                           {"sink", {{"type", "memory_sink"}, {"params", {{"inputs", {"u"}}}}}}},
                          {{{"from", "p.y"}, {"to", "sink.u"}}});
-  const GraphError e = error_of(doc, {.max_buffer_bytes = 1 << 20});
+  const GraphError e = error_of(doc, builtins(), {.max_buffer_bytes = 1 << 20});
   EXPECT_EQ(e.pointer(), "/blocks/p/params/coefficients") << e.what();
   EXPECT_THAT(e.message(), testing::HasSubstr("needs a table of 305.33 MiB (2001 rows padded to "
                                               "the longest, 20000 coefficients"));
@@ -225,7 +216,7 @@ TEST(TransferFunction, AHugeOrderIsRefusedQuickly) {
   } catch (const GraphError& e) {  // such a denominator may well not be stable at this dt
     EXPECT_THAT(e.message(), testing::Not(testing::HasSubstr("order"))) << e.what();
   }
-  const GraphError small = error_of(ok, {.max_buffer_bytes = 64 << 10});
+  const GraphError small = error_of(ok, builtins(), {.max_buffer_bytes = 64 << 10});
   EXPECT_EQ(small.pointer(), "/blocks/tf/params/denominator") << small.what();
   EXPECT_THAT(small.message(), testing::HasSubstr("its realisation (order 64) needs"));
 }
@@ -268,7 +259,7 @@ TEST(CsvSourceFile, DevicesAndSocketsAreRefused) {
   ASSERT_LT(name.size(), sizeof addr.sun_path);
   std::copy(name.begin(), name.end(), addr.sun_path);
   ASSERT_EQ(::bind(s, reinterpret_cast<const sockaddr*>(&addr), sizeof addr), 0);
-  const GraphError e = error_of(csv_graph(name), {.allow_outside_paths = true});
+  const GraphError e = error_of(csv_graph(name), builtins(), {.allow_outside_paths = true});
   ::close(s);
   EXPECT_EQ(e.pointer(), "/blocks/src/params/path");
   EXPECT_THAT(e.message(), testing::HasSubstr("is a socket, expected a regular CSV file"));
@@ -294,7 +285,7 @@ TEST(CsvSourceFile, AnEndlessLineIsRefusedWithoutBeingRead) {
   // After a first line that fits, a later one is held to what the data before it leave.
   std::string text = "t,y\n0,1\n1,2\n" + std::string(600000, '1') + "\n";
   write_file(dir / "long.csv", text);
-  const GraphError e = error_of(csv_graph((dir / "long.csv").string()),
+  const GraphError e = error_of(csv_graph((dir / "long.csv").string()), builtins(),
                                 {.max_buffer_bytes = 1 << 20, .allow_outside_paths = true});
   EXPECT_THAT(e.message(), testing::HasSubstr("long.csv:4: is longer than")) << e.what();
 }
@@ -312,7 +303,7 @@ TEST(CsvSourceFile, ItsDataAreChargedToTheRunsBudget) {
   doc["blocks"]["sink"]["params"]["inputs"] = {"u", "v"};
   doc["connections"].push_back({{"from", "z.y"}, {"to", "sink.v"}});
   const BuildOptions limit{.input_dir = dir.path(), .max_buffer_bytes = 3 << 18};
-  const GraphError e = error_of(doc, limit);
+  const GraphError e = error_of(doc, builtins(), limit);
   EXPECT_EQ(e.pointer(), "/blocks/z/params/delay") << e.what();
   EXPECT_THAT(e.message(), testing::HasSubstr("needs a history buffer of 0.5 MiB"));
   EXPECT_THAT(e.message(), testing::HasSubstr("already take 0.328 MiB")) << e.what();

@@ -3,7 +3,7 @@
 // lag column.
 #include <cmath>
 
-#include "block_helpers.hpp"
+#include "support.hpp"
 
 namespace blockflow::test {
 namespace {

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <numbers>
 
-#include "block_helpers.hpp"
+#include "support.hpp"
 
 namespace blockflow::test {
 namespace {

@@ -6,7 +6,7 @@
 #include <numbers>
 #include <tuple>
 
-#include "block_helpers.hpp"
+#include "support.hpp"
 
 #include "blockflow/differentiator/chain.hpp"
 #include "blockflow/linear.hpp"

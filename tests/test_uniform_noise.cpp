@@ -2,7 +2,7 @@
 // its sample period; and the parameter errors it shares with gaussian_noise.
 #include <cmath>
 
-#include "block_helpers.hpp"
+#include "support.hpp"
 
 namespace blockflow::test {
 namespace {

@@ -2,7 +2,7 @@
 // delay it is u(t - d(t)); the buffer limit is refused before allocating; parameter errors.
 #include <cmath>
 
-#include "block_helpers.hpp"
+#include "support.hpp"
 
 namespace blockflow::test {
 namespace {
