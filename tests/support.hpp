@@ -1,17 +1,21 @@
 // Shared fixtures for the tests: building diagrams from JSON text, temporary folders, running the
-// real blockflow executable; and for the tests of single blocks, running a small graph into a
-// memory_sink, catching the GraphError of a bad graph, and fitting the phasor of a steady-state
-// sine.
+// real blockflow executable; and for the tests of single blocks, small graphs into a memory_sink,
+// catching the GraphError of a bad graph, reading recordings and CSV files back, and fitting the
+// phasor of a steady-state sine.
 #pragma once
 
 #include <array>
+#include <charconv>
 #include <complex>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <random>
 #include <sstream>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -201,6 +205,79 @@ inline std::complex<double> fit_phasor(const Recording& rec, std::size_t col, do
   }
   const Eigen::Vector2d ab = M.ldlt().solve(b);
   return {ab(0), ab(1)};
+}
+
+/// A simulation from 0 to t_end in steps of dt.
+inline json sim(double t_end, double dt, const char* solver = "rk4") {
+  return {{"t_start", 0.0}, {"t_end", t_end}, {"dt", dt}, {"solver", solver}};
+}
+
+/// A memory_sink block recording `inputs` at every `every`-th step.
+inline json memory_sink(std::vector<std::string> inputs, int every = 1) {
+  return {{"type", "memory_sink"}, {"params", {{"inputs", inputs}, {"every", every}}}};
+}
+
+/// One recorded column by name.
+inline std::vector<double> column(const Recording& r, const std::string& name) {
+  const std::size_t c = r.column(name);
+  std::vector<double> v(r.rows());
+  for (std::size_t i = 0; i < r.rows(); ++i)
+    v[i] = r.at(i, c);
+  return v;
+}
+
+/// Column names of a width-w signal driven by `source` ("<block>.<port>").
+inline std::vector<std::string> names_of(const std::string& source, int w) {
+  if (w == 1) return {source};
+  std::vector<std::string> out;
+  for (int i = 0; i < w; ++i)
+    out.push_back(source + "[" + std::to_string(i) + "]");
+  return out;
+}
+
+/// Whether `text` contains `part`, saying what it holds when it does not.
+inline testing::AssertionResult contains(const std::string& text, const std::string& part) {
+  if (text.find(part) != std::string::npos) return testing::AssertionSuccess();
+  return testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
+}
+
+/// what() of the blockflow::Error that f throws ("" and a failure when it throws none).
+template <class F>
+std::string what_of(F&& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  ADD_FAILURE() << "expected a blockflow::Error";
+  return "";
+}
+
+/// The numbers of a CSV file's rows (after its header), parsed back exactly.
+inline std::vector<double> csv_numbers(const std::string& text) {
+  std::vector<double> v;
+  const char* p = text.data() + text.find('\n') + 1;
+  const char* end = text.data() + text.size();
+  while (p < end) {
+    double x = 0;
+    const auto [next, ec] = std::from_chars(p, end, x);
+    if (ec != std::errc()) {
+      ADD_FAILURE() << "not a number at byte " << (p - text.data());
+      break;
+    }
+    v.push_back(x);
+    p = next + 1;  // past ',' or '\n'
+  }
+  return v;
+}
+
+/// sine -> csv_sink "p.csv" in `dir`, t in [0, 1], 100 steps.
+inline std::unique_ptr<Diagram> sine_into_csv(const TempDir& dir) {
+  return build(graph(sim(1, 0.01),
+                     {{"s", {{"type", "sine"}}},
+                      {"csv", {{"type", "csv_sink"}, {"params", {{"path", "p.csv"}}}}}},
+                     {{{"from", "s.y"}, {"to", "csv.u"}}}),
+               {.output_dir = dir.path()});
 }
 
 }  // namespace blockflow::test

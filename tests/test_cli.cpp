@@ -53,11 +53,6 @@ Csv read_csv(const std::filesystem::path& p) {
   return csv;
 }
 
-testing::AssertionResult contains(const std::string& text, const std::string& part) {
-  if (text.find(part) != std::string::npos) return testing::AssertionSuccess();
-  return testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
-}
-
 /// stderr is exactly one line.
 testing::AssertionResult one_line(const std::string& text) {
   if (!text.empty() && text.back() == '\n' && text.find('\n') == text.size() - 1)

@@ -16,11 +16,6 @@ testing::AssertionResult matches(const std::string& text, const std::string& pat
   return testing::AssertionFailure() << "'" << text << "' does not match /" << pattern << "/";
 }
 
-testing::AssertionResult contains(const std::string& text, const std::string& part) {
-  if (text.find(part) != std::string::npos) return testing::AssertionSuccess();
-  return testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
-}
-
 /// Checks the three parts of a GraphError and that what() is "<file>: <pointer>: <message>" on
 /// one line. `message` is a regex searched in the message.
 void expect_error(const GraphError& e, const std::string& file, const std::string& pointer,

@@ -39,7 +39,7 @@ struct NoiseRun {
 };
 
 /// Column c of a recording, from row `first` on.
-std::vector<double> column(const Recording& r, std::size_t c, std::size_t first = 0) {
+std::vector<double> column_from(const Recording& r, std::size_t c, std::size_t first = 0) {
   std::vector<double> v;
   for (std::size_t k = first; k < r.rows(); ++k)
     v.push_back(r.at(k, c));
@@ -98,7 +98,7 @@ TEST(Noise, DifferentSeedsDiffer) {
   auto a = c.run();
   c.seed = 2;
   auto b = c.run();
-  const auto ya = column(a->recording("rec"), 1), yb = column(b->recording("rec"), 1);
+  const auto ya = column_from(a->recording("rec"), 1), yb = column_from(b->recording("rec"), 1);
   std::size_t same = 0;
   for (std::size_t k = 0; k < ya.size(); ++k)
     same += ya[k] == yb[k];
@@ -131,7 +131,7 @@ TEST(Noise, MeanAndVarianceOf200kDraws) {
   c.input = 3;
   c.t_end = 200000;  // 2e5 steps, one draw each
   auto d = c.run();
-  std::vector<double> w = column(d->recording("rec"), 1, kFirstDrawRow);
+  std::vector<double> w = column_from(d->recording("rec"), 1, kFirstDrawRow);
   ASSERT_EQ(w.size(), 200000u);
   for (double& x : w)
     x = (x - 3) / 2;  // standard normal
@@ -196,7 +196,7 @@ TEST(Noise, WidthThreeElementsAreIndependent) {
   const double n = static_cast<double>(r.rows() - kFirstDrawRow);
   std::vector<std::vector<double>> w;
   for (std::size_t e = 0; e < 3; ++e) {
-    w.push_back(column(r, 1 + e, kFirstDrawRow));
+    w.push_back(column_from(r, 1 + e, kFirstDrawRow));
     for (double& v : w.back())
       v /= sigma[e];
     EXPECT_LT(std::abs(mean(w[e])), 5 / std::sqrt(n)) << e;

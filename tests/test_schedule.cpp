@@ -49,7 +49,7 @@ std::string numbered(const char* prefix, int i) {
   return std::string(prefix).append(std::to_string(i));
 }
 
-json sim() {
+json short_sim() {
   return {{"t_end", 1}, {"dt", 0.1}};
 }
 
@@ -66,7 +66,7 @@ GraphError loop_error(const json& doc) {
 TEST(Schedule, ChainDeclaredInReverseAlphabeticalOrder) {
   // z -> y -> x -> w(+ v) -> u -> rec: the ids sort the opposite way to the data flow.
   // u = 2 * (x - v), x = -y, y = 3 z, z = sin t  =>  u = 2 (-3 sin t - 0.5).
-  const json doc = graph(sim(),
+  const json doc = graph(short_sim(),
                          {{"z", {{"type", "sine"}}},
                           {"y", {{"type", "gain"}, {"params", {{"k", 3}}}}},
                           {"x", {{"type", "gain"}, {"params", {{"k", -1}}}}},
@@ -136,7 +136,7 @@ TEST(Schedule, RandomLayeredDagInAnyDeclarationOrder) {
     blocks["rec"]["params"]["inputs"].push_back(numbered("p", i));
     conns.push_back({{"from", id + ".y"}, {"to", numbered("rec.p", i)}});
   }
-  const json doc = graph(sim(), blocks, conns);
+  const json doc = graph(short_sim(), blocks, conns);
   auto d = build(doc);
   EXPECT_GE(expect_respects_feedthrough(*d, doc), n);
   d->run();
@@ -185,7 +185,7 @@ TEST(Schedule, FeedbackThroughADelaySchedules) {
 TEST(Schedule, TwoSeparateLoopsAreBothNamed) {
   // Loop 1: a1 -> b1 -> a1 (gain, sum); loop 2: a2 -> b2 -> c2 -> a2 (three gains and a sum);
   // src feeds both, tail hangs off loop 2. Neither src nor tail is in a loop.
-  const json doc = graph(sim(),
+  const json doc = graph(short_sim(),
                          {{"src", {{"type", "constant"}, {"params", {{"value", 1}}}}},
                           {"a1", {{"type", "gain"}}},
                           {"b1", {{"type", "sum"}}},
@@ -215,7 +215,7 @@ TEST(Schedule, TwoSeparateLoopsAreBothNamed) {
 }
 
 TEST(Schedule, LoopAndSelfLoopTogether) {
-  const json doc = graph(sim(),
+  const json doc = graph(short_sim(),
                          {{"src", {{"type", "constant"}, {"params", {{"value", 1}}}}},
                           {"p", {{"type", "gain"}}},
                           {"q", {{"type", "sum"}}},
@@ -232,7 +232,7 @@ TEST(Schedule, LoopAndSelfLoopTogether) {
 
 TEST(Schedule, OneIntegratorBreaksOnlyItsOwnLoop) {
   // Two loops; one goes through an integrator and is fine, the other is algebraic.
-  const json doc = graph(sim(),
+  const json doc = graph(short_sim(),
                          {{"src", {{"type", "constant"}, {"params", {{"value", 1}}}}},
                           {"ok_sum", {{"type", "sum"}, {"params", {{"signs", "+-"}}}}},
                           {"ok_int", {{"type", "integrator"}}},

@@ -1,4 +1,5 @@
-// product, saturation and select against their definitions, and their parameter errors.
+// product, saturation and select against their definitions, and their parameter errors; gain and
+// sum against closed-form answers, with scalar and per-element factors.
 #include "support.hpp"
 
 namespace blockflow::test {
@@ -98,6 +99,97 @@ TEST(MathBlocks, ParameterErrors) {
   expect_error(error_of(with("select", {{"indices", json::array()}})), at + "indices",
                "must not be an empty array");
 }
+
+// ---- gain and sum -------------------------------------------------------------------------------
+
+TEST(Gain, ScalarFactor) {
+  auto d = build(graph(sim(2, 0.05),
+                       {{"s", {{"type", "sine"}, {"params", {{"omega", 2}}}}},
+                        {"g", {{"type", "gain"}, {"params", {{"k", -3.5}}}}},
+                        {"rec", memory_sink({"u", "v"})}},
+                       {{{"from", "s.y"}, {"to", "g.u"}},
+                        {{"from", "g.y"}, {"to", "rec.u"}},
+                        {{"from", "s.y"}, {"to", "rec.v"}}}));
+  d->run();
+  const Recording& r = d->recording("rec");
+  const auto y = column(r, "g.y"), u = column(r, "s.y"), t = column(r, "t");
+  for (std::size_t i = 0; i < r.rows(); ++i) {
+    EXPECT_EQ(y[i], -3.5 * u[i]);
+    EXPECT_NEAR(y[i], -3.5 * std::sin(2 * t[i]), 1e-14);
+  }
+}
+
+TEST(Gain, PerElementFactors) {
+  auto d = build(graph(sim(1, 0.5),
+                       {{"c", {{"type", "constant"}, {"params", {{"value", {1, 2, 3}}}}}},
+                        {"g", {{"type", "gain"}, {"params", {{"k", {2, -1, 0.5}}}}}},
+                        {"rec", memory_sink({"u"})}},
+                       {{{"from", "c.y"}, {"to", "g.u"}}, {{"from", "g.y"}, {"to", "rec.u"}}}));
+  d->run();
+  const Recording& r = d->recording("rec");
+  ASSERT_EQ(r.columns, (std::vector<std::string>{"t", "g.y[0]", "g.y[1]", "g.y[2]"}));
+  for (std::size_t i = 0; i < r.rows(); ++i) {
+    EXPECT_EQ(r.at(i, 1), 2.0);
+    EXPECT_EQ(r.at(i, 2), -2.0);
+    EXPECT_EQ(r.at(i, 3), 1.5);
+  }
+}
+
+TEST(Sum, SignsPlusMinusPlus) {
+  // y = sin(t) - 2 sin(3t) + 0.75
+  auto d = build(graph(sim(4, 0.01),
+                       {{"a", {{"type", "sine"}}},
+                        {"b", {{"type", "sine"}, {"params", {{"amplitude", 2}, {"omega", 3}}}}},
+                        {"c", {{"type", "constant"}, {"params", {{"value", 0.75}}}}},
+                        {"s", {{"type", "sum"}, {"params", {{"signs", "+-+"}}}}},
+                        {"rec", memory_sink({"u"})}},
+                       {{{"from", "a.y"}, {"to", "s.u0"}},
+                        {{"from", "b.y"}, {"to", "s.u1"}},
+                        {{"from", "c.y"}, {"to", "s.u2"}},
+                        {{"from", "s.y"}, {"to", "rec.u"}}}));
+  EXPECT_EQ(d->block("s").input_ports().size(), 3u);
+  d->run();
+  const Recording& r = d->recording("rec");
+  for (std::size_t i = 0; i < r.rows(); ++i) {
+    const double t = r.at(i, 0);
+    EXPECT_NEAR(r.at(i, 1), std::sin(t) - 2 * std::sin(3 * t) + 0.75, 1e-14) << "t=" << t;
+  }
+}
+
+TEST(Sum, SingleMinusNegates) {
+  auto d = build(graph(sim(1, 0.5),
+                       {{"c", {{"type", "constant"}, {"params", {{"value", {4, -5}}}}}},
+                        {"s", {{"type", "sum"}, {"params", {{"signs", "-"}}}}},
+                        {"rec", memory_sink({"u"})}},
+                       {{{"from", "c.y"}, {"to", "s.u0"}}, {{"from", "s.y"}, {"to", "rec.u"}}}));
+  d->run();
+  const Recording& r = d->recording("rec");
+  EXPECT_EQ(r.at(0, r.column("s.y[0]")), -4.0);
+  EXPECT_EQ(r.at(0, r.column("s.y[1]")), 5.0);
+}
+
+class VectorGain : public testing::TestWithParam<int> {};
+
+TEST_P(VectorGain, PerElementKMatchesTheWidth) {
+  const int w = GetParam();
+  std::vector<double> k, one(static_cast<std::size_t>(w), 1.0);
+  for (int i = 0; i < w; ++i)
+    k.push_back(i - 1.5);
+  auto d = build(graph(sim(1, 0.5),
+                       {{"s", {{"type", "sine"}, {"params", {{"bias", one}}}}},
+                        {"g", {{"type", "gain"}, {"params", {{"k", k}}}}},
+                        {"rec", memory_sink({"u"})}},
+                       {{{"from", "s.y"}, {"to", "g.u"}}, {{"from", "g.y"}, {"to", "rec.u"}}}));
+  d->run();
+  const Recording& r = d->recording("rec");
+  const auto names = names_of("g.y", w);
+  for (std::size_t row = 0; row < r.rows(); ++row)
+    for (int e = 0; e < w; ++e)
+      EXPECT_NEAR(r.at(row, r.column(names[static_cast<std::size_t>(e)])),
+                  k[static_cast<std::size_t>(e)] * (std::sin(r.at(row, 0)) + 1), 1e-14);
+}
+
+INSTANTIATE_TEST_SUITE_P(Widths, VectorGain, testing::Values(1, 2, 3, 4));
 
 }  // namespace
 }  // namespace blockflow::test

@@ -1,12 +1,11 @@
-// Each built-in block against closed-form answers, read back through memory_sink recordings; the
-// file sinks against memory_sink.
+// memory_sink's time column; csv_sink and npy_sink against memory_sink, bit for bit, and the
+// files they leave while a run goes and after it stops.
 #include <algorithm>
 #include <atomic>
 #include <bit>
-#include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
-#include <numbers>
 #include <string>
 #include <vector>
 
@@ -15,57 +14,12 @@
 namespace blockflow::test {
 namespace {
 
-using std::numbers::pi;
-
-/// One recorded column by name.
-std::vector<double> column(const Recording& r, const std::string& name) {
-  const std::size_t c = r.column(name);
-  std::vector<double> v(r.rows());
-  for (std::size_t i = 0; i < r.rows(); ++i)
-    v[i] = r.at(i, c);
-  return v;
-}
-
-/// Column names of a width-w signal driven by `source` ("<block>.<port>").
-std::vector<std::string> names_of(const std::string& source, int w) {
-  if (w == 1) return {source};
-  std::vector<std::string> out;
-  for (int i = 0; i < w; ++i)
-    out.push_back(source + "[" + std::to_string(i) + "]");
-  return out;
-}
-
-/// what() of the blockflow::Error that f throws ("" and a failure when it throws none).
-template <class F>
-std::string what_of(F&& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  ADD_FAILURE() << "expected a blockflow::Error";
-  return "";
-}
-
-testing::AssertionResult contains(const std::string& text, const std::string& part) {
-  if (text.find(part) != std::string::npos) return testing::AssertionSuccess();
-  return testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
-}
-
-json sim(double t_end, double dt, const char* solver = "rk4") {
-  return {{"t_start", 0.0}, {"t_end", t_end}, {"dt", dt}, {"solver", solver}};
-}
-
-json sink(std::vector<std::string> inputs, int every = 1) {
-  return {{"type", "memory_sink"}, {"params", {{"inputs", inputs}, {"every", every}}}};
-}
-
 TEST(Recording, TimeColumnIsTheMajorStepGrid) {
   // t_start = 1, 40 steps of 0.25, every 4th step: rows at 1, 2, ..., 11.
-  auto d = build(
-      graph({{"t_start", 1.0}, {"t_end", 11.0}, {"dt", 0.25}},
-            {{"c", {{"type", "constant"}, {"params", {{"value", 7}}}}}, {"rec", sink({"u"}, 4)}},
-            {{{"from", "c.y"}, {"to", "rec.u"}}}));
+  auto d = build(graph(
+      {{"t_start", 1.0}, {"t_end", 11.0}, {"dt", 0.25}},
+      {{"c", {{"type", "constant"}, {"params", {{"value", 7}}}}}, {"rec", memory_sink({"u"}, 4)}},
+      {{{"from", "c.y"}, {"to", "rec.u"}}}));
   EXPECT_EQ(d->info().steps, 40);
   d->run();
   const Recording& r = d->recording("rec");
@@ -75,304 +29,6 @@ TEST(Recording, TimeColumnIsTheMajorStepGrid) {
     EXPECT_DOUBLE_EQ(r.at(i, 0), 1.0 + static_cast<double>(i));
     EXPECT_EQ(r.at(i, 1), 7.0);
   }
-}
-
-TEST(Recording, UnknownColumnAndNonRecordingBlockThrow) {
-  auto d =
-      build(graph(sim(1, 0.5),
-                  {{"c", {{"type", "constant"}, {"params", {{"value", 1}}}}}, {"rec", sink({"u"})}},
-                  {{{"from", "c.y"}, {"to", "rec.u"}}}));
-  d->run();
-  EXPECT_TRUE(contains(what_of([&] { d->recording("rec").column("c.z"); }),
-                       "no column 'c.z' (columns: t, c.y)"));
-  EXPECT_TRUE(contains(what_of([&] { d->recording("c"); }),
-                       "block 'c' (constant) keeps no recording in memory"));
-  EXPECT_TRUE(
-      contains(what_of([&] { d->recording("recc"); }), "no block 'recc' (did you mean 'rec'?)"));
-}
-
-TEST(Constant, ScalarIsHeldAtEveryStep) {
-  auto d = build(
-      graph(sim(2, 0.1),
-            {{"c", {{"type", "constant"}, {"params", {{"value", -2.5}}}}}, {"rec", sink({"u"})}},
-            {{{"from", "c.y"}, {"to", "rec.u"}}}));
-  d->run();
-  const auto y = column(d->recording("rec"), "c.y");
-  ASSERT_EQ(y.size(), 21u);
-  for (double v : y)
-    EXPECT_EQ(v, -2.5);
-}
-
-TEST(Constant, ArrayGivesAVectorSignal) {
-  auto d = build(graph(sim(1, 0.25),
-                       {{"c", {{"type", "constant"}, {"params", {{"value", {1.5, -2, 1e300}}}}}},
-                        {"rec", sink({"u"})}},
-                       {{{"from", "c.y"}, {"to", "rec.u"}}}));
-  d->run();
-  const Recording& r = d->recording("rec");
-  ASSERT_EQ(r.columns, (std::vector<std::string>{"t", "c.y[0]", "c.y[1]", "c.y[2]"}));
-  for (std::size_t i = 0; i < r.rows(); ++i) {
-    EXPECT_EQ(r.at(i, 1), 1.5);
-    EXPECT_EQ(r.at(i, 2), -2.0);
-    EXPECT_EQ(r.at(i, 3), 1e300);
-  }
-}
-
-TEST(Sine, ScalarParametersGiveTheWave) {
-  const double a = 2.5, w = 3, ph = 0.25, b = -1;
-  auto d =
-      build(graph(sim(5, 0.01),
-                  {{"s",
-                    {{"type", "sine"},
-                     {"params", {{"amplitude", a}, {"omega", w}, {"phase", ph}, {"bias", b}}}}},
-                   {"rec", sink({"u"})}},
-                  {{{"from", "s.y"}, {"to", "rec.u"}}}));
-  d->run();
-  const Recording& r = d->recording("rec");
-  ASSERT_EQ(r.rows(), 501u);
-  for (std::size_t i = 0; i < r.rows(); ++i)
-    EXPECT_NEAR(r.at(i, 1), a * std::sin(w * r.at(i, 0) + ph) + b, 1e-14);
-}
-
-TEST(Sine, VectorParametersBroadcast) {
-  // Width 3 from the longest parameters; scalars apply to every element.
-  const std::vector<double> a = {1, 2, 3}, ph = {0, pi / 2, pi};
-  const double w = 2, b = 0.5;
-  auto d =
-      build(graph(sim(3, 0.01),
-                  {{"s",
-                    {{"type", "sine"},
-                     {"params", {{"amplitude", a}, {"omega", w}, {"phase", ph}, {"bias", b}}}}},
-                   {"rec", sink({"u"})}},
-                  {{{"from", "s.y"}, {"to", "rec.u"}}}));
-  d->run();
-  const Recording& r = d->recording("rec");
-  ASSERT_EQ(r.columns, (std::vector<std::string>{"t", "s.y[0]", "s.y[1]", "s.y[2]"}));
-  for (std::size_t i = 0; i < r.rows(); ++i) {
-    const double t = r.at(i, 0);
-    for (std::size_t e = 0; e < 3; ++e)
-      EXPECT_NEAR(r.at(i, 1 + e), a[e] * std::sin(w * t + ph[e]) + b, 1e-14) << "t=" << t;
-  }
-  // Element 1 is a cosine of amplitude 2, element 2 a negated sine of amplitude 3.
-  const std::size_t last = r.rows() - 1;
-  EXPECT_NEAR(r.at(last, 2), 2 * std::cos(2 * r.at(last, 0)) + b, 1e-14);
-  EXPECT_NEAR(r.at(last, 3), -3 * std::sin(2 * r.at(last, 0)) + b, 1e-14);
-}
-
-TEST(Gain, ScalarFactor) {
-  auto d = build(graph(sim(2, 0.05),
-                       {{"s", {{"type", "sine"}, {"params", {{"omega", 2}}}}},
-                        {"g", {{"type", "gain"}, {"params", {{"k", -3.5}}}}},
-                        {"rec", sink({"u", "v"})}},
-                       {{{"from", "s.y"}, {"to", "g.u"}},
-                        {{"from", "g.y"}, {"to", "rec.u"}},
-                        {{"from", "s.y"}, {"to", "rec.v"}}}));
-  d->run();
-  const Recording& r = d->recording("rec");
-  const auto y = column(r, "g.y"), u = column(r, "s.y"), t = column(r, "t");
-  for (std::size_t i = 0; i < r.rows(); ++i) {
-    EXPECT_EQ(y[i], -3.5 * u[i]);
-    EXPECT_NEAR(y[i], -3.5 * std::sin(2 * t[i]), 1e-14);
-  }
-}
-
-TEST(Gain, PerElementFactors) {
-  auto d = build(graph(sim(1, 0.5),
-                       {{"c", {{"type", "constant"}, {"params", {{"value", {1, 2, 3}}}}}},
-                        {"g", {{"type", "gain"}, {"params", {{"k", {2, -1, 0.5}}}}}},
-                        {"rec", sink({"u"})}},
-                       {{{"from", "c.y"}, {"to", "g.u"}}, {{"from", "g.y"}, {"to", "rec.u"}}}));
-  d->run();
-  const Recording& r = d->recording("rec");
-  ASSERT_EQ(r.columns, (std::vector<std::string>{"t", "g.y[0]", "g.y[1]", "g.y[2]"}));
-  for (std::size_t i = 0; i < r.rows(); ++i) {
-    EXPECT_EQ(r.at(i, 1), 2.0);
-    EXPECT_EQ(r.at(i, 2), -2.0);
-    EXPECT_EQ(r.at(i, 3), 1.5);
-  }
-}
-
-TEST(Sum, SignsPlusMinusPlus) {
-  // y = sin(t) - 2 sin(3t) + 0.75
-  auto d = build(graph(sim(4, 0.01),
-                       {{"a", {{"type", "sine"}}},
-                        {"b", {{"type", "sine"}, {"params", {{"amplitude", 2}, {"omega", 3}}}}},
-                        {"c", {{"type", "constant"}, {"params", {{"value", 0.75}}}}},
-                        {"s", {{"type", "sum"}, {"params", {{"signs", "+-+"}}}}},
-                        {"rec", sink({"u"})}},
-                       {{{"from", "a.y"}, {"to", "s.u0"}},
-                        {{"from", "b.y"}, {"to", "s.u1"}},
-                        {{"from", "c.y"}, {"to", "s.u2"}},
-                        {{"from", "s.y"}, {"to", "rec.u"}}}));
-  EXPECT_EQ(d->block("s").input_ports().size(), 3u);
-  d->run();
-  const Recording& r = d->recording("rec");
-  for (std::size_t i = 0; i < r.rows(); ++i) {
-    const double t = r.at(i, 0);
-    EXPECT_NEAR(r.at(i, 1), std::sin(t) - 2 * std::sin(3 * t) + 0.75, 1e-14) << "t=" << t;
-  }
-}
-
-TEST(Sum, SingleMinusNegates) {
-  auto d = build(graph(sim(1, 0.5),
-                       {{"c", {{"type", "constant"}, {"params", {{"value", {4, -5}}}}}},
-                        {"s", {{"type", "sum"}, {"params", {{"signs", "-"}}}}},
-                        {"rec", sink({"u"})}},
-                       {{{"from", "c.y"}, {"to", "s.u0"}}, {{"from", "s.y"}, {"to", "rec.u"}}}));
-  d->run();
-  const Recording& r = d->recording("rec");
-  EXPECT_EQ(r.at(0, r.column("s.y[0]")), -4.0);
-  EXPECT_EQ(r.at(0, r.column("s.y[1]")), 5.0);
-}
-
-class IntegratorOfConstant : public testing::TestWithParam<const char*> {};
-
-TEST_P(IntegratorOfConstant, IsAnExactRamp) {
-  // x(t) = x0 + c (t - t_start); both solvers integrate a constant exactly (up to round-off).
-  const double c = 2.5, x0 = -1, t0 = 0.5;
-  auto d = build(graph({{"t_start", t0}, {"t_end", 10.5}, {"dt", 0.01}, {"solver", GetParam()}},
-                       {{"c", {{"type", "constant"}, {"params", {{"value", c}}}}},
-                        {"i", {{"type", "integrator"}, {"params", {{"x0", x0}}}}},
-                        {"rec", sink({"u"})}},
-                       {{{"from", "c.y"}, {"to", "i.u"}}, {{"from", "i.y"}, {"to", "rec.u"}}}));
-  EXPECT_EQ(d->num_states(), 1u);
-  d->run();
-  const Recording& r = d->recording("rec");
-  ASSERT_EQ(r.rows(), 1001u);
-  EXPECT_EQ(r.at(0, 1), x0);
-  for (std::size_t i = 0; i < r.rows(); ++i) {
-    const double t = r.at(i, 0);
-    EXPECT_NEAR(r.at(i, 1), x0 + c * (t - t0), 1e-11) << "t=" << t;
-  }
-}
-
-INSTANTIATE_TEST_SUITE_P(Solvers, IntegratorOfConstant, testing::Values("euler", "rk4"));
-
-TEST(Integrator, OfCosineGivesSineWithinSimpsonBound) {
-  // Over one step of an input that depends on t only, rk4 is Simpson's rule on [t, t + dt], so the
-  // global error is at most (t_end - t_start) dt^4 / 2880 max|cos''''| = T dt^4 / 2880.
-  const double T = 10, dt = 0.05;
-  auto d = build(graph(sim(T, dt),
-                       {{"cos", {{"type", "sine"}, {"params", {{"phase", pi / 2}}}}},
-                        {"i", {{"type", "integrator"}}},
-                        {"rec", sink({"u"})}},
-                       {{{"from", "cos.y"}, {"to", "i.u"}}, {{"from", "i.y"}, {"to", "rec.u"}}}));
-  d->run();
-  const Recording& r = d->recording("rec");
-  const double bound = T * std::pow(dt, 4) / 2880 + 1e-13;
-  double worst = 0;
-  for (std::size_t i = 0; i < r.rows(); ++i)
-    worst = std::max(worst, std::abs(r.at(i, 1) - std::sin(r.at(i, 0))));
-  EXPECT_LE(worst, bound);
-  EXPECT_GT(worst, 0.0);  // not exact: it is a quadrature
-  EXPECT_LT(worst, 1e-7);
-}
-
-TEST(Integrator, VectorInitialStateSetsTheWidth) {
-  // An x0 array fixes the integrator's width (here 2, the input's width too).
-  auto d = build(graph(sim(2, 0.25),
-                       {{"c", {{"type", "constant"}, {"params", {{"value", {1, -3}}}}}},
-                        {"i", {{"type", "integrator"}, {"params", {{"x0", {10, 20}}}}}},
-                        {"rec", sink({"u"})}},
-                       {{{"from", "c.y"}, {"to", "i.u"}}, {{"from", "i.y"}, {"to", "rec.u"}}}));
-  EXPECT_EQ(d->num_states(), 2u);
-  d->run();
-  const Recording& r = d->recording("rec");
-  const std::size_t last = r.rows() - 1;
-  EXPECT_NEAR(r.at(last, r.column("i.y[0]")), 10 + 1 * 2.0, 1e-12);
-  EXPECT_NEAR(r.at(last, r.column("i.y[1]")), 20 - 3 * 2.0, 1e-12);
-}
-
-TEST(Integrator, ScalarInitialStateBroadcastsOverAWideInput) {
-  auto d = build(graph(sim(1, 0.125),
-                       {{"c", {{"type", "constant"}, {"params", {{"value", {1, 2, 4}}}}}},
-                        {"i", {{"type", "integrator"}, {"params", {{"x0", 0.5}}}}},
-                        {"rec", sink({"u"})}},
-                       {{{"from", "c.y"}, {"to", "i.u"}}, {{"from", "i.y"}, {"to", "rec.u"}}}));
-  EXPECT_EQ(d->num_states(), 3u);
-  d->run();
-  const Recording& r = d->recording("rec");
-  for (std::size_t e = 0; e < 3; ++e) {
-    EXPECT_EQ(r.at(0, 1 + e), 0.5);
-    EXPECT_NEAR(r.at(r.rows() - 1, 1 + e), 0.5 + std::ldexp(1.0, static_cast<int>(e)), 1e-13);
-  }
-}
-
-TEST(Diagram, RunningTwiceGivesTheSameRecording) {
-  auto d = build(graph(sim(2, 0.01),
-                       {{"s", {{"type", "sine"}}},
-                        {"i", {{"type", "integrator"}, {"params", {{"x0", 1}}}}},
-                        {"dl", {{"type", "transport_delay"}, {"params", {{"delay", 0.3}}}}},
-                        {"n", {{"type", "gaussian_noise"}, {"params", {{"seed", 3}}}}},
-                        {"rec", sink({"a", "b"})}},
-                       {{{"from", "s.y"}, {"to", "n.u"}},
-                        {{"from", "n.y"}, {"to", "i.u"}},
-                        {{"from", "i.y"}, {"to", "dl.u"}},
-                        {{"from", "dl.y"}, {"to", "rec.a"}},
-                        {{"from", "n.y"}, {"to", "rec.b"}}}));
-  d->run();
-  const std::vector<double> first = d->recording("rec").data;
-  const RunSummary s = d->run();
-  EXPECT_EQ(s.status, RunStatus::kCompleted);
-  EXPECT_EQ(s.steps, 200);
-  EXPECT_DOUBLE_EQ(s.t_final, 2.0);
-  EXPECT_EQ(d->recording("rec").data, first);
-}
-
-/// The numbers of a CSV file's rows (after its header), parsed back exactly.
-std::vector<double> csv_numbers(const std::string& text) {
-  std::vector<double> v;
-  const char* p = text.data() + text.find('\n') + 1;
-  const char* end = text.data() + text.size();
-  while (p < end) {
-    double x = 0;
-    const auto [next, ec] = std::from_chars(p, end, x);
-    if (ec != std::errc()) {
-      ADD_FAILURE() << "not a number at byte " << (p - text.data());
-      break;
-    }
-    v.push_back(x);
-    p = next + 1;  // past ',' or '\n'
-  }
-  return v;
-}
-
-/// sine -> csv_sink "p.csv" in `dir`, t in [0, 1], 100 steps.
-std::unique_ptr<Diagram> sine_into_csv(const TempDir& dir) {
-  return build(graph(sim(1, 0.01),
-                     {{"s", {{"type", "sine"}}},
-                      {"csv", {{"type", "csv_sink"}, {"params", {{"path", "p.csv"}}}}}},
-                     {{{"from", "s.y"}, {"to", "csv.u"}}}),
-               {.output_dir = dir.path()});
-}
-
-TEST(Diagram, ProgressAndStop) {
-  TempDir dir;
-  auto d = sine_into_csv(dir);
-  std::vector<std::pair<double, double>> calls;
-  RunOptions progress;
-  progress.progress = [&](double t, double f) { calls.emplace_back(t, f); };
-  progress.progress_every = 25;
-  EXPECT_EQ(d->run(progress).status, RunStatus::kCompleted);
-  ASSERT_EQ(calls.size(), 4u);  // after steps 25, 50, 75, 100
-  for (std::size_t i = 0; i < calls.size(); ++i) {
-    EXPECT_NEAR(calls[i].first, 0.25 * static_cast<double>(i + 1), 1e-12);
-    EXPECT_DOUBLE_EQ(calls[i].second, 0.25 * static_cast<double>(i + 1));
-  }
-  EXPECT_TRUE(std::filesystem::exists(dir / "p.csv"));
-  // A stop request is honoured after the step in progress; the output stays partial, and the
-  // completed run's file is gone (the sink removes it as the run starts).
-  const std::atomic<bool> stop{true};
-  RunOptions stopping;
-  stopping.stop = &stop;
-  const RunSummary s = d->run(stopping);
-  EXPECT_EQ(s.status, RunStatus::kInterrupted);
-  EXPECT_EQ(s.steps, 1);
-  EXPECT_NEAR(s.t_final, 0.01, 1e-15);
-  EXPECT_FALSE(std::filesystem::exists(dir / "p.csv"));
-  // ... with every row recorded: t = 0 and t = 0.01.
-  EXPECT_EQ(csv_numbers(read_file(dir / "p.csv.partial")),
-            (std::vector<double>{0, 0, 0.01, std::sin(0.01)}));
 }
 
 TEST(CsvSink, AnEarlierRunsFileIsGoneWhileTheNextRunGoes) {
@@ -407,7 +63,7 @@ std::unique_ptr<Diagram> noise_into(const TempDir& dir, int w, int steps, json f
   return build(graph(sim(steps * 1e-3, 1e-3),
                      {{"s", {{"type", "sine"}, {"params", {{"phase", phase}}}}},
                       {"n", {{"type", "gaussian_noise"}, {"params", {{"seed", 5}}}}},
-                      {"mem", sink({"u"})},
+                      {"mem", memory_sink({"u"})},
                       {"file", std::move(file_sink)}},
                      {{{"from", "s.y"}, {"to", "n.u"}},
                       {{"from", "n.y"}, {"to", "mem.u"}},
@@ -640,11 +296,11 @@ TEST(NpySink, TheFileSaysHowManyRowsItHoldsAfterEveryFlushAndAfterAStop) {
   // While the run goes, the .partial file holds whole rows and a header that counts them, so a
   // run that is killed leaves a file numpy reads; a run that stops ends its file the same way.
   TempDir dir;
-  auto d =
-      build(graph(sim(20, 1e-3),
-                  {{"s", {{"type", "sine"}}}, {"mem", sink({"u"})}, {"npy", npy_sink("r.npy")}},
-                  {{{"from", "s.y"}, {"to", "mem.u"}}, {{"from", "s.y"}, {"to", "npy.u"}}}),
-            {.output_dir = dir.path()});
+  auto d = build(
+      graph(sim(20, 1e-3),
+            {{"s", {{"type", "sine"}}}, {"mem", memory_sink({"u"})}, {"npy", npy_sink("r.npy")}},
+            {{{"from", "s.y"}, {"to", "mem.u"}}, {{"from", "s.y"}, {"to", "npy.u"}}}),
+      {.output_dir = dir.path()});
   const std::string final_bytes = [&] {
     d->run();
     return read_file(dir / "r.npy");
@@ -698,7 +354,7 @@ TEST(NpySink, NumpyLoadsTheNamesAndTheNumbers) {
   auto d = build(graph(sim(1, 0.01),
                        {{odd, {{"type", "constant"}, {"params", {{"value", {-0.0, 1e-300, 3}}}}}},
                         {"s", {{"type", "sine"}}},
-                        {"mem", sink({"a", "b"})},
+                        {"mem", memory_sink({"a", "b"})},
                         {"npy", {{"type", "npy_sink"}, {"params", {{"inputs", {"a", "b"}}}}}},
                         {"csv", {{"type", "csv_sink"}, {"params", {{"inputs", {"a", "b"}}}}}}},
                        {{{"from", odd + ".y"}, {"to", "mem.a"}},
@@ -740,7 +396,7 @@ TEST(NpySink, NumpyLoadsHeadersOnBothSidesOfVersion1sLimit) {
     auto d = build(
         graph(sim(0.02, 0.01),
               {{id, {{"type", "constant"}, {"params", {{"value", 0.5}}}}},
-               {"mem", sink({"u"})},
+               {"mem", memory_sink({"u"})},
                {"npy", npy_sink("r.npy")}},
               {{{"from", id + ".y"}, {"to", "mem.u"}}, {{"from", id + ".y"}, {"to", "npy.u"}}}),
         {.output_dir = dir.path()});
@@ -775,94 +431,6 @@ TEST(NpySink, RefusesToRecordOneSignalTwice) {
   });
   EXPECT_THAT(e2, testing::HasSubstr("/blocks/\\xFF: block id '\\xFF' must be"));
 }
-
-// ---- width inheritance ----------------------------------------------------------------------
-
-class WidthInheritance : public testing::TestWithParam<int> {};
-
-TEST_P(WidthInheritance, FlowsThroughGainSumDelayNoiseAndSinks) {
-  // constant(w) -> gain -> sum(+-) <- constant(w); sum -> delay -> noise(sigma 0) -> sinks.
-  // Every inherited port takes width w; the values are exact.
-  const int w = GetParam();
-  std::vector<double> a, b;
-  for (int i = 0; i < w; ++i) {
-    a.push_back(i + 1.0);
-    b.push_back(0.25 * i);
-  }
-  TempDir dir;
-  auto d = build(
-      graph(sim(1, 0.1),
-            {{"a", {{"type", "constant"}, {"params", {{"value", a}}}}},
-             {"b", {{"type", "constant"}, {"params", {{"value", b}}}}},
-             {"g", {{"type", "gain"}, {"params", {{"k", 3}}}}},
-             {"s", {{"type", "sum"}, {"params", {{"signs", "+-"}}}}},
-             {"dl", {{"type", "transport_delay"}, {"params", {{"delay", 0.2}, {"initial", -7}}}}},
-             {"n", {{"type", "gaussian_noise"}, {"params", {{"sigma", 0}}}}},
-             {"rec", sink({"x", "y", "z"})},
-             {"csv", {{"type", "csv_sink"}, {"params", {{"path", "w.csv"}}}}}},
-            {{{"from", "a.y"}, {"to", "g.u"}},
-             {{"from", "g.y"}, {"to", "s.u0"}},
-             {{"from", "b.y"}, {"to", "s.u1"}},
-             {{"from", "s.y"}, {"to", "dl.u"}},
-             {{"from", "dl.y"}, {"to", "n.u"}},
-             {{"from", "n.y"}, {"to", "rec.x"}},
-             {{"from", "s.y"}, {"to", "rec.y"}},
-             {{"from", "a.y"}, {"to", "rec.z"}},
-             {{"from", "n.y"}, {"to", "csv.u"}}}),
-      {.output_dir = dir.path()});
-  // Signals: one slot per element of every output port (a, b, g, s, dl, n).
-  EXPECT_EQ(d->num_signals(), static_cast<std::size_t>(6 * w));
-  d->run();
-  const Recording& r = d->recording("rec");
-  std::vector<std::string> expected = {"t"};
-  for (const auto* src : {"n.y", "s.y", "a.y"})
-    for (const auto& c : names_of(src, w))
-      expected.push_back(c);
-  ASSERT_EQ(r.columns, expected);
-  ASSERT_EQ(r.rows(), 11u);
-  for (std::size_t row = 0; row < r.rows(); ++row) {
-    const double t = r.at(row, 0);
-    for (int e = 0; e < w; ++e) {
-      const double s = 3 * a[e] - b[e];
-      // The delay holds `initial` until t_start + delay, then repeats the (constant) sum.
-      const double delayed = t < 0.2 - 1e-9 ? -7.0 : s;
-      EXPECT_NEAR(r.at(row, 1 + e), delayed, 1e-12) << "t=" << t << " e=" << e;
-      EXPECT_EQ(r.at(row, 1 + w + e), s);
-      EXPECT_EQ(r.at(row, 1 + 2 * w + e), a[e]);
-    }
-  }
-  // The CSV sink names its columns the same way.
-  const std::string text = read_file(dir / "w.csv");
-  std::string header = "t";
-  for (const auto& c : names_of("n.y", w))
-    header += "," + c;
-  EXPECT_EQ(text.substr(0, text.find('\n')), header);
-}
-
-INSTANTIATE_TEST_SUITE_P(Widths, WidthInheritance, testing::Values(1, 2, 3, 5));
-
-class VectorGain : public testing::TestWithParam<int> {};
-
-TEST_P(VectorGain, PerElementKMatchesTheWidth) {
-  const int w = GetParam();
-  std::vector<double> k, one(static_cast<std::size_t>(w), 1.0);
-  for (int i = 0; i < w; ++i)
-    k.push_back(i - 1.5);
-  auto d = build(graph(sim(1, 0.5),
-                       {{"s", {{"type", "sine"}, {"params", {{"bias", one}}}}},
-                        {"g", {{"type", "gain"}, {"params", {{"k", k}}}}},
-                        {"rec", sink({"u"})}},
-                       {{{"from", "s.y"}, {"to", "g.u"}}, {{"from", "g.y"}, {"to", "rec.u"}}}));
-  d->run();
-  const Recording& r = d->recording("rec");
-  const auto names = names_of("g.y", w);
-  for (std::size_t row = 0; row < r.rows(); ++row)
-    for (int e = 0; e < w; ++e)
-      EXPECT_NEAR(r.at(row, r.column(names[static_cast<std::size_t>(e)])),
-                  k[static_cast<std::size_t>(e)] * (std::sin(r.at(row, 0)) + 1), 1e-14);
-}
-
-INSTANTIATE_TEST_SUITE_P(Widths, VectorGain, testing::Values(1, 2, 3, 4));
 
 }  // namespace
 }  // namespace blockflow::test
