@@ -7,8 +7,6 @@
 namespace blockflow::test {
 namespace {
 
-// ---- width inheritance ----------------------------------------------------------------------
-
 class WidthInheritance : public testing::TestWithParam<int> {};
 
 TEST_P(WidthInheritance, FlowsThroughGainSumDelayNoiseAndSinks) {
