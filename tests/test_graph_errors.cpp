@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-#include "block_helpers.hpp"
+#include "support.hpp"
 
 namespace blockflow::test {
 namespace {
@@ -14,11 +14,6 @@ namespace {
 testing::AssertionResult matches(const std::string& text, const std::string& pattern) {
   if (std::regex_search(text, std::regex(pattern))) return testing::AssertionSuccess();
   return testing::AssertionFailure() << "'" << text << "' does not match /" << pattern << "/";
-}
-
-testing::AssertionResult contains(const std::string& text, const std::string& part) {
-  if (text.find(part) != std::string::npos) return testing::AssertionSuccess();
-  return testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
 }
 
 /// Checks the three parts of a GraphError and that what() is "<file>: <pointer>: <message>" on
