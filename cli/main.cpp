@@ -20,6 +20,7 @@
 
 #include "blockflow/blocks/builtin.hpp"
 #include "blockflow/diagram.hpp"
+#include "blockflow/file_descriptor.hpp"
 #include "blockflow/plugins.hpp"
 #include "commands.hpp"
 
@@ -68,18 +69,17 @@ class OutputLock {
  public:
   explicit OutputLock(const std::filesystem::path& dir) {
     const auto file = dir / ".blockflow.lock";
-    fd_ = ::open(file.c_str(), O_RDWR | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0644);
-    if (fd_ < 0)
+    fd_ = bf::FileDescriptor(::open(file.c_str(), O_RDWR | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0644));
+    if (!fd_)
       throw bf::RunError("cannot lock the output folder '" + dir.string() + "': cannot open '" +
                          file.string() + "': " + std::strerror(errno));
-    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+    if (::flock(fd_.get(), LOCK_EX | LOCK_NB) != 0) {
       const int err = errno;
       char text[32] = {};
-      const ssize_t n = ::pread(fd_, text, sizeof text - 1, 0);
+      const ssize_t n = ::pread(fd_.get(), text, sizeof text - 1, 0);
       std::string pid(text, n > 0 ? static_cast<std::size_t>(n) : 0);
       pid.erase(std::find_if(pid.begin(), pid.end(), [](char c) { return c < '0' || c > '9'; }),
                 pid.end());
-      ::close(fd_);
       if (err == EWOULDBLOCK)
         throw bf::GraphError("", "",
                              "the output folder '" + dir.string() +
@@ -90,16 +90,13 @@ class OutputLock {
                          "': " + std::strerror(err));
     }
     const std::string pid = std::to_string(::getpid()) + "\n";
-    if (::ftruncate(fd_, 0) != 0 || ::pwrite(fd_, pid.data(), pid.size(), 0) < 0) {
+    if (::ftruncate(fd_.get(), 0) != 0 || ::pwrite(fd_.get(), pid.data(), pid.size(), 0) < 0) {
       // the lock holds without the pid; a refused run then names no pid
     }
   }
-  ~OutputLock() { ::close(fd_); }  // the lock goes with the descriptor; the file stays
-  OutputLock(const OutputLock&) = delete;
-  OutputLock& operator=(const OutputLock&) = delete;
 
  private:
-  int fd_ = -1;
+  bf::FileDescriptor fd_;  // the lock goes with the descriptor; the file stays
 };
 
 /// Where and how much a build may write and allocate: `run` and `validate` take the same, so

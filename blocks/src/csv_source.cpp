@@ -15,6 +15,7 @@
 
 #include "blockflow/block.hpp"
 #include "blockflow/blocks/csv.hpp"
+#include "blockflow/file_descriptor.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
 
@@ -34,29 +35,6 @@ std::string file_kind(mode_t mode) {
   if (S_ISSOCK(mode)) return "a socket";
   return "not a regular file";
 }
-
-/// A file descriptor, closed with its owner.
-class FileDescriptor {
- public:
-  FileDescriptor() = default;
-  explicit FileDescriptor(int fd) : fd_(fd) {}
-  FileDescriptor(const FileDescriptor&) = delete;
-  FileDescriptor(FileDescriptor&& o) noexcept : fd_(std::exchange(o.fd_, -1)) {}
-  FileDescriptor& operator=(const FileDescriptor&) = delete;
-  FileDescriptor& operator=(FileDescriptor&& o) noexcept {
-    std::swap(fd_, o.fd_);
-    return *this;
-  }
-  ~FileDescriptor() { close(); }
-  int get() const { return fd_; }
-  void close() {
-    if (fd_ >= 0) ::close(fd_);
-    fd_ = -1;
-  }
-
- private:
-  int fd_ = -1;
-};
 
 /// The lines of a file read through its descriptor, each refused beyond a length given with it.
 class LineReader {
@@ -203,15 +181,15 @@ class CsvSource : public Block {
         fail_line(lineno, "has " + std::to_string(fields.size()) + " columns, expected " +
                               std::to_string(columns_) + " (time and " + std::to_string(w_) +
                               " values)");
-      if (const double need = data_bytes(t_.size() + 1); !b.buffer_refusal(need).empty())
-        fail_line(lineno, "the data up to this line need " + mebibytes(need) + ", " +
-                              b.buffer_refusal(need));
+      const double need = data_bytes(t_.size() + 1);
+      if (const std::string why = b.buffer_refusal(need); !why.empty())
+        fail_line(lineno, "the data up to this line need " + mebibytes(need) + ", " + why);
       for (std::size_t k = 0; k < columns_; ++k) {
-        const std::string col = "column " + std::to_string(k + 1);
+        const auto col = [k] { return "column " + std::to_string(k + 1); };  // for errors only
         if (!parse_number(fields[k], v))
-          fail_line(lineno, col + ": " + csv::quoted(fields[k]) + " is not a number");
+          fail_line(lineno, col() + ": " + csv::quoted(fields[k]) + " is not a number");
         if (!std::isfinite(v))
-          fail_line(lineno, col + ": non-finite value " + csv::quoted(fields[k]));
+          fail_line(lineno, col() + ": non-finite value " + csv::quoted(fields[k]));
         if (k == 0) {
           if (!t_.empty() && !(v > t_.back()))
             fail_line(lineno, "time " + Params::show(v) + " is not after the previous time " +

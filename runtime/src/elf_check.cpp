@@ -10,6 +10,8 @@
 #include <cstring>
 #include <vector>
 
+#include "blockflow/file_descriptor.hpp"
+
 namespace blockflow {
 
 namespace {
@@ -85,14 +87,6 @@ bool table_fits(std::uint64_t offset, std::uint64_t count, std::uint64_t entry,
   return entry == 0 || count <= (size - offset) / entry;
 }
 
-/// Closes a file descriptor at the end of a scope.
-struct Fd {
-  int fd;
-  ~Fd() {
-    if (fd >= 0) ::close(fd);
-  }
-};
-
 std::string bytes(std::uint64_t n) {
   return std::to_string(n) + (n == 1 ? " byte" : " bytes");
 }
@@ -120,27 +114,28 @@ std::uint16_t elf_runtime_machine() {
   // Another architecture: the machine of the running executable.
   static const std::uint16_t machine = [] {
     Ehdr h{};
-    Fd f{::open("/proc/self/exe", O_RDONLY | O_CLOEXEC)};
-    return f.fd >= 0 && read_at(f.fd, &h, sizeof h, 0) ? h.e_machine : std::uint16_t{EM_NONE};
+    const FileDescriptor f{::open("/proc/self/exe", O_RDONLY | O_CLOEXEC)};
+    return f.get() >= 0 && read_at(f.get(), &h, sizeof h, 0) ? h.e_machine : std::uint16_t{EM_NONE};
   }();
   return machine;
 #endif
 }
 
 std::string elf_shared_object_problem(const std::filesystem::path& file) {
-  Fd f{::open(file.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK)};  // no wait on a FIFO
-  if (f.fd < 0) return std::string("cannot open it: ") + std::strerror(errno);
+  const FileDescriptor f{
+      ::open(file.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK)};  // no wait on a FIFO
+  if (f.get() < 0) return std::string("cannot open it: ") + std::strerror(errno);
   struct stat st {};
-  if (::fstat(f.fd, &st) != 0) return std::string("cannot stat it: ") + std::strerror(errno);
+  if (::fstat(f.get(), &st) != 0) return std::string("cannot stat it: ") + std::strerror(errno);
   if (!S_ISREG(st.st_mode)) return "not a regular file";
   const auto size = static_cast<std::uint64_t>(st.st_size);
   if (size == 0) return "not an ELF shared object: the file is empty";
 
   unsigned char ident[EI_NIDENT] = {};
-  if (size < SELFMAG || !read_at(f.fd, ident, SELFMAG, 0) ||
+  if (size < SELFMAG || !read_at(f.get(), ident, SELFMAG, 0) ||
       std::memcmp(ident, ELFMAG, SELFMAG) != 0)
     return "not an ELF shared object: no ELF magic number at its start";
-  if (size < EI_NIDENT || !read_at(f.fd, ident, EI_NIDENT, 0))
+  if (size < EI_NIDENT || !read_at(f.get(), ident, EI_NIDENT, 0))
     return "truncated: the ELF identification needs " + bytes(EI_NIDENT) + ", the file has " +
            bytes(size);
   if (ident[EI_CLASS] != kClass)
@@ -149,7 +144,7 @@ std::string elf_shared_object_problem(const std::filesystem::path& file) {
   if (ident[EI_DATA] != kData)
     return "built " + data_name(ident[EI_DATA]) + ", this runtime is " + data_name(kData);
   Ehdr h{};
-  if (size < sizeof h || !read_at(f.fd, &h, sizeof h, 0))
+  if (size < sizeof h || !read_at(f.get(), &h, sizeof h, 0))
     return "truncated: the ELF header needs " + bytes(sizeof h) + ", the file has " + bytes(size);
   if (h.e_type != ET_DYN)
     return "not an ELF shared object: its ELF type is " +
@@ -169,7 +164,7 @@ std::string elf_shared_object_problem(const std::filesystem::path& file) {
     return "bad ELF header: section header entries of " + bytes(h.e_shentsize) + ", not " +
            std::to_string(sizeof(Shdr));
   const bool first_read = has_sections && table_fits(h.e_shoff, 1, sizeof(Shdr), size) &&
-                          read_at(f.fd, &first, sizeof first, h.e_shoff);
+                          read_at(f.get(), &first, sizeof first, h.e_shoff);
   if (phnum == PN_XNUM) {
     if (!first_read)
       return "bad ELF header: PN_XNUM program headers and no readable first section header";
@@ -183,7 +178,7 @@ std::string elf_shared_object_problem(const std::filesystem::path& file) {
     return "truncated: the program header table (" + std::to_string(phnum) + " entries at byte " +
            std::to_string(h.e_phoff) + ") ends past the end of the file, which has " + bytes(size);
   std::vector<Phdr> ph(phnum);
-  if (!read_at(f.fd, ph.data(), ph.size() * sizeof(Phdr), h.e_phoff))
+  if (!read_at(f.get(), ph.data(), ph.size() * sizeof(Phdr), h.e_phoff))
     return "cannot read its program headers";
   bool loadable = false;
   for (std::size_t i = 0; i < ph.size(); ++i) {
