@@ -64,30 +64,26 @@ void add(const std::string& family, int n) {
     run_loop(state, *d);
     state.counters["blocks"] = blocks;
   })->Unit(benchmark::kMillisecond);
-  const std::string base = "scaling/" + family + " N=10";
-  if (leaky) {
-    // The plain block against the built-in one doing the same work, at the same N.
-    add_row({.name = name,
-             .baseline = "scaling/lowpass N=" + std::to_string(n),
-             .figure = Figure::kNsPerBlockStep,
-             .work = static_cast<double>(steps) * blocks,
-             .unit = "ns/block/step",
-             .target = "<= 1.25x the lowpass",
-             .met = [](double, double ratio) { return ratio <= 1.25; },
-             .note = "the docs' plugin, " + std::to_string(blocks) + " blocks"});
-    return;
-  }
+  // The docs' plain block is compared with the built-in one doing the same work, at the same N;
+  // the other chains with themselves at N = 10 (flat as N grows).
+  const std::string lowpass_n = "scaling/lowpass N=" + std::to_string(n);
+  std::function<bool(double, double)> met;
+  if (leaky)
+    met = [](double, double ratio) { return ratio <= 1.25; };
+  else if (n >= 10)
+    met = [n](double fig, double ratio) { return fig <= 10 && (n == 10 || ratio <= 1.25); };
   add_row({.name = name,
-           .baseline = n == 10 ? "" : base,
+           .baseline = leaky     ? lowpass_n
+                       : n == 10 ? ""
+                                 : "scaling/" + family + " N=10",
            .figure = Figure::kNsPerBlockStep,
            .work = static_cast<double>(steps) * blocks,
            .unit = "ns/block/step",
-           .target = n >= 10 ? "<= 10 ns; ratio to N=10 <= 1.25" : "",
-           .met = n >= 10 ? std::function<bool(double, double)>([n](double fig, double ratio) {
-             return fig <= 10 && (n == 10 || ratio <= 1.25);
-           })
-                          : nullptr,
-           .note = std::to_string(blocks) + " blocks"});
+           .target = leaky     ? "<= 1.25x the lowpass"
+                     : n >= 10 ? "<= 10 ns; ratio to N=10 <= 1.25"
+                               : "",
+           .met = met,
+           .note = (leaky ? "the docs' plugin, " : "") + std::to_string(blocks) + " blocks"});
 }
 
 }  // namespace

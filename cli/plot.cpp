@@ -22,6 +22,7 @@
 #include <unistd.h>
 
 #include "blockflow/blocks/csv.hpp"
+#include "blockflow/file_descriptor.hpp"
 #include "commands.hpp"
 
 namespace blockflow::cli {
@@ -85,14 +86,6 @@ std::string gp_file(const PlotRequest& r, const std::filesystem::path& file) {
   return gp_quote(name);
 }
 
-/// Closes a descriptor when it goes out of scope.
-struct Descriptor {
-  int fd = -1;
-  ~Descriptor() {
-    if (fd >= 0) ::close(fd);
-  }
-};
-
 /// A new file at `path` for writing, never through what was there: whatever is at `path` (an
 /// earlier run's file, a symbolic or hard link left there) is removed first, and the file is made
 /// with O_EXCL | O_NOFOLLOW, so a link planted in between makes this fail instead of being
@@ -110,39 +103,37 @@ int create_fresh(const std::filesystem::path& path) {
 std::pair<int, std::string> run_gnuplot(const std::string& gnuplot, const std::string& script,
                                         int image_fd) {
   char log_name[] = "/tmp/blockflow-gnuplot-XXXXXX";
-  Descriptor log{::mkstemp(log_name)};
-  if (log.fd < 0)
+  FileDescriptor log{::mkstemp(log_name)};
+  if (log.get() < 0)
     throw RunError(std::string("cannot create a temporary file: ") + std::strerror(errno));
   ::unlink(log_name);  // open and private: nobody else can reach it by name
   int in[2];
   if (::pipe2(in, O_CLOEXEC) != 0)
     throw RunError(std::string("cannot start gnuplot: ") + std::strerror(errno));
-  Descriptor read_end{in[0]}, write_end{in[1]};
+  FileDescriptor read_end{in[0]}, write_end{in[1]};
   posix_spawn_file_actions_t actions;
   posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_adddup2(&actions, read_end.fd, STDIN_FILENO);
+  posix_spawn_file_actions_adddup2(&actions, read_end.get(), STDIN_FILENO);
   posix_spawn_file_actions_adddup2(&actions, image_fd, STDOUT_FILENO);
-  posix_spawn_file_actions_adddup2(&actions, log.fd, STDERR_FILENO);
+  posix_spawn_file_actions_adddup2(&actions, log.get(), STDERR_FILENO);
   char* argv[] = {const_cast<char*>(gnuplot.c_str()), nullptr};
   pid_t pid = 0;
   const int err = ::posix_spawn(&pid, gnuplot.c_str(), &actions, nullptr, argv, environ);
   posix_spawn_file_actions_destroy(&actions);
   if (err != 0) throw RunError("cannot start gnuplot '" + gnuplot + "': " + std::strerror(err));
-  ::close(read_end.fd);
-  read_end.fd = -1;
+  read_end.close();
   // gnuplot may stop reading (an error), which would raise SIGPIPE here: ignored for the write.
   struct sigaction ignore {
   }, previous{};
   ignore.sa_handler = SIG_IGN;
   ::sigaction(SIGPIPE, &ignore, &previous);
   for (std::size_t done = 0; done < script.size();) {
-    const ssize_t n = ::write(write_end.fd, script.data() + done, script.size() - done);
+    const ssize_t n = ::write(write_end.get(), script.data() + done, script.size() - done);
     if (n < 0 && errno == EINTR) continue;
     if (n <= 0) break;
     done += static_cast<std::size_t>(n);
   }
-  ::close(write_end.fd);
-  write_end.fd = -1;
+  write_end.close();
   ::sigaction(SIGPIPE, &previous, nullptr);
   int status = 0;
   while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
@@ -150,9 +141,9 @@ std::pair<int, std::string> run_gnuplot(const std::string& gnuplot, const std::s
   // One line: runs of white space (gnuplot pads its messages) become one space, and bytes that
   // are not printable are dropped.
   std::string line;
-  ::lseek(log.fd, 0, SEEK_SET);
+  ::lseek(log.get(), 0, SEEK_SET);
   char buf[4096];
-  for (ssize_t n; (n = ::read(log.fd, buf, sizeof buf)) > 0 && line.size() < 4096;)
+  for (ssize_t n; (n = ::read(log.get(), buf, sizeof buf)) > 0 && line.size() < 4096;)
     for (ssize_t i = 0; i < n; ++i) {
       const auto u = static_cast<unsigned char>(buf[i]);
       if (std::isspace(u)) {
@@ -209,21 +200,19 @@ std::vector<Column> choose_columns(const PlotRequest& r, const std::vector<std::
 /// 32 767 pixels.
 constexpr std::size_t kMaxPanels = 100;
 
-/// The number of panels the columns `chosen` make (one per signal index, width-1 ones in panel
-/// 0). @throws GraphError when that is more than a figure can hold.
-std::size_t count_panels(const PlotRequest& r, const std::vector<Column>& chosen) {
-  std::vector<int> indices;
+/// The panels the columns `chosen` make, in their order: one per signal index, width-1 columns
+/// in panel 0. @throws GraphError when there are more than a figure can hold.
+std::map<int, std::vector<Column>> panels_of(const PlotRequest& r,
+                                             const std::vector<Column>& chosen) {
+  std::map<int, std::vector<Column>> panels;
   for (const Column& c : chosen)
-    indices.push_back(std::max(c.index, 0));
-  std::sort(indices.begin(), indices.end());
-  const auto n =
-      static_cast<std::size_t>(std::unique(indices.begin(), indices.end()) - indices.begin());
-  if (n > kMaxPanels)
+    panels[std::max(c.index, 0)].push_back(c);
+  if (panels.size() > kMaxPanels)
     bad(r, r.columns.empty() ? "/csv" : "/columns",
-        "the figure would have " + std::to_string(n) +
+        "the figure would have " + std::to_string(panels.size()) +
             " panels (one per signal index), more than " + std::to_string(kMaxPanels) +
             " fit in one image: name fewer in \"columns\"");
-  return n;
+  return panels;
 }
 
 }  // namespace
@@ -289,16 +278,14 @@ void render_plot(const PlotRequest& r) {
   if (rows < 2) bad(r, "/csv", "'" + r.csv.string() + "' has fewer than two rows to draw");
 
   std::vector<Column> chosen = choose_columns(r, names);
-  count_panels(r, chosen);
-  std::map<int, std::vector<Column>> panels;
-  std::map<std::string, std::size_t> group_color;  // one colour per signal across all panels
-  std::size_t longest = 0;
   // References ("truth...") are drawn dashed and last, on top of the estimates.
   auto is_reference = [](const Column& c) { return c.group.rfind("truth", 0) == 0; };
   std::stable_partition(chosen.begin(), chosen.end(),
                         [&](const Column& c) { return !is_reference(c); });
+  const std::map<int, std::vector<Column>> panels = panels_of(r, chosen);
+  std::map<std::string, std::size_t> group_color;  // one colour per signal across all panels
+  std::size_t longest = 0;
   for (const Column& c : chosen) {
-    panels[std::max(c.index, 0)].push_back(c);
     group_color.try_emplace(c.group, group_color.size());
     longest = std::max(longest, c.name.size());
   }
@@ -355,13 +342,13 @@ void render_plot(const PlotRequest& r) {
   // The figure is drawn into a .partial that blockflow made itself (never through a link left
   // at its name), then renamed into place: a link at the figure's own name is replaced, not
   // followed.
-  Descriptor image{create_fresh(partial)};
-  const auto [status, log] = run_gnuplot(gnuplot, gp.str(), image.fd);
+  FileDescriptor image{create_fresh(partial)};
+  const auto [status, log] = run_gnuplot(gnuplot, gp.str(), image.get());
   struct stat written {};
   const bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0 &&
-                  ::fstat(image.fd, &written) == 0 && written.st_size > 0 && ::fsync(image.fd) == 0;
-  ::close(image.fd);
-  image.fd = -1;
+                  ::fstat(image.get(), &written) == 0 && written.st_size > 0 &&
+                  ::fsync(image.get()) == 0;
+  image.close();
   std::error_code ec;
   if (!ok) {
     std::filesystem::remove(partial, ec);
@@ -376,7 +363,7 @@ void check_graph_plots(const Diagram& d, const std::string& graph,
                        const std::filesystem::path& out_dir) {
   for (const PlotSpec& p : d.plots()) {
     const PlotRequest r{out_dir / p.csv, out_dir / p.out, p.columns, p.title, graph, p.pointer};
-    count_panels(r, choose_columns(r, d.block(p.sink).recorded_columns()));
+    panels_of(r, choose_columns(r, d.block(p.sink).recorded_columns()));
   }
 }
 

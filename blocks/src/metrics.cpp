@@ -163,9 +163,9 @@ class Metrics : public Block {
     };
     // Two rings of max_lag/dt samples at the least: refused before the counts below become
     // integers, which a huge max_lag or lag_step would overflow.
-    if (const double least = 2 * (max_lag_ / b.dt) * (8.0 * static_cast<double>(w_) + 1);
-        !b.buffer_refusal(least).empty())
-      params_.fail("max_lag", need(least) + ", " + b.buffer_refusal(least));
+    const double least = 2 * (max_lag_ / b.dt) * (8.0 * static_cast<double>(w_) + 1);
+    if (const std::string why = b.buffer_refusal(least); !why.empty())
+      params_.fail("max_lag", need(least) + ", " + why);
     std::int64_t stride;  // h / dt
     if (lag_step_ > 0) {
       if (lag_step_ > max_lag_)

@@ -55,7 +55,7 @@ class GraphSax {
   std::size_t error_byte = 0;  ///< where the offending token starts
   std::string error;           ///< nlohmann's message, empty when parsing succeeded
   int error_id = 0;            ///< nlohmann's exception id (406: a number out of range)
-  std::string too_deep;        ///< the pointer of the first container nested beyond kMaxDepth
+  std::string too_deep;        ///< the pointer of the first container nested beyond kMaxJsonDepth
 
   bool null() {
     put(nullptr);
