@@ -5,6 +5,7 @@ add_library(blockflow_runtime SHARED
   src/builder.cpp
   src/diagram.cpp
   src/elf_check.cpp
+  src/evaluation_plan.cpp
   src/graph.cpp
   src/graph_reader.cpp
   src/layout.cpp

@@ -49,9 +49,7 @@ std::unique_ptr<Diagram> DiagramAssembler::build() {
   d_->x_ = std::move(layout.x);
   d_->nodes_ = std::move(layout.nodes);
   d_->node_index_ = std::move(layout.node_index);
-  d_->output_nodes_ = std::move(layout.output_nodes);
-  d_->state_nodes_ = std::move(layout.state_nodes);
-  d_->update_nodes_ = std::move(layout.update_nodes);
+  d_->plan();
   return std::move(d_);
 }
 

@@ -83,12 +83,6 @@ Layout lay_out(const std::string& file, Wiring& w, const Widths& widths,
     out.node_index.emplace(w.nodes[b].id, out.nodes.size());
     out.nodes.push_back(std::move(w.nodes[b]));
   }
-  for (std::size_t k = 0; k < out.nodes.size(); ++k) {
-    const DiagramAssembler::Node& node = out.nodes[k];
-    if (!node.out.empty()) out.output_nodes.push_back(k);
-    if (node.nx > 0) out.state_nodes.push_back(k);
-    if (node.block->has_update()) out.update_nodes.push_back(k);
-  }
   return out;
 }
 

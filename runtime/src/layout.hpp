@@ -21,7 +21,6 @@ struct Layout {
   std::vector<double> x;                                    // every continuous state, contiguous
   std::vector<DiagramAssembler::Node> nodes;                // in evaluation order
   std::unordered_map<std::string, std::size_t> node_index;  // id -> its place in nodes
-  std::vector<std::size_t> output_nodes, state_nodes, update_nodes;
 };
 
 /// Charges the signals (every output port) to the run's budget before the blocks are configured:

@@ -11,7 +11,7 @@
 #include <boost/numeric/odeint/stepper/runge_kutta4_classic.hpp>
 
 #include "blockflow/error.hpp"
-#include "diagram_system.hpp"
+#include "evaluation_plan.hpp"
 
 namespace blockflow {
 namespace {
@@ -66,16 +66,16 @@ struct StateAlgebra : odeint::range_algebra {
   }
 };
 
-/// Diagrams of 1 to kFixedSizes states are stepped with the loops' size fixed at compile time.
+/// Systems of 1 to kFixedSizes states are stepped with the loops' size fixed at compile time.
 /// The paper's two-step differentiator has 2 n states: 16 covers it up to n = 8.
 constexpr std::size_t kFixedSizes = 16;
 
-/// The runtime's solvers: each also steps a diagram with its stages inlined.
+/// The runtime's solvers: each also steps a StageSystem with its stages inlined.
 class RuntimeSolver : public Solver {
  public:
-  /// The step function for a diagram of `states` states; it steps only that size, until the
+  /// The step function for a system of `states` states; it steps only that size, until the
   /// next call.
-  virtual DiagramStepFunction diagram_step(std::size_t states) = 0;
+  virtual StageStepFunction system_step(std::size_t states) = 0;
 };
 
 /// Any odeint fixed-step stepper over State. `Method` names it: `Method::Stepper<Algebra>` is the
@@ -91,7 +91,7 @@ class OdeintFixedStep final : public RuntimeSolver {
   std::optional<std::complex<double>> amplification(std::complex<double> z) const override {
     return Method::amplification(z);
   }
-  DiagramStepFunction diagram_step(std::size_t states) override {
+  StageStepFunction system_step(std::size_t states) override {
     return fixed_size_step(states, std::make_index_sequence<kFixedSizes + 1>{});
   }
 
@@ -104,29 +104,29 @@ class OdeintFixedStep final : public RuntimeSolver {
   using FixedSteppers = decltype(fixed_steppers(std::make_index_sequence<kFixedSizes>{}));
 
   template <std::size_t... Size>
-  DiagramStepFunction fixed_size_step(std::size_t states, std::index_sequence<Size...>) {
-    DiagramStepFunction fn = &step_diagram<0>;
-    // Kept from run to run: the diagram's stage views point into the stepper's stage state.
+  StageStepFunction fixed_size_step(std::size_t states, std::index_sequence<Size...>) {
+    StageStepFunction fn = &step_system<0>;
+    // Kept from run to run: the plan's stage views point into the stepper's stage state.
     auto pick = [&](auto size) {
       constexpr std::size_t kSize = decltype(size)::value;
       if (fixed_.index() != kSize) fixed_.template emplace<kSize>();
-      fn = &step_diagram<kSize>;
+      fn = &step_system<kSize>;
     };
     ((Size > 0 && states == Size ? pick(std::integral_constant<std::size_t, Size>{}) : void()),
      ...);
     return fn;
   }
 
-  /// One step of the diagram's system, whose class is final, so that each stage is a direct call
+  /// One step of the StageSystem, whose class is final, so that each stage is a direct call
   /// that inlines into the stepper, told where it is. `n` counts the stages: a local that
   /// nothing else sees, so that after inlining each stage's place is a constant.
   template <class S>
-  static void advance(S& stepper, DiagramSystem& f, State& x, double t, double dt) {
+  static void advance(S& stepper, StageSystem& f, State& x, double t, double dt) {
     std::size_t n = 0;
     double last = t;
     // Inlined into every stage, which GCC would not do for all four in a step of unrolled loops.
     auto stage = [&](const State& xs, State& dxdt, double ts) __attribute__((always_inline)) {
-      const auto at = n < Method::stages.size() ? Method::stages[n] : DiagramSystem::At::kUnknown;
+      const auto at = n < Method::stages.size() ? Method::stages[n] : StageAt::kUnknown;
       ++n;
       last = ts;
       f.stage(at, xs, dxdt, ts);
@@ -135,7 +135,7 @@ class OdeintFixedStep final : public RuntimeSolver {
     f.stages_done(last);
   }
   template <std::size_t Size>
-  static void step_diagram(Solver& s, DiagramSystem& f, State& x, double t, double dt) {
+  static void step_system(Solver& s, StageSystem& f, State& x, double t, double dt) {
     auto& self = static_cast<OdeintFixedStep&>(s);
     if constexpr (Size == 0) {
       advance(self.any_size_, f, x, t, dt);
@@ -148,7 +148,7 @@ class OdeintFixedStep final : public RuntimeSolver {
   FixedSteppers fixed_;
 };
 
-using At = DiagramSystem::At;
+using At = StageAt;
 
 struct EulerMethod {
   template <class Algebra>
@@ -179,9 +179,9 @@ using Rk4 = OdeintFixedStep<Rk4Method>;
 
 }  // namespace
 
-DiagramStepFunction diagram_step_function(Solver& solver, std::size_t states) {
-  if (auto* own = dynamic_cast<RuntimeSolver*>(&solver)) return own->diagram_step(states);
-  return [](Solver& s, DiagramSystem& f, State& x, double t, double dt) { s.step(f, x, t, dt); };
+StageStepFunction stage_step_function(Solver& solver, std::size_t states) {
+  if (auto* own = dynamic_cast<RuntimeSolver*>(&solver)) return own->system_step(states);
+  return [](Solver& s, StageSystem& f, State& x, double t, double dt) { s.step(f, x, t, dt); };
 }
 
 std::vector<std::string> solver_names() {

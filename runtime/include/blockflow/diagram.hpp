@@ -95,6 +95,7 @@ struct ConnectionInfo {
 
 class Solver;
 class BlockArena;
+class EvaluationPlan;
 
 class Diagram {
  public:
@@ -125,7 +126,7 @@ class Diagram {
   /// Every connection with its resolved width, in the graph's order.
   const std::vector<ConnectionInfo>& connections() const { return connections_; }
   /// Runs of consecutive like blocks that a stage or major step evaluates in one call (make_block),
-  /// summed over the call lists; 0 before the first run.
+  /// summed over the evaluation plan's call lists.
   std::size_t num_batches() const;
   /// The graph's "plots" entries, checked for shape and paths.
   const std::vector<PlotSpec>& plots() const { return plots_; }
@@ -139,29 +140,11 @@ class Diagram {
     std::size_t x_offset = 0, nx = 0;
   };
   friend class DiagramAssembler;
-  friend class DiagramSystem;
-  Diagram() = default;
+  Diagram();
 
-  /// One block call of the stepping loop: the block's outputs, or its derivatives. The loop
-  /// walks contiguous arrays of these (and of the port views they point into) instead of the
-  /// nodes; a solver stage is one such array, outputs first.
-  using Call = BlockCall;
-  using CallList = std::vector<Call>;
-  /// Derives the call lists from the nodes (once, at the first run).
-  void prepare();
   std::size_t index_of(const std::string& id) const;
-  /// Sets each call's `run`, how many calls from it on are made as one batch, and a batch's
-  /// first call's `fn` to the batch function. The first `outputs` calls are outputs() calls,
-  /// the rest derivatives() calls.
-  static void mark_batches(std::vector<Call>& calls, std::size_t outputs);
-  /// Makes the calls in order; derivatives go to dx. Inlined into the stage and the major step
-  /// (defined in runtime/src/diagram_system.hpp): one call layer less per stage.
-  [[gnu::always_inline]] inline void run_calls(const CallList& list, double t, const double* x,
-                                               double* dx);
-  /// Points the stage views that read states into the stage state vector at `x` (once for a
-  /// solver that keeps its stage vector in one place, as odeint's steppers do).
-  void rebind_stage_reads(const double* x);
-  void major_step(double t);
+  /// Derives the evaluation plan from the nodes (the end of the build).
+  void plan();
   /// Throws RunError naming the first non-finite state or output (the slow path, out of line).
   [[noreturn, gnu::cold, gnu::noinline]] void report_non_finite(double t) const;
 
@@ -171,45 +154,13 @@ class Diagram {
   std::vector<PlotSpec> plots_;
   std::string solver_name_;
   std::unique_ptr<Solver> solver_;
-  std::unique_ptr<BlockArena> arena_;      // the blocks' storage; outlives nodes_
-  std::vector<Node> nodes_;                // in evaluation order
-  std::vector<std::size_t> output_nodes_;  // nodes with outputs, in order
-  std::vector<std::size_t> state_nodes_;   // nodes with continuous states
-  std::vector<std::size_t> update_nodes_;  // nodes with a discrete update
-  std::vector<double> signals_;            // every output port, contiguous
-  std::vector<double> x_;                  // every continuous state, contiguous
-  std::size_t current_ = 0;                // node whose call failed, to name it in errors
+  std::unique_ptr<BlockArena> arena_;                        // the blocks' storage; outlives nodes_
+  std::vector<Node> nodes_;                                  // in evaluation order
+  std::vector<double> signals_;                              // every output port, contiguous
+  std::vector<double> x_;                                    // every continuous state, contiguous
   std::unordered_map<std::string, std::size_t> node_index_;  // id -> its place in nodes_
-
-  // Derived by prepare(); nothing here allocates once a run has started.
-  bool prepared_ = false;
-  std::vector<ConstVec> in_views_;  // every node's input views, in evaluation order
-  // The same at solver stages other than the first: where in_views_ read states in x_, these
-  // read them in the stage's state vector, at stage_base_.
-  std::vector<ConstVec> stage_in_views_;
-  struct StageRead {
-    std::size_t view, state;  // stage_in_views_[view] starts at state `state`
-  };
-  std::vector<StageRead> stage_reads_;
-  const double* stage_base_ = nullptr;
-  std::vector<Vec> out_views_;  // every node's output views, in evaluation order
-  CallList major_calls_;        // outputs at a major step: every node with outputs
-  CallList major_rest_;         // ... when the last stage was at the major step's t
-  // A solver stage: the outputs that derivatives need, then the derivatives of every node with
-  // continuous states.
-  CallList stage_program_;
-  CallList first_program_;          // ... at the stage that repeats the major step's (t, x)
-  CallList same_t_program_;         // ... at a stage at the previous stage's t: x-dependent ones
-  std::vector<Call> update_calls_;  // nodes with a discrete update
-  std::vector<const double*> check_pairs_;    // what the check reads: two values at each
-  std::vector<const double*> check_singles_;  // ... and one at each
-  double major_t_ = 0;                        // time of the last major step
-  bool major_fresh_ = false;  // no solver evaluation since the last major step (the runtime's
-                              // solvers: until the step's stages are done)
-  // The outputs that stages evaluate and that do not depend on x hold their values at fresh_t_
-  // (under the current discrete state) when fresh_valid_.
-  double fresh_t_ = 0;
-  bool fresh_valid_ = false;
+  /// Which calls the stepping loop makes where (runtime/src/evaluation_plan.hpp).
+  std::unique_ptr<EvaluationPlan> plan_;
 };
 
 }  // namespace blockflow
