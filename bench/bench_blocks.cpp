@@ -57,7 +57,7 @@ json harness(const BlockType& type, const json& given, double t_end) {
   // A probe instance tells the ports (their names can depend on the parameters).
   BuildInfo folders;
   folders.output_dir = folders.input_dir = scratch_dir();
-  BlockPtr probe = type.factory(Params(merged, "bench", "/blocks/dut/params", &folders));
+  BlockPtr probe = type.make(Params(merged, "bench", "/blocks/dut/params", &folders));
   json blocks = {{"dut", {{"type", type.name}, {"params", merged}}},
                  {"src", {{"type", "sine"}, {"params", {{"omega", 3}}}}},
                  {"src_int", {{"type", "integrator"}}}};

@@ -10,7 +10,7 @@ namespace {
 
 class Aligned : public Block {
  public:
-  explicit Aligned(const Params&) { declare_output("y", 1); }
+  explicit Aligned(const Params&) {}
   alignas(64) double lane[8] = {};
 
  protected:
@@ -75,7 +75,7 @@ TEST(BlockStorage, BlocksMadeOutsideABuildAreDeletedTheSameWay) {
   const Registry& reg = storage_registry();
   std::vector<BlockPtr> made;
   for (const char* type : {"aligned", "constant", "gain", "aligned"}) {
-    BlockPtr b = reg.find(type)->factory(
+    BlockPtr b = reg.find(type)->make(
         Params(json::object({{"value", 1.0}, {"k", 1.0}}), "", "/blocks/x/params"));
     ASSERT_TRUE(b);
     if (std::string(type) == "aligned") {

@@ -27,9 +27,8 @@ struct Witness {
 class Probe final : public Block {
  public:
   explicit Probe(const Params& p) : stateful_(p.boolean("stateful")), extra_(p.boolean("extra")) {
-    declare_input("u", 1, /*feedthrough=*/!stateful_);
-    declare_output("y", 1);
-    if (extra_) declare_output("z", 1);
+    set_feedthrough(0, !stateful_);
+    if (!extra_) set_output_width(1, kNoPort);
     if (stateful_) declare_states(1);
     if (const auto first = p.integer("output_state", -1, 8); first >= 0)
       declare_output_states(0, static_cast<std::size_t>(first));
@@ -61,8 +60,7 @@ class Relay : public Block {
       : fail_at_(p.number("fail_at")),
         update_fails_at_(p.number("update_fails_at")),
         stateful_(p.boolean("stateful")) {
-    declare_input("u", 1, /*feedthrough=*/!stateful_);
-    declare_output("y", 1);
+    set_feedthrough(0, !stateful_);
     if (stateful_) declare_states(1);
     if (update_fails_at_ < 1e300) declare_update();
   }
@@ -90,10 +88,7 @@ class Relay : public Block {
 /// block's factor.
 class Scale : public Block {
  public:
-  explicit Scale(const Params& p) : factor_(p.number("factor")) {
-    declare_input("u", 1);
-    declare_output("y", 1);
-  }
+  explicit Scale(const Params& p) : factor_(p.number("factor")) {}
 
  protected:
   void do_outputs(double, ConstVec, Inputs u, Outputs y) override { y[0][0] = factor_ * u[0][0]; }
@@ -584,8 +579,8 @@ TEST(Batches, AFailingCallOutsideABatchOrAFailingUpdateIsNamed) {
 TEST(Batches, TheCallFunctionsOfAnyBlockMakeEachCallInOrder) {
   // Block::call_function on two calls built by hand, for a block not made by make_block (probe:
   // one call at a time, through the virtual hooks) and one that is (relay: make_block's direct
-  // calls, and its loop over a run). The calls are in series, u -> first -> a -> second -> b, so a call
-  // made out of order reads a stale a, and a call skipped leaves its output or derivative slot
+  // calls, and its loop over a run). The calls are in series, u -> first -> a -> second -> b, so a
+  // call made out of order reads a stale a, and a call skipped leaves its output or derivative slot
   // at 0. Each block notes the `current` it sees: in a batch, its own call's node, set before
   // the call.
   json blocks = {{"src", {{"type", "sine"}}}};

@@ -20,8 +20,8 @@ class AnalyticSource : public Block {
       : m_(static_cast<int>(p.integer("derivatives", 0, kMaxDerivatives))) {}
   void declare_ports(std::size_t w) {
     w_ = w;
-    declare_output("y", static_cast<int>(w));
-    if (m_ > 0) declare_output("dy", m_ * static_cast<int>(w));
+    set_output_width(0, static_cast<int>(w));
+    set_output_width(1, m_ > 0 ? m_ * static_cast<int>(w) : kNoPort);
   }
   /// Slot of d^d y_i / dt^d (d >= 1) in dy.
   double& dy(Outputs y, int d, std::size_t i) const {

@@ -10,10 +10,9 @@ namespace {
 class Integrator : public Block {
  public:
   explicit Integrator(const Params& p) : params_(p), x0_(p.numbers("x0")) {
-    declare_input("u", kInherit, /*feedthrough=*/false);
     // An array x0 fixes the width (even [x] fixes width 1, which closes a source-free loop); a
     // number takes the width from u.
-    declare_output("y", p.raw("x0").is_array() ? static_cast<int>(x0_.size()) : kInherit);
+    if (p.raw("x0").is_array()) set_output_width(0, static_cast<int>(x0_.size()));
   }
 
  protected:
@@ -55,7 +54,7 @@ void register_continuous(Registry& r) {
   r.add({.name = "integrator",
          .doc = "Integrator: dx/dt = u, y = x, x(t_start) = x0 (a continuous state per element).",
          .params = {{"x0", 0.0, "initial state: a number, or one per element"}},
-         .inputs = {{"u", "inherited", "the derivative"}},
+         .inputs = {{"u", "inherited", "the derivative (not direct feedthrough)", false}},
          .outputs = {{"y", "as u (or len(x0))", "the integral"}},
          .factory = [](const Params& p) { return make_block<Integrator>(p); }});
 }

@@ -93,7 +93,7 @@ class CsvSource : public Block {
     // The whole file is read here, in one pass through the descriptor that open() checked: the
     // width comes from the first data line, and the data are charged to the run's buffers.
     read(b ? *b : BuildInfo{});
-    declare_output("y", static_cast<int>(w_));
+    set_output_width(0, static_cast<int>(w_));
   }
 
  protected:

@@ -17,8 +17,6 @@ class TransportDelay : public Block {
         delay_(p.positive("delay")),
         cubic_(p.choice("interpolation", {"cubic", "linear"}) == "cubic"),
         initial_(p.numbers("initial")) {
-    declare_input("u", kInherit, /*feedthrough=*/false);
-    declare_output("y");
     declare_update();
   }
 
@@ -73,7 +71,7 @@ void register_delay(Registry& r) {
          .params = {{"delay", nullptr, "the delay, s (> 0 and >= dt)"},
                     {"interpolation", "cubic", "\"cubic\" (4-point Lagrange) or \"linear\""},
                     {"initial", 0.0, "output before t_start + delay: a number or one per element"}},
-         .inputs = {{"u", "inherited", "input (not direct feedthrough: breaks loops)"}},
+         .inputs = {{"u", "inherited", "input (not direct feedthrough: breaks loops)", false}},
          .outputs = {{"y", "as u", "the delayed input"}},
          .factory = [](const Params& p) { return make_block<TransportDelay>(p); }});
 }

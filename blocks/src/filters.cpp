@@ -26,10 +26,7 @@ class Lowpass : public Block {
       : params_(p),
         tau_(p.positive("tau")),
         m_(static_cast<std::size_t>(p.integer("order", 1, 64))),
-        initial_(p.numbers("initial")) {
-    declare_input("u", kInherit, /*feedthrough=*/false);
-    declare_output("y");
-  }
+        initial_(p.numbers("initial")) {}
   /// arg H(j omega) = -m atan(omega tau), so -d arg H/d omega = m tau / (1 + omega^2 tau^2),
   /// m tau at omega -> 0 (also the first moment of the impulse response).
   double group_delay() const override { return static_cast<double>(m_) * tau_; }
@@ -167,8 +164,7 @@ class TransferFunction : public Block {
     D_ = b[0];
     poles_ = polynomial_roots(std::span(a).subspan(1));
     feedthrough_ = num_.size() == den_.size();
-    declare_input("u", kInherit, feedthrough_);
-    declare_output("y");
+    set_feedthrough(0, feedthrough_);
     group_delay_ = phase_slope_at_zero(den_) - phase_slope_at_zero(num_);
   }
   /// -d arg H(j omega)/d omega at omega -> 0: d_{k+1}/d_k - n_{j+1}/n_j from the lowest
@@ -233,7 +229,7 @@ void register_filters(Registry& r) {
                     {"initial", 0.0,
                      "initial output (every stage starts there): a number or one "
                      "per element"}},
-         .inputs = {{"u", "inherited", "input (not direct feedthrough)"}},
+         .inputs = {{"u", "inherited", "input (not direct feedthrough)", false}},
          .outputs = {{"y", "as u", "the filtered input"}},
          .factory = [](const Params& p) { return make_block<Lowpass>(p); }});
   r.add(
@@ -245,7 +241,8 @@ void register_filters(Registry& r) {
                   {"denominator", nullptr,
                    "coefficients of D(s), highest power first (leading one non-zero); at most 65: "
                    "order 64"}},
-       .inputs = {{"u", "inherited", "input"}},
+       .inputs = {{"u", "inherited",
+                   "input (direct feedthrough when num and den have one length)"}},
        .outputs = {{"y", "as u", "the filtered input (zero initial state)"}},
        .factory = [](const Params& p) { return make_block<TransferFunction>(p); }});
 }

@@ -23,10 +23,7 @@ void propagate_when_all_known(std::span<const int> in, std::span<int> out, Combi
 /// y = k .* u (k a number or one factor per element).
 class Gain : public Block {
  public:
-  explicit Gain(const Params& p) : params_(p), k_(p.numbers("k")) {
-    declare_input("u");
-    declare_output("y");
-  }
+  explicit Gain(const Params& p) : params_(p), k_(p.numbers("k")) {}
 
  protected:
   void do_configure(const Configuration& c) override {
@@ -66,7 +63,6 @@ class Sum : public Block {
       declare_input(std::string("u").append(std::to_string(i)));
       sign_.push_back(s[i] == '+' ? 1.0 : -1.0);
     }
-    declare_output("y");
   }
 
  protected:
@@ -103,7 +99,6 @@ class Mux : public Block {
     const auto n = p.integer("inputs", 1, 1024);
     for (std::int64_t i = 0; i < n; ++i)
       declare_input(std::string("u").append(std::to_string(i)));
-    declare_output("y");
   }
 
  protected:
@@ -141,7 +136,6 @@ class Product : public Block {
       declare_input(std::string("u").append(std::to_string(i)));
       divide_.push_back(ops[i] == '/');
     }
-    declare_output("y");
   }
 
  protected:
@@ -178,10 +172,7 @@ class Product : public Block {
 class Saturation : public Block {
  public:
   explicit Saturation(const Params& p)
-      : params_(p), lower_(p.numbers("lower")), upper_(p.numbers("upper")) {
-    declare_input("u");
-    declare_output("y");
-  }
+      : params_(p), lower_(p.numbers("lower")), upper_(p.numbers("upper")) {}
 
  protected:
   void do_configure(const Configuration& c) override {
@@ -220,8 +211,7 @@ class Select : public Block {
         p.fail_at(at, "must be an index >= 0, got " + v.dump());
       index_.push_back(v.get<std::size_t>());
     }
-    declare_input("u");
-    declare_output("y", static_cast<int>(index_.size()));
+    set_output_width(0, static_cast<int>(index_.size()));
   }
 
  protected:
@@ -260,20 +250,23 @@ void register_math(Registry& r) {
          .params = {{"signs", "++", "one '+' or '-' per input u0, u1, ..."}},
          .inputs = {{"u0, u1, ...", "inherited, all equal", "one input per sign"}},
          .outputs = {{"y", "as the inputs", "the signed sum"}},
-         .factory = [](const Params& p) { return make_block<Sum>(p); }});
+         .factory = [](const Params& p) { return make_block<Sum>(p); },
+         .variable_ports = "signs"});
   r.add({.name = "mux",
          .doc = "Stacks its inputs into one vector: y = [u0; u1; ...].",
          .params = {{"inputs", 2, "number of inputs u0, u1, ..."}},
          .inputs = {{"u0, u1, ...", "inherited", "the parts, in order"}},
-         .outputs = {{"y", "sum of the inputs' widths", "the stacked vector"}},
-         .factory = [](const Params& p) { return make_block<Mux>(p); }});
+         .outputs = {{"y", "inherited: the sum of the inputs' widths", "the stacked vector"}},
+         .factory = [](const Params& p) { return make_block<Mux>(p); },
+         .variable_ports = "inputs"});
   r.add({.name = "product",
          .doc = "Elementwise product: y = u0 .* u1 .* ...; with `inputs` a string such as "
                 "\"*/\" an input marked '/' divides. Width-1 inputs multiply every element.",
          .params = {{"inputs", 2, "number of inputs u0, u1, ..., or one '*' or '/' per input"}},
          .inputs = {{"u0, u1, ...", "inherited: 1 or w", "the factors"}},
-         .outputs = {{"y", "w, the widest input", "the product"}},
-         .factory = [](const Params& p) { return make_block<Product>(p); }});
+         .outputs = {{"y", "inherited: w, the widest input", "the product"}},
+         .factory = [](const Params& p) { return make_block<Product>(p); },
+         .variable_ports = "inputs"});
   r.add({.name = "saturation",
          .doc = "Saturation: y = min(max(u, lower), upper) elementwise.",
          .params = {{"lower", -1.0, "lower limit: a number or one per element"},

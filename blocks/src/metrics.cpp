@@ -76,8 +76,6 @@ class Metrics : public Block {
       if (!p.has("max_lag")) p.fail("lag_step", "needs max_lag");
       lag_step_ = p.positive("lag_step");
     }
-    declare_input("estimate", kInherit, /*feedthrough=*/false);
-    declare_input("reference", kInherit, /*feedthrough=*/false);
     declare_update();
   }
 
@@ -305,8 +303,8 @@ void register_metrics(Registry& r) {
                      true},
                     {"lag_step", nullptr,
                      "grid of tau, s: a multiple of dt (default: about max_lag/50)", true}},
-         .inputs = {{"estimate", "inherited", "the estimate"},
-                    {"reference", "as estimate", "the truth it is compared with"}},
+         .inputs = {{"estimate", "inherited", "the estimate", false},
+                    {"reference", "as estimate", "the truth it is compared with", false}},
          .outputs = {},
          .factory = [](const Params& p) { return make_block<Metrics>(p); }});
 }

@@ -62,8 +62,6 @@ class SampledNoise : public Block {
     for (std::size_t i = 0; i < scale_.size(); ++i)
       if (scale_[i] < 0)
         p.fail_element(scale_key, i, "must be >= 0, got " + Params::show(scale_[i]));
-    declare_input("u");
-    declare_output("y");
     declare_update();
   }
 

@@ -246,7 +246,7 @@ class SumOfSines : public AnalyticSource {
 const ParamSpec kDerivatives = {
     "derivatives", 0,
     "m: also output the exact derivatives 1..m on dy (0.." + std::to_string(kMaxDerivatives) + ")"};
-const PortDoc kDy = {"dy", "m*w", "exact derivatives, dy[(d-1)*w + i] = d^d y_i/dt^d (m > 0)"};
+const PortDecl kDy = {"dy", "m*w", "exact derivatives, dy[(d-1)*w + i] = d^d y_i/dt^d (m > 0)"};
 
 }  // namespace
 

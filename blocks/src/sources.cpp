@@ -12,7 +12,7 @@ namespace {
 class Constant : public Block {
  public:
   explicit Constant(const Params& p) : value_(p.numbers("value")) {
-    declare_output("y", static_cast<int>(value_.size()));
+    set_output_width(0, static_cast<int>(value_.size()));
   }
 
  protected:

@@ -18,10 +18,6 @@ class VariableDelay : public Block {
         max_delay_(p.positive("max_delay")),
         cubic_(p.choice("interpolation", {"cubic", "linear"}) == "cubic"),
         initial_(p.numbers("initial")) {
-    declare_input("u", kInherit, /*feedthrough=*/false);
-    // y(t) depends on d(t) at the same instant.
-    declare_input("delay", kInherit, /*feedthrough=*/true);
-    declare_output("y");
     declare_update();
   }
 
@@ -92,8 +88,10 @@ void register_variable_delay(Registry& r) {
                      "largest delay, s (> 0): sizes the history buffer (max_delay/dt samples)"},
                     {"interpolation", "cubic", "\"cubic\" (4-point Lagrange) or \"linear\""},
                     {"initial", 0.0, "output before t_start + d: a number or one per element"}},
-         .inputs = {{"u", "inherited", "input (not direct feedthrough)"},
-                    {"delay", "1 or as u", "the delay d(t), s (one for all elements or one each)"}},
+         .inputs = {{"u", "inherited", "input (not direct feedthrough)", false},
+                    {"delay", "inherited: 1 or as u",
+                     "the delay d(t), s (one for all elements or one each; y(t) depends on d(t) "
+                     "at the same instant: direct feedthrough)"}},
          .outputs = {{"y", "as u", "the delayed input"}},
          .factory = [](const Params& p) { return make_block<VariableDelay>(p); }});
 }

@@ -49,9 +49,8 @@ class TwoStepDifferentiator : public Block {
     stage1_ = ShiftedGains(cfg_.k, 0.0);  // eq. (3) / (17)
     if (mode_ == Mode::kNumber) set_delta_g(delta_g_, "delta_g");
     g_.assign(2 * n_, 0.0);
-    declare_input("u", 1, /*feedthrough=*/false);
-    declare_output("stage1", cfg_.order);
-    declare_output("stage2", cfg_.order);
+    set_output_width(0, cfg_.order);  // stage1
+    set_output_width(1, cfg_.order);  // stage2
     declare_states(2 * n_);
     declare_output_states(0, 0);   // stage1 = x_{.,1}
     declare_output_states(1, n_);  // stage2 = x_{.,2}
@@ -320,7 +319,7 @@ void register_blocks(Registry& r) {
                 "v, v', ... from the delayed measurement v(t - Delta); Delta_g compensates the "
                 "delay of a filter after it.",
          .params = std::move(params),
-         .inputs = {{"u", "1", "the measured signal v(t - Delta)"}},
+         .inputs = {{"u", "1", "the measured signal v(t - Delta)", false}},
          .outputs = {{"stage1", "order", "step 1: v, v', ... at t - Delta (high-gain)"},
                      {"stage2", "order",
                       "step 2: estimates of the present v(t), v'(t), ... (of v(t + Delta_g), "

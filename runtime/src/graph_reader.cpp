@@ -205,7 +205,7 @@ void GraphReader::read_blocks(Wiring& w, BlockArena& arena, const BuildInfo& inf
     BlockPtr block;
     try {
       BlockArena::Scope in_diagram(arena);  // blocks in the order of the graph's ids
-      block = type->factory(params);
+      block = type->make(params);
     } catch (const GraphError&) {
       throw;
     } catch (const std::exception& e) {

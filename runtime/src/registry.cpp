@@ -13,6 +13,12 @@ void Registry::add(BlockType type) {
   types_.emplace(std::move(name), std::move(type));
 }
 
+BlockPtr BlockType::make(const Params& params) const {
+  BlockPtr block = factory(params);
+  if (block) block->adopt_ports(*this);
+  return block;
+}
+
 const BlockType* Registry::find(const std::string& name) const {
   auto it = types_.find(name);
   return it == types_.end() ? nullptr : &it->second;

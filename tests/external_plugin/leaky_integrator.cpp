@@ -7,8 +7,6 @@ namespace {
 class LeakyIntegrator : public blockflow::Block {
  public:
   explicit LeakyIntegrator(const blockflow::Params& p) : a_(p.positive("a")) {
-    declare_input("u", 1, /*feedthrough=*/false);
-    declare_output("y", 1);
     declare_states(1);
     declare_output_states(0, 0);  // y = x: no outputs code to write
   }
@@ -27,7 +25,7 @@ void register_blocks(blockflow::Registry& r) {
   r.add({.name = "leaky_integrator",
          .doc = "Leaky integrator: dx/dt = -a x + u, y = x.",
          .params = {{"a", 1.0, "leak rate, 1/s (> 0)"}},
-         .inputs = {{"u", "1", "input"}},
+         .inputs = {{.name = "u", .width = "1", .doc = "input", .feedthrough = false}},
          .outputs = {{"y", "1", "the state"}},
          .factory = [](const blockflow::Params& p) {
            return blockflow::make_block<LeakyIntegrator>(p);

@@ -1,8 +1,10 @@
 // The one stepping interface that every built-in block and every plugin block implements.
 //
-// A block declares named input and output ports (with fixed or inherited widths), which inputs feed
-// through directly to outputs, and its number of continuous states. The runtime calls, in the
-// split of Simulink S-functions and Drake's LeafSystem:
+// A block type declares its ports once, in its registration (BlockType::inputs and outputs:
+// name, width rule, feedthrough, doc); every block of the type gets them, and its constructor
+// only sets what depends on the parameters (a width, a feedthrough) by the port's place. It
+// declares its number of continuous states. The runtime calls, in the split of Simulink
+// S-functions and Drake's LeafSystem:
 //
 //   outputs(t, x, u) -> y        at every major step and at every solver stage,
 //   derivatives(t, x, u) -> dx   at every solver stage (blocks with states only),
@@ -42,6 +44,9 @@ using ConstVec = std::span<const double>;
 
 /// Width of a port that takes its width from the signal that drives it.
 inline constexpr int kInherit = 0;
+/// The "width" of a declared output that a block leaves out with its parameters (sine's `dy`
+/// without `derivatives`); only the last outputs may be left out.
+inline constexpr int kNoPort = -2;
 
 struct PortSpec {
   std::string name;
@@ -111,6 +116,7 @@ struct BuildInfo {
 };
 
 class Block;
+struct BlockType;
 
 /// What configure() is told about the block's place in the diagram.
 struct Configuration {
@@ -310,13 +316,21 @@ class Block {
   virtual std::vector<std::complex<double>> eigenvalues() const { return {}; }
 
  protected:
+  /// The width of input `port` (its place in the type's BlockType::inputs), where the
+  /// declaration's width rule depends on the parameters; kInherit: the driving signal's.
+  void set_input_width(std::size_t port, int width) { set(in_widths_, port, width); }
+  /// The same for output `port` (its place in BlockType::outputs).
+  void set_output_width(std::size_t port, int width) { set(out_widths_, port, width); }
+  /// Whether input `port` feeds through to the outputs, where that depends on the parameters
+  /// (the declaration's `feedthrough` otherwise).
+  void set_feedthrough(std::size_t port, bool feedthrough) {
+    set(in_feedthrough_, port, feedthrough ? 1 : 0);
+  }
+  /// For a type whose inputs come from a parameter (BlockType::variable_ports: csv_sink's
+  /// `inputs`, sum's `signs`): declares the next input.
   std::size_t declare_input(std::string name, int width = kInherit, bool feedthrough = true) {
     inputs_.push_back({std::move(name), width, feedthrough});
     return inputs_.size() - 1;
-  }
-  std::size_t declare_output(std::string name, int width = kInherit) {
-    outputs_.push_back({std::move(name), width, true});
-    return outputs_.size() - 1;
   }
   void declare_states(std::size_t n) { num_states_ = n; }
   /// Output port `port` is the states from `first` on (once the states are declared, in the
@@ -344,6 +358,18 @@ class Block {
  private:
   template <class B>
   friend class DirectCalls;
+  friend struct BlockType;
+  /// Gives the block the ports that `type` declares, with what the constructor set
+  /// (BlockType::make). @throws Error when the block and its declaration do not agree.
+  void adopt_ports(const BlockType& type);
+  template <class T>
+  static void set(std::vector<T>& v, std::size_t port, int value) {
+    if (v.size() <= port) v.resize(port + 1, kNotSet);
+    v[port] = static_cast<T>(value);
+  }
+  static constexpr int kNotSet = -1;
+  std::vector<int> in_widths_, out_widths_;  // what the constructor set, per port, or kNotSet
+  std::vector<signed char> in_feedthrough_;  // ... 0 or 1
   /// Calls through the virtual hooks, one block at a time; make_block<B> replaces them with
   /// direct calls of B's hooks and loops over runs of B.
   virtual CallFunction do_call_function(bool derivatives, bool batch) const;

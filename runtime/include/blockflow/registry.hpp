@@ -22,21 +22,35 @@ struct ParamSpec {
   bool optional = false;  ///< may be absent, with no default (Params::has tells)
 };
 
-struct PortDoc {
+/// A port of a block type, declared once: every block of the type has it (BlockType::make), and
+/// the catalogue shows it.
+struct PortDecl {
   std::string name{};
-  std::string width{};  ///< "1", "n", "inherited", ...
+  /// The width rule: a number ("1", "2") is the width; "inherited" or "as <port>..." (e.g. "as
+  /// u") takes the driving signal's (width propagation); any other rule ("order",
+  /// "len(value)") is the block's to apply, with set_input_width / set_output_width in its
+  /// constructor.
+  std::string width{};
   std::string doc{};
+  /// Inputs: whether the outputs depend on this input at the same instant (a block whose
+  /// feedthrough depends on its parameters says so with set_feedthrough).
+  bool feedthrough = true;
 };
 
 struct BlockType {
   std::string name{};
   std::string doc{};  ///< one line
   std::vector<ParamSpec> params{};
-  std::vector<PortDoc> inputs{}, outputs{};
+  std::vector<PortDecl> inputs{}, outputs{};
   std::function<BlockPtr(const Params&)> factory{};
   std::string origin = "built-in";  ///< "built-in" or the plugin file it came from
-  /// Inputs whose names a block takes from a parameter (csv_sink's "inputs"), shown in docs.
+  /// The parameter that a block's inputs come from (csv_sink's "inputs", sum's "signs"): the
+  /// block declares each with declare_input, and `inputs` only describes them for the docs.
   std::string variable_ports{};
+
+  /// Makes a block of this type from `params`: the factory, then the ports declared here.
+  /// @throws what the factory throws, or Error when the block and the declaration disagree.
+  BlockPtr make(const Params& params) const;
 };
 
 class Registry {
