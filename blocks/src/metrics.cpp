@@ -241,7 +241,8 @@ class Metrics : public Block {
     };
     std::size_t best = 0;
     bool found = false;
-    for (std::size_t slot = 0; slot <= 2 * K_; ++slot)
+    // (Before a run, summary() is asked for its keys: nothing is counted yet.)
+    for (std::size_t slot = 0; slot < lag_count_.size(); ++slot)
       if (lag_count_[slot] > 0 && (!found || rms(slot) < rms(best))) best = slot, found = true;
     if (!found) {
       e["lag"] = nullptr;
