@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "blockflow/diagram.hpp"
+#include "blockflow/study.hpp"
 
 namespace blockflow::cli {
 
@@ -64,6 +65,10 @@ json graph_schema(const Registry& registry);
 
 /// True when stderr is a terminal.
 bool stderr_is_terminal();
+
+/// Redraws the one-line progress of `blockflow study` on stderr: runs done of all, failed,
+/// runs/s and time left.
+void print_study_progress(const study::Progress& p);
 
 /// A one-line progress bar on a terminal: percent, simulated time, steps/s, time left.
 /// Silent for the first 0.3 s; redraws at most 5 times a second; clears itself when done.

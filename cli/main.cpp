@@ -22,6 +22,7 @@
 #include "blockflow/diagram.hpp"
 #include "blockflow/file_descriptor.hpp"
 #include "blockflow/plugins.hpp"
+#include "blockflow/study.hpp"
 #include "commands.hpp"
 
 namespace bf = blockflow;
@@ -362,8 +363,28 @@ int main(int argc, char** argv) {
       ->delimiter(',');
   plot->add_option("--title", plot_req.title, "the figure's title (default: the CSV's name)");
 
+  std::string study_file, study_out;
+  std::size_t study_jobs = 0;
+  double study_buffer_mb = 1024;
+  bool study_quiet = false, study_json = false;
+  CLI::App* study = app.add_subcommand(
+      "study", "run a study: a graph over a grid of values and replicates (blockflow-study/1)");
+  study->add_option("study", study_file, "study file (JSON, format blockflow-study/1)")
+      ->required()
+      ->check(kNonEmpty);
+  study->add_option("--jobs,-j", study_jobs, "runs at once, one thread each (default: the cores)")
+      ->check(CLI::PositiveNumber);
+  study->add_option("--out", study_out, "output folder (default: out/<study name>)")
+      ->check(kNonEmpty);
+  study
+      ->add_option("--max-buffer-mb", study_buffer_mb, "the most each run's buffers may take (MiB)")
+      ->check(CLI::PositiveNumber);
+  study->add_flag("--quiet,-q", study_quiet, "print nothing but errors");
+  study->add_flag("--json", study_json, "print the study's summary as JSON on stdout")
+      ->excludes("--quiet");
+
   std::vector<std::string> plugin_dirs;
-  for (CLI::App* cmd : {run, validate, blocks, dot})
+  for (CLI::App* cmd : {run, validate, blocks, dot, study})
     cmd->add_option("--plugin-path", plugin_dirs,
                     "also load plugins from DIR (repeatable; before BLOCKFLOW_PLUGIN_PATH and "
                     "the installed plugins)")
@@ -444,6 +465,67 @@ int main(int argc, char** argv) {
       bf::GraphSpec spec = load(dot_g, registry);
       auto d = bf::Diagram::build(spec, registry, build_options(dot_b, dot_g.graph));
       bf::cli::write_dot(std::cout, *d, spec);
+      return 0;
+    }
+    if (*study) {
+      const bf::study::StudySpec spec = bf::study::load_study(study_file, registry);
+      const std::filesystem::path out = study_out.empty() ? "out/" + spec.name : study_out;
+      std::error_code ec;
+      std::filesystem::create_directories(out, ec);
+      if (ec)
+        throw bf::RunError("cannot create output folder '" + out.string() + "': " + ec.message());
+      const OutputLock lock(out);
+      std::signal(SIGINT, on_signal);
+      std::signal(SIGTERM, on_signal);
+      const bool bar = !study_quiet && !study_json && bf::cli::stderr_is_terminal();
+      const double bytes = study_buffer_mb * 1048576.0;
+      const bf::study::StudyResult r = bf::study::run_study(
+          spec, registry,
+          {.jobs = study_jobs,
+           .out_dir = out,
+           .max_buffer_bytes = bytes < 0x1p64 ? static_cast<std::size_t>(bytes) : SIZE_MAX,
+           .stop = &g_stop,
+           .progress =
+               bar ? std::function<void(const bf::study::Progress&)>(bf::cli::print_study_progress)
+                   : nullptr});
+      if (bar) std::fputs("\r\033[K", stderr);
+      if (study_json) {
+        bf::json files = bf::json::array();
+        for (const auto& f : r.files)
+          files.push_back(f.string());
+        std::cout << dump_for_output({{"study", study_file},
+                                      {"status", r.interrupted ? "interrupted"
+                                                 : r.failed    ? "failed"
+                                                               : "completed"},
+                                      {"runs", spec.runs()},
+                                      {"done", r.runs.size()},
+                                      {"failed", r.failed},
+                                      {"seconds", r.seconds},
+                                      {"files", files}})
+                  << "\n";
+      } else if (!study_quiet) {
+        std::cout << study_file << ": " << r.runs.size() << " of " << spec.runs() << " runs ("
+                  << spec.points() << " points x " << spec.replicates << ") in " << r.seconds
+                  << " s, " << r.failed << " failed\n";
+        for (const auto& f : r.files)
+          std::cout << "wrote " << f.string() << "\n";
+      }
+      if (r.interrupted) {
+        std::cerr << "blockflow: study interrupted after " << r.runs.size() << " of " << spec.runs()
+                  << " runs; they are in " << (out / "runs.csv.partial").string() << "\n";
+        return kExitRunFailed;
+      }
+      if (r.failed) {
+        for (const auto& run : r.runs)
+          if (run.status != "ok") {
+            std::cerr << "blockflow: run " << run.run << " " << run.status << ": " << run.error
+                      << "\n";
+            break;
+          }
+        std::cerr << "blockflow: " << r.failed << " of " << spec.runs()
+                  << " runs failed (study.json lists them)\n";
+        return kExitRunFailed;
+      }
       return 0;
     }
     if (*validate) {

@@ -128,4 +128,16 @@ json run_record_json(const RunRecord& r) {
   return j;
 }
 
+void print_study_progress(const study::Progress& p) {
+  // At most 5 redraws a second: a study of short runs finishes hundreds a second.
+  static double last = -1;
+  if (p.done != p.total && p.seconds - last < 0.2) return;
+  last = p.seconds;
+  const double rate = p.seconds > 0 ? static_cast<double>(p.done) / p.seconds : 0;
+  const double left = rate > 0 ? static_cast<double>(p.total - p.done) / rate : 0;
+  std::fprintf(stderr, "\r\033[K%zu/%zu runs, %zu failed, %.1f runs/s, %.0f s left", p.done,
+               p.total, p.failed, rate, left);
+  std::fflush(stderr);
+}
+
 }  // namespace blockflow::cli

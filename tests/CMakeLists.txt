@@ -4,7 +4,8 @@ include(GoogleTest)
 # One test executable per unit; all share tests/support.hpp.
 function(blockflow_add_test name)
   add_executable(${name} ${name}.cpp)
-  target_link_libraries(${name} PRIVATE blockflow::runtime blockflow::blocks Eigen3::Eigen
+  target_link_libraries(${name} PRIVATE blockflow::runtime blockflow::blocks blockflow::studies
+                        Eigen3::Eigen
                         GTest::gtest_main GTest::gmock blockflow_warnings)
   target_compile_definitions(${name} PRIVATE
     BLOCKFLOW_EXE="$<TARGET_FILE:blockflow>"

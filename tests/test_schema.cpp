@@ -17,7 +17,9 @@ const std::filesystem::path kSchema = "docs/schema/blockflow-graph-1.schema.json
 std::vector<std::filesystem::path> shipped_graphs() {
   std::vector<std::filesystem::path> files;
   for (const auto& e : std::filesystem::recursive_directory_iterator(source_dir() / "graphs"))
-    if (e.is_regular_file() && e.path().extension() == ".json") files.push_back(e.path());
+    if (e.is_regular_file() && e.path().extension() == ".json" &&
+        e.path().parent_path().filename() != "studies")
+      files.push_back(e.path());
   files.push_back(source_dir() / "tests/external_plugin/leaky.json");
   std::sort(files.begin(), files.end());
   return files;

@@ -1,0 +1,124 @@
+// Studies: many runs of one graph, over a grid of parameter values and Monte Carlo replicates,
+// with the metrics of every run and their statistics per point (docs/study-format.md).
+//
+//   Registry registry = ...;                       // built-ins and plugins, loaded once
+//   StudySpec study = load_study("s.json", registry);  // every key checked before any run
+//   StudyResult r = run_study(study, registry, {.jobs = 2, .out_dir = "out/s"});
+//
+// The graph is parsed once; each run is its own Diagram built from it with the run's overrides,
+// on a pool of threads. A run's numbers depend only on the study and the run's index (its
+// seeds are derived from both), never on the number of threads or the order runs finish in, so
+// runs.csv and summary.csv are byte-identical however the study ran.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "blockflow/diagram.hpp"
+
+namespace blockflow::study {
+
+inline constexpr const char* kStudyFormat = "blockflow-study/1";
+
+/// One varied dimension: a grid key (one key), or a zip group (keys whose values vary together).
+struct Axis {
+  std::vector<std::string> keys;          ///< "<block>.<param>" or "simulation.<key>"
+  std::vector<std::string> pointers;      ///< each key's JSON pointer in the study file
+  std::vector<std::vector<json>> values;  ///< values[i][k]: key k's value at step i
+  std::size_t size() const { return values.size(); }
+};
+
+/// An override of one run: a key and its JSON value.
+using Override = std::pair<std::string, json>;
+
+/// A parsed and checked study file.
+struct StudySpec {
+  std::string file;        ///< the study file, for messages
+  std::string name;        ///< its stem: out/<name>/ by default
+  json doc;                ///< the study file as written
+  GraphSpec graph;         ///< the graph, parsed once, with the study's `set` applied
+  std::string graph_path;  ///< `graph` as written in the study
+  std::vector<Axis> axes;  ///< the grid's keys in the file's order, then the zip groups
+  std::int64_t replicates = 1;
+  std::uint64_t seed = 0;
+  std::vector<std::string> seeds;  ///< the keys that get a per-run seed
+  bool keep_outputs = false;
+  /// The blocks that record (sinks): left out of every run unless keep_outputs.
+  std::vector<std::string> sinks;
+  /// One column per metric, "<metrics id>.<estimate column>.<statistic>", in the graph's order.
+  std::vector<std::string> metric_columns;
+
+  std::size_t points() const;
+  std::size_t runs() const { return points() * static_cast<std::size_t>(replicates); }
+  /// The varied keys, in the order of runs.csv's columns.
+  std::vector<std::string> varied_keys() const;
+  /// The overrides of point `p` (0 <= p < points()), one per varied key; the last axis varies
+  /// fastest.
+  std::vector<Override> point(std::size_t p) const;
+  /// The seed that run `run` gives seed key `k`: in [0, 2^53), a function of `seed`, `run` and
+  /// `k` alone.
+  std::uint64_t run_seed(std::size_t run, std::size_t k) const;
+};
+
+/// Reads and checks a study file: its shape, and every key and value against the graph (each
+/// value of each axis is built into the graph once), before any run.
+/// @throws GraphError naming the study file and the JSON pointer of what is wrong.
+StudySpec load_study(const std::filesystem::path& path, const Registry& registry);
+/// The same from the study's text; `file` names it and relative graph paths resolve against
+/// its folder.
+StudySpec parse_study(const std::string& text, const std::string& file, const Registry& registry);
+
+/// What happened to one run.
+struct RunResult {
+  std::size_t run = 0;
+  std::string status;           ///< "ok", "failed" or "diverged"
+  std::int64_t steps = 0;       ///< major steps taken
+  std::vector<double> metrics;  ///< one per StudySpec::metric_columns; NaN where none
+  std::string error;            ///< why, when not ok
+  double seconds = 0;           ///< build and run, wall clock (study.json only)
+};
+
+/// The statistics of one metric at one point, over its replicates' finite values.
+struct Statistics {
+  std::size_t n = 0;
+  double mean = 0, std = 0, ci95_low = 0, ci95_high = 0;  ///< std and the interval need n >= 2
+};
+/// Mean, sample standard deviation and the Student t 95% interval of the mean.
+Statistics statistics(const std::vector<double>& values);
+
+struct Progress {
+  std::size_t done = 0, failed = 0, total = 0;
+  double seconds = 0;  ///< since the study started
+};
+
+struct StudyOptions {
+  std::size_t jobs = 0;           ///< threads; 0: one per core
+  std::filesystem::path out_dir;  ///< where runs.csv, summary.csv, study.json go
+  std::size_t max_buffer_bytes = std::size_t{1} << 30;  ///< each run's budget (--max-buffer-mb)
+  bool resume = false;                      ///< keep the runs of runs.csv.partial, run the rest
+  const std::atomic<bool>* stop = nullptr;  ///< polled by every run; true: stop the study
+  std::function<void(const Progress&)> progress;  ///< after each run, from the finishing thread
+};
+
+struct StudyResult {
+  std::vector<RunResult> runs;  ///< by run index; those not run when interrupted are missing
+  std::size_t failed = 0;       ///< runs not ok
+  bool interrupted = false;     ///< stopped before every run was done (files left .partial)
+  std::size_t resumed = 0;      ///< runs taken from an earlier runs.csv.partial
+  double seconds = 0;
+  std::vector<std::filesystem::path> files;  ///< written, complete
+};
+
+/// Runs every run of `study` not done yet and writes runs.csv, summary.csv and study.json into
+/// options.out_dir (each as .partial until complete, runs.csv.partial row by row as runs
+/// finish). @throws GraphError for a runs.csv.partial that --resume cannot read, RunError when
+/// a file cannot be written.
+StudyResult run_study(const StudySpec& study, const Registry& registry,
+                      const StudyOptions& options = {});
+
+}  // namespace blockflow::study

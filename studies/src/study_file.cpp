@@ -1,0 +1,317 @@
+// Reading a study file (docs/study-format.md) and checking it against its graph before any run.
+#include <cmath>
+#include <fstream>
+#include <set>
+#include <sstream>
+
+#include "blockflow/study.hpp"
+
+namespace blockflow::study {
+namespace {
+
+/// JSON pointer escaping of one reference token (RFC 6901): "~" -> "~0", "/" -> "~1".
+std::string token(const std::string& key) {
+  std::string out;
+  for (const char c : key)
+    out += c == '~' ? std::string("~0") : c == '/' ? std::string("~1") : std::string(1, c);
+  return out;
+}
+
+class Reader {
+ public:
+  Reader(const std::string& file) : file_(file) {}
+  [[noreturn]] void fail(const std::string& pointer, const std::string& message) const {
+    throw GraphError(file_, pointer, message);
+  }
+
+  /// A list of values: a JSON array, {"linspace": [a, b, n]} or {"logspace": [a, b, n]}
+  /// (exponents of 10, as numpy's).
+  std::vector<json> values(const json& v, const std::string& pointer) const {
+    if (v.is_array()) {
+      if (v.empty()) fail(pointer, "must list at least one value");
+      return {v.begin(), v.end()};
+    }
+    if (v.is_object() && v.size() == 1 && (v.contains("linspace") || v.contains("logspace"))) {
+      const bool log = v.contains("logspace");
+      const std::string form = log ? "logspace" : "linspace";
+      const json& a = v[form];
+      const std::string at = pointer + "/" + form;
+      if (!a.is_array() || a.size() != 3 || !a[0].is_number() || !a[1].is_number() ||
+          !a[2].is_number_integer())
+        fail(at, "must be [start, stop, count]: two numbers and a whole count");
+      const double lo = a[0].get<double>(), hi = a[1].get<double>();
+      const std::int64_t n = a[2].get<std::int64_t>();
+      if (n < 1 || n > 1000000) fail(at + "/2", "must be a count from 1 to 1000000");
+      std::vector<json> out;
+      for (std::int64_t i = 0; i < n; ++i) {
+        // numpy's: start + i * step, the last exactly stop.
+        const double x =
+            n == 1       ? lo
+            : i == n - 1 ? hi
+                         : lo + static_cast<double>(i) * ((hi - lo) / static_cast<double>(n - 1));
+        const double value = log ? std::pow(10.0, x) : x;
+        if (!std::isfinite(value))
+          fail(at, "gives " + Params::show(value) + " at index " + std::to_string(i));
+        out.emplace_back(value);
+      }
+      return out;
+    }
+    fail(pointer,
+         "must be a list of values, {\"linspace\": [a, b, n]} or {\"logspace\": [a, b, n]}");
+  }
+
+ private:
+  std::string file_;
+};
+
+/// Applies key = value to `spec`, the errors at `pointer` of the study file.
+void apply(GraphSpec& spec, const std::string& key, const json& value, const Registry& registry,
+           const std::string& file, const std::string& pointer) {
+  try {
+    apply_override(spec, key + "=" + value.dump(), &registry);
+  } catch (const GraphError& e) {
+    throw GraphError(file, pointer, "'" + key + "': " + e.message());
+  }
+}
+
+/// Builds `spec` to check it; an error names `pointer` of the study file and what the graph
+/// said.
+std::unique_ptr<Diagram> check_build(const GraphSpec& spec, const Registry& registry,
+                                     const std::string& file, const std::string& pointer,
+                                     const std::string& what) {
+  try {
+    BuildOptions options;
+    options.output_dir = std::filesystem::temp_directory_path();  // nothing is written
+    return Diagram::build(spec, registry, options);
+  } catch (const GraphError& e) {
+    throw GraphError(file, pointer, what + ": " + e.what());
+  }
+}
+
+}  // namespace
+
+std::size_t StudySpec::points() const {
+  std::size_t n = 1;
+  for (const Axis& a : axes)
+    n *= a.size();
+  return n;
+}
+
+std::vector<std::string> StudySpec::varied_keys() const {
+  std::vector<std::string> keys;
+  for (const Axis& a : axes)
+    keys.insert(keys.end(), a.keys.begin(), a.keys.end());
+  return keys;
+}
+
+std::vector<Override> StudySpec::point(std::size_t p) const {
+  std::vector<std::size_t> index(axes.size());
+  for (std::size_t i = axes.size(); i-- > 0;) {
+    index[i] = p % axes[i].size();
+    p /= axes[i].size();
+  }
+  std::vector<Override> out;
+  for (std::size_t i = 0; i < axes.size(); ++i)
+    for (std::size_t k = 0; k < axes[i].keys.size(); ++k)
+      out.emplace_back(axes[i].keys[k], axes[i].values[index[i]][k]);
+  return out;
+}
+
+std::uint64_t StudySpec::run_seed(std::size_t run, std::size_t k) const {
+  // splitmix64 (Steele, Lea, Flood 2014) of the seed, the run and the key, in turn: every input
+  // bit reaches every output bit, so neighbouring runs get unrelated seeds.
+  auto mix = [](std::uint64_t z) {
+    z += 0x9e3779b97f4a7c15ull;
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+  };
+  return mix(mix(mix(seed) ^ run) ^ k) >> 11;
+}
+
+StudySpec parse_study(const std::string& text, const std::string& file, const Registry& registry) {
+  const Reader r(file);
+  StudySpec s;
+  s.file = file;
+  const std::filesystem::path path(file);
+  s.name = path.stem().string();
+  if (s.name.empty() || s.name == "." || s.name == "..") s.name = path.filename().string();
+  s.doc = parse_graph(text, file).doc;  // the graph files' JSON rules: depth, unique keys
+  const json& d = s.doc;
+  static const std::vector<std::string> known = {"$schema", "format", "description", "graph",
+                                                 "set",     "grid",   "zip",         "replicates",
+                                                 "seeds",   "seed",   "keep_outputs"};
+  for (const auto& [key, v] : d.items())
+    if (std::find(known.begin(), known.end(), key) == known.end())
+      r.fail("/" + token(key),
+             "unknown key '" + key + "' (known: " + join(known) + ")" + did_you_mean(key, known));
+  if (!d.contains("format") || d["format"] != kStudyFormat)
+    r.fail("/format", std::string("must be \"") + kStudyFormat + "\"");
+  if (!d.contains("graph") || !d["graph"].is_string() || d["graph"].get<std::string>().empty())
+    r.fail("/graph", "is required: the graph file, relative to the study file");
+  s.graph_path = d["graph"].get<std::string>();
+  const std::filesystem::path graph = path.parent_path() / s.graph_path;
+  try {
+    s.graph = load_graph(graph);
+  } catch (const GraphError& e) {
+    r.fail("/graph", std::string("cannot read the graph: ") + e.what());
+  }
+
+  if (d.contains("set")) {
+    if (!d["set"].is_object()) r.fail("/set", "must be an object of key -> value");
+    for (const auto& [key, v] : d["set"].items())
+      apply(s.graph, key, v, registry, file, "/set/" + token(key));
+  }
+  std::set<std::string> varied;
+  auto claim = [&](const std::string& key, const std::string& pointer) {
+    if (!varied.insert(key).second) r.fail(pointer, "'" + key + "' is varied twice");
+    if (d.contains("set") && d["set"].contains(key))
+      r.fail(pointer, "'" + key + "' is also fixed in /set");
+  };
+  if (d.contains("grid")) {
+    if (!d["grid"].is_object()) r.fail("/grid", "must be an object of key -> list of values");
+    for (const auto& [key, v] : d["grid"].items()) {
+      const std::string at = "/grid/" + token(key);
+      claim(key, at);
+      Axis a{.keys = {key}, .pointers = {at}};
+      for (json& value : r.values(v, at))
+        a.values.push_back({std::move(value)});
+      s.axes.push_back(std::move(a));
+    }
+  }
+  if (d.contains("zip")) {
+    if (!d["zip"].is_array()) r.fail("/zip", "must be a list of objects of key -> list of values");
+    for (std::size_t g = 0; g < d["zip"].size(); ++g) {
+      const json& group = d["zip"][g];
+      const std::string at = "/zip/" + std::to_string(g);
+      if (!group.is_object() || group.empty())
+        r.fail(at, "must be an object of key -> list of values, the lists of equal length");
+      Axis a;
+      std::vector<std::vector<json>> columns;
+      for (const auto& [key, v] : group.items()) {
+        const std::string key_at = at + "/" + token(key);
+        claim(key, key_at);
+        columns.push_back(r.values(v, key_at));
+        if (columns.back().size() != columns.front().size())
+          r.fail(key_at, "has " + std::to_string(columns.back().size()) + " values, but '" +
+                             a.keys.front() + "' has " + std::to_string(columns.front().size()) +
+                             ": the lists of a zip group vary together");
+        a.keys.push_back(key);
+        a.pointers.push_back(key_at);
+      }
+      for (std::size_t i = 0; i < columns.front().size(); ++i) {
+        std::vector<json> step;
+        for (auto& c : columns)
+          step.push_back(c[i]);
+        a.values.push_back(std::move(step));
+      }
+      s.axes.push_back(std::move(a));
+    }
+  }
+  if (d.contains("replicates")) {
+    const json& v = d["replicates"];
+    if (!v.is_number_integer() || v.get<std::int64_t>() < 1 || v.get<std::int64_t>() > 1000000)
+      r.fail("/replicates", "must be a whole number of runs per point, 1 to 1000000");
+    s.replicates = v.get<std::int64_t>();
+  }
+  if (d.contains("seed")) {
+    const json& v = d["seed"];
+    if (!v.is_number_unsigned() || v.get<std::uint64_t>() >= (std::uint64_t{1} << 53))
+      r.fail("/seed", "must be a whole number from 0 to 2^53 - 1");
+    s.seed = v.get<std::uint64_t>();
+  }
+  if (d.contains("seeds")) {
+    const json& v = d["seeds"];
+    if (!v.is_array()) r.fail("/seeds", "must be a list of keys, e.g. [\"noise.seed\"]");
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      const std::string at = "/seeds/" + std::to_string(i);
+      if (!v[i].is_string()) r.fail(at, "must be a key such as \"noise.seed\"");
+      claim(v[i].get<std::string>(), at);
+      s.seeds.push_back(v[i].get<std::string>());
+    }
+  }
+  if (d.contains("keep_outputs")) {
+    if (!d["keep_outputs"].is_boolean()) r.fail("/keep_outputs", "must be true or false");
+    s.keep_outputs = d["keep_outputs"].get<bool>();
+  }
+  if (s.runs() > 100000000) r.fail("", "has " + std::to_string(s.runs()) + " runs (limit 10^8)");
+
+  // Every key and value against the graph: the graph with `set`, then each axis value (the
+  // other axes at their first), each seed key with a seed. A value that only fails together
+  // with another axis's fails that run, which the study records and goes on.
+  // A parameter of /set that the graph refuses is named by its key there.
+  std::string base_at = "/graph";
+  if (d.contains("set")) {
+    base_at = "/set";
+    try {
+      Diagram::build(s.graph, registry, {.output_dir = std::filesystem::temp_directory_path()});
+    } catch (const GraphError& e) {
+      const std::string& at = e.pointer();  // "/blocks/<id>/params/<param>..."
+      if (at.starts_with("/blocks/"))
+        if (const auto params = at.find("/params/", 8); params != std::string::npos) {
+          const std::string param = at.substr(params + 8, at.find('/', params + 8) - params - 8);
+          const std::string key = at.substr(8, params - 8) + "." + param;
+          if (d["set"].contains(key)) base_at = "/set/" + token(key);
+        }
+    }
+  }
+  const auto base = check_build(s.graph, registry, file, base_at, "the graph does not build");
+  // The sinks, left out of the runs, and the metric columns, in the graph's order; a metrics
+  // block that an axis configures differently adds its columns where it first has them.
+  for (const std::string& id : base->schedule())
+    if (!base->block(id).recorded_columns().empty()) s.sinks.push_back(id);
+  auto add_columns = [&](const Diagram& dg) {
+    for (const std::string& id : dg.schedule()) {
+      const json summary = dg.block(id).summary();
+      if (!summary.is_object() || summary.value("type", "") != "metrics") continue;
+      for (const json& e : summary.value("elements", json::array()))
+        for (const auto& [stat, v] : e.items()) {
+          if (stat == "estimate" || stat == "reference") continue;
+          const std::string column = id + "." + e.value("estimate", "") + "." + stat;
+          if (std::find(s.metric_columns.begin(), s.metric_columns.end(), column) ==
+              s.metric_columns.end())
+            s.metric_columns.push_back(column);
+        }
+    }
+  };
+  add_columns(*base);
+  // Where value i of key k is written: its element of a list, or the linspace/logspace.
+  auto value_pointer = [&](const Axis& a, std::size_t k, std::size_t i) {
+    const bool listed = d.at(json::json_pointer(a.pointers[k])).is_array();
+    return listed ? a.pointers[k] + "/" + std::to_string(i) : a.pointers[k];
+  };
+  // The graph at the first point, each key checked where it is written.
+  GraphSpec first = s.graph;
+  for (const Axis& a : s.axes)
+    for (std::size_t k = 0; k < a.keys.size(); ++k)
+      apply(first, a.keys[k], a.values[0][k], registry, file, value_pointer(a, k, 0));
+  for (const Axis& a : s.axes)
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      GraphSpec g = first;
+      for (std::size_t k = 0; k < a.keys.size(); ++k)
+        apply(g, a.keys[k], a.values[i][k], registry, file, value_pointer(a, k, i));
+      add_columns(*check_build(g, registry, file, value_pointer(a, 0, i),
+                               "with " + a.keys.front() + " = " + a.values[i].front().dump()));
+    }
+  for (std::size_t k = 0; k < s.seeds.size(); ++k) {
+    GraphSpec g = s.graph;
+    const std::string at = "/seeds/" + std::to_string(k);
+    apply(g, s.seeds[k], json(s.run_seed(0, k)), registry, file, at);
+    check_build(g, registry, file, at, "with a seed");
+  }
+  return s;
+}
+
+StudySpec load_study(const std::filesystem::path& path, const Registry& registry) {
+  if (path.empty()) throw GraphError("", "", "the study file's name is empty");
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec))
+    throw GraphError(path.string(), "", "is a directory, expected a study file");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw GraphError(path.string(), "", "cannot open the study file");
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return parse_study(ss.str(), path.string(), registry);
+}
+
+}  // namespace blockflow::study

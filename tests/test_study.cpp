@@ -1,0 +1,276 @@
+// Studies (studies/): the study file's grid, zip, replicates and seeds, checked against the
+// graph before any run; the statistics against hand computations; every run the same as one
+// `blockflow run --set` of its values; files byte-identical whatever the number of threads.
+#include <cmath>
+#include <sstream>
+
+#include "blockflow/study.hpp"
+#include "support.hpp"
+
+namespace blockflow::test {
+namespace {
+
+using study::StudySpec;
+
+/// A small graph: sin(t - 0.1) plus noise into the high-gain differentiator, compared with the
+/// delayed truth; a csv_sink the study leaves out.
+json small_graph() {
+  return graph(
+      {{"t_end", 2}, {"dt", 0.01}},
+      {{"src", {{"type", "sine"}, {"params", {{"derivatives", 1}}}}},
+       {"delay", {{"type", "transport_delay"}, {"params", {{"delay", 0.1}}}}},
+       {"noise", {{"type", "gaussian_noise"}, {"params", {{"sigma", 0.01}, {"seed", 1}}}}},
+       {"diff",
+        {{"type", "high_gain_differentiator"},
+         {"params", {{"order", 2}, {"k", {2, 1}}, {"R", 10}}}}},
+       {"truth", {{"type", "mux"}, {"params", {{"inputs", 2}}}}},
+       {"tdelay", {{"type", "transport_delay"}, {"params", {{"delay", 0.1}}}}},
+       {"sink", {{"type", "csv_sink"}, {"params", {{"path", "g.csv"}, {"inputs", {"x"}}}}}},
+       {"metrics", {{"type", "metrics"}, {"params", {{"t_from", 1}}}}}},
+      json::array({{{"from", "src.y"}, {"to", "delay.u"}},
+                   {{"from", "delay.y"}, {"to", "noise.u"}},
+                   {{"from", "noise.y"}, {"to", "diff.u"}},
+                   {{"from", "src.y"}, {"to", "truth.u0"}},
+                   {{"from", "src.dy"}, {"to", "truth.u1"}},
+                   {{"from", "truth.y"}, {"to", "tdelay.u"}},
+                   {{"from", "diff.x"}, {"to", "sink.x"}},
+                   {{"from", "diff.x"}, {"to", "metrics.estimate"}},
+                   {{"from", "tdelay.y"}, {"to", "metrics.reference"}}}));
+}
+
+/// A folder with g.json (small_graph) and the study `doc` as s.json.
+struct StudyDir {
+  TempDir dir;
+  explicit StudyDir(json doc) {
+    write_file(dir / "g.json", small_graph().dump());
+    doc["format"] = study::kStudyFormat;
+    if (!doc.contains("graph")) doc["graph"] = "g.json";
+    write_file(dir / "s.json", doc.dump());
+  }
+  std::filesystem::path file() const { return dir / "s.json"; }
+  StudySpec load() const { return study::load_study(file(), with_plugins()); }
+};
+
+TEST(Statistics, MeanStdAndTheStudentTInterval) {
+  // 1, 2, 3, 4: mean 2.5, s^2 = (2.25 + 0.25 + 0.25 + 2.25) / 3 = 5/3; t_{0.975, 3} =
+  // 3.182446305284263 (tables), so the half width is t s / sqrt(4).
+  const study::Statistics s = study::statistics({1, 2, 3, 4});
+  EXPECT_EQ(s.n, 4u);
+  EXPECT_DOUBLE_EQ(s.mean, 2.5);
+  EXPECT_DOUBLE_EQ(s.std, std::sqrt(5.0 / 3));
+  const double half = 3.182446305284263 * std::sqrt(5.0 / 3) / 2;
+  EXPECT_NEAR(s.ci95_low, 2.5 - half, 1e-12);
+  EXPECT_NEAR(s.ci95_high, 2.5 + half, 1e-12);
+  // Two values: t_{0.975, 1} = 12.706204736174707.
+  const study::Statistics two = study::statistics({1, 3});
+  EXPECT_NEAR(two.ci95_high - two.mean, 12.706204736174707 * std::sqrt(2.0) / std::sqrt(2.0), 1e-9);
+  const study::Statistics one = study::statistics({7});
+  EXPECT_EQ(one.n, 1u);
+  EXPECT_EQ(one.mean, 7);
+  EXPECT_TRUE(std::isnan(one.std));
+}
+
+TEST(StudyFile, GridLinspaceLogspaceAndZipMakeThePoints) {
+  const StudyDir d(
+      {{"grid",
+        {{"diff.R", {{"linspace", {10, 20, 3}}}}, {"noise.sigma", {{"logspace", {-3, -1, 2}}}}}},
+       {"zip", {{{"delay.delay", {0.1, 0.2}}, {"tdelay.delay", {0.1, 0.2}}}}},
+       {"replicates", 3}});
+  const StudySpec s = d.load();
+  EXPECT_EQ(s.points(), 3u * 2 * 2);
+  EXPECT_EQ(s.runs(), 36u);
+  EXPECT_EQ(s.varied_keys(),
+            (std::vector<std::string>{"diff.R", "noise.sigma", "delay.delay", "tdelay.delay"}));
+  // The last axis varies fastest; a zip group's keys together.
+  const auto p = s.point(5);  // R index 1, sigma index 0, zip index 1
+  EXPECT_EQ(p[0].second.get<double>(), 15);
+  EXPECT_EQ(p[1].second.get<double>(), std::pow(10.0, -3));
+  EXPECT_EQ(p[2].second.get<double>(), 0.2);
+  EXPECT_EQ(p[3].second.get<double>(), 0.2);
+  EXPECT_EQ(s.point(11)[0].second.get<double>(), 20);  // linspace ends exactly at stop
+  EXPECT_EQ(s.sinks, std::vector<std::string>{"sink"});
+  ASSERT_FALSE(s.metric_columns.empty());
+  EXPECT_EQ(s.metric_columns.front(), "metrics.diff.x[0].bias");
+}
+
+TEST(StudyFile, SeedsDependOnTheRunAndTheKeyOnly) {
+  const StudyDir d({{"replicates", 4}, {"seeds", {"noise.seed"}}, {"seed", 5}});
+  const StudySpec s = d.load();
+  std::set<std::uint64_t> seen;
+  for (std::size_t run = 0; run < 4; ++run) {
+    const std::uint64_t v = s.run_seed(run, 0);
+    EXPECT_LT(v, std::uint64_t{1} << 53);
+    seen.insert(v);
+    EXPECT_EQ(v, d.load().run_seed(run, 0));
+  }
+  EXPECT_EQ(seen.size(), 4u);
+}
+
+TEST(StudyFile, TheShippedStudiesLoad) {
+  // graphs/studies/: every key and value checked against its graph (a metrics block with
+  // max_lag is asked for its columns before any run).
+  for (const char* name : {"noise_vs_gain.json", "delta_g.json"}) {
+    SCOPED_TRACE(name);
+    const StudySpec s = study::load_study(source_dir() / "graphs/studies" / name, with_plugins());
+    EXPECT_GT(s.runs(), 1u);
+    EXPECT_FALSE(s.metric_columns.empty());
+    EXPECT_EQ(s.seeds, std::vector<std::string>{"noise.seed"});
+  }
+}
+
+TEST(StudyFile, TheShippedStudiesReferenceAndMeetTheStudySchema) {
+  const auto schema = source_dir() / "docs/schema/blockflow-study-1.schema.json";
+  std::string files;
+  for (const char* name : {"noise_vs_gain.json", "delta_g.json"}) {
+    const auto f = source_dir() / "graphs/studies" / name;
+    const json doc = json::parse(read_file(f));
+    ASSERT_TRUE(doc.contains("$schema")) << f;
+    EXPECT_TRUE(std::filesystem::equivalent(f.parent_path() / doc["$schema"].get<std::string>(), schema));
+    files += " '" + f.string() + "'";
+  }
+  const CommandResult r = run_command(std::string(kPython) + " " +
+                                      (source_dir() / "tests/validate_json.py").string() + " " +
+                                      schema.string() + files);
+  EXPECT_EQ(r.status, 0) << r.out << r.err;
+  // The schema's keys are the ones the reader takes: an unknown key is refused by both.
+  const json properties = json::parse(read_file(schema))["properties"];
+  for (const auto& [key, v] : properties.items()) {
+    if (key == "format" || key == "graph") continue;
+    json doc = {{"graph", "g.json"}};
+    doc[key] = key == "set" || key == "grid" ? json::object()
+               : key == "zip" || key == "seeds" ? json::array()
+               : key == "replicates"            ? json(1)
+               : key == "seed"                  ? json(0)
+               : key == "keep_outputs"          ? json(false)
+                                                : json("text");
+    SCOPED_TRACE(key);
+    EXPECT_NO_THROW(StudyDir(doc).load());
+  }
+}
+
+/// The error line of `blockflow study` for the study `doc`, and its exit status.
+CommandResult study_cli(const json& doc) {
+  const StudyDir d(doc);
+  return run_cli("study " + d.file().string() + " --out " + (d.dir / "out").string());
+}
+
+TEST(StudyFile, BadStudiesAreRefusedBeforeAnyRunNamingTheirPointer) {
+  struct Case {
+    json doc;
+    std::string expected;
+  };
+  const std::vector<Case> cases = {
+      {{{"grid", {{"diff.R", {10, -1}}}}}, "s.json: /grid/diff.R/1: with diff.R = -1:"},
+      {{{"grid", {{"nope.R", {1}}}}}, "s.json: /grid/nope.R/0: 'nope.R': no block 'nope'"},
+      {{{"grid", {{"diff.Rx", {1}}}}}, "s.json: /grid/diff.Rx/0: 'diff.Rx':"},
+      {{{"zip", {{{"delay.delay", {0.1, 0.2}}, {"tdelay.delay", {0.1}}}}}},
+       "s.json: /zip/0/tdelay.delay: has 1 values, but 'delay.delay' has 2"},
+      {{{"grid", {{"diff.R", {{"linspace", {1, 2}}}}}}},
+       "s.json: /grid/diff.R/linspace: must be [start, stop, count]"},
+      {{{"grid", {{"diff.R", json::array()}}}},
+       "s.json: /grid/diff.R: must list at least one value"},
+      {{{"replicates", 0}}, "s.json: /replicates: must be a whole number"},
+      {{{"seeds", {"noise.seed"}}, {"grid", {{"noise.seed", {1}}}}},
+       "s.json: /seeds/0: 'noise.seed' is varied twice"},
+      {{{"grids", {}}}, "s.json: /grids: unknown key 'grids'"},
+      {{{"graph", "missing.json"}}, "s.json: /graph: cannot read the graph:"},
+      {{{"set", {{"diff.R", "x"}}}}, "s.json: /set/diff.R:"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.doc.dump());
+    const CommandResult r = study_cli(c.doc);
+    EXPECT_EQ(r.status, 2) << r.err;
+    EXPECT_THAT(r.err, testing::HasSubstr(c.expected));
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << "one line";
+  }
+}
+
+/// Cell `column` of every row of a CSV without quoted fields.
+std::vector<std::string> column(const std::string& csv, const std::string& name) {
+  std::istringstream in(csv);
+  std::string line;
+  std::getline(in, line);
+  std::vector<std::string> header;
+  for (std::istringstream h(line); std::getline(h, line, ',');)
+    header.push_back(line);
+  const auto at =
+      static_cast<std::size_t>(std::find(header.begin(), header.end(), name) - header.begin());
+  std::vector<std::string> out;
+  while (std::getline(in, line)) {
+    std::istringstream row(line);
+    std::string cell;
+    for (std::size_t i = 0; i <= at && std::getline(row, cell, ','); ++i) {
+    }
+    out.push_back(cell);
+  }
+  return out;
+}
+
+TEST(Study, EveryRunIsTheRunOfItsOverridesAndThreadsDoNotChangeTheFiles) {
+  const StudyDir d({{"grid", {{"diff.R", {10, 30}}, {"noise.sigma", {0.001, 0.01}}}},
+                    {"replicates", 3},
+                    {"seeds", {"noise.seed"}},
+                    {"seed", 11}});
+  const auto one = d.dir / "one", two = d.dir / "two";
+  const CommandResult r1 =
+      run_cli("study " + d.file().string() + " --jobs 1 -q --out " + one.string());
+  ASSERT_EQ(r1.status, 0) << r1.err;
+  const CommandResult r2 =
+      run_cli("study " + d.file().string() + " --jobs 2 -q --out " + two.string());
+  ASSERT_EQ(r2.status, 0) << r2.err;
+  const std::string runs = read_file(one / "runs.csv");
+  EXPECT_EQ(runs, read_file(two / "runs.csv"));
+  EXPECT_EQ(read_file(one / "summary.csv"), read_file(two / "summary.csv"));
+  EXPECT_FALSE(std::filesystem::exists(one / "g.csv")) << "the sinks are left out";
+  EXPECT_FALSE(std::filesystem::exists(one / "runs.csv.partial"));
+  // Run 7 (point 2: R = 30, sigma = 0.001; replicate 1) as one `blockflow run --set`.
+  const StudySpec s = d.load();
+  const std::string seed = std::to_string(s.run_seed(7, 0));
+  EXPECT_EQ(column(runs, "noise.seed")[7], seed);
+  EXPECT_EQ(column(runs, "diff.R")[7], "30");
+  const auto single = d.dir / "single";
+  const CommandResult r =
+      run_cli("run " + (d.dir / "g.json").string() +
+              " --set diff.R=30 --set noise.sigma=0.001 --set noise.seed=" + seed + " -q --out " +
+              single.string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  const json metrics = json::parse(read_file(single / "metrics.json"))["metrics"]["elements"];
+  for (std::size_t e = 0; e < 2; ++e)
+    for (const char* stat : {"rmse", "max_abs_error", "bias"}) {
+      const std::string name = "metrics.diff.x[" + std::to_string(e) + "]." + stat;
+      SCOPED_TRACE(name);
+      EXPECT_EQ(std::strtod(column(runs, name)[7].c_str(), nullptr),
+                metrics[e][stat].get<double>());
+    }
+  // summary.csv: point 2's mean over its 3 replicates, by hand.
+  const std::string summary = read_file(one / "summary.csv");
+  double sum = 0;
+  for (std::size_t i = 6; i < 9; ++i)
+    sum += std::strtod(column(runs, "metrics.diff.x[1].rmse")[i].c_str(), nullptr);
+  EXPECT_NEAR(std::strtod(column(summary, "metrics.diff.x[1].rmse.mean")[2].c_str(), nullptr),
+              sum / 3, 1e-15);
+  EXPECT_EQ(column(summary, "n")[2], "3");
+  const json report = json::parse(read_file(one / "study.json"));
+  EXPECT_EQ(report["runs"], 12);
+  EXPECT_EQ(report["run_seconds"].size(), 12u);
+}
+
+TEST(Study, AFailingRunIsRecordedAndTheStudyGoesOn) {
+  // R = 2000 alone builds at dt = 0.01 ... no: each value builds with the other axis at its
+  // first value; together R = 2000 and dt = 0.01 make the step unstable, refused at build.
+  const StudyDir d({{"grid", {{"diff.R", {10, 2000}}, {"simulation.dt", {0.0001, 0.01}}}},
+                    {"set", {{"simulation.t_end", 0.2}, {"metrics.t_from", 0.15}}}});
+  const CommandResult r =
+      run_cli("study " + d.file().string() + " -q --out " + (d.dir / "out").string());
+  EXPECT_EQ(r.status, 1) << r.err;
+  EXPECT_THAT(r.err, testing::HasSubstr("blockflow: 1 of 4 runs failed"));
+  const std::string runs = read_file(d.dir / "out" / "runs.csv");
+  EXPECT_EQ(column(runs, "status"), (std::vector<std::string>{"ok", "ok", "ok", "failed"}));
+  const json report = json::parse(read_file(d.dir / "out" / "study.json"));
+  ASSERT_EQ(report["failures"].size(), 1u);
+  EXPECT_EQ(report["failures"][0]["run"], 3);
+  EXPECT_THAT(report["failures"][0]["error"].get<std::string>(), testing::HasSubstr("step"));
+}
+
+}  // namespace
+}  // namespace blockflow::test
