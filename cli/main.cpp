@@ -379,6 +379,10 @@ int main(int argc, char** argv) {
   study
       ->add_option("--max-buffer-mb", study_buffer_mb, "the most each run's buffers may take (MiB)")
       ->check(CLI::PositiveNumber);
+  bool study_resume = false;
+  study->add_flag(
+      "--resume", study_resume,
+      "keep the finished runs of an interrupted study (runs.csv.partial), run the rest");
   study->add_flag("--quiet,-q", study_quiet, "print nothing but errors");
   study->add_flag("--json", study_json, "print the study's summary as JSON on stdout")
       ->excludes("--quiet");
@@ -484,6 +488,7 @@ int main(int argc, char** argv) {
           {.jobs = study_jobs,
            .out_dir = out,
            .max_buffer_bytes = bytes < 0x1p64 ? static_cast<std::size_t>(bytes) : SIZE_MAX,
+           .resume = study_resume,
            .stop = &g_stop,
            .progress =
                bar ? std::function<void(const bf::study::Progress&)>(bf::cli::print_study_progress)
@@ -506,7 +511,9 @@ int main(int argc, char** argv) {
       } else if (!study_quiet) {
         std::cout << study_file << ": " << r.runs.size() << " of " << spec.runs() << " runs ("
                   << spec.points() << " points x " << spec.replicates << ") in " << r.seconds
-                  << " s, " << r.failed << " failed\n";
+                  << " s, " << r.failed << " failed"
+                  << (r.resumed ? ", " + std::to_string(r.resumed) + " kept from before" : "")
+                  << "\n";
         for (const auto& f : r.files)
           std::cout << "wrote " << f.string() << "\n";
       }

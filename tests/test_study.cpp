@@ -125,19 +125,20 @@ TEST(StudyFile, TheShippedStudiesReferenceAndMeetTheStudySchema) {
     const auto f = source_dir() / "graphs/studies" / name;
     const json doc = json::parse(read_file(f));
     ASSERT_TRUE(doc.contains("$schema")) << f;
-    EXPECT_TRUE(std::filesystem::equivalent(f.parent_path() / doc["$schema"].get<std::string>(), schema));
+    EXPECT_TRUE(
+        std::filesystem::equivalent(f.parent_path() / doc["$schema"].get<std::string>(), schema));
     files += " '" + f.string() + "'";
   }
-  const CommandResult r = run_command(std::string(kPython) + " " +
-                                      (source_dir() / "tests/validate_json.py").string() + " " +
-                                      schema.string() + files);
+  const CommandResult r =
+      run_command(std::string(kPython) + " " + (source_dir() / "tests/validate_json.py").string() +
+                  " " + schema.string() + files);
   EXPECT_EQ(r.status, 0) << r.out << r.err;
   // The schema's keys are the ones the reader takes: an unknown key is refused by both.
   const json properties = json::parse(read_file(schema))["properties"];
   for (const auto& [key, v] : properties.items()) {
     if (key == "format" || key == "graph") continue;
     json doc = {{"graph", "g.json"}};
-    doc[key] = key == "set" || key == "grid" ? json::object()
+    doc[key] = key == "set" || key == "grid"    ? json::object()
                : key == "zip" || key == "seeds" ? json::array()
                : key == "replicates"            ? json(1)
                : key == "seed"                  ? json(0)
@@ -270,6 +271,55 @@ TEST(Study, AFailingRunIsRecordedAndTheStudyGoesOn) {
   ASSERT_EQ(report["failures"].size(), 1u);
   EXPECT_EQ(report["failures"][0]["run"], 3);
   EXPECT_THAT(report["failures"][0]["error"].get<std::string>(), testing::HasSubstr("step"));
+}
+
+TEST(Study, ResumeKeepsTheFinishedRunsAndGivesTheSameFiles) {
+  const StudyDir d(
+      {{"grid", {{"diff.R", {10, 30}}}}, {"replicates", 5}, {"seeds", {"noise.seed"}}});
+  const auto whole = d.dir / "whole", cut = d.dir / "cut";
+  ASSERT_EQ(run_cli("study " + d.file().string() + " -q --out " + whole.string()).status, 0);
+  const std::string runs = read_file(whole / "runs.csv");
+  // As a kill leaves it: the header, runs 0-3 and 8 finished, run 9 cut short mid-row.
+  std::istringstream in(runs);
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(in, line);)
+    lines.push_back(line + "\n");
+  write_file(cut / "runs.csv.partial", lines[0] + lines[1] + lines[2] + lines[3] + lines[4] +
+                                           lines[9] + lines[10].substr(0, 10));
+  const CommandResult r = run_cli("study " + d.file().string() + " --resume --out " + cut.string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, testing::HasSubstr("10 of 10 runs (2 points x 5)"));
+  EXPECT_THAT(r.out, testing::HasSubstr("5 kept from before"));
+  EXPECT_EQ(read_file(cut / "runs.csv"), runs);
+  EXPECT_EQ(read_file(cut / "summary.csv"), read_file(whole / "summary.csv"));
+  // A partial file of another study is refused, not mixed in.
+  write_file(cut / "runs.csv.partial", "run,point,other\n");
+  const CommandResult other =
+      run_cli("study " + d.file().string() + " --resume --out " + cut.string());
+  EXPECT_EQ(other.status, 2);
+  EXPECT_THAT(other.err, testing::HasSubstr("runs.csv.partial: is not from this study"));
+}
+
+TEST(Study, AnInterruptedStudyKeepsItsRunsAndResumes) {
+  // SIGINT while the study runs: exit 1, the finished runs in runs.csv.partial; --resume then
+  // gives the files of a study that was never interrupted.
+  const StudyDir d({{"grid", {{"diff.R", {10, 30}}}},
+                    {"replicates", 300},
+                    {"seeds", {"noise.seed"}},
+                    {"set", {{"simulation.t_end", 20}, {"simulation.dt", 0.001}}}});
+  const auto out = d.dir / "out", whole = d.dir / "whole";
+  const CommandResult killed = run_command(
+      "(" + std::string(BLOCKFLOW_EXE) + " study " + d.file().string() + " -q --jobs 2 --out " +
+      out.string() + " & pid=$!; sleep 0.3; kill -INT $pid; wait $pid)");
+  if (killed.status == 0) GTEST_SKIP() << "the study finished before the signal";
+  EXPECT_EQ(killed.status, 1) << killed.err;
+  EXPECT_THAT(killed.err, testing::HasSubstr("study interrupted after"));
+  ASSERT_TRUE(std::filesystem::exists(out / "runs.csv.partial"));
+  EXPECT_FALSE(std::filesystem::exists(out / "runs.csv"));
+  ASSERT_EQ(run_cli("study " + d.file().string() + " -q --resume --out " + out.string()).status, 0);
+  ASSERT_EQ(run_cli("study " + d.file().string() + " -q --out " + whole.string()).status, 0);
+  EXPECT_EQ(read_file(out / "runs.csv"), read_file(whole / "runs.csv"));
+  EXPECT_EQ(read_file(out / "summary.csv"), read_file(whole / "summary.csv"));
 }
 
 }  // namespace

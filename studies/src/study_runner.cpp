@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <fstream>
 #include <limits>
 #include <mutex>
 #include <thread>
@@ -56,6 +57,32 @@ std::string csv_line(const std::vector<std::string>& fields) {
   return line + "\n";
 }
 
+/// The fields of one CSV line (RFC 4180 quoting; `line` without its line break).
+std::vector<std::string> split_csv(const std::string& line) {
+  std::vector<std::string> out(1);
+  bool quoted = false;
+  for (std::size_t i = 0; i < line.size(); ++i) {
+    const char c = line[i];
+    if (quoted) {
+      if (c == '"' && i + 1 < line.size() && line[i + 1] == '"') {
+        out.back() += '"';
+        ++i;
+      } else if (c == '"') {
+        quoted = false;
+      } else {
+        out.back() += c;
+      }
+    } else if (c == '"') {
+      quoted = true;
+    } else if (c == ',') {
+      out.emplace_back();
+    } else {
+      out.back() += c;
+    }
+  }
+  return out;
+}
+
 /// The graph without the blocks that record (and their connections and plots).
 GraphSpec without_sinks(GraphSpec g, const std::vector<std::string>& sinks) {
   if (sinks.empty()) return g;
@@ -98,12 +125,14 @@ fs::path write_file(const fs::path& dir, const std::string& name, const std::str
 /// runs.csv.partial, a row appended as each run finishes, whole rows at a time.
 class RowLog {
  public:
-  RowLog(const fs::path& file, const std::string& header) : file_(file) {
+  /// A new log that starts with `kept`: the header, and when resuming the rows kept from the
+  /// earlier log.
+  RowLog(const fs::path& file, const std::string& kept) : file_(file) {
     fs::remove(file);
     fd_ = FileDescriptor(::open(
         file.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_NOFOLLOW | O_CLOEXEC, 0644));
     if (!fd_) throw RunError("cannot write '" + file.string() + "': " + std::strerror(errno));
-    append(header);
+    append(kept);
   }
   void append(const std::string& row) {
     // One write of the whole row: O_APPEND places it after every earlier row, never inside one.
@@ -175,6 +204,7 @@ class Runner {
     h.insert(h.end(), {"status", "steps"});
     for (const std::string& m : s_.metric_columns)
       h.push_back(field(m));
+    h.push_back("error");
     return h;
   }
 
@@ -189,7 +219,46 @@ class Runner {
     f.insert(f.end(), {r.status, std::to_string(r.steps)});
     for (const double m : r.metrics)
       f.push_back(number(m));
+    f.push_back(field(r.error));
     return csv_line(f);
+  }
+
+  /// The runs of an earlier runs.csv.partial of this study, by run index, and the text to keep:
+  /// its header and every complete row that this study writes exactly so (a row of another
+  /// study, or one cut short by a kill, is left to run again).
+  std::string resume(const fs::path& file, std::vector<RunResult>& runs,
+                     std::vector<char>& done) const {
+    const std::string header = csv_line(this->header());
+    std::ifstream in(file, std::ios::binary);
+    if (!in) return header;
+    std::string line;
+    if (!std::getline(in, line) || line + "\n" != header)
+      throw GraphError(file.string(), "",
+                       "is not from this study (its columns differ): remove it, or run without "
+                       "--resume");
+    std::string kept = header;
+    while (std::getline(in, line)) {
+      if (in.eof()) break;  // no line break: a row cut short
+      const std::vector<std::string> f = split_csv(line);
+      const std::size_t metrics = s_.metric_columns.size();
+      if (f.size() < metrics + 4) continue;
+      char* end = nullptr;
+      const unsigned long long run = std::strtoull(f[0].c_str(), &end, 10);
+      if (f[0].empty() || *end || run >= runs.size() || done[run]) continue;
+      const std::size_t at = f.size() - metrics - 3;  // status, steps, metrics, error
+      RunResult r{.run = run, .status = f[at]};
+      r.steps = std::strtoll(f[at + 1].c_str(), nullptr, 10);
+      for (std::size_t m = 0; m < metrics; ++m) {
+        const std::string& cell = f[at + 2 + m];
+        r.metrics.push_back(cell.empty() ? kNaN : std::strtod(cell.c_str(), nullptr));
+      }
+      r.error = f.back();
+      if (row(r) != line + "\n") continue;  // not what this study writes for that run
+      kept += line + "\n";
+      runs[run] = std::move(r);
+      done[run] = 1;
+    }
+    return kept;
   }
 
   std::string summary(const std::vector<RunResult>& runs) const {
@@ -268,15 +337,23 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
   const std::size_t total = s.runs();
   std::vector<RunResult> runs(total);
   std::vector<char> done(total, 0);
-  RowLog log(o.out_dir / "runs.csv.partial", csv_line(runner.header()));
+  const fs::path partial = o.out_dir / "runs.csv.partial";
+  const std::string kept =
+      o.resume ? runner.resume(partial, runs, done) : csv_line(runner.header());
+  result.resumed = static_cast<std::size_t>(std::count(done.begin(), done.end(), 1));
+  RowLog log(partial, kept);
+  std::vector<std::size_t> todo;  // the runs not done yet, in order
+  for (std::size_t i = 0; i < total; ++i)
+    if (!done[i]) todo.push_back(i);
 
   std::mutex mutex;  // guards runs, done, log, progress and the counts
   std::atomic<std::size_t> next{0};
   std::atomic<bool> stopped{false};
-  Progress progress{.total = total};
+  Progress progress{.done = result.resumed, .total = total};
   std::exception_ptr failure;
   auto work = [&] {
-    for (std::size_t i; !stopped && (i = next++) < total;) {
+    for (std::size_t n; !stopped && (n = next++) < todo.size();) {
+      const std::size_t i = todo[n];
       if (o.stop && o.stop->load()) {
         stopped = true;
         break;
@@ -304,7 +381,7 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
     }
   };
   const std::size_t jobs = std::max<std::size_t>(
-      1, std::min<std::size_t>(o.jobs ? o.jobs : std::thread::hardware_concurrency(), total));
+      1, std::min<std::size_t>(o.jobs ? o.jobs : std::thread::hardware_concurrency(), todo.size()));
   std::vector<std::thread> threads;
   for (std::size_t j = 1; j < jobs; ++j)
     threads.emplace_back(work);
