@@ -509,17 +509,23 @@ int main(int argc, char** argv) {
                                       {"files", files}})
                   << "\n";
       } else if (!study_quiet) {
-        std::cout << study_file << ": " << r.runs.size() << " of " << spec.runs() << " runs ("
-                  << spec.points() << " points x " << spec.replicates << ") in " << r.seconds
-                  << " s, " << r.failed << " failed"
-                  << (r.resumed ? ", " + std::to_string(r.resumed) + " kept from before" : "")
+        if (spec.minimize)
+          std::cout << study_file << ": minimised " << spec.minimize->metric << " over "
+                    << spec.minimize->key << " at " << spec.points() << " points in "
+                    << r.runs.size() << " runs (" << spec.replicates << " a value) in " << r.seconds
+                    << " s, " << r.failed << " failed";
+        else
+          std::cout << study_file << ": " << r.runs.size() << " of " << spec.runs() << " runs ("
+                    << spec.points() << " points x " << spec.replicates << ") in " << r.seconds
+                    << " s, " << r.failed << " failed";
+        std::cout << (r.resumed ? ", " + std::to_string(r.resumed) + " kept from before" : "")
                   << "\n";
         for (const auto& f : r.files)
           std::cout << "wrote " << f.string() << "\n";
       }
       if (r.interrupted) {
-        std::cerr << "blockflow: study interrupted after " << r.runs.size() << " of " << spec.runs()
-                  << " runs; they are in " << (out / "runs.csv.partial").string() << "\n";
+        std::cerr << "blockflow: study interrupted after " << r.runs.size() << " runs; they are in "
+                  << (out / "runs.csv.partial").string() << " (--resume goes on from there)\n";
         return kExitRunFailed;
       }
       if (r.failed) {
@@ -529,7 +535,7 @@ int main(int argc, char** argv) {
                       << "\n";
             break;
           }
-        std::cerr << "blockflow: " << r.failed << " of " << spec.runs()
+        std::cerr << "blockflow: " << r.failed << " of " << r.runs.size()
                   << " runs failed (study.json lists them)\n";
         return kExitRunFailed;
       }

@@ -143,7 +143,9 @@ TEST(StudyFile, TheShippedStudiesReferenceAndMeetTheStudySchema) {
                : key == "replicates"            ? json(1)
                : key == "seed"                  ? json(0)
                : key == "keep_outputs"          ? json(false)
-                                                : json("text");
+               : key == "minimize"
+                   ? json{{"metric", "metrics.diff.x[0].rmse"}, {"over", {{"diff.R", {5, 50}}}}}
+                   : json("text");
     SCOPED_TRACE(key);
     EXPECT_NO_THROW(StudyDir(doc).load());
   }
@@ -320,6 +322,106 @@ TEST(Study, AnInterruptedStudyKeepsItsRunsAndResumes) {
   ASSERT_EQ(run_cli("study " + d.file().string() + " -q --out " + whole.string()).status, 0);
   EXPECT_EQ(read_file(out / "runs.csv"), read_file(whole / "runs.csv"));
   EXPECT_EQ(read_file(out / "summary.csv"), read_file(whole / "summary.csv"));
+}
+
+/// A folder with a graph whose metric is known in closed form: y = k sin(t) against sin(t), so
+/// the RMSE of y is |k - 1| rms(sin) and its minimum is at k = 1 (one period, t in [0, 2]).
+struct GainStudy {
+  TempDir dir;
+  explicit GainStudy(json study) {
+    write_file(dir / "g.json",
+               graph({{"t_end", 2}, {"dt", 0.01}},
+                     {{"src", {{"type", "sine"}, {"params", {{"omega", 3.141592653589793}}}}},
+                      {"g", {{"type", "gain"}, {"params", {{"k", 2}}}}},
+                      {"metrics", {{"type", "metrics"}}}},
+                     json::array({{{"from", "src.y"}, {"to", "g.u"}},
+                                  {{"from", "g.y"}, {"to", "metrics.estimate"}},
+                                  {{"from", "src.y"}, {"to", "metrics.reference"}}}))
+                   .dump());
+    study["format"] = study::kStudyFormat;
+    study["graph"] = "g.json";
+    write_file(dir / "s.json", study.dump());
+  }
+};
+
+TEST(StudyMinimize, FindsTheArgminOfAKnownMetricOnBothScales) {
+  for (const char* scale : {"linear", "log"}) {
+    SCOPED_TRACE(scale);
+    const GainStudy d(
+        json{{"minimize",
+              {{"metric", "metrics.g.y.rmse"},
+               {"over", {{"g.k", scale == std::string("log") ? json{0.1, 10} : json{0, 3}}}},
+               {"scale", scale},
+               {"tol", 0.001}}}});
+    const auto out = d.dir / "out";
+    const CommandResult r =
+        run_cli("study " + (d.dir / "s.json").string() + " --out " + out.string());
+    ASSERT_EQ(r.status, 0) << r.err;
+    EXPECT_THAT(r.out, testing::HasSubstr("minimised metrics.g.y.rmse over g.k at 1 points"));
+    const json result = json::parse(read_file(out / "study.json"))["minimize"]["points"][0];
+    EXPECT_NEAR(result["argmin"].get<double>(), 1.0, 0.01);
+    // rms(sin) over a whole period is about 1/sqrt(2) (0.7053 over the 201 samples): the
+    // minimum is |k - 1| rms(sin) at the argmin.
+    EXPECT_NEAR(result["minimum"].get<double>(),
+                std::abs(result["argmin"].get<double>() - 1) / std::sqrt(2.0), 1e-4);
+    EXPECT_LE(result["evaluations"].get<std::size_t>(), 100u);
+    const std::string table = read_file(out / "minimize.csv");
+    EXPECT_THAT(table, testing::HasSubstr("g.k.argmin,metrics.g.y.rmse.minimum,evaluations\n"));
+    EXPECT_EQ(column(read_file(out / "runs.csv"), "status").size(),
+              result["evaluations"].get<std::size_t>());
+  }
+}
+
+TEST(StudyMinimize, EachPointOfTheGridAndThreadsDoNotChangeTheFiles) {
+  // The amplitude a scales the reference too (both are src.y): y - reference = (k - 1) a sin(t),
+  // so at every point the argmin is k = 1, and the files are the same on 1 and 2 threads.
+  const GainStudy d(
+      json{{"grid", {{"src.amplitude", {0.5, 1, 2}}}},
+           {"minimize",
+            {{"metric", "metrics.g.y.rmse"}, {"over", {{"g.k", {0.1, 4}}}}, {"tol", 1e-4}}}});
+  const auto one = d.dir / "one", two = d.dir / "two";
+  const std::string study = "study " + (d.dir / "s.json").string() + " -q ";
+  ASSERT_EQ(run_cli(study + "--jobs 1 --out " + one.string()).status, 0);
+  ASSERT_EQ(run_cli(study + "--jobs 2 --out " + two.string()).status, 0);
+  for (const char* f : {"runs.csv", "summary.csv", "minimize.csv"})
+    EXPECT_EQ(read_file(one / f), read_file(two / f)) << f;
+  const auto argmin = column(read_file(one / "minimize.csv"), "g.k.argmin");
+  ASSERT_EQ(argmin.size(), 3u);
+  for (const std::string& v : argmin)
+    EXPECT_NEAR(std::strtod(v.c_str(), nullptr), 1.0, 1e-3);
+}
+
+TEST(StudyMinimize, BadTuningIsRefusedNamingItsPointer) {
+  struct Case {
+    json minimize;
+    std::string expected;
+  };
+  for (const Case& c : std::vector<Case>{
+           {{{"metric", "metrics.g.y.rmsee"}, {"over", {{"g.k", {0, 3}}}}},
+            "/minimize/metric: no metric 'metrics.g.y.rmsee'"},
+           {{{"metric", "metrics.g.y.rmse"}, {"over", {{"g.k", {3, 0}}}}},
+            "/minimize/over/g.k: must be [low, high]"},
+           {{{"metric", "metrics.g.y.rmse"}, {"over", {{"g.k", {0, 3}}}}, {"scale", "log"}},
+            "/minimize/over/g.k/0: must be > 0"},
+           {{{"metric", "metrics.g.y.rmse"}, {"over", {{"g.nope", {0, 3}}}}},
+            "/minimize/over/g.nope/0: 'g.nope':"},
+           {{{"metric", "metrics.g.y.rmse"}, {"over", {{"g.k", {0, 3}}}}, {"tol", 0}},
+            "/minimize/tol:"},
+       }) {
+    SCOPED_TRACE(c.minimize.dump());
+    const GainStudy d(json{{"minimize", c.minimize}});
+    const CommandResult r =
+        run_cli("study " + (d.dir / "s.json").string() + " --out " + (d.dir / "o").string());
+    EXPECT_EQ(r.status, 2);
+    EXPECT_THAT(r.err, testing::HasSubstr(c.expected));
+  }
+  const GainStudy twice(
+      json{{"grid", {{"g.k", {1, 2}}}},
+           {"minimize", {{"metric", "metrics.g.y.rmse"}, {"over", {{"g.k", {0, 3}}}}}}});
+  const CommandResult r =
+      run_cli("study " + (twice.dir / "s.json").string() + " --out " + (twice.dir / "o").string());
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, testing::HasSubstr("/minimize/over/g.k: 'g.k' is varied twice"));
 }
 
 }  // namespace

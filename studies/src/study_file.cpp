@@ -138,9 +138,9 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
   if (s.name.empty() || s.name == "." || s.name == "..") s.name = path.filename().string();
   s.doc = parse_graph(text, file).doc;  // the graph files' JSON rules: depth, unique keys
   const json& d = s.doc;
-  static const std::vector<std::string> known = {"$schema", "format", "description", "graph",
-                                                 "set",     "grid",   "zip",         "replicates",
-                                                 "seeds",   "seed",   "keep_outputs"};
+  static const std::vector<std::string> known = {"$schema", "format", "description",  "graph",
+                                                 "set",     "grid",   "zip",          "replicates",
+                                                 "seeds",   "seed",   "keep_outputs", "minimize"};
   for (const auto& [key, v] : d.items())
     if (std::find(known.begin(), known.end(), key) == known.end())
       r.fail("/" + token(key),
@@ -234,6 +234,50 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
     if (!d["keep_outputs"].is_boolean()) r.fail("/keep_outputs", "must be true or false");
     s.keep_outputs = d["keep_outputs"].get<bool>();
   }
+  if (d.contains("minimize")) {
+    const json& m = d["minimize"];
+    if (!m.is_object()) r.fail("/minimize", "must be an object: metric, over, scale, tol");
+    static const std::vector<std::string> keys = {"metric", "over", "scale", "tol",
+                                                  "max_evaluations"};
+    for (const auto& [key, v] : m.items())
+      if (std::find(keys.begin(), keys.end(), key) == keys.end())
+        r.fail("/minimize/" + token(key),
+               "unknown key '" + key + "' (known: " + join(keys) + ")" + did_you_mean(key, keys));
+    Minimize z;
+    if (!m.contains("metric") || !m["metric"].is_string())
+      r.fail("/minimize/metric", "is required: a metric column, e.g. \"metrics.diff.x[1].rmse\"");
+    z.metric = m["metric"].get<std::string>();
+    if (!m.contains("over") || !m["over"].is_object() || m["over"].size() != 1)
+      r.fail("/minimize/over", "must name one key and its bounds, e.g. {\"diff.R\": [1, 1000]}");
+    const auto over = m["over"].items().begin();
+    z.key = over.key();
+    const json& bounds = over.value();
+    const std::string at = "/minimize/over/" + token(z.key);
+    claim(z.key, at);
+    if (!bounds.is_array() || bounds.size() != 2 || !bounds[0].is_number() ||
+        !bounds[1].is_number() || !(bounds[0].get<double>() < bounds[1].get<double>()))
+      r.fail(at, "must be [low, high], two numbers with low < high");
+    z.lo = bounds[0].get<double>();
+    z.hi = bounds[1].get<double>();
+    const json scale = m.value("scale", json("linear"));
+    if (scale != "linear" && scale != "log")
+      r.fail("/minimize/scale", "must be \"linear\" or \"log\"");
+    z.log = scale == "log";
+    if (z.log && !(z.lo > 0)) r.fail(at + "/0", "must be > 0 for \"scale\": \"log\"");
+    if (m.contains("tol")) {
+      if (!m["tol"].is_number() || !(m["tol"].get<double>() >= 1e-12) ||
+          !(m["tol"].get<double>() <= 0.5))
+        r.fail("/minimize/tol", "must be a number from 1e-12 to 0.5 (a fraction of the interval)");
+      z.tol = m["tol"].get<double>();
+    }
+    if (m.contains("max_evaluations")) {
+      const json& v = m["max_evaluations"];
+      if (!v.is_number_integer() || v.get<std::int64_t>() < 3 || v.get<std::int64_t>() > 1000)
+        r.fail("/minimize/max_evaluations", "must be a whole number from 3 to 1000");
+      z.max_evaluations = v.get<std::size_t>();
+    }
+    s.minimize = z;
+  }
   if (s.runs() > 100000000) r.fail("", "has " + std::to_string(s.runs()) + " runs (limit 10^8)");
 
   // Every key and value against the graph: the graph with `set`, then each axis value (the
@@ -293,6 +337,23 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
       add_columns(*check_build(g, registry, file, value_pointer(a, 0, i),
                                "with " + a.keys.front() + " = " + a.values[i].front().dump()));
     }
+  if (s.minimize) {
+    Minimize& z = *s.minimize;
+    const std::string at = "/minimize/over/" + token(z.key);
+    for (std::size_t b = 0; b < 2; ++b) {
+      GraphSpec g = first;
+      const double v = b ? z.hi : z.lo;
+      apply(g, z.key, json(v), registry, file, at + "/" + std::to_string(b));
+      add_columns(*check_build(g, registry, file, at + "/" + std::to_string(b),
+                               "with " + z.key + " = " + Params::show(v)));
+    }
+    const auto it = std::find(s.metric_columns.begin(), s.metric_columns.end(), z.metric);
+    if (it == s.metric_columns.end())
+      r.fail("/minimize/metric", "no metric '" + z.metric +
+                                     "' (metrics: " + join(s.metric_columns) + ")" +
+                                     did_you_mean(z.metric, s.metric_columns));
+    z.metric_index = static_cast<std::size_t>(it - s.metric_columns.begin());
+  }
   for (std::size_t k = 0; k < s.seeds.size(); ++k) {
     GraphSpec g = s.graph;
     const std::string at = "/seeds/" + std::to_string(k);

@@ -9,11 +9,14 @@
 #include <cstring>
 #include <fstream>
 #include <limits>
+#include <map>
 #include <mutex>
+#include <optional>
 #include <thread>
 
 #include <dragonbox/dragonbox_to_chars.h>
 #include <boost/math/distributions/students_t.hpp>
+#include <boost/math/tools/minima.hpp>
 
 #include "blockflow/file_descriptor.hpp"
 #include "blockflow/study.hpp"
@@ -145,6 +148,12 @@ class RowLog {
   FileDescriptor fd_;
 };
 
+/// What one run is: its index, its point and replicate, and with minimize the value tried.
+struct Plan {
+  std::size_t run = 0, point = 0, replicate = 0;
+  json over;
+};
+
 class Runner {
  public:
   Runner(const StudySpec& s, const Registry& registry, const StudyOptions& o)
@@ -153,19 +162,24 @@ class Runner {
         o_(o),
         graph_(s.keep_outputs ? s.graph : without_sinks(s.graph, s.sinks)) {}
 
-  /// Run `run`; false when the study was stopped while it ran (then it is not a result).
-  bool run(std::size_t run, RunResult& r) const {
+  /// Runs `plan`; false when the study was stopped while it ran (then it is not a result).
+  bool run(const Plan& plan, RunResult& r) const {
     const auto t0 = std::chrono::steady_clock::now();
-    r = RunResult{.run = run, .metrics = std::vector<double>(s_.metric_columns.size(), kNaN)};
+    r = RunResult{.run = plan.run,
+                  .point = plan.point,
+                  .replicate = plan.replicate,
+                  .over = plan.over,
+                  .metrics = std::vector<double>(s_.metric_columns.size(), kNaN)};
     try {
       GraphSpec g = graph_;
-      for (const auto& [key, value] : s_.point(run / static_cast<std::size_t>(s_.replicates)))
+      for (const auto& [key, value] : s_.point(plan.point))
         apply_override(g, key + "=" + value.dump(), &registry_);
+      if (s_.minimize) apply_override(g, s_.minimize->key + "=" + plan.over.dump(), &registry_);
       for (std::size_t k = 0; k < s_.seeds.size(); ++k)
-        apply_override(g, s_.seeds[k] + "=" + std::to_string(s_.run_seed(run, k)), &registry_);
+        apply_override(g, s_.seeds[k] + "=" + std::to_string(seed(plan, k)), &registry_);
       BuildOptions build{.output_dir = o_.out_dir, .max_buffer_bytes = o_.max_buffer_bytes};
       if (s_.keep_outputs) {
-        build.output_dir = o_.out_dir / "runs" / std::to_string(run);
+        build.output_dir = o_.out_dir / "runs" / std::to_string(plan.run);
         fs::create_directories(build.output_dir);
       }
       const auto d = Diagram::build(g, registry_, build);
@@ -195,10 +209,17 @@ class Runner {
     return true;
   }
 
+  /// Seed key k of a run: the same for every value a minimisation tries at its point and
+  /// replicate (common random numbers: the values are compared on the same noise).
+  std::uint64_t seed(const Plan& plan, std::size_t k) const {
+    return s_.run_seed(plan.point * static_cast<std::size_t>(s_.replicates) + plan.replicate, k);
+  }
+
   std::vector<std::string> header() const {
     std::vector<std::string> h = {"run", "point", "replicate"};
     for (const std::string& k : s_.varied_keys())
       h.push_back(field(k));
+    if (s_.minimize) h.push_back(field(s_.minimize->key));
     for (const std::string& k : s_.seeds)
       h.push_back(field(k));
     h.insert(h.end(), {"status", "steps"});
@@ -209,13 +230,13 @@ class Runner {
   }
 
   std::string row(const RunResult& r) const {
-    const auto reps = static_cast<std::size_t>(s_.replicates);
-    std::vector<std::string> f = {std::to_string(r.run), std::to_string(r.run / reps),
-                                  std::to_string(r.run % reps)};
-    for (const auto& [key, value] : s_.point(r.run / reps))
+    std::vector<std::string> f = {std::to_string(r.run), std::to_string(r.point),
+                                  std::to_string(r.replicate)};
+    for (const auto& [key, value] : s_.point(r.point))
       f.push_back(value_field(value));
+    if (s_.minimize) f.push_back(value_field(r.over));
     for (std::size_t k = 0; k < s_.seeds.size(); ++k)
-      f.push_back(std::to_string(s_.run_seed(r.run, k)));
+      f.push_back(std::to_string(seed({.point = r.point, .replicate = r.replicate}, k)));
     f.insert(f.end(), {r.status, std::to_string(r.steps)});
     for (const double m : r.metrics)
       f.push_back(number(m));
@@ -223,68 +244,67 @@ class Runner {
     return csv_line(f);
   }
 
-  /// The runs of an earlier runs.csv.partial of this study, by run index, and the text to keep:
-  /// its header and every complete row that this study writes exactly so (a row of another
-  /// study, or one cut short by a kill, is left to run again).
-  std::string resume(const fs::path& file, std::vector<RunResult>& runs,
-                     std::vector<char>& done) const {
-    const std::string header = csv_line(this->header());
+  /// The rows of an earlier runs.csv.partial of this study, by run index, to use again where
+  /// this study writes exactly the same row for that run (a row of a changed study, or one cut
+  /// short by a kill, runs again).
+  std::map<std::size_t, std::pair<std::string, RunResult>> earlier(const fs::path& file) const {
+    std::map<std::size_t, std::pair<std::string, RunResult>> rows;
     std::ifstream in(file, std::ios::binary);
-    if (!in) return header;
+    if (!in) return rows;
     std::string line;
-    if (!std::getline(in, line) || line + "\n" != header)
+    if (!std::getline(in, line) || line + "\n" != csv_line(header()))
       throw GraphError(file.string(), "",
                        "is not from this study (its columns differ): remove it, or run without "
                        "--resume");
-    std::string kept = header;
+    const std::size_t metrics = s_.metric_columns.size();
     while (std::getline(in, line)) {
       if (in.eof()) break;  // no line break: a row cut short
       const std::vector<std::string> f = split_csv(line);
-      const std::size_t metrics = s_.metric_columns.size();
-      if (f.size() < metrics + 4) continue;
+      if (f.size() < metrics + 6) continue;
+      RunResult r;
       char* end = nullptr;
-      const unsigned long long run = std::strtoull(f[0].c_str(), &end, 10);
-      if (f[0].empty() || *end || run >= runs.size() || done[run]) continue;
+      r.run = std::strtoull(f[0].c_str(), &end, 10);
+      if (f[0].empty() || *end) continue;
+      r.point = std::strtoull(f[1].c_str(), nullptr, 10);
+      r.replicate = std::strtoull(f[2].c_str(), nullptr, 10);
+      if (s_.minimize)
+        r.over = std::strtod(f[f.size() - metrics - 4 - s_.seeds.size()].c_str(), nullptr);
       const std::size_t at = f.size() - metrics - 3;  // status, steps, metrics, error
-      RunResult r{.run = run, .status = f[at]};
+      r.status = f[at];
       r.steps = std::strtoll(f[at + 1].c_str(), nullptr, 10);
       for (std::size_t m = 0; m < metrics; ++m) {
         const std::string& cell = f[at + 2 + m];
         r.metrics.push_back(cell.empty() ? kNaN : std::strtod(cell.c_str(), nullptr));
       }
       r.error = f.back();
-      if (row(r) != line + "\n") continue;  // not what this study writes for that run
-      kept += line + "\n";
-      runs[run] = std::move(r);
-      done[run] = 1;
+      rows.emplace(r.run, std::pair{line + "\n", std::move(r)});
     }
-    return kept;
+    return rows;
   }
 
-  std::string summary(const std::vector<RunResult>& runs) const {
+  /// summary.csv: one row per point (with minimize, per value tried at a point, in run order),
+  /// the statistics over the replicates of `groups`, each a list of runs.
+  std::string summary(const std::vector<std::vector<const RunResult*>>& groups) const {
     std::vector<std::string> h;
     for (const std::string& k : s_.varied_keys())
       h.push_back(field(k));
+    if (s_.minimize) h.push_back(field(s_.minimize->key));
     h.push_back("n");
     for (const std::string& m : s_.metric_columns)
       for (const char* stat : {".mean", ".std", ".ci95_low", ".ci95_high"})
         h.push_back(field(m + stat));
     std::string text = csv_line(h);
-    const auto reps = static_cast<std::size_t>(s_.replicates);
-    for (std::size_t p = 0; p < s_.points(); ++p) {
+    for (const auto& group : groups) {
       std::vector<std::string> f;
-      for (const auto& [key, value] : s_.point(p))
+      for (const auto& [key, value] : s_.point(group.front()->point))
         f.push_back(value_field(value));
+      if (s_.minimize) f.push_back(value_field(group.front()->over));
       std::size_t ok = 0;
-      for (std::size_t i = p * reps; i < (p + 1) * reps; ++i)
-        ok += runs[i].status == "ok";
+      for (const RunResult* r : group)
+        ok += r->status == "ok";
       f.push_back(std::to_string(ok));
       for (std::size_t m = 0; m < s_.metric_columns.size(); ++m) {
-        std::vector<double> values;
-        for (std::size_t i = p * reps; i < (p + 1) * reps; ++i)
-          if (runs[i].status == "ok" && std::isfinite(runs[i].metrics[m]))
-            values.push_back(runs[i].metrics[m]);
-        const Statistics st = statistics(values);
+        const Statistics st = statistics(values(group, m));
         const bool spread = st.n >= 2;
         f.push_back(st.n ? number(st.mean) : "");
         f.push_back(spread ? number(st.std) : "");
@@ -294,6 +314,14 @@ class Runner {
       text += csv_line(f);
     }
     return text;
+  }
+
+  /// Metric m of the runs of `group` that completed with a finite value.
+  static std::vector<double> values(const std::vector<const RunResult*>& group, std::size_t m) {
+    std::vector<double> v;
+    for (const RunResult* r : group)
+      if (r->status == "ok" && std::isfinite(r->metrics[m])) v.push_back(r->metrics[m]);
+    return v;
   }
 
  private:
@@ -334,54 +362,106 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
   fs::create_directories(o.out_dir);
   const Runner runner(s, registry, o);
   StudyResult result;
-  const std::size_t total = s.runs();
-  std::vector<RunResult> runs(total);
-  std::vector<char> done(total, 0);
   const fs::path partial = o.out_dir / "runs.csv.partial";
-  const std::string kept =
-      o.resume ? runner.resume(partial, runs, done) : csv_line(runner.header());
-  result.resumed = static_cast<std::size_t>(std::count(done.begin(), done.end(), 1));
-  RowLog log(partial, kept);
-  std::vector<std::size_t> todo;  // the runs not done yet, in order
-  for (std::size_t i = 0; i < total; ++i)
-    if (!done[i]) todo.push_back(i);
+  auto earlier = o.resume ? runner.earlier(partial)
+                          : std::map<std::size_t, std::pair<std::string, RunResult>>();
+  RowLog log(partial, csv_line(runner.header()));
+  const auto reps = static_cast<std::size_t>(s.replicates);
 
-  std::mutex mutex;  // guards runs, done, log, progress and the counts
-  std::atomic<std::size_t> next{0};
+  std::mutex mutex;  // guards results, earlier, log, progress and the counts
+  std::map<std::size_t, RunResult> results;  // by run index
   std::atomic<bool> stopped{false};
-  Progress progress{.done = result.resumed, .total = total};
+  Progress progress{.total = s.minimize ? s.points() * reps : s.runs()};
   std::exception_ptr failure;
-  auto work = [&] {
-    for (std::size_t n; !stopped && (n = next++) < todo.size();) {
-      const std::size_t i = todo[n];
-      if (o.stop && o.stop->load()) {
-        stopped = true;
-        break;
-      }
-      RunResult r;
-      if (!runner.run(i, r)) {
-        stopped = true;
-        break;
-      }
-      const std::string row = runner.row(r);
+  // Runs `plan` (or takes its row of an earlier study), logs it; false when stopped.
+  auto one = [&](const Plan& plan, RunResult& r) {
+    bool reused = false;
+    {
       const std::lock_guard lock(mutex);
-      try {
-        log.append(row);
-      } catch (...) {
-        if (!failure) failure = std::current_exception();
-        stopped = true;
+      if (const auto it = earlier.find(plan.run); it != earlier.end()) {
+        RunResult candidate = it->second.second;
+        candidate.over = plan.over;
+        if (runner.row(candidate) == it->second.first) {
+          r = std::move(candidate);
+          reused = true;
+          ++result.resumed;
+        }
+        earlier.erase(it);
       }
-      ++progress.done;
-      progress.failed += r.status != "ok";
-      progress.seconds =
-          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      runs[i] = std::move(r);
-      done[i] = 1;
-      if (o.progress) o.progress(progress);
+    }
+    if (!reused && (stopped || (o.stop && o.stop->load()) || !runner.run(plan, r))) {
+      stopped = true;
+      return false;
+    }
+    const std::string row = runner.row(r);
+    const std::lock_guard lock(mutex);
+    try {
+      log.append(row);
+    } catch (...) {
+      if (!failure) failure = std::current_exception();
+      stopped = true;
+    }
+    ++progress.done;
+    progress.failed += r.status != "ok";
+    progress.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    results[r.run] = r;
+    if (o.progress) o.progress(progress);
+    return !stopped.load();
+  };
+
+  // A grid study: every run, in any order. With minimize, every point: Brent's method over the
+  // key, each value tried being the mean of the metric over the replicates.
+  const std::size_t tasks = s.minimize ? s.points() : s.runs();
+  std::vector<std::optional<MinimizeResult>> minima(s.minimize ? s.points() : 0);
+  std::atomic<std::size_t> next{0};
+  auto work = [&] {
+    for (std::size_t i; !stopped && (i = next++) < tasks;) {
+      if (!s.minimize) {
+        RunResult r;
+        one({.run = i, .point = i / reps, .replicate = i % reps}, r);
+        continue;
+      }
+      const Minimize& z = *s.minimize;
+      std::size_t evaluations = 0;
+      bool complete = true;
+      // The search runs on t in [0, 1] across the interval (of log10 of the key for log).
+      const double a = z.log ? std::log10(z.lo) : z.lo, b = z.log ? std::log10(z.hi) : z.hi;
+      auto value = [&](double t) {
+        const double u = t <= 0 ? a : t >= 1 ? b : a + t * (b - a);
+        return z.log ? std::pow(10.0, u) : u;
+      };
+      auto f = [&](double t) {
+        if (!complete || evaluations == z.max_evaluations) {
+          complete = false;
+          return std::numeric_limits<double>::max();
+        }
+        const std::size_t e = evaluations++;
+        std::vector<RunResult> runs(reps);
+        std::vector<const RunResult*> group;
+        for (std::size_t r = 0; r < reps && complete; ++r) {
+          complete = one({.run = (i * z.max_evaluations + e) * reps + r,
+                          .point = i,
+                          .replicate = r,
+                          .over = value(t)},
+                         runs[r]);
+          group.push_back(&runs[r]);
+        }
+        const std::vector<double> v = Runner::values(group, z.metric_index);
+        if (!complete || v.empty()) return std::numeric_limits<double>::max();
+        return statistics(v).mean;
+      };
+      // Brent's tolerance is relative to the argument: on [1, 2] it is about tol of the interval.
+      const int bits = static_cast<int>(std::ceil(1 - std::log2(z.tol)));
+      std::uintmax_t iterations = z.max_evaluations;
+      const auto [t, fmin] = boost::math::tools::brent_find_minima(
+          [&](double x) { return f(x - 1); }, 1.0, 2.0, bits, iterations);
+      if (!complete) continue;
+      minima[i] = MinimizeResult{
+          .point = i, .argmin = value(t - 1), .minimum = fmin, .evaluations = evaluations};
     }
   };
   const std::size_t jobs = std::max<std::size_t>(
-      1, std::min<std::size_t>(o.jobs ? o.jobs : std::thread::hardware_concurrency(), todo.size()));
+      1, std::min<std::size_t>(o.jobs ? o.jobs : std::thread::hardware_concurrency(), tasks));
   std::vector<std::thread> threads;
   for (std::size_t j = 1; j < jobs; ++j)
     threads.emplace_back(work);
@@ -391,21 +471,56 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
   if (failure) std::rethrow_exception(failure);
 
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  result.interrupted = std::find(done.begin(), done.end(), 0) != done.end();
-  for (std::size_t i = 0; i < total; ++i)
-    if (done[i]) {
-      result.failed += runs[i].status != "ok";
-      result.runs.push_back(runs[i]);
-    }
+  for (auto& [run, r] : results) {
+    result.failed += r.status != "ok";
+    result.runs.push_back(r);
+  }
+  result.interrupted = s.minimize ? std::any_of(minima.begin(), minima.end(),
+                                                [](const auto& m) { return !m.has_value(); })
+                                  : result.runs.size() != s.runs();
   if (result.interrupted) return result;  // runs.csv.partial keeps every finished run
+  for (const auto& m : minima)
+    result.minima.push_back(*m);
 
   // Complete: the files in run order, so that they are the same however the runs were spread.
   std::string table = csv_line(runner.header());
-  for (const RunResult& r : runs)
+  std::vector<std::vector<const RunResult*>> groups;
+  for (const RunResult& r : result.runs) {
     table += runner.row(r);
+    if (groups.empty() || groups.back().front()->run / reps != r.run / reps) groups.emplace_back();
+    groups.back().push_back(&r);
+  }
   // (runs.csv.partial, the log, is replaced by the sorted table, then renamed into place.)
   result.files.push_back(write_file(o.out_dir, "runs.csv", table));
-  result.files.push_back(write_file(o.out_dir, "summary.csv", runner.summary(runs)));
+  result.files.push_back(write_file(o.out_dir, "summary.csv", runner.summary(groups)));
+  json minimize = nullptr;
+  if (s.minimize) {
+    const Minimize& z = *s.minimize;
+    std::vector<std::string> h;
+    for (const std::string& k : s.varied_keys())
+      h.push_back(field(k));
+    h.insert(h.end(), {field(z.key + ".argmin"), field(z.metric + ".minimum"), "evaluations"});
+    std::string text = csv_line(h);
+    minimize = {{"metric", z.metric},     {"key", z.key},
+                {"bounds", {z.lo, z.hi}}, {"scale", z.log ? "log" : "linear"},
+                {"tol", z.tol},           {"points", json::array()}};
+    for (const MinimizeResult& m : result.minima) {
+      std::vector<std::string> f;
+      json keys = json::object();
+      for (const auto& [key, value] : s.point(m.point)) {
+        f.push_back(value_field(value));
+        keys[key] = value;
+      }
+      f.insert(f.end(), {number(m.argmin), number(m.minimum), std::to_string(m.evaluations)});
+      text += csv_line(f);
+      minimize["points"].push_back({{"point", m.point},
+                                    {"keys", keys},
+                                    {"argmin", m.argmin},
+                                    {"minimum", m.minimum},
+                                    {"evaluations", m.evaluations}});
+    }
+    result.files.push_back(write_file(o.out_dir, "minimize.csv", text));
+  }
 
   json axes = json::array();
   for (const Axis& a : s.axes) {
@@ -415,7 +530,7 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
     axes.push_back({{"keys", a.keys}, {"values", values}});
   }
   json failures = json::array(), seconds = json::array();
-  for (const RunResult& r : runs) {
+  for (const RunResult& r : result.runs) {
     seconds.push_back(r.seconds);
     if (r.status != "ok")
       failures.push_back({{"run", r.run}, {"status", r.status}, {"error", r.error}});
@@ -431,9 +546,10 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
                        {"seeds", s.seeds},
                        {"sinks_left_out", s.keep_outputs ? json::array() : json(s.sinks)},
                        {"points", s.points()},
-                       {"runs", total},
+                       {"runs", result.runs.size()},
                        {"failed", result.failed},
                        {"failures", failures},
+                       {"minimize", minimize},
                        {"jobs", jobs},
                        {"seconds", result.seconds},
                        {"run_seconds", seconds}};

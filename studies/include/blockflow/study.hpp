@@ -15,6 +15,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -36,6 +37,18 @@ struct Axis {
 /// An override of one run: a key and its JSON value.
 using Override = std::pair<std::string, json>;
 
+/// Tuning: at each point, a 1-D bounded minimisation (Brent's method) of a metric's mean over
+/// the replicates, over one more key.
+struct Minimize {
+  std::string metric;  ///< one of StudySpec::metric_columns
+  std::size_t metric_index = 0;
+  std::string key;        ///< the key minimised over
+  double lo = 0, hi = 0;  ///< its bounds
+  bool log = false;       ///< search in log10 of the key
+  double tol = 0.01;      ///< the argument's tolerance, a fraction of the (log) interval
+  std::size_t max_evaluations = 100;
+};
+
 /// A parsed and checked study file.
 struct StudySpec {
   std::string file;        ///< the study file, for messages
@@ -52,9 +65,16 @@ struct StudySpec {
   std::vector<std::string> sinks;
   /// One column per metric, "<metrics id>.<estimate column>.<statistic>", in the graph's order.
   std::vector<std::string> metric_columns;
+  std::optional<Minimize> minimize;
 
   std::size_t points() const;
-  std::size_t runs() const { return points() * static_cast<std::size_t>(replicates); }
+  /// The runs of a grid study; with `minimize`, the most it may take (every point using
+  /// max_evaluations): run (p max_evaluations + e) replicates + r is replicate r of
+  /// evaluation e at point p.
+  std::size_t runs() const {
+    return points() * static_cast<std::size_t>(replicates) *
+           (minimize ? minimize->max_evaluations : 1);
+  }
   /// The varied keys, in the order of runs.csv's columns.
   std::vector<std::string> varied_keys() const;
   /// The overrides of point `p` (0 <= p < points()), one per varied key; the last axis varies
@@ -76,6 +96,8 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
 /// What happened to one run.
 struct RunResult {
   std::size_t run = 0;
+  std::size_t point = 0, replicate = 0;
+  json over;                    ///< with minimize: the value of the key minimised over
   std::string status;           ///< "ok", "failed" or "diverged"
   std::int64_t steps = 0;       ///< major steps taken
   std::vector<double> metrics;  ///< one per StudySpec::metric_columns; NaN where none
@@ -105,11 +127,19 @@ struct StudyOptions {
   std::function<void(const Progress&)> progress;  ///< after each run, from the finishing thread
 };
 
+/// The result of the minimisation at one point.
+struct MinimizeResult {
+  std::size_t point = 0;
+  double argmin = 0, minimum = 0;
+  std::size_t evaluations = 0;
+};
+
 struct StudyResult {
-  std::vector<RunResult> runs;  ///< by run index; those not run when interrupted are missing
-  std::size_t failed = 0;       ///< runs not ok
-  bool interrupted = false;     ///< stopped before every run was done (files left .partial)
-  std::size_t resumed = 0;      ///< runs taken from an earlier runs.csv.partial
+  std::vector<RunResult> runs;         ///< by run index; those not run when interrupted are missing
+  std::vector<MinimizeResult> minima;  ///< with minimize: one per point
+  std::size_t failed = 0;              ///< runs not ok
+  bool interrupted = false;            ///< stopped before every run was done (files left .partial)
+  std::size_t resumed = 0;             ///< runs taken from an earlier runs.csv.partial
   double seconds = 0;
   std::vector<std::filesystem::path> files;  ///< written, complete
 };
