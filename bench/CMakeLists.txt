@@ -8,11 +8,12 @@ find_package(benchmark REQUIRED)
 function(blockflow_add_benchmark name)
   cmake_parse_arguments(ARG "" "" "SOURCES" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
-  target_link_libraries(${name} PRIVATE blockflow::runtime blockflow::blocks benchmark::benchmark
-                        blockflow_warnings)
+  target_link_libraries(${name} PRIVATE blockflow::runtime blockflow::blocks blockflow::studies
+                        benchmark::benchmark blockflow_warnings)
   # Benchmarks are always optimised, whatever the tree's build type (asserts stay as configured).
   target_compile_options(${name} PRIVATE $<$<NOT:$<CONFIG:Release>>:-O2>)
-  target_compile_definitions(${name} PRIVATE BLOCKFLOW_EXE="$<TARGET_FILE:blockflow>")
+  target_compile_definitions(${name} PRIVATE BLOCKFLOW_EXE="$<TARGET_FILE:blockflow>"
+                             BLOCKFLOW_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   add_dependencies(${name} blockflow high_gain_differentiator two_step_differentiator
                    bench_leaky_integrator)
   target_compile_definitions(${name} PRIVATE
@@ -33,6 +34,7 @@ blockflow_add_benchmark(blockflow_bench SOURCES
   bench_paper.cpp
   bench_scaling.cpp
   bench_system.cpp
+  bench_study.cpp
 )
 
 if(BLOCKFLOW_BUILD_TESTS)

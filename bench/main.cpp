@@ -229,6 +229,7 @@ int main(int argc, char** argv) {
     bb::register_paper_benchmarks();
     bb::register_scaling_benchmarks();
     bb::register_system_benchmarks();
+    bb::register_study_benchmarks();
   } catch (const std::exception& e) {
     std::cerr << "blockflow_bench: setting up failed: " << e.what() << "\n";
     return 1;

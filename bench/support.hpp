@@ -101,5 +101,6 @@ void register_block_benchmarks();
 void register_paper_benchmarks();
 void register_scaling_benchmarks();
 void register_system_benchmarks();
+void register_study_benchmarks();
 
 }  // namespace blockflow::bench

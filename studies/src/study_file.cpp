@@ -88,7 +88,30 @@ std::unique_ptr<Diagram> check_build(const GraphSpec& spec, const Registry& regi
   }
 }
 
+/// The graph without the blocks that record (and their connections and plots).
+GraphSpec without_sinks(GraphSpec g, const std::vector<std::string>& sinks) {
+  if (sinks.empty()) return g;
+  json& blocks = g.doc["blocks"];
+  for (const std::string& id : sinks)
+    blocks.erase(id);
+  json kept = json::array();
+  for (const json& c : g.doc.value("connections", json::array())) {
+    const std::string to = c.value("to", "");
+    const bool into_sink = std::any_of(sinks.begin(), sinks.end(), [&](const std::string& id) {
+      return to.size() > id.size() && to.compare(0, id.size(), id) == 0 && to[id.size()] == '.';
+    });
+    if (!into_sink) kept.push_back(c);
+  }
+  g.doc["connections"] = std::move(kept);
+  g.doc.erase("plots");
+  return g;
+}
+
 }  // namespace
+
+GraphSpec StudySpec::run_graph() const {
+  return keep_outputs ? graph : without_sinks(graph, sinks);
+}
 
 std::size_t StudySpec::points() const {
   std::size_t n = 1;

@@ -86,25 +86,6 @@ std::vector<std::string> split_csv(const std::string& line) {
   return out;
 }
 
-/// The graph without the blocks that record (and their connections and plots).
-GraphSpec without_sinks(GraphSpec g, const std::vector<std::string>& sinks) {
-  if (sinks.empty()) return g;
-  json& blocks = g.doc["blocks"];
-  for (const std::string& id : sinks)
-    blocks.erase(id);
-  json kept = json::array();
-  for (const json& c : g.doc.value("connections", json::array())) {
-    const std::string to = c.value("to", "");
-    const bool into_sink = std::any_of(sinks.begin(), sinks.end(), [&](const std::string& id) {
-      return to.size() > id.size() && to.compare(0, id.size(), id) == 0 && to[id.size()] == '.';
-    });
-    if (!into_sink) kept.push_back(c);
-  }
-  g.doc["connections"] = std::move(kept);
-  g.doc.erase("plots");
-  return g;
-}
-
 /// Writes `text` to `<dir>/<name>.partial` and renames it to `<dir>/<name>`.
 fs::path write_file(const fs::path& dir, const std::string& name, const std::string& text) {
   const fs::path file = dir / name, tmp = dir / (name + ".partial");
@@ -160,7 +141,7 @@ class Runner {
       : s_(s),
         registry_(registry),
         o_(o),
-        graph_(s.keep_outputs ? s.graph : without_sinks(s.graph, s.sinks)) {}
+        graph_(s.run_graph()) {}
 
   /// Runs `plan`; false when the study was stopped while it ran (then it is not a result).
   bool run(const Plan& plan, RunResult& r) const {

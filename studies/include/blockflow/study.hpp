@@ -67,6 +67,8 @@ struct StudySpec {
   std::vector<std::string> metric_columns;
   std::optional<Minimize> minimize;
 
+  /// The graph as every run starts from it: without the sinks, unless keep_outputs.
+  GraphSpec run_graph() const;
   std::size_t points() const;
   /// The runs of a grid study; with `minimize`, the most it may take (every point using
   /// max_evaluations): run (p max_evaluations + e) replicates + r is replicate r of

@@ -1,0 +1,149 @@
+// Studies (studies/): what a run costs inside a study against the same run of a prebuilt
+// diagram, the runs/s of 2 threads against 1, and a study of 64 runs against 64 `blockflow run`
+// processes. The graph is the paper's section 4.2 diagram (graphs/paper/two_step_fig4-6.json,
+// its csv_sink left out as a study leaves it out) at dt = 1e-3.
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <fstream>
+
+#include "blockflow/study.hpp"
+#include "support.hpp"
+
+namespace blockflow::bench {
+namespace {
+
+namespace fs = std::filesystem;
+
+double t_end() {
+  return options().smoke ? 0.6 : 20;
+}
+std::size_t runs_of_many() {
+  return options().smoke ? 4 : 64;
+}
+
+/// A folder with the study: the paper graph at dt = 1e-3 and `t_end`, `runs` replicates.
+fs::path write_study(const std::string& name, double end, std::size_t runs) {
+  const fs::path dir = scratch_dir() / name;
+  fs::create_directories(dir);
+  const json study = {
+      {"format", study::kStudyFormat},
+      {"graph", (fs::path(BLOCKFLOW_SOURCE_DIR) / "graphs/paper/two_step_fig4-6.json").string()},
+      {"set", {{"simulation.dt", 0.001}, {"simulation.t_end", end}, {"metrics.t_from", end / 2}}},
+      {"replicates", runs}};
+  std::ofstream(dir / "study.json") << study.dump();
+  return dir / "study.json";
+}
+
+void run_overhead() {
+  // A run of a study (its overrides, the build from the parsed graph, the run, its metrics
+  // collected and its row written; the study's three files shared by its 16 runs) against
+  // Diagram::run of the same graph built once.
+  register_benchmark("study/paper run, prebuilt diagram", [](benchmark::State& state) {
+    const study::StudySpec s = study::load_study(write_study("prebuilt", t_end(), 1), registry());
+    auto d = Diagram::build(s.run_graph(), registry(), {.output_dir = scratch_dir()});
+    run_loop(state, *d);
+  })->Unit(benchmark::kMillisecond);
+  register_benchmark("study/paper run, a run of a 16-run study", [](benchmark::State& state) {
+    const study::StudySpec s = study::load_study(write_study("one", t_end(), 16), registry());
+    for (auto _ : state) {
+      const study::StudyResult r =
+          study::run_study(s, registry(), {.jobs = 1, .out_dir = scratch_dir() / "one/out"});
+      if (r.failed) state.SkipWithError("the run failed");
+    }
+  })->Unit(benchmark::kMillisecond);
+  const double steps = t_end() / 0.001;
+  add_row({.name = "study/paper run, prebuilt diagram", .work = steps, .unit = "ns/step"});
+  add_row({.name = "study/paper run, a run of a 16-run study",
+           .baseline = "study/paper run, prebuilt diagram",
+           .work = 16 * steps,
+           .unit = "ns/step",
+           .target = "ratio <= 1.05",
+           .met = [](double, double ratio) { return ratio <= 1.05; }});
+}
+
+/// Runs `exe args...` and waits; throws unless it exits 0.
+void spawn(const std::vector<std::string>& args) {
+  std::vector<const char*> argv;
+  for (const std::string& a : args)
+    argv.push_back(a.c_str());
+  argv.push_back(nullptr);
+  const pid_t pid = fork();
+  if (pid < 0) throw Error("fork failed");
+  if (pid == 0) {
+    execv(argv[0], const_cast<char* const*>(argv.data()));
+    _exit(127);
+  }
+  int status = 0;
+  if (waitpid(pid, &status, 0) != pid || !WIFEXITED(status) || WEXITSTATUS(status) != 0)
+    throw Error("child " + args[0] + " failed");
+}
+
+void many_runs() {
+  // Shorter runs, so that 64 of them take a fraction of a second; wall clock, since the point is
+  // how long the study takes.
+  const double end = options().smoke ? 0.6 : 5;
+  const std::size_t n = runs_of_many();
+  for (const std::size_t jobs : {1, 2}) {
+    const std::string name = "study/" + std::to_string(n) + " paper runs, " + std::to_string(jobs) +
+                             (jobs == 1 ? " thread" : " threads");
+    benchmark::RegisterBenchmark(
+        name.c_str(),
+        [=](benchmark::State& state) {
+          const study::StudySpec s =
+              study::load_study(write_study("many" + std::to_string(jobs), end, n), registry());
+          for (auto _ : state)
+            study::run_study(
+                s, registry(),
+                {.jobs = jobs, .out_dir = scratch_dir() / ("many" + std::to_string(jobs)) / "out"});
+        })
+        ->Unit(benchmark::kMillisecond)
+        ->UseRealTime();
+  }
+  const std::string processes = "study/" + std::to_string(n) + " blockflow run processes";
+  benchmark::RegisterBenchmark(processes.c_str(),
+                               [=](benchmark::State& state) {
+                                 // The shell loop a study replaces: one process per run, each
+                                 // loading the plugins, parsing the graph and writing its
+                                 // metrics.json; the graph's csv_sink is left out as in the study.
+                                 const study::StudySpec s = study::load_study(
+                                     write_study("processes", end, 1), registry());
+                                 const GraphSpec g = s.run_graph();
+                                 const fs::path file = scratch_dir() / "processes" / "graph.json";
+                                 std::ofstream(file) << g.doc.dump();
+                                 for (auto _ : state)
+                                   for (std::size_t i = 0; i < n; ++i)
+                                     spawn({BLOCKFLOW_EXE, "run", file.string(), "-q", "--out",
+                                            (scratch_dir() / "processes" / "out").string()});
+                               })
+      ->Unit(benchmark::kMillisecond)
+      ->UseRealTime();
+  const std::string one = "study/" + std::to_string(n) + " paper runs, 1 thread";
+  const std::string two = "study/" + std::to_string(n) + " paper runs, 2 threads";
+  add_row({.name = one, .clock = Clock::kWall, .figure = Figure::kMs, .unit = "ms"});
+  add_row({.name = two,
+           .baseline = one,
+           .clock = Clock::kWall,
+           .figure = Figure::kMs,
+           .unit = "ms",
+           .target = "ratio <= 0.556 (>= 1.8x the runs/s)",
+           .met = [](double, double ratio) { return ratio <= 1 / 1.8; }});
+  add_row({.name = processes, .clock = Clock::kWall, .figure = Figure::kMs, .unit = "ms"});
+  add_row({.name = two,
+           .label = "study/" + std::to_string(n) + " paper runs, 2 threads, against processes",
+           .baseline = processes,
+           .clock = Clock::kWall,
+           .figure = Figure::kMs,
+           .unit = "ms",
+           .target = "ratio <= 0.333 (>= 3x faster)",
+           .met = [](double, double ratio) { return ratio <= 1 / 3.0; }});
+}
+
+}  // namespace
+
+void register_study_benchmarks() {
+  run_overhead();
+  many_runs();
+}
+
+}  // namespace blockflow::bench
