@@ -50,6 +50,15 @@ void check_graph_plots(const Diagram& d, const std::string& graph,
 std::vector<std::filesystem::path> render_graph_plots(const Diagram& d, const std::string& graph,
                                                       const std::filesystem::path& out_dir);
 
+/// Draws the figures of a completed study (its "plots") into `out_dir`; returns the files.
+std::vector<std::filesystem::path> render_study_plots(const study::StudySpec& spec,
+                                                      const study::StudyResult& result,
+                                                      const std::filesystem::path& out_dir);
+
+/// Draws `body` (a gnuplot script without its terminal) into `out` (.png or .svg): into a
+/// .partial made by blockflow, renamed when gnuplot succeeded. @throws RunError.
+void draw_figure(const std::filesystem::path& out, const std::string& body, int width, int height);
+
 // ---- dot.cpp ----------------------------------------------------------------------------------
 
 /// Writes the diagram as Graphviz DOT: one node per block (id, type, the parameters the graph

@@ -478,6 +478,9 @@ int main(int argc, char** argv) {
       std::filesystem::create_directories(out, ec);
       if (ec)
         throw bf::RunError("cannot create output folder '" + out.string() + "': " + ec.message());
+      if (!spec.plots.empty() && bf::cli::find_gnuplot().empty())
+        throw bf::RunError("the study draws " + std::to_string(spec.plots.size()) +
+                           " figures, but " + bf::cli::why_no_gnuplot());
       const OutputLock lock(out);
       std::signal(SIGINT, on_signal);
       std::signal(SIGTERM, on_signal);
@@ -494,9 +497,20 @@ int main(int argc, char** argv) {
                bar ? std::function<void(const bf::study::Progress&)>(bf::cli::print_study_progress)
                    : nullptr});
       if (bar) std::fputs("\r\033[K", stderr);
+      std::vector<std::filesystem::path> figures;
+      std::string plot_error;
+      if (!r.interrupted && !spec.plots.empty()) {
+        try {
+          figures = bf::cli::render_study_plots(spec, r, out);
+        } catch (const std::exception& e) {
+          plot_error = bf::printable_line(e.what());
+        }
+      }
       if (study_json) {
         bf::json files = bf::json::array();
         for (const auto& f : r.files)
+          files.push_back(f.string());
+        for (const auto& f : figures)
           files.push_back(f.string());
         std::cout << dump_for_output({{"study", study_file},
                                       {"status", r.interrupted ? "interrupted"
@@ -522,6 +536,12 @@ int main(int argc, char** argv) {
                   << "\n";
         for (const auto& f : r.files)
           std::cout << "wrote " << f.string() << "\n";
+        for (const auto& f : figures)
+          std::cout << "wrote " << f.string() << "\n";
+      }
+      if (!plot_error.empty()) {
+        std::cerr << "blockflow: " << plot_error << "\n";
+        return kExitRunFailed;
       }
       if (r.interrupted) {
         std::cerr << "blockflow: study interrupted after " << r.runs.size() << " runs; they are in "

@@ -296,20 +296,9 @@ void render_plot(const PlotRequest& r) {
   const std::string ext = r.out.extension().string();
   if (ext != ".png" && ext != ".svg")
     bad(r, "/out", "the figure must end in .png or .svg, got '" + r.out.string() + "'");
-  const std::string gnuplot = find_gnuplot();
-  if (gnuplot.empty()) throw RunError("cannot draw '" + r.out.string() + "': " + why_no_gnuplot());
 
   const int n = static_cast<int>(panels.size());
-  const int width = 900, height = std::max(420, 70 + 250 * n);
-  auto partial = r.out;
-  partial += ".partial";
   std::ostringstream gp;
-  if (ext == ".png")
-    gp << "set terminal pngcairo size " << width << "," << height
-       << " noenhanced font 'sans,10' linewidth 1.5\n";
-  else
-    gp << "set terminal svg size " << width << "," << height
-       << " noenhanced font 'sans,10' linewidth 1.5 background '#ffffff'\n";
   gp << "set datafile separator ','\n"
      << "set datafile columnheaders\n"
      << "set grid\n"
@@ -338,6 +327,22 @@ void render_plot(const PlotRequest& r) {
     gp << "\n";
   }
   gp << "unset multiplot\n";
+  draw_figure(r.out, gp.str(), 900, std::max(420, 70 + 250 * n));
+}
+
+void draw_figure(const std::filesystem::path& out, const std::string& body, int width, int height) {
+  const std::string gnuplot = find_gnuplot();
+  if (gnuplot.empty()) throw RunError("cannot draw '" + out.string() + "': " + why_no_gnuplot());
+  std::ostringstream gp;
+  if (out.extension() == ".png")
+    gp << "set terminal pngcairo size " << width << "," << height
+       << " noenhanced font 'sans,10' linewidth 1.5\n";
+  else
+    gp << "set terminal svg size " << width << "," << height
+       << " noenhanced font 'sans,10' linewidth 1.5 background '#ffffff'\n";
+  gp << body;
+  auto partial = out;
+  partial += ".partial";
 
   // The figure is drawn into a .partial that blockflow made itself (never through a link left
   // at its name), then renamed into place: a link at the figure's own name is replaced, not
@@ -352,11 +357,49 @@ void render_plot(const PlotRequest& r) {
   std::error_code ec;
   if (!ok) {
     std::filesystem::remove(partial, ec);
-    throw RunError("gnuplot failed to draw '" + r.out.string() + "'" +
+    throw RunError("gnuplot failed to draw '" + out.string() + "'" +
                    (log.empty() ? std::string() : ": " + log));
   }
-  std::filesystem::rename(partial, r.out, ec);
-  if (ec) throw RunError("cannot write '" + r.out.string() + "': " + ec.message());
+  std::filesystem::rename(partial, out, ec);
+  if (ec) throw RunError("cannot write '" + out.string() + "': " + ec.message());
+}
+
+std::vector<std::filesystem::path> render_study_plots(const study::StudySpec& spec,
+                                                      const study::StudyResult& result,
+                                                      const std::filesystem::path& out_dir) {
+  static const char* palette[] = {"#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
+                                  "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"};
+  std::vector<std::filesystem::path> files;
+  for (const study::StudyPlot& plot : spec.plots) {
+    const std::vector<study::PlotLine> lines = study::plot_lines(spec, result, plot);
+    std::ostringstream gp;
+    gp << "set grid\nset key outside right top\nset bars small\n"
+       << "set title " << gp_quote(plot.title.empty() ? plot.y + " against " + plot.x : plot.title)
+       << "\nset xlabel " << gp_quote(plot.x) << "\nset ylabel "
+       << gp_quote(plot.y + " (mean, 95% interval)") << "\n";
+    if (plot.log_x) gp << "set logscale x\n";
+    if (plot.log_y) gp << "set logscale y\n";
+    // The numbers inline, as data blocks: no file names for gnuplot to read.
+    for (std::size_t l = 0; l < lines.size(); ++l) {
+      gp << "$line" << l << " << EOD\n";
+      char buf[128];
+      for (const auto& [x, mean, low, high] : lines[l].points) {
+        std::snprintf(buf, sizeof buf, "%.17g %.17g %.17g %.17g\n", x, mean, low, high);
+        gp << buf;
+      }
+      gp << "EOD\n";
+    }
+    gp << "plot ";
+    for (std::size_t l = 0; l < lines.size(); ++l)
+      gp << (l ? ", " : "") << "$line" << l
+         << " using 1:2:3:4 with yerrorlines pointtype 7 pointsize 0.6 linecolor rgb '"
+         << palette[l % std::size(palette)] << "' title " << gp_quote(lines[l].label);
+    gp << "\n";
+    const auto file = out_dir / plot.out;
+    draw_figure(file, gp.str(), 900, 560);
+    files.push_back(file);
+  }
+  return files;
 }
 
 void check_graph_plots(const Diagram& d, const std::string& graph,

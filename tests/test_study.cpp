@@ -139,7 +139,7 @@ TEST(StudyFile, TheShippedStudiesReferenceAndMeetTheStudySchema) {
     if (key == "format" || key == "graph") continue;
     json doc = {{"graph", "g.json"}};
     doc[key] = key == "set" || key == "grid"    ? json::object()
-               : key == "zip" || key == "seeds" ? json::array()
+               : key == "zip" || key == "seeds" || key == "plots" ? json::array()
                : key == "replicates"            ? json(1)
                : key == "seed"                  ? json(0)
                : key == "keep_outputs"          ? json(false)
@@ -422,6 +422,96 @@ TEST(StudyMinimize, BadTuningIsRefusedNamingItsPointer) {
       run_cli("study " + (twice.dir / "s.json").string() + " --out " + (twice.dir / "o").string());
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, testing::HasSubstr("/minimize/over/g.k: 'g.k' is varied twice"));
+}
+
+TEST(StudyPlots, DrawTheMeanWithItsIntervalPerSeries) {
+  const StudyDir d({{"grid", {{"noise.sigma", {0.001, 0.01}}, {"diff.R", {10, 30}}}},
+                    {"replicates", 3},
+                    {"seeds", {"noise.seed"}},
+                    {"plots",
+                     {{{"x", "noise.sigma"},
+                       {"y", "metrics.diff.x[1].rmse"},
+                       {"series", "diff.R"},
+                       {"log", "xy"},
+                       {"out", "rmse.png"}},
+                      {{"x", "diff.R"},
+                       {"y", "metrics.diff.x[0].bias"},
+                       {"series", "noise.sigma"},
+                       {"out", "bias.svg"}}}}});
+  const auto out = d.dir / "out";
+  const CommandResult r = run_cli("study " + d.file().string() + " --out " + out.string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, testing::HasSubstr("wrote " + (out / "rmse.png").string()));
+  EXPECT_EQ(read_file(out / "rmse.png").substr(1, 3), "PNG");
+  const std::string svg = read_file(out / "bias.svg");
+  EXPECT_THAT(svg, testing::HasSubstr("<svg"));
+  EXPECT_THAT(svg, testing::HasSubstr("noise.sigma = 0.01")) << "one line per series value";
+  // The lines hold each point's mean and interval, from the runs by hand.
+  const StudySpec s = d.load();
+  study::StudyResult result;
+  const std::string runs = read_file(out / "runs.csv");
+  const auto rmse = column(runs, "metrics.diff.x[1].rmse");
+  for (std::size_t i = 0; i < rmse.size(); ++i) {
+    study::RunResult run{.run = i, .status = "ok"};
+    run.metrics.assign(s.metric_columns.size(), std::nan(""));
+    const auto at =
+        std::find(s.metric_columns.begin(), s.metric_columns.end(), "metrics.diff.x[1].rmse");
+    run.metrics[static_cast<std::size_t>(at - s.metric_columns.begin())] =
+        std::strtod(rmse[i].c_str(), nullptr);
+    result.runs.push_back(run);
+  }
+  const auto lines = study::plot_lines(s, result, s.plots[0]);
+  ASSERT_EQ(lines.size(), 2u);
+  EXPECT_EQ(lines[0].label, "diff.R = 10");
+  ASSERT_EQ(lines[0].points.size(), 2u);
+  // Point 0 (sigma 0.001, R 10) is runs 0-2.
+  const study::Statistics st = study::statistics({std::strtod(rmse[0].c_str(), nullptr),
+                                                  std::strtod(rmse[1].c_str(), nullptr),
+                                                  std::strtod(rmse[2].c_str(), nullptr)});
+  EXPECT_EQ(lines[0].points[0], (std::array<double, 4>{0.001, st.mean, st.ci95_low, st.ci95_high}));
+}
+
+TEST(StudyPlots, BadFiguresAreRefusedBeforeAnyRun) {
+  const json grid = {{"noise.sigma", {0.001, 0.01}}, {"diff.R", {10, 30}}};
+  struct Case {
+    json plot;
+    std::string expected;
+  };
+  for (const Case& c : std::vector<Case>{
+           {{{"x", "noise.sigma"}, {"y", "metrics.diff.x[1].rmse"}, {"out", "a.png"}},
+            "/plots/0: the study also varies 'diff.R': name it as \"series\""},
+           {{{"x", "noise.sigmaa"},
+             {"y", "metrics.diff.x[1].rmse"},
+             {"series", "diff.R"},
+             {"out", "a.png"}},
+            "/plots/0/x: must be a key the study varies"},
+           {{{"x", "noise.sigma"},
+             {"y", "metrics.diff.x[1].rms"},
+             {"series", "diff.R"},
+             {"out", "a.png"}},
+            "/plots/0/y: no metric 'metrics.diff.x[1].rms'"},
+           {{{"x", "noise.sigma"},
+             {"y", "metrics.diff.x[1].rmse"},
+             {"series", "diff.R"},
+             {"out", "../a.png"}},
+            "/plots/0/out: must be a file name ending in .png or .svg"},
+           {{{"x", "noise.sigma"},
+             {"y", "metrics.diff.x[1].rmse"},
+             {"series", "diff.R"},
+             {"out", "a.png"},
+             {"log", "z"}},
+            "/plots/0/log:"},
+           {{{"x", "noise.sigma"},
+             {"y", "metrics.diff.x[1].rmse"},
+             {"series", "noise.sigma"},
+             {"out", "a.png"}},
+            "/plots/0/series: varies with x"},
+       }) {
+    SCOPED_TRACE(c.plot.dump());
+    const CommandResult r = study_cli({{"grid", grid}, {"plots", {c.plot}}});
+    EXPECT_EQ(r.status, 2);
+    EXPECT_THAT(r.err, testing::HasSubstr(c.expected));
+  }
 }
 
 }  // namespace

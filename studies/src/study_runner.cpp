@@ -138,10 +138,7 @@ struct Plan {
 class Runner {
  public:
   Runner(const StudySpec& s, const Registry& registry, const StudyOptions& o)
-      : s_(s),
-        registry_(registry),
-        o_(o),
-        graph_(s.run_graph()) {}
+      : s_(s), registry_(registry), o_(o), graph_(s.run_graph()) {}
 
   /// Runs `plan`; false when the study was stopped while it ran (then it is not a result).
   bool run(const Plan& plan, RunResult& r) const {
@@ -536,6 +533,38 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
                        {"run_seconds", seconds}};
   result.files.push_back(write_file(o.out_dir, "study.json", report.dump(2) + "\n"));
   return result;
+}
+
+std::vector<PlotLine> plot_lines(const StudySpec& s, const StudyResult& result,
+                                 const StudyPlot& plot) {
+  const auto reps = static_cast<std::size_t>(s.replicates);
+  const auto metric =
+      static_cast<std::size_t>(std::find(s.metric_columns.begin(), s.metric_columns.end(), plot.y) -
+                               s.metric_columns.begin());
+  std::vector<std::vector<const RunResult*>> by_point(s.points());
+  for (const RunResult& r : result.runs)
+    by_point[r.run / reps].push_back(&r);
+  std::vector<PlotLine> lines;
+  std::map<std::string, std::size_t> line_of;  // the series value's JSON -> its line
+  for (std::size_t p = 0; p < s.points(); ++p) {
+    double x = 0;
+    std::string series;
+    for (const auto& [key, value] : s.point(p)) {
+      if (key == plot.x) x = value.get<double>();
+      if (key == plot.series) series = value.dump();
+    }
+    const auto [it, added] = line_of.try_emplace(series, lines.size());
+    if (added)
+      lines.push_back({.label = plot.series.empty() ? plot.y : plot.series + " = " + series});
+    const Statistics st = statistics(Runner::values(by_point[p], metric));
+    if (st.n == 0) continue;
+    const bool spread = st.n >= 2;
+    lines[it->second].points.push_back(
+        {x, st.mean, spread ? st.ci95_low : st.mean, spread ? st.ci95_high : st.mean});
+  }
+  for (PlotLine& l : lines)
+    std::sort(l.points.begin(), l.points.end());
+  return lines;
 }
 
 }  // namespace blockflow::study

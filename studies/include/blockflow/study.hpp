@@ -11,6 +11,7 @@
 // runs.csv and summary.csv are byte-identical however the study ran.
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <cstdint>
 #include <filesystem>
@@ -49,6 +50,16 @@ struct Minimize {
   std::size_t max_evaluations = 100;
 };
 
+/// A figure drawn after the study: the mean of a metric against a varied key, with its 95%
+/// interval as error bars, one line per value of another key.
+struct StudyPlot {
+  std::string x, y, series;  ///< keys and a metric column; series "" for one line
+  bool log_x = false, log_y = false;
+  std::string out;      ///< .png or .svg, in the study's output folder
+  std::string title;    ///< "" : y against x
+  std::string pointer;  ///< "/plots/<i>", for messages
+};
+
 /// A parsed and checked study file.
 struct StudySpec {
   std::string file;        ///< the study file, for messages
@@ -66,6 +77,7 @@ struct StudySpec {
   /// One column per metric, "<metrics id>.<estimate column>.<statistic>", in the graph's order.
   std::vector<std::string> metric_columns;
   std::optional<Minimize> minimize;
+  std::vector<StudyPlot> plots;
 
   /// The graph as every run starts from it: without the sinks, unless keep_outputs.
   GraphSpec run_graph() const;
@@ -129,6 +141,13 @@ struct StudyOptions {
   std::function<void(const Progress&)> progress;  ///< after each run, from the finishing thread
 };
 
+/// One line of a study plot: (x, mean, ci95 low, ci95 high) by x, and its legend. Points whose
+/// metric has no value are left out; with fewer than two values the interval is the mean.
+struct PlotLine {
+  std::string label;
+  std::vector<std::array<double, 4>> points;
+};
+
 /// The result of the minimisation at one point.
 struct MinimizeResult {
   std::size_t point = 0;
@@ -152,5 +171,9 @@ struct StudyResult {
 /// a file cannot be written.
 StudyResult run_study(const StudySpec& study, const Registry& registry,
                       const StudyOptions& options = {});
+
+/// The lines of `plot` from a completed study's runs.
+std::vector<PlotLine> plot_lines(const StudySpec& study, const StudyResult& result,
+                                 const StudyPlot& plot);
 
 }  // namespace blockflow::study
