@@ -206,16 +206,20 @@ GraphSpec parse_graph(const std::string& text, const std::string& file) {
   return spec;
 }
 
-GraphSpec load_graph(const std::filesystem::path& path) {
-  if (path.empty()) throw GraphError("", "", "the graph file's name is empty");
+std::string read_document(const std::filesystem::path& path, const std::string& kind) {
+  if (path.empty()) throw GraphError("", "", "the " + kind + " file's name is empty");
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec))
-    throw GraphError(path.string(), "", "is a directory, expected a graph file");
+    throw GraphError(path.string(), "", "is a directory, expected a " + kind + " file");
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw GraphError(path.string(), "", "cannot open the graph file");
+  if (!in) throw GraphError(path.string(), "", "cannot open the " + kind + " file");
   std::ostringstream ss;
   ss << in.rdbuf();
-  return parse_graph(ss.str(), path.string());
+  return ss.str();
+}
+
+GraphSpec load_graph(const std::filesystem::path& path) {
+  return parse_graph(read_document(path, "graph"), path.string());
 }
 
 void apply_override(GraphSpec& spec, const std::string& assignment, const Registry* registry) {

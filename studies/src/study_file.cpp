@@ -461,15 +461,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
 }
 
 StudySpec load_study(const std::filesystem::path& path, const Registry& registry) {
-  if (path.empty()) throw GraphError("", "", "the study file's name is empty");
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec))
-    throw GraphError(path.string(), "", "is a directory, expected a study file");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw GraphError(path.string(), "", "cannot open the study file");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return parse_study(ss.str(), path.string(), registry);
+  return parse_study(read_document(path, "study"), path.string(), registry);
 }
 
 }  // namespace blockflow::study

@@ -34,6 +34,9 @@ struct GraphSpec {
 
 /// Parses a graph file. @throws GraphError (with line and column for malformed JSON).
 GraphSpec load_graph(const std::filesystem::path& path);
+/// The text of a document the user names (a graph or study file; `kind` says which, for the
+/// errors). @throws GraphError for an empty name, a directory or a file that cannot be read.
+std::string read_document(const std::filesystem::path& path, const std::string& kind);
 /// Parses graph text; `file` names it in errors.
 GraphSpec parse_graph(const std::string& text, const std::string& file);
 /// Applies "<block>.<param>=<json>" or "simulation.<key>=<json>" (a value that is not JSON is
