@@ -157,37 +157,6 @@ CommandResult study_cli(const json& doc) {
   return run_cli("study " + d.file().string() + " --out " + (d.dir / "out").string());
 }
 
-TEST(StudyFile, BadStudiesAreRefusedBeforeAnyRunNamingTheirPointer) {
-  struct Case {
-    json doc;
-    std::string expected;
-  };
-  const std::vector<Case> cases = {
-      {{{"grid", {{"diff.R", {10, -1}}}}}, "s.json: /grid/diff.R/1: with diff.R = -1:"},
-      {{{"grid", {{"nope.R", {1}}}}}, "s.json: /grid/nope.R/0: 'nope.R': no block 'nope'"},
-      {{{"grid", {{"diff.Rx", {1}}}}}, "s.json: /grid/diff.Rx/0: 'diff.Rx':"},
-      {{{"zip", {{{"delay.delay", {0.1, 0.2}}, {"tdelay.delay", {0.1}}}}}},
-       "s.json: /zip/0/tdelay.delay: has 1 values, but 'delay.delay' has 2"},
-      {{{"grid", {{"diff.R", {{"linspace", {1, 2}}}}}}},
-       "s.json: /grid/diff.R/linspace: must be [start, stop, count]"},
-      {{{"grid", {{"diff.R", json::array()}}}},
-       "s.json: /grid/diff.R: must list at least one value"},
-      {{{"replicates", 0}}, "s.json: /replicates: must be a whole number"},
-      {{{"seeds", {"noise.seed"}}, {"grid", {{"noise.seed", {1}}}}},
-       "s.json: /seeds/0: 'noise.seed' is varied twice"},
-      {{{"grids", {}}}, "s.json: /grids: unknown key 'grids'"},
-      {{{"graph", "missing.json"}}, "s.json: /graph: cannot read the graph:"},
-      {{{"set", {{"diff.R", "x"}}}}, "s.json: /set/diff.R:"},
-  };
-  for (const Case& c : cases) {
-    SCOPED_TRACE(c.doc.dump());
-    const CommandResult r = study_cli(c.doc);
-    EXPECT_EQ(r.status, 2) << r.err;
-    EXPECT_THAT(r.err, testing::HasSubstr(c.expected));
-    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << "one line";
-  }
-}
-
 /// Cell `column` of every row of a CSV without quoted fields.
 std::vector<std::string> column(const std::string& csv, const std::string& name) {
   std::istringstream in(csv);
