@@ -138,11 +138,11 @@ TEST(StudyFile, TheShippedStudiesReferenceAndMeetTheStudySchema) {
   for (const auto& [key, v] : properties.items()) {
     if (key == "format" || key == "graph") continue;
     json doc = {{"graph", "g.json"}};
-    doc[key] = key == "set" || key == "grid"    ? json::object()
+    doc[key] = key == "set" || key == "grid"                      ? json::object()
                : key == "zip" || key == "seeds" || key == "plots" ? json::array()
-               : key == "replicates"            ? json(1)
-               : key == "seed"                  ? json(0)
-               : key == "keep_outputs"          ? json(false)
+               : key == "replicates"                              ? json(1)
+               : key == "seed"                                    ? json(0)
+               : key == "keep_outputs"                            ? json(false)
                : key == "minimize"
                    ? json{{"metric", "metrics.diff.x[0].rmse"}, {"over", {{"diff.R", {5, 50}}}}}
                    : json("text");
