@@ -74,18 +74,28 @@ void apply(GraphSpec& spec, const std::string& key, const json& value, const Reg
   }
 }
 
-/// Builds `spec` to check it; an error names `pointer` of the study file and what the graph
-/// said.
+/// Builds `spec` to check it (a build writes nothing); an error names `pointer` of the study
+/// file and what the graph said.
 std::unique_ptr<Diagram> check_build(const GraphSpec& spec, const Registry& registry,
                                      const std::string& file, const std::string& pointer,
                                      const std::string& what) {
   try {
-    BuildOptions options;
-    options.output_dir = std::filesystem::temp_directory_path();  // nothing is written
-    return Diagram::build(spec, registry, options);
+    return Diagram::build(spec, registry, {.output_dir = std::filesystem::temp_directory_path()});
   } catch (const GraphError& e) {
     throw GraphError(file, pointer, what + ": " + e.what());
   }
+}
+
+/// Where in the study file a graph error at `at` was caused: "/set/<id>.<param>" when `at` is
+/// that parameter ("/blocks/<id>/params/<param>...") and `set` fixes it, else "/set".
+std::string set_pointer(const json& set, const std::string& at) {
+  if (at.starts_with("/blocks/"))
+    if (const auto params = at.find("/params/", 8); params != std::string::npos) {
+      const std::string param = at.substr(params + 8, at.find('/', params + 8) - params - 8);
+      const std::string key = at.substr(8, params - 8) + "." + param;
+      if (set.contains(key)) return "/set/" + token(key);
+    }
+  return "/set";
 }
 
 /// The graph without the blocks that record (and their connections and plots).
@@ -108,6 +118,15 @@ GraphSpec without_sinks(GraphSpec g, const std::vector<std::string>& sinks) {
 }
 
 }  // namespace
+
+void for_each_metric(const std::string& id, const json& report,
+                     const std::function<void(const std::string&, const json&)>& f) {
+  if (!report.is_object() || report.value("type", "") != "metrics") return;
+  for (const json& e : report.value("elements", json::array()))
+    for (const auto& [stat, v] : e.items())
+      if (stat != "estimate" && stat != "reference")
+        f(id + "." + e.value("estimate", "") + "." + stat, v);
+}
 
 GraphSpec StudySpec::run_graph() const {
   return keep_outputs ? graph : without_sinks(graph, sinks);
@@ -307,39 +326,25 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
   // other axes at their first), each seed key with a seed. A value that only fails together
   // with another axis's fails that run, which the study records and goes on.
   // A parameter of /set that the graph refuses is named by its key there.
-  std::string base_at = "/graph";
-  if (d.contains("set")) {
-    base_at = "/set";
-    try {
-      Diagram::build(s.graph, registry, {.output_dir = std::filesystem::temp_directory_path()});
-    } catch (const GraphError& e) {
-      const std::string& at = e.pointer();  // "/blocks/<id>/params/<param>..."
-      if (at.starts_with("/blocks/"))
-        if (const auto params = at.find("/params/", 8); params != std::string::npos) {
-          const std::string param = at.substr(params + 8, at.find('/', params + 8) - params - 8);
-          const std::string key = at.substr(8, params - 8) + "." + param;
-          if (d["set"].contains(key)) base_at = "/set/" + token(key);
-        }
-    }
+  std::unique_ptr<Diagram> base;
+  try {
+    base =
+        Diagram::build(s.graph, registry, {.output_dir = std::filesystem::temp_directory_path()});
+  } catch (const GraphError& e) {
+    throw GraphError(file, d.contains("set") ? set_pointer(d["set"], e.pointer()) : "/graph",
+                     std::string("the graph does not build: ") + e.what());
   }
-  const auto base = check_build(s.graph, registry, file, base_at, "the graph does not build");
   // The sinks, left out of the runs, and the metric columns, in the graph's order; a metrics
   // block that an axis configures differently adds its columns where it first has them.
   for (const std::string& id : base->schedule())
     if (!base->block(id).recorded_columns().empty()) s.sinks.push_back(id);
   auto add_columns = [&](const Diagram& dg) {
-    for (const std::string& id : dg.schedule()) {
-      const json summary = dg.block(id).summary();
-      if (!summary.is_object() || summary.value("type", "") != "metrics") continue;
-      for (const json& e : summary.value("elements", json::array()))
-        for (const auto& [stat, v] : e.items()) {
-          if (stat == "estimate" || stat == "reference") continue;
-          const std::string column = id + "." + e.value("estimate", "") + "." + stat;
-          if (std::find(s.metric_columns.begin(), s.metric_columns.end(), column) ==
-              s.metric_columns.end())
-            s.metric_columns.push_back(column);
-        }
-    }
+    for (const std::string& id : dg.schedule())
+      for_each_metric(id, dg.block(id).summary(), [&](const std::string& column, const json&) {
+        if (std::find(s.metric_columns.begin(), s.metric_columns.end(), column) ==
+            s.metric_columns.end())
+          s.metric_columns.push_back(column);
+      });
   };
   add_columns(*base);
   // Where value i of key k is written: its element of a list, or the linspace/logspace.

@@ -165,16 +165,12 @@ class Runner {
       if (summary.status == RunStatus::kInterrupted) return false;
       r.status = "ok";
       r.steps = summary.steps;
-      for (const auto& [id, report] : summary.reports) {
-        if (report.value("type", "") != "metrics") continue;
-        for (const json& e : report.value("elements", json::array()))
-          for (const auto& [stat, v] : e.items()) {
-            const std::string column = id + "." + e.value("estimate", "") + "." + stat;
-            const auto at = std::find(s_.metric_columns.begin(), s_.metric_columns.end(), column);
-            if (at != s_.metric_columns.end() && v.is_number())
-              r.metrics[static_cast<std::size_t>(at - s_.metric_columns.begin())] = v.get<double>();
-          }
-      }
+      for (const auto& [id, report] : summary.reports)
+        for_each_metric(id, report, [&](const std::string& column, const json& v) {
+          const auto at = std::find(s_.metric_columns.begin(), s_.metric_columns.end(), column);
+          if (at != s_.metric_columns.end() && v.is_number())
+            r.metrics[static_cast<std::size_t>(at - s_.metric_columns.begin())] = v.get<double>();
+        });
     } catch (const RunError& e) {
       if (o_.stop && o_.stop->load()) return false;
       r.status = std::string_view(e.what()).starts_with("diverged") ? "diverged" : "failed";
@@ -245,8 +241,6 @@ class Runner {
       if (f[0].empty() || *end) continue;
       r.point = std::strtoull(f[1].c_str(), nullptr, 10);
       r.replicate = std::strtoull(f[2].c_str(), nullptr, 10);
-      if (s_.minimize)
-        r.over = std::strtod(f[f.size() - metrics - 4 - s_.seeds.size()].c_str(), nullptr);
       const std::size_t at = f.size() - metrics - 3;  // status, steps, metrics, error
       r.status = f[at];
       r.steps = std::strtoll(f[at + 1].c_str(), nullptr, 10);
@@ -451,7 +445,7 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   for (auto& [run, r] : results) {
     result.failed += r.status != "ok";
-    result.runs.push_back(r);
+    result.runs.push_back(std::move(r));
   }
   result.interrupted = s.minimize ? std::any_of(minima.begin(), minima.end(),
                                                 [](const auto& m) { return !m.has_value(); })

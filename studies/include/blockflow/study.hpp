@@ -107,6 +107,12 @@ StudySpec load_study(const std::filesystem::path& path, const Registry& registry
 /// its folder.
 StudySpec parse_study(const std::string& text, const std::string& file, const Registry& registry);
 
+/// Calls f(column, value) for every statistic of a metrics block's report (Block::summary(),
+/// a RunSummary report): column "<id>.<estimate column>.<statistic>", as runs.csv names it.
+/// Reports of other blocks have none.
+void for_each_metric(const std::string& id, const json& report,
+                     const std::function<void(const std::string& column, const json& value)>& f);
+
 /// What happened to one run.
 struct RunResult {
   std::size_t run = 0;
