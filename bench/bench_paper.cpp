@@ -89,7 +89,7 @@ void add_pair(const std::string& type, const std::string& label) {
 /// The paper diagram's blocks (taken from a built Diagram, so configured exactly as the runtime
 /// configures them) evaluated as one OdeSystem, the way the runtime evaluates them: at each stage
 /// the delay's and the differentiator's outputs and the differentiator's derivatives; at each
-/// major step the outputs of all and the delay's update.
+/// major step the outputs of all and the delay's new input sample.
 class PaperSystem final : public OdeSystem {
  public:
   explicit PaperSystem(Diagram& d)
@@ -109,12 +109,13 @@ class PaperSystem final : public OdeSystem {
     std::fill(x.begin(), x.end(), 0.0);
     src_.initialize(t0, {});
     delay_.initialize(t0, {});
+    delay_.recorded_inputs()[0].history->clear();
     diff_.initialize(t0, x);
   }
   void major(double t, const State& x) {
     src_.outputs(t, {}, {}, Outputs(&src_out_, 1));
     stage(t, x);
-    delay_.update(t, {}, Inputs(&src_in_, 1));
+    delay_.recorded_inputs()[0].history->push(src_in_);  // as the runtime records the input
   }
 
  private:

@@ -120,5 +120,46 @@ TEST(BlockPorts, ADisagreementIsAGraphErrorAtTheBlock) {
   }
 }
 
+/// Records input u in a history of the width its parameter says (0: one never assigned).
+class Recorder : public Block {
+ public:
+  explicit Recorder(const Params& p) : width_(p.integer("history_width", 0, 8)) {}
+
+ protected:
+  void do_configure(const Configuration&) override {
+    if (width_ > 0) history_.assign(8, static_cast<std::size_t>(width_));
+    record_input(0, history_);
+  }
+
+ private:
+  std::int64_t width_;
+  InputHistory history_;
+};
+
+TEST(BlockRecordedInputs, AHistoryThatDoesNotFitTheInputIsRefused) {
+  const Registry reg =
+      builtins_and({.name = "recorder",
+                    .doc = "test block",
+                    .params = {{"history_width", 0, "the history's width (0: not assigned)"}},
+                    .inputs = {{"u", "inherited", ""}},
+                    .outputs = {},
+                    .factory = [](const Params& p) { return make_block<Recorder>(p); }});
+  for (const int width : {0, 3}) {
+    SCOPED_TRACE(width);
+    try {
+      build(graph({{"t_end", 0.01}, {"dt", 0.01}},
+                  {{"src", {{"type", "sine"}}},
+                   {"r", {{"type", "recorder"}, {"params", {{"history_width", width}}}}}},
+                  {{{"from", "src.y"}, {"to", "r.u"}}}),
+            {}, reg);
+      ADD_FAILURE() << "expected an Error";
+    } catch (const Error& e) {
+      EXPECT_THAT(e.what(), testing::HasSubstr("(block 'r') records input 0 (width 1) in a "
+                                               "history of width " +
+                                               std::to_string(width)));
+    }
+  }
+}
+
 }  // namespace
 }  // namespace blockflow::test

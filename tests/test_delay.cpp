@@ -184,16 +184,18 @@ TEST(Delay, DelayEqualToDtRepeatsThePreviousSample) {
     EXPECT_NEAR(r.at(k, 1), std::sin(r.at(k - 1, 0)), 1e-12) << "t=" << r.at(k, 0);
 }
 
-TEST(Delay, UpdateKeepsTheOutputsExactlyWhereItSaysSo) {
-  // Block::update_keeps_outputs: outputs(t_k) after update(t_k) adds sample k are the ones
-  // before it, bit for bit, from delay/dt = 4 on (delay.cpp); the block declares it from 5.
-  // Checked at every major step from the start (the initial output, the clamped stencils near
-  // sample 0) on, on and off the grid of dt, for a scalar (the inline common path) and a
-  // width-2 signal (the general one).
+TEST(Delay, ANewSampleChangesTheOutputsExactlyWhenTheHistoryNotesIt) {
+  // The runtime records the delay's input (Block::record_input) and keeps the outputs at t_k
+  // after it adds sample k unless a read since the last sample noted that it depended on the
+  // newest one (InputHistory::take_read_newest). So where the note is not set, the outputs at
+  // t_k after the push must be the ones before it, bit for bit. Checked at every major step from
+  // the start (the initial output, the clamped stencils near sample 0) on, on and off the grid
+  // of dt, for a scalar (the inline common path) and a width-2 signal (the general one); and the
+  // note must be set where the push does change them.
   for (const char* interp : {"cubic", "linear"})
     for (const double t_start : {0.0, 0.3713})
       for (const std::size_t w : {1, 2})
-        for (const double ratio : {1.0, 1.5, 2.5, 3.0, 4.0, 4.5, 5.0, 5.3, 8.0, 40.5}) {
+        for (const double ratio : {1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 4.5, 5.0, 5.3, 8.0, 40.5}) {
           SCOPED_TRACE(std::string(interp) + ", t_start " + std::to_string(t_start) + ", width " +
                        std::to_string(w) + ", delay/dt " + std::to_string(ratio));
           DelayRun c;
@@ -204,29 +206,44 @@ TEST(Delay, UpdateKeepsTheOutputsExactlyWhereItSaysSo) {
           if (w == 2) c.amplitude = {1, 2};
           auto d = c.run();
           Block& del = d->block("del");
-          EXPECT_EQ(del.update_keeps_outputs(), ratio >= 5);
+          EXPECT_FALSE(del.has_update());
+          ASSERT_EQ(del.recorded_inputs().size(), 1u);
+          InputHistory& history = *del.recorded_inputs()[0].history;
           std::vector<double> u(w), y(w), before(w);
           const ConstVec in[] = {ConstVec(u)};
           const Vec out[] = {Vec(y)};
           del.initialize(t_start, {});
-          std::int64_t changed = 0;
+          history.clear();
+          std::int64_t noted = 0, changed = 0;
           for (std::int64_t k = 0; k < 200; ++k) {
             const double t = t_start + static_cast<double>(k) * c.dt;
             del.outputs(t, {}, Inputs(in, 1), Outputs(out, 1));
             before = y;
             for (std::size_t e = 0; e < w; ++e)
               u[e] = std::sin(3 * t + static_cast<double>(e)) + 2;  // never 0: a new sample shows
-            del.update(t, {}, Inputs(in, 1));
+            const bool note = history.take_read_newest();
+            history.push(u);
             del.outputs(t, {}, Inputs(in, 1), Outputs(out, 1));
+            history.take_read_newest();  // this read is not the runtime's
+            noted += note;
             changed += y != before;
+            if (!note) {
+              EXPECT_EQ(y, before) << "t = " << t;
+            }
           }
-          if (ratio >= 4) {
-            EXPECT_EQ(changed, 0);
+          // Past the first samples, a stencil that ends before sample k (i + 2 < k, i = floor(k
+          // - ratio)) is not noted: from delay/dt > 2 for the cubic, > 1 for the linear (which
+          // reads i and i + 1); at the bound itself rounding in t decides. Below it every step
+          // is noted, and the note is no false alarm: at delay/dt = 1.5 the cubic stencil
+          // reaches the sample the push adds, which moves the output at most steps.
+          const double reach = std::string(interp) == "cubic" ? 2 : 1;
+          if (ratio > reach) {
+            EXPECT_LT(noted, 5);
+          } else if (ratio < reach) {
+            EXPECT_GT(noted, 190);
           }
-          // The comparison sees a change where there is one: a cubic stencil at delay/dt = 1.5
-          // reaches the sample the update adds, so the update moves the output at most steps.
           if (ratio == 1.5 && std::string(interp) == "cubic") {
-            EXPECT_GT(changed, 100);
+            EXPECT_GT(changed, 150);
           }
         }
 }

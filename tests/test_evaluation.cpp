@@ -158,12 +158,23 @@ TEST(Evaluation, FeedthroughOfASourceIsEvaluatedAtTheStagesThatChangeItsTime) {
   EXPECT_EQ(Probe::calls, 1 + 2 * kSteps);
 }
 
-TEST(Evaluation, AfterADiscreteUpdateTheFirstStageReEvaluatesUnlessTheUpdateKeepsTheOutputs) {
+TEST(Evaluation, AfterANewSampleTheFirstStageReEvaluatesOnlyTheReadsThatReachedIt) {
   // sine -> transport_delay(d) -> probe -> integrator: x(t) = 2 (1 - cos(t - d)) for t >= d, 0
-  // before (the delay's initial output). A delay of 2 dt interpolates up to the sample its
-  // update adds, so stage 1 evaluates again; one of 50 dt declares that the update keeps its
-  // output at that t (Block::update_keeps_outputs), and stage 1 keeps the major step's value.
-  for (const auto& [d, calls_per_step] : {std::pair{2 * kDt, 3}, std::pair{50 * kDt, 2}}) {
+  // before (the delay's initial output). The runtime records the delay's input. A delay of
+  // 1.5 dt interpolates up to the sample the major step adds, so stage 1 evaluates the delay
+  // and the probe again; one of 50 dt never reads it (InputHistory::take_read_newest), and
+  // stage 1 keeps the major step's values. Before the first samples all reads are of the
+  // delay's initial output, which a sample does not change: at 1.5 dt the first stages of steps
+  // 0 and 1 follow reads at t - d < t_start only, and keep the values too.
+  // (A delay this short interpolates off-centre near the newest sample, and linearly over the
+  // first samples: 1e-5 is its interpolation error, the same whether or not stage 1 evaluates.)
+  struct Case {
+    double d;
+    int calls_per_step, kept_early;
+    double tol;
+  };
+  for (const auto& [d, calls_per_step, kept_early, tol] :
+       {Case{1.5 * kDt, 3, 2, 1e-5}, Case{50 * kDt, 2, 0, 1e-7}}) {
     SCOPED_TRACE("delay " + std::to_string(d));
     const double x = run_last(
         {{"src", {{"type", "sine"}}},
@@ -172,8 +183,8 @@ TEST(Evaluation, AfterADiscreteUpdateTheFirstStageReEvaluatesUnlessTheUpdateKeep
          {"int", {{"type", "integrator"}}}},
         connect({{"src.y", "delay.u"}, {"delay.y", "p.u"}, {"p.y", "int.u"}, {"int.y", "sink.u"}}));
     const double t = kDt * kSteps;
-    EXPECT_NEAR(x, 2 * (1 - std::cos(t - d)), 1e-7);
-    EXPECT_EQ(Probe::calls, 1 + calls_per_step * kSteps);
+    EXPECT_NEAR(x, 2 * (1 - std::cos(t - d)), tol);
+    EXPECT_EQ(Probe::calls, 1 + calls_per_step * kSteps - kept_early);
   }
 }
 

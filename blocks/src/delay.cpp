@@ -1,10 +1,9 @@
-// transport_delay: y(t) = u(t - delay), from a ring buffer of the input at the major steps,
-// interpolated (linear or 4-point Lagrange cubic) at any stage time and any delay.
+// transport_delay: y(t) = u(t - delay), from the input at the major steps, which the runtime
+// records (InputHistory), interpolated (linear or 4-point Lagrange cubic) at any stage time.
 #include <cmath>
 
 #include "blockflow/block.hpp"
 #include "blockflow/registry.hpp"
-#include "ring_buffer.hpp"
 #include "util.hpp"
 
 namespace blockflow::builtin {
@@ -16,9 +15,7 @@ class TransportDelay : public Block {
       : params_(p),
         delay_(p.positive("delay")),
         cubic_(p.choice("interpolation", {"cubic", "linear"}) == "cubic"),
-        initial_(p.numbers("initial")) {
-    declare_update();
-  }
+        initial_(p.numbers("initial")) {}
 
  protected:
   void do_configure(const Configuration& c) override {
@@ -33,19 +30,12 @@ class TransportDelay : public Block {
                                 ": a shorter delay needs input values not yet computed");
     t0_ = b.t_start;
     inv_dt_ = 1.0 / b.dt;
-    // update(t_k) adds sample k; outputs(t_k) reads around k - delay/dt, whose stencil (up to
-    // i + 2, and the samples 0..3 near the start) ends before sample k, and picks the same
-    // stencil with or without it, once delay/dt >= 4. One sample more for rounding in t.
-    declare_update_keeps_outputs(delay_ * inv_dt_ >= 5);
     // Samples needed: the delay span plus the interpolation stencil.
     history_.assign(history_capacity(params_, "delay", std::ceil(delay_ * inv_dt_) + 4,
                                      delay_ * inv_dt_, w_, b),
                     w_);
+    record_input(0, history_);
   }
-
-  void do_initialize(double, Vec) override { history_.clear(); }
-
-  void do_update(double, ConstVec, Inputs u) override { history_.push(u[0]); }
 
   void do_outputs(double t, ConstVec, Inputs, Outputs y) override {
     // Position in samples since t_start.
@@ -59,7 +49,7 @@ class TransportDelay : public Block {
   std::vector<double> initial_;
   std::size_t w_ = 0;
   double t0_ = 0, inv_dt_ = 0;
-  RingHistory history_;  // the input at the major steps, width w_
+  InputHistory history_;  // the input at the major steps, width w_
 };
 
 }  // namespace

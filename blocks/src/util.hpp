@@ -2,11 +2,14 @@
 #pragma once
 
 #include <algorithm>
+#include <bit>
+#include <cstdint>
 #include <string>
 #include <vector>
 
 #include "blockflow/block.hpp"
 #include "blockflow/params.hpp"
+#include "blockflow/text.hpp"
 
 namespace blockflow::builtin {
 
@@ -47,6 +50,25 @@ inline std::size_t common_length(const Params& p, const std::vector<std::string>
                     std::to_string(w) + " (give one value or " + std::to_string(w) + ")");
   }
   return w;
+}
+
+/// The capacity (the next power of two) for `need` samples of width w, charged to the run's
+/// buffers (BuildInfo::budget). Fails parameter `key` (the delay that sized the buffer, `samples`
+/// = key/dt) when that history does not fit in what is left of the limit. A `need` beyond any
+/// integer type is refused on its lower bound need * 8 w.
+inline std::uint64_t history_capacity(const Params& p, const std::string& key, double need,
+                                      double samples, std::size_t w, const BuildInfo& b) {
+  const double width = static_cast<double>(w);
+  double bytes = need * 8.0 * width;  // at least this: capacity >= need
+  std::uint64_t capacity = 0;
+  if (need < 0x1p62) {
+    capacity = std::bit_ceil(static_cast<std::uint64_t>(need));
+    bytes = static_cast<double>(capacity) * 8.0 * width;
+  }
+  charge_buffer(p, key, b, bytes,
+                "needs a history buffer of " + mebibytes(bytes) + " (" + key + "/dt = " +
+                    Params::show(samples) + " samples x width " + std::to_string(w) + ")");
+  return capacity;
 }
 
 }  // namespace blockflow::builtin

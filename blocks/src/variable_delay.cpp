@@ -1,11 +1,11 @@
 // variable_delay: y(t) = u(t - d(t)), the delay d taken from a second input and clamped to
-// [0, max_delay]. Like transport_delay, the input is kept in a ring buffer at the major steps and
-// interpolated (linear or 4-point Lagrange cubic); the buffer is sized from max_delay.
+// [0, max_delay]. Like transport_delay, the runtime records the input at the major steps
+// (InputHistory), interpolated (linear or 4-point Lagrange cubic); the history is sized from
+// max_delay.
 #include <cmath>
 
 #include "blockflow/block.hpp"
 #include "blockflow/registry.hpp"
-#include "ring_buffer.hpp"
 #include "util.hpp"
 
 namespace blockflow::builtin {
@@ -17,9 +17,7 @@ class VariableDelay : public Block {
       : params_(p),
         max_delay_(p.positive("max_delay")),
         cubic_(p.choice("interpolation", {"cubic", "linear"}) == "cubic"),
-        initial_(p.numbers("initial")) {
-    declare_update();
-  }
+        initial_(p.numbers("initial")) {}
 
  protected:
   void do_propagate_widths(std::span<const int> in, std::span<int> out) const override {
@@ -42,11 +40,8 @@ class VariableDelay : public Block {
     // anything is allocated.
     const double need = std::ceil(max_delay_ * inv_dt_) + 4;
     history_.assign(history_capacity(params_, "max_delay", need, max_delay_ * inv_dt_, w_, b), w_);
+    record_input(0, history_);
   }
-
-  void do_initialize(double, Vec) override { history_.clear(); }
-
-  void do_update(double, ConstVec, Inputs u) override { history_.push(u[0]); }
 
   // Inside the newest step (d shorter than the time since the newest sample, e.g. d < dt) the
   // newest sample is held: later values are not known yet.
@@ -74,7 +69,7 @@ class VariableDelay : public Block {
   std::size_t w_ = 0;
   bool per_element_ = false;
   double t0_ = 0, inv_dt_ = 0;
-  RingHistory history_;  // the input at the major steps, width w_
+  InputHistory history_;  // the input at the major steps, width w_
 };
 
 }  // namespace

@@ -55,6 +55,20 @@ void configure_blocks(const std::string& file, Wiring& w, const Widths& widths,
                     std::to_string(*first) + ".." +
                     std::to_string(*first + static_cast<std::size_t>(widths.out[b][p]) - 1) +
                     " but has " + std::to_string(block.num_states()) + " states");
+    // The runtime writes a recorded input's samples into the block's history: they must fit.
+    for (const Block::RecordedInput& r : block.recorded_inputs())
+      if (r.port >= widths.in[b].size() || r.history == nullptr ||
+          r.history->width() != static_cast<std::size_t>(widths.in[b][r.port]) ||
+          r.history->capacity() == 0)
+        throw Error(
+            "block type '" + w.nodes[b].type + "' (block '" + w.nodes[b].id + "') records input " +
+            std::to_string(r.port) +
+            (r.port < widths.in[b].size()
+                 ? " (width " + std::to_string(widths.in[b][r.port]) + ")"
+                 : std::string(" (it has ") + std::to_string(widths.in[b].size()) + " inputs)") +
+            " in a history of width " + std::to_string(r.history ? r.history->width() : 0) +
+            " and capacity " + std::to_string(r.history ? r.history->capacity() : 0) +
+            ": assign() the history the input's width and a capacity first");
   }
 }
 }  // namespace blockflow::assembly

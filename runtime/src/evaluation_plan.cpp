@@ -9,10 +9,14 @@
 //     is a block with states whose outputs no derivative reads (a differentiator into a sink):
 //     nothing reads those outputs before the next major step computes them again;
 //   - at the stage that repeats the major step's (t, x) (the first stage of every explicit
-//     method), only those of them that have a discrete update that may change their outputs at
-//     that t (Block::update_keeps_outputs), or read such a block through feedthrough inputs
-//     (changed_by_updates): the others would compute again the values that the major step just
-//     wrote;
+//     method), only those of them that have a discrete update, or read such a block through
+//     feedthrough inputs (changed_by_updates): the others would compute again the values that
+//     the major step just wrote. A block whose input the runtime records (Block::record_input)
+//     changes its discrete state too, by the sample the major step adds; but the history knows
+//     whether any read since the last sample depended on how many samples there were
+//     (InputHistory::take_read_newest), and only then does the first stage evaluate such blocks
+//     and their feedthrough readers (first_stage_reread): a transport delay of a few dt or more
+//     never reads the newest sample, and keeps the major step's outputs;
 //   - at a stage at the same t as the previous one (RK4's third, at the second's), only those
 //     that depend on x: that have states, or read such a block through feedthrough inputs
 //     (depend_on_states);
@@ -100,11 +104,11 @@ Flags through_feedthrough(std::span<const PlanNode> nodes, const Drivers& driver
 }
 
 /// The blocks whose outputs may differ from the major step's at the same (t, x): the block or a
-/// feedthrough driver updated its discrete state since (unless the block declares that its
-/// update keeps its outputs at that t, Block::update_keeps_outputs).
-Flags changed_by_updates(std::span<const PlanNode> nodes, const Drivers& drivers) {
-  return through_feedthrough(nodes, drivers, [](const PlanNode& node) {
-    return node.block->has_update() && !node.block->update_keeps_outputs();
+/// feedthrough driver updated its discrete state since; with `recorded`, also by a sample of a
+/// recorded input.
+Flags changed_by_updates(std::span<const PlanNode> nodes, const Drivers& drivers, bool recorded) {
+  return through_feedthrough(nodes, drivers, [recorded](const PlanNode& node) {
+    return node.block->has_update() || (recorded && !node.block->recorded_inputs().empty());
   });
 }
 
@@ -223,7 +227,8 @@ EvaluationPlan::EvaluationPlan(std::span<const PlanNode> nodes, std::span<double
   const std::size_t n = nodes.size();
   const Drivers drivers(nodes, signals);
   const Flags needed = needed_at_stages(nodes, drivers);
-  const Flags changed = changed_by_updates(nodes, drivers);
+  const Flags changed = changed_by_updates(nodes, drivers, false);
+  const Flags changed_or_recorded = changed_by_updates(nodes, drivers, true);
   const Flags on_x = depend_on_states(nodes, drivers);
   const StateOutputs states(nodes, drivers, signals.size());
   plan_check(x, signals, states, check_pairs_, check_singles_);
@@ -273,31 +278,39 @@ EvaluationPlan::EvaluationPlan(std::span<const PlanNode> nodes, std::span<double
     if (!needed[k] || on_x[k]) major_after_stage_.push_back(calls[k]);
     if (needed[k]) stage_.push_back(stage_calls[k]);
     if (needed[k] && changed[k]) first_stage_.push_back(calls[k]);
+    if (needed[k] && changed_or_recorded[k]) first_stage_reread_.push_back(calls[k]);
     if (needed[k] && on_x[k]) same_time_stage_.push_back(stage_calls[k]);
   }
   // Every stage ends with the derivatives, which read the outputs evaluated before them.
-  const std::size_t outputs_in[] = {stage_.size(), first_stage_.size(), same_time_stage_.size()};
+  const std::size_t outputs_in[] = {stage_.size(), first_stage_.size(), first_stage_reread_.size(),
+                                    same_time_stage_.size()};
   for (std::size_t k = 0; k < n; ++k) {
     if (nodes[k].nx == 0) continue;
     for (auto [list, c] : {std::pair{&stage_, stage_calls[k]}, std::pair{&first_stage_, calls[k]},
+                           std::pair{&first_stage_reread_, calls[k]},
                            std::pair{&same_time_stage_, stage_calls[k]}}) {
       c.fn = c.block->call_function(true, false);
       list->push_back(c);
     }
   }
-  for (std::size_t k = 0; k < n; ++k)
+  for (std::size_t k = 0; k < n; ++k) {
     if (nodes[k].block->has_update()) updates_.push_back(calls[k]);
+    for (const Block::RecordedInput& r : nodes[k].block->recorded_inputs())
+      recorders_.push_back({r.history, calls[k].in + r.port});
+  }
+  if (recorders_.empty()) first_stage_reread_.clear();  // never chosen
   mark_batches(major_, major_.size());
   mark_batches(major_after_stage_, major_after_stage_.size());
   mark_batches(stage_, outputs_in[0]);
   mark_batches(first_stage_, outputs_in[1]);
-  mark_batches(same_time_stage_, outputs_in[2]);
+  mark_batches(first_stage_reread_, outputs_in[2]);
+  mark_batches(same_time_stage_, outputs_in[3]);
 }
 
 std::size_t EvaluationPlan::num_batches() const {
   std::size_t n = 0;
-  for (const CallList* list :
-       {&major_, &major_after_stage_, &stage_, &first_stage_, &same_time_stage_})
+  for (const CallList* list : {&major_, &major_after_stage_, &stage_, &first_stage_,
+                               &first_stage_reread_, &same_time_stage_})
     for (const BlockCall& c : *list)
       n += c.run > 1;
   return n;
@@ -307,6 +320,12 @@ void EvaluationPlan::rebind_stage_reads(const double* x) {
   stage_base_ = x;
   for (const StageRead& r : stage_reads_)
     stage_in_views_[r.view] = ConstVec(x + r.state, stage_in_views_[r.view].size());
+}
+
+void EvaluationPlan::restart() {
+  major_fresh_ = fresh_valid_ = reread_ = false;
+  for (const Recorder& r : recorders_)
+    r.history->clear();
 }
 
 bool EvaluationPlan::major_step(double t) {
@@ -321,6 +340,13 @@ bool EvaluationPlan::major_step(double t) {
     current_ = c->node;
     throw;
   }
+  // The new samples of the recorded inputs, after every output at t and every update.
+  bool reread = false;
+  for (const Recorder& r : recorders_) {
+    reread |= r.history->take_read_newest();
+    r.history->push(*r.in);
+  }
+  reread_ = reread;
   major_t_ = t;
   major_fresh_ = true;
   fresh_valid_ = false;  // the updates may have changed what the outputs would be

@@ -11,6 +11,8 @@
 //   major_after_stage ... when the last stage was at the major step's t (RK4's fourth)
 //   stage             a stage at a new time: the outputs derivatives read, then the derivatives
 //   first_stage       ... at the step's own (t, x), just after the major step
+//   first_stage_reread  ... when a read of a recorded input (Block::record_input) depends on
+//                     the sample the major step added
 //   same_time_stage   ... at the time of the stage before it
 //   updates           the discrete updates, at the end of a major step
 //
@@ -57,8 +59,8 @@ class EvaluationPlan {
   EvaluationPlan(const EvaluationPlan&) = delete;
   EvaluationPlan& operator=(const EvaluationPlan&) = delete;
 
-  /// At the start of a run: nothing is fresh.
-  void restart() { major_fresh_ = fresh_valid_ = false; }
+  /// At the start of a run: nothing is fresh, the recorded inputs' histories are empty.
+  void restart();
   /// The major step at t: the outputs, then, when every value that the check reads is finite,
   /// the discrete updates. Returns false, with no update made, when one is not.
   bool major_step(double t);
@@ -96,7 +98,14 @@ class EvaluationPlan {
   std::vector<StageRead> stage_reads_;
   const double* stage_base_ = nullptr;
 
-  CallList major_, major_after_stage_, stage_, first_stage_, same_time_stage_, updates_;
+  CallList major_, major_after_stage_, stage_, first_stage_, first_stage_reread_, same_time_stage_,
+      updates_;
+  struct Recorder {
+    InputHistory* history;
+    const ConstVec* in;  // the recorded input's view, the major step's
+  };
+  std::vector<Recorder> recorders_;  // the recorded inputs, pushed after the updates
+  bool reread_ = false;  // a read of a recorded input depends on the major step's new sample
   std::vector<const double*> check_pairs_;    // what the check reads: two values at each
   std::vector<const double*> check_singles_;  // ... and one at each
   std::size_t current_ = 0;                   // the node whose call failed
@@ -131,7 +140,7 @@ inline void EvaluationPlan::stage(StageAt at, const double* x, double* dx, doubl
   // The first stage is at x_ and reads states there; the others read the stage's states.
   const CallList* list = &stage_;
   if (at == StageAt::kStepStart) {
-    list = &first_stage_;
+    list = reread_ ? &first_stage_reread_ : &first_stage_;
   } else {
     if (at == StageAt::kSameTime) list = &same_time_stage_;
     if (x != stage_base_) [[unlikely]]

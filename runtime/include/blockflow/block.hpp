@@ -36,6 +36,7 @@
 #include <nlohmann/json.hpp>
 
 #include "blockflow/error.hpp"
+#include "blockflow/input_history.hpp"
 
 namespace blockflow {
 
@@ -255,11 +256,13 @@ class Block {
   std::size_t num_states() const { return num_states_; }
   /// True when update() does something (the runtime skips the call otherwise).
   bool has_update() const { return has_update_; }
-  /// True when update(t, ...) never changes what outputs(t, ...) give at that same t: the update
-  /// only affects later times (a transport delay whose interpolation stencil at t - delay ends
-  /// before the sample that update(t) adds). The solver's first stage, which repeats the major
-  /// step's t, then keeps the outputs the major step had.
-  bool update_keeps_outputs() const { return update_keeps_outputs_; }
+  /// An input that the runtime records for the block (record_input()).
+  struct RecordedInput {
+    std::size_t port;
+    InputHistory* history;
+  };
+  /// The inputs the runtime records, in the order the block asked.
+  std::span<const RecordedInput> recorded_inputs() const { return recorded_; }
   /// The first of this block's states that output port `port` is, element for element
   /// (outputs() writes x[s], x[s + 1], ... there), or nullopt. Valid after configure(). The
   /// runtime has the readers of such outputs read the states themselves (the major step's, or
@@ -342,9 +345,19 @@ class Block {
     output_states_[port] = first;
   }
   void declare_update() { has_update_ = true; }
-  /// See update_keeps_outputs(); a block declares it (in configure(), where it may depend on the
-  /// build's dt) only where it holds for every input and state.
-  void declare_update_keeps_outputs(bool keeps = true) { update_keeps_outputs_ = keeps; }
+  /// From configure(), once `history` is sized: the runtime keeps input `port` in `history`,
+  /// emptied at the start of each run and given the input's value at every major step (after
+  /// the updates), and outputs() read it (InputHistory::interpolate). The block needs no
+  /// update() for that, and the runtime knows from the reads when a new sample changes the
+  /// outputs at the time it was taken (input_history.hpp). `history` is the block's member.
+  void record_input(std::size_t port, InputHistory& history) {
+    for (RecordedInput& r : recorded_)
+      if (r.port == port) {  // configured again
+        r.history = &history;
+        return;
+      }
+    recorded_.push_back({port, &history});
+  }
 
   virtual void do_propagate_widths(std::span<const int> in, std::span<int> out) const;
   virtual void do_configure(const Configuration&) {}
@@ -378,8 +391,8 @@ class Block {
   std::vector<PortSpec> inputs_, outputs_;
   std::vector<std::size_t> output_states_;  // per output port: its first state, or kNoStates
   std::size_t num_states_ = 0;
+  std::vector<RecordedInput> recorded_;
   bool has_update_ = false;
-  bool update_keeps_outputs_ = false;
 };
 
 inline CallFunction Block::do_call_function(bool derivatives, bool batch) const {

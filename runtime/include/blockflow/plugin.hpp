@@ -53,8 +53,10 @@ namespace blockflow {
 // (BlockCall's layout, Block's virtual functions); 9: Block::eigenvalues, recorded_columns;
 // 10: BuildInfo::budget, the run's one memory budget (BuildInfo's layout); 11: make_block's
 // direct calls for every type, Batched and call constants gone (BlockCall's layout, Block's
-// virtual functions), Registry::refused_types, blockflow_plugin_build
-inline constexpr int kPluginAbiVersion = 11;
+// virtual functions), Registry::refused_types, blockflow_plugin_build; 12: ports declared once
+// (Block::adopt_ports, set_output_width), Block::record_input and InputHistory in place of
+// update_keeps_outputs (Block's layout)
+inline constexpr int kPluginAbiVersion = 12;
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();

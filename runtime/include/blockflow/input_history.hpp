@@ -1,7 +1,16 @@
-// The input history of the delay blocks (transport_delay, variable_delay): a ring buffer of the
-// samples of width w taken at the major steps, with linear and 4-point Lagrange (cubic)
-// interpolation at a fractional position. Everything is inline: transport_delay's outputs are on
-// the hot path, and bench/fused.hpp repeats this arithmetic to compare with it bit for bit.
+// InputHistory: an input of a block at the major steps, kept by the runtime (Block::record_input)
+// in a ring buffer of samples of width w, with linear and 4-point Lagrange (cubic) interpolation
+// at a fractional position. The delays (transport_delay, variable_delay) are built on it, and any
+// block that needs its input's past can be.
+//
+// The runtime appends the sample, so the block needs no update() for it; and the history notes
+// whether a read depended on how many samples there were (a stencil clamped at the newest
+// sample), which is exactly when appending one changes what the read gives. The runtime reads
+// that note to decide whether the step's first solver stage, at the time the sample was taken,
+// must evaluate the block again (evaluation_plan.cpp): nothing for the block to declare.
+//
+// Everything is inline: transport_delay's outputs are on the hot path, and bench/fused.hpp
+// repeats this arithmetic to compare with it bit for bit.
 #pragma once
 
 #include <algorithm>
@@ -13,23 +22,25 @@
 #include <string>
 #include <vector>
 
-#include "blockflow/params.hpp"
-#include "util.hpp"
-
-namespace blockflow::builtin {
+namespace blockflow {
 
 /// Samples 0, 1, ... of width w, the newest `capacity` of them kept: sample k at slot k & mask.
-class RingHistory {
+class InputHistory {
  public:
-  /// Allocates `capacity` (a power of two) zero samples of width `width`, and empties.
+  /// Allocates `capacity` (a power of two) zero samples of width `width`, and empties. A block
+  /// sizes its history in configure() and charges it to the run's budget (BuildInfo::budget).
   void assign(std::uint64_t capacity, std::size_t width) {
     w_ = width;
     mask_ = capacity - 1;
     data_.assign(capacity * width, 0.0);
-    count_ = 0;
+    clear();
   }
-  void clear() { count_ = 0; }
-  /// Appends u (width w) as sample count().
+  /// Empties the history (the runtime, at the start of each run).
+  void clear() {
+    count_ = 0;
+    read_newest_ = false;
+  }
+  /// Appends u (width w) as sample count() (the runtime, at each major step, after the updates).
   void push(std::span<const double> u) {
     double* to = &data_[(count_ & mask_) * w_];
     if (w_ == 1) [[likely]] {
@@ -41,6 +52,16 @@ class RingHistory {
   }
 
   std::uint64_t count() const { return count_; }
+  std::size_t width() const { return w_; }
+  std::uint64_t capacity() const { return data_.empty() ? 0 : mask_ + 1; }
+  /// Whether a read since the last call may give another value once one more sample is pushed:
+  /// its stencil reached the newest sample (clamped there, or held it), or the history was too
+  /// short for the stencil. Clears the note. The runtime calls it when it pushes.
+  bool take_read_newest() {
+    const bool r = read_newest_;
+    read_newest_ = false;
+    return r;
+  }
   /// Sample k (one of the newest `capacity`): w values.
   const double* sample(std::int64_t k) const {
     return &data_[(static_cast<std::uint64_t>(k) & mask_) * w_];
@@ -122,13 +143,30 @@ class RingHistory {
       if (i + 2 < n) [[likely]]
         return {Stencil::kCubic, i - 1};
     }
-    if (s < -1e-9 || n == 0) return {Stencil::kInitial, 0};
+    // Below, every case whose stencil depends on n notes so (read_newest_): the empty history,
+    // the newest sample held, a cubic stencil clamped at the newest sample, a linear pair for
+    // want of four samples. Before sample 0, or inside the history, a new sample changes nothing.
+    if (s < -1e-9) return {Stencil::kInitial, 0};
+    if (n == 0) {
+      read_newest_ = true;
+      return {Stencil::kInitial, 0};
+    }
     // A NaN position (a NaN delay input) gives NaN, which the run's finiteness check reports.
-    if (!(s >= -1e-9)) return {Stencil::kNotANumber, 0};
+    if (!(s >= -1e-9)) {
+      read_newest_ = true;
+      return {Stencil::kNotANumber, 0};
+    }
     const std::int64_t last = n - 1;
     const auto i = static_cast<std::int64_t>(std::max(s, 0.0));
-    if (i >= last) return {Stencil::kSample, last};  // at the newest sample, up to rounding
-    if (cubic && last >= 3) return {Stencil::kCubic, std::clamp<std::int64_t>(i - 1, 0, last - 3)};
+    if (i >= last) {  // at the newest sample, up to rounding
+      read_newest_ = true;
+      return {Stencil::kSample, last};
+    }
+    if (cubic && last >= 3) {
+      if (i + 2 > last) read_newest_ = true;
+      return {Stencil::kCubic, std::clamp<std::int64_t>(i - 1, 0, last - 3)};
+    }
+    if (cubic) read_newest_ = true;  // linear until there are four samples
     return {Stencil::kLinear, i};
   }
 
@@ -148,25 +186,7 @@ class RingHistory {
   std::size_t w_ = 0;
   std::uint64_t mask_ = 0, count_ = 0;
   std::vector<double> data_;
+  mutable bool read_newest_ = false;  // see take_read_newest()
 };
 
-/// The capacity (the next power of two) for `need` samples of width w, charged to the run's
-/// buffers (BuildInfo::budget). Fails parameter `key` (the delay that sized the buffer, `samples`
-/// = key/dt) when that history does not fit in what is left of the limit. A `need` beyond any
-/// integer type is refused on its lower bound need * 8 w.
-inline std::uint64_t history_capacity(const Params& p, const std::string& key, double need,
-                                      double samples, std::size_t w, const BuildInfo& b) {
-  const double width = static_cast<double>(w);
-  double bytes = need * 8.0 * width;  // at least this: capacity >= need
-  std::uint64_t capacity = 0;
-  if (need < 0x1p62) {
-    capacity = std::bit_ceil(static_cast<std::uint64_t>(need));
-    bytes = static_cast<double>(capacity) * 8.0 * width;
-  }
-  charge_buffer(p, key, b, bytes,
-                "needs a history buffer of " + mebibytes(bytes) + " (" + key + "/dt = " +
-                    Params::show(samples) + " samples x width " + std::to_string(w) + ")");
-  return capacity;
-}
-
-}  // namespace blockflow::builtin
+}  // namespace blockflow
