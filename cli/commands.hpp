@@ -3,8 +3,11 @@
 //   dot.cpp       `blockflow dot GRAPH`: the diagram as Graphviz DOT (Boost.Graph write_graphviz)
 //   schema.cpp    `blockflow blocks --schema`: the JSON Schema of graph format v1
 //   progress.cpp  the progress bar of `blockflow run` on a terminal, and the --json summary
+//   study.cpp     `blockflow study STUDY`, on threads and across MPI ranks
+//   common.cpp    what they share: the output folder's lock, the stop flag, JSON for stdout
 #pragma once
 
+#include <atomic>
 #include <chrono>
 #include <cstdint>
 #include <cstdio>
@@ -14,9 +17,44 @@
 #include <vector>
 
 #include "blockflow/diagram.hpp"
+#include "blockflow/file_descriptor.hpp"
 #include "blockflow/study.hpp"
 
 namespace blockflow::cli {
+
+// ---- common.cpp -------------------------------------------------------------------------------
+
+/// Holds `<out>/.blockflow.lock` locked (flock) for as long as it lives, so that two runs never
+/// write one folder at once: each would remove and rename the other's files. The file holds the
+/// holder's pid, for the message that refuses a second run. @throws GraphError when another
+/// run holds it, RunError when it cannot be taken.
+class OutputLock {
+ public:
+  explicit OutputLock(const std::filesystem::path& dir);
+
+ private:
+  FileDescriptor fd_;  // the lock goes with the descriptor; the file stays
+};
+
+/// The flag that SIGINT and SIGTERM set from now on, for RunOptions::stop and StudyOptions::stop.
+std::atomic<bool>& stop_on_signals();
+
+/// JSON for stdout. A path from the command line may hold bytes that are not UTF-8, which
+/// nlohmann refuses to dump: they become U+FFFD instead of a crash.
+std::string dump_for_output(const json& j);
+
+// ---- study.cpp --------------------------------------------------------------------------------
+
+struct StudyArgs {
+  std::string file, out;
+  std::size_t jobs = 0;
+  double buffer_mb = 1024;
+  bool resume = false, quiet = false, json = false;
+};
+
+/// `blockflow study`: the exit status. Started by mpirun (or srun) as several ranks, it joins
+/// MPI and spreads the runs over them; only rank 0 writes and prints.
+int study_command(const StudyArgs& args, const Registry& registry, int& argc, char**& argv);
 
 // ---- plot.cpp ---------------------------------------------------------------------------------
 

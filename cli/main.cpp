@@ -12,15 +12,10 @@
 #include <iostream>
 #include <optional>
 
-#include <fcntl.h>
-#include <sys/file.h>
-#include <unistd.h>
-
 #include <CLI/CLI.hpp>
 
 #include "blockflow/blocks/builtin.hpp"
 #include "blockflow/diagram.hpp"
-#include "blockflow/file_descriptor.hpp"
 #include "blockflow/plugins.hpp"
 #include "blockflow/study.hpp"
 #include "commands.hpp"
@@ -31,11 +26,6 @@ namespace {
 
 constexpr int kExitRunFailed = 1;
 constexpr int kExitBadInput = 2;
-
-std::atomic<bool> g_stop{false};
-extern "C" void on_signal(int) {
-  g_stop.store(true);
-}
 
 /// Refuses an empty argument ("" for a file or folder), which would otherwise mean a default.
 const CLI::Validator kNonEmpty(
@@ -62,43 +52,6 @@ const std::vector<std::pair<std::string, std::string>> kReservedOutputs = {
     {"metrics.json", "the run's metrics report"},
     {"metrics.json.partial", "the run's metrics report"},
     {".blockflow.lock", "the run's lock on its output folder"}};
-
-/// Holds `<out>/.blockflow.lock` locked (flock) for as long as it lives, so that two runs never
-/// write one folder at once: each would remove and rename the other's files. The file holds the
-/// holder's pid, for the message that refuses a second run.
-class OutputLock {
- public:
-  explicit OutputLock(const std::filesystem::path& dir) {
-    const auto file = dir / ".blockflow.lock";
-    fd_ = bf::FileDescriptor(::open(file.c_str(), O_RDWR | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0644));
-    if (!fd_)
-      throw bf::RunError("cannot lock the output folder '" + dir.string() + "': cannot open '" +
-                         file.string() + "': " + std::strerror(errno));
-    if (::flock(fd_.get(), LOCK_EX | LOCK_NB) != 0) {
-      const int err = errno;
-      char text[32] = {};
-      const ssize_t n = ::pread(fd_.get(), text, sizeof text - 1, 0);
-      std::string pid(text, n > 0 ? static_cast<std::size_t>(n) : 0);
-      pid.erase(std::find_if(pid.begin(), pid.end(), [](char c) { return c < '0' || c > '9'; }),
-                pid.end());
-      if (err == EWOULDBLOCK)
-        throw bf::GraphError("", "",
-                             "the output folder '" + dir.string() +
-                                 "' is in use by another blockflow run" +
-                                 (pid.empty() ? std::string() : " (pid " + pid + ")") +
-                                 "; wait for it or choose another --out");
-      throw bf::RunError("cannot lock the output folder '" + dir.string() +
-                         "': " + std::strerror(err));
-    }
-    const std::string pid = std::to_string(::getpid()) + "\n";
-    if (::ftruncate(fd_.get(), 0) != 0 || ::pwrite(fd_.get(), pid.data(), pid.size(), 0) < 0) {
-      // the lock holds without the pid; a refused run then names no pid
-    }
-  }
-
- private:
-  bf::FileDescriptor fd_;  // the lock goes with the descriptor; the file stays
-};
 
 /// Where and how much a build may write and allocate: `run` and `validate` take the same, so
 /// validate builds the graph as run would (run alone then checks for gnuplot where the graph
@@ -294,16 +247,11 @@ std::filesystem::path write_reports(const std::filesystem::path& out,
   return path;
 }
 
-/// JSON for stdout. A path from the command line may hold bytes that are not UTF-8, which
-/// nlohmann refuses to dump: they become U+FFFD instead of a crash.
-std::string dump_for_output(const bf::json& j) {
-  return j.dump(2, ' ', false, bf::json::error_handler_t::replace);
-}
-
 /// `run --json` when the run could not start or failed: status and the error, nothing else.
 void print_json_failure(const std::string& graph, const std::string& status,
                         const std::string& error) {
-  std::cout << dump_for_output(bf::json{{"graph", graph}, {"status", status}, {"error", error}})
+  std::cout << bf::cli::dump_for_output(
+                   bf::json{{"graph", graph}, {"status", status}, {"error", error}})
             << "\n";
 }
 
@@ -363,28 +311,27 @@ int main(int argc, char** argv) {
       ->delimiter(',');
   plot->add_option("--title", plot_req.title, "the figure's title (default: the CSV's name)");
 
-  std::string study_file, study_out;
-  std::size_t study_jobs = 0;
-  double study_buffer_mb = 1024;
-  bool study_quiet = false, study_json = false;
+  bf::cli::StudyArgs study_args;
   CLI::App* study = app.add_subcommand(
       "study", "run a study: a graph over a grid of values and replicates (blockflow-study/1)");
-  study->add_option("study", study_file, "study file (JSON, format blockflow-study/1)")
+  study->add_option("study", study_args.file, "study file (JSON, format blockflow-study/1)")
       ->required()
       ->check(kNonEmpty);
-  study->add_option("--jobs,-j", study_jobs, "runs at once, one thread each (default: the cores)")
+  study
+      ->add_option("--jobs,-j", study_args.jobs,
+                   "runs at once, one thread each (default: the cores; under mpirun, per rank)")
       ->check(CLI::PositiveNumber);
-  study->add_option("--out", study_out, "output folder (default: out/<study name>)")
+  study->add_option("--out", study_args.out, "output folder (default: out/<study name>)")
       ->check(kNonEmpty);
   study
-      ->add_option("--max-buffer-mb", study_buffer_mb, "the most each run's buffers may take (MiB)")
+      ->add_option("--max-buffer-mb", study_args.buffer_mb,
+                   "the most each run's buffers may take (MiB)")
       ->check(CLI::PositiveNumber);
-  bool study_resume = false;
   study->add_flag(
-      "--resume", study_resume,
+      "--resume", study_args.resume,
       "keep the finished runs of an interrupted study (runs.csv.partial), run the rest");
-  study->add_flag("--quiet,-q", study_quiet, "print nothing but errors");
-  study->add_flag("--json", study_json, "print the study's summary as JSON on stdout")
+  study->add_flag("--quiet,-q", study_args.quiet, "print nothing but errors");
+  study->add_flag("--json", study_args.json, "print the study's summary as JSON on stdout")
       ->excludes("--quiet");
 
   std::vector<std::string> plugin_dirs;
@@ -471,96 +418,7 @@ int main(int argc, char** argv) {
       bf::cli::write_dot(std::cout, *d, spec);
       return 0;
     }
-    if (*study) {
-      const bf::study::StudySpec spec = bf::study::load_study(study_file, registry);
-      const std::filesystem::path out = study_out.empty() ? "out/" + spec.name : study_out;
-      std::error_code ec;
-      std::filesystem::create_directories(out, ec);
-      if (ec)
-        throw bf::RunError("cannot create output folder '" + out.string() + "': " + ec.message());
-      if (!spec.plots.empty() && bf::cli::find_gnuplot().empty())
-        throw bf::RunError("the study draws " + std::to_string(spec.plots.size()) +
-                           " figures, but " + bf::cli::why_no_gnuplot());
-      const OutputLock lock(out);
-      std::signal(SIGINT, on_signal);
-      std::signal(SIGTERM, on_signal);
-      const bool bar = !study_quiet && !study_json && bf::cli::stderr_is_terminal();
-      const double bytes = study_buffer_mb * 1048576.0;
-      const bf::study::StudyResult r = bf::study::run_study(
-          spec, registry,
-          {.jobs = study_jobs,
-           .out_dir = out,
-           .max_buffer_bytes = bytes < 0x1p64 ? static_cast<std::size_t>(bytes) : SIZE_MAX,
-           .resume = study_resume,
-           .stop = &g_stop,
-           .progress =
-               bar ? std::function<void(const bf::study::Progress&)>(bf::cli::print_study_progress)
-                   : nullptr});
-      if (bar) std::fputs("\r\033[K", stderr);
-      std::vector<std::filesystem::path> figures;
-      std::string plot_error;
-      if (!r.interrupted && !spec.plots.empty()) {
-        try {
-          figures = bf::cli::render_study_plots(spec, r, out);
-        } catch (const std::exception& e) {
-          plot_error = bf::printable_line(e.what());
-        }
-      }
-      if (study_json) {
-        bf::json files = bf::json::array();
-        for (const auto& f : r.files)
-          files.push_back(f.string());
-        for (const auto& f : figures)
-          files.push_back(f.string());
-        std::cout << dump_for_output({{"study", study_file},
-                                      {"status", r.interrupted ? "interrupted"
-                                                 : r.failed    ? "failed"
-                                                               : "completed"},
-                                      {"runs", spec.runs()},
-                                      {"done", r.runs.size()},
-                                      {"failed", r.failed},
-                                      {"seconds", r.seconds},
-                                      {"files", files}})
-                  << "\n";
-      } else if (!study_quiet) {
-        if (spec.minimize)
-          std::cout << study_file << ": minimised " << spec.minimize->metric << " over "
-                    << spec.minimize->key << " at " << spec.points() << " points in "
-                    << r.runs.size() << " runs (" << spec.replicates << " a value) in " << r.seconds
-                    << " s, " << r.failed << " failed";
-        else
-          std::cout << study_file << ": " << r.runs.size() << " of " << spec.runs() << " runs ("
-                    << spec.points() << " points x " << spec.replicates << ") in " << r.seconds
-                    << " s, " << r.failed << " failed";
-        std::cout << (r.resumed ? ", " + std::to_string(r.resumed) + " kept from before" : "")
-                  << "\n";
-        for (const auto& f : r.files)
-          std::cout << "wrote " << f.string() << "\n";
-        for (const auto& f : figures)
-          std::cout << "wrote " << f.string() << "\n";
-      }
-      if (!plot_error.empty()) {
-        std::cerr << "blockflow: " << plot_error << "\n";
-        return kExitRunFailed;
-      }
-      if (r.interrupted) {
-        std::cerr << "blockflow: study interrupted after " << r.runs.size() << " runs; they are in "
-                  << (out / "runs.csv.partial").string() << " (--resume goes on from there)\n";
-        return kExitRunFailed;
-      }
-      if (r.failed) {
-        for (const auto& run : r.runs)
-          if (run.status != "ok") {
-            std::cerr << "blockflow: run " << run.run << " " << run.status << ": " << run.error
-                      << "\n";
-            break;
-          }
-        std::cerr << "blockflow: " << r.failed << " of " << r.runs.size()
-                  << " runs failed (study.json lists them)\n";
-        return kExitRunFailed;
-      }
-      return 0;
-    }
+    if (*study) return bf::cli::study_command(study_args, registry, argc, argv);
     if (*validate) {
       bf::GraphSpec spec = load(validate_g, registry);
       auto d = bf::Diagram::build(spec, registry, build_options(validate_b, validate_g.graph));
@@ -594,10 +452,8 @@ int main(int argc, char** argv) {
       if (json_out) print_json_failure(run_g.graph, "failed", "cannot create output folder");
       return kExitRunFailed;
     }
-    const OutputLock lock(out_dir);  // before anything in the folder is removed or written
-    std::signal(SIGINT, on_signal);
-    std::signal(SIGTERM, on_signal);
-    bf::RunOptions run_options{.stop = &g_stop};
+    const bf::cli::OutputLock lock(out_dir);  // before anything in the folder is removed or written
+    bf::RunOptions run_options{.stop = &bf::cli::stop_on_signals()};
     std::optional<bf::cli::ProgressBar> bar;
     if (!quiet && bf::cli::stderr_is_terminal()) {
       bar.emplace(stderr, d->info());
@@ -641,7 +497,7 @@ int main(int argc, char** argv) {
       record.error = plot_error;
     }
     if (json_out) {
-      std::cout << dump_for_output(bf::cli::run_record_json(record)) << "\n";
+      std::cout << bf::cli::dump_for_output(bf::cli::run_record_json(record)) << "\n";
     } else if (!quiet) {
       std::cout << run_g.graph << ": " << s.steps << " steps of " << d->solver_name()
                 << " to t = " << bf::Params::show(s.t_final) << " in " << s.wall_seconds << " s\n";

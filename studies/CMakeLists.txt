@@ -3,6 +3,7 @@
 add_library(blockflow_studies STATIC
   src/study_file.cpp
   src/study_runner.cpp
+  src/mpi_distribution.cpp
 )
 add_library(blockflow::studies ALIAS blockflow_studies)
 set_target_properties(blockflow_studies PROPERTIES POSITION_INDEPENDENT_CODE ON)
@@ -10,3 +11,16 @@ target_include_directories(blockflow_studies PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/
 target_link_libraries(blockflow_studies PUBLIC blockflow::runtime
                       PRIVATE Threads::Threads dragonbox::dragonbox_to_chars blockflow_warnings)
 target_compile_definitions(blockflow_studies PRIVATE BLOCKFLOW_VERSION="${PROJECT_VERSION}")
+
+# Across ranks and machines (mpirun -n N blockflow study ...): with MPI when CMake finds it.
+# The C API from C++, without the deprecated C++ bindings.
+set(MPI_CXX_SKIP_MPICXX ON)
+find_package(MPI COMPONENTS CXX)
+if(MPI_CXX_FOUND)
+  target_link_libraries(blockflow_studies PRIVATE MPI::MPI_CXX)
+  target_compile_definitions(blockflow_studies PRIVATE BLOCKFLOW_HAVE_MPI)
+  message(STATUS "blockflow: studies across MPI ranks (MPI ${MPI_CXX_VERSION})")
+else()
+  message(STATUS "blockflow: no MPI found; studies run in one process (libopenmpi-dev adds MPI)")
+endif()
+set(BLOCKFLOW_HAVE_MPI ${MPI_CXX_FOUND} PARENT_SCOPE)

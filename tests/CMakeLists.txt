@@ -10,7 +10,8 @@ function(blockflow_add_test name)
   target_compile_definitions(${name} PRIVATE
     BLOCKFLOW_EXE="$<TARGET_FILE:blockflow>"
     BLOCKFLOW_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-    BLOCKFLOW_BINARY_DIR="${PROJECT_BINARY_DIR}")
+    BLOCKFLOW_BINARY_DIR="${PROJECT_BINARY_DIR}"
+    BLOCKFLOW_MPIEXEC="$<$<BOOL:${BLOCKFLOW_HAVE_MPI}>:${MPIEXEC_EXECUTABLE}>")
   add_dependencies(${name} blockflow)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endfunction()

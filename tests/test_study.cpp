@@ -360,6 +360,78 @@ TEST(StudyMinimize, EachPointOfTheGridAndThreadsDoNotChangeTheFiles) {
     EXPECT_NEAR(std::strtod(v.c_str(), nullptr), 1.0, 1e-3);
 }
 
+/// `mpirun -n 2` (with what it needs to run as root, and more ranks than cores) before
+/// `blockflow args`; "" when blockflow was built without MPI.
+std::string mpirun(int ranks) {
+  const std::string mpiexec = BLOCKFLOW_MPIEXEC;
+  if (mpiexec.empty()) return "";
+  // ASan's leak check would report what OpenMPI keeps until exit.
+  return "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 "
+         "OMPI_MCA_rmaps_base_oversubscribe=1 "
+         "ASAN_OPTIONS=detect_leaks=0 " +
+         mpiexec + " -n " + std::to_string(ranks) + " ";
+}
+
+TEST(StudyMpi, TwoRanksWriteTheFilesOfOneThread) {
+  if (mpirun(2).empty()) GTEST_SKIP() << "blockflow was built without MPI";
+  // Runs of 200 000 steps (tens of ms each), so that rank 1 is up before rank 0's threads have
+  // taken every run.
+  const StudyDir d({{"set", {{"simulation.dt", 1e-5}}},
+                    {"grid", {{"diff.R", {10, 30}}, {"noise.sigma", {0.001, 0.01}}}},
+                    {"replicates", 4},
+                    {"seeds", {"noise.seed"}},
+                    {"seed", 5}});
+  const auto one = d.dir / "one", two = d.dir / "two";
+  const std::string study = "study " + d.file().string() + " -q ";
+  const CommandResult r1 = run_cli(study + "--jobs 1 --out " + one.string());
+  ASSERT_EQ(r1.status, 0) << r1.err;
+  const CommandResult r2 =
+      run_command(mpirun(2) + BLOCKFLOW_EXE + " " + study + "--jobs 2 --out " + two.string());
+  ASSERT_EQ(r2.status, 0) << r2.err;
+  EXPECT_EQ(r2.out, "") << "only rank 0 prints, and -q: nothing";
+  EXPECT_EQ(read_file(one / "runs.csv"), read_file(two / "runs.csv"));
+  EXPECT_EQ(read_file(one / "summary.csv"), read_file(two / "summary.csv"));
+  const json report = json::parse(read_file(two / "study.json"));
+  EXPECT_EQ(report["ranks"], 2);
+  ASSERT_EQ(report["runs_by_rank"].size(), 2u);
+  EXPECT_EQ(report["runs_by_rank"][0].get<int>() + report["runs_by_rank"][1].get<int>(), 16);
+  EXPECT_GT(report["runs_by_rank"][1].get<int>(), 0) << "rank 1 made runs";
+}
+
+TEST(StudyMpi, TuningAndResumeAcrossRanks) {
+  if (mpirun(2).empty()) GTEST_SKIP() << "blockflow was built without MPI";
+  // Tuning: each point's search on some rank, the files those of one thread.
+  const GainStudy g(
+      json{{"grid", {{"src.amplitude", {0.5, 1, 2, 3}}}},
+           {"minimize",
+            {{"metric", "metrics.g.y.rmse"}, {"over", {{"g.k", {0.1, 4}}}}, {"tol", 1e-3}}}});
+  const auto one = g.dir / "one", two = g.dir / "two";
+  const std::string study = "study " + (g.dir / "s.json").string() + " -q ";
+  ASSERT_EQ(run_cli(study + "--jobs 1 --out " + one.string()).status, 0);
+  const CommandResult r =
+      run_command(mpirun(2) + BLOCKFLOW_EXE + " " + study + "--jobs 1 --out " + two.string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  for (const char* f : {"runs.csv", "summary.csv", "minimize.csv"})
+    EXPECT_EQ(read_file(one / f), read_file(two / f)) << f;
+
+  // Resume: rank 0 hands each task the rows of it that an earlier study finished.
+  const StudyDir d(
+      {{"grid", {{"diff.R", {10, 30}}}}, {"replicates", 5}, {"seeds", {"noise.seed"}}});
+  const auto whole = d.dir / "whole", cut = d.dir / "cut";
+  ASSERT_EQ(run_cli("study " + d.file().string() + " -q --out " + whole.string()).status, 0);
+  std::istringstream in(read_file(whole / "runs.csv"));
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(in, line);)
+    lines.push_back(line + "\n");
+  write_file(cut / "runs.csv.partial", lines[0] + lines[2] + lines[3] + lines[7] + lines[10]);
+  const CommandResult resumed = run_command(mpirun(2) + BLOCKFLOW_EXE + " study " +
+                                            d.file().string() + " --resume --out " + cut.string());
+  ASSERT_EQ(resumed.status, 0) << resumed.err;
+  EXPECT_THAT(resumed.out, testing::HasSubstr("4 kept from before"));
+  EXPECT_EQ(read_file(cut / "runs.csv"), read_file(whole / "runs.csv"));
+  EXPECT_EQ(read_file(cut / "summary.csv"), read_file(whole / "summary.csv"));
+}
+
 TEST(StudyMinimize, BadTuningIsRefusedNamingItsPointer) {
   struct Case {
     json minimize;

@@ -135,6 +135,9 @@ struct Plan {
   json over;
 };
 
+/// Rows of an earlier runs.csv.partial by run index: the row as written, and what it records.
+using Earlier = std::map<std::size_t, std::pair<std::string, RunResult>>;
+
 class Runner {
  public:
   Runner(const StudySpec& s, const Registry& registry, const StudyOptions& o)
@@ -221,8 +224,8 @@ class Runner {
   /// The rows of an earlier runs.csv.partial of this study, by run index, to use again where
   /// this study writes exactly the same row for that run (a row of a changed study, or one cut
   /// short by a kill, runs again).
-  std::map<std::size_t, std::pair<std::string, RunResult>> earlier(const fs::path& file) const {
-    std::map<std::size_t, std::pair<std::string, RunResult>> rows;
+  Earlier earlier(const fs::path& file) const {
+    Earlier rows;
     std::ifstream in(file, std::ios::binary);
     if (!in) return rows;
     std::string line;
@@ -230,28 +233,35 @@ class Runner {
       throw GraphError(file.string(), "",
                        "is not from this study (its columns differ): remove it, or run without "
                        "--resume");
-    const std::size_t metrics = s_.metric_columns.size();
     while (std::getline(in, line)) {
       if (in.eof()) break;  // no line break: a row cut short
-      const std::vector<std::string> f = split_csv(line);
-      if (f.size() < metrics + 6) continue;
-      RunResult r;
-      char* end = nullptr;
-      r.run = std::strtoull(f[0].c_str(), &end, 10);
-      if (f[0].empty() || *end) continue;
-      r.point = std::strtoull(f[1].c_str(), nullptr, 10);
-      r.replicate = std::strtoull(f[2].c_str(), nullptr, 10);
-      const std::size_t at = f.size() - metrics - 3;  // status, steps, metrics, error
-      r.status = f[at];
-      r.steps = std::strtoll(f[at + 1].c_str(), nullptr, 10);
-      for (std::size_t m = 0; m < metrics; ++m) {
-        const std::string& cell = f[at + 2 + m];
-        r.metrics.push_back(cell.empty() ? kNaN : std::strtod(cell.c_str(), nullptr));
-      }
-      r.error = f.back();
-      rows.emplace(r.run, std::pair{line + "\n", std::move(r)});
+      if (std::optional<RunResult> r = parse_row(line))
+        rows.emplace(r->run, std::pair{line + "\n", std::move(*r)});
     }
     return rows;
+  }
+
+  /// The result that a row of runs.csv (without its line break) records, or nullopt for a row
+  /// that is not one (runs are run again when their row does not read back the same).
+  std::optional<RunResult> parse_row(const std::string& line) const {
+    const std::size_t metrics = s_.metric_columns.size();
+    const std::vector<std::string> f = split_csv(line);
+    if (f.size() < metrics + 6) return std::nullopt;
+    RunResult r;
+    char* end = nullptr;
+    r.run = std::strtoull(f[0].c_str(), &end, 10);
+    if (f[0].empty() || *end) return std::nullopt;
+    r.point = std::strtoull(f[1].c_str(), nullptr, 10);
+    r.replicate = std::strtoull(f[2].c_str(), nullptr, 10);
+    const std::size_t at = f.size() - metrics - 3;  // status, steps, metrics, error
+    r.status = f[at];
+    r.steps = std::strtoll(f[at + 1].c_str(), nullptr, 10);
+    for (std::size_t m = 0; m < metrics; ++m) {
+      const std::string& cell = f[at + 2 + m];
+      r.metrics.push_back(cell.empty() ? kNaN : std::strtod(cell.c_str(), nullptr));
+    }
+    r.error = f.back();
+    return r;
   }
 
   /// summary.csv: one row per point (with minimize, per value tried at a point, in run order),
@@ -329,71 +339,238 @@ Statistics statistics(const std::vector<double>& values) {
   return st;
 }
 
-StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyOptions& o) {
-  const auto t0 = std::chrono::steady_clock::now();
-  fs::create_directories(o.out_dir);
-  const Runner runner(s, registry, o);
-  StudyResult result;
-  const fs::path partial = o.out_dir / "runs.csv.partial";
-  auto earlier = o.resume ? runner.earlier(partial)
-                          : std::map<std::size_t, std::pair<std::string, RunResult>>();
-  RowLog log(partial, csv_line(runner.header()));
-  const auto reps = static_cast<std::size_t>(s.replicates);
+namespace {
 
-  std::mutex mutex;  // guards results, earlier, log, progress and the counts
-  std::map<std::size_t, RunResult> results;  // by run index
-  std::atomic<bool> stopped{false};
-  Progress progress{.total = s.minimize ? s.points() * reps : s.runs()};
-  std::exception_ptr failure;
-  // Runs `plan` (or takes its row of an earlier study), logs it; false when stopped.
-  auto one = [&](const Plan& plan, RunResult& r) {
+/// A result as the messages between ranks carry it: what a row of runs.csv holds, exactly (the
+/// numbers as JSON numbers, which read back to the same doubles; those that JSON has no number
+/// for as text), and the run's time.
+json result_json(const RunResult& r) {
+  json metrics = json::array();
+  for (const double m : r.metrics)
+    metrics.push_back(std::isfinite(m) ? json(m)
+                                       : json(std::isnan(m) ? "nan"
+                                              : m > 0       ? "inf"
+                                                            : "-inf"));
+  return {{"run", r.run},       {"point", r.point},   {"replicate", r.replicate},
+          {"over", r.over},     {"status", r.status}, {"steps", r.steps},
+          {"metrics", metrics}, {"error", r.error},   {"seconds", r.seconds}};
+}
+
+RunResult result_from_json(const json& j) {
+  RunResult r{.run = j.at("run"),
+              .point = j.at("point"),
+              .replicate = j.at("replicate"),
+              .over = j.at("over"),
+              .status = j.at("status"),
+              .steps = j.at("steps"),
+              .error = j.at("error"),
+              .seconds = j.at("seconds")};
+  for (const json& m : j.at("metrics"))
+    r.metrics.push_back(m.is_number() ? m.get<double>()
+                                      : std::strtod(m.get<std::string>().c_str(), nullptr));
+  return r;
+}
+
+/// One execution of a study, in this process: the tasks (a run of a grid study, a point of a
+/// tuning study) taken by a pool of threads. Alone, or as rank 0 of a distribution, it hands
+/// out the tasks and records every result (runs.csv.partial, the progress); as another rank it
+/// takes its tasks from rank 0 and sends each result there as it finishes.
+class Execution {
+ public:
+  Execution(const StudySpec& s, const Registry& registry, const StudyOptions& o)
+      : s_(s),
+        o_(o),
+        runner_(s, registry, o),
+        reps_(static_cast<std::size_t>(s.replicates)),
+        tasks_(s.minimize ? s.points() : s.runs()),
+        worker_(o.distribution && o.distribution->rank() != 0),
+        minima_(s.minimize ? s.points() : 0),
+        progress_{.total = s.minimize ? s.points() * reps_ : s.runs()},
+        runs_by_rank_(o.distribution ? static_cast<std::size_t>(o.distribution->ranks()) : 1) {}
+
+  StudyResult run(std::chrono::steady_clock::time_point t0) {
+    t0_ = t0;
+    if (!worker_) {
+      const fs::path partial = o_.out_dir / "runs.csv.partial";
+      if (o_.resume) earlier_ = runner_.earlier(partial);
+      log_.emplace(partial, csv_line(runner_.header()));
+    }
+    const std::size_t cores = o_.jobs ? o_.jobs : std::thread::hardware_concurrency();
+    jobs_ = std::max<std::size_t>(1, std::min<std::size_t>(cores, tasks_));
+    std::vector<std::thread> threads;
+    // Rank 0 of a distribution serves the other ranks from this thread; otherwise this thread
+    // works too.
+    const bool serving = o_.distribution && !worker_ && o_.distribution->ranks() > 1;
+    for (std::size_t j = serving ? 0 : 1; j < jobs_; ++j)
+      threads.emplace_back([this] { work(); });
+    if (serving) {
+      o_.distribution->serve(
+          [this](int from, const std::string& message) { return answer(from, message); });
+    } else {
+      work();
+    }
+    for (std::thread& t : threads)
+      t.join();
+    if (worker_) o_.distribution->ask(json{{"finished", true}}.dump());
+    if (failure_) std::rethrow_exception(failure_);
+
+    StudyResult result;
+    result.worker = worker_;
+    result.resumed = resumed_;
+    result.runs_by_rank = runs_by_rank_;
+    for (auto& [run, r] : results_) {
+      result.failed += r.status != "ok";
+      result.runs.push_back(std::move(r));
+    }
+    result.interrupted = s_.minimize ? std::any_of(minima_.begin(), minima_.end(),
+                                                   [](const auto& m) { return !m.has_value(); })
+                                     : result.runs.size() != s_.runs();
+    if (!result.interrupted)
+      for (const auto& m : minima_)
+        result.minima.push_back(*m);
+    return result;
+  }
+
+  std::size_t jobs() const { return jobs_; }
+  const Runner& runner() const { return runner_; }
+
+ private:
+  /// The next task, or nullopt when there is none left or the study stops.
+  std::optional<std::size_t> take() {
+    if (worker_) {
+      const json reply = json::parse(o_.distribution->ask(json{{"want", true}}.dump()));
+      if (reply.at("task").is_null()) return std::nullopt;
+      const std::lock_guard lock(mutex_);
+      for (const json& line : reply.at("earlier")) {
+        const std::string& text = line.get_ref<const std::string&>();
+        if (auto r = runner_.parse_row(text.substr(0, text.size() - 1)))
+          earlier_.emplace(r->run, std::pair{text, std::move(*r)});
+      }
+      return reply.at("task").get<std::size_t>();
+    }
+    if (stopped_ || (o_.stop && o_.stop->load())) return std::nullopt;
+    const std::size_t i = next_++;
+    if (i >= tasks_) return std::nullopt;
+    return i;
+  }
+
+  /// The runs of task i: [first, last) of run indices.
+  std::pair<std::size_t, std::size_t> runs_of(std::size_t task) const {
+    if (!s_.minimize) return {task, task + 1};
+    const std::size_t per = s_.minimize->max_evaluations * reps_;
+    return {task * per, (task + 1) * per};
+  }
+
+  /// Rank 0's answer to a message of another rank.
+  std::pair<std::string, bool> answer(int from, const std::string& message) {
+    const json m = json::parse(message);
+    if (m.contains("want")) {
+      const std::optional<std::size_t> task = take();
+      json earlier = json::array();
+      if (task) {  // the rows of its runs that --resume may keep go with it
+        const auto [first, last] = runs_of(*task);
+        const std::lock_guard lock(mutex_);
+        for (auto it = earlier_.lower_bound(first); it != earlier_.end() && it->first < last;)
+          earlier.push_back(it->second.first), it = earlier_.erase(it);
+      }
+      return {json{{"task", task ? json(*task) : json(nullptr)}, {"earlier", earlier}}.dump(),
+              true};
+    }
+    if (m.contains("result")) {
+      const bool go = record(result_from_json(m.at("result")), m.at("reused").get<bool>(), from);
+      return {json{{"go", go}}.dump(), true};
+    }
+    if (m.contains("minimum")) {
+      const json& z = m.at("minimum");
+      minimum({.point = z.at("point"),
+               .argmin = z.at("argmin"),
+               .minimum = z.at("minimum"),
+               .evaluations = z.at("evaluations")});
+      return {"{}", true};
+    }
+    // "finished": that rank's threads are done.
+    return {"{}", ++finished_ < o_.distribution->ranks() - 1};
+  }
+
+  /// Records a result: rank 0 logs it, counts it and reports progress; another rank sends it to
+  /// rank 0. False when the study is to stop.
+  bool record(RunResult r, bool reused, int rank = 0) {
+    if (worker_) {
+      const json reply = json::parse(
+          o_.distribution->ask(json{{"result", result_json(r)}, {"reused", reused}}.dump()));
+      const std::lock_guard lock(mutex_);
+      results_[r.run] = std::move(r);
+      if (!reply.at("go").get<bool>()) stopped_ = true;
+      return !stopped_;
+    }
+    const std::string row = runner_.row(r);
+    const std::lock_guard lock(mutex_);
+    try {
+      log_->append(row);
+    } catch (...) {
+      if (!failure_) failure_ = std::current_exception();
+      stopped_ = true;
+    }
+    resumed_ += reused;
+    if (!reused) ++runs_by_rank_[static_cast<std::size_t>(rank)];
+    ++progress_.done;
+    progress_.failed += r.status != "ok";
+    progress_.seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
+    results_[r.run] = std::move(r);
+    if (o_.progress) o_.progress(progress_);
+    if (o_.stop && o_.stop->load()) stopped_ = true;
+    return !stopped_;
+  }
+
+  void minimum(const MinimizeResult& m) {
+    if (worker_)
+      o_.distribution->ask(json{{"minimum",
+                                 {{"point", m.point},
+                                  {"argmin", m.argmin},
+                                  {"minimum", m.minimum},
+                                  {"evaluations", m.evaluations}}}}
+                               .dump());
+    const std::lock_guard lock(mutex_);
+    minima_[m.point] = m;
+  }
+
+  /// Runs `plan` (or takes its row of an earlier study) and records it; false when stopped.
+  bool one(const Plan& plan, RunResult& r) {
     bool reused = false;
     {
-      const std::lock_guard lock(mutex);
-      if (const auto it = earlier.find(plan.run); it != earlier.end()) {
+      const std::lock_guard lock(mutex_);
+      if (const auto it = earlier_.find(plan.run); it != earlier_.end()) {
         RunResult candidate = it->second.second;
         candidate.over = plan.over;
-        if (runner.row(candidate) == it->second.first) {
+        if (runner_.row(candidate) == it->second.first) {
           r = std::move(candidate);
           reused = true;
-          ++result.resumed;
         }
-        earlier.erase(it);
+        earlier_.erase(it);
       }
     }
-    if (!reused && (stopped || (o.stop && o.stop->load()) || !runner.run(plan, r))) {
-      stopped = true;
+    if (!reused && (stopped_ || (o_.stop && o_.stop->load()) || !runner_.run(plan, r))) {
+      stopped_ = true;
       return false;
     }
-    const std::string row = runner.row(r);
-    const std::lock_guard lock(mutex);
-    try {
-      log.append(row);
-    } catch (...) {
-      if (!failure) failure = std::current_exception();
-      stopped = true;
-    }
-    ++progress.done;
-    progress.failed += r.status != "ok";
-    progress.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    results[r.run] = r;
-    if (o.progress) o.progress(progress);
-    return !stopped.load();
-  };
+    return record(r, reused);
+  }
 
-  // A grid study: every run, in any order. With minimize, every point: Brent's method over the
-  // key, each value tried being the mean of the metric over the replicates.
-  const std::size_t tasks = s.minimize ? s.points() : s.runs();
-  std::vector<std::optional<MinimizeResult>> minima(s.minimize ? s.points() : 0);
-  std::atomic<std::size_t> next{0};
-  auto work = [&] {
-    for (std::size_t i; !stopped && (i = next++) < tasks;) {
-      if (!s.minimize) {
+  /// A thread of the pool: tasks until none is left. A grid study's task is one run; a tuning
+  /// study's is a point: Brent's method over the key, each value tried being the mean of the
+  /// metric over the replicates.
+  void work() {
+    while (!stopped_) {
+      const std::optional<std::size_t> task = take();
+      if (!task) return;
+      const std::size_t i = *task;
+      if (!s_.minimize) {
         RunResult r;
-        one({.run = i, .point = i / reps, .replicate = i % reps}, r);
+        one({.run = i, .point = i / reps_, .replicate = i % reps_}, r);
         continue;
       }
-      const Minimize& z = *s.minimize;
+      const Minimize& z = *s_.minimize;
       std::size_t evaluations = 0;
       bool complete = true;
       // The search runs on t in [0, 1] across the interval (of log10 of the key for log).
@@ -408,10 +585,10 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
           return std::numeric_limits<double>::max();
         }
         const std::size_t e = evaluations++;
-        std::vector<RunResult> runs(reps);
+        std::vector<RunResult> runs(reps_);
         std::vector<const RunResult*> group;
-        for (std::size_t r = 0; r < reps && complete; ++r) {
-          complete = one({.run = (i * z.max_evaluations + e) * reps + r,
+        for (std::size_t r = 0; r < reps_ && complete; ++r) {
+          complete = one({.run = (i * z.max_evaluations + e) * reps_ + r,
                           .point = i,
                           .replicate = r,
                           .over = value(t)},
@@ -428,31 +605,45 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
       const auto [t, fmin] = boost::math::tools::brent_find_minima(
           [&](double x) { return f(x - 1); }, 1.0, 2.0, bits, iterations);
       if (!complete) continue;
-      minima[i] = MinimizeResult{
-          .point = i, .argmin = value(t - 1), .minimum = fmin, .evaluations = evaluations};
+      minimum({.point = i, .argmin = value(t - 1), .minimum = fmin, .evaluations = evaluations});
     }
-  };
-  const std::size_t jobs = std::max<std::size_t>(
-      1, std::min<std::size_t>(o.jobs ? o.jobs : std::thread::hardware_concurrency(), tasks));
-  std::vector<std::thread> threads;
-  for (std::size_t j = 1; j < jobs; ++j)
-    threads.emplace_back(work);
-  work();
-  for (std::thread& t : threads)
-    t.join();
-  if (failure) std::rethrow_exception(failure);
-
-  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  for (auto& [run, r] : results) {
-    result.failed += r.status != "ok";
-    result.runs.push_back(std::move(r));
   }
-  result.interrupted = s.minimize ? std::any_of(minima.begin(), minima.end(),
-                                                [](const auto& m) { return !m.has_value(); })
-                                  : result.runs.size() != s.runs();
+
+  const StudySpec& s_;
+  const StudyOptions& o_;
+  const Runner runner_;
+  const std::size_t reps_, tasks_;
+  const bool worker_;
+  std::chrono::steady_clock::time_point t0_;
+  std::size_t jobs_ = 1;
+  std::optional<RowLog> log_;  // rank 0 (or alone) only
+  std::atomic<std::size_t> next_{0};
+  std::atomic<bool> stopped_{false};
+  int finished_ = 0;  // other ranks done (rank 0)
+  std::mutex mutex_;  // guards what follows
+  Earlier earlier_;
+  std::map<std::size_t, RunResult> results_;  // by run index
+  std::vector<std::optional<MinimizeResult>> minima_;
+  Progress progress_;
+  std::size_t resumed_ = 0;
+  std::vector<std::size_t> runs_by_rank_;  // runs made (not kept from before) by each rank
+  std::exception_ptr failure_;
+};
+
+}  // namespace
+
+StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyOptions& o) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const bool worker = o.distribution && o.distribution->rank() != 0;
+  if (!worker) fs::create_directories(o.out_dir);
+  Execution execution(s, registry, o);
+  StudyResult result = execution.run(t0);
+  const Runner& runner = execution.runner();
+  const std::size_t jobs = execution.jobs();
+  const auto reps = static_cast<std::size_t>(s.replicates);
+  if (worker) return result;  // rank 0 writes the files
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (result.interrupted) return result;  // runs.csv.partial keeps every finished run
-  for (const auto& m : minima)
-    result.minima.push_back(*m);
 
   // Complete: the files in run order, so that they are the same however the runs were spread.
   std::string table = csv_line(runner.header());
@@ -523,6 +714,8 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
                        {"failures", failures},
                        {"minimize", minimize},
                        {"jobs", jobs},
+                       {"ranks", o.distribution ? o.distribution->ranks() : 1},
+                       {"runs_by_rank", result.runs_by_rank},
                        {"seconds", result.seconds},
                        {"run_seconds", seconds}};
   result.files.push_back(write_file(o.out_dir, "study.json", report.dump(2) + "\n"));

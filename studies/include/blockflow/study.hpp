@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <utility>
@@ -138,6 +139,34 @@ struct Progress {
   double seconds = 0;  ///< since the study started
 };
 
+/// How a study's runs are spread over processes (MPI ranks, mpi_distribution()): rank 0 hands
+/// out the work, keeps runs.csv.partial and writes the files; every other rank takes tasks from
+/// it, runs them on its own threads and sends each result back as it finishes. The messages are
+/// the runner's (JSON text); a Distribution only carries them.
+class Distribution {
+ public:
+  virtual ~Distribution() = default;
+  virtual int rank() const = 0;
+  virtual int ranks() const = 0;
+  /// The reply to one message from rank `from`, and whether to go on serving.
+  using Handler = std::function<std::pair<std::string, bool>(int from, const std::string& message)>;
+  /// Rank 0: answers the other ranks' messages, one at a time, until `handler` says to stop.
+  virtual void serve(const Handler& handler) = 0;
+  /// The other ranks: sends `message` to rank 0 and waits for its reply. Safe from several
+  /// threads (they take turns).
+  virtual std::string ask(const std::string& message) = 0;
+  /// Ends every rank with exit status `code`: for a failure of one rank that the others would
+  /// wait for forever.
+  [[noreturn]] virtual void abort(int code) = 0;
+};
+
+/// Whether a launcher (mpirun, srun) started this process as one of several ranks.
+bool launched_by_mpi();
+/// Joins MPI (MPI_Init_thread; MPI_Finalize when the result is destroyed): the distribution over
+/// MPI_COMM_WORLD, or nullptr when it has one rank. @throws Error when blockflow was built
+/// without MPI.
+std::unique_ptr<Distribution> mpi_distribution(int* argc, char*** argv);
+
 struct StudyOptions {
   std::size_t jobs = 0;           ///< threads; 0: one per core
   std::filesystem::path out_dir;  ///< where runs.csv, summary.csv, study.json go
@@ -145,6 +174,9 @@ struct StudyOptions {
   bool resume = false;                      ///< keep the runs of runs.csv.partial, run the rest
   const std::atomic<bool>* stop = nullptr;  ///< polled by every run; true: stop the study
   std::function<void(const Progress&)> progress;  ///< after each run, from the finishing thread
+  /// Several processes (MPI): rank 0 writes the files, the others only run (nullptr: this
+  /// process alone).
+  Distribution* distribution = nullptr;
 };
 
 /// One line of a study plot: (x, mean, ci95 low, ci95 high) by x, and its legend. Points whose
@@ -169,6 +201,10 @@ struct StudyResult {
   std::size_t resumed = 0;             ///< runs taken from an earlier runs.csv.partial
   double seconds = 0;
   std::vector<std::filesystem::path> files;  ///< written, complete
+  /// On a rank other than 0 of a distribution: only the runs made here, and no files.
+  bool worker = false;
+  /// On rank 0 (or alone): the runs each rank made, those kept from before left out.
+  std::vector<std::size_t> runs_by_rank;
 };
 
 /// Runs every run of `study` not done yet and writes runs.csv, summary.csv and study.json into

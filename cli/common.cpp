@@ -1,0 +1,61 @@
+// What the CLI's commands share: the lock on an output folder, the stop flag that SIGINT and
+// SIGTERM set, and JSON for stdout.
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <csignal>
+#include <cstring>
+
+#include "blockflow/file_descriptor.hpp"
+#include "commands.hpp"
+
+namespace blockflow::cli {
+namespace {
+
+std::atomic<bool> g_stop{false};
+extern "C" void on_signal(int) {
+  g_stop.store(true);
+}
+
+}  // namespace
+
+std::atomic<bool>& stop_on_signals() {
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  return g_stop;
+}
+
+OutputLock::OutputLock(const std::filesystem::path& dir) {
+  const auto file = dir / ".blockflow.lock";
+  fd_ = FileDescriptor(::open(file.c_str(), O_RDWR | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0644));
+  if (!fd_)
+    throw RunError("cannot lock the output folder '" + dir.string() + "': cannot open '" +
+                   file.string() + "': " + std::strerror(errno));
+  if (::flock(fd_.get(), LOCK_EX | LOCK_NB) != 0) {
+    const int err = errno;
+    char text[32] = {};
+    const ssize_t n = ::pread(fd_.get(), text, sizeof text - 1, 0);
+    std::string pid(text, n > 0 ? static_cast<std::size_t>(n) : 0);
+    pid.erase(std::find_if(pid.begin(), pid.end(), [](char c) { return c < '0' || c > '9'; }),
+              pid.end());
+    if (err == EWOULDBLOCK)
+      throw GraphError("", "",
+                       "the output folder '" + dir.string() +
+                           "' is in use by another blockflow run" +
+                           (pid.empty() ? std::string() : " (pid " + pid + ")") +
+                           "; wait for it or choose another --out");
+    throw RunError("cannot lock the output folder '" + dir.string() + "': " + std::strerror(err));
+  }
+  const std::string pid = std::to_string(::getpid()) + "\n";
+  if (::ftruncate(fd_.get(), 0) != 0 || ::pwrite(fd_.get(), pid.data(), pid.size(), 0) < 0) {
+    // the lock holds without the pid; a refused run then names no pid
+  }
+}
+
+std::string dump_for_output(const json& j) {
+  return j.dump(2, ' ', false, json::error_handler_t::replace);
+}
+
+}  // namespace blockflow::cli
