@@ -1,7 +1,9 @@
 // Studies (studies/): what a run costs inside a study against the same run of a prebuilt
 // diagram, the runs/s of 2 threads against 1, and a study of 64 runs against 64 `blockflow run`
-// processes. The graph is the paper's section 4.2 diagram (graphs/paper/two_step_fig4-6.json,
-// its csv_sink left out as a study leaves it out) at dt = 1e-3.
+// processes, and the peak memory of `blockflow study` against its number of runs. The graph is
+// the paper's section 4.2 diagram (graphs/paper/two_step_fig4-6.json, its csv_sink left out as a
+// study leaves it out) at dt = 1e-3.
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -62,8 +64,8 @@ void run_overhead() {
            .met = [](double, double ratio) { return ratio <= 1.05; }});
 }
 
-/// Runs `exe args...` and waits; throws unless it exits 0.
-void spawn(const std::vector<std::string>& args) {
+/// Runs `exe args...` and waits; throws unless it exits 0. Returns the child's peak RSS in MiB.
+double spawn(const std::vector<std::string>& args) {
   std::vector<const char*> argv;
   for (const std::string& a : args)
     argv.push_back(a.c_str());
@@ -75,8 +77,10 @@ void spawn(const std::vector<std::string>& args) {
     _exit(127);
   }
   int status = 0;
-  if (waitpid(pid, &status, 0) != pid || !WIFEXITED(status) || WEXITSTATUS(status) != 0)
+  rusage ru{};
+  if (wait4(pid, &status, 0, &ru) != pid || !WIFEXITED(status) || WEXITSTATUS(status) != 0)
     throw Error("child " + args[0] + " failed");
+  return static_cast<double>(ru.ru_maxrss) / 1024.0;  // ru_maxrss is in KiB on Linux
 }
 
 void many_runs() {
@@ -139,11 +143,53 @@ void many_runs() {
            .met = [](double, double ratio) { return ratio <= 1 / 3.0; }});
 }
 
+void memory() {
+  // `blockflow study` of many short runs (0.2 s of the paper graph, 200 steps) in a child
+  // process: its peak RSS must not grow with the number of runs, since the runs' rows go to
+  // runs.csv in run order as they are done and only per-point statistics are held.
+  const std::size_t few = options().smoke ? 20 : 1000;
+  for (const std::size_t runs : {few, 10 * few}) {
+    const std::string name = "study/blockflow study of " + std::to_string(runs) + " runs";
+    benchmark::RegisterBenchmark(
+        name.c_str(),
+        [=](benchmark::State& state) {
+          const fs::path file = write_study("memory" + std::to_string(runs), 0.2, runs);
+          double rss = 0;
+          for (auto _ : state) {
+            try {
+              rss = spawn({BLOCKFLOW_EXE, "study", file.string(), "-q", "--jobs", "2", "--out",
+                           (file.parent_path() / "out").string()});
+            } catch (const std::exception& e) {
+              state.SkipWithError(e.what());
+              return;
+            }
+          }
+          state.counters["peak_rss_mib"] = rss;
+        })
+        ->Unit(benchmark::kMillisecond)
+        ->UseRealTime()
+        ->Iterations(1);
+    const bool more = runs != few;
+    add_row(
+        {.name = name + "/iterations:1",
+         .baseline =
+             more ? "study/blockflow study of " + std::to_string(few) + " runs/iterations:1" : "",
+         .figure = Figure::kCounter,
+         .counter = "peak_rss_mib",
+         .unit = "MiB peak RSS",
+         .target = more ? "ratio <= 1.05 (no growth)" : "",
+         .met = more ? std::function<bool(double, double)>(
+                           [](double, double ratio) { return ratio <= 1.05; })
+                     : nullptr});
+  }
+}
+
 }  // namespace
 
 void register_study_benchmarks() {
   run_overhead();
   many_runs();
+  memory();
 }
 
 }  // namespace blockflow::bench

@@ -63,7 +63,7 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
                                              : r.failed    ? "failed"
                                                            : "completed"},
                                   {"runs", spec.runs()},
-                                  {"done", r.runs.size()},
+                                  {"done", r.done},
                                   {"failed", r.failed},
                                   {"seconds", r.seconds},
                                   {"files", files}})
@@ -71,13 +71,13 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
   } else if (!a.quiet) {
     if (spec.minimize)
       std::cout << a.file << ": minimised " << spec.minimize->metric << " over "
-                << spec.minimize->key << " at " << spec.points() << " points in " << r.runs.size()
+                << spec.minimize->key << " at " << spec.points() << " points in " << r.done
                 << " runs (" << spec.replicates << " a value) in " << r.seconds << " s, "
                 << r.failed << " failed";
     else
-      std::cout << a.file << ": " << r.runs.size() << " of " << spec.runs() << " runs ("
-                << spec.points() << " points x " << spec.replicates << ") in " << r.seconds
-                << " s, " << r.failed << " failed";
+      std::cout << a.file << ": " << r.done << " of " << spec.runs() << " runs (" << spec.points()
+                << " points x " << spec.replicates << ") in " << r.seconds << " s, " << r.failed
+                << " failed";
     std::cout << (r.resumed ? ", " + std::to_string(r.resumed) + " kept from before" : "") << "\n";
     for (const auto& f : r.files)
       std::cout << "wrote " << f.string() << "\n";
@@ -89,17 +89,15 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
     return kRunFailed;
   }
   if (r.interrupted) {
-    std::cerr << "blockflow: study interrupted after " << r.runs.size() << " runs; they are in "
+    std::cerr << "blockflow: study interrupted after " << r.done << " runs; they are in "
               << (out / "runs.csv.partial").string() << " (--resume goes on from there)\n";
     return kRunFailed;
   }
   if (r.failed) {
-    for (const auto& run : r.runs)
-      if (run.status != "ok") {
-        std::cerr << "blockflow: run " << run.run << " " << run.status << ": " << run.error << "\n";
-        break;
-      }
-    std::cerr << "blockflow: " << r.failed << " of " << r.runs.size()
+    if (r.first_failure)
+      std::cerr << "blockflow: run " << r.first_failure->run << " " << r.first_failure->status
+                << ": " << r.first_failure->error << "\n";
+    std::cerr << "blockflow: " << r.failed << " of " << r.done
               << " runs failed (study.json lists them)\n";
     return kRunFailed;
   }

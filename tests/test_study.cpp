@@ -489,18 +489,12 @@ TEST(StudyPlots, DrawTheMeanWithItsIntervalPerSeries) {
   EXPECT_THAT(svg, testing::HasSubstr("noise.sigma = 0.01")) << "one line per series value";
   // The lines hold each point's mean and interval, from the runs by hand.
   const StudySpec s = d.load();
-  study::StudyResult result;
   const std::string runs = read_file(out / "runs.csv");
   const auto rmse = column(runs, "metrics.diff.x[1].rmse");
-  for (std::size_t i = 0; i < rmse.size(); ++i) {
-    study::RunResult run{.run = i, .status = "ok"};
-    run.metrics.assign(s.metric_columns.size(), std::nan(""));
-    const auto at =
-        std::find(s.metric_columns.begin(), s.metric_columns.end(), "metrics.diff.x[1].rmse");
-    run.metrics[static_cast<std::size_t>(at - s.metric_columns.begin())] =
-        std::strtod(rmse[i].c_str(), nullptr);
-    result.runs.push_back(run);
-  }
+  const study::StudyResult result =
+      study::run_study(s, with_plugins(), {.jobs = 1, .out_dir = d.dir / "again"});
+  ASSERT_EQ(result.points.size(), 4u);
+  EXPECT_EQ(read_file(d.dir / "again" / "runs.csv"), runs);
   const auto lines = study::plot_lines(s, result, s.plots[0]);
   ASSERT_EQ(lines.size(), 2u);
   EXPECT_EQ(lines[0].label, "diff.R = 10");

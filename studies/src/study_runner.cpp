@@ -264,9 +264,8 @@ class Runner {
     return r;
   }
 
-  /// summary.csv: one row per point (with minimize, per value tried at a point, in run order),
-  /// the statistics over the replicates of `groups`, each a list of runs.
-  std::string summary(const std::vector<std::vector<const RunResult*>>& groups) const {
+  /// summary.csv's header.
+  std::string summary_header() const {
     std::vector<std::string> h;
     for (const std::string& k : s_.varied_keys())
       h.push_back(field(k));
@@ -275,27 +274,35 @@ class Runner {
     for (const std::string& m : s_.metric_columns)
       for (const char* stat : {".mean", ".std", ".ci95_low", ".ci95_high"})
         h.push_back(field(m + stat));
-    std::string text = csv_line(h);
-    for (const auto& group : groups) {
-      std::vector<std::string> f;
-      for (const auto& [key, value] : s_.point(group.front()->point))
-        f.push_back(value_field(value));
-      if (s_.minimize) f.push_back(value_field(group.front()->over));
-      std::size_t ok = 0;
-      for (const RunResult* r : group)
-        ok += r->status == "ok";
-      f.push_back(std::to_string(ok));
-      for (std::size_t m = 0; m < s_.metric_columns.size(); ++m) {
-        const Statistics st = statistics(values(group, m));
-        const bool spread = st.n >= 2;
-        f.push_back(st.n ? number(st.mean) : "");
-        f.push_back(spread ? number(st.std) : "");
-        f.push_back(spread ? number(st.ci95_low) : "");
-        f.push_back(spread ? number(st.ci95_high) : "");
-      }
-      text += csv_line(f);
+    return csv_line(h);
+  }
+
+  /// The statistics of `group`, the replicates of one point (with minimize, of one value tried
+  /// at a point).
+  PointSummary summarize(const std::vector<const RunResult*>& group) const {
+    PointSummary p{.point = group.front()->point, .over = group.front()->over};
+    for (const RunResult* r : group)
+      p.n += r->status == "ok";
+    for (std::size_t m = 0; m < s_.metric_columns.size(); ++m)
+      p.metrics.push_back(statistics(values(group, m)));
+    return p;
+  }
+
+  /// summary.csv's row of a point.
+  std::string summary_row(const PointSummary& p) const {
+    std::vector<std::string> f;
+    for (const auto& [key, value] : s_.point(p.point))
+      f.push_back(value_field(value));
+    if (s_.minimize) f.push_back(value_field(p.over));
+    f.push_back(std::to_string(p.n));
+    for (const Statistics& st : p.metrics) {
+      const bool spread = st.n >= 2;
+      f.push_back(st.n ? number(st.mean) : "");
+      f.push_back(spread ? number(st.std) : "");
+      f.push_back(spread ? number(st.ci95_low) : "");
+      f.push_back(spread ? number(st.ci95_high) : "");
     }
-    return text;
+    return csv_line(f);
   }
 
   /// Metric m of the runs of `group` that completed with a finite value.
@@ -394,6 +401,10 @@ class Execution {
       const fs::path partial = o_.out_dir / "runs.csv.partial";
       if (o_.resume) earlier_ = runner_.earlier(partial);
       log_.emplace(partial, csv_line(runner_.header()));
+      // runs.csv and summary.csv grow in run order as the runs before each are done, so that
+      // what is held in memory does not grow with the number of runs.
+      sorted_.emplace(o_.out_dir / "runs.csv.sorted.partial", csv_line(runner_.header()));
+      summary_.emplace(o_.out_dir / "summary.csv.partial", runner_.summary_header());
     }
     const std::size_t cores = o_.jobs ? o_.jobs : std::thread::hardware_concurrency();
     jobs_ = std::max<std::size_t>(1, std::min<std::size_t>(cores, tasks_));
@@ -416,20 +427,34 @@ class Execution {
 
     StudyResult result;
     result.worker = worker_;
+    result.done = progress_.done;
+    result.failed = progress_.failed;
+    result.first_failure = first_failure_;
     result.resumed = resumed_;
     result.runs_by_rank = runs_by_rank_;
-    for (auto& [run, r] : results_) {
-      result.failed += r.status != "ok";
-      result.runs.push_back(std::move(r));
+    result.interrupted = next_flush_ != tasks_;
+    if (worker_) return result;
+    sorted_.reset();
+    summary_.reset();
+    if (result.interrupted) {  // runs.csv.partial keeps every finished run; these go
+      fs::remove(o_.out_dir / "runs.csv.sorted.partial");
+      fs::remove(o_.out_dir / "summary.csv.partial");
+      return result;
     }
-    result.interrupted = s_.minimize ? std::any_of(minima_.begin(), minima_.end(),
-                                                   [](const auto& m) { return !m.has_value(); })
-                                     : result.runs.size() != s_.runs();
-    if (!result.interrupted)
-      for (const auto& m : minima_)
-        result.minima.push_back(*m);
+    result.points = std::move(points_);
+    for (const auto& m : minima_)
+      result.minima.push_back(*m);
+    // runs.csv replaces the log of the runs as they finished.
+    fs::rename(o_.out_dir / "runs.csv.sorted.partial", o_.out_dir / "runs.csv");
+    fs::remove(o_.out_dir / "runs.csv.partial");
+    fs::rename(o_.out_dir / "summary.csv.partial", o_.out_dir / "summary.csv");
+    result.files = {o_.out_dir / "runs.csv", o_.out_dir / "summary.csv"};
     return result;
   }
+
+  /// study.json's seconds of each run, and its failed runs, in run order.
+  const std::vector<double>& run_seconds() const { return seconds_; }
+  const json& failures() const { return failures_; }
 
   std::size_t jobs() const { return jobs_; }
   const Runner& runner() const { return runner_; }
@@ -499,7 +524,8 @@ class Execution {
       const json reply = json::parse(
           o_.distribution->ask(json{{"result", result_json(r)}, {"reused", reused}}.dump()));
       const std::lock_guard lock(mutex_);
-      results_[r.run] = std::move(r);
+      ++progress_.done;
+      progress_.failed += r.status != "ok";
       if (!reply.at("go").get<bool>()) stopped_ = true;
       return !stopped_;
     }
@@ -517,8 +543,10 @@ class Execution {
     progress_.failed += r.status != "ok";
     progress_.seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
-    results_[r.run] = std::move(r);
+    if (r.status != "ok" && (!first_failure_ || r.run < first_failure_->run)) first_failure_ = r;
+    pending_[task_of(r.run)].push_back(std::move(r));
     if (o_.progress) o_.progress(progress_);
+    flush();
     if (o_.stop && o_.stop->load()) stopped_ = true;
     return !stopped_;
   }
@@ -533,6 +561,45 @@ class Execution {
                                .dump());
     const std::lock_guard lock(mutex_);
     minima_[m.point] = m;
+    if (!worker_) flush();
+  }
+
+  std::size_t task_of(std::size_t run) const {
+    return s_.minimize ? run / (s_.minimize->max_evaluations * reps_) : run;
+  }
+
+  /// Writes the rows of the tasks that are done, in order, up to the first that is not (under
+  /// the lock, on rank 0): their runs in runs.csv, a row in summary.csv for each group of
+  /// replicates. Only the tasks finished out of order wait here, a few per thread.
+  void flush() {
+    try {
+      while (!pending_.empty() && pending_.begin()->first == next_flush_ &&
+             (!s_.minimize || minima_[next_flush_])) {
+        std::vector<RunResult> runs = std::move(pending_.begin()->second);
+        pending_.erase(pending_.begin());
+        std::sort(runs.begin(), runs.end(),
+                  [](const RunResult& a, const RunResult& b) { return a.run < b.run; });
+        for (RunResult& r : runs) {
+          sorted_->append(runner_.row(r));
+          seconds_.push_back(r.seconds);
+          if (r.status != "ok")
+            failures_.push_back({{"run", r.run}, {"status", r.status}, {"error", r.error}});
+          group_.push_back(std::move(r));
+          if (group_.size() == reps_) {  // a point's replicates (or a value tried) complete
+            std::vector<const RunResult*> group;
+            for (const RunResult& g : group_)
+              group.push_back(&g);
+            points_.push_back(runner_.summarize(group));
+            summary_->append(runner_.summary_row(points_.back()));
+            group_.clear();
+          }
+        }
+        ++next_flush_;
+      }
+    } catch (...) {
+      if (!failure_) failure_ = std::current_exception();
+      stopped_ = true;
+    }
   }
 
   /// Runs `plan` (or takes its row of an earlier study) and records it; false when stopped.
@@ -622,7 +689,14 @@ class Execution {
   int finished_ = 0;  // other ranks done (rank 0)
   std::mutex mutex_;  // guards what follows
   Earlier earlier_;
-  std::map<std::size_t, RunResult> results_;  // by run index
+  std::optional<RowLog> sorted_, summary_;  // runs.csv and summary.csv as they grow (rank 0)
+  std::map<std::size_t, std::vector<RunResult>> pending_;  // the runs of tasks not flushed, by task
+  std::size_t next_flush_ = 0;                             // the first task not flushed
+  std::vector<RunResult> group_;      // the replicates of the group being flushed
+  std::vector<PointSummary> points_;  // summary.csv's rows
+  std::vector<double> seconds_;       // each flushed run's seconds
+  json failures_ = json::array();     // the flushed runs that failed
+  std::optional<RunResult> first_failure_;
   std::vector<std::optional<MinimizeResult>> minima_;
   Progress progress_;
   std::size_t resumed_ = 0;
@@ -638,24 +712,11 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
   if (!worker) fs::create_directories(o.out_dir);
   Execution execution(s, registry, o);
   StudyResult result = execution.run(t0);
-  const Runner& runner = execution.runner();
   const std::size_t jobs = execution.jobs();
-  const auto reps = static_cast<std::size_t>(s.replicates);
   if (worker) return result;  // rank 0 writes the files
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (result.interrupted) return result;  // runs.csv.partial keeps every finished run
 
-  // Complete: the files in run order, so that they are the same however the runs were spread.
-  std::string table = csv_line(runner.header());
-  std::vector<std::vector<const RunResult*>> groups;
-  for (const RunResult& r : result.runs) {
-    table += runner.row(r);
-    if (groups.empty() || groups.back().front()->run / reps != r.run / reps) groups.emplace_back();
-    groups.back().push_back(&r);
-  }
-  // (runs.csv.partial, the log, is replaced by the sorted table, then renamed into place.)
-  result.files.push_back(write_file(o.out_dir, "runs.csv", table));
-  result.files.push_back(write_file(o.out_dir, "summary.csv", runner.summary(groups)));
   json minimize = nullptr;
   if (s.minimize) {
     const Minimize& z = *s.minimize;
@@ -692,12 +753,8 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
       values.push_back(a.keys.size() == 1 ? v.front() : json(v));
     axes.push_back({{"keys", a.keys}, {"values", values}});
   }
-  json failures = json::array(), seconds = json::array();
-  for (const RunResult& r : result.runs) {
-    seconds.push_back(r.seconds);
-    if (r.status != "ok")
-      failures.push_back({{"run", r.run}, {"status", r.status}, {"error", r.error}});
-  }
+  const json& failures = execution.failures();
+  const std::vector<double>& seconds = execution.run_seconds();
   const json report = {{"format", "blockflow-study-result/1"},
                        {"version", BLOCKFLOW_VERSION},
                        {"study", s.file},
@@ -709,7 +766,7 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
                        {"seeds", s.seeds},
                        {"sinks_left_out", s.keep_outputs ? json::array() : json(s.sinks)},
                        {"points", s.points()},
-                       {"runs", result.runs.size()},
+                       {"runs", result.done},
                        {"failed", result.failed},
                        {"failures", failures},
                        {"minimize", minimize},
@@ -724,26 +781,22 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
 
 std::vector<PlotLine> plot_lines(const StudySpec& s, const StudyResult& result,
                                  const StudyPlot& plot) {
-  const auto reps = static_cast<std::size_t>(s.replicates);
   const auto metric =
       static_cast<std::size_t>(std::find(s.metric_columns.begin(), s.metric_columns.end(), plot.y) -
                                s.metric_columns.begin());
-  std::vector<std::vector<const RunResult*>> by_point(s.points());
-  for (const RunResult& r : result.runs)
-    by_point[r.run / reps].push_back(&r);
   std::vector<PlotLine> lines;
   std::map<std::string, std::size_t> line_of;  // the series value's JSON -> its line
-  for (std::size_t p = 0; p < s.points(); ++p) {
+  for (const PointSummary& point : result.points) {
     double x = 0;
     std::string series;
-    for (const auto& [key, value] : s.point(p)) {
+    for (const auto& [key, value] : s.point(point.point)) {
       if (key == plot.x) x = value.get<double>();
       if (key == plot.series) series = value.dump();
     }
     const auto [it, added] = line_of.try_emplace(series, lines.size());
     if (added)
       lines.push_back({.label = plot.series.empty() ? plot.y : plot.series + " = " + series});
-    const Statistics st = statistics(Runner::values(by_point[p], metric));
+    const Statistics& st = point.metrics[metric];
     if (st.n == 0) continue;
     const bool spread = st.n >= 2;
     lines[it->second].points.push_back(

@@ -193,12 +193,25 @@ struct MinimizeResult {
   std::size_t evaluations = 0;
 };
 
+/// One row of summary.csv: a point (with minimize, a value tried at a point) and the statistics
+/// of each metric over its replicates.
+struct PointSummary {
+  std::size_t point = 0;
+  json over;                        ///< with minimize: the value tried
+  std::size_t n = 0;                ///< replicates that completed
+  std::vector<Statistics> metrics;  ///< one per StudySpec::metric_columns
+};
+
+/// What a study did. The runs themselves are in runs.csv, written in run order as they are done:
+/// memory does not grow with the number of runs (only the per-point statistics are held).
 struct StudyResult {
-  std::vector<RunResult> runs;         ///< by run index; those not run when interrupted are missing
-  std::vector<MinimizeResult> minima;  ///< with minimize: one per point
-  std::size_t failed = 0;              ///< runs not ok
-  bool interrupted = false;            ///< stopped before every run was done (files left .partial)
-  std::size_t resumed = 0;             ///< runs taken from an earlier runs.csv.partial
+  std::size_t done = 0;                    ///< runs finished (made, or kept from before)
+  std::vector<PointSummary> points;        ///< summary.csv's rows, when complete
+  std::vector<MinimizeResult> minima;      ///< with minimize: one per point
+  std::size_t failed = 0;                  ///< runs not ok
+  std::optional<RunResult> first_failure;  ///< the failed run of the lowest index
+  bool interrupted = false;  ///< stopped before every run was done (files left .partial)
+  std::size_t resumed = 0;   ///< runs taken from an earlier runs.csv.partial
   double seconds = 0;
   std::vector<std::filesystem::path> files;  ///< written, complete
   /// On a rank other than 0 of a distribution: only the runs made here, and no files.
