@@ -14,7 +14,7 @@ function(blockflow_add_benchmark name)
   target_compile_options(${name} PRIVATE $<$<NOT:$<CONFIG:Release>>:-O2>)
   target_compile_definitions(${name} PRIVATE BLOCKFLOW_EXE="$<TARGET_FILE:blockflow>"
                              BLOCKFLOW_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  add_dependencies(${name} blockflow high_gain_differentiator two_step_differentiator
+  add_dependencies(${name} blockflow ${BLOCKFLOW_PLUGIN_TARGETS}
                    bench_leaky_integrator)
   target_compile_definitions(${name} PRIVATE
     BLOCKFLOW_BENCH_PLUGIN_DIR="${CMAKE_CURRENT_BINARY_DIR}/plugins")

@@ -12,7 +12,7 @@ function(blockflow_add_test name)
     BLOCKFLOW_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     BLOCKFLOW_BINARY_DIR="${PROJECT_BINARY_DIR}"
     BLOCKFLOW_MPIEXEC="$<$<BOOL:${BLOCKFLOW_HAVE_MPI}>:${MPIEXEC_EXECUTABLE}>")
-  add_dependencies(${name} blockflow)
+  add_dependencies(${name} blockflow ${BLOCKFLOW_PLUGIN_TARGETS})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endfunction()
 
@@ -48,13 +48,12 @@ target_compile_definitions(test_plugins PRIVATE
 target_include_directories(test_plugins PRIVATE ${PROJECT_SOURCE_DIR}/runtime/src)  # elf_check.hpp
 add_dependencies(test_plugins fixture_wrong_abi fixture_no_symbols fixture_throwing fixture_register_throws
                  fixture_abi_throws fixture_throws_non_std fixture_forged_build
-                 fixture_no_build_info fixture_takes_a_builtin_name
-                 high_gain_differentiator two_step_differentiator)
+                 fixture_no_build_info fixture_takes_a_builtin_name)
 target_compile_definitions(test_faults PRIVATE
   BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
 add_dependencies(test_faults fixture_throws_non_std)
-foreach(t test_differentiators test_paper_graphs test_compensation test_step_stability)
-  add_dependencies(${t} high_gain_differentiator two_step_differentiator)
+foreach(t test_differentiators test_paper_graphs test_compensation test_step_stability
+        test_taylor_shift)
   target_link_libraries(${t} PRIVATE blockflow::differentiator_core)
 endforeach()
 

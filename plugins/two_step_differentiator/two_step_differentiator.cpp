@@ -15,30 +15,13 @@
 #include <vector>
 
 #include "blockflow/differentiator/chain.hpp"
+#include "blockflow/differentiator/delay_spec.hpp"
 #include "blockflow/plugin.hpp"
 
 namespace blockflow::differentiator {
 namespace {
 
 using cplx = std::complex<double>;
-
-/// One id or a non-empty list of ids at `key` of `obj` (a JSON value below the block's params).
-std::vector<std::string> block_ids(const Params& p, const std::string& at, const json& v) {
-  std::vector<std::string> ids;
-  if (v.is_string()) {
-    ids.push_back(v.get<std::string>());
-  } else if (v.is_array() && !v.empty()) {
-    for (std::size_t i = 0; i < v.size(); ++i) {
-      if (!v[i].is_string())
-        p.fail_at(at + "/" + std::to_string(i),
-                  "must be a block id (a string), got " + v[i].dump());
-      ids.push_back(v[i].get<std::string>());
-    }
-  } else {
-    p.fail_at(at, "must be a block id or a non-empty list of block ids, got " + v.dump());
-  }
-  return ids;
-}
 
 class TwoStepDifferentiator : public Block {
  public:
@@ -64,7 +47,7 @@ class TwoStepDifferentiator : public Block {
               {"delta", delta_},
               {"delta_g", delta_g_},
               {"delta_g_from", mode_ == Mode::kGroupDelay ? "group_delay_of" : "tune"}};
-    if (mode_ == Mode::kGroupDelay) r["blocks"] = ids_;
+    if (mode_ == Mode::kGroupDelay) r["blocks"] = delay_g_spec_.blocks();
     if (mode_ == Mode::kTune) {
       r["omega"] = omega_;
       r["filter"] = ids_;
@@ -78,10 +61,8 @@ class TwoStepDifferentiator : public Block {
  protected:
   void do_configure(const Configuration& c) override {
     if (mode_ == Mode::kGroupDelay) {
-      double sum = 0;
-      for (std::size_t i = 0; i < ids_.size(); ++i)
-        sum += linear_block(c, ids_[i], ids_at(i), 0.0)->group_delay();
-      set_delta_g(sum, "delta_g/group_delay_of");
+      set_delta_g(delay_g_spec_.resolve(c, params_, this, "differentiator"),
+                  "delta_g/group_delay_of");
     } else if (mode_ == Mode::kTune) {
       filter_ = 1.0;
       filter_delay_ = 0;
@@ -133,20 +114,15 @@ class TwoStepDifferentiator : public Block {
 
   void parse_delta_g(const json& v) {
     const Params& p = params_;
-    if (v.is_number()) {
-      delta_g_ = p.number("delta_g");
+    if (delay_g_spec_.parse(p, "delta_g")) {  // a number, or group_delay_of
+      mode_ = delay_g_spec_.from_blocks() ? Mode::kGroupDelay : Mode::kNumber;
+      delta_g_ = delay_g_spec_.value();
       return;
     }
     const std::string expected =
         "must be a number, {\"group_delay_of\": \"<block id>\" or [ids]} or {\"tune\": "
         "{\"omega\": w}}";
     if (!v.is_object() || v.size() != 1) p.fail("delta_g", expected + ", got " + v.dump());
-    if (v.contains("group_delay_of")) {
-      mode_ = Mode::kGroupDelay;
-      list_ = v["group_delay_of"].is_array();
-      ids_ = block_ids(p, "delta_g/group_delay_of", v["group_delay_of"]);
-      return;
-    }
     if (!v.contains("tune"))
       p.fail_at("delta_g/" + json_pointer_token(v.begin().key()),
                 "unknown key '" + v.begin().key() + "': delta_g " + expected);
@@ -180,22 +156,18 @@ class TwoStepDifferentiator : public Block {
   }
 
   std::string ids_at(std::size_t i) const {
-    const std::string base =
-        mode_ == Mode::kGroupDelay ? "delta_g/group_delay_of" : "delta_g/tune/filter";
-    return list_ ? base + "/" + std::to_string(i) : base;
+    return list_ ? "delta_g/tune/filter/" + std::to_string(i) : "delta_g/tune/filter";
   }
 
-  /// The block `id`, checked to be a linear filter (it reports a group delay or a frequency
-  /// response; for tune, a frequency response at omega).
+  /// The tune filter `id`, checked to be a linear filter with a frequency response at omega.
   const Block* linear_block(const Configuration& c, const std::string& id, const std::string& at,
                             double omega) const {
     const Block* b = c.find_block ? c.find_block(id) : nullptr;
     if (!b) params_.fail_at(at, "no block '" + id + "' in the graph");
     if (b == this) params_.fail_at(at, "'" + id + "' is this differentiator itself");
-    const bool has_response = b->frequency_response(omega).has_value();
-    if (mode_ == Mode::kTune ? !has_response : (b->group_delay() < 0 && !has_response))
-      params_.fail_at(at, "block '" + id + "' is not a linear filter: it reports no " +
-                              (mode_ == Mode::kTune ? "frequency response" : "group delay"));
+    if (!b->frequency_response(omega))
+      params_.fail_at(
+          at, "block '" + id + "' is not a linear filter: it reports no frequency response");
     return b;
   }
 
@@ -275,7 +247,8 @@ class TwoStepDifferentiator : public Block {
   double delta_;
   Mode mode_ = Mode::kNumber;
   double delta_g_ = 0;
-  std::vector<std::string> ids_;  // group_delay_of blocks, or tune filters
+  DelaySpec delay_g_spec_;        // delta_g as a number or group_delay_of
+  std::vector<std::string> ids_;  // the tune filters
   bool list_ = false;             // ids_ was given as a list (for error locations)
   double omega_ = 0;
   std::size_t element_ = 0;

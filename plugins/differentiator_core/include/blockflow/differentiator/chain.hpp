@@ -82,18 +82,45 @@ inline void chain_derivatives(const double* __restrict x, const double* __restri
   dx[n - 1] = g[n - 1] * e;
 }
 
-/// g(R) for a given k and shift D, evaluated without division: g_i = R^i sum_j a_ij R^(j-i).
+/// The Taylor coefficients c_m = D^m / m!, m = 0..n-1: the shift matrix exp(D A) of the
+/// integrator chain (A the shift, A x = (x_2, ..., x_n, 0)) is upper triangular Toeplitz with
+/// c_{j-i} at (i, j).
+inline std::vector<double> taylor_coefficients(double D, std::size_t n) {
+  std::vector<double> c(n);
+  double term = 1;
+  for (std::size_t m = 0; m < n; ++m) {
+    c[m] = term;
+    term *= D / static_cast<double>(m + 1);
+  }
+  return c;
+}
+
+/// y = exp(D A) u, the Taylor shift of u = (v, v', ..., v^(n-1)) at t by D:
+///   y_i = sum_{j >= i} D^(j-i)/(j-i)! u_j,
+/// exact for a polynomial of degree < n. The second step of the two-step differentiator is this
+/// shift of its first step (its gains are the shifted gains, g(D) = exp(D A) g(0), and exp(D A)
+/// commutes with the chain): x_{.,2}(t) = exp(D A) x_{.,1}(t) along a whole run.
+template <class Size>
+inline void taylor_shift(const double* __restrict c, const double* __restrict u,
+                         double* __restrict y, Size n) {
+  for (std::size_t i = 0; i < n; ++i) {
+    double s = 0;
+    for (std::size_t j = n; j-- > i;)  // the small terms first
+      s += c[j - i] * u[j];
+    y[i] = s;
+  }
+}
+
+/// g(R) for a given k and shift D, evaluated without division: g_i = R^i sum_j a_ij R^(j-i),
+/// a_ij = k_j D^(j-i)/(j-i)! (taylor_coefficients), so g(D) = exp(D A) g(0).
 class ShiftedGains {
  public:
   ShiftedGains() = default;
   ShiftedGains(const std::vector<double>& k, double shift) : n_(k.size()), a_(n_ * n_, 0.0) {
-    for (std::size_t i = 0; i < n_; ++i) {
-      double term = 1;  // D^(j-i) / (j-i)!
-      for (std::size_t j = i; j < n_; ++j) {
-        a_[i * n_ + j] = k[j] * term;
-        term *= shift / static_cast<double>(j - i + 1);
-      }
-    }
+    const std::vector<double> c = taylor_coefficients(shift, n_);
+    for (std::size_t i = 0; i < n_; ++i)
+      for (std::size_t j = i; j < n_; ++j)
+        a_[i * n_ + j] = k[j] * c[j - i];
   }
   std::size_t order() const { return n_; }
 
