@@ -8,11 +8,12 @@ target_include_directories(blockflow_differentiator_core INTERFACE
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/differentiator_core/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 
-set(BLOCKFLOW_PLUGIN_TARGETS high_gain_differentiator two_step_differentiator taylor_shift)
+set(BLOCKFLOW_PLUGIN_TARGETS high_gain_differentiator two_step_differentiator taylor_shift
+    savitzky_golay_differentiator)
 set(BLOCKFLOW_PLUGIN_TARGETS ${BLOCKFLOW_PLUGIN_TARGETS} PARENT_SCOPE)  # the tests and bench need them built
 foreach(plugin ${BLOCKFLOW_PLUGIN_TARGETS})
   blockflow_add_plugin(${plugin} SOURCES ${plugin}/${plugin}.cpp
-                       LIBRARIES blockflow_differentiator_core blockflow_warnings)
+                       LIBRARIES blockflow_differentiator_core Eigen3::Eigen blockflow_warnings)
   install(TARGETS ${plugin} LIBRARY DESTINATION ${BLOCKFLOW_PLUGIN_SUBDIR})
 endforeach()
 

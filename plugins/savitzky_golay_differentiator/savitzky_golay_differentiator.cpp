@@ -1,0 +1,154 @@
+// savitzky_golay_differentiator: a causal least-squares polynomial fit of `degree` over the last
+// `window` samples of v, taken every `period`, whose derivatives at the newest sample are the
+// estimates of v, v', ..., v^(order-1) there (Savitzky and Golay 1964, the fit evaluated at the
+// end of the window instead of its centre).
+//
+// With the window's times tau_i = -i h (i = 0 newest, h = period), V_im = (tau_i / L)^m, the
+// fit's coefficients are a = V^+ u (Eigen's Householder QR), and p^(r)(0) = r! a_r / L^r: each
+// estimate is a fixed weighted sum of the window, sum_i K_ri u_i, with the weights K computed
+// once. The samples are the runtime's record of the input (InputHistory); at the major step
+// that takes a sample, its newest one is the input itself (direct feedthrough), and between
+// samples the estimates of the last one hold. Exact for a polynomial of degree <= `degree` once
+// the window is full; on white noise of variance sigma^2 estimate r has variance
+// sigma^2 sum_i K_ri^2.
+#include <Eigen/Dense>
+#include <bit>
+#include <cmath>
+#include <vector>
+
+#include "blockflow/plugin.hpp"
+
+namespace blockflow::estimators {
+namespace {
+
+class SavitzkyGolay : public Block {
+ public:
+  explicit SavitzkyGolay(const Params& p)
+      : params_(p),
+        order_(static_cast<std::size_t>(p.integer("order", 1, 8))),
+        degree_(static_cast<std::size_t>(p.integer("degree", 0, 16))),
+        window_(static_cast<std::size_t>(p.integer("window", 1, 1 << 20))),
+        period_(p.non_negative("period")) {
+    if (degree_ + 1 < order_)
+      p.fail("degree", "must be at least order - 1 = " + std::to_string(order_ - 1) +
+                           " (the fit's derivatives above its degree are 0), got " +
+                           std::to_string(degree_));
+    if (window_ < degree_ + 1)
+      p.fail("window", "must hold at least degree + 1 = " + std::to_string(degree_ + 1) +
+                           " samples for a fit of degree " + std::to_string(degree_) + ", got " +
+                           std::to_string(window_));
+    set_output_width(0, static_cast<int>(order_));
+  }
+
+ protected:
+  void do_configure(const Configuration& c) override {
+    const BuildInfo& b = *c.build;
+    t0_ = b.t_start;
+    h_ = period_ > 0 ? period_ : b.dt;
+    const double ratio = h_ / b.dt;
+    if (!(std::abs(ratio - std::round(ratio)) <= 1e-9 * ratio) || ratio < 1 || ratio > 0x1p40)
+      params_.fail("period", "must be a whole multiple of dt (" + Params::show(b.dt) + "), got " +
+                                 Params::show(period_));
+    stride_ = static_cast<std::size_t>(std::llround(ratio));
+    // The samples a window spans, and the weights: charged to the run's budget first.
+    // (a stage or a major step between samples reads up to stride - 1 samples behind the newest)
+    const double span = static_cast<double>((window_ - 1) * stride_ + stride_ + 2);
+    const double bytes = 8.0 * (std::bit_ceil(static_cast<std::uint64_t>(span)) +
+                                static_cast<double>(order_ * window_));
+    if (const std::string why = b.buffer_refusal(bytes); !why.empty())
+      params_.fail("window", "needs " + mebibytes(bytes) + " for its samples and weights, " + why);
+    b.charge_buffer(bytes);
+    history_.assign(std::bit_ceil(static_cast<std::uint64_t>(span)), 1);
+    record_input(0, history_);
+    weights();
+  }
+
+  void do_initialize(double, Vec) override { held_ = -1; }
+
+  void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
+    // The sample time at or before t (up to rounding), and its sample's index.
+    const double j = std::floor((t - t0_) / h_ + 1e-9);
+    const auto s = static_cast<std::int64_t>(j) * static_cast<std::int64_t>(stride_);
+    const auto count = static_cast<std::int64_t>(history_.count());
+    double* out = y[0].data();
+    if (s < count && s == held_) {  // between samples: the estimates of the last one hold
+      std::copy(held_y_.begin(), held_y_.end(), out);
+      return;
+    }
+    // The newest sample is the input itself at the major step that takes it.
+    const double newest = s >= count ? u[0][0] : *history_.sample(s);
+    const auto back = static_cast<std::int64_t>((window_ - 1) * stride_);
+    if (s < back) {  // the window is not full yet: the newest sample, no derivatives
+      std::fill(out, out + order_, 0.0);
+      out[0] = newest;
+    } else {
+      for (std::size_t r = 0; r < order_; ++r) {
+        const double* k = &k_[r * window_];
+        double sum = k[0] * newest;
+        for (std::size_t i = 1; i < window_; ++i)
+          sum += k[i] * *history_.sample(s - static_cast<std::int64_t>(i * stride_));
+        out[r] = sum;
+      }
+    }
+    if (s < count) {
+      held_ = s;
+      std::copy(out, out + order_, held_y_.begin());
+    }
+  }
+
+ private:
+  /// K (order x window, row-major): estimate r = sum_i K_ri u_i, u_0 the newest sample. The fit
+  /// is made in the scaled time x = tau / L in [-1, 0], L = (window - 1) h, which keeps V well
+  /// conditioned; V = Q R (Householder, thin Q), V^+ = R^-1 Q^T, in O(window x degree) memory.
+  void weights() {
+    const auto W = static_cast<Eigen::Index>(window_), D = static_cast<Eigen::Index>(degree_ + 1);
+    const double L = window_ > 1 ? static_cast<double>(window_ - 1) * h_ : h_;
+    const double unit = window_ > 1 ? 1.0 / static_cast<double>(window_ - 1) : 0.0;
+    Eigen::MatrixXd V(W, D);
+    for (Eigen::Index i = 0; i < W; ++i)
+      for (Eigen::Index m = 0; m < D; ++m)
+        V(i, m) = std::pow(-static_cast<double>(i) * unit, static_cast<double>(m));
+    const Eigen::HouseholderQR<Eigen::MatrixXd> qr(V);
+    const Eigen::MatrixXd Q = qr.householderQ() * Eigen::MatrixXd::Identity(W, D);
+    const Eigen::MatrixXd pinv =
+        qr.matrixQR().topLeftCorner(D, D).triangularView<Eigen::Upper>().solve(Q.transpose());
+    k_.assign(order_ * window_, 0.0);
+    double factorial = 1, scale = 1;  // r!, L^r
+    for (std::size_t r = 0; r < order_; ++r) {
+      if (r > 0) factorial *= static_cast<double>(r), scale *= L;
+      for (std::size_t i = 0; i < window_; ++i)
+        k_[r * window_ + i] =
+            factorial * pinv(static_cast<Eigen::Index>(r), static_cast<Eigen::Index>(i)) / scale;
+    }
+    held_y_.assign(order_, 0.0);
+  }
+
+  Params params_;
+  std::size_t order_, degree_, window_;
+  double period_;
+  double t0_ = 0, h_ = 0;
+  std::size_t stride_ = 1;
+  InputHistory history_;    // v at every major step
+  std::vector<double> k_;   // the weights
+  std::int64_t held_ = -1;  // the sample whose estimates held_y_ are
+  std::vector<double> held_y_;
+};
+
+void register_blocks(Registry& r) {
+  r.add({.name = "savitzky_golay_differentiator",
+         .doc = "Savitzky-Golay differentiator: the derivatives, at the newest sample, of the "
+                "least-squares polynomial of `degree` through the last `window` samples taken "
+                "every `period`; exact on polynomials of that degree once the window is full.",
+         .params = {{"order", 3, "the number of estimates: v, v', ..., v^(order-1) (1..8)"},
+                    {"degree", 2, "the fitted polynomial's degree (>= order - 1)"},
+                    {"window", 21, "samples in the fit (>= degree + 1)"},
+                    {"period", 0.0, "sample period, s, a whole multiple of dt (0: every dt)"}},
+         .inputs = {{"u", "1", "the measured signal v (at t - Delta)"}},
+         .outputs = {{"x", "order", "estimates of v, v', ..., v^(order-1) at the newest sample"}},
+         .factory = [](const Params& p) { return make_block<SavitzkyGolay>(p); }});
+}
+
+}  // namespace
+}  // namespace blockflow::estimators
+
+BLOCKFLOW_PLUGIN(blockflow::estimators::register_blocks)
