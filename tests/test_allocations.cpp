@@ -38,6 +38,14 @@ std::size_t allocations_of_run(const json& blocks, const json& connections, doub
   return g_allocations.load() - before;
 }
 
+TEST(Allocations, TheCountSeesTheLibrariesAllocations) {
+  // A run's summary with a report (the steady Kalman filter's gain) is made in the runtime's
+  // library: the count of this binary's operator new includes it.
+  const json blocks = {{"src", {{"type", "sine"}}},
+                       {"kf", {{"type", "kalman_differentiator"}, {"params", {{"order", 2}}}}}};
+  EXPECT_GT(allocations_of_run(blocks, json::array({{{"from", "src.y"}, {"to", "kf.u"}}}), 1), 0u);
+}
+
 TEST(Allocations, TheEstimatorsAllocateNothingPerStep) {
   const json src = {{"type", "sine"}, {"params", {{"derivatives", 2}}}};
   struct Case {
@@ -64,9 +72,7 @@ TEST(Allocations, TheEstimatorsAllocateNothingPerStep) {
                                     {{"from", "delay.y"}, {"to", "est.u"}},
                                     {{"from", out}, {"to", "shift.u"}},
                                     {{"from", "shift.y"}, {"to", "int.u"}}});
-    const std::size_t shorter = allocations_of_run(blocks, conns, 2);
-    EXPECT_GT(shorter, 0u) << "the count sees a run's own set-up (its summary)";
-    EXPECT_EQ(allocations_of_run(blocks, conns, 4), shorter);
+    EXPECT_EQ(allocations_of_run(blocks, conns, 4), allocations_of_run(blocks, conns, 2));
   }
 }
 
