@@ -9,7 +9,7 @@ target_include_directories(blockflow_differentiator_core INTERFACE
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 
 set(BLOCKFLOW_PLUGIN_TARGETS high_gain_differentiator two_step_differentiator taylor_shift
-    savitzky_golay_differentiator kalman_differentiator)
+    savitzky_golay_differentiator kalman_differentiator levant_differentiator)
 set(BLOCKFLOW_PLUGIN_TARGETS ${BLOCKFLOW_PLUGIN_TARGETS} PARENT_SCOPE)  # the tests and bench need them built
 foreach(plugin ${BLOCKFLOW_PLUGIN_TARGETS})
   blockflow_add_plugin(${plugin} SOURCES ${plugin}/${plugin}.cpp

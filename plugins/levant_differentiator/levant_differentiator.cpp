@@ -1,0 +1,183 @@
+// levant_differentiator: Levant's arbitrary-order robust exact differentiator (A. Levant,
+// "Higher-order sliding modes, differentiation and output-feedback control", Int. J. Control
+// 76 (2003) 924-941), of differentiation order k = order - 1, for |v^(order)| <= L. In the
+// non-recursive form, with e = z_0 - v and the gains lambda~:
+//   dz_i/dt = -lambda~_{k-i} L^((i+1)/(k+1)) |e|^((k-i)/(k+1)) sign(e) + z_{i+1},  i < k,
+//   dz_k/dt = -lambda~_0 L sign(e).
+// `lambda` is the recursive form's sequence lambda_0..lambda_k (default 1.1, 1.5, 2, 3, 5, 7, 10,
+// 12, the values of A. Levant and M. Livne, "Sliding-mode-based differentiation and filtering",
+// IEEE TAC 63 (2018), valid for k <= 7); the non-recursive gains follow from it by
+//   lambda~_k = lambda_k,  lambda~_j = lambda_j lambda~_{j+1}^(j/(j+1)),
+// (substituting each recursive stage into the next), which gives the published non-recursive
+// tables ({1.1, 2.12, 2}, {1.1, 3.06, 4.16, 3}, ...).
+//
+// method "continuous": z are states of the diagram, integrated by its solver; the right-hand
+// side is discontinuous at e = 0, so the solver's order does not carry over (docs/estimators.md).
+// method "discrete": the homogeneous discretisation with Taylor terms of M. Livne and A. Levant,
+// "Proper discretization of homogeneous differentiators", Automatica 50 (2014) 2007-2014, at
+// each sample t_j (every `period`, tau):
+//   z_i(t_{j+1}) = sum_{l=0}^{k-i} tau^l / l! z_{i+l}(t_j)
+//                  - tau lambda~_{k-i} L^((i+1)/(k+1)) |e_j|^((k-i)/(k+1)) sign(e_j),
+// whose errors stay within mu_i L tau^(k+1-i), the accuracy of the continuous differentiator
+// sampled at tau; between samples the estimate is the Taylor prediction from z(t_j).
+#include <array>
+#include <cmath>
+#include <vector>
+
+#include "blockflow/differentiator/chain.hpp"
+#include "blockflow/plugin.hpp"
+
+namespace blockflow::estimators {
+namespace {
+
+constexpr int kMax = 8;
+constexpr std::array<double, kMax> kLambda = {1.1, 1.5, 2, 3, 5, 7, 10, 12};
+
+class Levant : public Block {
+ public:
+  explicit Levant(const Params& p)
+      : params_(p),
+        n_(static_cast<std::size_t>(p.integer("order", 2, kMax))),
+        L_(p.positive("L")),
+        discrete_(p.choice("method", {"continuous", "discrete"}) == "discrete"),
+        period_(p.non_negative("period")) {
+    std::vector<double> lambda(kLambda.begin(), kLambda.begin() + static_cast<std::ptrdiff_t>(n_));
+    if (p.has("lambda")) {
+      lambda = p.numbers("lambda");
+      if (lambda.size() != n_)
+        p.fail("lambda", "must have order = " + std::to_string(n_) + " elements (lambda_0.." +
+                             "lambda_" + std::to_string(n_ - 1) + "), got " +
+                             std::to_string(lambda.size()));
+      for (std::size_t i = 0; i < n_; ++i)
+        if (!(lambda[i] > 0) || !std::isfinite(lambda[i]))
+          p.fail_at("lambda/" + std::to_string(i),
+                    "must be a positive number, got " + Params::show(lambda[i]));
+    }
+    if (!discrete_ && p.raw("period").is_number() && period_ > 0)
+      p.fail("period", "applies to method \"discrete\" only");
+    // The non-recursive gains, then each equation's constant c_i = lambda~_{k-i} L^((i+1)/n).
+    const std::size_t k = n_ - 1;
+    std::vector<double> nr(n_);
+    nr[k] = lambda[k];
+    for (std::size_t j = k; j-- > 0;)
+      nr[j] = lambda[j] * std::pow(nr[j + 1], static_cast<double>(j) / static_cast<double>(j + 1));
+    for (std::size_t i = 0; i < n_; ++i) {
+      gain_[i] = nr[k - i] * std::pow(L_, static_cast<double>(i + 1) / static_cast<double>(n_));
+      power_[i] = static_cast<double>(k - i) / static_cast<double>(n_);
+    }
+    set_output_width(0, static_cast<int>(n_));
+    if (discrete_) {
+      declare_update();
+    } else {
+      declare_states(n_);
+      declare_output_states(0, 0);
+    }
+  }
+
+ protected:
+  void do_configure(const Configuration& c) override {
+    const BuildInfo& b = *c.build;
+    t0_ = b.t_start;
+    tau_ = period_ > 0 ? period_ : b.dt;
+    const double ratio = tau_ / b.dt;
+    if (discrete_ &&
+        (!(std::abs(ratio - std::round(ratio)) <= 1e-9 * ratio) || ratio < 1 || ratio > 0x1p40))
+      params_.fail("period", "must be a whole multiple of dt (" + Params::show(b.dt) + "), got " +
+                                 Params::show(period_));
+    taylor_ = differentiator::taylor_coefficients(tau_, n_);
+  }
+
+  void do_initialize(double, Vec) override {
+    z_.fill(0);
+    next_z_.fill(0);
+    next_ = 0;
+  }
+
+  void do_outputs(double t, ConstVec x, Inputs, Outputs y) override {
+    double* out = y[0].data();
+    if (!discrete_) {
+      std::copy(x.begin(), x.end(), out);
+      return;
+    }
+    // z(t_j) at the sample t_j <= t, its Taylor prediction up to the next, where the update
+    // at t_j has computed z(t_{j+1}).
+    const double d = t - sample_time(next_ - 1);
+    if (next_ > 0 && d >= tau_ * (1 - 1e-9)) {
+      std::copy(next_z_.begin(), next_z_.begin() + static_cast<std::ptrdiff_t>(n_), out);
+      return;
+    }
+    if (next_ == 0) {  // before the first sample
+      std::copy(z_.begin(), z_.begin() + static_cast<std::ptrdiff_t>(n_), out);
+      return;
+    }
+    std::array<double, kMax> c;
+    double term = 1;
+    for (std::size_t m = 0; m < n_; ++m) {
+      c[m] = term;
+      term *= d / static_cast<double>(m + 1);
+    }
+    differentiator::taylor_shift(c.data(), z_.data(), out, n_);
+  }
+
+  void do_derivatives(double, ConstVec x, Inputs u, Vec dx) override {
+    const double e = x[0] - u[0][0];
+    const double s = e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0, a = std::abs(e);
+    for (std::size_t i = 0; i + 1 < n_; ++i)
+      dx[i] = -gain_[i] * std::pow(a, power_[i]) * s + x[i + 1];
+    dx[n_ - 1] = -gain_[n_ - 1] * s;
+  }
+
+  void do_update(double t, ConstVec, Inputs u) override {
+    if (t < sample_time(next_) - 1e-9 * tau_) return;  // between samples
+    if (next_ > 0) z_ = next_z_;                       // z(t_j), computed at t_{j-1}
+    const double e = z_[0] - u[0][0];
+    const double s = e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0, a = std::abs(e);
+    for (std::size_t i = 0; i < n_; ++i) {
+      double taylor = 0;
+      for (std::size_t l = n_ - i; l-- > 0;)
+        taylor += taylor_[l] * z_[i + l];
+      const double correction = i + 1 < n_ ? gain_[i] * std::pow(a, power_[i]) * s : gain_[i] * s;
+      next_z_[i] = taylor - tau_ * correction;
+    }
+    ++next_;
+  }
+
+ private:
+  double sample_time(std::int64_t j) const { return t0_ + static_cast<double>(j) * tau_; }
+
+  Params params_;
+  std::size_t n_;
+  double L_;
+  bool discrete_;
+  double period_;
+  std::array<double, kMax> gain_{}, power_{};  // lambda~_{k-i} L^((i+1)/n), (k-i)/n
+  double t0_ = 0, tau_ = 0;
+  std::vector<double> taylor_;               // tau^l / l!
+  std::array<double, kMax> z_{}, next_z_{};  // z(t_j) and z(t_{j+1}) (discrete)
+  std::int64_t next_ = 0;                    // the next sample's index
+};
+
+void register_blocks(Registry& r) {
+  r.add({.name = "levant_differentiator",
+         .doc = "Levant's arbitrary-order robust exact differentiator (2003) for |v^(order)| <= "
+                "L: continuous (states of the diagram) or the discretisation with Taylor terms "
+                "of Livne and Levant (2014).",
+         .params = {{"order", 3, "the number of estimates, v .. v^(order-1) (2..8)"},
+                    {"L", 1.0, "the bound on |v^(order)|"},
+                    {"lambda", json(),
+                     "the recursive form's gains lambda_0..lambda_(order-1) (default 1.1, 1.5, 2, "
+                     "3, 5, 7, 10, 12, Levant and Livne 2018)",
+                     true},
+                    {"method", "discrete",
+                     "\"discrete\" (Livne and Levant 2014, updated every period) or "
+                     "\"continuous\" (integrated by the diagram's solver)"},
+                    {"period", 0.0, "discrete: the sample period, s, a multiple of dt (0: dt)"}},
+         .inputs = {{"u", "1", "the measured signal v (at t - Delta)", false}},
+         .outputs = {{"x", "order", "estimates of v, v', ..., v^(order-1)"}},
+         .factory = [](const Params& p) { return make_block<Levant>(p); }});
+}
+
+}  // namespace
+}  // namespace blockflow::estimators
+
+BLOCKFLOW_PLUGIN(blockflow::estimators::register_blocks)
