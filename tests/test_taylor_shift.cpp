@@ -140,6 +140,32 @@ TEST(TaylorShift, TakesItsShiftFromTheGroupDelaysOfFilters) {
   EXPECT_NEAR(report->second["delta"].get<double>(), 0.15, 1e-15);
 }
 
+TEST(TaylorShift, TheLeaderboardsTwoStepScoresAreTheShiftedHighGains) {
+  // graphs/estimators/leaderboard_*.json: with the same R, the two-step differentiator's stage 2
+  // and high-gain -> taylor_shift score the same against the present truth (the oracle above),
+  // for each signal, with noise.
+  for (const char* signal : {"sine", "chirp", "sum_of_sines"}) {
+    SCOPED_TRACE(signal);
+    GraphSpec g = load_graph(source_dir() / "graphs/estimators" /
+                             ("leaderboard_" + std::string(signal) + ".json"));
+    const TempDir out;
+    BuildOptions opts;
+    opts.output_dir = out.path();
+    const RunSummary s = Diagram::build(g, with_plugins(), opts)->run();
+    auto report = [&](const std::string& id) {
+      const auto it = std::find_if(s.reports.begin(), s.reports.end(),
+                                   [&](const auto& r) { return r.first == id; });
+      EXPECT_NE(it, s.reports.end()) << id;
+      return it->second["elements"];
+    };
+    const json hg = report("m_hg"), ts = report("m_ts");
+    ASSERT_EQ(hg.size(), 4u);
+    for (std::size_t i = 0; i < 4; ++i)
+      EXPECT_NEAR(ts[i]["rmse"].get<double>(), hg[i]["rmse"].get<double>(),
+                  1e-9 * (1 + hg[i]["rmse"].get<double>()));
+  }
+}
+
 TEST(TaylorShift, BadParametersAreOneLineNamingThem) {
   auto error = [](json delta, json src = {{"type", "sine"}}) {
     json blocks = {{"src", src},
