@@ -99,6 +99,38 @@ TEST(TaylorShift, CarriesAPolynomialsDerivativesForwardExactly) {
   }
 }
 
+TEST(TaylorShift, AfterTheHighGainDifferentiatorGivesThePresentOfADelayedPolynomial) {
+  // The high-gain loop is of type n: on p(t - Delta) of degree < n its error vanishes after the
+  // transient, and the shift by Delta of p's derivatives at t - Delta is p's at t, exactly.
+  const double delta = 0.4, c0 = 0.25, c1 = -1, c2 = 0.5;
+  json blocks = {
+      {"src", {{"type", "polynomial"}, {"params", {{"coefficients", {c0, c1, c2}}}}}},
+      {"delay", {{"type", "transport_delay"}, {"params", {{"delay", delta}}}}},
+      {"hg", {{"type", "high_gain_differentiator"}, {"params", {{"order", 3}, {"R", 20}}}}},
+      {"shift", {{"type", "taylor_shift"}, {"params", {{"delta", delta}}}}},
+      {"sink", {{"type", "memory_sink"}}}};
+  auto d = build(graph({{"t_end", 6}, {"dt", 1e-3}}, blocks,
+                       json::array({{{"from", "src.y"}, {"to", "delay.u"}},
+                                    {{"from", "delay.y"}, {"to", "hg.u"}},
+                                    {{"from", "hg.x"}, {"to", "shift.u"}},
+                                    {{"from", "shift.y"}, {"to", "sink.u"}}})),
+                 {}, with_plugins());
+  d->run();
+  const Recording& r = d->recording("sink");
+  std::size_t checked = 0;
+  for (std::size_t row = 0; row < r.rows(); row += 10) {
+    const double t = r.at(row, 0);
+    if (t < 4) continue;  // the transient: e^{-R t} modes of R = 20 from t = delta
+    const double p[] = {(c0 * t + c1) * t + c2, 2 * c0 * t + c1, 2 * c0};
+    // (To RK4's own error on the forced loop: its order-5 elementary differentials do not vanish
+    // on a polynomial solution, which leaves a bias of about (R dt)^4 |p'| ~ 1e-9 in v''.)
+    for (std::size_t i = 0; i < 3; ++i)
+      EXPECT_NEAR(r.at(row, 1 + i), p[i], 1e-8) << "t " << t;
+    ++checked;
+  }
+  EXPECT_GT(checked, 100u);
+}
+
 TEST(TaylorShift, TheShiftIsTheMatrixExponentialOfTheChain) {
   // exp(D A) for the nilpotent shift A: the finite Taylor series, so shifting by a then b is
   // shifting by a + b (to rounding), and the coefficients are D^m / m!.
