@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "blockflow/differentiator/chain.hpp"
+#include "blockflow/differentiator/sampling.hpp"
 #include "blockflow/plugin.hpp"
 
 namespace blockflow::estimators {
@@ -111,13 +112,8 @@ class KalmanDifferentiator : public Block {
 
  protected:
   void do_configure(const Configuration& c) override {
-    const BuildInfo& b = *c.build;
-    t0_ = b.t_start;
-    h_ = period_ > 0 ? period_ : b.dt;
-    const double ratio = h_ / b.dt;
-    if (!(std::abs(ratio - std::round(ratio)) <= 1e-9 * ratio) || ratio < 1 || ratio > 0x1p40)
-      params_.fail("period", "must be a whole multiple of dt (" + Params::show(b.dt) + "), got " +
-                                 Params::show(period_));
+    clock_.configure(params_, period_, *c.build);
+    h_ = clock_.period();
     const auto n = static_cast<Eigen::Index>(n_);
     A_ = transition(n_, h_);
     Q_ = process_noise(n_, q_, h_);
@@ -138,7 +134,7 @@ class KalmanDifferentiator : public Block {
   void do_initialize(double, Vec) override {
     const auto n = static_cast<Eigen::Index>(n_);
     x_.setZero();
-    next_ = 0;
+    clock_.restart();
     first_ = true;
     if (!steady_) {
       P_ = p0_ * Mat::Identity(n, n);  // the prior covariance of the first sample
@@ -148,13 +144,13 @@ class KalmanDifferentiator : public Block {
 
   void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
     double* out = y[0].data();
-    if (at_sample(t)) {  // this sample's measurement update, from the input (feedthrough)
+    if (clock_.due(t)) {  // this sample's measurement update, from the input (feedthrough)
       measure(u[0][0]);
       std::copy(y_.data(), y_.data() + n_, out);
       return;
     }
     // Between samples: the model's prediction from the last one, exp((t - t_k) J) x_k.
-    const double d = t - sample_time(next_ - 1);
+    const double d = t - clock_.time(clock_.next() - 1);
     double term = 1;
     for (std::size_t m = 0; m < n_; ++m) {  // d^m / m!, as taylor_coefficients
       c_[m] = term;
@@ -164,10 +160,10 @@ class KalmanDifferentiator : public Block {
   }
 
   void do_update(double t, ConstVec, Inputs u) override {
-    if (!at_sample(t)) return;
+    if (!clock_.due(t)) return;
     measure(u[0][0]);
     x_ = y_;
-    ++next_;
+    clock_.advance();
     first_ = false;
     if (!steady_) {  // the covariance after this measurement, then the next sample's prior
       const auto n = static_cast<Eigen::Index>(n_);
@@ -178,10 +174,6 @@ class KalmanDifferentiator : public Block {
   }
 
  private:
-  double sample_time(std::int64_t j) const { return t0_ + static_cast<double>(j) * h_; }
-  /// t is the next sample's time (up to rounding), whose measurement is not in yet.
-  bool at_sample(double t) const { return t >= sample_time(next_) - 1e-9 * h_; }
-
   /// y_ = the estimate after measuring u at the next sample.
   void measure(double u) {
     prior_ = first_ ? x_ : Col(A_ * x_);
@@ -193,11 +185,11 @@ class KalmanDifferentiator : public Block {
   double q_, r_, period_;
   bool steady_;
   double p0_;
-  double t0_ = 0, h_ = 0;
+  differentiator::SampleClock clock_;
+  double h_ = 0;
   Mat A_, Q_, P_;  // the transition, the noise, the prior covariance of the next sample
   Col K_;          // the gain of the next sample
   Col x_, prior_, y_;
-  std::int64_t next_ = 0;  // the next sample's index
   bool first_ = true;
   std::array<double, kMax> c_{};  // the prediction's d^m / m!
 };
@@ -211,7 +203,7 @@ void register_blocks(Registry& r) {
                     {"q", 1.0,
                      "intensity of the white noise in v^(order), (unit of v)^2 s^(1-2 order)"},
                     {"r", 1e-6, "variance of the measurement noise, (unit of v)^2"},
-                    {"period", 0.0, "sample period, s, a whole multiple of dt (0: every dt)"},
+                    differentiator::period_param(),
                     {"steady_state", true,
                      "true: the constant gain of the DARE; false: the time-varying gain from p0"},
                     {"p0", 1e6, "with steady_state false: the first prior covariance, p0 I"}},

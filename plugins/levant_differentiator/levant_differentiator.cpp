@@ -25,6 +25,7 @@
 #include <vector>
 
 #include "blockflow/differentiator/chain.hpp"
+#include "blockflow/differentiator/sampling.hpp"
 #include "blockflow/plugin.hpp"
 
 namespace blockflow::estimators {
@@ -76,21 +77,16 @@ class Levant : public Block {
 
  protected:
   void do_configure(const Configuration& c) override {
-    const BuildInfo& b = *c.build;
-    t0_ = b.t_start;
-    tau_ = period_ > 0 ? period_ : b.dt;
-    const double ratio = tau_ / b.dt;
-    if (discrete_ &&
-        (!(std::abs(ratio - std::round(ratio)) <= 1e-9 * ratio) || ratio < 1 || ratio > 0x1p40))
-      params_.fail("period", "must be a whole multiple of dt (" + Params::show(b.dt) + "), got " +
-                                 Params::show(period_));
+    if (!discrete_) return;
+    clock_.configure(params_, period_, *c.build);
+    tau_ = clock_.period();
     taylor_ = differentiator::taylor_coefficients(tau_, n_);
   }
 
   void do_initialize(double, Vec) override {
     z_.fill(0);
     next_z_.fill(0);
-    next_ = 0;
+    clock_.restart();
   }
 
   void do_outputs(double t, ConstVec x, Inputs, Outputs y) override {
@@ -101,12 +97,13 @@ class Levant : public Block {
     }
     // z(t_j) at the sample t_j <= t, its Taylor prediction up to the next, where the update
     // at t_j has computed z(t_{j+1}).
-    const double d = t - sample_time(next_ - 1);
-    if (next_ > 0 && d >= tau_ * (1 - 1e-9)) {
+    const std::int64_t next = clock_.next();
+    const double d = t - clock_.time(next - 1);
+    if (next > 0 && d >= tau_ * (1 - 1e-9)) {
       std::copy(next_z_.begin(), next_z_.begin() + static_cast<std::ptrdiff_t>(n_), out);
       return;
     }
-    if (next_ == 0) {  // before the first sample
+    if (next == 0) {  // before the first sample
       std::copy(z_.begin(), z_.begin() + static_cast<std::ptrdiff_t>(n_), out);
       return;
     }
@@ -128,8 +125,8 @@ class Levant : public Block {
   }
 
   void do_update(double t, ConstVec, Inputs u) override {
-    if (t < sample_time(next_) - 1e-9 * tau_) return;  // between samples
-    if (next_ > 0) z_ = next_z_;                       // z(t_j), computed at t_{j-1}
+    if (!clock_.due(t)) return;           // between samples
+    if (clock_.next() > 0) z_ = next_z_;  // z(t_j), computed at t_{j-1}
     const double e = z_[0] - u[0][0];
     const double s = e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0, a = std::abs(e);
     for (std::size_t i = 0; i < n_; ++i) {
@@ -139,22 +136,20 @@ class Levant : public Block {
       const double correction = i + 1 < n_ ? gain_[i] * std::pow(a, power_[i]) * s : gain_[i] * s;
       next_z_[i] = taylor - tau_ * correction;
     }
-    ++next_;
+    clock_.advance();
   }
 
  private:
-  double sample_time(std::int64_t j) const { return t0_ + static_cast<double>(j) * tau_; }
-
   Params params_;
   std::size_t n_;
   double L_;
   bool discrete_;
   double period_;
   std::array<double, kMax> gain_{}, power_{};  // lambda~_{k-i} L^((i+1)/n), (k-i)/n
-  double t0_ = 0, tau_ = 0;
+  differentiator::SampleClock clock_;
+  double tau_ = 0;
   std::vector<double> taylor_;               // tau^l / l!
   std::array<double, kMax> z_{}, next_z_{};  // z(t_j) and z(t_{j+1}) (discrete)
-  std::int64_t next_ = 0;                    // the next sample's index
 };
 
 void register_blocks(Registry& r) {
@@ -171,7 +166,7 @@ void register_blocks(Registry& r) {
                     {"method", "discrete",
                      "\"discrete\" (Livne and Levant 2014, updated every period) or "
                      "\"continuous\" (integrated by the diagram's solver)"},
-                    {"period", 0.0, "discrete: the sample period, s, a multiple of dt (0: dt)"}},
+                    differentiator::period_param()},
          .inputs = {{"u", "1", "the measured signal v (at t - Delta)", false}},
          .outputs = {{"x", "order", "estimates of v, v', ..., v^(order-1)"}},
          .factory = [](const Params& p) { return make_block<Levant>(p); }});

@@ -16,6 +16,7 @@
 #include <cmath>
 #include <vector>
 
+#include "blockflow/differentiator/sampling.hpp"
 #include "blockflow/plugin.hpp"
 
 namespace blockflow::estimators {
@@ -43,13 +44,9 @@ class SavitzkyGolay : public Block {
  protected:
   void do_configure(const Configuration& c) override {
     const BuildInfo& b = *c.build;
-    t0_ = b.t_start;
-    h_ = period_ > 0 ? period_ : b.dt;
-    const double ratio = h_ / b.dt;
-    if (!(std::abs(ratio - std::round(ratio)) <= 1e-9 * ratio) || ratio < 1 || ratio > 0x1p40)
-      params_.fail("period", "must be a whole multiple of dt (" + Params::show(b.dt) + "), got " +
-                                 Params::show(period_));
-    stride_ = static_cast<std::size_t>(std::llround(ratio));
+    clock_.configure(params_, period_, b);
+    h_ = clock_.period();
+    stride_ = clock_.stride();
     // The samples a window spans, and the weights: charged to the run's budget first.
     // (a stage or a major step between samples reads up to stride - 1 samples behind the newest)
     const double span = static_cast<double>((window_ - 1) * stride_ + stride_ + 2);
@@ -67,8 +64,7 @@ class SavitzkyGolay : public Block {
 
   void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
     // The sample time at or before t (up to rounding), and its sample's index.
-    const double j = std::floor((t - t0_) / h_ + 1e-9);
-    const auto s = static_cast<std::int64_t>(j) * static_cast<std::int64_t>(stride_);
+    const auto s = clock_.last_at(t) * static_cast<std::int64_t>(stride_);
     const auto count = static_cast<std::int64_t>(history_.count());
     double* out = y[0].data();
     if (s < count && s == held_) {  // between samples: the estimates of the last one hold
@@ -126,7 +122,8 @@ class SavitzkyGolay : public Block {
   Params params_;
   std::size_t order_, degree_, window_;
   double period_;
-  double t0_ = 0, h_ = 0;
+  differentiator::SampleClock clock_;
+  double h_ = 0;
   std::size_t stride_ = 1;
   InputHistory history_;    // v at every major step
   std::vector<double> k_;   // the weights
@@ -142,7 +139,7 @@ void register_blocks(Registry& r) {
          .params = {{"order", 3, "the number of estimates: v, v', ..., v^(order-1) (1..8)"},
                     {"degree", 2, "the fitted polynomial's degree (>= order - 1)"},
                     {"window", 21, "samples in the fit (>= degree + 1)"},
-                    {"period", 0.0, "sample period, s, a whole multiple of dt (0: every dt)"}},
+                    differentiator::period_param()},
          .inputs = {{"u", "1", "the measured signal v (at t - Delta)"}},
          .outputs = {{"x", "order", "estimates of v, v', ..., v^(order-1) at the newest sample"}},
          .factory = [](const Params& p) { return make_block<SavitzkyGolay>(p); }});
