@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstring>
 #include <fstream>
 #include <limits>
@@ -277,15 +278,18 @@ class Runner {
     return csv_line(h);
   }
 
-  /// The statistics of `group`, the replicates of one point (with minimize, of one value tried
-  /// at a point).
-  PointSummary summarize(const std::vector<const RunResult*>& group) const {
-    PointSummary p{.point = group.front()->point, .over = group.front()->over};
-    for (const RunResult* r : group)
-      p.n += r->status == "ok";
-    for (std::size_t m = 0; m < s_.metric_columns.size(); ++m)
-      p.metrics.push_back(statistics(values(group, m)));
-    return p;
+  /// Adds replicate `r` to `p`, the summary of its point (with minimize, of one value tried at
+  /// a point) as it grows: its moments per metric, over the runs that completed with a finite
+  /// value.
+  void add(PointSummary& p, std::vector<Moments>& moments, const RunResult& r) const {
+    if (moments.empty()) {
+      p = PointSummary{.point = r.point, .over = r.over};
+      moments.assign(s_.metric_columns.size(), Moments{});
+    }
+    if (r.status != "ok") return;
+    ++p.n;
+    for (std::size_t m = 0; m < moments.size(); ++m)
+      if (std::isfinite(r.metrics[m])) moments[m].add(r.metrics[m]);
   }
 
   /// summary.csv's row of a point.
@@ -322,28 +326,38 @@ class Runner {
 
 }  // namespace
 
-Statistics statistics(const std::vector<double>& values) {
+void Moments::add(double v) {
+  if (n == 0) shift = v;  // sums about the first value: no cancellation of large ones
+  ++n;
+  sum += v;
+  d1 += v - shift;
+  d2 += (v - shift) * (v - shift);
+}
+
+Statistics Moments::statistics() const {
   Statistics st;
-  st.n = values.size();
-  if (st.n == 0) return st;
-  double sum = 0;
-  for (const double v : values)
-    sum += v;
-  st.mean = sum / static_cast<double>(st.n);
-  if (st.n < 2) {
+  st.n = n;
+  if (n == 0) return st;
+  const auto count = static_cast<double>(n);
+  st.mean = sum / count;
+  if (n < 2) {
     st.std = st.ci95_low = st.ci95_high = kNaN;
     return st;
   }
-  double squares = 0;  // about the mean: no cancellation of large sums
-  for (const double v : values)
-    squares += (v - st.mean) * (v - st.mean);
-  st.std = std::sqrt(squares / static_cast<double>(st.n - 1));
-  const boost::math::students_t t(static_cast<double>(st.n - 1));
-  const double half = boost::math::quantile(boost::math::complement(t, 0.025)) * st.std /
-                      std::sqrt(static_cast<double>(st.n));
+  st.std = std::sqrt(std::max(0.0, d2 - d1 * d1 / count) / (count - 1));
+  const boost::math::students_t t(count - 1);
+  const double half =
+      boost::math::quantile(boost::math::complement(t, 0.025)) * st.std / std::sqrt(count);
   st.ci95_low = st.mean - half;
   st.ci95_high = st.mean + half;
   return st;
+}
+
+Statistics statistics(const std::vector<double>& values) {
+  Moments m;
+  for (const double v : values)
+    m.add(v);
+  return m.statistics();
 }
 
 namespace {
@@ -408,6 +422,9 @@ class Execution {
     }
     const std::size_t cores = o_.jobs ? o_.jobs : std::thread::hardware_concurrency();
     jobs_ = std::max<std::size_t>(1, std::min<std::size_t>(cores, tasks_));
+    const std::size_t ranks =
+        o_.distribution ? static_cast<std::size_t>(o_.distribution->ranks()) : 1;
+    window_ = 256 + 64 * jobs_ * ranks;
     std::vector<std::thread> threads;
     // Rank 0 of a distribution serves the other ranks from this thread; otherwise this thread
     // works too.
@@ -463,7 +480,12 @@ class Execution {
   /// The next task, or nullopt when there is none left or the study stops.
   std::optional<std::size_t> take() {
     if (worker_) {
-      const json reply = json::parse(o_.distribution->ask(json{{"want", true}}.dump()));
+      json reply;
+      for (;;) {  // rank 0's window of unflushed tasks may be full: ask again shortly
+        reply = json::parse(o_.distribution->ask(json{{"want", true}}.dump()));
+        if (!reply.value("retry", false) || stopped_) break;
+        std::this_thread::sleep_for(std::chrono::milliseconds(2));
+      }
       if (reply.at("task").is_null()) return std::nullopt;
       const std::lock_guard lock(mutex_);
       for (const json& line : reply.at("earlier")) {
@@ -473,10 +495,29 @@ class Execution {
       }
       return reply.at("task").get<std::size_t>();
     }
+    // Memory stays flat: no task is handed out further than window_ ahead of the first one not
+    // flushed (a thread descheduled in the middle of a run would otherwise let the others pile
+    // up results behind it).
+    std::unique_lock lock(mutex_);
+    while (!(stopped_ || next_ < next_flush_ + window_ || next_ >= tasks_ ||
+             (o_.stop && o_.stop->load())))
+      room_.wait_for(lock, std::chrono::milliseconds(50));  // a signal's stop is polled too
     if (stopped_ || (o_.stop && o_.stop->load())) return std::nullopt;
-    const std::size_t i = next_++;
-    if (i >= tasks_) return std::nullopt;
-    return i;
+    if (next_ >= tasks_) return std::nullopt;
+    return next_++;
+  }
+
+  /// take() for another rank, from rank 0's serving thread, which must not wait: nullopt and
+  /// `retry` when the window is full.
+  std::optional<std::size_t> take_for_rank(bool& retry) {
+    const std::lock_guard lock(mutex_);
+    retry = false;
+    if (stopped_ || (o_.stop && o_.stop->load()) || next_ >= tasks_) return std::nullopt;
+    if (next_ >= next_flush_ + window_) {
+      retry = true;
+      return std::nullopt;
+    }
+    return next_++;
   }
 
   /// The runs of task i: [first, last) of run indices.
@@ -490,7 +531,9 @@ class Execution {
   std::pair<std::string, bool> answer(int from, const std::string& message) {
     const json m = json::parse(message);
     if (m.contains("want")) {
-      const std::optional<std::size_t> task = take();
+      bool retry = false;
+      const std::optional<std::size_t> task = take_for_rank(retry);
+      if (retry) return {json{{"task", nullptr}, {"retry", true}}.dump(), true};
       json earlier = json::array();
       if (task) {  // the rows of its runs that --resume may keep go with it
         const auto [first, last] = runs_of(*task);
@@ -584,14 +627,14 @@ class Execution {
           seconds_.push_back(r.seconds);
           if (r.status != "ok")
             failures_.push_back({{"run", r.run}, {"status", r.status}, {"error", r.error}});
-          group_.push_back(std::move(r));
-          if (group_.size() == reps_) {  // a point's replicates (or a value tried) complete
-            std::vector<const RunResult*> group;
-            for (const RunResult& g : group_)
-              group.push_back(&g);
-            points_.push_back(runner_.summarize(group));
-            summary_->append(runner_.summary_row(points_.back()));
-            group_.clear();
+          runner_.add(point_, moments_, r);
+          if (++in_point_ == reps_) {  // a point's replicates (or a value tried) complete
+            for (const Moments& m : moments_)
+              point_.metrics.push_back(m.statistics());
+            summary_->append(runner_.summary_row(point_));
+            points_.push_back(std::move(point_));
+            moments_.clear();
+            in_point_ = 0;
           }
         }
         ++next_flush_;
@@ -600,6 +643,7 @@ class Execution {
       if (!failure_) failure_ = std::current_exception();
       stopped_ = true;
     }
+    room_.notify_all();
   }
 
   /// Runs `plan` (or takes its row of an earlier study) and records it; false when stopped.
@@ -618,7 +662,9 @@ class Execution {
       }
     }
     if (!reused && (stopped_ || (o_.stop && o_.stop->load()) || !runner_.run(plan, r))) {
+      const std::lock_guard lock(mutex_);
       stopped_ = true;
+      room_.notify_all();  // the threads that wait for room: nothing comes
       return false;
     }
     return record(r, reused);
@@ -683,8 +729,10 @@ class Execution {
   const bool worker_;
   std::chrono::steady_clock::time_point t0_;
   std::size_t jobs_ = 1;
-  std::optional<RowLog> log_;  // rank 0 (or alone) only
-  std::atomic<std::size_t> next_{0};
+  std::optional<RowLog> log_;     // rank 0 (or alone) only
+  std::size_t next_ = 0;          // the next task to hand out (under the lock)
+  std::size_t window_ = 0;        // how far ahead of next_flush_ tasks are handed out
+  std::condition_variable room_;  // the window has room again, or the study stops
   std::atomic<bool> stopped_{false};
   int finished_ = 0;  // other ranks done (rank 0)
   std::mutex mutex_;  // guards what follows
@@ -692,7 +740,9 @@ class Execution {
   std::optional<RowLog> sorted_, summary_;  // runs.csv and summary.csv as they grow (rank 0)
   std::map<std::size_t, std::vector<RunResult>> pending_;  // the runs of tasks not flushed, by task
   std::size_t next_flush_ = 0;                             // the first task not flushed
-  std::vector<RunResult> group_;      // the replicates of the group being flushed
+  PointSummary point_;                // the point being flushed, its replicates so far
+  std::vector<Moments> moments_;      // ... their moments, per metric
+  std::size_t in_point_ = 0;          // ... how many
   std::vector<PointSummary> points_;  // summary.csv's rows
   std::vector<double> seconds_;       // each flushed run's seconds
   json failures_ = json::array();     // the flushed runs that failed

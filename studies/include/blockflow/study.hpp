@@ -131,7 +131,16 @@ struct Statistics {
   std::size_t n = 0;
   double mean = 0, std = 0, ci95_low = 0, ci95_high = 0;  ///< std and the interval need n >= 2
 };
-/// Mean, sample standard deviation and the Student t 95% interval of the mean.
+/// The moments of values added one at a time, in constant memory: their sum, and the sums of
+/// their differences from the first one and of those squared (no cancellation of large sums).
+struct Moments {
+  std::size_t n = 0;
+  double sum = 0, shift = 0, d1 = 0, d2 = 0;
+  void add(double v);
+  /// Mean, sample standard deviation and the Student t 95% interval of the mean.
+  Statistics statistics() const;
+};
+/// The same of `values`.
 Statistics statistics(const std::vector<double>& values);
 
 struct Progress {
