@@ -60,6 +60,10 @@ TEST(Allocations, TheEstimatorsAllocateNothingPerStep) {
            {"kalman varying",
             {{"type", "kalman_differentiator"},
              {"params", {{"order", 3}, {"steady_state", false}, {"period", 0.03}}}}},
+           {"levant discrete",
+            {{"type", "levant_differentiator"}, {"params", {{"order", 4}, {"period", 0.02}}}}},
+           {"levant continuous",
+            {{"type", "levant_differentiator"}, {"params", {{"method", "continuous"}}}}},
            {"two_step", {{"type", "two_step_differentiator"}, {"params", {{"delta", 0.1}}}}}}) {
     SCOPED_TRACE(c.name);
     const json blocks = {{"src", src},
