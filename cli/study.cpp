@@ -112,12 +112,10 @@ int study_command(const StudyArgs& args, const Registry& registry, int& argc, ch
   // alone (one rank failing while the others wait for it ends them all).
   auto fail = [&](const std::string& line, int status) {
     const int rank = mpi ? mpi->rank() : 0;
-    {
-      std::cerr << (rank == 0 ? line
-                              : "blockflow: rank " + std::to_string(rank) + ": " +
-                                    line.substr(line.starts_with("blockflow: ") ? 11 : 0))
-                << "\n";
-    }
+    std::cerr << (rank == 0 ? line
+                            : "blockflow: rank " + std::to_string(rank) + ": " +
+                                  line.substr(line.starts_with("blockflow: ") ? 11 : 0))
+              << "\n";
     if (mpi) mpi->abort(status);
     return status;
   };

@@ -105,7 +105,7 @@ class KalmanDifferentiator : public Block {
       P.push_back(row);
     }
     return {{"type", "kalman_differentiator"},
-            {"period", h_},
+            {"period", clock_.period()},
             {"gain", std::vector<double>(K_.data(), K_.data() + K_.size())},
             {"prior_covariance", P}};
   }
@@ -113,15 +113,15 @@ class KalmanDifferentiator : public Block {
  protected:
   void do_configure(const Configuration& c) override {
     clock_.configure(params_, period_, *c.build);
-    h_ = clock_.period();
+    const double h = clock_.period();
     const auto n = static_cast<Eigen::Index>(n_);
-    A_ = transition(n_, h_);
-    Q_ = process_noise(n_, q_, h_);
+    A_ = transition(n_, h);
+    Q_ = process_noise(n_, q_, h);
     if (steady_) {
       const Eigen::MatrixXd P = filter_dare(A_, Q_, r_);
       if (P.size() == 0)
         params_.fail("q", "gives no stabilising solution of the Riccati equation at q / r = " +
-                              Params::show(q_ / r_) + " and period " + Params::show(h_) +
+                              Params::show(q_ / r_) + " and period " + Params::show(h) +
                               " (try a q / r nearer 1 / period^(2 order - 1))");
       P_ = P;
       K_ = P_.col(0) / (P_(0, 0) + r_);
@@ -151,11 +151,7 @@ class KalmanDifferentiator : public Block {
     }
     // Between samples: the model's prediction from the last one, exp((t - t_k) J) x_k.
     const double d = t - clock_.time(clock_.next() - 1);
-    double term = 1;
-    for (std::size_t m = 0; m < n_; ++m) {  // d^m / m!, as taylor_coefficients
-      c_[m] = term;
-      term *= d / static_cast<double>(m + 1);
-    }
+    differentiator::taylor_coefficients(d, n_, c_.data());
     differentiator::taylor_shift(c_.data(), x_.data(), out, n_);
   }
 
@@ -186,7 +182,6 @@ class KalmanDifferentiator : public Block {
   bool steady_;
   double p0_;
   differentiator::SampleClock clock_;
-  double h_ = 0;
   Mat A_, Q_, P_;  // the transition, the noise, the prior covariance of the next sample
   Col K_;          // the gain of the next sample
   Col x_, prior_, y_;

@@ -79,8 +79,7 @@ class Levant : public Block {
   void do_configure(const Configuration& c) override {
     if (!discrete_) return;
     clock_.configure(params_, period_, *c.build);
-    tau_ = clock_.period();
-    taylor_ = differentiator::taylor_coefficients(tau_, n_);
+    taylor_ = differentiator::taylor_coefficients(clock_.period(), n_);
   }
 
   void do_initialize(double, Vec) override {
@@ -99,7 +98,7 @@ class Levant : public Block {
     // at t_j has computed z(t_{j+1}).
     const std::int64_t next = clock_.next();
     const double d = t - clock_.time(next - 1);
-    if (next > 0 && d >= tau_ * (1 - 1e-9)) {
+    if (next > 0 && d >= clock_.period() * (1 - 1e-9)) {
       std::copy(next_z_.begin(), next_z_.begin() + static_cast<std::ptrdiff_t>(n_), out);
       return;
     }
@@ -108,11 +107,7 @@ class Levant : public Block {
       return;
     }
     std::array<double, kMax> c;
-    double term = 1;
-    for (std::size_t m = 0; m < n_; ++m) {
-      c[m] = term;
-      term *= d / static_cast<double>(m + 1);
-    }
+    differentiator::taylor_coefficients(d, n_, c.data());
     differentiator::taylor_shift(c.data(), z_.data(), out, n_);
   }
 
@@ -129,12 +124,12 @@ class Levant : public Block {
     if (clock_.next() > 0) z_ = next_z_;  // z(t_j), computed at t_{j-1}
     const double e = z_[0] - u[0][0];
     const double s = e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0, a = std::abs(e);
+    differentiator::taylor_shift(taylor_.data(), z_.data(), next_z_.data(),
+                                 n_);  // the Taylor terms
+    const double tau = clock_.period();
     for (std::size_t i = 0; i < n_; ++i) {
-      double taylor = 0;
-      for (std::size_t l = n_ - i; l-- > 0;)
-        taylor += taylor_[l] * z_[i + l];
       const double correction = i + 1 < n_ ? gain_[i] * std::pow(a, power_[i]) * s : gain_[i] * s;
-      next_z_[i] = taylor - tau_ * correction;
+      next_z_[i] -= tau * correction;
     }
     clock_.advance();
   }
@@ -147,7 +142,6 @@ class Levant : public Block {
   double period_;
   std::array<double, kMax> gain_{}, power_{};  // lambda~_{k-i} L^((i+1)/n), (k-i)/n
   differentiator::SampleClock clock_;
-  double tau_ = 0;
   std::vector<double> taylor_;               // tau^l / l!
   std::array<double, kMax> z_{}, next_z_{};  // z(t_j) and z(t_{j+1}) (discrete)
 };

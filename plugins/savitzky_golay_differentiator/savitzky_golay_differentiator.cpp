@@ -45,7 +45,6 @@ class SavitzkyGolay : public Block {
   void do_configure(const Configuration& c) override {
     const BuildInfo& b = *c.build;
     clock_.configure(params_, period_, b);
-    h_ = clock_.period();
     stride_ = clock_.stride();
     // The samples a window spans, and the weights: charged to the run's budget first.
     // (a stage or a major step between samples reads up to stride - 1 samples behind the newest)
@@ -98,7 +97,8 @@ class SavitzkyGolay : public Block {
   /// conditioned; V = Q R (Householder, thin Q), V^+ = R^-1 Q^T, in O(window x degree) memory.
   void weights() {
     const auto W = static_cast<Eigen::Index>(window_), D = static_cast<Eigen::Index>(degree_ + 1);
-    const double L = window_ > 1 ? static_cast<double>(window_ - 1) * h_ : h_;
+    const double h = clock_.period();
+    const double L = window_ > 1 ? static_cast<double>(window_ - 1) * h : h;
     const double unit = window_ > 1 ? 1.0 / static_cast<double>(window_ - 1) : 0.0;
     Eigen::MatrixXd V(W, D);
     for (Eigen::Index i = 0; i < W; ++i)
@@ -123,7 +123,6 @@ class SavitzkyGolay : public Block {
   std::size_t order_, degree_, window_;
   double period_;
   differentiator::SampleClock clock_;
-  double h_ = 0;
   std::size_t stride_ = 1;
   InputHistory history_;    // v at every major step
   std::vector<double> k_;   // the weights

@@ -85,13 +85,16 @@ inline void chain_derivatives(const double* __restrict x, const double* __restri
 /// The Taylor coefficients c_m = D^m / m!, m = 0..n-1: the shift matrix exp(D A) of the
 /// integrator chain (A the shift, A x = (x_2, ..., x_n, 0)) is upper triangular Toeplitz with
 /// c_{j-i} at (i, j).
-inline std::vector<double> taylor_coefficients(double D, std::size_t n) {
-  std::vector<double> c(n);
+inline void taylor_coefficients(double D, std::size_t n, double* c) {
   double term = 1;
   for (std::size_t m = 0; m < n; ++m) {
     c[m] = term;
     term *= D / static_cast<double>(m + 1);
   }
+}
+inline std::vector<double> taylor_coefficients(double D, std::size_t n) {
+  std::vector<double> c(n);
+  taylor_coefficients(D, n, c.data());
   return c;
 }
 
