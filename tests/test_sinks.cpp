@@ -91,6 +91,41 @@ TEST_P(CsvMatchesMemory, BitForBitOverManyBufferFlushes) {
   }
 }
 
+TEST(InMemory, EverySinkKeepsItsRowsAndNoFileIsWritten) {
+  // A diagram built in_memory (the Python module's runs without a folder): csv_sink and npy_sink
+  // keep what memory_sink keeps, and write nothing, on every run of the diagram.
+  for (const char* type : {"csv_sink", "npy_sink"}) {
+    TempDir dir;
+    const std::string path = std::string("f.") + (type[0] == 'c' ? "csv" : "npy");
+    const auto sink = json{{"type", type}, {"params", {{"path", path}}}};
+    std::vector<double> phase = {0.0, 0.3};
+    auto d = build(graph(sim(0.5, 1e-3),
+                         {{"s", {{"type", "sine"}, {"params", {{"phase", phase}}}}},
+                          {"n", {{"type", "gaussian_noise"}, {"params", {{"seed", 5}}}}},
+                          {"mem", memory_sink({"u"})},
+                          {"file", sink}},
+                         {{{"from", "s.y"}, {"to", "n.u"}},
+                          {{"from", "n.y"}, {"to", "mem.u"}},
+                          {{"from", "n.y"}, {"to", "file.u"}}}),
+                   {.output_dir = dir.path(), .in_memory = true});
+    for (int run = 0; run < 2; ++run) {
+      const RunSummary s = d->run();
+      ASSERT_EQ(s.status, RunStatus::kCompleted);
+      const Recording& mem = d->recording("mem");
+      const Recording& file = d->recording("file");
+      ASSERT_EQ(file.rows(), 501u) << type;
+      EXPECT_EQ(file.columns, mem.columns);
+      EXPECT_EQ(file.data, mem.data);
+      EXPECT_TRUE(s.output_files.empty());
+      EXPECT_TRUE(std::filesystem::is_empty(dir.path())) << type;
+    }
+  }
+  // Built to write files, a file sink keeps no recording.
+  TempDir dir;
+  auto d = noise_into(dir, 1, 10, {{"type", "csv_sink"}, {"params", {{"path", "c.csv"}}}});
+  EXPECT_THROW(d->recording("file"), Error);
+}
+
 TEST(CsvSink, WritesTheDoublesOfEveryMagnitudeSoThatTheyReadBackBitForBit) {
   // The extremes of the format: both zeros, the smallest subnormal, the largest subnormal, the
   // smallest normal, the longest text (24 characters), the largest double, and numbers around 1.

@@ -1,5 +1,6 @@
 // Sinks: csv_sink and npy_sink stream rows to a file, memory_sink keeps them for the C++ API. All
-// three record every `every`-th major step of the inputs named in `inputs`.
+// three record every `every`-th major step of the inputs named in `inputs`; in a diagram built
+// in_memory (the Python module's runs), every one of them keeps its rows as memory_sink does.
 #include <algorithm>
 #include <array>
 #include <bit>
@@ -25,7 +26,8 @@
 namespace blockflow::builtin {
 namespace {
 
-/// What both sinks share: the input ports, the column names and the decimation.
+/// What every sink shares: the input ports, the column names, the decimation, and the rows kept
+/// in memory (memory_sink, or any sink in a diagram built in_memory).
 class RecordingSink : public Block {
  public:
   explicit RecordingSink(const Params& p)
@@ -44,6 +46,7 @@ class RecordingSink : public Block {
   }
 
   std::vector<std::string> recorded_columns() const override { return columns_; }
+  const Recording* recording() const override { return in_memory_ ? &rec_ : nullptr; }
 
  protected:
   void do_configure(const Configuration& c) override {
@@ -54,7 +57,10 @@ class RecordingSink : public Block {
       columns += w;
       text += c.input_widths[p] == 1 ? n : w * (n + 2) + index_digits(c.input_widths[p]);
     }
-    const double bytes = columns * (sizeof(std::string) + 1) + text + buffer_bytes(columns, text);
+    in_memory_ = keeps_in_memory() || c.build->in_memory;
+    // Beside the names: in memory the recording's copy of them, for a file its header and buffer.
+    const double names = columns * (sizeof(std::string) + 1) + text;
+    const double bytes = names + (in_memory_ ? names : buffer_bytes(columns, text));
     charge_buffer(params_, "inputs", *c.build, bytes,
                   "its " + std::to_string(static_cast<std::uint64_t>(columns)) +
                       " columns' names and buffers need " + mebibytes(bytes));
@@ -68,19 +74,32 @@ class RecordingSink : public Block {
       }
     }
     rows_expected_ = static_cast<std::size_t>(c.build->steps / every_ + 1);
-    configure_sink(c);
+    configure_sink(c);  // a file sink checks its path even when it writes no file
+    if (!in_memory_) return;
+    const BuildInfo& b = *c.build;
+    const double kept = static_cast<double>(rows_expected_) * columns_.size() * 8.0;
+    if (const std::string why = b.buffer_refusal(kept); !why.empty())
+      params_.fail("every",
+                   "recording would need " + mebibytes(kept) + ", " + why + ": record less often");
+    b.charge_buffer(kept);
+    rec_.columns = columns_;
   }
   void do_initialize(double, Vec) override {
     step_ = 0;
     until_row_ = 0;
-    start_sink();
+    if (!in_memory_) return start_sink();
+    rec_.data.clear();
+    rec_.data.reserve(rows_expected_ * columns_.size());
   }
   void do_update(double t, ConstVec, Inputs u) override {
     // Rows at steps 0, every, 2*every, ...: a countdown instead of a division per step.
     ++step_;
     if (until_row_-- != 0) return;
     until_row_ = every_ - 1;
-    write_row(t, u);
+    if (!in_memory_) return write_row(t, u);
+    rec_.data.push_back(t);
+    for (std::size_t k = 0; k < u.size(); ++k)
+      rec_.data.insert(rec_.data.end(), u[k].begin(), u[k].end());
   }
   void do_outputs(double, ConstVec, Inputs, Outputs) override {}
 
@@ -88,8 +107,11 @@ class RecordingSink : public Block {
   /// the names themselves (a header, a row buffer).
   virtual double buffer_bytes(double /*columns*/, double /*text*/) const { return 0; }
   virtual void configure_sink(const Configuration&) {}
+  /// Whether the sink keeps its rows in memory in every diagram (memory_sink).
+  virtual bool keeps_in_memory() const { return false; }
+  /// A file sink's file, opened at the start of each run that is not in memory, and its rows.
   virtual void start_sink() {}
-  virtual void write_row(double t, Inputs u) = 0;
+  virtual void write_row(double /*t*/, Inputs /*u*/) {}
 
   /// The digits of 0, 1, ..., w - 1 in all: the indices of a width-w signal's column names.
   static double index_digits(int w) {
@@ -105,6 +127,8 @@ class RecordingSink : public Block {
   std::int64_t until_row_ = 0;  // major steps left before the next recorded row
   std::vector<std::string> columns_;
   std::size_t rows_expected_ = 0;
+  bool in_memory_ = false;
+  Recording rec_;  // in memory: the columns, and the rows so far
 };
 
 /// What both file sinks share: the rows go into a buffer that goes to <path>.partial when the next
@@ -115,7 +139,10 @@ class FileSink : public RecordingSink {
  public:
   ~FileSink() override { close(); }
 
-  std::vector<std::filesystem::path> output_files() const override { return {written_}; }
+  std::vector<std::filesystem::path> output_files() const override {
+    if (written_.empty()) return {};  // in memory
+    return {written_};
+  }
 
  protected:
   /// `column_bytes`: the most bytes one column of a row takes.
@@ -468,34 +495,9 @@ class NpySink : public FileSink {
 class MemorySink : public RecordingSink {
  public:
   explicit MemorySink(const Params& p) : RecordingSink(p) {}
-  const Recording* recording() const override { return &rec_; }
 
  protected:
-  /// The recording's copy of the names (its rows are charged in configure_sink).
-  double buffer_bytes(double columns, double text) const override {
-    return columns * (sizeof(std::string) + 1) + text;
-  }
-  void configure_sink(const Configuration& c) override {
-    const BuildInfo& b = *c.build;
-    const double bytes = static_cast<double>(rows_expected_) * columns_.size() * 8.0;
-    if (const std::string why = b.buffer_refusal(bytes); !why.empty())
-      params_.fail("every",
-                   "recording would need " + mebibytes(bytes) + ", " + why + ": record less often");
-    b.charge_buffer(bytes);
-    rec_.columns = columns_;
-  }
-  void start_sink() override {
-    rec_.data.clear();
-    rec_.data.reserve(rows_expected_ * columns_.size());
-  }
-  void write_row(double t, Inputs u) override {
-    rec_.data.push_back(t);
-    for (std::size_t k = 0; k < u.size(); ++k)
-      rec_.data.insert(rec_.data.end(), u[k].begin(), u[k].end());
-  }
-
- private:
-  Recording rec_;
+  bool keeps_in_memory() const override { return true; }
 };
 
 const std::vector<ParamSpec> recording_params = {

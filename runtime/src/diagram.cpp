@@ -74,16 +74,19 @@ void Diagram::report_non_finite(double t) const {
     for (std::size_t i = 0; i < n.nx; ++i)
       if (!std::isfinite(x_[n.x_offset + i]))
         throw Divergence("diverged at t = " + Params::show(t) + ": block '" + n.id + "' (" +
-                         n.type + ") state " + std::to_string(i) + " is " +
-                         Params::show(x_[n.x_offset + i]));
+                             n.type + ") state " + std::to_string(i) + " is " +
+                             Params::show(x_[n.x_offset + i]),
+                         n.id, t);
     for (std::size_t p = 0; p < n.out.size(); ++p)
       for (std::size_t i = 0; i < n.out[p].size(); ++i)
         if (!std::isfinite(n.out[p][i]))
           throw Divergence("diverged at t = " + Params::show(t) + ": block '" + n.id + "' (" +
-                           n.type + ") output '" + n.block->output_ports()[p].name + "'[" +
-                           std::to_string(i) + "] is " + Params::show(n.out[p][i]));
+                               n.type + ") output '" + n.block->output_ports()[p].name + "'[" +
+                               std::to_string(i) + "] is " + Params::show(n.out[p][i]),
+                           n.id, t);
   }
-  throw Divergence("diverged at t = " + Params::show(t));  // not reached: all_finite found one
+  throw Divergence("diverged at t = " + Params::show(t), "",
+                   t);  // not reached: all_finite found one
 }
 
 RunSummary Diagram::run(const RunOptions& options) {
@@ -117,7 +120,8 @@ RunSummary Diagram::run(const RunOptions& options) {
   auto failure = [&](const std::string& what) {
     const Node& n = nodes_[in_plan ? plan.failing_node() : current];
     return RunError("block '" + n.id + "' (" + n.type + ", " + n.origin +
-                    ") failed at t = " + Params::show(failing_t) + ": " + what);
+                        ") failed at t = " + Params::show(failing_t) + ": " + what,
+                    n.id, failing_t);
   };
   try {
     std::fill(x_.begin(), x_.end(), 0.0);

@@ -97,6 +97,7 @@ GraphReader::Simulation GraphReader::read_simulation(BuildInfo& info) const {
   if (info.input_dir.empty()) info.input_dir = ".";
   info.max_buffer_bytes = options_.max_buffer_bytes;
   info.allow_outside_paths = options_.allow_outside_paths;
+  info.in_memory = options_.in_memory;
   std::string solver = "rk4";
   if (sim.contains("solver")) {
     if (!sim["solver"].is_string()) fail("/simulation/solver", "must be a string");

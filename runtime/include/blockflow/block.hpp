@@ -101,6 +101,9 @@ struct BuildInfo {
   std::filesystem::path input_dir = ".";      ///< where sources read (the graph file's folder)
   std::size_t max_buffer_bytes = 1ull << 30;  ///< the limit of `budget`, for messages
   bool allow_outside_paths = false;  ///< let sinks and sources leave output_dir / input_dir
+  /// Sinks keep their rows in memory (Block::recording()) instead of writing files: a run for
+  /// an API that hands the recordings over (the Python module), which writes nothing.
+  bool in_memory = false;
   /// What is left of max_buffer_bytes for the whole run, charged by every block that allocates
   /// with its input; nullptr outside Diagram::build (a block made on its own), where each block
   /// is held to max_buffer_bytes alone. Use buffer_refusal() and charge_buffer().

@@ -54,6 +54,8 @@ struct BuildOptions {
   /// signals and the states together (MemoryBudget; the CLI's --max-buffer-mb).
   std::size_t max_buffer_bytes = std::size_t{1} << 30;
   bool allow_outside_paths = false;
+  /// Every sink keeps its rows in memory (recording()) and writes no file (BuildInfo::in_memory).
+  bool in_memory = false;
   /// Files the caller writes itself in output_dir (name -> who, for messages), which no sink or
   /// plot may write, e.g. {"metrics.json", "the run's metrics report"}.
   std::vector<std::pair<std::string, std::string>> reserved_outputs;
@@ -124,7 +126,8 @@ class Diagram {
   Block& block(const std::string& id);
   const Block& block(const std::string& id) const;
   const std::string& block_type(const std::string& id) const;
-  /// The recording of a sink that keeps one (memory_sink). @throws Error otherwise.
+  /// The recording of a sink that keeps one (memory_sink; every sink when built in_memory).
+  /// @throws Error otherwise.
   const Recording& recording(const std::string& id) const;
   /// Every connection with its resolved width, in the graph's order.
   const std::vector<ConnectionInfo>& connections() const { return connections_; }

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cassert>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -47,9 +48,20 @@ class GraphError : public Error {
 };
 
 /// A fault while running: divergence, a block that throws, an output that cannot be written.
+/// The diagram's own errors say which block failed and when (block() "" and time() NaN when
+/// no block is to blame, as for a file that cannot be written).
 class RunError : public Error {
  public:
-  using Error::Error;
+  explicit RunError(std::string_view what, std::string block = {},
+                    double time = std::numeric_limits<double>::quiet_NaN())
+      : Error(what), block_(std::move(block)), time_(time) {}
+
+  const std::string& block() const { return block_; }
+  double time() const { return time_; }
+
+ private:
+  std::string block_;
+  double time_;
 };
 
 }  // namespace blockflow
