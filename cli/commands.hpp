@@ -4,7 +4,8 @@
 //   schema.cpp    `blockflow blocks --schema`: the JSON Schema of graph format v1
 //   progress.cpp  the progress bar of `blockflow run` on a terminal, and the --json summary
 //   study.cpp     `blockflow study STUDY`, on threads and across MPI ranks
-//   common.cpp    what they share: the output folder's lock, the stop flag, JSON for stdout
+//   common.cpp    what they share: the output folder's lock, the stop flag, metrics.json,
+//                 JSON for stdout
 #pragma once
 
 #include <atomic>
@@ -38,6 +39,14 @@ class OutputLock {
 
 /// The flag that SIGINT and SIGTERM set from now on, for RunOptions::stop and StudyOptions::stop.
 std::atomic<bool>& stop_on_signals();
+
+/// Writes every report to <out>/metrics.json (nothing when there are none); after a run that
+/// did not complete, to metrics.json.partial, like the sinks' files. An earlier run's report,
+/// whole or partial, is removed either way. Returns the file written, or "" for none.
+/// @throws RunError when it cannot be written.
+std::filesystem::path write_reports(const std::filesystem::path& out,
+                                    const std::vector<std::pair<std::string, json>>& reports,
+                                    bool completed);
 
 /// JSON for stdout. A path from the command line may hold bytes that are not UTF-8, which
 /// nlohmann refuses to dump: they become U+FFFD instead of a crash.

@@ -1,5 +1,5 @@
 // What the CLI's commands share: the lock on an output folder, the stop flag that SIGINT and
-// SIGTERM set, and JSON for stdout.
+// SIGTERM set, a run's metrics.json, and JSON for stdout.
 #include <fcntl.h>
 #include <sys/file.h>
 #include <unistd.h>
@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <csignal>
 #include <cstring>
+#include <fstream>
 
 #include "blockflow/file_descriptor.hpp"
 #include "commands.hpp"
@@ -56,6 +57,29 @@ OutputLock::OutputLock(const std::filesystem::path& dir) {
 
 std::string dump_for_output(const json& j) {
   return j.dump(2, ' ', false, json::error_handler_t::replace);
+}
+
+// An earlier run's report, whole or partial, would not describe the data beside it.
+std::filesystem::path write_reports(const std::filesystem::path& out,
+                                    const std::vector<std::pair<std::string, json>>& reports,
+                                    bool completed) {
+  const auto path = out / "metrics.json";
+  const auto tmp = out / "metrics.json.partial";
+  std::error_code ec;
+  std::filesystem::remove(path, ec);
+  std::filesystem::remove(tmp, ec);
+  if (reports.empty()) return {};
+  json all = json::object();
+  for (const auto& [id, r] : reports)
+    all[id] = r;
+  {
+    std::ofstream f(tmp);
+    f << all.dump(2) << "\n";
+    if (!f.flush()) throw RunError("cannot write '" + tmp.string() + "'");
+  }
+  if (!completed) return tmp;
+  std::filesystem::rename(tmp, path);
+  return path;
 }
 
 }  // namespace blockflow::cli

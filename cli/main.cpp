@@ -222,31 +222,6 @@ void print_reports(const std::vector<std::pair<std::string, bf::json>>& reports)
   }
 }
 
-/// Writes every report to <out>/metrics.json (nothing when there are none); after a run that
-/// did not complete, to metrics.json.partial, like the sinks' files. An earlier run's report,
-/// whole or partial, is removed either way: it would not describe the data beside it.
-std::filesystem::path write_reports(const std::filesystem::path& out,
-                                    const std::vector<std::pair<std::string, bf::json>>& reports,
-                                    bool completed) {
-  const auto path = out / "metrics.json";
-  const auto tmp = out / "metrics.json.partial";
-  std::error_code ec;
-  std::filesystem::remove(path, ec);
-  std::filesystem::remove(tmp, ec);
-  if (reports.empty()) return {};
-  bf::json all = bf::json::object();
-  for (const auto& [id, r] : reports)
-    all[id] = r;
-  {
-    std::ofstream f(tmp);
-    f << all.dump(2) << "\n";
-    if (!f.flush()) throw bf::RunError("cannot write '" + tmp.string() + "'");
-  }
-  if (!completed) return tmp;
-  std::filesystem::rename(tmp, path);
-  return path;
-}
-
 /// `run --json` when the run could not start or failed: status and the error, nothing else.
 void print_json_failure(const std::string& graph, const std::string& status,
                         const std::string& error) {
@@ -465,14 +440,16 @@ int main(int argc, char** argv) {
     try {
       s = d->run(run_options);
     } catch (const bf::RunError&) {
-      write_reports(out_dir, {}, /*completed=*/false);  // no earlier run's metrics beside .partial
+      bf::cli::write_reports(out_dir, {},
+                             /*completed=*/false);  // no earlier run's metrics beside .partial
       throw;
     }
     record.run_seconds = since(t_run);
     bar.reset();
     record.summary = &s;
     if (s.status != bf::RunStatus::kFailed)
-      if (auto m = write_reports(out_dir, s.reports, s.status == bf::RunStatus::kCompleted);
+      if (auto m =
+              bf::cli::write_reports(out_dir, s.reports, s.status == bf::RunStatus::kCompleted);
           !m.empty())
         s.output_files.push_back(m);
     // The graph's figures; a failure is reported after the run's own summary.
