@@ -38,12 +38,14 @@ target_compile_options(blockflow_warnings INTERFACE -Wall -Wextra -Wpedantic
                        $<$<BOOL:${BLOCKFLOW_WERROR}>:-Werror>)
 
 # The layers, each using only those above it: the runtime library, the built-in blocks on it, the
-# plugins on it, studies on the runtime, and the command-line program over all of them.
+# plugins on it, studies on the runtime, and the command-line program and the Python module over
+# all of them.
 add_subdirectory(runtime)
 add_subdirectory(blocks)
 add_subdirectory(plugins)
 add_subdirectory(studies)
 add_subdirectory(cli)
+add_subdirectory(python)
 
 if(BLOCKFLOW_BUILD_TESTS)
   enable_testing()

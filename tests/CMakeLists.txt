@@ -24,7 +24,8 @@ endforeach()
 
 # cmake --install, then an out-of-tree plugin project built with find_package(blockflow).
 add_test(NAME install_and_external_plugin
-         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
+                 $<$<BOOL:${BLOCKFLOW_HAVE_PYTHON}>:${BLOCKFLOW_PYTHON_EXECUTABLE}>)
 set_tests_properties(install_and_external_plugin PROPERTIES TIMEOUT 300)
 
 # Broken and throwing plugin fixtures, in their own folder (never on the default search path).
@@ -60,4 +61,18 @@ endforeach()
 option(BLOCKFLOW_FUZZ "Build the libFuzzer target for the graph loader (clang only)" OFF)
 if(BLOCKFLOW_FUZZ)
   add_subdirectory(fuzz)
+endif()
+
+# The Python module's tests (pytest), on the module of this build tree and the CLI beside it.
+if(BLOCKFLOW_HAVE_PYTHON)
+  foreach(t run api study threads docs)
+    add_test(NAME python.${t}
+             COMMAND ${BLOCKFLOW_PYTHON_EXECUTABLE} -m pytest -q -p no:cacheprovider
+                     ${CMAKE_CURRENT_SOURCE_DIR}/python/test_${t}.py)
+    set_tests_properties(python.${t} PROPERTIES
+      ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;BLOCKFLOW_CLI=$<TARGET_FILE:blockflow>;BLOCKFLOW_FIXTURE_PLUGIN_DIR=${BLOCKFLOW_FIXTURE_PLUGIN_DIR};MPLBACKEND=Agg"
+      TIMEOUT 300)
+  endforeach()
+  # It times two runs on two threads against one: alone, so that no other test takes a core.
+  set_tests_properties(python.threads PROPERTIES RUN_SERIAL TRUE)
 endif()

@@ -69,4 +69,24 @@ cmake --install "$work/ext" --prefix "$work/prefix" >/dev/null
 env -u BLOCKFLOW_PLUGIN_PATH "$bf" run "$src_dir/tests/external_plugin/leaky.json" \
   --out "$work/run2" --quiet
 check "$work/run2/leak.csv"
+
+# The Python module, where this build has one: installed into the interpreter's layout below
+# the prefix, it finds the installed runtime, its plugins and a plugin installed beside them.
+if [ -n "${3:-}" ]; then
+  core=$(find "$work/prefix" -path '*/blockflow/_core*.so' | head -n 1)
+  test -n "$core" || { echo "the Python module is not installed"; exit 1; }
+  site=$(dirname "$(dirname "$core")")
+  (cd "$work" && env -u BLOCKFLOW_PLUGIN_PATH PYTHONPATH="$site" "$3" - "$src_dir" <<'PY'
+import math, sys
+import blockflow
+assert "/prefix/" in blockflow.__file__, blockflow.__file__
+names = {t["name"]: t["origin"] for t in blockflow.blocks()}
+assert names["two_step_differentiator"].endswith("two_step_differentiator.so"), names
+assert "leaky_integrator" in names, "the plugin installed into blockflow's tree"
+r = blockflow.run(sys.argv[1] + "/tests/external_plugin/leaky.json")
+y = r.sinks[next(iter(r.sinks))]["leak.y"][-1]
+assert abs(y - 1.5 * (1 - math.exp(-4))) < 1e-9, y
+PY
+  ) || { echo "the installed Python module does not work"; exit 1; }
+fi
 echo "install test: ok"

@@ -1,0 +1,396 @@
+// blockflow._core: the engine for Python (the blockflow package in python/blockflow wraps it).
+// A thin layer over the library API, as the CLI is: the same registry (built-in blocks and the
+// plugins, loaded once per plugin path), the same build and run, the same errors. The GIL is
+// released while a diagram builds and runs; SIGINT stops the runs under way, as it stops
+// `blockflow run`, and then reaches Python as KeyboardInterrupt.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <chrono>
+#include <csignal>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "blockflow/blocks/builtin.hpp"
+#include "blockflow/diagram.hpp"
+#include "blockflow/plugin.hpp"
+#include "blockflow/plugins.hpp"
+#include "blockflow/study.hpp"
+#include "commands.hpp"
+
+namespace py = pybind11;
+namespace fs = std::filesystem;
+using namespace pybind11::literals;
+
+namespace blockflow::python {
+namespace {
+
+// ---- JSON <-> Python, through the json module (exact for every double) -----------------------
+
+json to_json(const py::handle& value) {
+  // allow_nan=False: a NaN is no JSON value, and the graph format has none.
+  const py::object text = py::module_::import("json").attr("dumps")(value, "allow_nan"_a = false);
+  return json::parse(text.cast<std::string>());
+}
+
+py::object from_json(const json& value) {
+  return py::module_::import("json").attr("loads")(value.dump());
+}
+
+// ---- Errors: blockflow.GraphError (a ValueError) and blockflow.RunError, with attributes ------
+
+[[noreturn]] void raise(const char* type, const py::tuple& args) {
+  const py::object cls = py::module_::import("blockflow.errors").attr(type);
+  PyErr_SetObject(cls.ptr(), cls(*args).ptr());
+  throw py::error_already_set();
+}
+
+/// Calls f() and turns blockflow's exceptions into the package's.
+template <class F>
+auto translating(F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const GraphError& e) {
+    raise("GraphError", py::make_tuple(e.what(), e.file(), e.pointer(), e.message()));
+  } catch (const RunError& e) {
+    const py::object block = e.block().empty() ? py::object(py::none()) : py::str(e.block());
+    raise("RunError", py::make_tuple(e.what(), block, e.time()));
+  } catch (const Error& e) {
+    raise("Error", py::make_tuple(e.what()));
+  }
+}
+
+// ---- SIGINT while the engine runs -------------------------------------------------------------
+
+/// Set by SIGINT while a run or study is under way; polled by every run (RunOptions::stop).
+std::atomic<bool> g_interrupted{false};
+std::mutex g_signal_mutex;
+int g_active = 0;  // runs and studies under way (under g_signal_mutex)
+struct sigaction g_python_handler;
+
+extern "C" void on_sigint(int) {
+  g_interrupted.store(true);
+}
+
+/// While it lives, SIGINT stops the engine instead of Python's handler, which has no chance to
+/// run until the GIL comes back. When the last scope ends Python's handler is back, and an
+/// interrupt that came meanwhile is handed to it (KeyboardInterrupt in the main thread).
+class InterruptScope {
+ public:
+  InterruptScope() {
+    const std::lock_guard lock(g_signal_mutex);
+    if (g_active++ != 0) return;
+    g_interrupted.store(false);
+    struct sigaction ours = {};
+    ours.sa_handler = on_sigint;
+    sigemptyset(&ours.sa_mask);
+    sigaction(SIGINT, &ours, &g_python_handler);
+  }
+  ~InterruptScope() {
+    const std::lock_guard lock(g_signal_mutex);
+    if (--g_active == 0) sigaction(SIGINT, &g_python_handler, nullptr);
+  }
+  InterruptScope(const InterruptScope&) = delete;
+  InterruptScope& operator=(const InterruptScope&) = delete;
+};
+
+/// After an interrupted run or study, with the GIL held: Python's SIGINT handler runs now in
+/// the main thread (KeyboardInterrupt, raised from the call); elsewhere it runs in the main
+/// thread's next bytecode, and the call returns its partial result.
+void hand_interrupt_to_python() {
+  PyErr_SetInterrupt();
+  if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+}
+
+// ---- The registry: built-in blocks and plugins, once per plugin path --------------------------
+
+std::vector<fs::path> plugin_dirs(const py::object& plugin_path) {
+  std::vector<fs::path> dirs;
+  if (plugin_path.is_none()) return dirs;
+  const py::module_ os = py::module_::import("os");
+  auto add = [&](const py::handle& p) {
+    const fs::path dir = os.attr("fspath")(p).cast<std::string>();
+    if (std::error_code ec; !fs::is_directory(dir, ec))
+      throw GraphError("", "",
+                       "plugin_path " + dir.string() + ": " +
+                           (fs::exists(dir, ec) ? "not a folder" : "no such folder"));
+    dirs.push_back(dir);
+  };
+  if (py::isinstance<py::str>(plugin_path) || py::hasattr(plugin_path, "__fspath__"))
+    add(plugin_path);
+  else
+    for (const py::handle p : plugin_path)
+      add(p);
+  return dirs;
+}
+
+const Registry& registry(const std::vector<fs::path>& dirs) {
+  static std::mutex mutex;
+  static std::map<std::vector<fs::path>, std::unique_ptr<Registry>> loaded;
+  const std::lock_guard lock(mutex);
+  auto& r = loaded[dirs];
+  if (!r) {
+    r = std::make_unique<Registry>();
+    register_builtin_blocks(*r);
+    load_plugins(*r, dirs);
+  }
+  return *r;
+}
+
+// ---- Graphs: a path or a dict, with overrides -------------------------------------------------
+
+/// The graph a Python caller names: a path (str or os.PathLike) or a dict in the graph format,
+/// with `set` ({key: value}, the keys and JSON values of --set) and `solver` applied.
+GraphSpec graph_spec(const py::object& graph, const py::object& set, const py::object& solver,
+                     const Registry& reg) {
+  GraphSpec spec;
+  if (py::isinstance<py::dict>(graph))
+    spec = parse_graph(to_json(graph).dump(), "<dict>");
+  else
+    spec = load_graph(py::module_::import("os").attr("fspath")(graph).cast<std::string>());
+  if (!set.is_none())
+    for (const auto& [key, value] : set.cast<py::dict>())
+      apply_override(spec, key.cast<std::string>() + "=" + to_json(value).dump(), &reg);
+  if (!solver.is_none())
+    apply_override(spec, "simulation.solver=" + json(solver.cast<std::string>()).dump(), &reg);
+  return spec;
+}
+
+/// out/<stem> of a graph file, as the CLI's default output folder; out/graph for a dict.
+fs::path default_out(const GraphSpec& spec) {
+  const std::string stem = fs::path(spec.file).stem().string();
+  return "out/" +
+         (spec.file == "<dict>" || stem.empty() || stem == "." || stem == ".." ? "graph" : stem);
+}
+
+// ---- Recordings as NumPy structured arrays, without a copy ------------------------------------
+
+/// A recording as an array of records, one float64 field per column (named as csv_sink names
+/// them; a name that comes again gets ":2", ":3"...). Its memory is the recording's own: the
+/// array keeps the diagram alive.
+py::array recording_array(const Recording& rec, const std::shared_ptr<Diagram>& owner) {
+  py::list names, formats;
+  std::map<std::string, int> seen;
+  for (const std::string& c : rec.columns) {
+    const int n = ++seen[c];
+    names.append(n == 1 ? c : c + ":" + std::to_string(n));
+    formats.append("<f8");
+  }
+  const py::dtype dtype = py::dtype::from_args(py::dict("names"_a = names, "formats"_a = formats));
+  const auto rows = static_cast<py::ssize_t>(rec.rows());
+  if (rows == 0) return py::array(dtype, std::vector<py::ssize_t>{0});
+  auto* keep = new std::shared_ptr<Diagram>(owner);
+  const py::capsule base(keep, [](void* p) { delete static_cast<std::shared_ptr<Diagram>*>(p); });
+  return py::array(dtype, {rows}, {static_cast<py::ssize_t>(rec.columns.size() * sizeof(double))},
+                   rec.data.data(), base);
+}
+
+// ---- The calls --------------------------------------------------------------------------------
+
+const std::vector<std::pair<std::string, std::string>> kReservedOutputs = {
+    {"metrics.json", "the run's metrics report"},
+    {"metrics.json.partial", "the run's metrics report"},
+    {".blockflow.lock", "the run's lock on its output folder"}};
+
+BuildOptions build_options(const GraphSpec& spec, const py::object& out) {
+  const bool files = !out.is_none();
+  return {.output_dir =
+              files ? fs::path(py::module_::import("os").attr("fspath")(out).cast<std::string>())
+                    : default_out(spec),
+          .in_memory = !files,
+          .reserved_outputs = kReservedOutputs};
+}
+
+py::dict run(const py::object& graph, const py::object& set, const py::object& out,
+             const py::object& plugin_path, const py::object& solver) {
+  return translating([&] {
+    const auto t0 = std::chrono::steady_clock::now();
+    const Registry& reg = registry(plugin_dirs(plugin_path));
+    const GraphSpec spec = graph_spec(graph, set, solver, reg);
+    const BuildOptions options = build_options(spec, out);
+    const bool files = !options.in_memory;
+    std::shared_ptr<Diagram> d;
+    std::optional<cli::OutputLock> lock;
+    RunSummary s;
+    bool interrupted = false;
+    double build_seconds = 0;
+    {
+      const InterruptScope signals;
+      const py::gil_scoped_release unlocked;
+      d = Diagram::build(spec, reg, options);
+      build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      if (files) {
+        std::error_code ec;
+        fs::create_directories(options.output_dir, ec);
+        if (ec)
+          throw RunError("cannot create output folder '" + options.output_dir.string() +
+                         "': " + ec.message());
+        lock.emplace(options.output_dir);
+      }
+      try {
+        s = d->run({.stop = &g_interrupted});
+      } catch (const RunError&) {
+        if (files) cli::write_reports(options.output_dir, {}, false);
+        throw;
+      }
+      interrupted = s.status == RunStatus::kInterrupted;
+      if (files)
+        if (auto m = cli::write_reports(options.output_dir, s.reports, !interrupted); !m.empty())
+          s.output_files.push_back(m);
+    }
+    py::dict metrics, sinks, sink_files;
+    for (const auto& [id, report] : s.reports)
+      metrics[py::str(id)] = from_json(report);
+    for (const std::string& id : d->schedule()) {
+      const Block& b = d->block(id);
+      if (b.recorded_columns().empty()) continue;
+      if (const Recording* rec = b.recording()) sinks[py::str(id)] = recording_array(*rec, d);
+      py::list paths;
+      for (const fs::path& f : b.output_files())
+        paths.append(f.string());
+      if (!paths.empty()) sink_files[py::str(id)] = paths;
+    }
+    py::list written;
+    for (const fs::path& f : s.output_files)
+      written.append(f.string());
+    py::dict r("status"_a = interrupted ? "interrupted" : "completed", "steps"_a = s.steps,
+               "t_final"_a = s.t_final, "seconds"_a = s.wall_seconds,
+               "build_seconds"_a = build_seconds, "metrics"_a = metrics, "sinks"_a = sinks,
+               "sink_files"_a = sink_files, "files"_a = written,
+               "out"_a = files ? py::object(py::str(options.output_dir.string())) : py::none(),
+               "solver"_a = d->solver_name());
+    if (interrupted) hand_interrupt_to_python();
+    return r;
+  });
+}
+
+py::dict validate(const py::object& graph, const py::object& set, const py::object& plugin_path,
+                  const py::object& solver) {
+  return translating([&] {
+    const Registry& reg = registry(plugin_dirs(plugin_path));
+    const GraphSpec spec = graph_spec(graph, set, solver, reg);
+    std::unique_ptr<Diagram> d;
+    {
+      const py::gil_scoped_release unlocked;
+      d = Diagram::build(spec, reg, build_options(spec, py::none()));
+    }
+    return py::dict("blocks"_a = d->num_blocks(), "states"_a = d->num_states(),
+                    "steps"_a = d->info().steps, "solver"_a = d->solver_name(),
+                    "schedule"_a = d->schedule());
+  });
+}
+
+std::string dot(const py::object& graph, const py::object& set, const py::object& plugin_path) {
+  return translating([&] {
+    const Registry& reg = registry(plugin_dirs(plugin_path));
+    const GraphSpec spec = graph_spec(graph, set, py::none(), reg);
+    const auto d = Diagram::build(spec, reg, build_options(spec, py::none()));
+    std::ostringstream text;
+    cli::write_dot(text, *d, spec);
+    return text.str();
+  });
+}
+
+py::list blocks(const py::object& plugin_path) {
+  return translating([&] {
+    const Registry& reg = registry(plugin_dirs(plugin_path));
+    auto ports = [](const std::vector<PortDecl>& decls) {
+      py::list l;
+      for (const PortDecl& p : decls)
+        l.append(py::dict("name"_a = p.name, "width"_a = p.width, "doc"_a = p.doc,
+                          "feedthrough"_a = p.feedthrough));
+      return l;
+    };
+    py::list types;
+    for (const auto& [name, t] : reg.types()) {
+      py::list params;
+      for (const ParamSpec& p : t.params)
+        params.append(py::dict("name"_a = p.name, "default"_a = from_json(p.default_value),
+                               "required"_a = p.default_value.is_null() && !p.optional,
+                               "doc"_a = p.doc));
+      types.append(py::dict("name"_a = name, "origin"_a = t.origin, "doc"_a = t.doc,
+                            "inputs"_a = ports(t.inputs), "outputs"_a = ports(t.outputs),
+                            "params"_a = params));
+    }
+    return types;
+  });
+}
+
+py::dict failed_plugins(const py::object& plugin_path) {
+  return translating([&] {
+    py::dict d;
+    for (const auto& [file, reason] : registry(plugin_dirs(plugin_path)).failed_plugins())
+      d[py::str(file)] = reason;
+    return d;
+  });
+}
+
+py::dict study(const py::object& study_file, const py::object& jobs, const py::object& out,
+               bool resume, const py::object& plugin_path) {
+  return translating([&] {
+    const auto os = py::module_::import("os");
+    const Registry& reg = registry(plugin_dirs(plugin_path));
+    const study::StudySpec spec =
+        py::isinstance<py::dict>(study_file)
+            ? study::parse_study(to_json(study_file).dump(), "<dict>", reg)
+            : study::load_study(os.attr("fspath")(study_file).cast<std::string>(), reg);
+    const fs::path dir = os.attr("fspath")(out).cast<std::string>();
+    study::StudyResult r;
+    {
+      const InterruptScope signals;
+      const py::gil_scoped_release unlocked;
+      std::error_code ec;
+      fs::create_directories(dir, ec);
+      if (ec) throw RunError("cannot create output folder '" + dir.string() + "': " + ec.message());
+      const cli::OutputLock lock(dir);
+      r = study::run_study(spec, reg,
+                           {.jobs = jobs.is_none() ? 0 : jobs.cast<std::size_t>(),
+                            .out_dir = dir,
+                            .resume = resume,
+                            .stop = &g_interrupted});
+    }
+    py::list files;
+    for (const fs::path& f : r.files)
+      files.append(f.string());
+    py::dict d(
+        "status"_a = r.interrupted ? "interrupted"
+                     : r.failed    ? "failed"
+                                   : "completed",
+        "name"_a = spec.name, "runs"_a = spec.runs(), "points"_a = spec.points(), "done"_a = r.done,
+        "failed"_a = r.failed, "resumed"_a = r.resumed, "seconds"_a = r.seconds, "files"_a = files,
+        "out"_a = dir.string(),
+        "first_failure"_a =
+            r.first_failure
+                ? py::object(py::str("run " + std::to_string(r.first_failure->run) + " " +
+                                     r.first_failure->status + ": " + r.first_failure->error))
+                : py::none());
+    if (r.interrupted) hand_interrupt_to_python();
+    return d;
+  });
+}
+
+}  // namespace
+}  // namespace blockflow::python
+
+PYBIND11_MODULE(_core, m) {
+  namespace bp = blockflow::python;
+  m.doc() = "The blockflow engine; use the blockflow package, which wraps it.";
+  m.attr("__version__") = BLOCKFLOW_VERSION;
+  m.attr("plugin_abi") = blockflow::kPluginAbiVersion;
+  m.def("run", &bp::run, "graph"_a, "set"_a = py::none(), "out"_a = py::none(),
+        "plugin_path"_a = py::none(), "solver"_a = py::none());
+  m.def("validate", &bp::validate, "graph"_a, "set"_a = py::none(), "plugin_path"_a = py::none(),
+        "solver"_a = py::none());
+  m.def("dot", &bp::dot, "graph"_a, "set"_a = py::none(), "plugin_path"_a = py::none());
+  m.def("blocks", &bp::blocks, "plugin_path"_a = py::none());
+  m.def("failed_plugins", &bp::failed_plugins, "plugin_path"_a = py::none());
+  m.def("study", &bp::study, "study"_a, "jobs"_a = py::none(), "out"_a, "resume"_a = false,
+        "plugin_path"_a = py::none());
+}

@@ -1,0 +1,170 @@
+# blockflow.run: the same numbers as the CLI to the last bit, arrays and their names, overrides,
+# dict graphs against closed forms, and the files written with out=.
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+import blockflow
+from conftest import PAPER, ROOT, read_csv, read_json, run_cli
+
+
+def bits(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype="<f8").view("<u8")
+
+
+def test_the_paper_graph_gives_the_clis_numbers_to_the_last_bit(cli, tmp_path):
+    run_cli(cli, "run", PAPER, "--out", tmp_path, "--no-plots", "--quiet")
+    names, table = read_csv(tmp_path / "two_step_fig4-6.csv")
+    r = blockflow.run(PAPER)
+    assert r.status == "completed"
+    assert r.out is None and r.files == []
+    sink = r.sinks["sink"]
+    assert list(sink.dtype.names) == names
+    assert sink.shape == (table.shape[0],)
+    for k, name in enumerate(names):
+        assert np.array_equal(bits(sink[name]), bits(table[:, k])), name
+    # metrics.json as the CLI wrote it, every number equal
+    assert r.metrics == read_json(tmp_path / "metrics.json")
+    rmse = r.metrics["metrics"]["elements"][1]["rmse"]
+    assert 0 < rmse < 0.05  # v' of the paper's Fig. 5 after the transient
+
+
+def test_steps_rows_and_timings():
+    r = blockflow.run(PAPER)
+    spec = json.loads(PAPER.read_text())
+    sim = spec["simulation"]
+    steps = round((sim["t_end"] - sim["t_start"]) / sim["dt"])
+    assert r.steps == steps
+    assert r.t_final == sim["t_end"]
+    every = spec["blocks"]["sink"]["params"]["every"]
+    assert r.sinks["sink"].shape == (steps // every + 1,)
+    assert r.sinks["sink"]["t"][1] - r.sinks["sink"]["t"][0] == pytest.approx(every * sim["dt"])
+    # the recorded inputs: delay.y, truth.y (v and its 3 derivatives), stage1 and stage2 (order 4)
+    widths = {"delay.y": 1, "truth.y": 4, "diff.stage1": 4, "diff.stage2": 4}
+    assert len(r.sinks["sink"].dtype.names) == 1 + sum(widths.values())
+    assert r.seconds > 0 and r.build_seconds > 0
+    assert r.solver == "rk4"
+
+
+def test_arrays_share_the_recordings_memory():
+    r = blockflow.run(PAPER)
+    a = r.sinks["sink"]
+    assert not a.flags["OWNDATA"]  # the recording's own memory, not a copy
+    assert a.base is not None
+    column = a["diff.stage2[1]"]
+    assert column.base is not None  # a field is a view of the records
+    del r
+    assert np.isfinite(a["t"]).all()  # the array keeps the recording alive
+
+
+def test_overrides_equal_the_clis_set(cli, tmp_path):
+    sets = {"diff.R": {"R0": 20, "p": 7, "t_max": 1}, "delay.delay": 0.3, "diff.delta": 0.3,
+            "simulation.t_end": 12}
+    args = [a for k, v in sets.items() for a in ("--set", f"{k}={json.dumps(v)}")]
+    run_cli(cli, "run", PAPER, "--out", tmp_path, "--no-plots", "--quiet", *args)
+    r = blockflow.run(PAPER, set=sets)
+    assert r.metrics == read_json(tmp_path / "metrics.json")
+    assert r.t_final == 12
+    names, table = read_csv(tmp_path / "two_step_fig4-6.csv")
+    assert np.array_equal(bits(r.sinks["sink"]["diff.stage2[0]"]),
+                          bits(table[:, names.index("diff.stage2[0]")]))
+    default = blockflow.run(PAPER)
+    assert r.metrics != default.metrics
+
+
+def test_solver_argument_is_simulation_solver():
+    a = blockflow.run(PAPER, solver="euler", set={"simulation.t_end": 2, "metrics.t_from": 0})
+    b = blockflow.run(PAPER, set={"simulation.t_end": 2, "metrics.t_from": 0, "simulation.solver": "euler"})
+    assert a.solver == b.solver == "euler"
+    assert np.array_equal(bits(a.sinks["sink"]["diff.stage2[1]"]),
+                          bits(b.sinks["sink"]["diff.stage2[1]"]))
+
+
+def integrator_graph(omega: float, dt: float, solver: str = "rk4") -> dict:
+    """y = integral of sin(omega t) = (1 - cos(omega t)) / omega, recorded with its derivative."""
+    return {
+        "format": "blockflow-graph/1",
+        "simulation": {"t_start": 0, "t_end": 4, "dt": dt, "solver": solver},
+        "blocks": {
+            "src": {"type": "sine", "params": {"omega": omega}},
+            "int": {"type": "integrator"},
+            "twice": {"type": "gain", "params": {"k": 2}},
+            "rec": {"type": "memory_sink", "params": {"inputs": ["u", "y", "y2"]}},
+        },
+        "connections": [
+            {"from": "src.y", "to": "int.u"},
+            {"from": "int.y", "to": "twice.u"},
+            {"from": "src.y", "to": "rec.u"},
+            {"from": "int.y", "to": "rec.y"},
+            {"from": "twice.y", "to": "rec.y2"},
+        ],
+    }
+
+
+@pytest.mark.parametrize("omega", [0.5, 2.0, 7.0])
+def test_a_dict_graph_against_its_closed_form(omega):
+    dt = 1e-3
+    r = blockflow.run(integrator_graph(omega, dt))
+    rec = r.sinks["rec"]
+    t = rec["t"]
+    assert list(rec.dtype.names) == ["t", "src.y", "int.y", "twice.y"]
+    assert len(t) == 4001
+    np.testing.assert_allclose(rec["src.y"], np.sin(omega * t), rtol=0, atol=1e-15)
+    exact = (1 - np.cos(omega * t)) / omega
+    # RK4 on a smooth input: error of order (omega dt)^4 over the run
+    assert np.max(np.abs(rec["int.y"] - exact)) < 10 * (omega * dt) ** 4 + 1e-14
+    assert np.array_equal(rec["twice.y"], 2 * rec["int.y"])
+
+
+def test_a_dict_graph_equals_its_file(tmp_path):
+    doc = json.loads(PAPER.read_text())
+    a, b = blockflow.run(doc), blockflow.run(PAPER)
+    assert a.metrics == b.metrics
+    assert np.array_equal(bits(a.sinks["sink"]["diff.stage2[2]"]),
+                          bits(b.sinks["sink"]["diff.stage2[2]"]))
+
+
+def test_out_writes_the_files_as_the_cli_does(cli, tmp_path):
+    ours, theirs = tmp_path / "py", tmp_path / "cli"
+    run_cli(cli, "run", PAPER, "--out", theirs, "--no-plots", "--quiet")
+    r = blockflow.run(PAPER, out=ours)
+    assert r.out == str(ours)
+    assert sorted(p.name for p in ours.iterdir() if not p.name.startswith(".")) == sorted(
+        p.name for p in theirs.iterdir() if not p.name.startswith("."))
+    for name in ("two_step_fig4-6.csv", "metrics.json"):
+        assert (ours / name).read_bytes() == (theirs / name).read_bytes(), name
+    assert str(ours / "metrics.json") in r.files
+    # the recording, read back from the file on first use, equals the one kept in memory
+    memory = blockflow.run(PAPER).sinks["sink"]
+    assert np.array_equal(bits(r.sinks["sink"].view("<f8")), bits(memory.view("<f8")))
+
+
+def test_npy_sink_from_memory_and_from_its_file(tmp_path):
+    g = integrator_graph(1.0, 1e-2)
+    g["blocks"]["rec"] = {"type": "npy_sink", "params": {"path": "rec.npy", "inputs": ["u", "y", "y2"]}}
+    memory = blockflow.run(g)
+    assert not (tmp_path / "rec.npy").exists()
+    files = blockflow.run(g, out=tmp_path)
+    loaded = np.load(tmp_path / "rec.npy")
+    assert loaded.dtype.names == memory.sinks["rec"].dtype.names
+    assert np.array_equal(loaded, memory.sinks["rec"])
+    assert np.array_equal(files.sinks["rec"], loaded)
+
+
+def test_nothing_is_written_without_out(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    blockflow.run(PAPER)
+    blockflow.run(integrator_graph(1.0, 1e-2))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_plugin_path_loads_a_real_plugin():
+    fixtures = ROOT / "build" / "tests" / "plugin_fixtures"
+    import os
+    fixtures = os.environ.get("BLOCKFLOW_FIXTURE_PLUGIN_DIR", str(fixtures))
+    names = {t["name"]: t for t in blockflow.blocks(plugin_path=fixtures)}
+    assert names["throws_in_step"]["origin"].endswith("throwing.so")
+    assert "throws_in_step" not in {t["name"] for t in blockflow.blocks()}

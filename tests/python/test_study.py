@@ -1,0 +1,101 @@
+# blockflow.study: runs.csv and summary.csv as structured arrays, the same files as the CLI's,
+# a dict study, tuning, and the statistics recomputed from the runs.
+import json
+import math
+
+import numpy as np
+import pytest
+
+import blockflow
+from conftest import PAPER, ROOT, run_cli
+
+NOISE = ROOT / "graphs" / "paper" / "two_step_noise_fig7-10.json"
+
+
+def small_study(tmp_path) -> dict:
+    """Two R values by two noise levels, three seeds each, on 2 s of the noise graph."""
+    return {
+        "format": "blockflow-study/1",
+        "graph": str(NOISE),
+        "set": {"simulation.t_end": 2, "metrics.t_from": 1},
+        "grid": {"diff.R": [6, 20], "noise.sigma": {"logspace": [-4, -3, 2]}},
+        "replicates": 3,
+        "seeds": ["noise.seed"],
+        "seed": 5,
+    }
+
+
+def test_a_dict_study_gives_the_clis_files(cli, tmp_path):
+    s = small_study(tmp_path)
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(s))
+    run_cli(cli, "study", path, "--out", tmp_path / "cli", "--jobs", 2, "--quiet")
+    ours = blockflow.study(s, jobs=2, out=tmp_path / "py")
+    for name in ("runs.csv", "summary.csv"):
+        assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes()
+    assert ours.status == "completed" and ours.done == 12 and ours.failed == 0
+    assert ours.out == str(tmp_path / "py")
+
+
+def test_runs_and_summary_arrays(tmp_path):
+    st = blockflow.study(small_study(tmp_path), jobs=2)
+    assert st.out is None  # a temporary folder, gone
+    runs, summary = st.runs, st.summary
+    assert runs.shape == (12,) and summary.shape == (4,)
+    assert runs["run"].tolist() == list(range(12))
+    assert runs["point"].dtype == np.int64 and runs["diff.R"].dtype == np.int64
+    assert runs["noise.sigma"].dtype == np.float64
+    assert set(runs["status"]) == {"ok"}
+    assert runs["noise.seed"].dtype == np.int64 and len(set(runs["noise.seed"])) == 12
+    metric = "metrics.diff.stage2[1].rmse"
+    assert metric in runs.dtype.names
+    for p in range(4):
+        v = runs[metric][runs["point"] == p]
+        mean, std = v.mean(), v.std(ddof=1)
+        assert summary["n"][p] == 3
+        assert summary[metric + ".mean"][p] == pytest.approx(mean, rel=1e-14)
+        assert summary[metric + ".std"][p] == pytest.approx(std, rel=1e-12)
+        # Student t's 97.5% quantile with 2 degrees of freedom, in closed form
+        q = 0.975
+        t = (2 * q - 1) * math.sqrt(2 / (4 * q * (1 - q)))
+        half = t * std / math.sqrt(3)
+        assert summary[metric + ".ci95_high"][p] == pytest.approx(mean + half, rel=1e-12)
+    assert st.info["format"] == "blockflow-study-result/1"
+    assert st.minimize is None
+
+
+def test_each_run_equals_a_single_run(tmp_path):
+    st = blockflow.study(small_study(tmp_path), jobs=1)
+    row = st.runs[7]
+    r = blockflow.run(NOISE, set={"simulation.t_end": 2, "metrics.t_from": 1,
+                                  "diff.R": int(row["diff.R"]),
+                                  "noise.sigma": float(row["noise.sigma"]),
+                                  "noise.seed": int(row["noise.seed"])})
+    e = r.metrics["metrics"]["elements"][1]
+    assert e["estimate"] == "diff.stage2[1]"
+    assert row["metrics.diff.stage2[1].rmse"] == e["rmse"]
+
+
+def test_a_tuning_study(tmp_path):
+    s = small_study(tmp_path)
+    del s["grid"]["diff.R"]
+    s["grid"]["noise.sigma"] = [1e-3]
+    s["replicates"] = 2
+    s["minimize"] = {"metric": "metrics.diff.stage2[1].rmse", "over": {"diff.R": [2, 200]},
+                     "scale": "log", "tol": 0.05}
+    st = blockflow.study(s, jobs=2)
+    assert st.minimize.shape == (1,)
+    argmin = st.minimize["diff.R.argmin"][0]
+    assert 2 <= argmin <= 200
+    tried = st.summary["diff.R"]
+    best = st.summary["metrics.diff.stage2[1].rmse.mean"].argmin()
+    assert tried[best] == pytest.approx(argmin)
+
+
+def test_a_bad_study_raises_graph_error(tmp_path):
+    s = small_study(tmp_path)
+    s["grid"]["diff.nope"] = [1]
+    with pytest.raises(blockflow.GraphError) as e:
+        blockflow.study(s)
+    assert e.value.file == "<dict>"
+    assert e.value.pointer.startswith("/grid")

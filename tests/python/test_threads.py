@@ -1,0 +1,100 @@
+# The GIL is released while a diagram runs: Python runs alongside, and runs in two threads take
+# two cores. Ctrl-C stops a run cleanly, keeping its partial outputs.
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+import blockflow
+from conftest import PAPER
+
+LONG = {"simulation.t_end": 400}  # 3.2 million steps, about 0.3 s
+
+
+def test_python_runs_while_a_diagram_runs():
+    done = threading.Event()
+    ticks = 0
+
+    def work():
+        blockflow.run(PAPER, set=LONG)
+        done.set()
+
+    t = threading.Thread(target=work)
+    t.start()
+    while not done.is_set():
+        ticks += 1
+        time.sleep(0.001)
+    t.join()
+    assert ticks > 20  # the main thread kept running Python (the GIL was free)
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two cores")
+def test_two_threads_do_two_runs_in_clearly_less_time():
+    def sequential():
+        t0 = time.perf_counter()
+        blockflow.run(PAPER, set=LONG)
+        blockflow.run(PAPER, set=LONG)
+        return time.perf_counter() - t0
+
+    def parallel():
+        t0 = time.perf_counter()
+        threads = [threading.Thread(target=blockflow.run, args=(PAPER,), kwargs={"set": LONG})
+                   for _ in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        return time.perf_counter() - t0
+
+    blockflow.run(PAPER, set={"simulation.t_end": 1, "metrics.t_from": 0})  # plugins loaded before timing
+    one = min(sequential() for _ in range(3))
+    two = min(parallel() for _ in range(3))
+    assert two < 0.75 * one, f"2 threads {two:.3f} s, 1 thread {one:.3f} s"
+
+
+SCRIPT = """
+import sys, blockflow
+print("started", flush=True)
+try:
+    blockflow.run(sys.argv[1], set={"simulation.t_end": 100000}, out=sys.argv[2])
+except KeyboardInterrupt:
+    print("KeyboardInterrupt", flush=True)
+    sys.exit(3)
+"""
+
+
+def test_ctrl_c_interrupts_a_run_and_keeps_its_partial_outputs(tmp_path):
+    p = subprocess.Popen([sys.executable, "-c", SCRIPT, str(PAPER), str(tmp_path)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=dict(os.environ))
+    assert p.stdout.readline().strip() == "started"
+    # the run is under way once its .partial is there
+    for _ in range(500):
+        if (tmp_path / "two_step_fig4-6.csv.partial").exists():
+            break
+        time.sleep(0.01)
+    time.sleep(0.2)
+    t0 = time.perf_counter()
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    assert time.perf_counter() - t0 < 5
+    assert p.returncode == 3, err
+    assert out.strip() == "KeyboardInterrupt"
+    partial = tmp_path / "two_step_fig4-6.csv.partial"
+    rows = partial.read_text().splitlines()
+    assert rows[0].startswith("t,") and len(rows) > 2
+    assert rows[-1].count(",") == rows[0].count(",")  # whole rows
+    assert (tmp_path / "metrics.json.partial").exists()
+    assert not (tmp_path / "two_step_fig4-6.csv").exists()
+
+
+def test_python_handles_sigint_again_after_a_run():
+    blockflow.run(PAPER, set={"simulation.t_end": 1, "metrics.t_from": 0})
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with pytest.raises(KeyboardInterrupt):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(1)
