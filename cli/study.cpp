@@ -1,6 +1,7 @@
 // `blockflow study STUDY`: a study's runs on a pool of threads, and under mpirun (or srun) over
 // several ranks, rank 0 handing out the work and writing the files (studies/, blockflow/study.hpp).
 #include <cstdio>
+#include <exception>
 #include <iostream>
 #include <optional>
 
@@ -16,18 +17,32 @@ constexpr int kBadInput = 2;
 
 int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) {
   const bool root = !mpi || mpi->rank() == 0;
-  const study::StudySpec spec = study::load_study(a.file, registry);
-  const std::filesystem::path out = a.out.empty() ? "out/" + spec.name : a.out;
+  // Every rank reads the study, and rank 0 readies the output folder. Where any of them cannot,
+  // the lowest such rank says why (study_command), the others end without a word.
+  std::optional<study::StudySpec> read;
+  std::filesystem::path out;
   std::optional<OutputLock> lock;
-  if (root) {  // the other ranks only run
-    std::error_code ec;
-    std::filesystem::create_directories(out, ec);
-    if (ec) throw RunError("cannot create output folder '" + out.string() + "': " + ec.message());
-    if (!spec.plots.empty() && find_gnuplot().empty())
-      throw RunError("the study draws " + std::to_string(spec.plots.size()) + " figures, but " +
-                     why_no_gnuplot());
-    lock.emplace(out);
+  std::exception_ptr error;
+  try {
+    read.emplace(study::load_study(a.file, registry));
+    out = a.out.empty() ? "out/" + read->name : a.out;
+    if (root) {  // the other ranks only run
+      std::error_code ec;
+      std::filesystem::create_directories(out, ec);
+      if (ec) throw RunError("cannot create output folder '" + out.string() + "': " + ec.message());
+      if (!read->plots.empty() && find_gnuplot().empty())
+        throw RunError("the study draws " + std::to_string(read->plots.size()) + " figures, but " +
+                       why_no_gnuplot());
+      lock.emplace(out);
+    }
+  } catch (...) {
+    error = std::current_exception();
   }
+  if (mpi)
+    if (const int first = mpi->first_failed(error != nullptr); first >= 0 && first != mpi->rank())
+      return kRunFailed;  // that rank reports, and its abort ends this one
+  if (error) std::rethrow_exception(error);
+  const study::StudySpec& spec = *read;
   std::atomic<bool>& stop = stop_on_signals();
   const bool bar = root && !a.quiet && !a.json && stderr_is_terminal();
   const double bytes = a.buffer_mb * 1048576.0;

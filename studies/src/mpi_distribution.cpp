@@ -86,6 +86,11 @@ class MpiDistribution final : public Distribution {
     send(message, 0);
     return receive(0).first;
   }
+  int first_failed(bool failed) override {
+    int mine = failed ? rank_ : ranks_, lowest = ranks_;
+    check(MPI_Allreduce(&mine, &lowest, 1, MPI_INT, MPI_MIN, MPI_COMM_WORLD), "MPI_Allreduce");
+    return lowest == ranks_ ? -1 : lowest;
+  }
   [[noreturn]] void abort(int code) override {
     MPI_Abort(MPI_COMM_WORLD, code);
     std::_Exit(code);  // MPI_Abort does not return; should it, this process still ends

@@ -164,6 +164,10 @@ class Distribution {
   /// The other ranks: sends `message` to rank 0 and waits for its reply. Safe from several
   /// threads (they take turns).
   virtual std::string ask(const std::string& message) = 0;
+  /// Every rank calls it once, together (a collective): the lowest rank for which `failed` is
+  /// true, or -1 when it is false on every rank. So that one rank, not each, says why a study
+  /// cannot start.
+  virtual int first_failed(bool failed) = 0;
   /// Ends every rank with exit status `code`: for a failure of one rank that the others would
   /// wait for forever.
   [[noreturn]] virtual void abort(int code) = 0;
