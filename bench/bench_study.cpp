@@ -143,6 +143,59 @@ void many_runs() {
            .met = [](double, double ratio) { return ratio <= 1 / 3.0; }});
 }
 
+void tuning() {
+  // A tuning study of one point: Brent's method over R on the mean of 8 noise seeds of the noise
+  // graph. Its search is a single task; the replicates of each value it tries run on the other
+  // threads, so 2 threads must still take about half the time of 1.
+  const double end = options().smoke ? 0.6 : 10;
+  const std::size_t replicates = options().smoke ? 2 : 8;
+  for (const std::size_t jobs : {1, 2}) {
+    const std::string name = "study/tuning one point, " + std::to_string(replicates) +
+                             " replicates a value, " + std::to_string(jobs) +
+                             (jobs == 1 ? " thread" : " threads");
+    benchmark::RegisterBenchmark(
+        name.c_str(),
+        [=](benchmark::State& state) {
+          const fs::path dir = scratch_dir() / ("tuning" + std::to_string(jobs));
+          fs::create_directories(dir);
+          const json doc = {
+              {"format", study::kStudyFormat},
+              {"graph",
+               (fs::path(BLOCKFLOW_SOURCE_DIR) / "graphs/paper/two_step_noise_fig7-10.json")
+                   .string()},
+              {"set",
+               {{"simulation.dt", 0.001}, {"simulation.t_end", end}, {"metrics.t_from", end / 2}}},
+              {"grid", {{"noise.sigma", {0.001}}}},
+              {"minimize",
+               {{"metric", "metrics.diff.stage2[1].rmse"},
+                {"over", {{"diff.R", {3, 300}}}},
+                {"scale", "log"},
+                {"tol", 0.05}}},
+              {"replicates", replicates},
+              {"seeds", {"noise.seed"}}};
+          std::ofstream(dir / "study.json") << doc.dump();
+          const study::StudySpec s = study::load_study(dir / "study.json", registry());
+          for (auto _ : state)
+            if (study::run_study(s, registry(), {.jobs = jobs, .out_dir = dir / "out"}).failed)
+              state.SkipWithError("a run failed");
+        })
+        ->Unit(benchmark::kMillisecond)
+        ->UseRealTime();
+  }
+  const std::string one =
+      "study/tuning one point, " + std::to_string(replicates) + " replicates a value, 1 thread";
+  const std::string two =
+      "study/tuning one point, " + std::to_string(replicates) + " replicates a value, 2 threads";
+  add_row({.name = one, .clock = Clock::kWall, .figure = Figure::kMs, .unit = "ms"});
+  add_row({.name = two,
+           .baseline = one,
+           .clock = Clock::kWall,
+           .figure = Figure::kMs,
+           .unit = "ms",
+           .target = "ratio <= 0.556 (>= 1.8x)",
+           .met = [](double, double ratio) { return ratio <= 1 / 1.8; }});
+}
+
 void memory() {
   // `blockflow study` of many short runs (0.2 s of the paper graph, 200 steps) in a child
   // process: its peak RSS must not grow with the number of runs, since the runs' rows go to
@@ -189,6 +242,7 @@ void memory() {
 void register_study_benchmarks() {
   run_overhead();
   many_runs();
+  tuning();
   memory();
 }
 

@@ -360,6 +360,41 @@ TEST(StudyMinimize, EachPointOfTheGridAndThreadsDoNotChangeTheFiles) {
     EXPECT_NEAR(std::strtod(v.c_str(), nullptr), 1.0, 1e-3);
 }
 
+TEST(StudyMinimize, OnePointsReplicatesRunOnEveryThreadWithTheSameFiles) {
+  // One point: its search is one task, and the replicates of each value it tries are what the
+  // other threads take. The files are those of one thread; a study cut short resumes to them.
+  const StudyDir d({{"grid", {{"noise.sigma", {0.01}}}},
+                    {"minimize",
+                     {{"metric", "metrics.diff.x[1].rmse"},
+                      {"over", {{"diff.R", {2, 50}}}},
+                      {"scale", "log"},
+                      {"tol", 0.02}}},
+                    {"replicates", 5},
+                    {"seeds", {"noise.seed"}},
+                    {"seed", 3}});
+  const auto one = d.dir / "one", three = d.dir / "three";
+  const std::string study = "study " + d.file().string() + " -q ";
+  ASSERT_EQ(run_cli(study + "--jobs 1 --out " + one.string()).status, 0);
+  const CommandResult r = run_cli(study + "--jobs 3 --out " + three.string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  for (const char* f : {"runs.csv", "summary.csv", "minimize.csv"})
+    EXPECT_EQ(read_file(one / f), read_file(three / f)) << f;
+  EXPECT_EQ(json::parse(read_file(three / "study.json"))["jobs"], 3);
+  EXPECT_EQ(json::parse(read_file(one / "study.json"))["jobs"], 1);
+
+  std::istringstream in(read_file(one / "runs.csv"));
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(in, line);)
+    lines.push_back(line + "\n");
+  ASSERT_GT(lines.size(), 12u);
+  const auto cut = d.dir / "cut";
+  write_file(cut / "runs.csv.partial", lines[0] + lines[1] + lines[2] + lines[4] + lines[11]);
+  const CommandResult resumed = run_cli(study + "--jobs 3 --resume --out " + cut.string());
+  ASSERT_EQ(resumed.status, 0) << resumed.err;
+  for (const char* f : {"runs.csv", "summary.csv", "minimize.csv"})
+    EXPECT_EQ(read_file(one / f), read_file(cut / f)) << f;
+}
+
 /// `mpirun -n 2` (with what it needs to run as root, and more ranks than cores) before
 /// `blockflow args`; "" when blockflow was built without MPI.
 std::string mpirun(int ranks) {
@@ -430,6 +465,33 @@ TEST(StudyMpi, TuningAndResumeAcrossRanks) {
   EXPECT_THAT(resumed.out, testing::HasSubstr("4 kept from before"));
   EXPECT_EQ(read_file(cut / "runs.csv"), read_file(whole / "runs.csv"));
   EXPECT_EQ(read_file(cut / "summary.csv"), read_file(whole / "summary.csv"));
+}
+
+TEST(StudyMpi, AStudyThatCannotStartIsReportedOnceNotByEveryRank) {
+  if (mpirun(2).empty()) GTEST_SKIP() << "blockflow was built without MPI";
+  // Every rank reads the study and finds the same fault: one line says so, with status 2.
+  const StudyDir bad(json{{"grid", {{"diff.nope", {1, 2}}}}});
+  const CommandResult r =
+      run_command(mpirun(2) + BLOCKFLOW_EXE + " study " + bad.file().string() + " -q");
+  EXPECT_EQ(r.status, 2) << r.err;
+  // (mpirun adds its own lines about the abort.)
+  auto lines_with = [](const std::string& text, const std::string& part) {
+    std::istringstream in(text);
+    int n = 0;
+    for (std::string line; std::getline(in, line);)
+      n += line.find(part) != std::string::npos;
+    return n;
+  };
+  EXPECT_EQ(lines_with(r.err, "/grid/diff.nope"), 1) << r.err;
+  EXPECT_THAT(r.err, testing::Not(testing::HasSubstr("rank 1")));
+  // Only rank 0 fails (its output folder is a file): it alone says so, with status 1.
+  const StudyDir d(json{{"grid", {{"diff.R", {10, 30}}}}});
+  write_file(d.dir / "taken", "a file");
+  const CommandResult f = run_command(mpirun(2) + BLOCKFLOW_EXE + " study " + d.file().string() +
+                                      " -q --out " + (d.dir / "taken").string());
+  EXPECT_EQ(f.status, 1) << f.err;
+  EXPECT_EQ(lines_with(f.err, "cannot create output folder"), 1) << f.err;
+  EXPECT_THAT(f.err, testing::Not(testing::HasSubstr("rank 1")));
 }
 
 TEST(StudyMinimize, BadTuningIsRefusedNamingItsPointer) {

@@ -4,10 +4,12 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
 #include <cstring>
+#include <deque>
 #include <fstream>
 #include <limits>
 #include <map>
@@ -136,8 +138,79 @@ struct Plan {
   json over;
 };
 
-/// Rows of an earlier runs.csv.partial by run index: the row as written, and what it records.
-using Earlier = std::map<std::size_t, std::pair<std::string, RunResult>>;
+/// The rows of an earlier runs.csv.partial that --resume may keep, by run index. On rank 0 (or
+/// alone) an index of the file, whose rows are read again when their run comes: 16 bytes a row
+/// in memory, not the row. On another rank, the few rows that rank 0 sent with its tasks.
+class EarlierRows {
+ public:
+  /// Indexes `file` (nothing when there is none); its first line must be `header`.
+  /// @throws GraphError for a file of another study.
+  void open(const fs::path& file, const std::string& header) {
+    in_.open(file, std::ios::binary);
+    if (!in_) return;
+    std::string line;
+    if (!std::getline(in_, line) || line + "\n" != header)
+      throw GraphError(file.string(), "",
+                       "is not from this study (its columns differ): remove it, or run without "
+                       "--resume");
+    for (std::uint64_t at = static_cast<std::uint64_t>(in_.tellg()); std::getline(in_, line);
+         at = static_cast<std::uint64_t>(in_.tellg())) {
+      if (in_.eof()) break;  // no line break: a row cut short
+      if (const auto run = run_of(line)) index_.push_back({*run, at});
+    }
+    in_.clear();
+    // The first row of a run counts, should a run have two.
+    std::stable_sort(index_.begin(), index_.end(),
+                     [](const At& a, const At& b) { return a.run < b.run; });
+  }
+  /// A row that rank 0 sent (its line break included).
+  void add(std::string row) {
+    if (const auto run = run_of(row)) rows_.emplace(*run, std::move(row));
+  }
+  /// The row of `run` (with its line break), once; nullopt when there is none.
+  std::optional<std::string> take(std::size_t run) {
+    if (const auto it = rows_.find(run); it != rows_.end()) {
+      std::string row = std::move(it->second);
+      rows_.erase(it);
+      return row;
+    }
+    const auto it = std::lower_bound(index_.begin(), index_.end(), run,
+                                     [](const At& a, std::size_t r) { return a.run < r; });
+    if (it == index_.end() || it->run != run || it->offset == kTaken) return std::nullopt;
+    in_.seekg(static_cast<std::streamoff>(it->offset));
+    std::string line;
+    std::getline(in_, line);
+    in_.clear();
+    it->offset = kTaken;
+    return line + "\n";
+  }
+  /// The rows of runs [first, last), each once.
+  std::vector<std::string> take(std::size_t first, std::size_t last) {
+    std::vector<std::string> rows;
+    for (std::size_t run = first; run < last; ++run)
+      if (auto row = take(run)) rows.push_back(std::move(*row));
+    return rows;
+  }
+
+ private:
+  struct At {
+    std::size_t run;
+    std::uint64_t offset;
+  };
+  static constexpr std::uint64_t kTaken = ~std::uint64_t{0};
+  /// The run index that starts a row, or nullopt for a line that is no row.
+  static std::optional<std::size_t> run_of(const std::string& line) {
+    std::size_t run = 0;
+    const auto [end, ec] = std::from_chars(line.data(), line.data() + line.size(), run);
+    if (ec != std::errc() || end == line.data() || end == line.data() + line.size() || *end != ',')
+      return std::nullopt;
+    return run;
+  }
+
+  std::ifstream in_;
+  std::vector<At> index_;
+  std::map<std::size_t, std::string> rows_;
+};
 
 class Runner {
  public:
@@ -220,26 +293,6 @@ class Runner {
       f.push_back(number(m));
     f.push_back(field(r.error));
     return csv_line(f);
-  }
-
-  /// The rows of an earlier runs.csv.partial of this study, by run index, to use again where
-  /// this study writes exactly the same row for that run (a row of a changed study, or one cut
-  /// short by a kill, runs again).
-  Earlier earlier(const fs::path& file) const {
-    Earlier rows;
-    std::ifstream in(file, std::ios::binary);
-    if (!in) return rows;
-    std::string line;
-    if (!std::getline(in, line) || line + "\n" != csv_line(header()))
-      throw GraphError(file.string(), "",
-                       "is not from this study (its columns differ): remove it, or run without "
-                       "--resume");
-    while (std::getline(in, line)) {
-      if (in.eof()) break;  // no line break: a row cut short
-      if (std::optional<RunResult> r = parse_row(line))
-        rows.emplace(r->run, std::pair{line + "\n", std::move(*r)});
-    }
-    return rows;
   }
 
   /// The result that a row of runs.csv (without its line break) records, or nullopt for a row
@@ -413,7 +466,7 @@ class Execution {
     t0_ = t0;
     if (!worker_) {
       const fs::path partial = o_.out_dir / "runs.csv.partial";
-      if (o_.resume) earlier_ = runner_.earlier(partial);
+      if (o_.resume) earlier_.open(partial, csv_line(runner_.header()));
       log_.emplace(partial, csv_line(runner_.header()));
       // runs.csv and summary.csv grow in run order as the runs before each are done, so that
       // what is held in memory does not grow with the number of runs.
@@ -421,7 +474,9 @@ class Execution {
       summary_.emplace(o_.out_dir / "summary.csv.partial", runner_.summary_header());
     }
     const std::size_t cores = o_.jobs ? o_.jobs : std::thread::hardware_concurrency();
-    jobs_ = std::max<std::size_t>(1, std::min<std::size_t>(cores, tasks_));
+    // A tuning point's replicates run on several threads: up to one thread a run.
+    jobs_ = std::max<std::size_t>(
+        1, std::min<std::size_t>(cores, s_.minimize ? tasks_ * reps_ : tasks_));
     const std::size_t ranks =
         o_.distribution ? static_cast<std::size_t>(o_.distribution->ranks()) : 1;
     window_ = 256 + 64 * jobs_ * ranks;
@@ -488,11 +543,9 @@ class Execution {
       }
       if (reply.at("task").is_null()) return std::nullopt;
       const std::lock_guard lock(mutex_);
-      for (const json& line : reply.at("earlier")) {
-        const std::string& text = line.get_ref<const std::string&>();
-        if (auto r = runner_.parse_row(text.substr(0, text.size() - 1)))
-          earlier_.emplace(r->run, std::pair{text, std::move(*r)});
-      }
+      for (const json& line : reply.at("earlier"))
+        earlier_.add(line.get<std::string>());
+      searches_ += s_.minimize.has_value();
       return reply.at("task").get<std::size_t>();
     }
     // Memory stays flat: no task is handed out further than window_ ahead of the first one not
@@ -504,6 +557,7 @@ class Execution {
       room_.wait_for(lock, std::chrono::milliseconds(50));  // a signal's stop is polled too
     if (stopped_ || (o_.stop && o_.stop->load())) return std::nullopt;
     if (next_ >= tasks_) return std::nullopt;
+    searches_ += s_.minimize.has_value();
     return next_++;
   }
 
@@ -538,8 +592,7 @@ class Execution {
       if (task) {  // the rows of its runs that --resume may keep go with it
         const auto [first, last] = runs_of(*task);
         const std::lock_guard lock(mutex_);
-        for (auto it = earlier_.lower_bound(first); it != earlier_.end() && it->first < last;)
-          earlier.push_back(it->second.first), it = earlier_.erase(it);
+        earlier = earlier_.take(first, last);
       }
       return {json{{"task", task ? json(*task) : json(nullptr)}, {"earlier", earlier}}.dump(),
               true};
@@ -649,18 +702,21 @@ class Execution {
   /// Runs `plan` (or takes its row of an earlier study) and records it; false when stopped.
   bool one(const Plan& plan, RunResult& r) {
     bool reused = false;
+    std::optional<std::string> row;
     {
       const std::lock_guard lock(mutex_);
-      if (const auto it = earlier_.find(plan.run); it != earlier_.end()) {
-        RunResult candidate = it->second.second;
-        candidate.over = plan.over;
-        if (runner_.row(candidate) == it->second.first) {
-          r = std::move(candidate);
+      row = earlier_.take(plan.run);
+    }
+    // Kept where this study writes exactly the same row for the run: a row of a changed study,
+    // or one cut short by a kill, runs again.
+    if (row)
+      if (std::optional<RunResult> kept = runner_.parse_row(row->substr(0, row->size() - 1))) {
+        kept->over = plan.over;
+        if (runner_.row(*kept) == *row) {
+          r = std::move(*kept);
           reused = true;
         }
-        earlier_.erase(it);
       }
-    }
     if (!reused && (stopped_ || (o_.stop && o_.stop->load()) || !runner_.run(plan, r))) {
       const std::lock_guard lock(mutex_);
       stopped_ = true;
@@ -670,56 +726,129 @@ class Execution {
     return record(r, reused);
   }
 
-  /// A thread of the pool: tasks until none is left. A grid study's task is one run; a tuning
-  /// study's is a point: Brent's method over the key, each value tried being the mean of the
-  /// metric over the replicates.
-  void work() {
-    while (!stopped_) {
-      const std::optional<std::size_t> task = take();
-      if (!task) return;
-      const std::size_t i = *task;
-      if (!s_.minimize) {
-        RunResult r;
-        one({.run = i, .point = i / reps_, .replicate = i % reps_}, r);
-        continue;
-      }
-      const Minimize& z = *s_.minimize;
-      std::size_t evaluations = 0;
-      bool complete = true;
-      // The search runs on t in [0, 1] across the interval (of log10 of the key for log).
-      const double a = z.log ? std::log10(z.lo) : z.lo, b = z.log ? std::log10(z.hi) : z.hi;
-      auto value = [&](double t) {
-        const double u = t <= 0 ? a : t >= 1 ? b : a + t * (b - a);
-        return z.log ? std::pow(10.0, u) : u;
-      };
-      auto f = [&](double t) {
-        if (!complete || evaluations == z.max_evaluations) {
-          complete = false;
-          return std::numeric_limits<double>::max();
-        }
-        const std::size_t e = evaluations++;
-        std::vector<RunResult> runs(reps_);
-        std::vector<const RunResult*> group;
-        for (std::size_t r = 0; r < reps_ && complete; ++r) {
-          complete = one({.run = (i * z.max_evaluations + e) * reps_ + r,
-                          .point = i,
-                          .replicate = r,
-                          .over = value(t)},
-                         runs[r]);
-          group.push_back(&runs[r]);
-        }
-        const std::vector<double> v = Runner::values(group, z.metric_index);
-        if (!complete || v.empty()) return std::numeric_limits<double>::max();
-        return statistics(v).mean;
-      };
-      // Brent's tolerance is relative to the argument: on [1, 2] it is about tol of the interval.
-      const int bits = static_cast<int>(std::ceil(1 - std::log2(z.tol)));
-      std::uintmax_t iterations = z.max_evaluations;
-      const auto [t, fmin] = boost::math::tools::brent_find_minima(
-          [&](double x) { return f(x - 1); }, 1.0, 2.0, bits, iterations);
-      if (!complete) continue;
-      minimum({.point = i, .argmin = value(t - 1), .minimum = fmin, .evaluations = evaluations});
+  /// The replicates of one value that a tuning point's search tries: run by the search's thread
+  /// and by every thread that has no task of its own, so that a study of fewer points than
+  /// threads still takes every core.
+  struct Batch {
+    std::vector<Plan> plans;
+    std::vector<RunResult> results;
+    std::size_t next = 0, finished = 0;  // handed out, done (under mutex_)
+    bool complete = true;                // no run of it was stopped
+  };
+
+  /// Runs run `i` of batch `b`, which the caller took under the lock.
+  void run_of_batch(Batch& b, std::size_t i) {
+    const bool ok = one(b.plans[i], b.results[i]);
+    const std::lock_guard lock(mutex_);
+    b.complete = b.complete && ok;
+    if (++b.finished == b.plans.size()) batch_done_.notify_all();
+  }
+
+  /// Takes the next run of some batch and runs it; false when there is none to take.
+  bool help() {
+    std::unique_lock lock(mutex_);
+    if (batches_.empty()) return false;
+    Batch& b = *batches_.front();
+    const std::size_t i = b.next++;
+    if (b.next == b.plans.size()) batches_.pop_front();
+    lock.unlock();
+    run_of_batch(b, i);
+    return true;
+  }
+
+  /// Runs batch `b`, with whichever threads are free, and waits until every run of it is done.
+  void run_batch(Batch& b) {
+    {
+      const std::lock_guard lock(mutex_);
+      batches_.push_back(&b);
     }
+    batch_work_.notify_all();
+    std::unique_lock lock(mutex_);
+    while (b.next < b.plans.size()) {
+      const std::size_t i = b.next++;
+      if (b.next == b.plans.size()) std::erase(batches_, &b);
+      lock.unlock();
+      run_of_batch(b, i);
+      lock.lock();
+    }
+    batch_done_.wait(lock, [&] { return b.finished == b.plans.size(); });
+  }
+
+  /// A thread without a task of its own: waits for a batch to help with; false once no search
+  /// is under way (nothing more will come) or the study stops.
+  bool wait_for_batch() {
+    std::unique_lock lock(mutex_);
+    batch_work_.wait_for(lock, std::chrono::milliseconds(50),
+                         [&] { return !batches_.empty() || searches_ == 0 || stopped_; });
+    return !stopped_ && (!batches_.empty() || searches_ > 0);
+  }
+
+  /// A thread of the pool: tasks until none is left, helping with the searches' batches
+  /// first. A grid study's task is one run; a tuning study's is a point: Brent's method over
+  /// the key, each value tried being the mean of the metric over the replicates.
+  void work() {
+    bool tasks_left = true;
+    while (!stopped_) {
+      if (help()) continue;
+      if (tasks_left) {
+        if (const std::optional<std::size_t> task = take()) {
+          perform(*task);
+          continue;
+        }
+        tasks_left = false;
+      }
+      if (!s_.minimize || !wait_for_batch()) return;
+    }
+  }
+
+  void perform(std::size_t i) {
+    if (!s_.minimize) {
+      RunResult r;
+      one({.run = i, .point = i / reps_, .replicate = i % reps_}, r);
+      return;
+    }
+    const Minimize& z = *s_.minimize;
+    std::size_t evaluations = 0;
+    bool complete = true;
+    // The search runs on t in [0, 1] across the interval (of log10 of the key for log).
+    const double a = z.log ? std::log10(z.lo) : z.lo, b = z.log ? std::log10(z.hi) : z.hi;
+    auto value = [&](double t) {
+      const double u = t <= 0 ? a : t >= 1 ? b : a + t * (b - a);
+      return z.log ? std::pow(10.0, u) : u;
+    };
+    auto f = [&](double t) {
+      if (!complete || evaluations == z.max_evaluations) {
+        complete = false;
+        return std::numeric_limits<double>::max();
+      }
+      const std::size_t e = evaluations++;
+      Batch batch{.results = std::vector<RunResult>(reps_)};
+      for (std::size_t r = 0; r < reps_; ++r)
+        batch.plans.push_back({.run = (i * z.max_evaluations + e) * reps_ + r,
+                               .point = i,
+                               .replicate = r,
+                               .over = value(t)});
+      run_batch(batch);
+      complete = batch.complete;
+      std::vector<const RunResult*> group;
+      for (const RunResult& r : batch.results)
+        group.push_back(&r);
+      const std::vector<double> v = Runner::values(group, z.metric_index);
+      if (!complete || v.empty()) return std::numeric_limits<double>::max();
+      return statistics(v).mean;
+    };
+    // Brent's tolerance is relative to the argument: on [1, 2] it is about tol of the interval.
+    const int bits = static_cast<int>(std::ceil(1 - std::log2(z.tol)));
+    std::uintmax_t iterations = z.max_evaluations;
+    const auto [t, fmin] = boost::math::tools::brent_find_minima([&](double x) { return f(x - 1); },
+                                                                 1.0, 2.0, bits, iterations);
+    {
+      const std::lock_guard lock(mutex_);
+      --searches_;
+    }
+    batch_work_.notify_all();  // the threads that wait for batches: maybe none will come
+    if (!complete) return;
+    minimum({.point = i, .argmin = value(t - 1), .minimum = fmin, .evaluations = evaluations});
   }
 
   const StudySpec& s_;
@@ -736,7 +865,10 @@ class Execution {
   std::atomic<bool> stopped_{false};
   int finished_ = 0;  // other ranks done (rank 0)
   std::mutex mutex_;  // guards what follows
-  Earlier earlier_;
+  EarlierRows earlier_;
+  std::deque<Batch*> batches_;  // the searches' batches with runs not yet handed out
+  std::size_t searches_ = 0;    // tuning points taken and not yet searched
+  std::condition_variable batch_done_, batch_work_;
   std::optional<RowLog> sorted_, summary_;  // runs.csv and summary.csv as they grow (rank 0)
   std::map<std::size_t, std::vector<RunResult>> pending_;  // the runs of tasks not flushed, by task
   std::size_t next_flush_ = 0;                             // the first task not flushed
