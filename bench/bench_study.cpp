@@ -39,29 +39,39 @@ fs::path write_study(const std::string& name, double end, std::size_t runs) {
 
 void run_overhead() {
   // A run of a study (its overrides, the build from the parsed graph, the run, its metrics
-  // collected and its row written; the study's three files shared by its 16 runs) against
-  // Diagram::run of the same graph built once.
+  // collected and its row written) against Diagram::run of the same graph built once. A study
+  // also makes its files once (runs.csv, summary.csv, study.json, each written as .partial and
+  // renamed): spread over 64 runs that is the per-run overhead alone; a study of one run shows
+  // what the files cost.
   register_benchmark("study/paper run, prebuilt diagram", [](benchmark::State& state) {
     const study::StudySpec s = study::load_study(write_study("prebuilt", t_end(), 1), registry());
     auto d = Diagram::build(s.run_graph(), registry(), {.output_dir = scratch_dir()});
     run_loop(state, *d);
   })->Unit(benchmark::kMillisecond);
-  register_benchmark("study/paper run, a run of a 16-run study", [](benchmark::State& state) {
-    const study::StudySpec s = study::load_study(write_study("one", t_end(), 16), registry());
-    for (auto _ : state) {
-      const study::StudyResult r =
-          study::run_study(s, registry(), {.jobs = 1, .out_dir = scratch_dir() / "one/out"});
-      if (r.failed) state.SkipWithError("the run failed");
-    }
-  })->Unit(benchmark::kMillisecond);
+  const std::size_t many = options().smoke ? 4 : 64;
   const double steps = t_end() / 0.001;
   add_row({.name = "study/paper run, prebuilt diagram", .work = steps, .unit = "ns/step"});
-  add_row({.name = "study/paper run, a run of a 16-run study",
-           .baseline = "study/paper run, prebuilt diagram",
-           .work = 16 * steps,
-           .unit = "ns/step",
-           .target = "ratio <= 1.05",
-           .met = [](double, double ratio) { return ratio <= 1.05; }});
+  for (const std::size_t runs : {many, std::size_t{1}}) {
+    const std::string name = "study/paper run, a run of a " + std::to_string(runs) + "-run study";
+    register_benchmark(name, [runs](benchmark::State& state) {
+      const std::string dir = "runs" + std::to_string(runs);
+      const study::StudySpec s = study::load_study(write_study(dir, t_end(), runs), registry());
+      for (auto _ : state) {
+        const study::StudyResult r =
+            study::run_study(s, registry(), {.jobs = 1, .out_dir = scratch_dir() / dir / "out"});
+        if (r.failed) state.SkipWithError("the run failed");
+      }
+    })->Unit(benchmark::kMillisecond);
+    const bool target = runs == many;
+    add_row({.name = name,
+             .baseline = "study/paper run, prebuilt diagram",
+             .work = static_cast<double>(runs) * steps,
+             .unit = "ns/step",
+             .target = target ? "ratio <= 1.05" : "",
+             .met = target ? std::function<bool(double, double)>(
+                                 [](double, double ratio) { return ratio <= 1.05; })
+                           : nullptr});
+  }
 }
 
 /// Runs `exe args...` and waits; throws unless it exits 0. Returns the child's peak RSS in MiB.

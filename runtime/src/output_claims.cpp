@@ -35,6 +35,9 @@ void OutputClaims::check_inputs_are_not_written() const {
 
 void OutputClaims::check_outputs_can_be_written() const {
   namespace fs = std::filesystem;
+  // A diagram that writes nothing (a study's run without its sinks) has nothing to check, and
+  // is spared the paths' resolution, a dozen system calls a build.
+  if (outputs_.empty()) return;
   std::error_code ec;
   const fs::path& out = options_.output_dir;
   if (fs::exists(out, ec) && !fs::is_directory(out, ec))

@@ -34,7 +34,7 @@ class OutputClaims {
   void check_inputs_are_not_written() const;
   /// What would make the run fail only when it writes: an output folder that is a file or that
   /// a link takes out of the working folder, a folder where a file is to go, a file where a
-  /// folder is to be made.
+  /// folder is to be made. Nothing, when nothing claims an output.
   void check_outputs_can_be_written() const;
   /// A plot draws a file that a sink of this graph writes: any other would be found missing only
   /// after the run, or be an earlier run's file. Sets each plot's sink.

@@ -109,27 +109,43 @@ fs::path write_file(const fs::path& dir, const std::string& name, const std::str
   return file;
 }
 
-/// runs.csv.partial, a row appended as each run finishes, whole rows at a time.
+/// A file of rows: runs.csv.partial, a row appended as each run finishes, whole rows at a time;
+/// or (buffered) runs.csv and summary.csv as they grow, written 64 KiB at a time, since only a
+/// complete study renames them into place.
 class RowLog {
  public:
-  /// A new log that starts with `kept`: the header, and when resuming the rows kept from the
-  /// earlier log.
-  RowLog(const fs::path& file, const std::string& kept) : file_(file) {
+  /// A new file that starts with `first`: the header.
+  RowLog(const fs::path& file, const std::string& first, bool buffered = false)
+      : file_(file), buffered_(buffered) {
     fs::remove(file);
     fd_ = FileDescriptor(::open(
         file.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_NOFOLLOW | O_CLOEXEC, 0644));
     if (!fd_) throw RunError("cannot write '" + file.string() + "': " + std::strerror(errno));
-    append(kept);
+    append(first);
   }
   void append(const std::string& row) {
-    // One write of the whole row: O_APPEND places it after every earlier row, never inside one.
-    if (::write(fd_.get(), row.data(), row.size()) != static_cast<ssize_t>(row.size()))
-      throw RunError("cannot write '" + file_.string() + "': " + std::strerror(errno));
+    if (!buffered_) return write(row);
+    buffer_ += row;
+    if (buffer_.size() >= kBufferBytes) close();
+  }
+  /// Writes what the buffer holds. @throws RunError.
+  void close() {
+    write(buffer_);
+    buffer_.clear();
   }
 
  private:
+  static constexpr std::size_t kBufferBytes = std::size_t{1} << 16;
+  void write(const std::string& text) {
+    // One write of whole rows: O_APPEND places them after every earlier row, never inside one.
+    if (::write(fd_.get(), text.data(), text.size()) != static_cast<ssize_t>(text.size()))
+      throw RunError("cannot write '" + file_.string() + "': " + std::strerror(errno));
+  }
+
   fs::path file_;
   FileDescriptor fd_;
+  bool buffered_;
+  std::string buffer_;
 };
 
 /// What one run is: its index, its point and replicate, and with minimize the value tried.
@@ -470,8 +486,8 @@ class Execution {
       log_.emplace(partial, csv_line(runner_.header()));
       // runs.csv and summary.csv grow in run order as the runs before each are done, so that
       // what is held in memory does not grow with the number of runs.
-      sorted_.emplace(o_.out_dir / "runs.csv.sorted.partial", csv_line(runner_.header()));
-      summary_.emplace(o_.out_dir / "summary.csv.partial", runner_.summary_header());
+      sorted_.emplace(o_.out_dir / "runs.csv.sorted.partial", csv_line(runner_.header()), true);
+      summary_.emplace(o_.out_dir / "summary.csv.partial", runner_.summary_header(), true);
     }
     const std::size_t cores = o_.jobs ? o_.jobs : std::thread::hardware_concurrency();
     // A tuning point's replicates run on several threads: up to one thread a run.
@@ -506,6 +522,10 @@ class Execution {
     result.runs_by_rank = runs_by_rank_;
     result.interrupted = next_flush_ != tasks_;
     if (worker_) return result;
+    if (!result.interrupted) {
+      sorted_->close();
+      summary_->close();
+    }
     sorted_.reset();
     summary_.reset();
     if (result.interrupted) {  // runs.csv.partial keeps every finished run; these go
