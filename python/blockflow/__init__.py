@@ -231,6 +231,7 @@ class Study:
             point), else None.
         info: study.json (what was run, seeds, timings).
         done, failed, seconds: runs done and failed, wall-clock time.
+        resumed: runs kept from an earlier runs.csv.partial (resume=True).
         out: the output folder, or None when it was a temporary one.
     """
 
@@ -242,6 +243,7 @@ class Study:
         self.done: int = r["done"]
         self.failed: int = r["failed"]
         self.seconds: float = r["seconds"]
+        self.resumed: int = r["resumed"]
         self.runs: np.ndarray = _read_table(os.path.join(d, "runs.csv"))
         self.summary: np.ndarray = _read_table(os.path.join(d, "summary.csv"))
         m = os.path.join(d, "minimize.csv")

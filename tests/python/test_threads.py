@@ -98,3 +98,43 @@ def test_python_handles_sigint_again_after_a_run():
     with pytest.raises(KeyboardInterrupt):
         os.kill(os.getpid(), signal.SIGINT)
         time.sleep(1)
+
+
+STUDY_SCRIPT = """
+import sys, blockflow
+study = {"format": "blockflow-study/1", "graph": sys.argv[1],
+         "set": {"simulation.t_end": 30}, "grid": {"diff.R": [6, 20]}, "replicates": 400,
+         "seeds": ["noise.seed"]}
+print("started", flush=True)
+try:
+    blockflow.study(study, jobs=2, out=sys.argv[2])
+except KeyboardInterrupt:
+    print("KeyboardInterrupt", flush=True)
+    sys.exit(3)
+"""
+
+
+def test_ctrl_c_interrupts_a_study_and_it_resumes(tmp_path):
+    noise = PAPER.parent / "two_step_noise_fig7-10.json"
+    p = subprocess.Popen([sys.executable, "-c", STUDY_SCRIPT, str(noise), str(tmp_path)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "started"
+    log = tmp_path / "runs.csv.partial"
+    for _ in range(1000):  # a few runs finished
+        if log.exists() and log.read_text().count("\n") > 3:
+            break
+        time.sleep(0.01)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 3, err
+    assert out.strip() == "KeyboardInterrupt"
+    kept = log.read_text().count("\n") - 1
+    assert kept >= 3
+    assert not (tmp_path / "runs.csv").exists()
+    study = {"format": "blockflow-study/1", "graph": str(noise),
+             "set": {"simulation.t_end": 30}, "grid": {"diff.R": [6, 20]}, "replicates": 400,
+             "seeds": ["noise.seed"]}
+    st = blockflow.study(study, jobs=2, out=tmp_path, resume=True)
+    assert st.status == "completed" and st.done == 800
+    assert st.resumed == kept
+    assert st.runs["run"].tolist() == list(range(800))
