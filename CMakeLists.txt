@@ -11,6 +11,7 @@ endif()
 option(BLOCKFLOW_WERROR "Treat warnings as errors" OFF)
 option(BLOCKFLOW_BUILD_TESTS "Build the tests" ON)
 option(BLOCKFLOW_BUILD_BENCH "Build the benchmarks" ON)
+option(BLOCKFLOW_BUILD_PYTHON "Build the Python module when pybind11 and Python are there" ON)
 
 include(GNUInstallDirs)
 
@@ -45,7 +46,9 @@ add_subdirectory(blocks)
 add_subdirectory(plugins)
 add_subdirectory(studies)
 add_subdirectory(cli)
-add_subdirectory(python)
+if(BLOCKFLOW_BUILD_PYTHON)
+  add_subdirectory(python)
+endif()
 
 if(BLOCKFLOW_BUILD_TESTS)
   enable_testing()
