@@ -93,6 +93,19 @@ double spawn(const std::vector<std::string>& args) {
   return static_cast<double>(ru.ru_maxrss) / 1024.0;  // ru_maxrss is in KiB on Linux
 }
 
+/// The rows of a study on 1 thread and on 2 (wall clock), the second with its target: at least
+/// 1.8x the runs/s on this 2-core machine.
+void add_thread_rows(const std::string& one, const std::string& two) {
+  add_row({.name = one, .clock = Clock::kWall, .figure = Figure::kMs, .unit = "ms"});
+  add_row({.name = two,
+           .baseline = one,
+           .clock = Clock::kWall,
+           .figure = Figure::kMs,
+           .unit = "ms",
+           .target = "ratio <= 0.556 (>= 1.8x the runs/s)",
+           .met = [](double, double ratio) { return ratio <= 1 / 1.8; }});
+}
+
 void many_runs() {
   // Shorter runs, so that 64 of them take a fraction of a second; wall clock, since the point is
   // how long the study takes.
@@ -134,14 +147,7 @@ void many_runs() {
       ->UseRealTime();
   const std::string one = "study/" + std::to_string(n) + " paper runs, 1 thread";
   const std::string two = "study/" + std::to_string(n) + " paper runs, 2 threads";
-  add_row({.name = one, .clock = Clock::kWall, .figure = Figure::kMs, .unit = "ms"});
-  add_row({.name = two,
-           .baseline = one,
-           .clock = Clock::kWall,
-           .figure = Figure::kMs,
-           .unit = "ms",
-           .target = "ratio <= 0.556 (>= 1.8x the runs/s)",
-           .met = [](double, double ratio) { return ratio <= 1 / 1.8; }});
+  add_thread_rows(one, two);
   add_row({.name = processes, .clock = Clock::kWall, .figure = Figure::kMs, .unit = "ms"});
   add_row({.name = two,
            .label = "study/" + std::to_string(n) + " paper runs, 2 threads, against processes",
@@ -196,14 +202,7 @@ void tuning() {
       "study/tuning one point, " + std::to_string(replicates) + " replicates a value, 1 thread";
   const std::string two =
       "study/tuning one point, " + std::to_string(replicates) + " replicates a value, 2 threads";
-  add_row({.name = one, .clock = Clock::kWall, .figure = Figure::kMs, .unit = "ms"});
-  add_row({.name = two,
-           .baseline = one,
-           .clock = Clock::kWall,
-           .figure = Figure::kMs,
-           .unit = "ms",
-           .target = "ratio <= 0.556 (>= 1.8x)",
-           .met = [](double, double ratio) { return ratio <= 1 / 1.8; }});
+  add_thread_rows(one, two);
 }
 
 void memory() {

@@ -189,14 +189,15 @@ def blocks(plugin_path: PluginPath = None) -> list[dict]:
 
 def _read_table(path: str) -> np.ndarray:
     """A study's CSV (runs.csv, summary.csv, minimize.csv) as a structured array: a column of
-    whole numbers as int64, of numbers as float64 (empty fields NaN), of anything else as text."""
+    whole numbers as int64, of numbers as float64 (empty fields NaN), status, error and anything
+    else as text."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     names, body = rows[0], rows[1:]
     columns = []
     for k, name in enumerate(names):
         texts = [row[k] for row in body]
-        columns.append(_column(texts))
+        columns.append(np.array(texts, dtype=str) if name in _TEXT_COLUMNS else _column(texts))
     if not names:
         return np.zeros(0)
     dtype = [(n, c.dtype) for n, c in zip(names, columns)]
@@ -204,6 +205,10 @@ def _read_table(path: str) -> np.ndarray:
     for n, c in zip(names, columns):
         out[n] = c
     return out
+
+
+# runs.csv's columns of text, whatever they hold (an empty error is no number).
+_TEXT_COLUMNS = {"status", "error"}
 
 
 def _column(texts: list[str]) -> np.ndarray:
@@ -215,7 +220,7 @@ def _column(texts: list[str]) -> np.ndarray:
     try:
         return np.array([float(s) if s else np.nan for s in texts], dtype=np.float64)
     except ValueError:
-        return np.array(texts, dtype=object)
+        return np.array(texts, dtype=str)
 
 
 class Study:

@@ -46,6 +46,7 @@ def test_runs_and_summary_arrays(tmp_path):
     assert runs["point"].dtype == np.int64 and runs["diff.R"].dtype == np.int64
     assert runs["noise.sigma"].dtype == np.float64
     assert set(runs["status"]) == {"ok"}
+    assert runs["error"].dtype.kind == "U" and set(runs["error"]) == {""}
     assert runs["noise.seed"].dtype == np.int64 and len(set(runs["noise.seed"])) == 12
     metric = "metrics.diff.stage2[1].rmse"
     assert metric in runs.dtype.names
