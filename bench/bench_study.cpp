@@ -3,9 +3,6 @@
 // processes, and the peak memory of `blockflow study` against its number of runs. The graph is
 // the paper's section 4.2 diagram (graphs/paper/two_step_fig4-6.json, its csv_sink left out as a
 // study leaves it out) at dt = 1e-3.
-#include <sys/resource.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <fstream>
 
@@ -74,25 +71,6 @@ void run_overhead() {
   }
 }
 
-/// Runs `exe args...` and waits; throws unless it exits 0. Returns the child's peak RSS in MiB.
-double spawn(const std::vector<std::string>& args) {
-  std::vector<const char*> argv;
-  for (const std::string& a : args)
-    argv.push_back(a.c_str());
-  argv.push_back(nullptr);
-  const pid_t pid = fork();
-  if (pid < 0) throw Error("fork failed");
-  if (pid == 0) {
-    execv(argv[0], const_cast<char* const*>(argv.data()));
-    _exit(127);
-  }
-  int status = 0;
-  rusage ru{};
-  if (wait4(pid, &status, 0, &ru) != pid || !WIFEXITED(status) || WEXITSTATUS(status) != 0)
-    throw Error("child " + args[0] + " failed");
-  return static_cast<double>(ru.ru_maxrss) / 1024.0;  // ru_maxrss is in KiB on Linux
-}
-
 /// The rows of a study on 1 thread and on 2 (wall clock), the second with its target: at least
 /// 1.8x the runs/s on this 2-core machine.
 void add_thread_rows(const std::string& one, const std::string& two) {
@@ -140,8 +118,8 @@ void many_runs() {
                                  std::ofstream(file) << g.doc.dump();
                                  for (auto _ : state)
                                    for (std::size_t i = 0; i < n; ++i)
-                                     spawn({BLOCKFLOW_EXE, "run", file.string(), "-q", "--out",
-                                            (scratch_dir() / "processes" / "out").string()});
+                                     run_child({BLOCKFLOW_EXE, "run", file.string(), "-q", "--out",
+                                                (scratch_dir() / "processes" / "out").string()});
                                })
       ->Unit(benchmark::kMillisecond)
       ->UseRealTime();
@@ -219,8 +197,9 @@ void memory() {
           double rss = 0;
           for (auto _ : state) {
             try {
-              rss = spawn({BLOCKFLOW_EXE, "study", file.string(), "-q", "--jobs", "2", "--out",
-                           (file.parent_path() / "out").string()});
+              rss = run_child({BLOCKFLOW_EXE, "study", file.string(), "-q", "--jobs", "2", "--out",
+                               (file.parent_path() / "out").string()},
+                              /*peak_rss=*/true);
             } catch (const std::exception& e) {
               state.SkipWithError(e.what());
               return;

@@ -1,8 +1,5 @@
 // Whole-system figures: loading a 10 000-block graph, loading the plugins, the cost of CSV output,
 // and the peak RSS of `blockflow run` against the run length.
-#include <sys/resource.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <fstream>
 
@@ -127,23 +124,12 @@ double child_peak_rss_mib(const json& doc, const std::string& name) {
   std::filesystem::create_directories(dir);
   const auto file = dir / "graph.json";
   std::ofstream(file) << doc.dump();
-  const std::string exe = BLOCKFLOW_EXE, graph_arg = file.string(), out = (dir / "out").string();
-  const pid_t pid = fork();
-  if (pid < 0) throw Error("fork failed");
-  if (pid == 0) {
-    const char* argv[] = {exe.c_str(), "run",  graph_arg.c_str(), "--out", out.c_str(),
-                          "-q",        nullptr};
-    execv(exe.c_str(), const_cast<char* const*>(argv));
-    _exit(127);
-  }
-  int status = 0;
-  rusage ru{};
-  if (wait4(pid, &status, 0, &ru) != pid) throw Error("wait4 failed");
-  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
-    throw Error("blockflow run failed with status " + std::to_string(status));
+  const double rss =
+      run_child({BLOCKFLOW_EXE, "run", file.string(), "--out", (dir / "out").string(), "-q"},
+                /*peak_rss=*/true);
   std::error_code ec;
   std::filesystem::remove_all(dir, ec);
-  return static_cast<double>(ru.ru_maxrss) / 1024.0;  // ru_maxrss is in KiB on Linux
+  return rss;
 }
 
 void memory_benchmarks() {

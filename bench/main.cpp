@@ -20,6 +20,11 @@
 #include <random>
 #include <sstream>
 
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+
 #include "blockflow/blocks/builtin.hpp"
 #include "blockflow/plugins.hpp"
 #include "support.hpp"
@@ -188,6 +193,36 @@ const std::filesystem::path& scratch_dir() {
     }
   } dir;
   return dir.path;
+}
+
+double run_child(const std::vector<std::string>& args, bool peak_rss) {
+  static std::atomic<int> reports{0};
+  std::vector<std::string> command;
+  std::filesystem::path report;
+  if (peak_rss) {
+    if (!std::filesystem::exists("/usr/bin/time"))
+      throw Error("peak RSS needs GNU time, /usr/bin/time (Debian's `time`; scripts/setup-deps)");
+    report = scratch_dir() / ("peak-rss-" + std::to_string(reports++));
+    command = {"/usr/bin/time", "-f", "%M", "-o", report.string()};
+  }
+  command.insert(command.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (std::string& a : command)
+    argv.push_back(a.data());
+  argv.push_back(nullptr);
+  const pid_t pid = fork();
+  if (pid < 0) throw Error("fork failed");
+  if (pid == 0) {
+    execv(argv[0], argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  if (waitpid(pid, &status, 0) != pid || !WIFEXITED(status) || WEXITSTATUS(status) != 0)
+    throw Error(args[0] + " failed (status " + std::to_string(status) + ")");
+  if (!peak_rss) return 0;
+  double kib = 0;
+  std::ifstream(report) >> kib;  // %M: the maximum resident set size, KiB
+  return kib / 1024.0;
 }
 
 }  // namespace blockflow::bench

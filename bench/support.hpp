@@ -27,6 +27,12 @@ const Registry& registry();
 /// A temporary folder for sink output, removed at exit.
 const std::filesystem::path& scratch_dir();
 
+/// Runs `args` (an executable and its arguments) as a child process and waits for it.
+/// @throws Error unless it exits 0. With `peak_rss`, returns its peak RSS in MiB as GNU time
+/// measures it (/usr/bin/time, Debian's `time`): the rusage of a child of this process would
+/// count the pages fork() shared with it before exec, tens of MiB of this benchmark's own.
+double run_child(const std::vector<std::string>& args, bool peak_rss = false);
+
 inline json graph(double t_end, double dt, json blocks, json connections) {
   return json{{"format", kGraphFormat},
               {"simulation", {{"t_start", 0}, {"t_end", t_end}, {"dt", dt}, {"solver", "rk4"}}},
