@@ -976,8 +976,21 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
                        {"ranks", o.distribution ? o.distribution->ranks() : 1},
                        {"runs_by_rank", result.runs_by_rank},
                        {"seconds", result.seconds},
-                       {"run_seconds", seconds}};
-  result.files.push_back(write_file(o.out_dir, "study.json", report.dump(2) + "\n"));
+                       {"run_seconds", json::array()}};
+  // Each run's seconds, one number a line, go to the file as they are formatted: as JSON values,
+  // or in one text, they would take several times their 8 bytes a run.
+  const std::string text = report.dump(2), empty = "\"run_seconds\": []";
+  const std::size_t at = text.find(empty);
+  const fs::path file = o.out_dir / "study.json", tmp = o.out_dir / "study.json.partial";
+  {
+    RowLog out(tmp, text.substr(0, at) + "\"run_seconds\": [", /*buffered=*/true);
+    for (std::size_t i = 0; i < seconds.size(); ++i)
+      out.append((i ? ",\n    " : "\n    ") + number(seconds[i]));
+    out.append((seconds.empty() ? "]" : "\n  ]") + text.substr(at + empty.size()) + "\n");
+    out.close();
+  }
+  fs::rename(tmp, file);
+  result.files.push_back(file);
   return result;
 }
 
