@@ -34,6 +34,9 @@ def test_python_runs_while_a_diagram_runs():
 
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two cores")
 def test_two_threads_do_two_runs_in_clearly_less_time():
+    # Both cores at once: the process's CPU time grows at about twice the wall clock while the
+    # two runs go. Less than twice as fast, since this shared host's two cores slow each other
+    # down (a study of the same two runs on 2 threads gains about as much).
     def sequential():
         t0 = time.perf_counter()
         blockflow.run(PAPER, set=LONG)
@@ -41,19 +44,21 @@ def test_two_threads_do_two_runs_in_clearly_less_time():
         return time.perf_counter() - t0
 
     def parallel():
-        t0 = time.perf_counter()
+        cpu, t0 = time.process_time(), time.perf_counter()
         threads = [threading.Thread(target=blockflow.run, args=(PAPER,), kwargs={"set": LONG})
                    for _ in range(2)]
         for t in threads:
             t.start()
         for t in threads:
             t.join()
-        return time.perf_counter() - t0
+        wall = time.perf_counter() - t0
+        return wall, (time.process_time() - cpu) / wall
 
-    blockflow.run(PAPER, set={"simulation.t_end": 1, "metrics.t_from": 0})  # plugins loaded before timing
+    blockflow.run(PAPER, set={"simulation.t_end": 1, "metrics.t_from": 0})  # plugins loaded
     one = min(sequential() for _ in range(3))
-    two = min(parallel() for _ in range(3))
-    assert two < 0.75 * one, f"2 threads {two:.3f} s, 1 thread {one:.3f} s"
+    two, cores = min(parallel() for _ in range(3))
+    assert cores > 1.6, f"{cores:.2f} cores busy while 2 threads ran"
+    assert two < 0.9 * one, f"2 threads {two:.3f} s, 1 thread {one:.3f} s"
 
 
 SCRIPT = """
