@@ -35,14 +35,10 @@ void configure_blocks(const std::string& file, Wiring& w, const Widths& widths,
       w.nodes[b].block->configure(c);
     } catch (const GraphError&) {
       throw;
-    } catch (const std::exception& e) {
-      fail(file, "/blocks/" + json_pointer_token(w.nodes[b].id),
-           "block '" + w.nodes[b].id + "' (" + w.nodes[b].type +
-               ") cannot be configured: " + e.what());
-    } catch (...) {
+    } catch (...) {  // a plugin's `throw 42;` too
       fail(file, "/blocks/" + json_pointer_token(w.nodes[b].id),
            "block '" + w.nodes[b].id + "' (" + w.nodes[b].type + ", " + w.nodes[b].origin +
-               ") cannot be configured: it threw something that is not a std::exception");
+               ") cannot be configured: " + what_was_thrown());
     }
     // The runtime reads states in place of outputs declared as states: they must be there.
     const Block& block = *w.nodes[b].block;

@@ -156,13 +156,12 @@ RunSummary Diagram::run(const RunOptions& options) {
         options.progress(t_next, static_cast<double>(k + 1) / static_cast<double>(info.steps));
     }
     finish_all(summary.status);
-  } catch (const std::exception& e) {
+  } catch (const Divergence&) {  // names its block already
     finish_all(RunStatus::kFailed);
-    if (dynamic_cast<const Divergence*>(&e)) throw;
-    throw failure(e.what());
-  } catch (...) {  // a plugin's `throw 42;`: still the block's failure, not std::terminate
+    throw;
+  } catch (...) {  // the block's failure, whatever it threw: a plugin's `throw 42;` too
     finish_all(RunStatus::kFailed);
-    throw failure("it threw something that is not a std::exception");
+    throw failure(what_was_thrown());
   }
   summary.steps = k;
   summary.t_final = info.t_start + static_cast<double>(k) * info.dt;

@@ -209,12 +209,9 @@ void GraphReader::read_blocks(Wiring& w, BlockArena& arena, const BuildInfo& inf
       block = type->make(params);
     } catch (const GraphError&) {
       throw;
-    } catch (const std::exception& e) {
+    } catch (...) {  // a plugin's `throw 42;` too
       fail(where, "block type '" + type_name + "' (" + type->origin +
-                      ") failed to construct: " + e.what());
-    } catch (...) {  // a plugin's `throw 42;`
-      fail(where, "block type '" + type_name + "' (" + type->origin +
-                      ") failed to construct: it threw something that is not a std::exception");
+                      ") failed to construct: " + what_was_thrown());
     }
     if (!block) fail(where, "block type '" + type_name + "' (" + type->origin + ") made no block");
     DiagramAssembler::Node node;

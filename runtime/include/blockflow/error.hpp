@@ -64,4 +64,16 @@ class RunError : public Error {
   double time_;
 };
 
+/// Inside a catch block: the text of the exception being handled, what() of a std::exception,
+/// else a phrase that says it was something else (a plugin's `throw 42;`).
+inline std::string what_was_thrown() {
+  try {
+    throw;
+  } catch (const std::exception& e) {
+    return e.what();
+  } catch (...) {
+    return "it threw something that is not a std::exception";
+  }
+}
+
 }  // namespace blockflow
