@@ -365,11 +365,13 @@ int main(int argc, char** argv) {
   // A refused folder or file (one that others could have written) is a warning on every
   // command; a broken plugin file only shows in `blocks` and in the error for a type it would
   // have provided.
-  for (const auto& [where, reason] : registry.failed_plugins())
+  for (const std::string& where : registry.untrusted_plugins()) {
+    const std::string& reason = registry.failed_plugins().at(where);
     if (std::filesystem::is_directory(where))
       std::cerr << "blockflow: warning: plugin folder " << where << " not used: " << reason << "\n";
-    else if (reason.ends_with("; refusing to load it"))
+    else
       std::cerr << "blockflow: warning: plugin not loaded: " << where << ": " << reason << "\n";
+  }
 
   try {
     if (*blocks) {

@@ -370,6 +370,7 @@ TEST(Plugins, BadPluginsInAFolderAreRecordedAndLoadingGoesOn) {
   register_builtin_blocks(r);
   load_plugins(r, {kFixtures});
   EXPECT_EQ(r.failed_plugins().count((kFixtures / "wrong_abi.so").string()), 1u);
+  EXPECT_TRUE(r.untrusted_plugins().empty()) << "a broken plugin is not an untrusted one";
   EXPECT_EQ(r.failed_plugins().count((kFixtures / "no_symbols.so").string()), 1u);
   EXPECT_NE(r.find("throws_in_constructor"), nullptr);
   EXPECT_NE(r.find("two_step_differentiator"), nullptr);  // the default folder still searched
@@ -416,6 +417,7 @@ std::string refusal(const fs::path& folder, const std::string& key) {
     ADD_FAILURE() << key << " is not recorded as refused";
     return "";
   }
+  EXPECT_EQ(r.untrusted_plugins().count(key), 1u) << key << " is not marked untrusted";
   return it->second;
 }
 

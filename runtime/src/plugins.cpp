@@ -133,10 +133,16 @@ std::vector<std::filesystem::path> plugin_search_path(
 
 namespace {
 
+/// A plugin file refused because others could have written it or a folder above it.
+class Untrusted : public Error {
+ public:
+  using Error::Error;
+};
+
 /// load_plugin, its reasons without the file's name: the caller names the file.
 void load_plugin_file(Registry& registry, const std::filesystem::path& file) {
   // The file and every folder above where it really is, as for load_plugins' folders.
-  if (std::string why = file_trust_problem(file); !why.empty()) throw Error(why);
+  if (std::string why = file_trust_problem(file); !why.empty()) throw Untrusted(why);
   // dlopen maps a truncated file's segments anyway and dies of SIGBUS reading them.
   if (std::string why = elf_shared_object_problem(file); !why.empty()) throw Error(why);
   auto lib = std::make_shared<boost::dll::shared_library>();
@@ -232,6 +238,7 @@ void load_plugins(Registry& registry, const std::vector<std::filesystem::path>& 
     // put other code in place of these libraries.
     if (std::string why = folder_problem(canonical); !why.empty()) {
       registry.failed_plugins()[dir.string()] = why + "; refusing to load code below it";
+      registry.untrusted_plugins().insert(dir.string());
       continue;
     }
     std::vector<std::filesystem::path> files;
@@ -242,6 +249,9 @@ void load_plugins(Registry& registry, const std::vector<std::filesystem::path>& 
     for (const auto& f : files) {
       try {
         load_plugin_file(registry, f);
+      } catch (const Untrusted& e) {
+        registry.failed_plugins()[f.string()] = e.what();
+        registry.untrusted_plugins().insert(f.string());
       } catch (const std::exception& e) {
         registry.failed_plugins()[f.string()] = e.what();
       }

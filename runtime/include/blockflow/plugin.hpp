@@ -55,8 +55,8 @@ namespace blockflow {
 // direct calls for every type, Batched and call constants gone (BlockCall's layout, Block's
 // virtual functions), Registry::refused_types, blockflow_plugin_build; 12: ports declared once
 // (Block::adopt_ports, set_output_width), Block::record_input and InputHistory in place of
-// update_keeps_outputs (Block's layout); 13: RunError's block and time, BuildInfo::in_memory
-// (both layouts)
+// update_keeps_outputs (Block's layout); 13: RunError's block and time, BuildInfo::in_memory,
+// Registry::untrusted_plugins (their layouts)
 inline constexpr int kPluginAbiVersion = 13;
 
 using PluginRegisterFn = void(Registry&);

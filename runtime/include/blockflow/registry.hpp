@@ -4,6 +4,7 @@
 
 #include <functional>
 #include <map>
+#include <set>
 #include <string>
 #include <utility>
 #include <vector>
@@ -72,11 +73,16 @@ class Registry {
   /// was taken. The error for a graph that names one of them says why it is missing.
   std::map<std::string, std::string>& refused_types() { return refused_types_; }
   const std::map<std::string, std::string>& refused_types() const { return refused_types_; }
+  /// Of failed_plugins(), the folders and files refused as untrusted (others than their owner
+  /// could have written them): code that must not run, worth a warning on every command.
+  std::set<std::string>& untrusted_plugins() { return untrusted_; }
+  const std::set<std::string>& untrusted_plugins() const { return untrusted_; }
 
  private:
   std::map<std::string, BlockType> types_;
   std::map<std::string, std::string> failed_;
   std::map<std::string, std::string> refused_types_;
+  std::set<std::string> untrusted_;
 };
 
 }  // namespace blockflow
