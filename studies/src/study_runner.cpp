@@ -16,6 +16,7 @@
 #include <mutex>
 #include <optional>
 #include <thread>
+#include <unordered_map>
 
 #include <dragonbox/dragonbox_to_chars.h>
 #include <boost/math/distributions/students_t.hpp>
@@ -231,7 +232,10 @@ class EarlierRows {
 class Runner {
  public:
   Runner(const StudySpec& s, const Registry& registry, const StudyOptions& o)
-      : s_(s), registry_(registry), o_(o), graph_(s.run_graph()) {}
+      : s_(s), registry_(registry), o_(o), graph_(s.run_graph()) {
+    for (std::size_t m = 0; m < s.metric_columns.size(); ++m)
+      metric_index_.emplace(s.metric_columns[m], m);
+  }
 
   /// Runs `plan`; false when the study was stopped while it ran (then it is not a result).
   bool run(const Plan& plan, RunResult& r) const {
@@ -260,9 +264,9 @@ class Runner {
       r.steps = summary.steps;
       for (const auto& [id, report] : summary.reports)
         for_each_metric(id, report, [&](const std::string& column, const json& v) {
-          const auto at = std::find(s_.metric_columns.begin(), s_.metric_columns.end(), column);
-          if (at != s_.metric_columns.end() && v.is_number())
-            r.metrics[static_cast<std::size_t>(at - s_.metric_columns.begin())] = v.get<double>();
+          if (const auto at = metric_index_.find(column);
+              at != metric_index_.end() && v.is_number())
+            r.metrics[at->second] = v.get<double>();
         });
     } catch (const RunError& e) {
       if (o_.stop && o_.stop->load()) return false;
@@ -391,6 +395,7 @@ class Runner {
   const Registry& registry_;
   const StudyOptions& o_;
   GraphSpec graph_;
+  std::unordered_map<std::string, std::size_t> metric_index_;  // metric column -> its place
 };
 
 }  // namespace
@@ -555,17 +560,26 @@ class Execution {
   /// The next task, or nullopt when there is none left or the study stops.
   std::optional<std::size_t> take() {
     if (worker_) {
+      // Counted as a search before it is one, so that no thread of this rank takes the lack of
+      // searches for the end while this one is asking.
+      if (s_.minimize) {
+        const std::lock_guard lock(mutex_);
+        ++searches_;
+      }
       json reply;
       for (;;) {  // rank 0's window of unflushed tasks may be full: ask again shortly
         reply = json::parse(o_.distribution->ask(json{{"want", true}}.dump()));
         if (!reply.value("retry", false) || stopped_) break;
         std::this_thread::sleep_for(std::chrono::milliseconds(2));
       }
-      if (reply.at("task").is_null()) return std::nullopt;
       const std::lock_guard lock(mutex_);
+      if (reply.at("task").is_null()) {
+        searches_ -= s_.minimize.has_value();
+        batch_work_.notify_all();
+        return std::nullopt;
+      }
       for (const json& line : reply.at("earlier"))
         earlier_.add(line.get<std::string>());
-      searches_ += s_.minimize.has_value();
       return reply.at("task").get<std::size_t>();
     }
     // Memory stays flat: no task is handed out further than window_ ahead of the first one not
@@ -975,18 +989,16 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
                        {"jobs", jobs},
                        {"ranks", o.distribution ? o.distribution->ranks() : 1},
                        {"runs_by_rank", result.runs_by_rank},
-                       {"seconds", result.seconds},
-                       {"run_seconds", json::array()}};
+                       {"seconds", result.seconds}};
   // Each run's seconds, one number a line, go to the file as they are formatted: as JSON values,
-  // or in one text, they would take several times their 8 bytes a run.
-  const std::string text = report.dump(2), empty = "\"run_seconds\": []";
-  const std::size_t at = text.find(empty);
+  // or in one text, they would take several times their 8 bytes a run. They are the last key.
+  const std::string text = report.dump(2);  // "{\n  ...\n}"
   const fs::path file = o.out_dir / "study.json", tmp = o.out_dir / "study.json.partial";
   {
-    RowLog out(tmp, text.substr(0, at) + "\"run_seconds\": [", /*buffered=*/true);
+    RowLog out(tmp, text.substr(0, text.size() - 2) + ",\n  \"run_seconds\": [", /*buffered=*/true);
     for (std::size_t i = 0; i < seconds.size(); ++i)
       out.append((i ? ",\n    " : "\n    ") + number(seconds[i]));
-    out.append((seconds.empty() ? "]" : "\n  ]") + text.substr(at + empty.size()) + "\n");
+    out.append(seconds.empty() ? "]\n}\n" : "\n  ]\n}\n");
     out.close();
   }
   fs::rename(tmp, file);
