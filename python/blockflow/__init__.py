@@ -15,6 +15,7 @@ See docs/python.md.
 from __future__ import annotations
 
 import csv
+import operator
 import os
 import tempfile
 from collections.abc import Mapping
@@ -66,10 +67,11 @@ def _structured(names: Sequence[str], table: np.ndarray) -> np.ndarray:
     return table.view(dtype).reshape(-1)
 
 
-def _read_recording(path: str) -> np.ndarray:
-    """A sink's file as records: numpy.load for .npy, the CSV's numbers parsed once."""
-    if path.endswith(".npy") or path.endswith(".npy.partial"):
-        return np.load(path, max_header_size=1 << 30)
+def _read_recording(path: str, sink_type: str) -> np.ndarray:
+    """A sink's file as records: numpy.load for npy_sink's, csv_sink's numbers parsed once."""
+    if sink_type == "npy_sink":
+        with open(path, "rb") as f:  # any name: np.load goes by the name's suffix
+            return np.load(f, max_header_size=1 << 30)
     with open(path, newline="") as f:
         names = next(csv.reader([f.readline()]))
         table = np.loadtxt(f, delimiter=",", dtype="<f8", ndmin=2)
@@ -80,15 +82,16 @@ class _Sinks(Mapping):
     """Every sink's recording by block id, as a structured array. Those kept in memory are
     there already; those written to files are read on first use, and then kept."""
 
-    def __init__(self, arrays: dict, files: dict):
+    def __init__(self, arrays: dict, files: dict, types: dict):
         self._arrays = dict(arrays)
         self._files = {k: v[0] for k, v in files.items() if k not in arrays and v}
+        self._types = dict(types)
 
     def __getitem__(self, key: str) -> np.ndarray:
         if key not in self._arrays:
             if key not in self._files:
                 raise KeyError(key)
-            self._arrays[key] = _read_recording(self._files[key])
+            self._arrays[key] = _read_recording(self._files[key], self._types[key])
         return self._arrays[key]
 
     def __iter__(self) -> Iterator[str]:
@@ -126,7 +129,8 @@ class Run:
         self.seconds: float = r["seconds"]
         self.build_seconds: float = r["build_seconds"]
         self.metrics: dict = r["metrics"]
-        self.sinks: Mapping[str, np.ndarray] = _Sinks(r["sinks"], r["sink_files"])
+        self.sinks: Mapping[str, np.ndarray] = _Sinks(r["sinks"], r["sink_files"],
+                                                      r["sink_types"])
         self.files: list[str] = r["files"]
         self.out: Optional[str] = r["out"]
         self.solver: str = r["solver"]
@@ -227,7 +231,9 @@ class Study:
     """What a study gave (docs/study-format.md).
 
     Attributes:
-        status: "completed" or "failed" (some runs failed: see ``runs["status"]``).
+        status: "completed", "failed" (some runs failed: see ``runs["status"]``), or
+            "interrupted" (Ctrl-C while the study ran in a thread other than the main one:
+            ``runs`` holds the finished runs, in run order, and ``summary`` is empty).
         runs: runs.csv as a structured array: run, point, replicate, the varied and seeded keys,
             status, steps, one field per metric (``metrics.diff.stage2[1].rmse``), error.
         summary: summary.csv: per point its keys, n, and for every metric ``<metric>.mean``,
@@ -249,13 +255,20 @@ class Study:
         self.failed: int = r["failed"]
         self.seconds: float = r["seconds"]
         self.resumed: int = r["resumed"]
-        self.runs: np.ndarray = _read_table(os.path.join(d, "runs.csv"))
-        self.summary: np.ndarray = _read_table(os.path.join(d, "summary.csv"))
-        m = os.path.join(d, "minimize.csv")
-        self.minimize: Optional[np.ndarray] = _read_table(m) if os.path.exists(m) else None
-        with open(os.path.join(d, "study.json")) as f:
-            self.info: dict = json.load(f)
         self.out: Optional[str] = d if keep else None
+        self.minimize: Optional[np.ndarray] = None
+        self.info: Optional[dict] = None
+        if self.status == "interrupted":  # only the log of the finished runs is there
+            runs = _read_table(os.path.join(d, "runs.csv.partial"))
+            self.runs: np.ndarray = np.sort(runs, order="run") if len(runs) else runs
+            self.summary: np.ndarray = np.zeros(0)
+            return
+        self.runs = _read_table(os.path.join(d, "runs.csv"))
+        self.summary = _read_table(os.path.join(d, "summary.csv"))
+        m = os.path.join(d, "minimize.csv")
+        self.minimize = _read_table(m) if os.path.exists(m) else None
+        with open(os.path.join(d, "study.json")) as f:
+            self.info = json.load(f)
 
     def __repr__(self) -> str:
         return (f"<blockflow.Study {self.status}: {self.done} runs, {self.failed} failed, "
@@ -280,9 +293,14 @@ def study(study: Union[PathLike, Mapping[str, Any]], jobs: Optional[int] = None,
     are drawn by the CLI only.
 
     Raises GraphError for a bad study (before any run), RunError when its files cannot be
-    written, KeyboardInterrupt on Ctrl-C (the finished runs stay in runs.csv.partial).
+    written, KeyboardInterrupt on Ctrl-C: with ``out`` the finished runs stay in
+    runs.csv.partial, for ``resume=True``; with a temporary folder they are gone.
     """
     s = _graph_arg(study)
+    if jobs is not None:
+        jobs = operator.index(jobs)  # a TypeError for what is no whole number
+        if jobs < 1:
+            raise ValueError(f"jobs must be at least 1, got {jobs}")
     if out is not None:
         return Study(_core.study(s, jobs, os.fspath(out), resume, plugin_path), keep=True)
     with tempfile.TemporaryDirectory(prefix="blockflow-study-") as d:

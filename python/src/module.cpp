@@ -7,6 +7,8 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <array>
+#include <atomic>
 #include <chrono>
 #include <csignal>
 #include <filesystem>
@@ -46,6 +48,12 @@ py::object from_json(const json& value) {
 
 // ---- Errors: blockflow.GraphError (a ValueError) and blockflow.RunError, with attributes ------
 
+/// Text for Python: a message may hold a path's bytes that are not UTF-8.
+py::str text(const std::string& s) {
+  return py::reinterpret_steal<py::str>(
+      PyUnicode_DecodeUTF8(s.data(), static_cast<py::ssize_t>(s.size()), "replace"));
+}
+
 [[noreturn]] void raise(const char* type, const py::tuple& args) {
   const py::object cls = py::module_::import("blockflow.errors").attr(type);
   PyErr_SetObject(cls.ptr(), cls(*args).ptr());
@@ -58,53 +66,78 @@ auto translating(F&& f) -> decltype(f()) {
   try {
     return f();
   } catch (const GraphError& e) {
-    raise("GraphError", py::make_tuple(e.what(), e.file(), e.pointer(), e.message()));
+    raise("GraphError",
+          py::make_tuple(text(e.what()), text(e.file()), text(e.pointer()), text(e.message())));
   } catch (const RunError& e) {
-    const py::object block = e.block().empty() ? py::object(py::none()) : py::str(e.block());
-    raise("RunError", py::make_tuple(e.what(), block, e.time()));
+    const py::object block = e.block().empty() ? py::object(py::none()) : text(e.block());
+    raise("RunError", py::make_tuple(text(e.what()), block, e.time()));
   } catch (const Error& e) {
-    raise("Error", py::make_tuple(e.what()));
+    raise("Error", py::make_tuple(text(e.what())));
+  } catch (const std::filesystem::filesystem_error& e) {  // a file of the outputs
+    raise("RunError", py::make_tuple(text(e.what()), py::none(), py::none()));
   }
 }
 
 // ---- SIGINT while the engine runs -------------------------------------------------------------
 
-/// Set by SIGINT while a run or study is under way; polled by every run (RunOptions::stop).
-std::atomic<bool> g_interrupted{false};
+/// The stop flags of the runs and studies under way, one slot each, which SIGINT sets: a run
+/// started after a Ctrl-C is not stopped by it. Lock-free, for the signal handler.
+constexpr std::size_t kSlots = 256;
+std::array<std::atomic<std::atomic<bool>*>, kSlots> g_stops{};
+std::atomic<bool> g_overflow{false};  // the flag of the calls beyond kSlots at once
+/// A SIGINT that Python has not been told of yet: handed over once, by the first call to end.
+std::atomic<bool> g_for_python{false};
 std::mutex g_signal_mutex;
-int g_active = 0;  // runs and studies under way (under g_signal_mutex)
+int g_active = 0;  // calls under way (under g_signal_mutex)
 struct sigaction g_python_handler;
 
 extern "C" void on_sigint(int) {
-  g_interrupted.store(true);
+  for (auto& slot : g_stops)
+    if (std::atomic<bool>* stop = slot.load()) stop->store(true);
+  g_overflow.store(true);
+  g_for_python.store(true);
 }
 
-/// While it lives, SIGINT stops the engine instead of Python's handler, which has no chance to
-/// run until the GIL comes back. When the last scope ends Python's handler is back, and an
-/// interrupt that came meanwhile is handed to it (KeyboardInterrupt in the main thread).
+/// While it lives, SIGINT stops this call's run or study (stop()) instead of reaching Python's
+/// handler, which has no chance to run until the GIL comes back. When the last scope ends,
+/// Python's handler is back.
 class InterruptScope {
  public:
   InterruptScope() {
+    for (std::size_t i = 0; i < kSlots && slot_ == kSlots; ++i) {
+      std::atomic<bool>* none = nullptr;
+      if (g_stops[i].compare_exchange_strong(none, &stop_)) slot_ = i;
+    }
     const std::lock_guard lock(g_signal_mutex);
     if (g_active++ != 0) return;
-    g_interrupted.store(false);
+    g_overflow.store(false);
+    g_for_python.store(false);
     struct sigaction ours = {};
     ours.sa_handler = on_sigint;
     sigemptyset(&ours.sa_mask);
     sigaction(SIGINT, &ours, &g_python_handler);
   }
   ~InterruptScope() {
+    if (slot_ < kSlots) g_stops[slot_].store(nullptr);
     const std::lock_guard lock(g_signal_mutex);
     if (--g_active == 0) sigaction(SIGINT, &g_python_handler, nullptr);
   }
   InterruptScope(const InterruptScope&) = delete;
   InterruptScope& operator=(const InterruptScope&) = delete;
+
+  const std::atomic<bool>* stop() const { return slot_ < kSlots ? &stop_ : &g_overflow; }
+
+ private:
+  std::atomic<bool> stop_{false};
+  std::size_t slot_ = kSlots;
 };
 
-/// After an interrupted run or study, with the GIL held: Python's SIGINT handler runs now in
-/// the main thread (KeyboardInterrupt, raised from the call); elsewhere it runs in the main
-/// thread's next bytecode, and the call returns its partial result.
+/// After a run or study, with the GIL held: a SIGINT that came while the engine had it goes to
+/// Python's handler, once however many calls it stopped. In the main thread the handler runs
+/// now (KeyboardInterrupt, raised from the call); elsewhere it runs in the main thread's next
+/// bytecode, and the call returns its partial result.
 void hand_interrupt_to_python() {
+  if (!g_for_python.exchange(false)) return;
   PyErr_SetInterrupt();
   if (PyErr_CheckSignals() != 0) throw py::error_already_set();
 }
@@ -199,13 +232,20 @@ const std::vector<std::pair<std::string, std::string>> kReservedOutputs = {
     {"metrics.json.partial", "the run's metrics report"},
     {".blockflow.lock", "the run's lock on its output folder"}};
 
-BuildOptions build_options(const GraphSpec& spec, const py::object& out) {
-  const bool files = !out.is_none();
-  return {.output_dir =
-              files ? fs::path(py::module_::import("os").attr("fspath")(out).cast<std::string>())
-                    : default_out(spec),
-          .in_memory = !files,
-          .reserved_outputs = kReservedOutputs};
+/// How a call builds. With `out`, as `blockflow run --out DIR`. Without, a run writes nothing:
+/// its sinks keep their rows in memory, and no file is claimed (`in_memory`); validate and dot
+/// build as `blockflow validate` does, for out/<graph name>.
+BuildOptions build_options(const GraphSpec& spec, const std::optional<fs::path>& out,
+                           bool in_memory) {
+  if (out) return {.output_dir = *out, .reserved_outputs = kReservedOutputs};
+  if (in_memory) return {.output_dir = default_out(spec), .in_memory = true};
+  return {.output_dir = default_out(spec), .reserved_outputs = kReservedOutputs};
+}
+
+/// A path argument (str or os.PathLike), or nullopt for None.
+std::optional<fs::path> path_arg(const py::object& p) {
+  if (p.is_none()) return std::nullopt;
+  return fs::path(py::module_::import("os").attr("fspath")(p).cast<std::string>());
 }
 
 py::dict run(const py::object& graph, const py::object& set, const py::object& out,
@@ -214,7 +254,7 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
     const auto t0 = std::chrono::steady_clock::now();
     const Registry& reg = registry(plugin_dirs(plugin_path));
     const GraphSpec spec = graph_spec(graph, set, solver, reg);
-    const BuildOptions options = build_options(spec, out);
+    const BuildOptions options = build_options(spec, path_arg(out), /*in_memory=*/true);
     const bool files = !options.in_memory;
     std::shared_ptr<Diagram> d;
     std::optional<cli::OutputLock> lock;
@@ -235,7 +275,7 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
         lock.emplace(options.output_dir);
       }
       try {
-        s = d->run({.stop = &g_interrupted});
+        s = d->run({.stop = signals.stop()});
       } catch (const RunError&) {
         if (files) cli::write_reports(options.output_dir, {}, false);
         throw;
@@ -245,12 +285,13 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
         if (auto m = cli::write_reports(options.output_dir, s.reports, !interrupted); !m.empty())
           s.output_files.push_back(m);
     }
-    py::dict metrics, sinks, sink_files;
+    py::dict metrics, sinks, sink_files, sink_types;
     for (const auto& [id, report] : s.reports)
       metrics[py::str(id)] = from_json(report);
     for (const std::string& id : d->schedule()) {
       const Block& b = d->block(id);
       if (b.recorded_columns().empty()) continue;
+      sink_types[py::str(id)] = d->block_type(id);
       if (const Recording* rec = b.recording()) sinks[py::str(id)] = recording_array(*rec, d);
       py::list paths;
       for (const fs::path& f : b.output_files())
@@ -263,10 +304,10 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
     py::dict r("status"_a = interrupted ? "interrupted" : "completed", "steps"_a = s.steps,
                "t_final"_a = s.t_final, "seconds"_a = s.wall_seconds,
                "build_seconds"_a = build_seconds, "metrics"_a = metrics, "sinks"_a = sinks,
-               "sink_files"_a = sink_files, "files"_a = written,
+               "sink_files"_a = sink_files, "sink_types"_a = sink_types, "files"_a = written,
                "out"_a = files ? py::object(py::str(options.output_dir.string())) : py::none(),
                "solver"_a = d->solver_name());
-    if (interrupted) hand_interrupt_to_python();
+    hand_interrupt_to_python();
     return r;
   });
 }
@@ -276,10 +317,11 @@ py::dict validate(const py::object& graph, const py::object& set, const py::obje
   return translating([&] {
     const Registry& reg = registry(plugin_dirs(plugin_path));
     const GraphSpec spec = graph_spec(graph, set, solver, reg);
+    const BuildOptions options = build_options(spec, std::nullopt, /*in_memory=*/false);
     std::unique_ptr<Diagram> d;
     {
       const py::gil_scoped_release unlocked;
-      d = Diagram::build(spec, reg, build_options(spec, py::none()));
+      d = Diagram::build(spec, reg, options);
     }
     return py::dict("blocks"_a = d->num_blocks(), "states"_a = d->num_states(),
                     "steps"_a = d->info().steps, "solver"_a = d->solver_name(),
@@ -291,10 +333,12 @@ std::string dot(const py::object& graph, const py::object& set, const py::object
   return translating([&] {
     const Registry& reg = registry(plugin_dirs(plugin_path));
     const GraphSpec spec = graph_spec(graph, set, py::none(), reg);
-    const auto d = Diagram::build(spec, reg, build_options(spec, py::none()));
-    std::ostringstream text;
-    cli::write_dot(text, *d, spec);
-    return text.str();
+    const BuildOptions options = build_options(spec, std::nullopt, /*in_memory=*/false);
+    const py::gil_scoped_release unlocked;
+    const auto d = Diagram::build(spec, reg, options);
+    std::ostringstream dot_text;
+    cli::write_dot(dot_text, *d, spec);
+    return dot_text.str();
   });
 }
 
@@ -335,26 +379,25 @@ py::dict failed_plugins(const py::object& plugin_path) {
 py::dict study(const py::object& study_file, const py::object& jobs, const py::object& out,
                bool resume, const py::object& plugin_path) {
   return translating([&] {
-    const auto os = py::module_::import("os");
     const Registry& reg = registry(plugin_dirs(plugin_path));
-    const study::StudySpec spec =
-        py::isinstance<py::dict>(study_file)
-            ? study::parse_study(to_json(study_file).dump(), "<dict>", reg)
-            : study::load_study(os.attr("fspath")(study_file).cast<std::string>(), reg);
-    const fs::path dir = os.attr("fspath")(out).cast<std::string>();
+    const bool given = py::isinstance<py::dict>(study_file);
+    const std::string text_or_path =
+        given ? to_json(study_file).dump() : path_arg(study_file)->string();
+    const fs::path dir = *path_arg(out);
+    const std::size_t threads = jobs.is_none() ? 0 : jobs.cast<std::size_t>();
+    std::optional<study::StudySpec> spec;
     study::StudyResult r;
     {
       const InterruptScope signals;
-      const py::gil_scoped_release unlocked;
+      const py::gil_scoped_release unlocked;  // reading the study builds its graphs
+      spec.emplace(given ? study::parse_study(text_or_path, "<dict>", reg)
+                         : study::load_study(text_or_path, reg));
       std::error_code ec;
       fs::create_directories(dir, ec);
       if (ec) throw RunError("cannot create output folder '" + dir.string() + "': " + ec.message());
       const cli::OutputLock lock(dir);
-      r = study::run_study(spec, reg,
-                           {.jobs = jobs.is_none() ? 0 : jobs.cast<std::size_t>(),
-                            .out_dir = dir,
-                            .resume = resume,
-                            .stop = &g_interrupted});
+      r = study::run_study(
+          *spec, reg, {.jobs = threads, .out_dir = dir, .resume = resume, .stop = signals.stop()});
     }
     py::list files;
     for (const fs::path& f : r.files)
@@ -363,15 +406,15 @@ py::dict study(const py::object& study_file, const py::object& jobs, const py::o
         "status"_a = r.interrupted ? "interrupted"
                      : r.failed    ? "failed"
                                    : "completed",
-        "name"_a = spec.name, "runs"_a = spec.runs(), "points"_a = spec.points(), "done"_a = r.done,
-        "failed"_a = r.failed, "resumed"_a = r.resumed, "seconds"_a = r.seconds, "files"_a = files,
-        "out"_a = dir.string(),
+        "name"_a = spec->name, "runs"_a = spec->runs(), "points"_a = spec->points(),
+        "done"_a = r.done, "failed"_a = r.failed, "resumed"_a = r.resumed, "seconds"_a = r.seconds,
+        "files"_a = files, "out"_a = dir.string(),
         "first_failure"_a =
             r.first_failure
                 ? py::object(py::str("run " + std::to_string(r.first_failure->run) + " " +
                                      r.first_failure->status + ": " + r.first_failure->error))
                 : py::none());
-    if (r.interrupted) hand_interrupt_to_python();
+    hand_interrupt_to_python();
     return d;
   });
 }

@@ -39,7 +39,9 @@ std::unique_ptr<Diagram> DiagramAssembler::build() {
   configure_blocks(file, w, widths, d_->info_, claims);
   check_step_stability(file, *d_->solver_, d_->solver_name_, d_->info_.dt, w.nodes);
   claims.check_inputs_are_not_written();
-  claims.check_outputs_can_be_written();
+  // In memory nothing is written: the files are claimed (two sinks of one file, a plot of no
+  // sink's file are still faults of the graph), but where they would go need not be writable.
+  if (!options_.in_memory) claims.check_outputs_can_be_written();
   claims.check_plot_sources(d_->plots_);
   const std::vector<std::size_t> order = schedule(file, w);
   d_->connections_ = describe_connections(w, widths);

@@ -130,3 +130,22 @@ def test_dot_is_the_clis(cli):
 def test_help_explains():
     assert "set" in blockflow.run.__doc__ and "GraphError" in blockflow.run.__doc__
     assert blockflow.__version__
+
+
+def test_bad_jobs_is_an_error_not_a_crash():
+    for jobs in (-1, "two"):
+        with pytest.raises((TypeError, OverflowError, ValueError)):
+            blockflow.study({"format": "blockflow-study/1", "graph": str(PAPER)}, jobs=jobs)
+
+
+def test_validate_builds_as_the_cli_validate_and_a_run_in_memory_charges_its_recording(cli):
+    # Every step of 2 days recorded: fine for a csv_sink writing a file, as the CLI says; in
+    # memory the rows would need far more than the 1 GiB budget, and the run says so first.
+    sets = {"simulation.t_end": 172800, "sink.every": 1}
+    args = [a for k, v in sets.items() for a in ("--set", f"{k}={json.dumps(v)}")]
+    run_cli(cli, "validate", PAPER, *args)
+    blockflow.validate(PAPER, set=sets)
+    with pytest.raises(blockflow.GraphError) as e:
+        blockflow.run(PAPER, set=sets)
+    assert e.value.pointer == "/blocks/sink/params/every"
+    assert "recording would need" in str(e.value)

@@ -168,3 +168,14 @@ def test_plugin_path_loads_a_real_plugin():
     names = {t["name"]: t for t in blockflow.blocks(plugin_path=fixtures)}
     assert names["throws_in_step"]["origin"].endswith("throwing.so")
     assert "throws_in_step" not in {t["name"] for t in blockflow.blocks()}
+
+
+def test_a_sinks_file_is_read_by_its_type_not_its_name(tmp_path):
+    g = integrator_graph(1.0, 1e-2)
+    g["blocks"]["rec"] = {"type": "npy_sink", "params": {"path": "rec.bin", "inputs": ["u", "y", "y2"]}}
+    g["blocks"]["text"] = {"type": "csv_sink", "params": {"path": "text.npy", "inputs": ["u"]}}
+    g["connections"].append({"from": "src.y", "to": "text.u"})
+    r = blockflow.run(g, out=tmp_path)
+    memory = blockflow.run(g)
+    assert np.array_equal(r.sinks["rec"], memory.sinks["rec"])
+    assert np.array_equal(r.sinks["text"], memory.sinks["text"])
