@@ -25,10 +25,11 @@ namespace blockflow::cli {
 
 // ---- common.cpp -------------------------------------------------------------------------------
 
-/// Holds `<out>/.blockflow.lock` locked (flock) for as long as it lives, so that two runs never
-/// write one folder at once: each would remove and rename the other's files. The file holds the
-/// holder's pid, for the message that refuses a second run. @throws GraphError when another
-/// run holds it, RunError when it cannot be taken.
+/// Makes the folder `dir` if it is not there, and holds `<dir>/.blockflow.lock` locked (flock)
+/// for as long as it lives, so that two runs never write one folder at once: each would remove
+/// and rename the other's files. The file holds the holder's pid, for the message that refuses a
+/// second run. @throws GraphError when another run holds it, RunError when the folder cannot be
+/// made or the lock cannot be taken.
 class OutputLock {
  public:
   explicit OutputLock(const std::filesystem::path& dir);
@@ -36,6 +37,14 @@ class OutputLock {
  private:
   FileDescriptor fd_;  // the lock goes with the descriptor; the file stays
 };
+
+/// What `blockflow run` writes in its output folder besides the graph's sinks and plots
+/// (BuildOptions::reserved_outputs): metrics.json and the lock.
+const std::vector<std::pair<std::string, std::string>>& run_reserved_outputs();
+
+/// The output folder of a run of `graph` without --out: out/<stem>, unless the stem would name
+/// a folder that is not below out/ ("..." -> "..").
+std::filesystem::path default_output_dir(const std::string& graph);
 
 /// The flag that SIGINT and SIGTERM set from now on, for RunOptions::stop and StudyOptions::stop.
 std::atomic<bool>& stop_on_signals();

@@ -28,7 +28,24 @@ std::atomic<bool>& stop_on_signals() {
   return g_stop;
 }
 
+const std::vector<std::pair<std::string, std::string>>& run_reserved_outputs() {
+  static const std::vector<std::pair<std::string, std::string>> outputs = {
+      {"metrics.json", "the run's metrics report"},
+      {"metrics.json.partial", "the run's metrics report"},
+      {".blockflow.lock", "the run's lock on its output folder"}};
+  return outputs;
+}
+
+std::filesystem::path default_output_dir(const std::string& graph) {
+  const std::filesystem::path file = std::filesystem::path(graph).filename();
+  std::string name = file.stem().string();
+  if (name.empty() || name == "." || name == "..") name = file.string();
+  return "out/" + name;
+}
+
 OutputLock::OutputLock(const std::filesystem::path& dir) {
+  if (std::error_code ec; !std::filesystem::create_directories(dir, ec) && ec)
+    throw RunError("cannot create output folder '" + dir.string() + "': " + ec.message());
   const auto file = dir / ".blockflow.lock";
   fd_ = FileDescriptor(::open(file.c_str(), O_RDWR | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0644));
   if (!fd_)

@@ -47,12 +47,6 @@ void add_graph_options(CLI::App* cmd, GraphOptions& g) {
       ->allow_extra_args(false);  // one value each, so `run --set k=v g.json` leaves the graph
 }
 
-/// What `run` writes in the output folder besides the graph's sinks and plots.
-const std::vector<std::pair<std::string, std::string>> kReservedOutputs = {
-    {"metrics.json", "the run's metrics report"},
-    {"metrics.json.partial", "the run's metrics report"},
-    {".blockflow.lock", "the run's lock on its output folder"}};
-
 /// Where and how much a build may write and allocate: `run` and `validate` take the same, so
 /// validate builds the graph as run would (run alone then checks for gnuplot where the graph
 /// has plots, and the output folder).
@@ -84,19 +78,13 @@ void add_build_options(CLI::App* cmd, BuildFlags& b) {
 
 /// The build options of `b` for `graph`; fills in the default output folder.
 bf::BuildOptions build_options(BuildFlags& b, const std::string& graph) {
-  if (b.out_dir.empty()) {
-    // out/<stem>, unless the stem would name a folder that is not below out/ ("..." -> "..").
-    const std::filesystem::path file = std::filesystem::path(graph).filename();
-    std::string name = file.stem().string();
-    if (name.empty() || name == "." || name == "..") name = file.string();
-    b.out_dir = "out/" + name;
-  }
+  if (b.out_dir.empty()) b.out_dir = bf::cli::default_output_dir(graph).string();
   // Any limit from 2^64 bytes on is no limit (and would not convert to size_t).
   const double bytes = b.max_buffer_mb * 1048576.0;
   return {.output_dir = b.out_dir,
           .max_buffer_bytes = bytes < 0x1p64 ? static_cast<std::size_t>(bytes) : SIZE_MAX,
           .allow_outside_paths = b.allow_outside,
-          .reserved_outputs = kReservedOutputs};
+          .reserved_outputs = bf::cli::run_reserved_outputs()};
 }
 
 bf::GraphSpec load(const GraphOptions& g, const bf::Registry& registry) {

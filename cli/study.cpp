@@ -27,9 +27,6 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
     read.emplace(study::load_study(a.file, registry));
     out = a.out.empty() ? "out/" + read->name : a.out;
     if (root) {  // the other ranks only run
-      std::error_code ec;
-      std::filesystem::create_directories(out, ec);
-      if (ec) throw RunError("cannot create output folder '" + out.string() + "': " + ec.message());
       if (!read->plots.empty() && find_gnuplot().empty())
         throw RunError("the study draws " + std::to_string(read->plots.size()) + " figures, but " +
                        why_no_gnuplot());

@@ -196,11 +196,9 @@ GraphSpec graph_spec(const py::object& graph, const py::object& set, const py::o
   return spec;
 }
 
-/// out/<stem> of a graph file, as the CLI's default output folder; out/graph for a dict.
+/// The CLI's default output folder for the graph; out/graph for a dict.
 fs::path default_out(const GraphSpec& spec) {
-  const std::string stem = fs::path(spec.file).stem().string();
-  return "out/" +
-         (spec.file == "<dict>" || stem.empty() || stem == "." || stem == ".." ? "graph" : stem);
+  return cli::default_output_dir(spec.file == "<dict>" ? "graph" : spec.file);
 }
 
 // ---- Recordings as NumPy structured arrays, without a copy ------------------------------------
@@ -227,19 +225,14 @@ py::array recording_array(const Recording& rec, const std::shared_ptr<Diagram>& 
 
 // ---- The calls --------------------------------------------------------------------------------
 
-const std::vector<std::pair<std::string, std::string>> kReservedOutputs = {
-    {"metrics.json", "the run's metrics report"},
-    {"metrics.json.partial", "the run's metrics report"},
-    {".blockflow.lock", "the run's lock on its output folder"}};
-
 /// How a call builds. With `out`, as `blockflow run --out DIR`. Without, a run writes nothing:
 /// its sinks keep their rows in memory, and no file is claimed (`in_memory`); validate and dot
 /// build as `blockflow validate` does, for out/<graph name>.
 BuildOptions build_options(const GraphSpec& spec, const std::optional<fs::path>& out,
                            bool in_memory) {
-  if (out) return {.output_dir = *out, .reserved_outputs = kReservedOutputs};
+  if (out) return {.output_dir = *out, .reserved_outputs = cli::run_reserved_outputs()};
   if (in_memory) return {.output_dir = default_out(spec), .in_memory = true};
-  return {.output_dir = default_out(spec), .reserved_outputs = kReservedOutputs};
+  return {.output_dir = default_out(spec), .reserved_outputs = cli::run_reserved_outputs()};
 }
 
 /// A path argument (str or os.PathLike), or nullopt for None.
@@ -266,14 +259,7 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
       const py::gil_scoped_release unlocked;
       d = Diagram::build(spec, reg, options);
       build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      if (files) {
-        std::error_code ec;
-        fs::create_directories(options.output_dir, ec);
-        if (ec)
-          throw RunError("cannot create output folder '" + options.output_dir.string() +
-                         "': " + ec.message());
-        lock.emplace(options.output_dir);
-      }
+      if (files) lock.emplace(options.output_dir);
       try {
         s = d->run({.stop = signals.stop()});
       } catch (const RunError&) {
@@ -392,9 +378,6 @@ py::dict study(const py::object& study_file, const py::object& jobs, const py::o
       const py::gil_scoped_release unlocked;  // reading the study builds its graphs
       spec.emplace(given ? study::parse_study(text_or_path, "<dict>", reg)
                          : study::load_study(text_or_path, reg));
-      std::error_code ec;
-      fs::create_directories(dir, ec);
-      if (ec) throw RunError("cannot create output folder '" + dir.string() + "': " + ec.message());
       const cli::OutputLock lock(dir);
       r = study::run_study(
           *spec, reg, {.jobs = threads, .out_dir = dir, .resume = resume, .stop = signals.stop()});
