@@ -161,12 +161,8 @@ void load_plugin_file(Registry& registry, const std::filesystem::path& file) {
   int abi = 0;
   try {
     abi = lib->get_alias<PluginAbiFn>("blockflow_plugin_abi")();
-  } catch (const std::exception& e) {
-    throw Error(std::string("its blockflow_plugin_abi failed: ") + e.what());
   } catch (...) {
-    throw Error(
-        "its blockflow_plugin_abi failed: it threw something that is not a "
-        "std::exception");
+    throw Error("its blockflow_plugin_abi failed: " + what_was_thrown());
   }
   if (abi != kPluginAbiVersion)
     throw Error("built for plugin ABI version " + std::to_string(abi) +
@@ -193,12 +189,8 @@ void load_plugin_file(Registry& registry, const std::filesystem::path& file) {
   Registry staging;
   try {
     lib->get_alias<PluginRegisterFn>("blockflow_plugin_register")(staging);
-  } catch (const std::exception& e) {
-    throw Error(std::string("registration failed: ") + e.what());
   } catch (...) {
-    throw Error(
-        "registration failed: it threw something that is not a "
-        "std::exception");
+    throw Error("registration failed: " + what_was_thrown());
   }
   for (const auto& [name, type] : staging.types())
     if (const BlockType* taken = registry.find(name)) {
