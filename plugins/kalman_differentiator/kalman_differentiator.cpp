@@ -25,7 +25,7 @@
 namespace blockflow::estimators {
 namespace {
 
-constexpr int kMax = 8;
+constexpr int kMax = differentiator::kMaxEstimates;
 using Mat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMax, kMax>;
 using Col = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMax, 1>;
 
@@ -124,7 +124,7 @@ class KalmanDifferentiator : public Block {
                               Params::show(q_ / r_) + " and period " + Params::show(h) +
                               " (try a q / r nearer 1 / period^(2 order - 1))");
       P_ = P;
-      K_ = P_.col(0) / (P_(0, 0) + r_);
+      set_gain();
     }
     x_ = Col::Zero(n);
     prior_ = Col::Zero(n);
@@ -135,10 +135,9 @@ class KalmanDifferentiator : public Block {
     const auto n = static_cast<Eigen::Index>(n_);
     x_.setZero();
     clock_.restart();
-    first_ = true;
     if (!steady_) {
       P_ = p0_ * Mat::Identity(n, n);  // the prior covariance of the first sample
-      K_ = P_.col(0) / (P_(0, 0) + r_);
+      set_gain();
     }
   }
 
@@ -150,9 +149,7 @@ class KalmanDifferentiator : public Block {
       return;
     }
     // Between samples: the model's prediction from the last one, exp((t - t_k) J) x_k.
-    const double d = t - clock_.time(clock_.next() - 1);
-    differentiator::taylor_coefficients(d, n_, c_.data());
-    differentiator::taylor_shift(c_.data(), x_.data(), out, n_);
+    differentiator::taylor_predict(clock_.since_last(t), x_.data(), out, n_);
   }
 
   void do_update(double t, ConstVec, Inputs u) override {
@@ -160,21 +157,22 @@ class KalmanDifferentiator : public Block {
     measure(u[0][0]);
     x_ = y_;
     clock_.advance();
-    first_ = false;
     if (!steady_) {  // the covariance after this measurement, then the next sample's prior
       const auto n = static_cast<Eigen::Index>(n_);
       const Mat after = (Mat::Identity(n, n) - K_ * Col::Unit(n, 0).transpose()) * P_;
       P_ = A_ * after * A_.transpose() + Q_;
-      K_ = P_.col(0) / (P_(0, 0) + r_);
+      set_gain();
     }
   }
 
  private:
   /// y_ = the estimate after measuring u at the next sample.
   void measure(double u) {
-    prior_ = first_ ? x_ : Col(A_ * x_);
+    prior_ = clock_.next() == 0 ? x_ : Col(A_ * x_);  // the first sample has no model step
     y_ = prior_ + K_ * (u - prior_(0));
   }
+  /// The gain of the next sample from its prior covariance P_.
+  void set_gain() { K_ = P_.col(0) / (P_(0, 0) + r_); }
 
   Params params_;
   std::size_t n_;
@@ -185,8 +183,6 @@ class KalmanDifferentiator : public Block {
   Mat A_, Q_, P_;  // the transition, the noise, the prior covariance of the next sample
   Col K_;          // the gain of the next sample
   Col x_, prior_, y_;
-  bool first_ = true;
-  std::array<double, kMax> c_{};  // the prediction's d^m / m!
 };
 
 void register_blocks(Registry& r) {

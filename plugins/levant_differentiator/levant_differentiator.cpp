@@ -31,7 +31,7 @@
 namespace blockflow::estimators {
 namespace {
 
-constexpr int kMax = 8;
+constexpr int kMax = differentiator::kMaxEstimates;
 constexpr std::array<double, kMax> kLambda = {1.1, 1.5, 2, 3, 5, 7, 10, 12};
 
 class Levant : public Block {
@@ -39,7 +39,6 @@ class Levant : public Block {
   explicit Levant(const Params& p)
       : params_(p),
         n_(static_cast<std::size_t>(p.integer("order", 2, kMax))),
-        L_(p.positive("L")),
         discrete_(p.choice("method", {"continuous", "discrete"}) == "discrete"),
         period_(p.non_negative("period")) {
     std::vector<double> lambda(kLambda.begin(), kLambda.begin() + static_cast<std::ptrdiff_t>(n_));
@@ -54,16 +53,16 @@ class Levant : public Block {
           p.fail_at("lambda/" + std::to_string(i),
                     "must be a positive number, got " + Params::show(lambda[i]));
     }
-    if (!discrete_ && p.raw("period").is_number() && period_ > 0)
-      p.fail("period", "applies to method \"discrete\" only");
+    if (!discrete_ && period_ > 0) p.fail("period", "applies to method \"discrete\" only");
     // The non-recursive gains, then each equation's constant c_i = lambda~_{k-i} L^((i+1)/n).
+    const double L = p.positive("L");
     const std::size_t k = n_ - 1;
     std::vector<double> nr(n_);
     nr[k] = lambda[k];
     for (std::size_t j = k; j-- > 0;)
       nr[j] = lambda[j] * std::pow(nr[j + 1], static_cast<double>(j) / static_cast<double>(j + 1));
     for (std::size_t i = 0; i < n_; ++i) {
-      gain_[i] = nr[k - i] * std::pow(L_, static_cast<double>(i + 1) / static_cast<double>(n_));
+      gain_[i] = nr[k - i] * std::pow(L, static_cast<double>(i + 1) / static_cast<double>(n_));
       power_[i] = static_cast<double>(k - i) / static_cast<double>(n_);
     }
     set_output_width(0, static_cast<int>(n_));
@@ -94,50 +93,48 @@ class Levant : public Block {
       std::copy(x.begin(), x.end(), out);
       return;
     }
-    // z(t_j) at the sample t_j <= t, its Taylor prediction up to the next, where the update
-    // at t_j has computed z(t_{j+1}).
-    const std::int64_t next = clock_.next();
-    const double d = t - clock_.time(next - 1);
-    if (next > 0 && d >= clock_.period() * (1 - 1e-9)) {
+    // At a sample's time, before its update: z(t_j), which the update at t_{j-1} computed
+    // (zeros before the first). Between samples, the Taylor prediction from the last one.
+    if (clock_.due(t)) {
       std::copy(next_z_.begin(), next_z_.begin() + static_cast<std::ptrdiff_t>(n_), out);
       return;
     }
-    if (next == 0) {  // before the first sample
-      std::copy(z_.begin(), z_.begin() + static_cast<std::ptrdiff_t>(n_), out);
-      return;
-    }
-    std::array<double, kMax> c;
-    differentiator::taylor_coefficients(d, n_, c.data());
-    differentiator::taylor_shift(c.data(), z_.data(), out, n_);
+    differentiator::taylor_predict(clock_.since_last(t), z_.data(), out, n_);
   }
 
   void do_derivatives(double, ConstVec x, Inputs u, Vec dx) override {
-    const double e = x[0] - u[0][0];
-    const double s = e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0, a = std::abs(e);
+    std::array<double, kMax> c;
+    corrections(x[0] - u[0][0], c.data());
     for (std::size_t i = 0; i + 1 < n_; ++i)
-      dx[i] = -gain_[i] * std::pow(a, power_[i]) * s + x[i + 1];
-    dx[n_ - 1] = -gain_[n_ - 1] * s;
+      dx[i] = x[i + 1] - c[i];
+    dx[n_ - 1] = -c[n_ - 1];
   }
 
   void do_update(double t, ConstVec, Inputs u) override {
     if (!clock_.due(t)) return;           // between samples
     if (clock_.next() > 0) z_ = next_z_;  // z(t_j), computed at t_{j-1}
-    const double e = z_[0] - u[0][0];
-    const double s = e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0, a = std::abs(e);
+    std::array<double, kMax> c;
+    corrections(z_[0] - u[0][0], c.data());
     differentiator::taylor_shift(taylor_.data(), z_.data(), next_z_.data(),
                                  n_);  // the Taylor terms
     const double tau = clock_.period();
-    for (std::size_t i = 0; i < n_; ++i) {
-      const double correction = i + 1 < n_ ? gain_[i] * std::pow(a, power_[i]) * s : gain_[i] * s;
-      next_z_[i] -= tau * correction;
-    }
+    for (std::size_t i = 0; i < n_; ++i)
+      next_z_[i] -= tau * c[i];
     clock_.advance();
   }
 
  private:
+  /// The output injections of the error e = z_0 - v: c_i = gain_i |e|^power_i sign(e), the
+  /// last without the power (it is 0).
+  void corrections(double e, double* c) const {
+    const double s = e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0, a = std::abs(e);
+    for (std::size_t i = 0; i + 1 < n_; ++i)
+      c[i] = gain_[i] * std::pow(a, power_[i]) * s;
+    c[n_ - 1] = gain_[n_ - 1] * s;
+  }
+
   Params params_;
   std::size_t n_;
-  double L_;
   bool discrete_;
   double period_;
   std::array<double, kMax> gain_{}, power_{};  // lambda~_{k-i} L^((i+1)/n), (k-i)/n

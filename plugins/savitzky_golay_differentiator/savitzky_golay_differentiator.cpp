@@ -26,7 +26,7 @@ class SavitzkyGolay : public Block {
  public:
   explicit SavitzkyGolay(const Params& p)
       : params_(p),
-        order_(static_cast<std::size_t>(p.integer("order", 1, 8))),
+        order_(static_cast<std::size_t>(p.integer("order", 1, differentiator::kMaxEstimates))),
         degree_(static_cast<std::size_t>(p.integer("degree", 0, 16))),
         window_(static_cast<std::size_t>(p.integer("window", 1, 1 << 20))),
         period_(p.non_negative("period")) {
@@ -45,10 +45,10 @@ class SavitzkyGolay : public Block {
   void do_configure(const Configuration& c) override {
     const BuildInfo& b = *c.build;
     clock_.configure(params_, period_, b);
-    stride_ = clock_.stride();
+    const std::size_t stride = clock_.stride();
     // The samples a window spans, and the weights: charged to the run's budget first.
     // (a stage or a major step between samples reads up to stride - 1 samples behind the newest)
-    const double span = static_cast<double>((window_ - 1) * stride_ + stride_ + 2);
+    const double span = static_cast<double>((window_ - 1) * stride + stride + 2);
     const double bytes = 8.0 * (std::bit_ceil(static_cast<std::uint64_t>(span)) +
                                 static_cast<double>(order_ * window_));
     if (const std::string why = b.buffer_refusal(bytes); !why.empty())
@@ -63,7 +63,8 @@ class SavitzkyGolay : public Block {
 
   void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
     // The sample time at or before t (up to rounding), and its sample's index.
-    const auto s = clock_.last_at(t) * static_cast<std::int64_t>(stride_);
+    const std::size_t stride = clock_.stride();
+    const auto s = clock_.last_at(t) * static_cast<std::int64_t>(stride);
     const auto count = static_cast<std::int64_t>(history_.count());
     double* out = y[0].data();
     if (s < count && s == held_) {  // between samples: the estimates of the last one hold
@@ -72,7 +73,7 @@ class SavitzkyGolay : public Block {
     }
     // The newest sample is the input itself at the major step that takes it.
     const double newest = s >= count ? u[0][0] : *history_.sample(s);
-    const auto back = static_cast<std::int64_t>((window_ - 1) * stride_);
+    const auto back = static_cast<std::int64_t>((window_ - 1) * stride);
     if (s < back) {  // the window is not full yet: the newest sample, no derivatives
       std::fill(out, out + order_, 0.0);
       out[0] = newest;
@@ -81,7 +82,7 @@ class SavitzkyGolay : public Block {
         const double* k = &k_[r * window_];
         double sum = k[0] * newest;
         for (std::size_t i = 1; i < window_; ++i)
-          sum += k[i] * *history_.sample(s - static_cast<std::int64_t>(i * stride_));
+          sum += k[i] * *history_.sample(s - static_cast<std::int64_t>(i * stride));
         out[r] = sum;
       }
     }
@@ -123,7 +124,6 @@ class SavitzkyGolay : public Block {
   std::size_t order_, degree_, window_;
   double period_;
   differentiator::SampleClock clock_;
-  std::size_t stride_ = 1;
   InputHistory history_;    // v at every major step
   std::vector<double> k_;   // the weights
   std::int64_t held_ = -1;  // the sample whose estimates held_y_ are

@@ -11,6 +11,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <complex>
 #include <string>
@@ -112,6 +113,14 @@ inline void taylor_shift(const double* __restrict c, const double* __restrict u,
       s += c[j - i] * u[j];
     y[i] = s;
   }
+}
+
+/// The prediction of an integrator chain's state z (n <= kMaxOrder) a time D ahead:
+/// exp(D A) z, as the sampled estimators give it between their samples.
+inline void taylor_predict(double D, const double* z, double* out, std::size_t n) {
+  std::array<double, kMaxOrder> c;
+  taylor_coefficients(D, n, c.data());
+  taylor_shift(c.data(), z, out, n);
 }
 
 /// g(R) for a given k and shift D, evaluated without division: g_i = R^i sum_j a_ij R^(j-i),

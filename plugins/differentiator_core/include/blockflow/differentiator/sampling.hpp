@@ -13,6 +13,9 @@
 
 namespace blockflow::differentiator {
 
+/// The most estimates a sampled estimator gives (its `order`).
+inline constexpr int kMaxEstimates = 8;
+
 /// The parameter's declaration, for the registration.
 inline ParamSpec period_param() {
   return {"period", 0.0, "sample period, s, a whole multiple of dt (0: every dt)"};
@@ -46,6 +49,8 @@ class SampleClock {
   /// The next sample not taken yet, and whether t is its time (up to rounding).
   std::int64_t next() const { return next_; }
   bool due(double t) const { return t >= time(next_) - 1e-9 * h_; }
+  /// The time from the last sample taken to t.
+  double since_last(double t) const { return t - time(next_ - 1); }
   /// The next sample is taken.
   void advance() { ++next_; }
 
