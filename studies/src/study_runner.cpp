@@ -194,18 +194,16 @@ class EarlierRows {
     const auto it = std::lower_bound(index_.begin(), index_.end(), run,
                                      [](const At& a, std::size_t r) { return a.run < r; });
     if (it == index_.end() || it->run != run || it->offset == kTaken) return std::nullopt;
-    in_.seekg(static_cast<std::streamoff>(it->offset));
-    std::string line;
-    std::getline(in_, line);
-    in_.clear();
-    it->offset = kTaken;
-    return line + "\n";
+    return read_at(*it);
   }
   /// The rows of runs [first, last), each once.
   std::vector<std::string> take(std::size_t first, std::size_t last) {
     std::vector<std::string> rows;
-    for (std::size_t run = first; run < last; ++run)
-      if (auto row = take(run)) rows.push_back(std::move(*row));
+    auto it = std::lower_bound(index_.begin(), index_.end(), first,
+                               [](const At& a, std::size_t r) { return a.run < r; });
+    for (; it != index_.end() && it->run < last; ++it)
+      if (it->offset != kTaken && (it == index_.begin() || std::prev(it)->run != it->run))
+        rows.push_back(read_at(*it));  // the first row of each run
     return rows;
   }
 
@@ -215,6 +213,15 @@ class EarlierRows {
     std::uint64_t offset;
   };
   static constexpr std::uint64_t kTaken = ~std::uint64_t{0};
+  /// The row `at` points to (with its line break), taken: it is not handed out again.
+  std::string read_at(At& at) {
+    in_.seekg(static_cast<std::streamoff>(at.offset));
+    std::string line;
+    std::getline(in_, line);
+    in_.clear();
+    at.offset = kTaken;
+    return line + "\n";
+  }
   /// The run index that starts a row, or nullopt for a line that is no row.
   static std::optional<std::size_t> run_of(const std::string& line) {
     std::size_t run = 0;
@@ -487,11 +494,12 @@ class Execution {
     t0_ = t0;
     if (!worker_) {
       const fs::path partial = o_.out_dir / "runs.csv.partial";
-      if (o_.resume) earlier_.open(partial, csv_line(runner_.header()));
-      log_.emplace(partial, csv_line(runner_.header()));
+      const std::string header = csv_line(runner_.header());
+      if (o_.resume) earlier_.open(partial, header);
+      log_.emplace(partial, header);
       // runs.csv and summary.csv grow in run order as the runs before each are done, so that
       // what is held in memory does not grow with the number of runs.
-      sorted_.emplace(o_.out_dir / "runs.csv.sorted.partial", csv_line(runner_.header()), true);
+      sorted_.emplace(o_.out_dir / "runs.csv.sorted.partial", header, true);
       summary_.emplace(o_.out_dir / "summary.csv.partial", runner_.summary_header(), true);
     }
     const std::size_t cores = o_.jobs ? o_.jobs : std::thread::hardware_concurrency();
@@ -778,13 +786,19 @@ class Execution {
     if (++b.finished == b.plans.size()) batch_done_.notify_all();
   }
 
+  /// Under the lock: the next run of `b` to hand out; the batch leaves batches_ with its last.
+  std::size_t claim(Batch& b) {
+    const std::size_t i = b.next++;
+    if (b.next == b.plans.size()) std::erase(batches_, &b);
+    return i;
+  }
+
   /// Takes the next run of some batch and runs it; false when there is none to take.
   bool help() {
     std::unique_lock lock(mutex_);
     if (batches_.empty()) return false;
     Batch& b = *batches_.front();
-    const std::size_t i = b.next++;
-    if (b.next == b.plans.size()) batches_.pop_front();
+    const std::size_t i = claim(b);
     lock.unlock();
     run_of_batch(b, i);
     return true;
@@ -799,8 +813,7 @@ class Execution {
     batch_work_.notify_all();
     std::unique_lock lock(mutex_);
     while (b.next < b.plans.size()) {
-      const std::size_t i = b.next++;
-      if (b.next == b.plans.size()) std::erase(batches_, &b);
+      const std::size_t i = claim(b);
       lock.unlock();
       run_of_batch(b, i);
       lock.lock();
