@@ -45,7 +45,7 @@ void run_overhead() {
     auto d = Diagram::build(s.run_graph(), registry(), {.output_dir = scratch_dir()});
     run_loop(state, *d);
   })->Unit(benchmark::kMillisecond);
-  const std::size_t many = options().smoke ? 4 : 64;
+  const std::size_t many = runs_of_many();
   const double steps = t_end() / 0.001;
   add_row({.name = "study/paper run, prebuilt diagram", .work = steps, .unit = "ns/step"});
   for (const std::size_t runs : {many, std::size_t{1}}) {

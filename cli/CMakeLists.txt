@@ -9,7 +9,7 @@ target_link_libraries(blockflow_cli_commands PUBLIC blockflow::runtime blockflow
                       PRIVATE blockflow_warnings)
 
 add_executable(blockflow main.cpp)
-target_link_libraries(blockflow PRIVATE blockflow_cli_commands blockflow::blocks CLI11::CLI11
+target_link_libraries(blockflow PRIVATE blockflow_cli_commands CLI11::CLI11
                       blockflow_warnings)
 target_compile_definitions(blockflow PRIVATE BLOCKFLOW_VERSION="${PROJECT_VERSION}")
 install(TARGETS blockflow RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -20,8 +20,7 @@ pybind11_add_module(blockflow_python MODULE src/module.cpp)
 set_target_properties(blockflow_python PROPERTIES
   OUTPUT_NAME _core
   LIBRARY_OUTPUT_DIRECTORY ${BLOCKFLOW_PYTHON_DIR})
-target_link_libraries(blockflow_python PRIVATE blockflow_cli_commands blockflow::blocks
-                      blockflow::studies blockflow_warnings)
+target_link_libraries(blockflow_python PRIVATE blockflow_cli_commands blockflow_warnings)
 target_compile_definitions(blockflow_python PRIVATE BLOCKFLOW_VERSION="${PROJECT_VERSION}")
 
 # The package's Python files beside the module, in the build tree as they will be installed.
@@ -34,7 +33,7 @@ endforeach()
 # (lib/python3.11/dist-packages on Debian, lib/python3.11/site-packages elsewhere).
 execute_process(
   COMMAND ${Python_EXECUTABLE} -c
-          "import sysconfig,re; p=sysconfig.get_path('platlib'); print(p[p.rindex('/lib/')+1:])"
+          "import sysconfig; p=sysconfig.get_path('platlib'); print(p[p.rindex('/lib/')+1:])"
   OUTPUT_VARIABLE BLOCKFLOW_PYTHON_PLATLIB OUTPUT_STRIP_TRAILING_WHITESPACE)
 set(BLOCKFLOW_PYTHON_INSTALL_DIR ${BLOCKFLOW_PYTHON_PLATLIB} CACHE STRING
     "where `cmake --install` puts the blockflow Python package, relative to the prefix")
