@@ -94,10 +94,9 @@ class PaperSystem final : public OdeSystem {
  public:
   explicit PaperSystem(Diagram& d)
       : src_(d.block("source")), delay_(d.block("delay")), diff_(d.block("diff")) {
-    const std::size_t n = d.num_states();
-    y_diff_.assign(n, 0.0);
     const std::size_t ports = diff_.output_ports().size();
-    const std::size_t w = n / ports;
+    const std::size_t w = d.num_states();  // every port of the differentiators: order wide
+    y_diff_.assign(ports * w, 0.0);
     for (std::size_t p = 0; p < ports; ++p)
       diff_out_.emplace_back(y_diff_.data() + p * w, w);
   }

@@ -3,8 +3,9 @@
 //   - the measurement v(t) = sin t, sampled at every major step into a ring buffer,
 //   - v(t - Delta) by 4-point Lagrange (cubic) interpolation of that buffer, exactly as
 //     transport_delay does it (same stencil choice and arithmetic, so the results agree),
-//   - the high-gain chain (eq. 20) and, for the two-step differentiator, the shifted chain (eq. 21)
-//     with R(t) = R0 t^p up to t_max (eq. 16), gains recomputed only when R changes,
+//   - the high-gain chain (eq. 20) with R(t) = R0 t^p up to t_max (eq. 16), gains recomputed
+//     only when R changes, and for the two-step differentiator its stage 2 at every step as the
+//     block computes it, exp(Delta A) x_1 (eq. 4's exact solution),
 //   - the classic RK4 step as odeint's runge_kutta4_classic computes it (the same coefficients
 //     and summation order), from grid point to grid point (t_k = k dt, step t_{k+1} - t_k) as
 //     the runtime steps.
@@ -30,7 +31,8 @@ struct FusedSetup {
 template <int N, bool TwoStep>
 class FusedPaper {
  public:
-  static constexpr int S = TwoStep ? 2 * N : N;  // states
+  static constexpr int S = N;                      // states
+  static constexpr int Out = TwoStep ? 2 * N : N;  // stage 1 (and stage 2)
 
   explicit FusedPaper(const FusedSetup& s) : s_(s) {
     // k = binomial coefficients of (s + 1)^n, the differentiators' default.
@@ -41,16 +43,21 @@ class FusedPaper {
       k[static_cast<std::size_t>(i - 1)] = c;
     }
     shifted(k, 0.0, a1_);
-    shifted(k, s.delay, a2_);
+    double term = 1;  // Delta^m / m!
+    for (int m = 0; m < N; ++m) {
+      c_[m] = term;
+      term *= s.delay / static_cast<double>(m + 1);
+    }
     inv_dt_ = 1.0 / s.dt;
     const double need = std::ceil(s.delay * inv_dt_) + 4;
     mask_ = std::bit_ceil(static_cast<std::uint64_t>(need)) - 1;
     hist_.assign(mask_ + 1, 0.0);
   }
 
-  /// Runs from t = 0 over all steps; returns the final state.
-  std::array<double, S> run() {
+  /// Runs from t = 0 over all steps; returns the final estimates (stage 1, then stage 2).
+  std::array<double, Out> run() {
     std::array<double, S> x{}, k1, k2, k3, k4, xt;
+    std::array<double, Out> y{};
     count_ = 0;
     R_ = std::nan("");
     hist_[0] = std::sin(0.0);
@@ -74,8 +81,16 @@ class FusedPaper {
         x[i] = x[i] + c1 * k1[i] + c2 * k2[i] + c2 * k3[i] + c1 * k4[i];
       hist_[count_ & mask_] = std::sin(t1);
       ++count_;
+      std::copy(x.begin(), x.end(), y.begin());
+      if constexpr (TwoStep)
+        for (int i = 0; i < N; ++i) {
+          double sum = 0;
+          for (int j = N; j-- > i;)
+            sum += c_[j - i] * x[j];
+          y[N + i] = sum;
+        }
     }
-    return x;
+    return y;
   }
 
  private:
@@ -130,23 +145,18 @@ class FusedPaper {
         !s_.scheduled || t > s_.t_max ? s_.R0 : s_.R0 * std::pow(std::max(t, 0.0), s_.p);
     if (R != R_) {
       gains(a1_, R, g_.data());
-      if constexpr (TwoStep) gains(a2_, R, g_.data() + N);
       R_ = R;
     }
     const double e = delayed(t) - x[0];
     for (int i = 0; i + 1 < N; ++i)
       dx[i] = x[i + 1] + g_[i] * e;
     dx[N - 1] = g_[N - 1] * e;
-    if constexpr (TwoStep) {
-      for (int i = 0; i + 1 < N; ++i)
-        dx[N + i] = x[N + i + 1] + g_[N + i] * e;
-      dx[2 * N - 1] = g_[2 * N - 1] * e;
-    }
   }
 
   FusedSetup s_;
-  Coeff a1_{}, a2_{};
-  std::array<double, 2 * N> g_{};
+  Coeff a1_{};
+  std::array<double, N> c_{};  // Delta^m / m!
+  std::array<double, N> g_{};
   double R_ = 0, inv_dt_ = 0;
   std::uint64_t mask_ = 0, count_ = 0;
   std::vector<double> hist_;

@@ -185,6 +185,51 @@ INSTANTIATE_TEST_SUITE_P(OrdersDelaysFrequencies, SteadyState, testing::ValuesIn
                                   std::to_string(static_cast<int>(c.omega * 10));
                          });
 
+/// Order n, R = 10 omega, delta 0.1, to t_end >= t_long: the two-step stage 2's phasors over its
+/// last two periods against the closed form, to the tolerance of MatchesTheTransferFunctions.
+/// The exact relation x_2 = exp(D A) x_1 has an undamped difference (A nilpotent): integrated as
+/// written, the rounding of 10^6 steps grows in it as t^(n-1) and takes the estimates far from
+/// the closed form at high orders, where the steady-state errors are smallest.
+void expect_long_run_steady_state(int n, double t_long, const std::string& stage2) {
+  const double omega = 1, R = 10 * omega, delta = 0.1;
+  const double period = 2 * std::numbers::pi / omega, dt = 0.005 / R;
+  const double t_end = std::ceil(t_long / dt) * dt;
+  const std::vector<double> k = differentiator::binomial_gains(n);
+  const std::vector<double> l = ShiftedGains(k, 0.0).evaluate(R);
+  const std::vector<double> c = ShiftedGains(k, delta).evaluate(R);
+  const cplx s(0, omega), lag = std::exp(-s * delta);
+  json g = sine_into("two_step_differentiator",
+                     {{"order", n}, {"R", R}, {"delta", delta}, {"stage2", stage2}}, delta, omega,
+                     t_end, dt);
+  g["blocks"]["sink"]["params"]["every"] = 20;
+  auto d = build(g, {}, with_plugins());
+  d->run();
+  const Recording& rec = d->recording("sink");
+  EXPECT_GE(rec.rows() * 20, 1'000'000u);
+  for (int i = 0; i < n; ++i) {
+    const cplx want = chain_response(c, l, static_cast<std::size_t>(i), s) * lag;
+    const cplx got = fit_phasor(rec, static_cast<std::size_t>(i) + 1, omega, t_end - 2 * period);
+    EXPECT_LT(std::abs(got - want), 1e-5 * std::max(1.0, std::abs(want)))
+        << "x" << i + 1 << ",2 at t = " << t_end << ": got " << got << ", closed form " << want;
+  }
+}
+
+TEST(SteadyState, TwoStepStageTwoDoesNotDriftOverMillionsOfSteps) {
+  for (int n = 2; n <= 8; ++n) {
+    SCOPED_TRACE("order " + std::to_string(n));
+    expect_long_run_steady_state(n, 500, "shift");
+  }
+}
+
+TEST(SteadyState, TwoStepStageTwoIntegratedAsWrittenAgreesWhereItsDriftIsSmall) {
+  // The paper's literal eq. (4), kept for studying it: at low orders its t^(n-1) drift stays
+  // below the tolerance over the same long run.
+  for (int n = 2; n <= 3; ++n) {
+    SCOPED_TRACE("order " + std::to_string(n));
+    expect_long_run_steady_state(n, 500, "integrate");
+  }
+}
+
 TEST(SteadyState, TwoStepBeatsHighGainAtThePresentAndImprovesWithOrder) {
   // Theorem 1: x_{i,2} - v^(i-1)(t) = o(Delta^(n-i+1)) as eps -> 0. Closed-form check of the
   // claim itself: for Delta < 1 the present-time error of x_{1,2} shrinks as n grows.
@@ -256,6 +301,26 @@ TEST(Invariants, StageTwoDependsOnDeltaPlusDeltaGOnly) {
   for (std::size_t row = 0; row < ra.rows(); ++row)
     for (std::size_t i = 0; i < 4; ++i)
       ASSERT_NEAR(ra.at(row, 9 + i), rb.at(row, 9 + i), 1e-9 * (1 + std::abs(rb.at(row, 9 + i))));
+}
+
+TEST(Invariants, TwoStepStageTwoIsTheShiftOfStageOneWhetherComputedOrIntegrated) {
+  // Both ways of computing eq. (4) from rest agree to rounding over a short scheduled run, and
+  // the shift adds no states.
+  json p = {{"order", 4}, {"R", {{"R0", 50}, {"p", 3}, {"t_max", 1}}}, {"delta", 0.4}};
+  json q = p;
+  q["stage2"] = "integrate";
+  auto a = build(both_blocks(p), {}, with_plugins());
+  auto b = build(both_blocks(q), {}, with_plugins());
+  a->run();
+  b->run();
+  const Recording &ra = a->recording("sink"), &rb = b->recording("sink");
+  ASSERT_EQ(ra.rows(), rb.rows());
+  for (std::size_t row = 0; row < ra.rows(); ++row)
+    for (std::size_t i = 0; i < 4; ++i) {
+      ASSERT_EQ(ra.at(row, 5 + i), rb.at(row, 5 + i)) << row;  // stage 1: the same states
+      ASSERT_NEAR(ra.at(row, 9 + i), rb.at(row, 9 + i), 1e-9 * (1 + std::abs(rb.at(row, 9 + i))))
+          << row;
+    }
 }
 
 TEST(Invariants, HighGainTracksAPolynomialOfDegreeBelowNExactly) {

@@ -4,12 +4,21 @@
 // with Delta_g > 0, v^(i-1)(t + Delta_g): a lead that a following filter of delay Delta_g (the
 // "high-order integral chain" of Remark 2) takes back.
 //
+// Stage 2 is computed, by default, as what eq. (4) makes it: with z = x_2 - exp(D A) x_1,
+// eqs. (3)-(4) give dz/dt = A z (the gains g(D) = exp(D A) g(0), and exp(D A) commutes with the
+// chain A), so from z(0) = 0 stage 2 is exactly exp(D A) x_1, the Taylor shift of stage 1, at
+// every t, the schedule R(t) included. Integrating eq. (4) as written (stage2: "integrate") adds
+// n states whose difference z has no damping at all: A is nilpotent, so the rounding each step
+// leaves in z grows as a polynomial of degree n - 1 in t (at n = 6, R = 100, t = 200 it is 1e-2
+// in v, 1e6 times the steady-state error).
+//
 // delta_g is one of
 //   a number                                  Delta_g itself, s;
 //   {"group_delay_of": "<id>" | ["<id>", ...]} the sum of those blocks' Block::group_delay()
 //                                             (linear filters such as lowpass: m*tau);
 //   {"tune": {"omega": w, "filter": ..., ...}} chosen at build time, see tune_delta_g().
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
 #include <vector>
@@ -28,15 +37,16 @@ class TwoStepDifferentiator : public Block {
   explicit TwoStepDifferentiator(const Params& p)
       : params_(p), cfg_(parse_chain(p)), delta_(p.positive("delta")) {
     n_ = static_cast<std::size_t>(cfg_.order);
+    integrate_ = p.choice("stage2", {"shift", "integrate"}) == "integrate";
     parse_delta_g(p.raw("delta_g"));
     stage1_ = ShiftedGains(cfg_.k, 0.0);  // eq. (3) / (17)
     if (mode_ == Mode::kNumber) set_delta_g(delta_g_, "delta_g");
     g_.assign(2 * n_, 0.0);
     set_output_width(0, cfg_.order);  // stage1
     set_output_width(1, cfg_.order);  // stage2
-    declare_states(2 * n_);
-    declare_output_states(0, 0);   // stage1 = x_{.,1}
-    declare_output_states(1, n_);  // stage2 = x_{.,2}
+    declare_states(integrate_ ? 2 * n_ : n_);
+    declare_output_states(0, 0);                   // stage1 = x_{.,1}
+    if (integrate_) declare_output_states(1, n_);  // stage2 = x_{.,2}, eq. (4) integrated
   }
 
   std::vector<std::complex<double>> eigenvalues() const override { return chain_eigenvalues(cfg_); }
@@ -79,11 +89,18 @@ class TwoStepDifferentiator : public Block {
       set_delta_g(dg, "delta_g/tune");
     }
   }
-  void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
-    std::copy(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(n_), y[0].begin());
-    std::copy(x.begin() + static_cast<std::ptrdiff_t>(n_), x.end(), y[1].begin());
+  /// Stage 1 is its states; stage 2 is its own states (integrate) or exp(D A) x_{.,1}, eq. (4)'s
+  /// exact solution from rest (shift).
+  template <class Size>
+  void stage_outputs(ConstVec x, Outputs y, Size n) const {
+    std::copy_n(x.data(), n_, y[0].data());
+    if (integrate_)
+      std::copy_n(x.data() + n_, n_, y[1].data());
+    else
+      taylor_shift(shift_.data(), x.data(), y[1].data(), n);
   }
-  /// The derivatives of both stages for order N = n.
+  void do_outputs(double, ConstVec x, Inputs, Outputs y) override { stage_outputs(x, y, n_); }
+  /// The derivatives of stage 1 (and of stage 2 when it is integrated) for order N = n.
   template <class Size>
   void chain_step(double t, ConstVec x, Inputs u, Vec dx, Size n) {
     // Once R is R0 for good, its gains are in g_: the common case tests that and calls nothing
@@ -107,7 +124,7 @@ class TwoStepDifferentiator : public Block {
   void stages(const double* x, double u, double* dx, Size n) const {
     const double e = u - x[0];                  // v(t - Delta) - x_{1,1}: drives both stages
     chain_derivatives(x, g_.data(), e, dx, n);  // eq. (17)
-    chain_derivatives(x + n, g_.data() + n, e, dx + n, n);  // eq. (18)
+    if (integrate_) chain_derivatives(x + n, g_.data() + n, e, dx + n, n);  // eq. (18)
   }
 
   enum class Mode { kNumber, kGroupDelay, kTune };
@@ -177,6 +194,7 @@ class TwoStepDifferentiator : public Block {
                               " (delta_g = " + Params::show(dg) + ")");
     delta_g_ = dg;
     stage2_ = ShiftedGains(cfg_.k, delta_ + delta_g_);  // eq. (4) / (18): D = Delta + Delta_g
+    taylor_coefficients(delta_ + delta_g_, n_, shift_.data());  // exp(D A)
     // Stage 2's gains are stage 1's plus terms in D >= 0: stage 1 first, for the message.
     check_gains_finite(params_, stage1_, cfg_.R);
     check_gains_finite(params_, stage2_, cfg_.R, delta_ + delta_g_,
@@ -257,6 +275,8 @@ class TwoStepDifferentiator : public Block {
   cplx filter_ = 1.0;
   double filter_delay_ = 0;
   std::size_t n_ = 0;
+  bool integrate_ = false;                 // stage 2 as eq. (4)'s own states, not exp(D A) x_{.,1}
+  std::array<double, kMaxOrder> shift_{};  // D^m / m!: exp(D A)
   ShiftedGains stage1_, stage2_;
   std::vector<double> g_;  // stage-1 gains, then stage-2 gains
   double R_ = std::nan("");
@@ -269,6 +289,9 @@ class TwoStepOfOrder : public TwoStepDifferentiator {
   using TwoStepDifferentiator::TwoStepDifferentiator;
 
  protected:
+  void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
+    this->stage_outputs(x, y, Order<N>{});
+  }
   void do_derivatives(double t, ConstVec x, Inputs u, Vec dx) override {
     this->chain_step(t, x, u, dx, Order<N>{});
   }
@@ -287,6 +310,13 @@ void register_blocks(Registry& r) {
        "from the transfer functions; optional \"element\": i compares x_{i+1,2} with v^(i) "
        "(error |F X_{i+1,2}/V - (jw)^i|), \"range\": [lo, hi] the search interval (default "
        "[-delta, delta + 4|tau_F| + 2pi/w]); the chosen value is reported in the run summary"});
+  params.push_back(
+      {"stage2", "shift",
+       "how stage 2 is computed: \"shift\" (default), x_2 = exp(D A) x_1 = sum_j D^(j-i)/(j-i)! "
+       "x_{j,1}, D = delta + delta_g: the exact solution of eq. (4) from rest, n states, free of "
+       "drift; \"integrate\", eq. (4) integrated as written, 2n states, whose difference from "
+       "the shift has no damping (A is nilpotent): the rounding of each step grows in it as "
+       "t^(n-1), visibly over long runs at high orders"});
   r.add({.name = "two_step_differentiator",
          .doc = "Two-step differentiator, eqs. (3)-(4) and (17)-(18): estimates the present "
                 "v, v', ... from the delayed measurement v(t - Delta); Delta_g compensates the "
