@@ -4,10 +4,12 @@
 #include <fcntl.h>
 #include <sys/file.h>
 #include <sys/resource.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <chrono>
 #include <ctime>
+#include <fstream>
 #include <random>
 #include <string>
 #include <vector>
@@ -376,6 +378,37 @@ TEST(OutputFolder, ALinkAtOutGraphNameIsRefusedUnlessAllowed) {
   r = run_command(in_tree + BLOCKFLOW_EXE + " run g.json --allow-outside-paths --quiet");
   EXPECT_EQ(r.status, 0) << r.err;
   EXPECT_TRUE(std::filesystem::exists(elsewhere / "s.csv"));
+}
+
+// ---- A graph or study file that is not a regular file, or is too large, is refused at once -----
+
+TEST(Documents, AFifoADeviceAndAHugeFileAreRefusedNotReadOrWaitedFor) {
+  TempDir dir;
+  const auto fifo = dir / "g.json";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  // A sparse file one byte over the limit: refused from its size, never read.
+  const auto huge = dir / "huge.json";
+  { std::ofstream(huge) << ' '; }
+  std::filesystem::resize_file(huge, kMaxDocumentBytes + 1);
+  for (const std::string command : {"validate", "run", "dot", "study"}) {
+    SCOPED_TRACE(command);
+    auto r = run_cli(command + " " + quoted(fifo));
+    expect_one_line_refusal(r, "is not a regular file");
+    r = run_cli(command + " /dev/zero");
+    expect_one_line_refusal(r, "/dev/zero: is not a regular file");
+    r = run_cli(command + " " + quoted(huge));
+    expect_one_line_refusal(r, "larger than 64 MiB");
+    r = run_cli(command + " " + quoted(dir.path()));
+    expect_one_line_refusal(r, "is a directory");
+  }
+}
+
+TEST(Documents, AFileAtTheLimitIsRead) {
+  TempDir dir;
+  std::string text = small_graph().dump();
+  text.resize(static_cast<std::size_t>(kMaxDocumentBytes), ' ');  // JSON ends in spaces
+  write_file(dir / "g.json", text);
+  EXPECT_EQ(read_document(dir / "g.json", "graph"), text);
 }
 
 }  // namespace

@@ -1,5 +1,11 @@
 // Reading graph files and applying --set overrides. Semantic checks live in the builder.
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <cerrno>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 
@@ -208,14 +214,57 @@ GraphSpec parse_graph(const std::string& text, const std::string& file) {
 
 std::string read_document(const std::filesystem::path& path, const std::string& kind) {
   if (path.empty()) throw GraphError("", "", "the " + kind + " file's name is empty");
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec))
-    throw GraphError(path.string(), "", "is a directory, expected a " + kind + " file");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw GraphError(path.string(), "", "cannot open the " + kind + " file");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
+  const std::string file = path.string();
+  // Non-blocking, so that a FIFO is refused, not waited for; the type and size from the open
+  // file itself, so that nothing can be swapped in between the check and the read.
+  const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (fd < 0) {
+    const int err = errno;
+    throw GraphError(file, "", "cannot open the " + kind + " file: " + std::strerror(err));
+  }
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } closer{fd};
+  struct stat st {};
+  if (::fstat(fd, &st) != 0) {
+    const int err = errno;
+    throw GraphError(file, "", "cannot read the " + kind + " file: " + std::strerror(err));
+  }
+  if (S_ISDIR(st.st_mode))
+    throw GraphError(file, "", "is a directory, expected a " + kind + " file");
+  if (!S_ISREG(st.st_mode))
+    throw GraphError(
+        file, "",
+        "is not a regular file (a FIFO, a device or a socket), expected a " + kind + " file");
+  const auto too_large = [&] {
+    return GraphError(file, "",
+                      "the " + kind + " file is larger than " +
+                          std::to_string(kMaxDocumentBytes >> 20) + " MiB, the most a " + kind +
+                          " file may hold");
+  };
+  if (static_cast<std::uintmax_t>(st.st_size) > kMaxDocumentBytes) throw too_large();
+  // Read to the end, whatever the size said: a file that grows past the limit meanwhile is
+  // refused too.
+  std::string text(static_cast<std::size_t>(st.st_size), '\0');
+  std::size_t got = 0;
+  for (;;) {
+    if (got == text.size()) {
+      if (text.size() > kMaxDocumentBytes) throw too_large();
+      text.resize(std::min<std::size_t>(std::max<std::size_t>(2 * text.size(), 4096),
+                                        kMaxDocumentBytes + 1));
+    }
+    const ssize_t n = ::read(fd, text.data() + got, text.size() - got);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const int err = errno;
+      throw GraphError(file, "", "cannot read the " + kind + " file: " + std::strerror(err));
+    }
+    if (n == 0) break;
+    got += static_cast<std::size_t>(n);
+  }
+  text.resize(got);
+  return text;
 }
 
 GraphSpec load_graph(const std::filesystem::path& path) {

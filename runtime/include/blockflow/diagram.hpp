@@ -11,6 +11,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdint>
 #include <filesystem>
 #include <functional>
 #include <memory>
@@ -34,8 +35,12 @@ struct GraphSpec {
 
 /// Parses a graph file. @throws GraphError (with line and column for malformed JSON).
 GraphSpec load_graph(const std::filesystem::path& path);
+/// The most a graph or study file may hold: 64 MiB (a graph of 10 000 blocks is about 2 MiB).
+inline constexpr std::uintmax_t kMaxDocumentBytes = std::uintmax_t{64} << 20;
 /// The text of a document the user names (a graph or study file; `kind` says which, for the
-/// errors). @throws GraphError for an empty name, a directory or a file that cannot be read.
+/// errors): a regular file of at most kMaxDocumentBytes, read without waiting (a FIFO or a
+/// device is refused, not read). @throws GraphError for an empty name, a directory, a file that
+/// is not regular, too large, or cannot be read.
 std::string read_document(const std::filesystem::path& path, const std::string& kind);
 /// Parses graph text; `file` names it in errors.
 GraphSpec parse_graph(const std::string& text, const std::string& file);
