@@ -99,5 +99,31 @@ TEST(JsonSummary, ReportsFailuresAsJsonToo) {
   EXPECT_THAT(r.err, testing::HasSubstr("/simulation")) << "stderr keeps the one-line error";
 }
 
+TEST(Reports, MetricsJsonHoldsEveryReportingBlockAndGoesWithTheLastOne) {
+  // docs/graph-format.md: metrics.json is every report (a Kalman filter's gain without any
+  // metrics block), and a completed run with no block that reports removes an earlier one.
+  TempDir dir;
+  const json kalman = graph(
+      {{"t_end", 0.1}, {"dt", 0.001}},
+      {{"src", {{"type", "sine"}}},
+       {"diff",
+        {{"type", "kalman_differentiator"}, {"params", {{"order", 2}, {"q", 1}, {"r", 1e-4}}}}},
+       {"sink", {{"type", "memory_sink"}}}},
+      json::array({{{"from", "src.y"}, {"to", "diff.u"}}, {{"from", "diff.x"}, {"to", "sink.u"}}}));
+  write_file(dir / "k.json", kalman.dump());
+  auto r = run_cli("run " + (dir / "k.json").string() + " --quiet --out " + (dir / "o").string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  const json m = json::parse(read_file(dir / "o" / "metrics.json"));
+  EXPECT_EQ(m["diff"]["type"], "kalman_differentiator");
+  EXPECT_EQ(m["diff"]["gain"].size(), 2u);
+  json plain = kalman;
+  plain["blocks"].erase("diff");
+  plain["connections"] = json::array({{{"from", "src.y"}, {"to", "sink.u"}}});
+  write_file(dir / "p.json", plain.dump());
+  r = run_cli("run " + (dir / "p.json").string() + " --quiet --out " + (dir / "o").string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "o" / "metrics.json"));
+}
+
 }  // namespace
 }  // namespace blockflow::test
