@@ -171,8 +171,13 @@ std::uint64_t StudySpec::run_seed(std::size_t run, std::size_t k) const {
   return mix(mix(mix(seed) ^ run) ^ k) >> 11;
 }
 
-StudySpec parse_study(const std::string& text, const std::string& file, const Registry& registry) {
+StudySpec parse_study(const std::string& text, const std::string& file, const Registry& registry,
+                      const std::atomic<bool>* stop) {
   const Reader r(file);
+  // Each build of the check below takes a while; an axis of many values, many of them.
+  auto poll = [stop] {
+    if (stop && stop->load(std::memory_order_relaxed)) throw CheckInterrupted();
+  };
   StudySpec s;
   s.file = file;
   const std::filesystem::path path(file);
@@ -359,6 +364,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
       apply(first, a.keys[k], a.values[0][k], registry, file, value_pointer(a, k, 0));
   for (const Axis& a : s.axes)
     for (std::size_t i = 0; i < a.size(); ++i) {
+      poll();
       GraphSpec g = first;
       for (std::size_t k = 0; k < a.keys.size(); ++k)
         apply(g, a.keys[k], a.values[i][k], registry, file, value_pointer(a, k, i));
@@ -369,6 +375,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
     Minimize& z = *s.minimize;
     const std::string at = "/minimize/over/" + token(z.key);
     for (std::size_t b = 0; b < 2; ++b) {
+      poll();
       GraphSpec g = first;
       const double v = b ? z.hi : z.lo;
       apply(g, z.key, json(v), registry, file, at + "/" + std::to_string(b));
@@ -457,6 +464,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
     }
   }
   for (std::size_t k = 0; k < s.seeds.size(); ++k) {
+    poll();
     GraphSpec g = s.graph;
     const std::string at = "/seeds/" + std::to_string(k);
     apply(g, s.seeds[k], json(s.run_seed(0, k)), registry, file, at);
@@ -465,8 +473,9 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
   return s;
 }
 
-StudySpec load_study(const std::filesystem::path& path, const Registry& registry) {
-  return parse_study(read_document(path, "study"), path.string(), registry);
+StudySpec load_study(const std::filesystem::path& path, const Registry& registry,
+                     const std::atomic<bool>* stop) {
+  return parse_study(read_document(path, "study"), path.string(), registry, stop);
 }
 
 }  // namespace blockflow::study

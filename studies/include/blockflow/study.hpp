@@ -18,6 +18,7 @@
 #include <functional>
 #include <memory>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <utility>
 #include <vector>
@@ -100,13 +101,24 @@ struct StudySpec {
   std::uint64_t run_seed(std::size_t run, std::size_t k) const;
 };
 
+/// What parse_study throws when its `stop` flag is set during the check: nothing is wrong with
+/// the study, the caller asked to stop (Ctrl-C).
+class CheckInterrupted : public std::runtime_error {
+ public:
+  CheckInterrupted() : std::runtime_error("the study's check was interrupted") {}
+};
+
 /// Reads and checks a study file: its shape, and every key and value against the graph (each
-/// value of each axis is built into the graph once), before any run.
+/// value of each axis is built into the graph once), before any run. `stop`, when given, is
+/// polled before each build of the check.
 /// @throws GraphError naming the study file and the JSON pointer of what is wrong.
-StudySpec load_study(const std::filesystem::path& path, const Registry& registry);
+/// @throws CheckInterrupted once `*stop` is true.
+StudySpec load_study(const std::filesystem::path& path, const Registry& registry,
+                     const std::atomic<bool>* stop = nullptr);
 /// The same from the study's text; `file` names it and relative graph paths resolve against
 /// its folder.
-StudySpec parse_study(const std::string& text, const std::string& file, const Registry& registry);
+StudySpec parse_study(const std::string& text, const std::string& file, const Registry& registry,
+                      const std::atomic<bool>* stop = nullptr);
 
 /// Calls f(column, value) for every statistic of a metrics block's report (Block::summary(),
 /// a RunSummary report): column "<id>.<estimate column>.<statistic>", as runs.csv names it.
