@@ -7,6 +7,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <algorithm>
 #include <array>
 #include <atomic>
 #include <chrono>
@@ -36,10 +37,14 @@ namespace {
 
 // ---- JSON <-> Python, through the json module (exact for every double) -----------------------
 
-json to_json(const py::handle& value) {
+/// A value as JSON text, for the engine to parse as it parses a graph file or a --set value (its
+/// errors are then the CLI's: a number beyond a double, too deep a nesting). The package has
+/// checked the value (python/blockflow/__init__.py: _check_json).
+std::string json_text(const py::handle& value) {
   // allow_nan=False: a NaN is no JSON value, and the graph format has none.
-  const py::object text = py::module_::import("json").attr("dumps")(value, "allow_nan"_a = false);
-  return json::parse(text.cast<std::string>());
+  return py::module_::import("json")
+      .attr("dumps")(value, "allow_nan"_a = false)
+      .cast<std::string>();
 }
 
 py::object from_json(const json& value) {
@@ -52,6 +57,15 @@ py::object from_json(const json& value) {
 py::str text(const std::string& s) {
   return py::reinterpret_steal<py::str>(
       PyUnicode_DecodeUTF8(s.data(), static_cast<py::ssize_t>(s.size()), "replace"));
+}
+
+/// A path for Python, as os.fsdecode gives it: os.fsencode gives back its very bytes.
+py::str path_text(const fs::path& p) {
+  const std::string& s = p.native();
+  const auto r = py::reinterpret_steal<py::str>(
+      PyUnicode_DecodeFSDefaultAndSize(s.data(), static_cast<py::ssize_t>(s.size())));
+  if (!r) throw py::error_already_set();
+  return r;
 }
 
 [[noreturn]] void raise(const char* type, const py::tuple& args) {
@@ -144,23 +158,24 @@ void hand_interrupt_to_python() {
 
 // ---- The registry: built-in blocks and plugins, once per plugin path --------------------------
 
+/// A path argument: bytes (os.fsencode's, which the package gives: every byte of the name, as
+/// the OS has it), a str or an os.PathLike.
+fs::path to_path(const py::handle& p) {
+  return fs::path(py::module_::import("os").attr("fsencode")(p).cast<std::string>());
+}
+
+/// plugin_path: None or a list of folders (the package makes one folder a list of one).
 std::vector<fs::path> plugin_dirs(const py::object& plugin_path) {
   std::vector<fs::path> dirs;
   if (plugin_path.is_none()) return dirs;
-  const py::module_ os = py::module_::import("os");
-  auto add = [&](const py::handle& p) {
-    const fs::path dir = os.attr("fspath")(p).cast<std::string>();
+  for (const py::handle p : plugin_path.cast<py::list>()) {
+    const fs::path dir = to_path(p);
     if (std::error_code ec; !fs::is_directory(dir, ec))
       throw GraphError("", "",
                        "plugin_path " + dir.string() + ": " +
                            (fs::exists(dir, ec) ? "not a folder" : "no such folder"));
     dirs.push_back(dir);
-  };
-  if (py::isinstance<py::str>(plugin_path) || py::hasattr(plugin_path, "__fspath__"))
-    add(plugin_path);
-  else
-    for (const py::handle p : plugin_path)
-      add(p);
+  }
   return dirs;
 }
 
@@ -185,14 +200,14 @@ GraphSpec graph_spec(const py::object& graph, const py::object& set, const py::o
                      const Registry& reg) {
   GraphSpec spec;
   if (py::isinstance<py::dict>(graph))
-    spec = parse_graph(to_json(graph).dump(), "<dict>");
+    spec = parse_graph(json_text(graph), "<dict>");
   else
-    spec = load_graph(py::module_::import("os").attr("fspath")(graph).cast<std::string>());
+    spec = load_graph(to_path(graph));
+  // The package has checked that every key is a str without '=' and every value JSON.
   if (!set.is_none())
     for (const auto& [key, value] : set.cast<py::dict>())
-      apply_override(spec, key.cast<std::string>() + "=" + to_json(value).dump(), &reg);
-  if (!solver.is_none())
-    apply_override(spec, "simulation.solver=" + json(solver.cast<std::string>()).dump(), &reg);
+      apply_override(spec, key.cast<std::string>() + "=" + json_text(value), &reg);
+  if (!solver.is_none()) apply_override(spec, "simulation.solver=" + json_text(solver), &reg);
   return spec;
 }
 
@@ -235,10 +250,31 @@ BuildOptions build_options(const GraphSpec& spec, const std::optional<fs::path>&
   return {.output_dir = default_out(spec), .reserved_outputs = cli::run_reserved_outputs()};
 }
 
-/// A path argument (str or os.PathLike), or nullopt for None.
+/// A path argument, or nullopt for None.
 std::optional<fs::path> path_arg(const py::object& p) {
   if (p.is_none()) return std::nullopt;
-  return fs::path(py::module_::import("os").attr("fspath")(p).cast<std::string>());
+  return to_path(p);
+}
+
+/// Every file sink's file, open: {id: binary file object}, or the text of why it could not be
+/// opened. Called while the run still holds its output folder, so each file is the run's own;
+/// a later run into the folder writes a new file and renames it over this one, which this run's
+/// Run then still reads (python/blockflow/__init__.py: _Sinks).
+py::dict open_sink_files(const Diagram& d) {
+  py::dict out;
+  const py::object open = py::module_::import("io").attr("open");
+  for (const std::string& id : d.schedule()) {
+    const Block& b = d.block(id);
+    if (b.recorded_columns().empty() || b.recording()) continue;
+    for (const fs::path& f : b.output_files()) {
+      try {
+        out[py::str(id)] = open(py::bytes(f.native()), "rb");
+      } catch (py::error_already_set& e) {
+        out[py::str(id)] = text("cannot read '" + f.string() + "': " + e.what());
+      }
+    }
+  }
+  return out;
 }
 
 py::dict run(const py::object& graph, const py::object& set, const py::object& out,
@@ -250,7 +286,7 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
     const BuildOptions options = build_options(spec, path_arg(out), /*in_memory=*/true);
     const bool files = !options.in_memory;
     std::shared_ptr<Diagram> d;
-    std::optional<cli::OutputLock> lock;
+    std::optional<cli::OutputLock> lock;  // until the sinks' files are open
     RunSummary s;
     bool interrupted = false;
     double build_seconds = 0;
@@ -271,7 +307,8 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
         if (auto m = cli::write_reports(options.output_dir, s.reports, !interrupted); !m.empty())
           s.output_files.push_back(m);
     }
-    py::dict metrics, sinks, sink_files, sink_types;
+    const py::dict sink_data = files ? open_sink_files(*d) : py::dict();
+    py::dict metrics, sinks, sink_types;
     for (const auto& [id, report] : s.reports)
       metrics[py::str(id)] = from_json(report);
     for (const std::string& id : d->schedule()) {
@@ -279,19 +316,15 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
       if (b.recorded_columns().empty()) continue;
       sink_types[py::str(id)] = d->block_type(id);
       if (const Recording* rec = b.recording()) sinks[py::str(id)] = recording_array(*rec, d);
-      py::list paths;
-      for (const fs::path& f : b.output_files())
-        paths.append(f.string());
-      if (!paths.empty()) sink_files[py::str(id)] = paths;
     }
     py::list written;
     for (const fs::path& f : s.output_files)
-      written.append(f.string());
+      written.append(path_text(f));
     py::dict r("status"_a = interrupted ? "interrupted" : "completed", "steps"_a = s.steps,
                "t_final"_a = s.t_final, "seconds"_a = s.wall_seconds,
                "build_seconds"_a = build_seconds, "metrics"_a = metrics, "sinks"_a = sinks,
-               "sink_files"_a = sink_files, "sink_types"_a = sink_types, "files"_a = written,
-               "out"_a = files ? py::object(py::str(options.output_dir.string())) : py::none(),
+               "sink_data"_a = sink_data, "sink_types"_a = sink_types, "files"_a = written,
+               "out"_a = files ? py::object(path_text(options.output_dir)) : py::none(),
                "solver"_a = d->solver_name());
     hand_interrupt_to_python();
     return r;
@@ -367,8 +400,8 @@ py::dict study(const py::object& study_file, const py::object& jobs, const py::o
   return translating([&] {
     const Registry& reg = registry(plugin_dirs(plugin_path));
     const bool given = py::isinstance<py::dict>(study_file);
-    const std::string text_or_path =
-        given ? to_json(study_file).dump() : path_arg(study_file)->string();
+    const std::string text = given ? json_text(study_file) : std::string();
+    const fs::path file = given ? fs::path() : *path_arg(study_file);
     const fs::path dir = *path_arg(out);
     const std::size_t threads = jobs.is_none() ? 0 : jobs.cast<std::size_t>();
     std::optional<study::StudySpec> spec;
@@ -376,22 +409,42 @@ py::dict study(const py::object& study_file, const py::object& jobs, const py::o
     {
       const InterruptScope signals;
       const py::gil_scoped_release unlocked;  // reading the study builds its graphs
-      spec.emplace(given ? study::parse_study(text_or_path, "<dict>", reg)
-                         : study::load_study(text_or_path, reg));
-      const cli::OutputLock lock(dir);
-      r = study::run_study(
-          *spec, reg, {.jobs = threads, .out_dir = dir, .resume = resume, .stop = signals.stop()});
+      try {
+        spec.emplace(given ? study::parse_study(text, "<dict>", reg, signals.stop())
+                           : study::load_study(file, reg, signals.stop()));
+      } catch (const study::CheckInterrupted&) {
+        r.interrupted = true;  // before any run: no file written
+      }
+      if (spec) {
+        const cli::OutputLock lock(dir);
+        r = study::run_study(
+            *spec, reg,
+            {.jobs = threads, .out_dir = dir, .resume = resume, .stop = signals.stop()});
+      }
     }
+    if (!spec) {
+      hand_interrupt_to_python();  // KeyboardInterrupt in the main thread
+      return py::dict("status"_a = "interrupted", "checked"_a = false, "done"_a = 0, "failed"_a = 0,
+                      "resumed"_a = 0, "seconds"_a = 0.0, "files"_a = py::list(),
+                      "out"_a = path_text(dir), "text_keys"_a = py::list());
+    }
+    // The varied keys that take a value other than a number: their columns are text.
+    py::list text_keys;
+    for (const study::Axis& a : spec->axes)
+      for (std::size_t k = 0; k < a.keys.size(); ++k)
+        if (std::any_of(a.values.begin(), a.values.end(),
+                        [k](const std::vector<json>& v) { return !v[k].is_number(); }))
+          text_keys.append(py::str(a.keys[k]));
     py::list files;
     for (const fs::path& f : r.files)
-      files.append(f.string());
+      files.append(path_text(f));
     py::dict d(
         "status"_a = r.interrupted ? "interrupted"
                      : r.failed    ? "failed"
                                    : "completed",
         "name"_a = spec->name, "runs"_a = spec->runs(), "points"_a = spec->points(),
         "done"_a = r.done, "failed"_a = r.failed, "resumed"_a = r.resumed, "seconds"_a = r.seconds,
-        "files"_a = files, "out"_a = dir.string(),
+        "files"_a = files, "out"_a = path_text(dir), "checked"_a = true, "text_keys"_a = text_keys,
         "first_failure"_a =
             r.first_failure
                 ? py::object(py::str("run " + std::to_string(r.first_failure->run) + " " +

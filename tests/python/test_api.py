@@ -149,3 +149,102 @@ def test_validate_builds_as_the_cli_validate_and_a_run_in_memory_charges_its_rec
         blockflow.run(PAPER, set=sets)
     assert e.value.pointer == "/blocks/sink/params/every"
     assert "recording would need" in str(e.value)
+
+
+STUDY = {"format": "blockflow-study/1", "graph": str(PAPER)}
+
+# Every argument of every call, each of the wrong type or value: a TypeError or ValueError
+# whose text names the argument, never an error of the binding or the JSON library.
+BAD_ARGUMENTS = [
+    (TypeError, "graph: must be a file's path", lambda: blockflow.run(3)),
+    (ValueError, "graph: must not be empty", lambda: blockflow.validate("")),
+    (ValueError, "graph: must not hold a NUL", lambda: blockflow.dot("a\0b.json")),
+    (TypeError, "graph/blocks: keys must be str, got 1", lambda: blockflow.validate(
+        {"format": "blockflow-graph/1", "blocks": {1: {}}})),
+    (TypeError, "graph/x: must be a JSON value", lambda: blockflow.validate({"x": object()})),
+    (TypeError, "set: must be a dict", lambda: blockflow.run(PAPER, set=[("diff.R", 2)])),
+    (TypeError, r"set: keys must be str such as \"diff.R\", got 1 \(int\)",
+     lambda: blockflow.validate(PAPER, set={1: 2})),
+    (ValueError, "set: key 'sink.path=a': KEY must be", lambda: blockflow.validate(
+        PAPER, set={"sink.path=a": "b.csv"})),
+    (TypeError, r"set\['diff.R'\]/R0: must be a JSON value", lambda: blockflow.dot(
+        PAPER, set={"diff.R": {"R0": {1, 2}}})),
+    (TypeError, r"set\['diff.R'\]: keys must be str, got 1", lambda: blockflow.dot(
+        PAPER, set={"diff.R": {1: 2}})),
+    (ValueError, r"set\['diff.delta'\]: inf is no JSON number",
+     lambda: blockflow.validate(PAPER, set={"diff.delta": float("inf")})),
+    (ValueError, "nested deeper than 256", lambda: blockflow.validate(
+        PAPER, set={"diff.R": __import__("functools").reduce(lambda v, _: [v], range(300), 1)})),
+    (TypeError, r"solver: must be a str such as \"rk4\", got int",
+     lambda: blockflow.validate(PAPER, solver=3)),
+    (TypeError, "solver: must be a str", lambda: blockflow.run(PAPER, solver=b"rk4")),
+    (TypeError, r"out: must be a path \(str, bytes or os.PathLike\), got int",
+     lambda: blockflow.run(PAPER, out=3)),
+    (ValueError, "out: must not be empty", lambda: blockflow.run(PAPER, out="")),
+    (ValueError, "out: must not be empty", lambda: blockflow.study(STUDY, out="")),
+    (TypeError, "plugin_path: must be a folder .* or a list of folders, got int",
+     lambda: blockflow.blocks(plugin_path=3)),
+    (TypeError, "plugin_path: must be a folder .* got dict",
+     lambda: blockflow.blocks(plugin_path={"a": 1})),
+    (TypeError, r"plugin_path\[1\]: must be a path", lambda: blockflow.validate(
+        PAPER, plugin_path=[FIXTURES, 3])),
+    (ValueError, r"plugin_path\[0\]: must not be empty", lambda: blockflow.dot(
+        PAPER, plugin_path=[""])),
+    (TypeError, "study: must be a file's path .* or a dict, got int", lambda: blockflow.study(5)),
+    (TypeError, "jobs: must be a whole number of threads, got str",
+     lambda: blockflow.study(STUDY, jobs="two")),
+    (TypeError, "jobs: must be a whole number of threads, got float",
+     lambda: blockflow.study(STUDY, jobs=2.0)),
+    (TypeError, "jobs: must be a whole number of threads, got bool",
+     lambda: blockflow.study(STUDY, jobs=True)),
+    (ValueError, "jobs: must be a whole number from 1 to 18446744073709551615, got 0",
+     lambda: blockflow.study(STUDY, jobs=0)),
+    (ValueError, "jobs: must be a whole number from 1 to 18446744073709551615, got -1",
+     lambda: blockflow.study(STUDY, jobs=-1)),
+    (ValueError, "jobs: must be a whole number from 1 to 18446744073709551615, got 10{30}",
+     lambda: blockflow.study(STUDY, jobs=10**30)),
+    (TypeError, "resume: must be True or False, got str",
+     lambda: blockflow.study(STUDY, resume="yes")),
+    (ValueError, "resume: needs out", lambda: blockflow.study(STUDY, resume=True)),
+]
+
+
+@pytest.mark.parametrize("kind, message, call", BAD_ARGUMENTS)
+def test_a_bad_argument_is_a_type_or_value_error_naming_it(kind, message, call):
+    with pytest.raises(kind, match=message) as e:
+        call()
+    assert type(e.value) is kind  # not the binding's RuntimeError nor a GraphError
+
+
+def test_a_number_beyond_a_double_is_the_clis_graph_error(cli):
+    big = 10**400
+    p = run_cli(cli, "validate", PAPER, "--set", f"diff.delta={big}", check=False)
+    assert p.returncode == 2
+    with pytest.raises(blockflow.GraphError) as e:
+        blockflow.validate(PAPER, set={"diff.delta": big})
+    assert str(e.value) == p.stderr.strip()
+    g = json.loads(PAPER.read_text())
+    g["blocks"]["diff"]["params"]["delta"] = big
+    with pytest.raises(blockflow.GraphError, match="<dict>: .*number overflow"):
+        blockflow.validate(g)
+    s = dict(STUDY, grid={"diff.delta": [big]})
+    with pytest.raises(blockflow.GraphError, match="<dict>: .*number overflow"):
+        blockflow.study(s)
+
+
+def test_paths_as_bytes_and_path_objects(tmp_path):
+    import pathlib
+    fixtures = {t["name"] for t in blockflow.blocks(plugin_path=os.fsencode(FIXTURES))}
+    assert "throws_in_step" in fixtures  # one folder, not its bytes one by one
+    assert fixtures == {t["name"] for t in blockflow.blocks(plugin_path=(pathlib.Path(FIXTURES),))}
+    assert blockflow.validate(os.fsencode(PAPER)) == blockflow.validate(PAPER)
+    r = blockflow.run(os.fsencode(PAPER), set={"simulation.t_end": 1, "metrics.t_from": 0},
+                      out=os.fsencode(tmp_path / "b"))
+    assert r.out == str(tmp_path / "b") and (tmp_path / "b" / "two_step_fig4-6.csv").exists()
+
+
+def test_numpy_values_in_set_are_their_numbers():
+    import numpy as np
+    v = blockflow.validate(PAPER, set={"simulation.t_end": np.int64(3), "diff.delta": np.float32(0.5),
+                                       "metrics.t_from": np.float16(0)})
+    assert v["steps"] == 3 * 8000  # dt = 1/8000

@@ -3,6 +3,9 @@
 import json
 import math
 import shutil
+import subprocess
+import sys
+import threading
 
 import numpy as np
 import pytest
@@ -179,3 +182,79 @@ def test_a_sinks_file_is_read_by_its_type_not_its_name(tmp_path):
     memory = blockflow.run(g)
     assert np.array_equal(r.sinks["rec"], memory.sinks["rec"])
     assert np.array_equal(r.sinks["text"], memory.sinks["text"])
+
+
+def sine_graph(sink: str, path: str) -> dict:
+    """rec records y = amplitude sin(t) every 0.01 s for 1 s: 101 rows."""
+    return {
+        "format": "blockflow-graph/1",
+        "simulation": {"t_start": 0, "t_end": 1, "dt": 0.01},
+        "blocks": {"src": {"type": "sine", "params": {"amplitude": 1, "omega": 1}},
+                   "rec": {"type": sink, "params": {"path": path}}},
+        "connections": [{"from": "src.y", "to": "rec.u"}],
+    }
+
+
+def assert_sine(rec: np.ndarray, amplitude: float, rows: int):
+    """rec is amplitude sin(t) at t = 0, 0.01, ... (rows of them)."""
+    assert rec.shape == (rows,)
+    assert rec["t"][-1] == pytest.approx((rows - 1) * 0.01, rel=1e-15)
+    np.testing.assert_allclose(rec["src.y"], amplitude * np.sin(rec["t"]), rtol=1e-15, atol=0)
+
+
+SINKS = [("csv_sink", "rec.csv"), ("npy_sink", "rec.npy")]
+
+
+@pytest.mark.parametrize("sink, path", SINKS)
+def test_a_runs_recording_stays_its_own_when_a_later_run_rewrites_the_file(tmp_path, sink, path):
+    g = sine_graph(sink, path)
+    r1 = blockflow.run(g, set={"src.amplitude": 1}, out=tmp_path)
+    r2 = blockflow.run(g, set={"src.amplitude": 100}, out=tmp_path)
+    r3 = blockflow.run(g, set={"src.amplitude": 7, "simulation.t_end": 0.5}, out=tmp_path)
+    assert_sine(r1.sinks["rec"], 1, 101)  # read after two more runs replaced the file
+    assert_sine(r3.sinks["rec"], 7, 51)
+    assert_sine(r2.sinks["rec"], 100, 101)
+    assert r1.sinks["rec"] is r1.sinks["rec"]  # read once, then kept
+    assert list(r1.sinks) == ["rec"] and len(r1.sinks) == 1
+    # the file itself is the last run's
+    assert_sine(blockflow.run(g, set={"src.amplitude": 7, "simulation.t_end": 0.5}).sinks["rec"],
+                7, 51)
+
+
+@pytest.mark.parametrize("sink, path", SINKS)
+def test_eight_threads_into_one_folder_each_get_their_own_recording(tmp_path, sink, path):
+    g = sine_graph(sink, path)
+    runs = {}
+
+    def work(k):
+        while True:  # the folder takes one run at a time; the others are refused, and retry
+            try:
+                runs[k] = blockflow.run(g, set={"src.amplitude": k + 1}, out=tmp_path)
+                return
+            except blockflow.GraphError as e:
+                assert "is in use by another blockflow run" in str(e)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for k in range(8):
+        assert_sine(runs[k].sinks["rec"], k + 1, 101)
+
+
+def test_many_runs_kept_open_read_their_own_files(tmp_path):
+    # More Runs alive than the files the package keeps open (64), in a process that may open
+    # 256 files: the oldest are read as later runs come, each its own run's rows still, and
+    # the descriptors do not run out.
+    script = f"""
+import resource, numpy as np, blockflow, json
+resource.setrlimit(resource.RLIMIT_NOFILE, (256, resource.getrlimit(resource.RLIMIT_NOFILE)[1]))
+g = json.loads({json.dumps(json.dumps(sine_graph("npy_sink", "rec.npy")))})
+runs = [blockflow.run(g, set={{"src.amplitude": k + 1}}, out={str(tmp_path)!r}) for k in range(400)]
+print(json.dumps([float(np.max(r.sinks["rec"]["src.y"])) for r in runs]))
+"""
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    peaks = json.loads(p.stdout)
+    assert peaks == [pytest.approx((k + 1) * np.sin(1.0), rel=1e-15) for k in range(400)]

@@ -2,6 +2,10 @@
 # a dict study, tuning, and the statistics recomputed from the runs.
 import json
 import math
+import os
+import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -100,3 +104,72 @@ def test_a_bad_study_raises_graph_error(tmp_path):
         blockflow.study(s)
     assert e.value.file == "<dict>"
     assert e.value.pointer.startswith("/grid")
+
+
+def test_a_whole_number_beyond_int64_reads_back_exactly(cli, tmp_path):
+    s = small_study(tmp_path)
+    s["grid"] = {"source.amplitude": [2**63, 1], "noise.sigma": [0]}
+    s["replicates"] = 1
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(s))
+    run_cli(cli, "study", path, "--out", tmp_path / "cli", "--quiet", check=False)
+    ours = blockflow.study(path, out=tmp_path / "py")
+    assert (tmp_path / "py" / "runs.csv").read_bytes() == (tmp_path / "cli" / "runs.csv").read_bytes()
+    for table in (ours.runs, ours.summary):
+        assert table["source.amplitude"].dtype == np.uint64
+        assert table["source.amplitude"].tolist() == [2**63, 1]
+    # a column no 64-bit type holds is kept exact, as Python's ints
+    s["grid"]["source.amplitude"] = [-1, 2**63]
+    assert blockflow.study(s).runs["source.amplitude"].tolist() == [-1, 2**63]
+
+
+def test_a_temporary_folder_that_holds_the_runs_files_is_kept(tmp_path):
+    s = small_study(tmp_path)
+    s["grid"] = {"diff.R": [6]}
+    s["replicates"] = 2
+    s["keep_outputs"] = True
+    st = blockflow.study(s)
+    assert st.out is not None  # not removed: the runs' recordings are there
+    try:
+        for run in range(2):
+            files = os.listdir(os.path.join(st.out, "runs", str(run)))
+            assert any(f.endswith(".csv") for f in files), files
+        assert st.runs.shape == (2,)
+    finally:
+        shutil.rmtree(st.out)
+
+
+def test_ctrl_c_during_the_check_of_a_long_axis(tmp_path):
+    # 200 000 values, the last of which the check refuses: without a stop the check goes on to
+    # it and raises GraphError. A thread of the same process sends SIGINT once the main thread
+    # is inside the study's check (the call under way, with the GIL released).
+    script = f"""
+import dis, os, signal, sys, threading
+import blockflow
+values = [0.5] * 199999 + [-1]
+study = {{"format": "blockflow-study/1", "graph": {str(PAPER)!r}, "grid": {{"diff.delta": values}}}}
+main = threading.main_thread().ident
+code = blockflow.study.__code__
+calls = [i.offset for i in dis.get_instructions(code) if i.opname == "CALL"]
+
+def interrupt():
+    while True:  # until the main thread is in a call of blockflow.study, not running Python
+        f = sys._current_frames().get(main)
+        if f is not None and f.f_code is code and f.f_lasti in calls:
+            os.kill(os.getpid(), signal.SIGINT)
+            return
+        threading.Event().wait(0.001)
+
+threading.Thread(target=interrupt, daemon=True).start()
+try:
+    blockflow.study(study, jobs=1)
+    print("returned")
+except KeyboardInterrupt:
+    print("KeyboardInterrupt")
+except blockflow.GraphError as e:
+    print("GraphError", e.pointer)
+"""
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                       timeout=600, cwd=tmp_path)
+    assert p.stdout.strip() == "KeyboardInterrupt", p.stdout + p.stderr
+    assert not os.listdir(tmp_path)  # no run started: nothing written, no folder left
