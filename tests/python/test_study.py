@@ -173,3 +173,44 @@ except blockflow.GraphError as e:
                        timeout=600, cwd=tmp_path)
     assert p.stdout.strip() == "KeyboardInterrupt", p.stdout + p.stderr
     assert not os.listdir(tmp_path)  # no run started: nothing written, no folder left
+
+
+def test_ctrl_c_keeps_the_finished_runs_of_a_study_without_out(tmp_path):
+    # SIGINT once the first run is logged: the temporary folder, which holds the finished runs,
+    # stays, the KeyboardInterrupt's note names it, and resume=True there runs the rest.
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    s = small_study(tmp_path)
+    s["grid"] = {"noise.sigma": {"linspace": [0, 1e-3, 1000]}}
+    script = f"""
+import json, os, signal, sys, threading
+import blockflow
+study = json.loads({json.dumps(json.dumps(s))})
+
+def interrupt():
+    while True:  # until a run is logged in the study's temporary folder
+        for d in os.listdir({str(temp)!r}):
+            log = os.path.join({str(temp)!r}, d, "runs.csv.partial")
+            if os.path.exists(log) and len(open(log).read().splitlines()) > 1:
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+        threading.Event().wait(0.001)
+
+threading.Thread(target=interrupt, daemon=True).start()
+try:
+    blockflow.study(study, jobs=1)
+    print(json.dumps(["returned"]))
+except KeyboardInterrupt as e:
+    print(json.dumps(["KeyboardInterrupt"] + getattr(e, "__notes__", [])))
+"""
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                       timeout=600, env=dict(os.environ, TMPDIR=str(temp)))
+    outcome = json.loads(p.stdout)
+    assert outcome[0] == "KeyboardInterrupt", p.stdout + p.stderr
+    [kept] = os.listdir(temp)
+    folder = temp / kept
+    assert outcome[1:] == [f"the study's files so far are kept in {folder} "
+                           f"(study(..., out={str(folder)!r}, resume=True) runs the rest)"]
+    st = blockflow.study(s, jobs=2, out=folder, resume=True)
+    assert st.status == "completed" and st.resumed >= 1 and st.done == 3000
+    assert st.runs["run"].tolist() == list(range(3000))
