@@ -67,7 +67,7 @@ struct StudyArgs {
   std::string file, out;
   std::size_t jobs = 0;
   double buffer_mb = 1024;
-  bool resume = false, quiet = false, json = false;
+  bool allow_outside = false, resume = false, quiet = false, json = false;
 };
 
 /// `blockflow study`: the exit status. Started by mpirun (or srun) as several ranks, it joins

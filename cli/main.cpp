@@ -289,6 +289,8 @@ int main(int argc, char** argv) {
       ->add_option("--max-buffer-mb", study_args.buffer_mb,
                    "the most each run's buffers may take (MiB)")
       ->check(CLI::PositiveNumber);
+  study->add_flag("--allow-outside-paths", study_args.allow_outside,
+                  "let the output folder and keep_outputs' sinks be outside the working folder");
   study->add_flag(
       "--resume", study_args.resume,
       "keep the finished runs of an interrupted study (runs.csv.partial), run the rest");

@@ -1,5 +1,6 @@
 // `blockflow study STUDY`: a study's runs on a pool of threads, and under mpirun (or srun) over
 // several ranks, rank 0 handing out the work and writing the files (studies/, blockflow/study.hpp).
+#include <cmath>
 #include <cstdio>
 #include <exception>
 #include <iostream>
@@ -15,18 +16,83 @@ namespace {
 constexpr int kRunFailed = 1;
 constexpr int kBadInput = 2;
 
+/// A number as JSON: null for NaN or an infinity, which JSON has no number for.
+json number_or_null(double v) {
+  return std::isfinite(v) ? json(v) : json(nullptr);
+}
+
+/// The summary of a completed study for --json: summary.csv's rows (and minimize.csv's).
+json summary_json(const study::StudySpec& spec, const study::StudyResult& r) {
+  auto keys = [&](std::size_t point) {
+    json k = json::object();
+    for (const auto& [key, value] : spec.point(point))
+      k[key] = value;
+    return k;
+  };
+  json points = json::array();
+  for (const study::PointSummary& p : r.points) {
+    json metrics = json::object();
+    for (std::size_t m = 0; m < p.metrics.size(); ++m) {
+      const study::Statistics& st = p.metrics[m];
+      metrics[spec.metric_columns[m]] = {{"n", st.n},
+                                         {"mean", st.n ? number_or_null(st.mean) : json()},
+                                         {"std", number_or_null(st.std)},
+                                         {"ci95_low", number_or_null(st.ci95_low)},
+                                         {"ci95_high", number_or_null(st.ci95_high)}};
+    }
+    json row = {{"point", p.point}, {"keys", keys(p.point)}, {"n", p.n}, {"metrics", metrics}};
+    if (spec.minimize) row[spec.minimize->key] = p.over;
+    points.push_back(std::move(row));
+  }
+  json minima = json::array();
+  for (const study::MinimizeResult& m : r.minima)
+    minima.push_back({{"point", m.point},
+                      {"keys", keys(m.point)},
+                      {"argmin", m.argmin},
+                      {"minimum", number_or_null(m.minimum)},
+                      {"evaluations", m.evaluations}});
+  json out = {{"points", points}};
+  if (spec.minimize) out["minimize"] = minima;
+  return out;
+}
+
 int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) {
   const bool root = !mpi || mpi->rank() == 0;
-  // Every rank reads the study, and rank 0 readies the output folder. Where any of them cannot,
-  // the lowest such rank says why (study_command), the others end without a word.
+  // Every rank reads the study, and rank 0 checks and readies the output folder. Where any of
+  // them cannot, the lowest such rank says why (study_command), the others end without a word.
   std::optional<study::StudySpec> read;
-  std::filesystem::path out;
+  const std::filesystem::path out =
+      a.out.empty() ? default_output_dir(a.file) : std::filesystem::path(a.out);
+  const double bytes = a.buffer_mb * 1048576.0;
+  // Any limit from 2^64 bytes on is no limit (and would not convert to size_t), as for `run`.
+  const std::size_t max_buffer = bytes < 0x1p64 ? static_cast<std::size_t>(bytes) : SIZE_MAX;
   std::optional<OutputLock> lock;
   std::exception_ptr error;
+  std::string identity;
   try {
-    read.emplace(study::load_study(a.file, registry));
-    out = a.out.empty() ? "out/" + read->name : a.out;
-    if (root) {  // the other ranks only run
+    // Rank 0 checks what the study writes as `blockflow run` checks its output folder.
+    read.emplace(study::load_study(a.file, registry,
+                                   {.out_dir = root ? out : std::filesystem::path(),
+                                    .max_buffer_bytes = max_buffer,
+                                    .allow_outside_paths = a.allow_outside}));
+    if (mpi) identity = study::study_identity(*read, registry).dump();
+  } catch (...) {
+    error = std::current_exception();
+  }
+  if (mpi) {
+    // Every rank must have read the same study, graph and plugins: a stale copy on one node
+    // would mix the results of two studies.
+    const std::string first = mpi->broadcast(identity);
+    if (!error && !root && !first.empty()) try {
+        study::check_same_study(*read, json::parse(first), json::parse(identity),
+                                "the study that rank 0 read",
+                                "every rank must read the same study, graph and plugins");
+      } catch (...) {
+        error = std::current_exception();
+      }
+  }
+  try {
+    if (!error && root) {  // the other ranks only run
       if (!read->plots.empty() && find_gnuplot().empty())
         throw RunError("the study draws " + std::to_string(read->plots.size()) + " figures, but " +
                        why_no_gnuplot());
@@ -42,12 +108,12 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
   const study::StudySpec& spec = *read;
   std::atomic<bool>& stop = stop_on_signals();
   const bool bar = root && !a.quiet && !a.json && stderr_is_terminal();
-  const double bytes = a.buffer_mb * 1048576.0;
   const study::StudyResult r = study::run_study(
       spec, registry,
       {.jobs = a.jobs,
        .out_dir = out,
-       .max_buffer_bytes = bytes < 0x1p64 ? static_cast<std::size_t>(bytes) : SIZE_MAX,
+       .max_buffer_bytes = max_buffer,
+       .allow_outside_paths = a.allow_outside,
        .resume = a.resume,
        .stop = &stop,
        .progress =
@@ -55,6 +121,20 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
        .distribution = mpi});
   if (!root) return 0;  // rank 0 reports
   if (bar) std::fputs("\r\033[K", stderr);
+  if (r.complete_before) {
+    if (a.json)
+      std::cout << dump_for_output({{"study", a.file},
+                                    {"status", "complete before"},
+                                    {"runs", r.done},
+                                    {"done", 0},
+                                    {"failed", r.failed},
+                                    {"out", out.string()}})
+                << "\n";
+    else if (!a.quiet)
+      std::cout << a.file << ": the study in " << out.string() << " is complete (" << r.done
+                << " runs, " << r.failed << " failed): nothing to resume\n";
+    return 0;
+  }
   std::vector<std::filesystem::path> figures;
   std::string plot_error;
   if (!r.interrupted && !spec.plots.empty()) {
@@ -70,15 +150,21 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
       files.push_back(f.string());
     for (const auto& f : figures)
       files.push_back(f.string());
-    std::cout << dump_for_output({{"study", a.file},
-                                  {"status", r.interrupted ? "interrupted"
-                                             : r.failed    ? "failed"
-                                                           : "completed"},
-                                  {"runs", spec.runs()},
-                                  {"done", r.done},
-                                  {"failed", r.failed},
-                                  {"seconds", r.seconds},
-                                  {"files", files}})
+    std::cout << dump_for_output(
+                     {{"study", a.file},
+                      {"status", r.interrupted ? "interrupted"
+                                 : r.failed    ? "failed"
+                                               : "completed"},
+                      // A tuning study's runs are known once it is done.
+                      {"runs", !spec.minimize  ? json(spec.runs())
+                               : r.interrupted ? json(nullptr)
+                                               : json(r.done)},
+                      {"done", r.done},
+                      {"resumed", r.resumed},
+                      {"failed", r.failed},
+                      {"seconds", r.seconds},
+                      {"files", files},
+                      {"summary", r.interrupted ? json(nullptr) : summary_json(spec, r)}})
               << "\n";
   } else if (!a.quiet) {
     if (spec.minimize)

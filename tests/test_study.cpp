@@ -2,6 +2,7 @@
 // graph before any run; the statistics against hand computations; every run the same as one
 // `blockflow run --set` of its values; files byte-identical whatever the number of threads.
 #include <cmath>
+#include <functional>
 #include <sstream>
 
 #include "blockflow/study.hpp"
@@ -178,6 +179,24 @@ std::vector<std::string> column(const std::string& csv, const std::string& name)
   return out;
 }
 
+/// The lines of `text`, each with its line break.
+std::vector<std::string> lines_of(const std::string& text) {
+  std::istringstream in(text);
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(in, line);)
+    lines.push_back(line + "\n");
+  return lines;
+}
+
+/// Writes `rows` as `out`/runs.csv.partial, as an interrupted study of the one that wrote
+/// `whole` leaves it: with its record of the study (the identity in `whole`/study.json).
+void write_partial(const std::filesystem::path& out, const std::filesystem::path& whole,
+                   const std::string& rows) {
+  write_file(out / "runs.csv.partial", rows);
+  write_file(out / "runs.csv.partial.json",
+             json::parse(read_file(whole / "study.json"))["identity"].dump());
+}
+
 TEST(Study, EveryRunIsTheRunOfItsOverridesAndThreadsDoNotChangeTheFiles) {
   const StudyDir d({{"grid", {{"diff.R", {10, 30}}, {"noise.sigma", {0.001, 0.01}}}},
                     {"replicates", 3},
@@ -251,12 +270,10 @@ TEST(Study, ResumeKeepsTheFinishedRunsAndGivesTheSameFiles) {
   ASSERT_EQ(run_cli("study " + d.file().string() + " -q --out " + whole.string()).status, 0);
   const std::string runs = read_file(whole / "runs.csv");
   // As a kill leaves it: the header, runs 0-3 and 8 finished, run 9 cut short mid-row.
-  std::istringstream in(runs);
-  std::vector<std::string> lines;
-  for (std::string line; std::getline(in, line);)
-    lines.push_back(line + "\n");
-  write_file(cut / "runs.csv.partial", lines[0] + lines[1] + lines[2] + lines[3] + lines[4] +
-                                           lines[9] + lines[10].substr(0, 10));
+  const std::vector<std::string> lines = lines_of(runs);
+  write_partial(
+      cut, whole,
+      lines[0] + lines[1] + lines[2] + lines[3] + lines[4] + lines[9] + lines[10].substr(0, 10));
   const CommandResult r = run_cli("study " + d.file().string() + " --resume --out " + cut.string());
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_THAT(r.out, testing::HasSubstr("10 of 10 runs (2 points x 5)"));
@@ -264,7 +281,7 @@ TEST(Study, ResumeKeepsTheFinishedRunsAndGivesTheSameFiles) {
   EXPECT_EQ(read_file(cut / "runs.csv"), runs);
   EXPECT_EQ(read_file(cut / "summary.csv"), read_file(whole / "summary.csv"));
   // A partial file of another study is refused, not mixed in.
-  write_file(cut / "runs.csv.partial", "run,point,other\n");
+  write_partial(cut, whole, "run,point,other\n");
   const CommandResult other =
       run_cli("study " + d.file().string() + " --resume --out " + cut.string());
   EXPECT_EQ(other.status, 2);
@@ -382,13 +399,10 @@ TEST(StudyMinimize, OnePointsReplicatesRunOnEveryThreadWithTheSameFiles) {
   EXPECT_EQ(json::parse(read_file(three / "study.json"))["jobs"], 3);
   EXPECT_EQ(json::parse(read_file(one / "study.json"))["jobs"], 1);
 
-  std::istringstream in(read_file(one / "runs.csv"));
-  std::vector<std::string> lines;
-  for (std::string line; std::getline(in, line);)
-    lines.push_back(line + "\n");
+  const std::vector<std::string> lines = lines_of(read_file(one / "runs.csv"));
   ASSERT_GT(lines.size(), 12u);
   const auto cut = d.dir / "cut";
-  write_file(cut / "runs.csv.partial", lines[0] + lines[1] + lines[2] + lines[4] + lines[11]);
+  write_partial(cut, one, lines[0] + lines[1] + lines[2] + lines[4] + lines[11]);
   const CommandResult resumed = run_cli(study + "--jobs 3 --resume --out " + cut.string());
   ASSERT_EQ(resumed.status, 0) << resumed.err;
   for (const char* f : {"runs.csv", "summary.csv", "minimize.csv"})
@@ -454,11 +468,8 @@ TEST(StudyMpi, TuningAndResumeAcrossRanks) {
       {{"grid", {{"diff.R", {10, 30}}}}, {"replicates", 5}, {"seeds", {"noise.seed"}}});
   const auto whole = d.dir / "whole", cut = d.dir / "cut";
   ASSERT_EQ(run_cli("study " + d.file().string() + " -q --out " + whole.string()).status, 0);
-  std::istringstream in(read_file(whole / "runs.csv"));
-  std::vector<std::string> lines;
-  for (std::string line; std::getline(in, line);)
-    lines.push_back(line + "\n");
-  write_file(cut / "runs.csv.partial", lines[0] + lines[2] + lines[3] + lines[7] + lines[10]);
+  const std::vector<std::string> lines = lines_of(read_file(whole / "runs.csv"));
+  write_partial(cut, whole, lines[0] + lines[2] + lines[3] + lines[7] + lines[10]);
   const CommandResult resumed = run_command(mpirun(2) + BLOCKFLOW_EXE + " study " +
                                             d.file().string() + " --resume --out " + cut.string());
   ASSERT_EQ(resumed.status, 0) << resumed.err;
@@ -484,13 +495,14 @@ TEST(StudyMpi, AStudyThatCannotStartIsReportedOnceNotByEveryRank) {
   };
   EXPECT_EQ(lines_with(r.err, "/grid/diff.nope"), 1) << r.err;
   EXPECT_THAT(r.err, testing::Not(testing::HasSubstr("rank 1")));
-  // Only rank 0 fails (its output folder is a file): it alone says so, with status 1.
+  // Only rank 0 fails (its output folder is a file, which it alone checks): it alone says so,
+  // with status 2 as `blockflow run` would.
   const StudyDir d(json{{"grid", {{"diff.R", {10, 30}}}}});
   write_file(d.dir / "taken", "a file");
   const CommandResult f = run_command(mpirun(2) + BLOCKFLOW_EXE + " study " + d.file().string() +
                                       " -q --out " + (d.dir / "taken").string());
-  EXPECT_EQ(f.status, 1) << f.err;
-  EXPECT_EQ(lines_with(f.err, "cannot create output folder"), 1) << f.err;
+  EXPECT_EQ(f.status, 2) << f.err;
+  EXPECT_EQ(lines_with(f.err, "is a file"), 1) << f.err;
   EXPECT_THAT(f.err, testing::Not(testing::HasSubstr("rank 1")));
 }
 
@@ -609,6 +621,350 @@ TEST(StudyPlots, BadFiguresAreRefusedBeforeAnyRun) {
     EXPECT_EQ(r.status, 2);
     EXPECT_THAT(r.err, testing::HasSubstr(c.expected));
   }
+}
+
+// ---- --resume: the same study, and no finished row ever lost ---------------------------------
+
+/// A study cut short: `whole` is the complete study, `cut` holds a runs.csv.partial of some of
+/// its rows (with its record), as an interruption leaves it.
+struct CutStudy {
+  StudyDir d;
+  std::filesystem::path whole, cut;
+  std::vector<std::string> lines;  // whole/runs.csv's
+  explicit CutStudy(json doc, const std::vector<std::size_t>& kept = {1, 2, 5})
+      : d(std::move(doc)), whole(d.dir / "whole"), cut(d.dir / "cut") {
+    const CommandResult r = run_cli("study " + d.file().string() + " -q --out " + whole.string());
+    EXPECT_EQ(r.status, 0) << r.err;
+    lines = lines_of(read_file(whole / "runs.csv"));
+    std::string rows = lines.at(0);
+    for (const std::size_t i : kept)
+      rows += lines.at(i);
+    write_partial(cut, whole, rows);
+  }
+  /// Writes the study file again, changed by `change`.
+  void change(const std::function<void(json&)>& f) const {
+    json doc = json::parse(read_file(d.file()));
+    f(doc);
+    write_file(d.file(), doc.dump());
+  }
+  CommandResult resume(const std::string& more = "") const {
+    return run_cli("study " + d.file().string() + " --resume --out " + cut.string() + more);
+  }
+};
+
+json resume_study() {
+  return {{"grid", {{"diff.R", {10, 30}}}},
+          {"set", {{"noise.sigma", 0.01}}},
+          {"replicates", 4},
+          {"seeds", {"noise.seed"}}};
+}
+
+TEST(StudyResume, AChangedStudyIsRefusedNamingWhatChanged) {
+  struct Case {
+    std::function<void(json&)> change;
+    std::string expected;
+  };
+  for (const Case& c : std::vector<Case>{
+           {[](json& s) { s["set"]["noise.sigma"] = 0.5; },
+            "s.json: /set/noise.sigma: is 0.5, but the study of '"},
+           {[](json& s) { s["grid"]["diff.R"][1] = 29; }, "s.json: /grid/diff.R/1: is 29, but"},
+           {[](json& s) { s["replicates"] = 2; }, "s.json: /replicates: is 2, but"},
+           {[](json& s) { s["seed"] = 3; }, "s.json: /seed: is 3, but"},
+       }) {
+    const CutStudy c0(resume_study());
+    c0.change(c.change);
+    const CommandResult r = c0.resume();
+    SCOPED_TRACE(c.expected);
+    EXPECT_EQ(r.status, 2) << r.out;
+    EXPECT_THAT(r.err, testing::HasSubstr(c.expected));
+    EXPECT_THAT(r.err, testing::HasSubstr("runs.csv.partial' has "));
+    EXPECT_THAT(r.err, testing::HasSubstr(": remove it, or run without --resume"));
+    EXPECT_FALSE(std::filesystem::exists(c0.cut / "runs.csv")) << "nothing was run";
+  }
+  // The graph's content, with the study the same.
+  const CutStudy g(resume_study());
+  json graph_doc = json::parse(read_file(g.d.dir / "g.json"));
+  graph_doc["blocks"]["diff"]["params"]["R"] = 11;
+  write_file(g.d.dir / "g.json", graph_doc.dump());
+  const CommandResult r = g.resume();
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, testing::HasSubstr("s.json: /graph: 'g.json' differs from the graph of the "
+                                        "study of '"));
+  // Only the description and the figures may change: they change no run.
+  const CutStudy same(resume_study());
+  same.change([](json& s) { s["description"] = "the same runs"; });
+  const CommandResult ok = same.resume(" -q");
+  EXPECT_EQ(ok.status, 0) << ok.err;
+  EXPECT_EQ(read_file(same.cut / "runs.csv"), read_file(same.whole / "runs.csv"));
+}
+
+TEST(StudyResume, APartialFileWithoutItsRecordIsRefused) {
+  const CutStudy c(resume_study());
+  std::filesystem::remove(c.cut / "runs.csv.partial.json");
+  const CommandResult r = c.resume();
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, testing::HasSubstr("runs.csv.partial' recorded no identity"));
+}
+
+TEST(StudyResume, AKeptRowMustBeItsRunsPointReplicateAndSeeds) {
+  // Run 5 (point 1, replicate 1) written as run 1's row: a row that this study would write
+  // for its own point and replicate, but not for run 1 (point 0, replicate 1).
+  CutStudy c(resume_study(), {});
+  const std::string moved = "1" + c.lines[6].substr(c.lines[6].find(','));
+  write_file(c.cut / "runs.csv.partial", c.lines[0] + moved + c.lines[3]);
+  const CommandResult r = c.resume();
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, testing::HasSubstr("1 kept from before"));
+  EXPECT_EQ(read_file(c.cut / "runs.csv"), read_file(c.whole / "runs.csv"));
+  EXPECT_EQ(read_file(c.cut / "summary.csv"), read_file(c.whole / "summary.csv"));
+}
+
+TEST(StudyResume, AResumeThatIsKilledKeepsTheRowsItWasGiven) {
+  // 383 runs; the partial file holds runs 300-382. The resume makes runs 0, 1, ... and is
+  // killed (SIGKILL) once it has finished one: every row it was given must still be there.
+  json doc = {{"grid", {{"diff.R", {10}}}},
+              {"replicates", 383},
+              {"seeds", {"noise.seed"}},
+              {"set", {{"simulation.t_end", 5}, {"simulation.dt", 0.0001}}}};
+  std::vector<std::size_t> kept;
+  for (std::size_t i = 301; i <= 383; ++i)
+    kept.push_back(i);
+  const CutStudy c(doc, kept);
+  const std::string partial = (c.cut / "runs.csv.partial").string();
+  const CommandResult killed = run_command(
+      "(" + std::string(BLOCKFLOW_EXE) + " study " + c.d.file().string() +
+      " -q --jobs 1 --resume --out " + c.cut.string() + " & pid=$!; until grep -q '^0,' " +
+      partial + " || ! kill -0 $pid 2>/dev/null; do sleep 0.01; done; kill -KILL $pid; wait $pid)");
+  ASSERT_FALSE(std::filesystem::exists(c.cut / "runs.csv")) << "the study ended before the kill";
+  EXPECT_NE(killed.status, 0);
+  const std::string left = read_file(c.cut / "runs.csv.partial");
+  for (const std::size_t i : kept)
+    EXPECT_THAT(left, testing::HasSubstr(c.lines[i])) << "run " << i - 1 << " was lost";
+  EXPECT_THAT(left, testing::HasSubstr(c.lines[1])) << "run 0, made by the resume";
+  // And the next resume gives the files of the study never interrupted.
+  const CommandResult r = c.resume(" -q --jobs 2");
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(read_file(c.cut / "runs.csv"), read_file(c.whole / "runs.csv"));
+  EXPECT_EQ(read_file(c.cut / "summary.csv"), read_file(c.whole / "summary.csv"));
+  EXPECT_FALSE(std::filesystem::exists(c.cut / "runs.csv.partial"));
+  EXPECT_FALSE(std::filesystem::exists(c.cut / "runs.csv.partial.json"));
+}
+
+TEST(StudyResume, ACompleteStudyIsNotMadeAgain) {
+  const StudyDir d(resume_study());
+  const auto out = d.dir / "out";
+  ASSERT_EQ(run_cli("study " + d.file().string() + " -q --out " + out.string()).status, 0);
+  const std::string report = read_file(out / "study.json");  // its timings: made once
+  const CommandResult r = run_cli("study " + d.file().string() + " --resume --out " + out.string());
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, testing::HasSubstr("is complete (8 runs, 0 failed): nothing to resume"));
+  EXPECT_EQ(read_file(out / "study.json"), report);
+  // A complete folder of another study is not taken for this one.
+  json doc = json::parse(read_file(d.file()));
+  doc["replicates"] = 2;
+  write_file(d.file(), doc.dump());
+  const CommandResult other =
+      run_cli("study " + d.file().string() + " --resume --out " + out.string());
+  EXPECT_EQ(other.status, 2);
+  EXPECT_THAT(other.err, testing::HasSubstr("/replicates: is 2, but the study of '"));
+  EXPECT_THAT(other.err, testing::HasSubstr("run without --resume to make it again"));
+}
+
+TEST(StudyResume, OnlyARegularFileIsResumedFrom) {
+  const StudyDir d(resume_study());
+  const auto out = d.dir / "out";
+  const std::string partial = (out / "runs.csv.partial").string();
+  std::filesystem::create_directories(out);
+  struct Case {
+    std::string make, expected;
+  };
+  const std::string not_rows = ", not the regular file of a study's rows";
+  for (const Case& c : std::vector<Case>{
+           {"mkfifo " + partial, "runs.csv.partial: is a FIFO" + not_rows},
+           {"ln -s /dev/zero " + partial, "runs.csv.partial: is a symbolic link" + not_rows},
+           // (a folder is refused before, as a folder where any of the study's files goes)
+           {"mkdir " + partial, "runs.csv.partial' is a folder, so the study's runs.csv"}}) {
+    SCOPED_TRACE(c.expected);
+    std::filesystem::remove_all(partial);
+    ASSERT_EQ(run_command(c.make).status, 0);
+    // (timeout: today's blockflow waits on the FIFO forever)
+    const CommandResult r = run_command("timeout 60 " + std::string(BLOCKFLOW_EXE) + " study " +
+                                        d.file().string() + " --resume --out " + out.string());
+    EXPECT_EQ(r.status, 2) << r.err;
+    EXPECT_THAT(r.err, testing::HasSubstr(c.expected));
+  }
+}
+
+// ---- the output folder: run's rules, and never the study's own inputs ------------------------
+
+TEST(StudyOutput, FollowsTheRulesOfRunsOutputFolder) {
+  const StudyDir d(resume_study());
+  const std::string study = std::string(BLOCKFLOW_EXE) + " study " + d.file().string();
+  // A file: refused before anything, as `run` refuses it (status 2, not 1).
+  write_file(d.dir / "taken", "a file");
+  const CommandResult file =
+      run_cli("study " + d.file().string() + " --out " + (d.dir / "taken").string());
+  EXPECT_EQ(file.status, 2) << file.err;
+  EXPECT_THAT(file.err, testing::HasSubstr("the output folder '" + (d.dir / "taken").string() +
+                                           "' is a file"));
+  // A folder where runs.csv goes: refused before any run, not found after every one.
+  std::filesystem::create_directories(d.dir / "o1" / "runs.csv");
+  const CommandResult folder =
+      run_cli("study " + d.file().string() + " --out " + (d.dir / "o1").string());
+  EXPECT_EQ(folder.status, 2) << folder.err;
+  EXPECT_THAT(folder.err, testing::HasSubstr("runs.csv' is a folder, so the study's runs.csv"));
+  EXPECT_FALSE(std::filesystem::exists(d.dir / "o1" / "runs.csv.partial"));
+  // Spelled inside the working folder, a link takes it out of it: refused, as by `run`, unless
+  // --allow-outside-paths.
+  std::filesystem::create_directories(d.dir / "work");
+  std::filesystem::create_directories(d.dir / "elsewhere");
+  std::filesystem::create_directory_symlink(d.dir / "elsewhere", d.dir / "work" / "link");
+  const std::string cd = "cd " + (d.dir / "work").string() + " && ";
+  const CommandResult link = run_command(cd + study + " --out link/o");
+  EXPECT_EQ(link.status, 2) << link.err;
+  EXPECT_THAT(link.err, testing::HasSubstr("the output folder 'link/o' leads through a symbolic "
+                                           "link to '"));
+  EXPECT_FALSE(std::filesystem::exists(d.dir / "elsewhere" / "o"));
+  const CommandResult allowed = run_command(cd + study + " -q --allow-outside-paths --out link/o");
+  EXPECT_EQ(allowed.status, 0) << allowed.err;
+  EXPECT_TRUE(std::filesystem::exists(d.dir / "elsewhere" / "o" / "runs.csv"));
+}
+
+TEST(StudyOutput, NeverReplacesTheStudyOrItsGraph) {
+  // `--out .` beside a study file named study.json.
+  TempDir dir;
+  write_file(dir / "g.json", small_graph().dump());
+  const std::string text =
+      json{{"format", study::kStudyFormat}, {"graph", "g.json"}, {"replicates", 2}}.dump();
+  write_file(dir / "study.json", text);
+  const CommandResult r = run_command("cd " + dir.path().string() + " && " + BLOCKFLOW_EXE +
+                                      " study study.json --out .");
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_THAT(r.err, testing::HasSubstr("study.json: is the study's own file, and the study's "
+                                        "study.json would replace it"));
+  EXPECT_EQ(read_file(dir / "study.json"), text);
+  // A graph named runs.csv in the output folder.
+  write_file(dir / "out" / "runs.csv", small_graph().dump());
+  write_file(dir / "s.json",
+             json{{"format", study::kStudyFormat}, {"graph", "out/runs.csv"}}.dump());
+  const CommandResult g =
+      run_cli("study " + (dir / "s.json").string() + " --out " + (dir / "out").string());
+  EXPECT_EQ(g.status, 2) << g.err;
+  EXPECT_THAT(g.err, testing::HasSubstr("is the graph's own file, and the study's runs.csv would "
+                                        "replace it"));
+  EXPECT_EQ(read_file(dir / "out" / "runs.csv"), small_graph().dump());
+}
+
+TEST(StudyOutput, KeepOutputsWritesOnlyInsideTheOutputFolder) {
+  json doc = resume_study();
+  doc["keep_outputs"] = true;
+  doc["replicates"] = 1;
+  const StudyDir d(doc);
+  const auto out = d.dir / "out";
+  std::filesystem::create_directories(out);
+  std::filesystem::create_directories(d.dir / "other");
+  std::filesystem::create_directory_symlink(d.dir / "other", out / "runs");
+  const CommandResult r = run_cli("study " + d.file().string() + " --out " + out.string());
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_THAT(r.err, testing::HasSubstr("s.json: /keep_outputs: '" + (out / "runs").string() +
+                                        "' must be a folder of the output folder"));
+  EXPECT_TRUE(std::filesystem::is_empty(d.dir / "other"));
+  // Without the link, each run's sinks write in runs/<run>/.
+  std::filesystem::remove(out / "runs");
+  const CommandResult ok = run_cli("study " + d.file().string() + " -q --out " + out.string());
+  ASSERT_EQ(ok.status, 0) << ok.err;
+  EXPECT_TRUE(std::filesystem::exists(out / "runs" / "1" / "g.csv"));
+}
+
+TEST(StudyOutput, TheChecksBeforeAnyRunUseNoSharedFolder) {
+  // Anyone may make a folder in /tmp: one named as a sink's file must not refuse a study.
+  const StudyDir d(resume_study());
+  std::filesystem::create_directories(d.dir / "tmp" / "g.csv");
+  const CommandResult r =
+      run_cli("study " + d.file().string() + " -q --out " + (d.dir / "out").string(),
+              "TMPDIR=" + (d.dir / "tmp").string());
+  EXPECT_EQ(r.status, 0) << r.err;
+}
+
+TEST(StudyOutput, TheChecksBeforeAnyRunUseTheRunsBufferLimit) {
+  // A transport delay of 20 s at dt = 1e-4 keeps 200 001 samples, 1.5 MiB: more than 1 MiB.
+  const StudyDir d({{"set", {{"delay.delay", 20}, {"simulation.dt", 0.0001}}},
+                    {"grid", {{"diff.R", {10, 30}}}}});
+  const CommandResult r = run_cli("study " + d.file().string() + " --max-buffer-mb 1 --out " +
+                                  (d.dir / "out").string());
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_THAT(r.err, testing::HasSubstr("limit (--max-buffer-mb)"));
+  EXPECT_FALSE(std::filesystem::exists(d.dir / "out" / "runs.csv.partial"));
+}
+
+TEST(StudyThreads, ThreadsThatCannotStartAreAnErrorNotACrash) {
+  // Under a limit of 1 GiB of address space, 1000 threads of 8 MiB stacks cannot all start.
+  const StudyDir d(
+      {{"replicates", 1000}, {"set", {{"simulation.t_end", 0.05}, {"metrics.t_from", 0}}}});
+  const std::string limit = "ulimit -s 8192 && ulimit -v 1048576 && ";
+  if (run_command(limit + BLOCKFLOW_EXE + " --version").status != 0)
+    GTEST_SKIP() << "blockflow does not start under the limit (a sanitizer's build?)";
+  const auto out = d.dir / "out";
+  const CommandResult r = run_command(limit + BLOCKFLOW_EXE + " study " + d.file().string() +
+                                      " --jobs 1000 --out " + out.string());
+  if (r.status == 0) GTEST_SKIP() << "every thread started";
+  EXPECT_EQ(r.status, 1) << r.err;
+  EXPECT_THAT(r.err, testing::HasSubstr("blockflow: cannot start the study's 1000 threads"));
+  for (const auto& f : std::filesystem::directory_iterator(out))
+    EXPECT_NE(f.path().extension(), ".partial") << f.path() << " was left";
+}
+
+// ---- --json ----------------------------------------------------------------------------------
+
+TEST(StudyJson, PrintsTheSummaryAndTheRunsThatRan) {
+  const StudyDir d(resume_study());
+  const auto out = d.dir / "out";
+  const CommandResult r = run_cli("study " + d.file().string() + " --json --out " + out.string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j["runs"], 8);
+  const json& points = j["summary"]["points"];
+  ASSERT_EQ(points.size(), 2u);
+  const std::string summary = read_file(out / "summary.csv");
+  const std::string m = "metrics.diff.x[1].rmse";
+  for (std::size_t p = 0; p < 2; ++p) {
+    EXPECT_EQ(points[p]["keys"]["diff.R"], p ? 30 : 10);
+    EXPECT_EQ(points[p]["n"], 4);
+    EXPECT_EQ(points[p]["metrics"][m]["mean"].get<double>(),
+              std::strtod(column(summary, m + ".mean")[p].c_str(), nullptr));
+  }
+  // A tuning study: the runs it made, not the most it could have made.
+  const GainStudy g(json{
+      {"minimize", {{"metric", "metrics.g.y.rmse"}, {"over", {{"g.k", {0, 3}}}}, {"tol", 0.01}}}});
+  const auto tuned = g.dir / "out";
+  const CommandResult t =
+      run_cli("study " + (g.dir / "s.json").string() + " --json --out " + tuned.string());
+  ASSERT_EQ(t.status, 0) << t.err;
+  const json tj = json::parse(t.out);
+  const std::size_t rows = lines_of(read_file(tuned / "runs.csv")).size() - 1;
+  EXPECT_EQ(tj["runs"].get<std::size_t>(), rows);
+  EXPECT_EQ(tj["summary"]["minimize"][0]["argmin"].get<double>(),
+            json::parse(read_file(tuned / "study.json"))["minimize"]["points"][0]["argmin"]
+                .get<double>());
+}
+
+TEST(StudyMpi, RanksThatReadDifferentStudiesAreRefused) {
+  if (mpirun(2).empty()) GTEST_SKIP() << "blockflow was built without MPI";
+  // Rank 0 reads a/s.json, rank 1 b/s.json, a stale copy with another noise level.
+  const StudyDir a(resume_study());
+  json changed = resume_study();
+  changed["set"]["noise.sigma"] = 0.5;
+  const StudyDir b(changed);
+  const std::string mpiexec = mpirun(1);  // with its environment, then one rank of each
+  const CommandResult r =
+      run_command(mpiexec + BLOCKFLOW_EXE + " study " + a.file().string() + " -q --out " +
+                  (a.dir / "out").string() + " : -n 1 " + BLOCKFLOW_EXE + " study " +
+                  b.file().string() + " -q --out " + (a.dir / "out").string());
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_THAT(r.err, testing::HasSubstr("blockflow: rank 1: " + b.file().string() +
+                                        ": /set/noise.sigma: is 0.5, but the study that rank 0 "
+                                        "read has 0.01: every rank must read the same study"));
+  EXPECT_FALSE(std::filesystem::exists(a.dir / "out" / "runs.csv"));
 }
 
 }  // namespace

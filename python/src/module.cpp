@@ -376,8 +376,10 @@ py::dict study(const py::object& study_file, const py::object& jobs, const py::o
     {
       const InterruptScope signals;
       const py::gil_scoped_release unlocked;  // reading the study builds its graphs
-      spec.emplace(given ? study::parse_study(text_or_path, "<dict>", reg)
-                         : study::load_study(text_or_path, reg));
+      // What the study writes in `out` is checked as `blockflow study` checks it.
+      const study::StudyOptions checks{.out_dir = dir};
+      spec.emplace(given ? study::parse_study(text_or_path, "<dict>", reg, checks)
+                         : study::load_study(text_or_path, reg, checks));
       const cli::OutputLock lock(dir);
       r = study::run_study(
           *spec, reg, {.jobs = threads, .out_dir = dir, .resume = resume, .stop = signals.stop()});

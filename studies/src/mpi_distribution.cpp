@@ -86,6 +86,15 @@ class MpiDistribution final : public Distribution {
     send(message, 0);
     return receive(0).first;
   }
+  std::string broadcast(const std::string& text) override {
+    unsigned long long size = text.size();
+    check(MPI_Bcast(&size, 1, MPI_UNSIGNED_LONG_LONG, 0, MPI_COMM_WORLD), "MPI_Bcast");
+    if (size > static_cast<unsigned long long>(INT32_MAX))
+      throw RunError("MPI: a broadcast of " + std::to_string(size) + " bytes is too long");
+    std::string out = rank_ == 0 ? text : std::string(static_cast<std::size_t>(size), '\0');
+    check(MPI_Bcast(out.data(), static_cast<int>(size), MPI_CHAR, 0, MPI_COMM_WORLD), "MPI_Bcast");
+    return out;
+  }
   int first_failed(bool failed) override {
     int mine = failed ? rank_ : ranks_, lowest = ranks_;
     check(MPI_Allreduce(&mine, &lowest, 1, MPI_INT, MPI_MIN, MPI_COMM_WORLD), "MPI_Allreduce");

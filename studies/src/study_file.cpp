@@ -74,13 +74,24 @@ void apply(GraphSpec& spec, const std::string& key, const json& value, const Reg
   }
 }
 
+/// How the checks before any run build: in memory (nothing written, no folder looked at but
+/// the run's own, never a shared one such as /tmp, where anyone could put a folder in a file's
+/// place), within the runs' budget.
+BuildOptions checking(const std::string& name, const StudyOptions& o) {
+  return {.output_dir =
+              (o.out_dir.empty() ? std::filesystem::path("out") / name : o.out_dir) / "runs" / "0",
+          .max_buffer_bytes = o.max_buffer_bytes,
+          .allow_outside_paths = o.allow_outside_paths,
+          .in_memory = true};
+}
+
 /// Builds `spec` to check it (a build writes nothing); an error names `pointer` of the study
 /// file and what the graph said.
 std::unique_ptr<Diagram> check_build(const GraphSpec& spec, const Registry& registry,
-                                     const std::string& file, const std::string& pointer,
-                                     const std::string& what) {
+                                     const BuildOptions& build, const std::string& file,
+                                     const std::string& pointer, const std::string& what) {
   try {
-    return Diagram::build(spec, registry, {.output_dir = std::filesystem::temp_directory_path()});
+    return Diagram::build(spec, registry, build);
   } catch (const GraphError& e) {
     throw GraphError(file, pointer, what + ": " + e.what());
   }
@@ -132,6 +143,10 @@ GraphSpec StudySpec::run_graph() const {
   return keep_outputs ? graph : without_sinks(graph, sinks);
 }
 
+GraphSpec StudySpec::graph_without_sinks() const {
+  return without_sinks(graph, sinks);
+}
+
 std::size_t StudySpec::points() const {
   std::size_t n = 1;
   for (const Axis& a : axes)
@@ -171,7 +186,8 @@ std::uint64_t StudySpec::run_seed(std::size_t run, std::size_t k) const {
   return mix(mix(mix(seed) ^ run) ^ k) >> 11;
 }
 
-StudySpec parse_study(const std::string& text, const std::string& file, const Registry& registry) {
+StudySpec parse_study(const std::string& text, const std::string& file, const Registry& registry,
+                      const StudyOptions& options) {
   const Reader r(file);
   StudySpec s;
   s.file = file;
@@ -326,10 +342,10 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
   // other axes at their first), each seed key with a seed. A value that only fails together
   // with another axis's fails that run, which the study records and goes on.
   // A parameter of /set that the graph refuses is named by its key there.
+  const BuildOptions build = checking(s.name, options);
   std::unique_ptr<Diagram> base;
   try {
-    base =
-        Diagram::build(s.graph, registry, {.output_dir = std::filesystem::temp_directory_path()});
+    base = Diagram::build(s.graph, registry, build);
   } catch (const GraphError& e) {
     throw GraphError(file, d.contains("set") ? set_pointer(d["set"], e.pointer()) : "/graph",
                      std::string("the graph does not build: ") + e.what());
@@ -362,7 +378,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
       GraphSpec g = first;
       for (std::size_t k = 0; k < a.keys.size(); ++k)
         apply(g, a.keys[k], a.values[i][k], registry, file, value_pointer(a, k, i));
-      add_columns(*check_build(g, registry, file, value_pointer(a, 0, i),
+      add_columns(*check_build(g, registry, build, file, value_pointer(a, 0, i),
                                "with " + a.keys.front() + " = " + a.values[i].front().dump()));
     }
   if (s.minimize) {
@@ -372,7 +388,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
       GraphSpec g = first;
       const double v = b ? z.hi : z.lo;
       apply(g, z.key, json(v), registry, file, at + "/" + std::to_string(b));
-      add_columns(*check_build(g, registry, file, at + "/" + std::to_string(b),
+      add_columns(*check_build(g, registry, build, file, at + "/" + std::to_string(b),
                                "with " + z.key + " = " + Params::show(v)));
     }
     const auto it = std::find(s.metric_columns.begin(), s.metric_columns.end(), z.metric);
@@ -460,13 +476,15 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
     GraphSpec g = s.graph;
     const std::string at = "/seeds/" + std::to_string(k);
     apply(g, s.seeds[k], json(s.run_seed(0, k)), registry, file, at);
-    check_build(g, registry, file, at, "with a seed");
+    check_build(g, registry, build, file, at, "with a seed");
   }
+  if (!options.out_dir.empty()) check_outputs(s, registry, options);
   return s;
 }
 
-StudySpec load_study(const std::filesystem::path& path, const Registry& registry) {
-  return parse_study(read_document(path, "study"), path.string(), registry);
+StudySpec load_study(const std::filesystem::path& path, const Registry& registry,
+                     const StudyOptions& options) {
+  return parse_study(read_document(path, "study"), path.string(), registry, options);
 }
 
 }  // namespace blockflow::study

@@ -1,6 +1,7 @@
 // Running a study: a pool of threads takes runs by index, each builds its own Diagram from the
 // graph parsed once, and the results go to runs.csv, summary.csv and study.json.
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -15,12 +16,15 @@
 #include <map>
 #include <mutex>
 #include <optional>
+#include <sstream>
+#include <system_error>
 #include <thread>
 #include <unordered_map>
 
 #include <dragonbox/dragonbox_to_chars.h>
 #include <boost/math/distributions/students_t.hpp>
 #include <boost/math/tools/minima.hpp>
+#include <boost/uuid/detail/sha1.hpp>
 
 #include "blockflow/file_descriptor.hpp"
 #include "blockflow/study.hpp"
@@ -124,6 +128,9 @@ class RowLog {
     if (!fd_) throw RunError("cannot write '" + file.string() + "': " + std::strerror(errno));
     append(first);
   }
+  /// `fd`, open for appending (O_APPEND), whose rows go on after those it holds.
+  RowLog(const fs::path& file, FileDescriptor fd)
+      : file_(file), fd_(std::move(fd)), buffered_(false) {}
   void append(const std::string& row) {
     if (!buffered_) return write(row);
     buffer_ += row;
@@ -160,50 +167,75 @@ struct Plan {
 /// in memory, not the row. On another rank, the few rows that rank 0 sent with its tasks.
 class EarlierRows {
  public:
-  /// Indexes `file` (nothing when there is none); its first line must be `header`.
-  /// @throws GraphError for a file of another study.
-  void open(const fs::path& file, const std::string& header) {
-    in_.open(file, std::ios::binary);
-    if (!in_) return;
+  /// Indexes the rows of `fd` (runs.csv.partial, `file` in messages), a regular file open for
+  /// reading and appending, whose first line must be `header`; a row cut short at its end (a
+  /// kill in the middle of a write) is cut off, so that the rows appended after it are whole.
+  /// @throws GraphError for a file of another study, RunError when it cannot be read.
+  void open(FileDescriptor fd, const fs::path& file, const std::string& header) {
+    fd_ = std::move(fd);
+    file_ = file;
+    std::uint64_t at = 0, line_start = 0, whole = 0;  // whole: the end of the last whole line
     std::string line;
-    if (!std::getline(in_, line) || line + "\n" != header)
-      throw GraphError(file.string(), "",
-                       "is not from this study (its columns differ): remove it, or run without "
-                       "--resume");
-    for (std::uint64_t at = static_cast<std::uint64_t>(in_.tellg()); std::getline(in_, line);
-         at = static_cast<std::uint64_t>(in_.tellg())) {
-      if (in_.eof()) break;  // no line break: a row cut short
-      if (const auto run = run_of(line)) index_.push_back({*run, at});
+    bool first = true, too_long = false;
+    char buf[1 << 16];
+    for (;;) {
+      const ssize_t n = ::pread(fd_.get(), buf, sizeof buf, static_cast<off_t>(at));
+      if (n < 0 && errno == EINTR) continue;
+      if (n < 0) throw RunError("cannot read '" + file.string() + "': " + std::strerror(errno));
+      if (n == 0) break;
+      for (ssize_t i = 0; i < n; ++i) {
+        const char c = buf[i];
+        if (c != '\n') {
+          // A row longer than any this study writes is none of its rows; only its length counts.
+          if (line.size() < kLongestRow)
+            line += c;
+          else
+            too_long = true;
+          continue;
+        }
+        const std::uint64_t next = at + static_cast<std::uint64_t>(i) + 1;
+        if (first) {
+          if (too_long || line + "\n" != header) throw other_study();
+          first = false;
+        } else if (const auto run = run_of(line); run && !too_long) {
+          index_.push_back({*run, line_start});
+        }
+        line.clear();
+        too_long = false;
+        line_start = whole = next;
+      }
+      at += static_cast<std::uint64_t>(n);
     }
-    in_.clear();
-    // The first row of a run counts, should a run have two.
+    if (first && at > 0 && !header.starts_with(line)) throw other_study();
+    if (whole != at && ::ftruncate(fd_.get(), static_cast<off_t>(whole)) != 0)
+      throw RunError("cannot cut the row cut short off '" + file.string() +
+                     "': " + std::strerror(errno));
+    // Every row of a run, in the file's order (a run may have two: one of an earlier study, and
+    // the one made again after it).
     std::stable_sort(index_.begin(), index_.end(),
                      [](const At& a, const At& b) { return a.run < b.run; });
+    header_missing_ = whole == 0;
   }
+  /// True when the file held no whole header line (empty, or cut short in it).
+  bool header_missing() const { return header_missing_; }
   /// A row that rank 0 sent (its line break included).
   void add(std::string row) {
     if (const auto run = run_of(row)) rows_.emplace(*run, std::move(row));
   }
-  /// The row of `run` (with its line break), once; nullopt when there is none.
-  std::optional<std::string> take(std::size_t run) {
-    if (const auto it = rows_.find(run); it != rows_.end()) {
-      std::string row = std::move(it->second);
-      rows_.erase(it);
-      return row;
-    }
-    const auto it = std::lower_bound(index_.begin(), index_.end(), run,
-                                     [](const At& a, std::size_t r) { return a.run < r; });
-    if (it == index_.end() || it->run != run || it->offset == kTaken) return std::nullopt;
-    return read_at(*it);
+  /// The rows of `run` (each with its line break), once; none when there is none.
+  std::vector<std::string> take(std::size_t run) {
+    std::vector<std::string> rows;
+    for (auto [it, end] = rows_.equal_range(run); it != end; it = rows_.erase(it))
+      rows.push_back(std::move(it->second));
+    for (auto it = first_of(run); it != index_.end() && it->run == run; ++it)
+      if (it->offset != kTaken) rows.push_back(read_at(*it));
+    return rows;
   }
   /// The rows of runs [first, last), each once.
   std::vector<std::string> take(std::size_t first, std::size_t last) {
     std::vector<std::string> rows;
-    auto it = std::lower_bound(index_.begin(), index_.end(), first,
-                               [](const At& a, std::size_t r) { return a.run < r; });
-    for (; it != index_.end() && it->run < last; ++it)
-      if (it->offset != kTaken && (it == index_.begin() || std::prev(it)->run != it->run))
-        rows.push_back(read_at(*it));  // the first row of each run
+    for (auto it = first_of(first); it != index_.end() && it->run < last; ++it)
+      if (it->offset != kTaken) rows.push_back(read_at(*it));
     return rows;
   }
 
@@ -213,12 +245,30 @@ class EarlierRows {
     std::uint64_t offset;
   };
   static constexpr std::uint64_t kTaken = ~std::uint64_t{0};
+  static constexpr std::size_t kLongestRow = std::size_t{1} << 20;
+  GraphError other_study() const {
+    return GraphError(file_.string(), "",
+                      "is not from this study (its columns differ): remove it, or run without "
+                      "--resume");
+  }
+  std::vector<At>::iterator first_of(std::size_t run) {
+    return std::lower_bound(index_.begin(), index_.end(), run,
+                            [](const At& a, std::size_t r) { return a.run < r; });
+  }
   /// The row `at` points to (with its line break), taken: it is not handed out again.
   std::string read_at(At& at) {
-    in_.seekg(static_cast<std::streamoff>(at.offset));
     std::string line;
-    std::getline(in_, line);
-    in_.clear();
+    char buf[4096];
+    for (std::uint64_t pos = at.offset;;) {
+      const ssize_t n = ::pread(fd_.get(), buf, sizeof buf, static_cast<off_t>(pos));
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) break;  // cannot be: the index holds whole lines only
+      const auto end = static_cast<std::size_t>(n);
+      const char* nl = static_cast<const char*>(std::memchr(buf, '\n', end));
+      line.append(buf, nl ? static_cast<std::size_t>(nl - buf) : end);
+      if (nl) break;
+      pos += end;
+    }
     at.offset = kTaken;
     return line + "\n";
   }
@@ -231,9 +281,11 @@ class EarlierRows {
     return run;
   }
 
-  std::ifstream in_;
+  FileDescriptor fd_;
+  fs::path file_;
+  bool header_missing_ = false;
   std::vector<At> index_;
-  std::map<std::size_t, std::string> rows_;
+  std::multimap<std::size_t, std::string> rows_;
 };
 
 class Runner {
@@ -259,10 +311,17 @@ class Runner {
       if (s_.minimize) apply_override(g, s_.minimize->key + "=" + plan.over.dump(), &registry_);
       for (std::size_t k = 0; k < s_.seeds.size(); ++k)
         apply_override(g, s_.seeds[k] + "=" + std::to_string(seed(plan, k)), &registry_);
-      BuildOptions build{.output_dir = o_.out_dir, .max_buffer_bytes = o_.max_buffer_bytes};
+      BuildOptions build{.output_dir = o_.out_dir,
+                         .max_buffer_bytes = o_.max_buffer_bytes,
+                         .allow_outside_paths = o_.allow_outside_paths};
       if (s_.keep_outputs) {
         build.output_dir = o_.out_dir / "runs" / std::to_string(plan.run);
         fs::create_directories(build.output_dir);
+        // The sinks' paths are checked inside their folder; the folder itself must be where it
+        // is spelled (check_outputs saw runs/ itself).
+        if (fs::is_symlink(build.output_dir))
+          throw RunError("'" + build.output_dir.string() +
+                         "' is a symbolic link: the run's files would go elsewhere");
       }
       const auto d = Diagram::build(g, registry_, build);
       const RunSummary summary = d->run({.stop = o_.stop});
@@ -443,6 +502,145 @@ Statistics statistics(const std::vector<double>& values) {
 
 namespace {
 
+/// The SHA-1 of `bytes`, in hex.
+std::string sha1_hex(const std::string& bytes) {
+  boost::uuids::detail::sha1 h;
+  h.process_bytes(bytes.data(), bytes.size());
+  boost::uuids::detail::sha1::digest_type digest;
+  h.get_digest(digest);
+  std::string out;
+  for (const auto word : digest)  // five 32-bit words (Boost 1.74), or 20 bytes (later ones)
+    for (int b = static_cast<int>(sizeof word) - 1; b >= 0; --b) {
+      const unsigned byte = (static_cast<unsigned>(word) >> (8 * b)) & 0xffu;
+      out += "0123456789abcdef"[byte >> 4];
+      out += "0123456789abcdef"[byte & 0xfu];
+    }
+  return out;
+}
+
+constexpr const char* kIdentityFormat = "blockflow-study-identity/1";
+constexpr const char* kPartial = "runs.csv.partial";
+constexpr const char* kPartialRecord = "runs.csv.partial.json";
+
+/// A value in a message: its JSON, shortened.
+std::string shown(const json& v) {
+  const std::string text = v.dump(-1, ' ', false, json::error_handler_t::replace);
+  return text.size() > 60 ? text.substr(0, 57) + "..." : text;
+}
+
+}  // namespace
+
+const std::vector<std::pair<std::string, std::string>>& study_outputs() {
+  static const std::vector<std::pair<std::string, std::string>> outputs = [] {
+    std::vector<std::pair<std::string, std::string>> o;
+    for (const char* name : {"runs.csv", "summary.csv", "minimize.csv", "study.json"}) {
+      o.emplace_back(name, std::string("the study's ") + name);
+      o.emplace_back(std::string(name) + ".partial", std::string("the study's ") + name);
+    }
+    o.emplace_back("runs.csv.sorted.partial", "the study's runs.csv");
+    o.emplace_back(kPartialRecord, "the study's record of runs.csv.partial");
+    o.emplace_back(".blockflow.lock", "the study's lock on its output folder");
+    return o;
+  }();
+  return outputs;
+}
+
+void check_outputs(const StudySpec& s, const Registry& registry, const StudyOptions& o) {
+  std::vector<std::pair<std::string, std::string>> reserved = study_outputs();
+  for (const StudyPlot& p : s.plots) {
+    reserved.emplace_back(p.out, "the study's figure " + p.pointer);
+    reserved.emplace_back(p.out + ".partial", "the study's figure " + p.pointer);
+  }
+  // The study file is one of the study's inputs, as the graph is (which the build checks).
+  for (const auto& [name, who] : reserved)
+    if (std::error_code ec; fs::equivalent(s.file, o.out_dir / name, ec))
+      throw GraphError(
+          s.file, "",
+          "is the study's own file, and " + who + " would replace it: choose another --out");
+  // `blockflow run`'s checks of its output folder, for the study's own files: the build claims
+  // them, as run's claims metrics.json, and refuses what would make writing them fail.
+  BuildOptions build{.output_dir = o.out_dir,
+                     .max_buffer_bytes = o.max_buffer_bytes,
+                     .allow_outside_paths = o.allow_outside_paths,
+                     .reserved_outputs = reserved};
+  Diagram::build(s.graph_without_sinks(), registry, build);
+  if (!s.keep_outputs) return;
+  // Each run's sinks write in runs/<run>/, which must be inside the output folder: runs/ a
+  // folder of its own, not a link to another one.
+  const fs::path runs = o.out_dir / "runs";
+  std::error_code ec;
+  if (fs::is_symlink(runs, ec) || (fs::exists(runs, ec) && !fs::is_directory(runs, ec)))
+    throw GraphError(s.file, "/keep_outputs",
+                     "'" + runs.string() +
+                         "' must be a folder of the output folder (it is a link or a file): "
+                         "remove it, or choose another --out");
+  build.output_dir = runs / "0";
+  build.reserved_outputs.clear();
+  Diagram::build(s.run_graph(), registry, build);
+}
+
+json study_identity(const StudySpec& s, const Registry& registry) {
+  json study = s.doc;
+  for (const char* key : {"$schema", "description", "graph", "plots"})
+    study.erase(key);
+  json plugins = json::object();
+  const json blocks = s.graph.doc.value("blocks", json::object());
+  for (const auto& [id, block] : blocks.items()) {
+    if (!block.is_object() || !block.contains("type") || !block["type"].is_string()) continue;
+    const std::string type = block["type"].get<std::string>();
+    const BlockType* t = registry.find(type);
+    if (!t || t->origin == "built-in" || plugins.contains(type)) continue;
+    std::ifstream in(t->origin, std::ios::binary);
+    std::ostringstream bytes;
+    bytes << in.rdbuf();
+    plugins[type] = in ? sha1_hex(bytes.str()) : "unreadable";
+  }
+  return {{"format", kIdentityFormat},
+          {"blockflow", BLOCKFLOW_VERSION},
+          {"study", study},
+          {"graph", sha1_hex(s.graph.doc.dump())},
+          {"plugins", plugins}};
+}
+
+void check_same_study(const StudySpec& s, const json& was, const json& now,
+                      const std::string& other, const std::string& fix) {
+  if (!was.is_object() || was.value("format", "") != kIdentityFormat)
+    throw GraphError(s.file, "", other + " recorded no identity: " + fix);
+  if (was.value("study", json()) != now["study"]) {
+    const json patch = json::diff(was.value("study", json::object()), now["study"]);
+    std::string at = patch.empty() ? "" : patch[0].value("path", "");
+    if (at.ends_with("/-")) at.resize(at.size() - 2);  // an element added to a list: the list
+    auto value = [&](const json& doc) {
+      try {
+        return shown(doc.at(json::json_pointer(at)));
+      } catch (const json::exception&) {
+        return std::string("none");
+      }
+    };
+    throw GraphError(s.file, at,
+                     "is " + value(now["study"]) + ", but " + other + " has " +
+                         value(was.value("study", json::object())) + ": " + fix);
+  }
+  if (was.value("graph", "") != now["graph"])
+    throw GraphError(s.file, "/graph",
+                     "'" + s.graph_path + "' differs from the graph of " + other + ": " + fix);
+  const json plugins_was = was.value("plugins", json::object()),
+             plugins_now = now.value("plugins", json::object());
+  for (const json* one : {&plugins_now, &plugins_was})
+    for (const auto& [type, hash] : one->items())
+      if (plugins_was.value(type, json()) != plugins_now.value(type, json()))
+        throw GraphError(s.file, "/graph",
+                         "the plugin of block type '" + type + "' differs from the one of " +
+                             other + ": " + fix);
+  if (was.value("blockflow", "") != now["blockflow"])
+    throw GraphError(s.file, "",
+                     "blockflow " + now["blockflow"].get<std::string>() + " differs from " +
+                         was.value("blockflow", std::string("?")) + ", which made " + other + ": " +
+                         fix);
+}
+
+namespace {
+
 /// A result as the messages between ranks carry it: what a row of runs.csv holds, exactly (the
 /// numbers as JSON numbers, which read back to the same doubles; those that JSON has no number
 /// for as text), and the run's time.
@@ -490,18 +688,9 @@ class Execution {
         progress_{.total = s.minimize ? s.points() * reps_ : s.runs()},
         runs_by_rank_(o.distribution ? static_cast<std::size_t>(o.distribution->ranks()) : 1) {}
 
-  StudyResult run(std::chrono::steady_clock::time_point t0) {
+  /// Runs the study; `identity` (on rank 0, or alone) is what runs.csv.partial's record holds.
+  StudyResult run(std::chrono::steady_clock::time_point t0, const json& identity) {
     t0_ = t0;
-    if (!worker_) {
-      const fs::path partial = o_.out_dir / "runs.csv.partial";
-      const std::string header = csv_line(runner_.header());
-      if (o_.resume) earlier_.open(partial, header);
-      log_.emplace(partial, header);
-      // runs.csv and summary.csv grow in run order as the runs before each are done, so that
-      // what is held in memory does not grow with the number of runs.
-      sorted_.emplace(o_.out_dir / "runs.csv.sorted.partial", header, true);
-      summary_.emplace(o_.out_dir / "summary.csv.partial", runner_.summary_header(), true);
-    }
     const std::size_t cores = o_.jobs ? o_.jobs : std::thread::hardware_concurrency();
     // A tuning point's replicates run on several threads: up to one thread a run.
     jobs_ = std::max<std::size_t>(
@@ -513,8 +702,41 @@ class Execution {
     // Rank 0 of a distribution serves the other ranks from this thread; otherwise this thread
     // works too.
     const bool serving = o_.distribution && !worker_ && o_.distribution->ranks() > 1;
-    for (std::size_t j = serving ? 0 : 1; j < jobs_; ++j)
-      threads.emplace_back([this] { work(); });
+    // The threads wait until the files are open: a thread that cannot be started, or a file that
+    // cannot be opened, ends the study before any run, and no file is left behind.
+    auto stop_threads = [&] {
+      {
+        const std::lock_guard lock(mutex_);
+        stopped_ = true;
+        go_ = true;
+      }
+      go_cv_.notify_all();
+      for (std::thread& t : threads)
+        t.join();
+    };
+    try {
+      for (std::size_t j = serving ? 0 : 1; j < jobs_; ++j)
+        threads.emplace_back([this] {
+          if (wait_to_go()) work();
+        });
+    } catch (const std::system_error& e) {
+      const std::size_t started = threads.size() + (serving ? 0 : 1);
+      stop_threads();
+      throw RunError("cannot start the study's " + std::to_string(jobs_) + " threads (" +
+                     std::to_string(started) + " could be): " + e.what() +
+                     "; ask for fewer with --jobs");
+    }
+    try {
+      if (!worker_) open_files(identity);
+    } catch (...) {
+      stop_threads();
+      throw;
+    }
+    {
+      const std::lock_guard lock(mutex_);
+      go_ = true;
+    }
+    go_cv_.notify_all();
     if (serving) {
       o_.distribution->serve(
           [this](int from, const std::string& message) { return answer(from, message); });
@@ -549,9 +771,9 @@ class Execution {
     result.points = std::move(points_);
     for (const auto& m : minima_)
       result.minima.push_back(*m);
-    // runs.csv replaces the log of the runs as they finished.
+    // runs.csv goes beside the log of the runs as they finished, which stays until study.json
+    // is written too (run_study).
     fs::rename(o_.out_dir / "runs.csv.sorted.partial", o_.out_dir / "runs.csv");
-    fs::remove(o_.out_dir / "runs.csv.partial");
     fs::rename(o_.out_dir / "summary.csv.partial", o_.out_dir / "summary.csv");
     result.files = {o_.out_dir / "runs.csv", o_.out_dir / "summary.csv"};
     return result;
@@ -565,6 +787,73 @@ class Execution {
   const Runner& runner() const { return runner_; }
 
  private:
+  /// A thread of the pool waits here until the files are open; false when the study ended
+  /// before it began.
+  bool wait_to_go() {
+    std::unique_lock lock(mutex_);
+    go_cv_.wait(lock, [&] { return go_; });
+    return !stopped_;
+  }
+
+  /// runs.csv.partial (new, or with --resume the earlier one, appended to in place, so that its
+  /// rows are never lost whatever ends this study), and runs.csv and summary.csv as they grow.
+  void open_files(const json& identity) {
+    const std::string header = csv_line(runner_.header());
+    const fs::path partial = o_.out_dir / kPartial;
+    if (!(o_.resume && resume_log(partial, header, identity))) {
+      // The record of what the rows are of goes first, then the rows.
+      write_file(o_.out_dir, kPartialRecord, identity.dump() + "\n");
+      log_.emplace(partial, header);
+    }
+    // runs.csv and summary.csv grow in run order as the runs before each are done, so that
+    // what is held in memory does not grow with the number of runs.
+    sorted_.emplace(o_.out_dir / "runs.csv.sorted.partial", header, true);
+    summary_.emplace(o_.out_dir / "summary.csv.partial", runner_.summary_header(), true);
+  }
+
+  /// --resume: indexes the rows of runs.csv.partial, to keep, and appends the new ones to it;
+  /// false when there is none. @throws GraphError for anything but a regular file, or one of
+  /// another study (its record says what changed).
+  bool resume_log(const fs::path& partial, const std::string& header, const json& identity) {
+    struct stat st {};
+    if (::lstat(partial.c_str(), &st) != 0) {
+      if (errno == ENOENT) return false;
+      throw RunError("cannot read '" + partial.string() + "': " + std::strerror(errno));
+    }
+    const std::string fix = "remove it, or run without --resume";
+    auto refuse_kind = [&](mode_t mode) {
+      if (S_ISREG(mode)) return;
+      const char* kind = S_ISDIR(mode)    ? "a folder"
+                         : S_ISLNK(mode)  ? "a symbolic link"
+                         : S_ISFIFO(mode) ? "a FIFO"
+                         : S_ISSOCK(mode) ? "a socket"
+                                          : "a device";
+      throw GraphError(
+          partial.string(), "",
+          std::string("is ") + kind + ", not the regular file of a study's rows: " + fix);
+    };
+    refuse_kind(st.st_mode);
+    json record;
+    {
+      std::ifstream in(o_.out_dir / kPartialRecord, std::ios::binary);
+      if (in) record = json::parse(in, nullptr, false);
+    }
+    check_same_study(s_, record, identity, "the study of '" + partial.string() + "'", fix);
+    // O_NOFOLLOW and O_NONBLOCK: what was put there since lstat is not followed or waited for.
+    FileDescriptor fd(
+        ::open(partial.c_str(), O_RDWR | O_APPEND | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC));
+    if (!fd) throw RunError("cannot open '" + partial.string() + "': " + std::strerror(errno));
+    if (::fstat(fd.get(), &st) != 0)
+      throw RunError("cannot read '" + partial.string() + "': " + std::strerror(errno));
+    refuse_kind(st.st_mode);
+    FileDescriptor reading(::dup(fd.get()));
+    if (!reading) throw RunError("cannot read '" + partial.string() + "': " + std::strerror(errno));
+    earlier_.open(std::move(reading), partial, header);
+    log_.emplace(partial, std::move(fd));
+    if (earlier_.header_missing()) log_->append(header);
+    return true;
+  }
+
   /// The next task, or nullopt when there is none left or the study stops.
   std::optional<std::size_t> take() {
     if (worker_) {
@@ -667,10 +956,10 @@ class Execution {
       if (!reply.at("go").get<bool>()) stopped_ = true;
       return !stopped_;
     }
-    const std::string row = runner_.row(r);
+    const std::string row = reused ? std::string() : runner_.row(r);
     const std::lock_guard lock(mutex_);
     try {
-      log_->append(row);
+      if (!reused) log_->append(row);  // a kept row is in the file already
     } catch (...) {
       if (!failure_) failure_ = std::current_exception();
       stopped_ = true;
@@ -744,19 +1033,22 @@ class Execution {
   /// Runs `plan` (or takes its row of an earlier study) and records it; false when stopped.
   bool one(const Plan& plan, RunResult& r) {
     bool reused = false;
-    std::optional<std::string> row;
+    std::vector<std::string> rows;
     {
       const std::lock_guard lock(mutex_);
-      row = earlier_.take(plan.run);
+      rows = earlier_.take(plan.run);
     }
-    // Kept where this study writes exactly the same row for the run: a row of a changed study,
-    // or one cut short by a kill, runs again.
-    if (row)
-      if (std::optional<RunResult> kept = runner_.parse_row(row->substr(0, row->size() - 1))) {
+    // Kept where it is the run's (its point and replicate those of the run's index, and so its
+    // values and seeds) and this study writes exactly the same row for it: any other, or one
+    // cut short by a kill, runs again.
+    for (const std::string& row : rows)
+      if (std::optional<RunResult> kept = runner_.parse_row(row.substr(0, row.size() - 1))) {
         kept->over = plan.over;
-        if (runner_.row(*kept) == *row) {
+        if (kept->run == plan.run && kept->point == plan.point &&
+            kept->replicate == plan.replicate && runner_.row(*kept) == row) {
           r = std::move(*kept);
           reused = true;
+          break;
         }
       }
     if (!reused && (stopped_ || (o_.stop && o_.stop->load()) || !runner_.run(plan, r))) {
@@ -910,8 +1202,10 @@ class Execution {
   std::size_t window_ = 0;        // how far ahead of next_flush_ tasks are handed out
   std::condition_variable room_;  // the window has room again, or the study stops
   std::atomic<bool> stopped_{false};
-  int finished_ = 0;  // other ranks done (rank 0)
-  std::mutex mutex_;  // guards what follows
+  bool go_ = false;                // the files are open: the threads may start (under the lock)
+  std::condition_variable go_cv_;  // ... it changed
+  int finished_ = 0;               // other ranks done (rank 0)
+  std::mutex mutex_;               // guards what follows
   EarlierRows earlier_;
   std::deque<Batch*> batches_;  // the searches' batches with runs not yet handed out
   std::size_t searches_ = 0;    // tuning points taken and not yet searched
@@ -938,9 +1232,40 @@ class Execution {
 StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyOptions& o) {
   const auto t0 = std::chrono::steady_clock::now();
   const bool worker = o.distribution && o.distribution->rank() != 0;
-  if (!worker) fs::create_directories(o.out_dir);
+  json identity;
+  if (!worker) {
+    fs::create_directories(o.out_dir);
+    identity = study_identity(s, registry);
+    if (o.resume) {
+      // No runs.csv.partial beside a runs.csv: the study completed, and is not made again.
+      std::error_code ec;
+      const fs::path runs = o.out_dir / "runs.csv";
+      if (!fs::exists(fs::symlink_status(o.out_dir / kPartial, ec)) && fs::exists(runs, ec)) {
+        json report;
+        if (std::ifstream in(o.out_dir / "study.json", std::ios::binary); in)
+          report = json::parse(in, nullptr, false);
+        const json was = report.is_object() ? report.value("identity", json()) : json();
+        check_same_study(s, was, identity, "the study of '" + runs.string() + "'",
+                         "run without --resume to make it again");
+        StudyResult done{.complete_before = true};
+        done.done = done.resumed = report.value("runs", std::size_t{0});
+        done.failed = report.value("failed", std::size_t{0});
+        for (const char* f : {"runs.csv", "summary.csv", "minimize.csv", "study.json"})
+          if (fs::exists(o.out_dir / f, ec)) done.files.push_back(o.out_dir / f);
+        if (o.distribution && o.distribution->ranks() > 1) {  // the other ranks ask for work
+          int finished = 0;
+          o.distribution->serve([&](int, const std::string& message) {
+            if (json::parse(message).contains("want"))
+              return std::pair{json{{"task", nullptr}, {"earlier", json::array()}}.dump(), true};
+            return std::pair{std::string("{}"), ++finished < o.distribution->ranks() - 1};
+          });
+        }
+        return done;
+      }
+    }
+  }
   Execution execution(s, registry, o);
-  StudyResult result = execution.run(t0);
+  StudyResult result = execution.run(t0, identity);
   const std::size_t jobs = execution.jobs();
   if (worker) return result;  // rank 0 writes the files
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -993,6 +1318,7 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
                        {"replicates", s.replicates},
                        {"seed", s.seed},
                        {"seeds", s.seeds},
+                       {"identity", identity},
                        {"sinks_left_out", s.keep_outputs ? json::array() : json(s.sinks)},
                        {"points", s.points()},
                        {"runs", result.done},
@@ -1016,6 +1342,9 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
   }
   fs::rename(tmp, file);
   result.files.push_back(file);
+  // Every file is in place: only now do the finished runs' log and its record go.
+  fs::remove(o.out_dir / kPartial);
+  fs::remove(o.out_dir / kPartialRecord);
   return result;
 }
 

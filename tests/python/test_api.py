@@ -138,6 +138,32 @@ def test_bad_jobs_is_an_error_not_a_crash():
             blockflow.study({"format": "blockflow-study/1", "graph": str(PAPER)}, jobs=jobs)
 
 
+def test_threads_that_cannot_start_are_an_error_not_a_crash(tmp_path):
+    # Under 1 GiB of address space 1000 threads of 8 MiB stacks cannot all start: the study
+    # raises, and the interpreter lives on (in a child, so that the limit stays there).
+    script = f"""
+import resource, sys
+import blockflow
+study = {{"format": "blockflow-study/1", "graph": {str(PAPER)!r}, "replicates": 1000,
+         "set": {{"simulation.t_end": 0.001}}}}
+resource.setrlimit(resource.RLIMIT_STACK, (8 << 20, resource.RLIM_INFINITY))
+resource.setrlimit(resource.RLIMIT_AS, (1 << 30, resource.RLIM_INFINITY))
+try:
+    blockflow.study(study, jobs=1000, out={str(tmp_path / "out")!r})
+    print("completed")
+except blockflow.Error as e:
+    print("raised:", e)
+"""
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    if "completed" in p.stdout:
+        pytest.skip("every thread started")
+    assert p.returncode == 0, p.stderr
+    assert "raised: cannot start the study's 1000 threads" in p.stdout
+    assert not any(f.name.endswith(".partial") for f in (tmp_path / "out").iterdir())
+
+
 def test_validate_builds_as_the_cli_validate_and_a_run_in_memory_charges_its_recording(cli):
     # Every step of 2 days recorded: fine for a csv_sink writing a file, as the CLI says; in
     # memory the rows would need far more than the 1 GiB budget, and the run says so first.

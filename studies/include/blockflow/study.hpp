@@ -82,6 +82,8 @@ struct StudySpec {
 
   /// The graph as every run starts from it: without the sinks, unless keep_outputs.
   GraphSpec run_graph() const;
+  /// The graph without its sinks, whatever keep_outputs says.
+  GraphSpec graph_without_sinks() const;
   std::size_t points() const;
   /// The runs of a grid study; with `minimize`, the most it may take (every point using
   /// max_evaluations): run (p max_evaluations + e) replicates + r is replicate r of
@@ -100,13 +102,59 @@ struct StudySpec {
   std::uint64_t run_seed(std::size_t run, std::size_t k) const;
 };
 
+class Distribution;
+
+struct Progress {
+  std::size_t done = 0, failed = 0, total = 0;
+  double seconds = 0;  ///< since the study started
+};
+
+struct StudyOptions {
+  std::size_t jobs = 0;           ///< threads; 0: one per core
+  std::filesystem::path out_dir;  ///< where runs.csv, summary.csv, study.json go
+  std::size_t max_buffer_bytes = std::size_t{1} << 30;  ///< each run's budget (--max-buffer-mb)
+  bool allow_outside_paths = false;         ///< let keep_outputs' sinks write outside their folders
+  bool resume = false;                      ///< keep the runs of runs.csv.partial, run the rest
+  const std::atomic<bool>* stop = nullptr;  ///< polled by every run; true: stop the study
+  std::function<void(const Progress&)> progress;  ///< after each run, from the finishing thread
+  /// Several processes (MPI): rank 0 writes the files, the others only run (nullptr: this
+  /// process alone).
+  Distribution* distribution = nullptr;
+};
+
 /// Reads and checks a study file: its shape, and every key and value against the graph (each
-/// value of each axis is built into the graph once), before any run.
+/// value of each axis is built into the graph once, within options.max_buffer_bytes, writing
+/// nothing), before any run. With options.out_dir, also what the study would write there, by
+/// the checks of `blockflow run`'s output folder (check_outputs).
 /// @throws GraphError naming the study file and the JSON pointer of what is wrong.
-StudySpec load_study(const std::filesystem::path& path, const Registry& registry);
+StudySpec load_study(const std::filesystem::path& path, const Registry& registry,
+                     const StudyOptions& options = {});
 /// The same from the study's text; `file` names it and relative graph paths resolve against
 /// its folder.
-StudySpec parse_study(const std::string& text, const std::string& file, const Registry& registry);
+StudySpec parse_study(const std::string& text, const std::string& file, const Registry& registry,
+                      const StudyOptions& options = {});
+
+/// The files a study writes in its output folder (name -> what it is), besides the figures of
+/// its plots and, with keep_outputs, the folder runs/.
+const std::vector<std::pair<std::string, std::string>>& study_outputs();
+
+/// What a study writes in options.out_dir, checked as `blockflow run` checks its output folder
+/// (Diagram::build with the study's files as reserved outputs): a folder that is a file, or that
+/// a symbolic link takes out of the working folder (unless allow_outside_paths); a folder where
+/// one of its files goes; the graph or the study file among its files; with keep_outputs, a
+/// runs/ that is not a folder of its own, and the sinks' files in runs/<run>/.
+/// @throws GraphError.
+void check_outputs(const StudySpec& study, const Registry& registry, const StudyOptions& options);
+
+/// What makes a study the same study, for --resume and for the ranks of a distribution: the
+/// study as normalised (what changes no run left out: description, plots), the graph as parsed,
+/// the SHA-1 of every plugin file whose block types the graph uses, and blockflow's version.
+json study_identity(const StudySpec& study, const Registry& registry);
+/// Refuses `now`, the identity of `study`, unless it is `was`, that of `other` (a phrase: "the
+/// study of 'out/runs.csv.partial'"), with one line naming the first thing that differs (its
+/// JSON pointer in the study file) and then `fix`. @throws GraphError.
+void check_same_study(const StudySpec& study, const json& was, const json& now,
+                      const std::string& other, const std::string& fix);
 
 /// Calls f(column, value) for every statistic of a metrics block's report (Block::summary(),
 /// a RunSummary report): column "<id>.<estimate column>.<statistic>", as runs.csv names it.
@@ -143,11 +191,6 @@ struct Moments {
 /// The same of `values`.
 Statistics statistics(const std::vector<double>& values);
 
-struct Progress {
-  std::size_t done = 0, failed = 0, total = 0;
-  double seconds = 0;  ///< since the study started
-};
-
 /// How a study's runs are spread over processes (MPI ranks, mpi_distribution()): rank 0 hands
 /// out the work, keeps runs.csv.partial and writes the files; every other rank takes tasks from
 /// it, runs them on its own threads and sends each result back as it finishes. The messages are
@@ -164,6 +207,8 @@ class Distribution {
   /// The other ranks: sends `message` to rank 0 and waits for its reply. Safe from several
   /// threads (they take turns).
   virtual std::string ask(const std::string& message) = 0;
+  /// Every rank calls it once, together (a collective): rank 0's `text`.
+  virtual std::string broadcast(const std::string& text) = 0;
   /// Every rank calls it once, together (a collective): the lowest rank for which `failed` is
   /// true, or -1 when it is false on every rank. So that one rank, not each, says why a study
   /// cannot start.
@@ -179,18 +224,6 @@ bool launched_by_mpi();
 /// MPI_COMM_WORLD, or nullptr when it has one rank. @throws Error when blockflow was built
 /// without MPI.
 std::unique_ptr<Distribution> mpi_distribution(int* argc, char*** argv);
-
-struct StudyOptions {
-  std::size_t jobs = 0;           ///< threads; 0: one per core
-  std::filesystem::path out_dir;  ///< where runs.csv, summary.csv, study.json go
-  std::size_t max_buffer_bytes = std::size_t{1} << 30;  ///< each run's budget (--max-buffer-mb)
-  bool resume = false;                      ///< keep the runs of runs.csv.partial, run the rest
-  const std::atomic<bool>* stop = nullptr;  ///< polled by every run; true: stop the study
-  std::function<void(const Progress&)> progress;  ///< after each run, from the finishing thread
-  /// Several processes (MPI): rank 0 writes the files, the others only run (nullptr: this
-  /// process alone).
-  Distribution* distribution = nullptr;
-};
 
 /// One line of a study plot: (x, mean, ci95 low, ci95 high) by x, and its legend. Points whose
 /// metric has no value are left out; with fewer than two values the interval is the mean.
@@ -224,7 +257,10 @@ struct StudyResult {
   std::size_t failed = 0;                  ///< runs not ok
   std::optional<RunResult> first_failure;  ///< the failed run of the lowest index
   bool interrupted = false;  ///< stopped before every run was done (files left .partial)
-  std::size_t resumed = 0;   ///< runs taken from an earlier runs.csv.partial
+  /// --resume found the study complete (runs.csv, and study.json of the same study): nothing
+  /// was run or written; done, failed and files are those of the folder.
+  bool complete_before = false;
+  std::size_t resumed = 0;  ///< runs taken from an earlier runs.csv.partial
   double seconds = 0;
   std::vector<std::filesystem::path> files;  ///< written, complete
   /// On a rank other than 0 of a distribution: only the runs made here, and no files.
