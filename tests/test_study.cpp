@@ -704,6 +704,12 @@ TEST(StudyResume, APartialFileWithoutItsRecordIsRefused) {
   const CommandResult r = c.resume();
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, testing::HasSubstr("runs.csv.partial' recorded no identity"));
+  // A record that is a FIFO is none either: it is not waited for.
+  ASSERT_EQ(run_command("mkfifo " + (c.cut / "runs.csv.partial.json").string()).status, 0);
+  const CommandResult fifo = run_command("timeout 60 " + std::string(BLOCKFLOW_EXE) + " study " +
+                                         c.d.file().string() + " --resume --out " + c.cut.string());
+  EXPECT_EQ(fifo.status, 2);
+  EXPECT_THAT(fifo.err, testing::HasSubstr("runs.csv.partial' recorded no identity"));
 }
 
 TEST(StudyResume, AKeptRowMustBeItsRunsPointReplicateAndSeeds) {

@@ -522,6 +522,26 @@ constexpr const char* kIdentityFormat = "blockflow-study-identity/1";
 constexpr const char* kPartial = "runs.csv.partial";
 constexpr const char* kPartialRecord = "runs.csv.partial.json";
 
+/// The JSON of `file` when it is a regular file of JSON (not followed through a link, never
+/// waited for as a FIFO would be, at most 256 MiB), else null.
+json read_record(const fs::path& file) {
+  const FileDescriptor fd(::open(file.c_str(), O_RDONLY | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC));
+  struct stat st {};
+  if (!fd || ::fstat(fd.get(), &st) != 0 || !S_ISREG(st.st_mode) || st.st_size > (1 << 28))
+    return nullptr;
+  std::string text(static_cast<std::size_t>(st.st_size), '\0');
+  std::size_t done = 0;
+  while (done < text.size()) {
+    const ssize_t n =
+        ::pread(fd.get(), text.data() + done, text.size() - done, static_cast<off_t>(done));
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    done += static_cast<std::size_t>(n);
+  }
+  text.resize(done);
+  return json::parse(text, nullptr, false);  // discarded (not an object) when it is not JSON
+}
+
 /// A value in a message: its JSON, shortened.
 std::string shown(const json& v) {
   const std::string text = v.dump(-1, ' ', false, json::error_handler_t::replace);
@@ -833,11 +853,7 @@ class Execution {
           std::string("is ") + kind + ", not the regular file of a study's rows: " + fix);
     };
     refuse_kind(st.st_mode);
-    json record;
-    {
-      std::ifstream in(o_.out_dir / kPartialRecord, std::ios::binary);
-      if (in) record = json::parse(in, nullptr, false);
-    }
+    const json record = read_record(o_.out_dir / kPartialRecord);
     check_same_study(s_, record, identity, "the study of '" + partial.string() + "'", fix);
     // O_NOFOLLOW and O_NONBLOCK: what was put there since lstat is not followed or waited for.
     FileDescriptor fd(
@@ -1241,9 +1257,7 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
       std::error_code ec;
       const fs::path runs = o.out_dir / "runs.csv";
       if (!fs::exists(fs::symlink_status(o.out_dir / kPartial, ec)) && fs::exists(runs, ec)) {
-        json report;
-        if (std::ifstream in(o.out_dir / "study.json", std::ios::binary); in)
-          report = json::parse(in, nullptr, false);
+        const json report = read_record(o.out_dir / "study.json");
         const json was = report.is_object() ? report.value("identity", json()) : json();
         check_same_study(s, was, identity, "the study of '" + runs.string() + "'",
                          "run without --resume to make it again");

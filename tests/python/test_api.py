@@ -145,7 +145,7 @@ def test_threads_that_cannot_start_are_an_error_not_a_crash(tmp_path):
 import resource, sys
 import blockflow
 study = {{"format": "blockflow-study/1", "graph": {str(PAPER)!r}, "replicates": 1000,
-         "set": {{"simulation.t_end": 0.001}}}}
+         "set": {{"simulation.t_end": 0.001, "metrics.t_from": 0}}}}
 resource.setrlimit(resource.RLIMIT_STACK, (8 << 20, resource.RLIM_INFINITY))
 resource.setrlimit(resource.RLIMIT_AS, (1 << 30, resource.RLIM_INFINITY))
 try:
