@@ -286,14 +286,15 @@ def study(study: Union[PathLike, Mapping[str, Any]], jobs: Optional[int] = None,
         jobs: runs at once, one thread each (default: one per core).
         out: the folder for runs.csv, summary.csv and study.json; None: a temporary folder,
             removed once they are read.
-        resume: keep the finished runs of an interrupted study in ``out``, run the rest.
+        resume: keep the finished runs of an interrupted study in ``out``, run the rest; a
+            changed study, graph or plugin is refused (GraphError naming what changed).
         plugin_path: as for run().
 
     Returns a Study; its files are byte-identical to the CLI's. The study's figures ("plots")
     are drawn by the CLI only.
 
-    Raises GraphError for a bad study (before any run), RunError when its files cannot be
-    written, KeyboardInterrupt on Ctrl-C: with ``out`` the finished runs stay in
+    Raises GraphError for a bad study or output folder (before any run), RunError when its
+    files cannot be written or its threads cannot be started, KeyboardInterrupt on Ctrl-C: with ``out`` the finished runs stay in
     runs.csv.partial, for ``resume=True``; with a temporary folder they are gone.
     """
     s = _graph_arg(study)
