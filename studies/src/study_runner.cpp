@@ -821,7 +821,9 @@ class Execution {
     const std::string header = csv_line(runner_.header());
     const fs::path partial = o_.out_dir / kPartial;
     if (!(o_.resume && resume_log(partial, header, identity))) {
-      // The record of what the rows are of goes first, then the rows.
+      // An earlier study's rows go first, then the record of what the new rows are of, then
+      // they: never may a record stand beside rows of another study.
+      fs::remove(partial);
       write_file(o_.out_dir, kPartialRecord, identity.dump() + "\n");
       log_.emplace(partial, header);
     }
