@@ -475,16 +475,17 @@ def study(study: Union[PathLike, Mapping[str, Any]], jobs: Optional[int] = None,
             files, with ``keep_outputs``; the finished runs of an interrupted study; the files
             that could not be read): it then stays, and ``Study.out`` or the exception's note
             names it.
-        resume: keep the finished runs of an interrupted study in ``out``, run the rest.
+        resume: keep the finished runs of an interrupted study in ``out``, run the rest; a
+            changed study, graph or plugin is refused (GraphError naming what changed).
         plugin_path: as for run().
 
     Returns a Study; its files are byte-identical to the CLI's. The study's figures ("plots")
     are drawn by the CLI only.
 
     Raises TypeError or ValueError for an argument of the wrong type or value, GraphError for a
-    bad study (before any run), RunError when its files cannot be written, KeyboardInterrupt on
-    Ctrl-C, during the check of the study too: the finished runs stay in runs.csv.partial, for
-    ``resume=True``.
+    bad study or output folder (before any run), RunError when its files cannot be written or
+    its threads cannot be started, KeyboardInterrupt on Ctrl-C, during the check of the study
+    too: the finished runs stay in runs.csv.partial, for ``resume=True``.
     """
     s = _document_arg(study, "study")
     if jobs is not None:

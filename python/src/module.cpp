@@ -410,8 +410,10 @@ py::dict study(const py::object& study_file, const py::object& jobs, const py::o
       const InterruptScope signals;
       const py::gil_scoped_release unlocked;  // reading the study builds its graphs
       try {
-        spec.emplace(given ? study::parse_study(text, "<dict>", reg, signals.stop())
-                           : study::load_study(file, reg, signals.stop()));
+        // What the study writes in `out` is checked as `blockflow study` checks it.
+        const study::StudyOptions checks{.out_dir = dir, .stop = signals.stop()};
+        spec.emplace(given ? study::parse_study(text, "<dict>", reg, checks)
+                           : study::load_study(file, reg, checks));
       } catch (const study::CheckInterrupted&) {
         r.interrupted = true;  // before any run: no file written
       }
