@@ -281,8 +281,9 @@ int main(int argc, char** argv) {
       ->check(kNonEmpty);
   study
       ->add_option("--jobs,-j", study_args.jobs,
-                   "runs at once, one thread each (default: the cores; under mpirun, per rank)")
-      ->check(CLI::PositiveNumber);
+                   "runs at once, one thread each, 1 to 65536 (default: the cores; under mpirun, "
+                   "per rank)")
+      ->check(CLI::Range(std::size_t{1}, std::size_t{65536}));
   study->add_option("--out", study_args.out, "output folder (default: out/<study name>)")
       ->check(kNonEmpty);
   study

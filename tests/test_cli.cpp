@@ -629,5 +629,20 @@ TEST(Cli, NoEarlierMetricsStayBesideANewRun) {
   }
 }
 
+TEST(StudyCommand, JobsOutsideOneTo65536AreRefusedNotWrapped) {
+  // A count beyond size_t once wrapped to a small one and ran, exit 0.
+  const std::string study = (source_dir() / "graphs/studies/noise_vs_gain.json").string();
+  TempDir out;
+  for (const std::string jobs : {"1000000000000000000000000000000", "18446744073709551617", "0",
+                                 "-1", "65537", "2.5", "many"}) {
+    SCOPED_TRACE(jobs);
+    const auto r =
+        run_cli("study " + study + " --quiet --out " + (out / "s").string() + " --jobs " + jobs);
+    EXPECT_EQ(r.status, 2) << r.err;
+    EXPECT_THAT(r.err, testing::HasSubstr("--jobs"));
+    EXPECT_FALSE(std::filesystem::exists(out / "s" / "runs.csv"));
+  }
+}
+
 }  // namespace
 }  // namespace blockflow::test
