@@ -214,7 +214,8 @@ TEST(Cli, MissingGraphFile) {
   TempDir dir;
   const auto r = run_cli("validate " + (dir / "nope.json").string());
   EXPECT_EQ(r.status, 2);
-  EXPECT_EQ(r.err, (dir / "nope.json").string() + ": cannot open the graph file\n");
+  EXPECT_EQ(r.err, (dir / "nope.json").string() +
+                       ": cannot open the graph file: No such file or directory\n");
 }
 
 TEST(Cli, UnknownSetKeys) {

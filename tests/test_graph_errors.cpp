@@ -140,7 +140,8 @@ TEST(GraphErrors, LoadGraphNamesTheFile) {
   expect_error(e, bad.string(), "line 1, column " + std::to_string(text.find(';') + 1),
                "malformed JSON");
   expect_error(graph_error_of([&] { load_graph(dir / "missing.json"); }),
-               (dir / "missing.json").string(), "", "^cannot open the graph file$");
+               (dir / "missing.json").string(), "",
+               "^cannot open the graph file: No such file or directory$");
   expect_error(graph_error_of([&] { load_graph(dir.path()); }), dir.path().string(), "",
                "is a directory");
   // A good file round-trips into a buildable spec that remembers its name.
