@@ -2,9 +2,12 @@
 // covariance recursion agree, a delayed polynomial of degree < order followed by taylor_shift
 // gives the present v and its derivatives after the transient, the output covariance on white
 // noise is the Lyapunov equation's, and on a sine the output is the filter's transfer function
-// at z = e^{j omega h}.
+// at z = e^{j omega h}; its steady-state gain and covariance are those of the Riccati equation
+// solved in 50 digits, element by element.
 #include <Eigen/Dense>
 #include <algorithm>
+#include <boost/multiprecision/cpp_bin_float.hpp>
+#include <boost/multiprecision/eigen.hpp>
 #include <cmath>
 #include <complex>
 
@@ -192,6 +195,101 @@ TEST(Kalman, OnWhiteNoiseTheOutputCovarianceIsTheLyapunovEquations) {
     EXPECT_NEAR(var / Sigma(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(i)), 1.0, tol)
         << "estimate " << i << ", tolerance " << tol;
   }
+}
+
+using Big = boost::multiprecision::number<boost::multiprecision::cpp_bin_float<50>,
+                                          boost::multiprecision::et_off>;
+using BigMat = Eigen::Matrix<Big, Eigen::Dynamic, Eigen::Dynamic>;
+
+/// The filter DARE's P for the chain of n states sampled every h (q, r), in 50 digits and in
+/// the model's own coordinates: the doubling iteration for the control DARE of (A^T, e_1):
+///   W = I + G H,  A <- A W^-1 A,  G <- G + A W^-1 G A^T,  H <- H + A^T H W^-1 A,
+/// from A = exp(h J)^T, G = e_1 e_1^T / r, H = Q, until H no longer changes in 45 digits.
+/// Also returns the Riccati equation's residual relative to P, for the reference's own check.
+BigMat reference_dare(Eigen::Index n, double h_, double q_, double r_, Big* residual) {
+  const Big h = h_, q = q_, r = r_;
+  auto factorial = [](Eigen::Index k) {
+    Big f = 1;
+    for (Eigen::Index m = 2; m <= k; ++m)
+      f *= m;
+    return f;
+  };
+  BigMat A = BigMat::Zero(n, n), Q(n, n);
+  for (Eigen::Index i = 0; i < n; ++i)
+    for (Eigen::Index j = 0; j < n; ++j) {
+      if (j >= i) A(i, j) = pow(h, static_cast<int>(j - i)) / factorial(j - i);
+      const Eigen::Index a = n - 1 - i, b = n - 1 - j;
+      Q(i, j) =
+          q * pow(h, static_cast<int>(a + b + 1)) / (factorial(a) * factorial(b) * (a + b + 1));
+    }
+  BigMat Ak = A.transpose(), G = BigMat::Zero(n, n), H = Q;
+  G(0, 0) = 1 / r;
+  const BigMat I = BigMat::Identity(n, n);
+  for (int k = 0; k < 200; ++k) {
+    const Eigen::PartialPivLU<BigMat> lu(I + G * H);
+    const BigMat WiA = lu.solve(Ak), WiG = lu.solve(G);
+    const BigMat dH = Ak.transpose() * H * WiA;
+    G += Ak * WiG * Ak.transpose();
+    Ak = Ak * WiA;
+    H += dH;
+    if ((dH.array().abs() <= Big("1e-45") * H.array().abs()).all()) break;
+  }
+  const BigMat c = BigMat::Identity(n, 1);
+  const BigMat PAt = H * A.transpose();
+  const BigMat R = A * PAt - (PAt.transpose() * c) * (c.transpose() * PAt) / (H(0, 0) + r) + Q - H;
+  *residual = 0;
+  for (Eigen::Index i = 0; i < n; ++i)
+    for (Eigen::Index j = 0; j < n; ++j)
+      *residual = std::max(*residual, Big(abs(R(i, j)) / abs(H(i, j))));
+  return H;
+}
+
+TEST(Kalman, TheSteadyStateFilterIsTheRiccatiSolutionToEveryElement) {
+  // Orders 2-8, sample periods 1e-5 .. 1, q / r 1e-8 .. 1e8 (and the case of the issue: period
+  // 1e-4, q = 0.01, r = 1e-8): every element of K and P within 1e-8 relative of the solution in
+  // 50 digits. Short periods and small q / r put the closed-loop poles within 1e-5 of 1 and
+  // spread P's elements over h^(2 order - 2).
+  struct Case {
+    int n;
+    double h, q, r;
+  };
+  std::vector<Case> cases = {{4, 1e-4, 0.01, 1e-8}, {6, 1e-4, 0.01, 1e-8}, {8, 1e-4, 0.01, 1e-8}};
+  for (int n = 2; n <= 8; ++n)
+    for (const double h : {1e-5, 1e-4, 1e-3, 1e-2, 0.1, 1.0})
+      for (const double ratio : {1e-8, 1e-4, 1.0, 1e4, 1e8})
+        cases.push_back({n, h, ratio * 1e-3, 1e-3});
+  double worst = 0;
+  for (const Case& c : cases) {
+    SCOPED_TRACE("order " + std::to_string(c.n) + ", period " + Params::show(c.h) + ", q " +
+                 Params::show(c.q) + ", r " + Params::show(c.r));
+    json blocks = {
+        {"src", kSine},
+        {"kf",
+         {{"type", "kalman_differentiator"}, {"params", {{"order", c.n}, {"q", c.q}, {"r", c.r}}}}},
+        {"sink", {{"type", "memory_sink"}}}};
+    auto d = build(graph({{"t_end", 2 * c.h}, {"dt", c.h}}, blocks,
+                         json::array({{{"from", "src.y"}, {"to", "kf.u"}},
+                                      {{"from", "kf.x"}, {"to", "sink.u"}}})),
+                   {}, with_plugins());
+    const Filter f = reported(d->run());
+    const auto n = static_cast<Eigen::Index>(c.n);
+    Big residual;
+    const BigMat P = reference_dare(n, c.h, c.q, c.r, &residual);
+    ASSERT_LT(residual, Big("1e-40")) << "the reference solves its equation";
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const Big K = P(i, 0) / (P(0, 0) + Big(c.r));
+      const double eK = static_cast<double>(abs(Big(f.K(i)) - K) / K);
+      EXPECT_LT(eK, 1e-8) << "K_" << i;
+      worst = std::max(worst, eK);
+      for (Eigen::Index j = 0; j < n; ++j) {
+        const double eP = static_cast<double>(abs(Big(f.P(i, j)) - P(i, j)) / abs(P(i, j)));
+        EXPECT_LT(eP, 1e-8) << "P_" << i << j;
+        worst = std::max(worst, eP);
+      }
+    }
+  }
+  RecordProperty("worst_relative_error", Params::show(worst));
+  std::printf("worst relative error of K and P: %.3g\n", worst);
 }
 
 TEST(Kalman, BadParametersAreOneLineNamingThem) {

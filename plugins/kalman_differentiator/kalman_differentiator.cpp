@@ -7,15 +7,15 @@
 // At each sample the filter updates x = x_prior + K (u - C x_prior) with the gain of the
 // prior covariance P: steady_state: true takes the P of the discrete algebraic Riccati equation
 //   P = A P A^T - A P C^T (C P C^T + r)^-1 C P A^T + Q,
-// found from the stable invariant subspace of its symplectic matrix (Eigen's eigen-solver, the
-// method of Pappas, Laub and Sandell 1980); steady_state: false runs the covariance recursion
+// found by a structured doubling algorithm in the coordinates that make it well conditioned
+// (steady_state below); steady_state: false runs the covariance recursion
 // from P_0 = p0 I. Between samples the estimate is the model's prediction exp((t - t_k) J) x_k.
 // Its estimates are of v(t - Delta) and its derivatives; taylor_shift of them is the Kalman
 // predictor of the present.
 #include <Eigen/Dense>
 #include <array>
 #include <cmath>
-#include <complex>
+#include <optional>
 #include <vector>
 
 #include "blockflow/differentiator/chain.hpp"
@@ -51,33 +51,75 @@ Mat process_noise(std::size_t n, double q, double h) {
   return Q;
 }
 
-/// The prior covariance P of the filter DARE for (A, C = e_1, Q, r): the control DARE of
-/// (A^T, C^T), X = U2 U1^-1 from the eigenvectors [U1; U2] of the n stable eigenvalues of
-///   Z = [[F + G F^-T Q, -G F^-T], [-F^-T Q, F^-T]],  F = A^T, G = C^T C / r.
-/// Empty when there are not n stable eigenvalues or U1 is singular.
-Eigen::MatrixXd filter_dare(const Eigen::MatrixXd& A, const Eigen::MatrixXd& Q, double r) {
-  const Eigen::Index n = A.rows();
-  const Eigen::MatrixXd F = A.transpose();
-  const Eigen::MatrixXd Fit = F.inverse().transpose();  // F^-T
-  Eigen::MatrixXd G = Eigen::MatrixXd::Zero(n, n);
-  G(0, 0) = 1 / r;
-  Eigen::MatrixXd Z(2 * n, 2 * n);
-  Z << F + G * Fit * Q, -G * Fit, -Fit * Q, Fit;
-  const Eigen::EigenSolver<Eigen::MatrixXd> es(Z);
-  if (es.info() != Eigen::Success) return {};
-  Eigen::MatrixXcd U(2 * n, n);
-  Eigen::Index found = 0;
-  for (Eigen::Index k = 0; k < 2 * n && found <= n; ++k)
-    if (std::abs(es.eigenvalues()(k)) < 1) {
-      if (found == n) return {};
-      U.col(found++) = es.eigenvectors().col(k);
+/// The steady-state filter: the prior covariance P of the filter DARE for (A, C = e_1, Q, r)
+/// and its gain K = P C^T / (C P C^T + r).
+struct SteadyState {
+  Mat P;
+  Col K;
+};
+
+/// The steady-state filter of the chain of n states sampled every h, or nothing when the
+/// doubling does not converge. Made in scaled coordinates, where it is well conditioned:
+/// with w = (q h^(2n-1) / r)^(1/(2n)), the filter's bandwidth times h, and z = M x,
+/// M = diag((h / w)^i), the problem is
+///   A' = M A M^-1 = exp(w J),  Q' = M Q M / r: Q'_ij = w^(2n-i-j) / ((n-1-i)! (n-1-j)!
+///   (2n-1-i-j)), r' = 1,  C' = C M^-1 = C,
+/// whose solution P' has entries of one size and closed-loop poles at distance ~ w from 1, and
+///   P_ij = r (w / h)^(i+j) P'_ij,  K_i = (w / h)^i P'_i0 / (P'_00 + 1).
+/// (Unscaled, the entries of P span h^(2n-2) and the poles cluster at 1: an eigenvector method
+/// loses up to half the digits.) P' is found by the structured doubling algorithm for the
+/// control DARE of (A'^T, C'^T), in long double:
+///   W = I + G_k H_k,  A_k+1 = A_k W^-1 A_k,  G_k+1 = G_k + A_k W^-1 G_k A_k^T,
+///   H_k+1 = H_k + A_k^T H_k W^-1 A_k,  A_0 = A'^T, G_0 = C'^T C' / r', H_0 = Q',
+/// H_k -> P' quadratically (the error after k steps is of the order of rho^(2^(k+1)), rho the
+/// closed-loop spectral radius), each step a sum of positive semidefinite terms.
+std::optional<SteadyState> steady_state(std::size_t n, double q, double r, double h) {
+  using Real = long double;
+  using RMat = Eigen::Matrix<Real, Eigen::Dynamic, Eigen::Dynamic, 0, kMax, kMax>;
+  const auto N = static_cast<Eigen::Index>(n);
+  const Real nn = static_cast<Real>(n);
+  const Real w = std::exp((std::log(static_cast<Real>(q)) - std::log(static_cast<Real>(r)) +
+                           (2 * nn - 1) * std::log(static_cast<Real>(h))) /
+                          (2 * nn));
+  if (!(w > 0) || !std::isfinite(w)) return std::nullopt;
+  std::array<Real, 2 * kMax> factorial{1};
+  for (std::size_t m = 1; m < factorial.size(); ++m)
+    factorial[m] = factorial[m - 1] * static_cast<Real>(m);
+  RMat Ak = RMat::Zero(N, N), G = RMat::Zero(N, N), H(N, N);
+  for (Eigen::Index i = 0; i < N; ++i)
+    for (Eigen::Index j = 0; j < N; ++j) {
+      const Eigen::Index a = N - 1 - i, b = N - 1 - j;
+      if (j <= i) Ak(i, j) = std::pow(w, static_cast<Real>(i - j)) / factorial[i - j];  // A'^T
+      H(i, j) = std::pow(w, static_cast<Real>(a + b + 2)) /
+                (factorial[a] * factorial[b] * static_cast<Real>(a + b + 1));
     }
-  if (found != n) return {};
-  const Eigen::MatrixXcd U1 = U.topRows(n), U2 = U.bottomRows(n);
-  const Eigen::PartialPivLU<Eigen::MatrixXcd> lu(U1.transpose());
-  const Eigen::MatrixXd X = lu.solve(U2.transpose()).transpose().real();  // U2 U1^-1
-  if (!X.allFinite()) return {};
-  return (X + X.transpose()) / 2;
+  G(0, 0) = 1;
+  const RMat I = RMat::Identity(N, N);
+  bool converged = false;
+  for (int k = 0; k < 100 && !converged; ++k) {
+    const Eigen::PartialPivLU<RMat> lu(I + G * H);
+    const RMat WiA = lu.solve(Ak);  // W^-1 A_k
+    const RMat WiG = lu.solve(G);   // W^-1 G_k
+    const RMat dH = Ak.transpose() * H * WiA;
+    G += Ak * WiG * Ak.transpose();
+    Ak = Ak * WiA;
+    converged = (dH.array().abs() <= 8 * Eigen::NumTraits<Real>::epsilon() * H.array().abs()).all();
+    H += dH;
+    if (!H.allFinite()) return std::nullopt;
+  }
+  if (!converged) return std::nullopt;
+  SteadyState s{Mat(N, N), Col(N)};
+  const Real bandwidth = w / static_cast<Real>(h);  // w / h, 1/s
+  for (Eigen::Index i = 0; i < N; ++i) {
+    s.K(i) =
+        static_cast<double>(std::pow(bandwidth, static_cast<Real>(i)) * H(i, 0) / (H(0, 0) + 1));
+    for (Eigen::Index j = 0; j < N; ++j)
+      s.P(i, j) = static_cast<double>(static_cast<Real>(r) *
+                                      std::pow(bandwidth, static_cast<Real>(i + j)) * H(i, j));
+  }
+  if (!s.P.allFinite() || !s.K.allFinite()) return std::nullopt;
+  s.P = (s.P + s.P.transpose()) / 2;
+  return s;
 }
 
 class KalmanDifferentiator : public Block {
@@ -117,14 +159,22 @@ class KalmanDifferentiator : public Block {
     const auto n = static_cast<Eigen::Index>(n_);
     A_ = transition(n_, h);
     Q_ = process_noise(n_, q_, h);
+    if (!A_.allFinite())
+      params_.fail("period",
+                   "gives a transition exp(period J) that overflows a double at "
+                   "period " +
+                       Params::show(h) + " and order " + std::to_string(n_));
+    if (!Q_.allFinite())
+      params_.fail("q", "gives a process noise covariance that overflows a double at q = " +
+                            Params::show(q_) + " and period " + Params::show(h));
     if (steady_) {
-      const Eigen::MatrixXd P = filter_dare(A_, Q_, r_);
-      if (P.size() == 0)
-        params_.fail("q", "gives no stabilising solution of the Riccati equation at q / r = " +
+      const std::optional<SteadyState> s = steady_state(n_, q_, r_, h);
+      if (!s)
+        params_.fail("q", "gives a steady-state filter that overflows a double at q / r = " +
                               Params::show(q_ / r_) + " and period " + Params::show(h) +
                               " (try a q / r nearer 1 / period^(2 order - 1))");
-      P_ = P;
-      set_gain();
+      P_ = s->P;
+      K_ = s->K;
     }
     x_ = Col::Zero(n);
     prior_ = Col::Zero(n);
