@@ -293,11 +293,11 @@ TEST(Kalman, TheSteadyStateFilterIsTheRiccatiSolutionToEveryElement) {
 }
 
 TEST(Kalman, BadParametersAreOneLineNamingThem) {
-  auto error = [](json params) {
+  auto error = [](json params, double dt = 0.01) {
     json blocks = {{"src", {{"type", "sine"}}},
                    {"kf", {{"type", "kalman_differentiator"}, {"params", params}}},
                    {"sink", {{"type", "memory_sink"}}}};
-    return error_of(graph({{"t_end", 0.1}, {"dt", 0.01}}, blocks,
+    return error_of(graph({{"t_end", 10 * dt}, {"dt", dt}}, blocks,
                           json::array({{{"from", "src.y"}, {"to", "kf.u"}},
                                        {{"from", "kf.x"}, {"to", "sink.u"}}})),
                     with_plugins());
@@ -306,6 +306,11 @@ TEST(Kalman, BadParametersAreOneLineNamingThem) {
   expect_error(error({{"order", 9}}), "/blocks/kf/params/order", "");
   expect_error(error({{"period", 0.015}}), "/blocks/kf/params/period",
                "must be a whole multiple of dt (0.01)");
+  // Coefficients that overflow a double: the run would be NaN from its first sample.
+  expect_error(error({{"q", 1e300}, {"period", 1e4}, {"steady_state", false}}),
+               "/blocks/kf/params/q", "gives a process noise covariance that overflows a double");
+  expect_error(error({{"order", 8}}, 1e50), "/blocks/kf/params/period",
+               "gives a transition exp(period J) that overflows a double");
 }
 
 }  // namespace

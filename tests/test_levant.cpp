@@ -67,11 +67,11 @@ TEST(Levant, TheContinuousFormConvergesUnderEitherSolverButLosesTheTaylorTerms) 
 }
 
 TEST(Levant, BadParametersAreOneLineNamingThem) {
-  auto error = [](json params) {
+  auto error = [](json params, double dt = 0.01) {
     json blocks = {{"src", {{"type", "sine"}}},
                    {"lv", {{"type", "levant_differentiator"}, {"params", params}}},
                    {"sink", {{"type", "memory_sink"}}}};
-    return error_of(graph({{"t_end", 0.1}, {"dt", 0.01}}, blocks,
+    return error_of(graph({{"t_end", 10 * dt}, {"dt", dt}}, blocks,
                           json::array({{{"from", "src.y"}, {"to", "lv.u"}},
                                        {{"from", "lv.x"}, {"to", "sink.u"}}})),
                     with_plugins());
@@ -85,6 +85,13 @@ TEST(Levant, BadParametersAreOneLineNamingThem) {
                "applies to method \"discrete\" only");
   expect_error(error({{"period", 0.015}}), "/blocks/lv/params/period",
                "must be a whole multiple of dt (0.01)");
+  // Gains that overflow a double: the run would be NaN from its first correction.
+  expect_error(error({{"order", 8}, {"lambda", std::vector<double>(8, 1e300)}}),
+               "/blocks/lv/params/lambda", "overflows a double");
+  expect_error(error({{"L", 1.7e308}}), "/blocks/lv/params/L",
+               "gives a gain lambda~_0 L^(3/3) that overflows a double");
+  expect_error(error({{"L", 1e300}}, 1e10), "/blocks/lv/params/period",
+               "overflow a double at period");
 }
 
 }  // namespace

@@ -218,6 +218,11 @@ TEST(TaylorShift, BadParametersAreOneLineNamingThem) {
   expect_error(
       error(0.1, {{"type", "constant"}, {"params", {{"value", std::vector<double>(13, 1.0)}}}}),
       "/connections/0", "taylor_shift takes at most 12 estimates");
+  // delta^2 / 2 overflows: every run would be NaN from t = 0.
+  const json three = {{"type", "constant"}, {"params", {{"value", {1.0, 2.0, 3.0}}}}};
+  expect_error(error(1e300, three), "/blocks/shift/params/delta",
+               "gives a coefficient delta^2/2! that overflows a double at delta = 1e+300");
+  expect_error(error(-1e300, three), "/blocks/shift/params/delta", "overflows a double");
 }
 
 }  // namespace

@@ -61,10 +61,17 @@ class Levant : public Block {
     nr[k] = lambda[k];
     for (std::size_t j = k; j-- > 0;)
       nr[j] = lambda[j] * std::pow(nr[j + 1], static_cast<double>(j) / static_cast<double>(j + 1));
+    if (const std::size_t j = differentiator::first_not_finite(nr.data(), n_); j < n_)
+      p.fail("lambda", "gives a non-recursive gain lambda~_" + std::to_string(j) +
+                           " that overflows a double: take smaller lambda");
     for (std::size_t i = 0; i < n_; ++i) {
       gain_[i] = nr[k - i] * std::pow(L, static_cast<double>(i + 1) / static_cast<double>(n_));
       power_[i] = static_cast<double>(k - i) / static_cast<double>(n_);
     }
+    if (const std::size_t i = differentiator::first_not_finite(gain_.data(), n_); i < n_)
+      p.fail("L", "gives a gain lambda~_" + std::to_string(k - i) + " L^(" + std::to_string(i + 1) +
+                      "/" + std::to_string(n_) +
+                      ") that overflows a double at L = " + Params::show(L) + ": take a smaller L");
     set_output_width(0, static_cast<int>(n_));
     if (discrete_) {
       declare_update();
@@ -78,7 +85,17 @@ class Levant : public Block {
   void do_configure(const Configuration& c) override {
     if (!discrete_) return;
     clock_.configure(params_, period_, *c.build);
-    taylor_ = differentiator::taylor_coefficients(clock_.period(), n_);
+    const double tau = clock_.period();
+    taylor_ = differentiator::taylor_coefficients(tau, n_);
+    std::array<double, kMax> step{};  // the corrections' largest factors, tau lambda~ L^(..)
+    for (std::size_t i = 0; i < n_; ++i)
+      step[i] = tau * gain_[i];
+    if (differentiator::first_not_finite(taylor_.data(), n_) < n_ ||
+        differentiator::first_not_finite(step.data(), n_) < n_)
+      params_.fail("period",
+                   "gives Taylor terms tau^l / l! or corrections tau lambda~ L^(..) "
+                   "that overflow a double at period " +
+                       Params::show(tau) + ": take a shorter period");
   }
 
   void do_initialize(double, Vec) override {

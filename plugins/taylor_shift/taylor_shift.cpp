@@ -51,6 +51,11 @@ class TaylorShift : public Block {
     if (!std::isfinite(delta_.value()))
       params_.fail("delta", "must be finite, got " + Params::show(delta_.value()));
     c_ = taylor_coefficients(delta_.value(), n_);
+    if (const std::size_t m = first_not_finite(c_.data(), n_); m < n_)
+      params_.fail("delta",
+                   "gives a coefficient delta^" + std::to_string(m) + "/" + std::to_string(m) +
+                       "! that overflows a double at delta = " + Params::show(delta_.value()) +
+                       " for " + std::to_string(n_) + " estimates: take a smaller delta");
     shift_ = with_order(n_, []<std::size_t N>() { return &shift_of_width<N>; });
   }
   void do_outputs(double, ConstVec, Inputs u, Outputs y) override {

@@ -99,6 +99,15 @@ inline std::vector<double> taylor_coefficients(double D, std::size_t n) {
   return c;
 }
 
+/// The index of the first of c[0..n) that is not finite (an overflow), or n when all are: the
+/// blocks refuse coefficients that would make every run NaN from its first step.
+inline std::size_t first_not_finite(const double* c, std::size_t n) {
+  std::size_t i = 0;
+  while (i < n && std::isfinite(c[i]))
+    ++i;
+  return i;
+}
+
 /// y = exp(D A) u, the Taylor shift of u = (v, v', ..., v^(n-1)) at t by D:
 ///   y_i = sum_{j >= i} D^(j-i)/(j-i)! u_j,
 /// exact for a polynomial of degree < n. The second step of the two-step differentiator is this
