@@ -5,8 +5,8 @@
 //   dz_i/dt = -lambda~_{k-i} L^((i+1)/(k+1)) |e|^((k-i)/(k+1)) sign(e) + z_{i+1},  i < k,
 //   dz_k/dt = -lambda~_0 L sign(e).
 // `lambda` is the recursive form's sequence lambda_0..lambda_k (default 1.1, 1.5, 2, 3, 5, 7, 10,
-// 12, the values of A. Levant and M. Livne, "Sliding-mode-based differentiation and filtering",
-// IEEE TAC 63 (2018), valid for k <= 7); the non-recursive gains follow from it by
+// 12, the values of A. Levant and X. Yu, "Sliding-mode-based differentiation and filtering",
+// IEEE TAC 63(9) (2018) 3061-3067, valid for k <= 7); the non-recursive gains follow from it by
 //   lambda~_k = lambda_k,  lambda~_j = lambda_j lambda~_{j+1}^(j/(j+1)),
 // (substituting each recursive stage into the next), which gives the published non-recursive
 // tables ({1.1, 2.12, 2}, {1.1, 3.06, 4.16, 3}, ...).
@@ -14,7 +14,7 @@
 // method "continuous": z are states of the diagram, integrated by its solver; the right-hand
 // side is discontinuous at e = 0, so the solver's order does not carry over (docs/estimators.md).
 // method "discrete": the homogeneous discretisation with Taylor terms of M. Livne and A. Levant,
-// "Proper discretization of homogeneous differentiators", Automatica 50 (2014) 2007-2014, at
+// "Proper discretization of homogeneous differentiators", Automatica 50 (2014), at
 // each sample t_j (every `period`, tau):
 //   z_i(t_{j+1}) = sum_{l=0}^{k-i} tau^l / l! z_{i+l}(t_j)
 //                  - tau lambda~_{k-i} L^((i+1)/(k+1)) |e_j|^((k-i)/(k+1)) sign(e_j),
@@ -169,7 +169,7 @@ void register_blocks(Registry& r) {
                     {"L", 1.0, "the bound on |v^(order)|"},
                     {"lambda", json(),
                      "the recursive form's gains lambda_0..lambda_(order-1) (default 1.1, 1.5, 2, "
-                     "3, 5, 7, 10, 12, Levant and Livne 2018)",
+                     "3, 5, 7, 10, 12, Levant and Yu 2018)",
                      true},
                     {"method", "discrete",
                      "\"discrete\" (Livne and Levant 2014, updated every period) or "
