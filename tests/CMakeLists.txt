@@ -54,7 +54,7 @@ target_compile_definitions(test_faults PRIVATE
   BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
 add_dependencies(test_faults fixture_throws_non_std)
 foreach(t test_differentiators test_paper_graphs test_compensation test_step_stability
-        test_taylor_shift)
+        test_taylor_shift test_savitzky_golay)
   target_link_libraries(${t} PRIVATE blockflow::differentiator_core)
 endforeach()
 

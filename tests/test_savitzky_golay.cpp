@@ -1,8 +1,16 @@
 // savitzky_golay_differentiator against its mathematics: exact on a polynomial of degree <=
 // `degree` once its window is full (and, delayed and followed by taylor_shift, the present v and
-// its derivatives); on white noise, the variances of the linear fit's closed forms.
+// its derivatives); on white noise, the variances of the linear fit's closed forms; its weights
+// those of the quadratic fit's closed forms and exact on every power up to the degree, over
+// windows up to 2^20 samples, made in the memory that the run's budget is charged.
+#include <fcntl.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <cmath>
 
+#include "blockflow/differentiator/savitzky_golay.hpp"
 #include "support.hpp"
 
 namespace blockflow::test {
@@ -100,6 +108,136 @@ TEST(SavitzkyGolay, OnWhiteNoiseTheVariancesAreTheLinearFitsClosedForms) {
   }
 }
 
+std::vector<double> weights(std::size_t order, std::size_t degree, std::size_t window, double h) {
+  std::vector<double> k(order * window);
+  differentiator::savitzky_golay_weights(order, degree, window, h, k.data());
+  return k;
+}
+
+TEST(SavitzkyGolay, TheQuadraticFitsWeightsAreTheClosedFormsOfItsGramPolynomials) {
+  // Degree 2 through N samples at x = 0 (newest) .. N-1, tau = -x h: with c = (N - 1)/2 the
+  // orthogonal polynomials are 1, x - c, (x - c)^2 - (N^2 - 1)/12, of squared norms N,
+  // N (N^2 - 1)/12, N (N^2 - 1)(N^2 - 4)/180, and the fit's r-th derivative at x = 0 weighs
+  // sample i by sum_m P_m^(r)(0) P_m(x_i) / |P_m|^2, times (-1/h)^r in tau.
+  const double h = 0.01;
+  for (const std::size_t N : {3u, 4u, 5u, 21u, 1000u, 100001u}) {
+    SCOPED_TRACE("window " + std::to_string(N));
+    const std::vector<double> k = weights(3, 2, N, h);
+    const long double n = N, c = (n - 1) / 2;
+    const long double n1 = n * (n * n - 1) / 12, n2 = n * (n * n - 1) * (n * n - 4) / 180;
+    auto P2 = [&](long double x) { return (x - c) * (x - c) - (n * n - 1) / 12; };
+    for (std::size_t r = 0; r < 3; ++r) {
+      std::vector<long double> expected(N);
+      long double largest = 0;
+      for (std::size_t i = 0; i < N; ++i) {
+        const long double x = i;
+        const long double e[] = {1 / n + (-c) * (x - c) / n1 + P2(0) * P2(x) / n2,
+                                 -((x - c) / n1 + (-2 * c) * P2(x) / n2) / h,
+                                 2 * P2(x) / n2 / (h * h)};
+        expected[i] = e[r];
+        largest = std::max(largest, std::abs(e[r]));
+      }
+      for (std::size_t i = 0; i < N; ++i)
+        ASSERT_NEAR(k[r * N + i], static_cast<double>(expected[i]),
+                    static_cast<double>(1e-12 * largest))
+            << "K_" << r << "," << i;
+    }
+  }
+}
+
+TEST(SavitzkyGolay, TheWeightsDifferentiateEveryPowerUpToTheDegreeExactly) {
+  // sum_i K_ri (tau_i / L)^m = r! / L^r if m = r, else 0, for every m <= degree (L = (W - 1) h):
+  // to 1e-12 of sum_i |K_ri| L^r / r!, the size of the sum's terms; degrees 0-16, windows from
+  // degree + 1 (interpolation) to 2^20 samples.
+  struct Case {
+    std::size_t degree, window;
+  };
+  for (const Case c :
+       {Case{0, 1}, Case{0, 7}, Case{1, 2}, Case{3, 4}, Case{4, 50}, Case{7, 8}, Case{8, 1001},
+        Case{12, 13}, Case{16, 17}, Case{16, 40}, Case{16, 5000}, Case{16, std::size_t{1} << 20}}) {
+    SCOPED_TRACE("degree " + std::to_string(c.degree) + ", window " + std::to_string(c.window));
+    const std::size_t order = std::min<std::size_t>(c.degree + 1, 8), W = c.window;
+    const double h = 1e-3;
+    const std::vector<double> k = weights(order, c.degree, W, h);
+    const long double L = W > 1 ? static_cast<long double>(W - 1) * h : h;
+    long double unit = 1;  // r! / L^r
+    for (std::size_t r = 0; r < order; ++r) {
+      if (r > 0) unit *= static_cast<long double>(r) / L;
+      long double size = 0;
+      std::vector<long double> sums(c.degree + 1, 0.0L);  // sum_i K_ri (tau_i / L)^m
+      for (std::size_t i = 0; i < W; ++i) {
+        const long double x = -static_cast<long double>(i) * h / L, kri = k[r * W + i];
+        size += std::abs(kri);
+        long double power = 1;
+        for (long double& sum : sums) {
+          sum += kri * power;
+          power *= x;
+        }
+      }
+      for (std::size_t m = 0; m <= c.degree; ++m) {
+        const long double sum = sums[m];
+        EXPECT_NEAR(static_cast<double>(sum / unit), m == r ? 1.0 : 0.0,
+                    static_cast<double>(1e-12 * size / unit))
+            << "derivative " << r << " of x^" << m;
+      }
+    }
+  }
+}
+
+/// The peak resident memory (bytes) and exit status of the real CLI run with `args`.
+std::pair<long, int> peak_memory_of_cli(const std::vector<std::string>& args) {
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int null = open("/dev/null", O_WRONLY);
+    dup2(null, 1);
+    dup2(null, 2);
+    std::vector<char*> argv = {const_cast<char*>(BLOCKFLOW_EXE)};
+    for (const std::string& a : args)
+      argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(BLOCKFLOW_EXE, argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  rusage usage{};
+  wait4(pid, &status, 0, &usage);
+  return {usage.ru_maxrss * 1024L, WIFEXITED(status) ? WEXITSTATUS(status) : -1};
+}
+
+TEST(SavitzkyGolay, ItsWeightsAreMadeInTheMemoryItIsCharged) {
+  // window 2^20, degree 16, order 1: its samples (2^21 doubles, 16 MiB), weights (8 MiB) and the
+  // two columns that make them (16 MiB) are charged, 40 MiB: refused under 25 MiB, and under a
+  // larger budget `validate` (which makes the weights) takes no more than that beyond what it
+  // takes for a window of 21.
+  const TempDir dir;
+  auto graph_file = [&](std::size_t window) {
+    json blocks = {{"src", {{"type", "sine"}}},
+                   {"sg",
+                    {{"type", "savitzky_golay_differentiator"},
+                     {"params", {{"order", 1}, {"degree", 16}, {"window", window}}}}},
+                   {"sink", {{"type", "memory_sink"}}}};
+    const auto path = dir / ("window_" + std::to_string(window) + ".json");
+    write_file(path, graph({{"t_end", 0.01}, {"dt", 1e-3}}, blocks,
+                           json::array({{{"from", "src.y"}, {"to", "sg.u"}},
+                                        {{"from", "sg.x"}, {"to", "sink.u"}}}))
+                         .dump());
+    return path.string();
+  };
+  const std::string large = graph_file(std::size_t{1} << 20), small = graph_file(21);
+  const CommandResult refused = run_cli("validate " + large + " --max-buffer-mb 25");
+  EXPECT_EQ(refused.status, 2) << refused.err;
+  EXPECT_TRUE(contains(refused.err, large + ": /blocks/sg/params/window: needs 40 MiB"))
+      << refused.err;
+  const auto [base, base_status] = peak_memory_of_cli({"validate", small});
+  const auto [peak, status] = peak_memory_of_cli({"validate", large, "--max-buffer-mb", "64"});
+  ASSERT_EQ(base_status, 0);
+  ASSERT_EQ(status, 0);
+  const double charged = 40.0 * (1 << 20), slack = 8.0 * (1 << 20);
+  EXPECT_LT(static_cast<double>(peak - base), charged + slack)
+      << "validate peaked at " << peak / (1 << 20) << " MiB, " << base / (1 << 20)
+      << " MiB for a window of 21";
+}
+
 TEST(SavitzkyGolay, BadParametersAreOneLineNamingThem) {
   auto error = [](json params, std::size_t max_buffer_bytes = std::size_t{1} << 30) {
     json blocks = {{"src", {{"type", "sine"}}},
@@ -117,7 +255,18 @@ TEST(SavitzkyGolay, BadParametersAreOneLineNamingThem) {
   expect_error(error({{"period", 0.025}}), "/blocks/sg/params/period",
                "must be a whole multiple of dt (0.01)");
   expect_error(error({{"window", 100000}}, 1 << 20), "/blocks/sg/params/window",
-               "needs 3.29 MiB for its samples and weights");
+               "needs 4.81 MiB for its samples, its weights and the columns that make them");
+  // Derivative weights grow as 1 / period^r: at a period of 1e-50 that of v^(7) overflows.
+  json blocks = {{"src", {{"type", "sine"}}},
+                 {"sg",
+                  {{"type", "savitzky_golay_differentiator"},
+                   {"params", {{"order", 8}, {"degree", 7}, {"window", 8}}}}},
+                 {"sink", {{"type", "memory_sink"}}}};
+  expect_error(error_of(graph({{"t_end", 1e-49}, {"dt", 1e-50}}, blocks,
+                              json::array({{{"from", "src.y"}, {"to", "sg.u"}},
+                                           {{"from", "sg.x"}, {"to", "sink.u"}}})),
+                        with_plugins()),
+               "/blocks/sg/params/period", "gives weights that overflow a double at period 1e-50");
 }
 
 }  // namespace

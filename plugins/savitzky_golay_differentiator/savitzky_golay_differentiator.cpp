@@ -3,20 +3,20 @@
 // estimates of v, v', ..., v^(order-1) there (Savitzky and Golay 1964, the fit evaluated at the
 // end of the window instead of its centre).
 //
-// With the window's times tau_i = -i h (i = 0 newest, h = period), V_im = (tau_i / L)^m, the
-// fit's coefficients are a = V^+ u (Eigen's Householder QR), and p^(r)(0) = r! a_r / L^r: each
-// estimate is a fixed weighted sum of the window, sum_i K_ri u_i, with the weights K computed
-// once. The samples are the runtime's record of the input (InputHistory); at the major step
-// that takes a sample, its newest one is the input itself (direct feedthrough), and between
-// samples the estimates of the last one hold. Exact for a polynomial of degree <= `degree` once
-// the window is full; on white noise of variance sigma^2 estimate r has variance
-// sigma^2 sum_i K_ri^2.
-#include <Eigen/Dense>
+// Each estimate is a fixed weighted sum of the window, sum_i K_ri u_i (u_0 the newest sample),
+// with the weights K computed once from the window's discrete orthonormal (Gram) polynomials
+// (differentiator/savitzky_golay.hpp), in O(window) memory beside K. The samples are the
+// runtime's record of the input (InputHistory); at the major step that takes a sample, its newest
+// one is the input itself (direct feedthrough), and between samples the estimates of the last one
+// hold. Exact for a polynomial of degree <= `degree` once the window is full; on white noise of
+// variance sigma^2 estimate r has variance sigma^2 sum_i K_ri^2.
 #include <bit>
 #include <cmath>
 #include <vector>
 
+#include "blockflow/differentiator/chain.hpp"
 #include "blockflow/differentiator/sampling.hpp"
+#include "blockflow/differentiator/savitzky_golay.hpp"
 #include "blockflow/plugin.hpp"
 
 namespace blockflow::estimators {
@@ -46,13 +46,17 @@ class SavitzkyGolay : public Block {
     const BuildInfo& b = *c.build;
     clock_.configure(params_, period_, b);
     const std::size_t stride = clock_.stride();
-    // The samples a window spans, and the weights: charged to the run's budget first.
-    // (a stage or a major step between samples reads up to stride - 1 samples behind the newest)
+    // The samples a window spans, the weights and the columns that computing them takes:
+    // charged to the run's budget first. (A stage or a major step between samples reads up to
+    // stride - 1 samples behind the newest.)
     const double span = static_cast<double>((window_ - 1) * stride + stride + 2);
     const double bytes = 8.0 * (std::bit_ceil(static_cast<std::uint64_t>(span)) +
-                                static_cast<double>(order_ * window_));
+                                static_cast<double>(order_ * window_)) +
+                         differentiator::savitzky_golay_workspace_bytes(window_);
     if (const std::string why = b.buffer_refusal(bytes); !why.empty())
-      params_.fail("window", "needs " + mebibytes(bytes) + " for its samples and weights, " + why);
+      params_.fail("window", "needs " + mebibytes(bytes) +
+                                 " for its samples, its weights and the columns that make them, " +
+                                 why);
     b.charge_buffer(bytes);
     history_.assign(std::bit_ceil(static_cast<std::uint64_t>(span)), 1);
     record_input(0, history_);
@@ -93,30 +97,16 @@ class SavitzkyGolay : public Block {
   }
 
  private:
-  /// K (order x window, row-major): estimate r = sum_i K_ri u_i, u_0 the newest sample. The fit
-  /// is made in the scaled time x = tau / L in [-1, 0], L = (window - 1) h, which keeps V well
-  /// conditioned; V = Q R (Householder, thin Q), V^+ = R^-1 Q^T, in O(window x degree) memory.
+  /// K (order x window, row-major): estimate r = sum_i K_ri u_i, u_0 the newest sample.
+  /// @throws GraphError at "period" when a weight overflows a double (r! / period^r).
   void weights() {
-    const auto W = static_cast<Eigen::Index>(window_), D = static_cast<Eigen::Index>(degree_ + 1);
-    const double h = clock_.period();
-    const double L = window_ > 1 ? static_cast<double>(window_ - 1) * h : h;
-    const double unit = window_ > 1 ? 1.0 / static_cast<double>(window_ - 1) : 0.0;
-    Eigen::MatrixXd V(W, D);
-    for (Eigen::Index i = 0; i < W; ++i)
-      for (Eigen::Index m = 0; m < D; ++m)
-        V(i, m) = std::pow(-static_cast<double>(i) * unit, static_cast<double>(m));
-    const Eigen::HouseholderQR<Eigen::MatrixXd> qr(V);
-    const Eigen::MatrixXd Q = qr.householderQ() * Eigen::MatrixXd::Identity(W, D);
-    const Eigen::MatrixXd pinv =
-        qr.matrixQR().topLeftCorner(D, D).triangularView<Eigen::Upper>().solve(Q.transpose());
     k_.assign(order_ * window_, 0.0);
-    double factorial = 1, scale = 1;  // r!, L^r
-    for (std::size_t r = 0; r < order_; ++r) {
-      if (r > 0) factorial *= static_cast<double>(r), scale *= L;
-      for (std::size_t i = 0; i < window_; ++i)
-        k_[r * window_ + i] =
-            factorial * pinv(static_cast<Eigen::Index>(r), static_cast<Eigen::Index>(i)) / scale;
-    }
+    differentiator::savitzky_golay_weights(order_, degree_, window_, clock_.period(), k_.data());
+    if (differentiator::first_not_finite(k_.data(), k_.size()) < k_.size())
+      params_.fail("period", "gives weights that overflow a double at period " +
+                                 Params::show(clock_.period()) + " for derivatives up to order " +
+                                 std::to_string(order_ - 1) +
+                                 " (they grow as 1 / period^(order-1)): take a longer period");
     held_y_.assign(order_, 0.0);
   }
 
