@@ -284,6 +284,7 @@ TEST(Kalman, TheSteadyStateFilterIsTheRiccatiSolutionToEveryElement) {
       for (Eigen::Index j = 0; j < n; ++j) {
         const double eP = static_cast<double>(abs(Big(f.P(i, j)) - P(i, j)) / abs(P(i, j)));
         EXPECT_LT(eP, 1e-8) << "P_" << i << j;
+        EXPECT_EQ(f.P(i, j), f.P(j, i)) << "P is symmetric";
         worst = std::max(worst, eP);
       }
     }

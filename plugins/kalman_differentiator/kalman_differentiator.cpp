@@ -108,17 +108,17 @@ std::optional<SteadyState> steady_state(std::size_t n, double q, double r, doubl
     if (!H.allFinite()) return std::nullopt;
   }
   if (!converged) return std::nullopt;
+  const RMat P = (H + H.transpose()) / 2;  // symmetric to rounding; exactly, from here
   SteadyState s{Mat(N, N), Col(N)};
   const Real bandwidth = w / static_cast<Real>(h);  // w / h, 1/s
   for (Eigen::Index i = 0; i < N; ++i) {
     s.K(i) =
-        static_cast<double>(std::pow(bandwidth, static_cast<Real>(i)) * H(i, 0) / (H(0, 0) + 1));
+        static_cast<double>(std::pow(bandwidth, static_cast<Real>(i)) * P(i, 0) / (P(0, 0) + 1));
     for (Eigen::Index j = 0; j < N; ++j)
       s.P(i, j) = static_cast<double>(static_cast<Real>(r) *
-                                      std::pow(bandwidth, static_cast<Real>(i + j)) * H(i, j));
+                                      std::pow(bandwidth, static_cast<Real>(i + j)) * P(i, j));
   }
   if (!s.P.allFinite() || !s.K.allFinite()) return std::nullopt;
-  s.P = (s.P + s.P.transpose()) / 2;
   return s;
 }
 

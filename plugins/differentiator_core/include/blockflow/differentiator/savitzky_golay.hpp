@@ -1,6 +1,6 @@
 // The weights of the causal Savitzky-Golay differentiator: the least-squares polynomial of a
 // degree through `window` equally spaced samples, differentiated at the newest, as fixed weighted
-// sums of the samples, computed in O(window x degree) time and O(window) memory beside the
+// sums of the samples, computed in O(window x degree x order) time and O(window) memory beside the
 // weights themselves, from the discrete orthonormal (Gram) polynomials of the window.
 //
 // The samples u_i are at tau_i = -i h, i = 0 (newest) .. W-1. In y = (i - c) / s, c = (W - 1)/2,
