@@ -5,8 +5,8 @@
 //   dz_i/dt = -lambda~_{k-i} L^((i+1)/(k+1)) |e|^((k-i)/(k+1)) sign(e) + z_{i+1},  i < k,
 //   dz_k/dt = -lambda~_0 L sign(e).
 // `lambda` is the recursive form's sequence lambda_0..lambda_k (default 1.1, 1.5, 2, 3, 5, 7, 10,
-// 12, the values of A. Levant and M. Livne, "Sliding-mode-based differentiation and filtering",
-// IEEE TAC 63 (2018), valid for k <= 7); the non-recursive gains follow from it by
+// 12, the values of A. Levant and X. Yu, "Sliding-mode-based differentiation and filtering",
+// IEEE TAC 63(9) (2018) 3061-3067, valid for k <= 7); the non-recursive gains follow from it by
 //   lambda~_k = lambda_k,  lambda~_j = lambda_j lambda~_{j+1}^(j/(j+1)),
 // (substituting each recursive stage into the next), which gives the published non-recursive
 // tables ({1.1, 2.12, 2}, {1.1, 3.06, 4.16, 3}, ...).
@@ -14,7 +14,7 @@
 // method "continuous": z are states of the diagram, integrated by its solver; the right-hand
 // side is discontinuous at e = 0, so the solver's order does not carry over (docs/estimators.md).
 // method "discrete": the homogeneous discretisation with Taylor terms of M. Livne and A. Levant,
-// "Proper discretization of homogeneous differentiators", Automatica 50 (2014) 2007-2014, at
+// "Proper discretization of homogeneous differentiators", Automatica 50 (2014), at
 // each sample t_j (every `period`, tau):
 //   z_i(t_{j+1}) = sum_{l=0}^{k-i} tau^l / l! z_{i+l}(t_j)
 //                  - tau lambda~_{k-i} L^((i+1)/(k+1)) |e_j|^((k-i)/(k+1)) sign(e_j),
@@ -61,10 +61,17 @@ class Levant : public Block {
     nr[k] = lambda[k];
     for (std::size_t j = k; j-- > 0;)
       nr[j] = lambda[j] * std::pow(nr[j + 1], static_cast<double>(j) / static_cast<double>(j + 1));
+    if (const std::size_t j = differentiator::first_not_finite(nr.data(), n_); j < n_)
+      p.fail("lambda", "gives a non-recursive gain lambda~_" + std::to_string(j) +
+                           " that overflows a double: take smaller lambda");
     for (std::size_t i = 0; i < n_; ++i) {
       gain_[i] = nr[k - i] * std::pow(L, static_cast<double>(i + 1) / static_cast<double>(n_));
       power_[i] = static_cast<double>(k - i) / static_cast<double>(n_);
     }
+    if (const std::size_t i = differentiator::first_not_finite(gain_.data(), n_); i < n_)
+      p.fail("L", "gives a gain lambda~_" + std::to_string(k - i) + " L^(" + std::to_string(i + 1) +
+                      "/" + std::to_string(n_) +
+                      ") that overflows a double at L = " + Params::show(L) + ": take a smaller L");
     set_output_width(0, static_cast<int>(n_));
     if (discrete_) {
       declare_update();
@@ -78,7 +85,17 @@ class Levant : public Block {
   void do_configure(const Configuration& c) override {
     if (!discrete_) return;
     clock_.configure(params_, period_, *c.build);
-    taylor_ = differentiator::taylor_coefficients(clock_.period(), n_);
+    const double tau = clock_.period();
+    taylor_ = differentiator::taylor_coefficients(tau, n_);
+    std::array<double, kMax> step{};  // the corrections' largest factors, tau lambda~ L^(..)
+    for (std::size_t i = 0; i < n_; ++i)
+      step[i] = tau * gain_[i];
+    if (differentiator::first_not_finite(taylor_.data(), n_) < n_ ||
+        differentiator::first_not_finite(step.data(), n_) < n_)
+      params_.fail("period",
+                   "gives Taylor terms tau^l / l! or corrections tau lambda~ L^(..) "
+                   "that overflow a double at period " +
+                       Params::show(tau) + ": take a shorter period");
   }
 
   void do_initialize(double, Vec) override {
@@ -152,7 +169,7 @@ void register_blocks(Registry& r) {
                     {"L", 1.0, "the bound on |v^(order)|"},
                     {"lambda", json(),
                      "the recursive form's gains lambda_0..lambda_(order-1) (default 1.1, 1.5, 2, "
-                     "3, 5, 7, 10, 12, Levant and Livne 2018)",
+                     "3, 5, 7, 10, 12, Levant and Yu 2018)",
                      true},
                     {"method", "discrete",
                      "\"discrete\" (Livne and Levant 2014, updated every period) or "
