@@ -1,9 +1,16 @@
 // Reading a study file (docs/study-format.md) and checking it against its graph before any run.
-#include <cmath>
-#include <fstream>
-#include <set>
-#include <sstream>
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <set>
+
+#include "blockflow/file_descriptor.hpp"
 #include "blockflow/study.hpp"
 
 namespace blockflow::study {
@@ -17,6 +24,19 @@ std::string token(const std::string& key) {
   return out;
 }
 
+/// The most runs a study may make (with minimize, the most it may take).
+constexpr std::uint64_t kMaxRuns = 100000000;
+
+/// A list of values as written: a JSON array, {"linspace": [a, b, n]} or {"logspace": [a, b, n]}
+/// (exponents of 10, as numpy's), its shape checked and its values not made yet.
+struct List {
+  const json* items = nullptr;  ///< the array; nullptr for a linspace or logspace
+  double lo = 0, hi = 0;
+  std::size_t n = 0;  ///< how many values
+  bool log = false;
+  std::string at;  ///< the linspace's or logspace's pointer
+};
+
 class Reader {
  public:
   Reader(const std::string& file) : file_(file) {}
@@ -24,12 +44,11 @@ class Reader {
     throw GraphError(file_, pointer, message);
   }
 
-  /// A list of values: a JSON array, {"linspace": [a, b, n]} or {"logspace": [a, b, n]}
-  /// (exponents of 10, as numpy's).
-  std::vector<json> values(const json& v, const std::string& pointer) const {
+  /// The shape of a list of values at `pointer`: how many there are, without making them.
+  List list(const json& v, const std::string& pointer) const {
     if (v.is_array()) {
       if (v.empty()) fail(pointer, "must list at least one value");
-      return {v.begin(), v.end()};
+      return {.items = &v, .n = v.size()};
     }
     if (v.is_object() && v.size() == 1 && (v.contains("linspace") || v.contains("logspace"))) {
       const bool log = v.contains("logspace");
@@ -39,30 +58,95 @@ class Reader {
       if (!a.is_array() || a.size() != 3 || !a[0].is_number() || !a[1].is_number() ||
           !a[2].is_number_integer())
         fail(at, "must be [start, stop, count]: two numbers and a whole count");
-      const double lo = a[0].get<double>(), hi = a[1].get<double>();
       const std::int64_t n = a[2].get<std::int64_t>();
       if (n < 1 || n > 1000000) fail(at + "/2", "must be a count from 1 to 1000000");
-      std::vector<json> out;
-      for (std::int64_t i = 0; i < n; ++i) {
-        // numpy's: start + i * step, the last exactly stop.
-        const double x =
-            n == 1       ? lo
-            : i == n - 1 ? hi
-                         : lo + static_cast<double>(i) * ((hi - lo) / static_cast<double>(n - 1));
-        const double value = log ? std::pow(10.0, x) : x;
-        if (!std::isfinite(value))
-          fail(at, "gives " + Params::show(value) + " at index " + std::to_string(i));
-        out.emplace_back(value);
-      }
-      return out;
+      return {.lo = a[0].get<double>(),
+              .hi = a[1].get<double>(),
+              .n = static_cast<std::size_t>(n),
+              .log = log,
+              .at = at};
     }
     fail(pointer,
          "must be a list of values, {\"linspace\": [a, b, n]} or {\"logspace\": [a, b, n]}");
   }
 
+  /// The values of `l`.
+  std::vector<json> values(const List& l) const {
+    if (l.items) return {l.items->begin(), l.items->end()};
+    std::vector<json> out;
+    out.reserve(l.n);
+    for (std::size_t i = 0; i < l.n; ++i) {
+      // numpy's: start + i * step, the last exactly stop.
+      const double x = l.n == 1       ? l.lo
+                       : i == l.n - 1 ? l.hi
+                                      : l.lo + static_cast<double>(i) *
+                                                   ((l.hi - l.lo) / static_cast<double>(l.n - 1));
+      const double value = l.log ? std::pow(10.0, x) : x;
+      if (!std::isfinite(value))
+        fail(l.at, "gives " + Params::show(value) + " at index " + std::to_string(i));
+      out.emplace_back(value);
+    }
+    return out;
+  }
+
  private:
   std::string file_;
 };
+
+/// A product of counts for messages, from the product `n` and the sum of the counts' log10s
+/// (for a product past the largest double): exact up to 2^53, then to three digits
+/// ("1.84e+19", "1e+384").
+std::string count_text(double n, double log10_n) {
+  if (n < 0x1p53) return std::to_string(static_cast<std::uint64_t>(n));
+  char buf[48];
+  if (std::isfinite(n)) {
+    std::snprintf(buf, sizeof buf, "%.3g", n);
+  } else {
+    const double e = std::floor(log10_n);
+    std::snprintf(buf, sizeof buf, "%.3ge+%.0f", std::pow(10.0, log10_n - e), e);
+  }
+  return buf;
+}
+
+/// The text of the file at `path`, a regular file of at most kMaxStudyFileBytes (a FIFO is
+/// refused, not waited for; a device or a file that grows while it is read, not read on).
+/// @throws GraphError naming the file.
+std::string read_regular_file(const std::filesystem::path& path, const std::string& kind) {
+  if (path.empty()) throw GraphError("", "", "the " + kind + " file's name is empty");
+  const std::string name = path.string();
+  // O_NONBLOCK: opening a FIFO does not wait for a writer.
+  FileDescriptor fd(::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC));
+  if (!fd) throw GraphError(name, "", "cannot open the " + kind + " file: " + std::strerror(errno));
+  struct stat st {};
+  if (::fstat(fd.get(), &st) != 0)
+    throw GraphError(name, "", "cannot read the " + kind + " file: " + std::strerror(errno));
+  if (S_ISDIR(st.st_mode))
+    throw GraphError(name, "", "is a directory, expected a " + kind + " file");
+  if (!S_ISREG(st.st_mode))
+    throw GraphError(
+        name, "",
+        "is not a regular file (a FIFO, a device or a socket), expected a " + kind + " file");
+  const std::string too_big = "is larger than " + mebibytes(kMaxStudyFileBytes) + ", the most a " +
+                              kind + " file read by a study may be";
+  if (static_cast<std::uint64_t>(st.st_size) > kMaxStudyFileBytes)
+    throw GraphError(name, "", too_big);
+  std::string text(static_cast<std::size_t>(st.st_size), '\0');
+  std::size_t done = 0;
+  for (;;) {
+    if (done == text.size()) {  // at the size fstat gave: the file may have grown since
+      if (text.size() > kMaxStudyFileBytes) throw GraphError(name, "", too_big);
+      text.resize(std::min<std::size_t>(kMaxStudyFileBytes + 1, text.size() + 4096));
+    }
+    const ssize_t n = ::read(fd.get(), text.data() + done, text.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0)
+      throw GraphError(name, "", "cannot read the " + kind + " file: " + std::strerror(errno));
+    if (n == 0) break;
+    done += static_cast<std::size_t>(n);
+  }
+  text.resize(done);
+  return text;
+}
 
 /// Applies key = value to `spec`, the errors at `pointer` of the study file.
 void apply(GraphSpec& spec, const std::string& key, const json& value, const Registry& registry,
@@ -115,6 +199,26 @@ GraphSpec without_sinks(GraphSpec g, const std::vector<std::string>& sinks) {
   g.doc["connections"] = std::move(kept);
   g.doc.erase("plots");
   return g;
+}
+
+/// Whether the key minimised over is an integer parameter: between bounds that its block takes,
+/// it refuses a value with a fraction (Params::integer's "must be an integer"). `first` is the
+/// graph at the study's first point.
+bool integer_parameter(const GraphSpec& first, const Minimize& z, const Registry& registry) {
+  // A block that takes integers took the bounds: they are integers, and not so large that
+  // every double near them is one.
+  if (z.lo != std::floor(z.lo) || !(std::abs(z.lo) < 0x1p52)) return false;
+  const double probe = z.lo + std::min(0.5, (z.hi - z.lo) / 2);
+  GraphSpec g = first;
+  try {
+    apply_override(g, z.key + "=" + json(probe).dump(), &registry);
+    Diagram::build(g, registry, {.output_dir = std::filesystem::temp_directory_path()});
+  } catch (const GraphError& e) {
+    const std::string param = z.key.substr(z.key.find('.') + 1);
+    return e.message().starts_with("must be an integer") &&
+           e.pointer().ends_with("/" + token(param));
+  }
+  return false;
 }
 
 }  // namespace
@@ -180,6 +284,15 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
   if (s.name.empty() || s.name == "." || s.name == "..") s.name = path.filename().string();
   s.doc = parse_graph(text, file).doc;  // the graph files' JSON rules: depth, unique keys
   const json& d = s.doc;
+  // The same document with its objects' keys in the order written (s.doc's are sorted): the
+  // order of the grid's keys and of each zip group's is the order of runs.csv's columns.
+  const nlohmann::ordered_json written = nlohmann::ordered_json::parse(text);
+  auto keys_as_written = [&](const nlohmann::ordered_json& object) {
+    std::vector<std::string> keys;
+    for (const auto& [key, v] : object.items())
+      keys.push_back(key);
+    return keys;
+  };
   static const std::vector<std::string> known = {
       "$schema",    "format", "description", "graph",        "set",      "grid", "zip",
       "replicates", "seeds",  "seed",        "keep_outputs", "minimize", "plots"};
@@ -194,7 +307,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
   s.graph_path = d["graph"].get<std::string>();
   const std::filesystem::path graph = path.parent_path() / s.graph_path;
   try {
-    s.graph = load_graph(graph);
+    s.graph = parse_graph(read_regular_file(graph, "graph"), graph.string());
   } catch (const GraphError& e) {
     r.fail("/graph", std::string("cannot read the graph: ") + e.what());
   }
@@ -210,15 +323,17 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
     if (d.contains("set") && d["set"].contains(key))
       r.fail(pointer, "'" + key + "' is also fixed in /set");
   };
+  // The axes' shapes first: their values are made only once the runs they give are counted.
+  std::vector<std::vector<List>> lists;    // per axis, per key
+  std::vector<std::string> axis_pointers;  // "/grid/<key>", "/zip/<group>"
   if (d.contains("grid")) {
     if (!d["grid"].is_object()) r.fail("/grid", "must be an object of key -> list of values");
-    for (const auto& [key, v] : d["grid"].items()) {
+    for (const std::string& key : keys_as_written(written["grid"])) {
       const std::string at = "/grid/" + token(key);
       claim(key, at);
-      Axis a{.keys = {key}, .pointers = {at}};
-      for (json& value : r.values(v, at))
-        a.values.push_back({std::move(value)});
-      s.axes.push_back(std::move(a));
+      s.axes.push_back({.keys = {key}, .pointers = {at}});
+      lists.push_back({r.list(d["grid"][key], at)});
+      axis_pointers.push_back(at);
     }
   }
   if (d.contains("zip")) {
@@ -229,25 +344,21 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
       if (!group.is_object() || group.empty())
         r.fail(at, "must be an object of key -> list of values, the lists of equal length");
       Axis a;
-      std::vector<std::vector<json>> columns;
-      for (const auto& [key, v] : group.items()) {
+      std::vector<List> columns;
+      for (const std::string& key : keys_as_written(written["zip"][g])) {
         const std::string key_at = at + "/" + token(key);
         claim(key, key_at);
-        columns.push_back(r.values(v, key_at));
-        if (columns.back().size() != columns.front().size())
-          r.fail(key_at, "has " + std::to_string(columns.back().size()) + " values, but '" +
-                             a.keys.front() + "' has " + std::to_string(columns.front().size()) +
+        columns.push_back(r.list(group[key], key_at));
+        if (columns.back().n != columns.front().n)
+          r.fail(key_at, "has " + std::to_string(columns.back().n) + " values, but '" +
+                             a.keys.front() + "' has " + std::to_string(columns.front().n) +
                              ": the lists of a zip group vary together");
         a.keys.push_back(key);
         a.pointers.push_back(key_at);
       }
-      for (std::size_t i = 0; i < columns.front().size(); ++i) {
-        std::vector<json> step;
-        for (auto& c : columns)
-          step.push_back(c[i]);
-        a.values.push_back(std::move(step));
-      }
       s.axes.push_back(std::move(a));
+      lists.push_back(std::move(columns));
+      axis_pointers.push_back(at);
     }
   }
   if (d.contains("replicates")) {
@@ -301,6 +412,10 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
       r.fail(at, "must be [low, high], two numbers with low < high");
     z.lo = bounds[0].get<double>();
     z.hi = bounds[1].get<double>();
+    // The search steps across the interval: its width must be a number too.
+    if (!std::isfinite(z.hi - z.lo))
+      r.fail(at, "must be [low, high] with high - low a finite number, got " + Params::show(z.hi) +
+                     " - " + Params::show(z.lo) + " = " + Params::show(z.hi - z.lo));
     const json scale = m.value("scale", json("linear"));
     if (scale != "linear" && scale != "log")
       r.fail("/minimize/scale", "must be \"linear\" or \"log\"");
@@ -320,7 +435,44 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
     }
     s.minimize = z;
   }
-  if (s.runs() > 100000000) r.fail("", "has " + std::to_string(s.runs()) + " runs (limit 10^8)");
+  // The runs, counted from the axes' sizes before any value is made: a product that would pass
+  // the limit is refused where it passes it (64 keys of 2 values are 2^64 points, which a
+  // 64-bit count would wrap to 0).
+  {
+    std::uint64_t runs = 1;
+    double product = 1, log10_product = 0;  // for the message: what the count would be
+    std::string past;                       // the pointer at which it passes the limit
+    auto times = [&](std::uint64_t n, const std::string& at) {
+      product *= static_cast<double>(n);
+      log10_product += std::log10(static_cast<double>(n));
+      if (past.empty() && runs > kMaxRuns / n) past = at;  // runs * n > kMaxRuns
+      if (past.empty()) runs *= n;
+    };
+    for (std::size_t a = 0; a < s.axes.size(); ++a)
+      times(lists[a].front().n, axis_pointers[a]);
+    const double points = product, log10_points = log10_product;
+    times(static_cast<std::uint64_t>(s.replicates), "/replicates");
+    if (s.minimize) times(s.minimize->max_evaluations, "/minimize/max_evaluations");
+    if (!past.empty())
+      r.fail(past,
+             "makes the study " + count_text(product, log10_product) + " runs (" +
+                 count_text(points, log10_points) + " points x " + std::to_string(s.replicates) +
+                 " replicates" +
+                 (s.minimize ? " x " + std::to_string(s.minimize->max_evaluations) + " evaluations"
+                             : std::string()) +
+                 "), more than the limit of 10^8");
+  }
+  for (std::size_t a = 0; a < s.axes.size(); ++a) {
+    std::vector<std::vector<json>> columns;
+    for (const List& l : lists[a])
+      columns.push_back(r.values(l));
+    for (std::size_t i = 0; i < columns.front().size(); ++i) {
+      std::vector<json> step;
+      for (auto& c : columns)
+        step.push_back(std::move(c[i]));
+      s.axes[a].values.push_back(std::move(step));
+    }
+  }
 
   // Every key and value against the graph: the graph with `set`, then each axis value (the
   // other axes at their first), each seed key with a seed. A value that only fails together
@@ -334,12 +486,16 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
     throw GraphError(file, d.contains("set") ? set_pointer(d["set"], e.pointer()) : "/graph",
                      std::string("the graph does not build: ") + e.what());
   }
+  // The graph's blocks in its order (that of its "blocks" object).
+  std::vector<std::string> ids;
+  for (const auto& [id, b] : s.graph.doc["blocks"].items())
+    ids.push_back(id);
   // The sinks, left out of the runs, and the metric columns, in the graph's order; a metrics
   // block that an axis configures differently adds its columns where it first has them.
-  for (const std::string& id : base->schedule())
+  for (const std::string& id : ids)
     if (!base->block(id).recorded_columns().empty()) s.sinks.push_back(id);
   auto add_columns = [&](const Diagram& dg) {
-    for (const std::string& id : dg.schedule())
+    for (const std::string& id : ids)
       for_each_metric(id, dg.block(id).summary(), [&](const std::string& column, const json&) {
         if (std::find(s.metric_columns.begin(), s.metric_columns.end(), column) ==
             s.metric_columns.end())
@@ -347,6 +503,22 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
       });
   };
   add_columns(*base);
+  // A key of a block that the runs leave out would fail every run.
+  if (!s.keep_outputs) {
+    auto check_kept = [&](const std::string& key, const std::string& pointer) {
+      const std::string id = key.substr(0, key.find('.'));
+      if (std::find(s.sinks.begin(), s.sinks.end(), id) != s.sinks.end())
+        r.fail(pointer, "'" + key + "' is a parameter of '" + id +
+                            "', a block that records, which the study leaves out of its runs: "
+                            "vary another key, or keep the sinks with \"keep_outputs\": true");
+    };
+    for (const Axis& a : s.axes)
+      for (std::size_t k = 0; k < a.keys.size(); ++k)
+        check_kept(a.keys[k], a.pointers[k]);
+    for (std::size_t k = 0; k < s.seeds.size(); ++k)
+      check_kept(s.seeds[k], "/seeds/" + std::to_string(k));
+    if (s.minimize) check_kept(s.minimize->key, "/minimize/over/" + token(s.minimize->key));
+  }
   // Where value i of key k is written: its element of a list, or the linspace/logspace.
   auto value_pointer = [&](const Axis& a, std::size_t k, std::size_t i) {
     const bool listed = d.at(json::json_pointer(a.pointers[k])).is_array();
@@ -375,6 +547,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
       add_columns(*check_build(g, registry, file, at + "/" + std::to_string(b),
                                "with " + z.key + " = " + Params::show(v)));
     }
+    z.integer = integer_parameter(first, z, registry);
     const auto it = std::find(s.metric_columns.begin(), s.metric_columns.end(), z.metric);
     if (it == s.metric_columns.end())
       r.fail("/minimize/metric", "no metric '" + z.metric +
@@ -466,7 +639,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
 }
 
 StudySpec load_study(const std::filesystem::path& path, const Registry& registry) {
-  return parse_study(read_document(path, "study"), path.string(), registry);
+  return parse_study(read_regular_file(path, "study"), path.string(), registry);
 }
 
 }  // namespace blockflow::study

@@ -27,6 +27,8 @@
 namespace blockflow::study {
 
 inline constexpr const char* kStudyFormat = "blockflow-study/1";
+/// The most a study file, and the graph file it names, may hold (load_study).
+inline constexpr std::size_t kMaxStudyFileBytes = std::size_t{16} << 20;
 
 /// One varied dimension: a grid key (one key), or a zip group (keys whose values vary together).
 struct Axis {
@@ -45,9 +47,12 @@ struct Minimize {
   std::string metric;  ///< one of StudySpec::metric_columns
   std::size_t metric_index = 0;
   std::string key;        ///< the key minimised over
-  double lo = 0, hi = 0;  ///< its bounds
+  double lo = 0, hi = 0;  ///< its bounds, hi - lo finite
   bool log = false;       ///< search in log10 of the key
-  double tol = 0.01;      ///< the argument's tolerance, a fraction of the (log) interval
+  /// The key is an integer parameter (its block refuses a value with a fraction): the search
+  /// tries the integers of [lo, hi] only.
+  bool integer = false;
+  double tol = 0.01;  ///< the argument's tolerance, a fraction of the (log) interval
   std::size_t max_evaluations = 100;
 };
 
@@ -101,7 +106,8 @@ struct StudySpec {
 };
 
 /// Reads and checks a study file: its shape, and every key and value against the graph (each
-/// value of each axis is built into the graph once), before any run.
+/// value of each axis is built into the graph once), before any run. The study file and its
+/// graph must be regular files of at most kMaxStudyFileBytes.
 /// @throws GraphError naming the study file and the JSON pointer of what is wrong.
 StudySpec load_study(const std::filesystem::path& path, const Registry& registry);
 /// The same from the study's text; `file` names it and relative graph paths resolve against

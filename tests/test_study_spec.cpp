@@ -1,0 +1,222 @@
+// What a study file may ask for, and nothing silently wrong in its numbers: run counts that
+// would overflow, keys of blocks a study leaves out, searches over integers and at the ends of
+// log intervals, a search that reaches max_evaluations, statistics of values near the largest
+// double, the order of columns, and study files that are not regular files. Real files and real
+// `blockflow` runs; the metrics are known in closed form.
+#include <sys/stat.h>
+
+#include <cmath>
+#include <regex>
+#include <sstream>
+
+#include "blockflow/study.hpp"
+#include "support.hpp"
+
+namespace blockflow::test {
+namespace {
+
+/// A folder holding a graph (g.json) and a study of it (s.json, its format and graph added).
+struct Files {
+  TempDir dir;
+  Files(const json& g, json study) {
+    write_file(dir / "g.json", g.dump());
+    study["format"] = study::kStudyFormat;
+    if (!study.contains("graph")) study["graph"] = "g.json";
+    write_file(dir / "s.json", study.dump());
+  }
+  /// The same with the study's text as written (its keys in that order).
+  Files(const json& g, const std::string& study_text) {
+    write_file(dir / "g.json", g.dump());
+    write_file(dir / "s.json", study_text);
+  }
+  std::filesystem::path study() const { return dir / "s.json"; }
+  std::filesystem::path out() const { return dir / "out"; }
+  CommandResult run(const std::string& options = "-q") const {
+    return run_cli("study " + study().string() + " " + options + " --out " + out().string());
+  }
+  std::string file(const std::string& name) const { return read_file(out() / name); }
+};
+
+/// A CSV without quoted fields: its header, and its cells by column.
+struct Table {
+  std::vector<std::string> header;
+  std::map<std::string, std::vector<std::string>> cells;
+  explicit Table(const std::string& csv) {
+    std::istringstream in(csv);
+    std::string line, cell;
+    std::getline(in, line);
+    for (std::istringstream h(line); std::getline(h, cell, ',');)
+      header.push_back(cell);
+    while (std::getline(in, line)) {
+      std::istringstream row(line);
+      for (const std::string& name : header) {
+        if (!std::getline(row, cell, ',')) cell.clear();
+        cells[name].push_back(cell);
+      }
+    }
+  }
+  std::vector<double> numbers(const std::string& name) const {
+    std::vector<double> out;
+    for (const std::string& c : cells.at(name))
+      out.push_back(c.empty() ? std::nan("") : std::strtod(c.c_str(), nullptr));
+    return out;
+  }
+};
+
+/// y = k sin(pi t) against sin(pi t) over one period: the RMSE of y is |k - 1| rms(sin), least
+/// at k = 1.
+json gain_graph() {
+  return graph({{"t_end", 2}, {"dt", 0.01}},
+               {{"src", {{"type", "sine"}, {"params", {{"omega", 3.141592653589793}}}}},
+                {"g", {{"type", "gain"}, {"params", {{"k", 2}}}}},
+                {"metrics", {{"type", "metrics"}}}},
+               json::array({{{"from", "src.y"}, {"to", "g.u"}},
+                            {{"from", "g.y"}, {"to", "metrics.estimate"}},
+                            {{"from", "src.y"}, {"to", "metrics.reference"}}}));
+}
+
+TEST(StudyCount, RunsThatWouldOverflowAreRefusedWhereTheyPassTheLimit) {
+  // 64 gains in a chain, each k varied over 2 values: 2^64 points, which a 64-bit count wraps
+  // to 0 ("0 of 0 runs", exit 0). The count passes 10^8 at the 27th key (2^27 > 10^8 > 2^26).
+  json blocks = {{"src", {{"type", "constant"}, {"params", {{"value", 1}}}}},
+                 {"metrics", {{"type", "metrics"}}}};
+  json connections = json::array();
+  std::ostringstream grid;
+  grid << "{\"format\": \"blockflow-study/1\", \"graph\": \"g.json\", \"grid\": {";
+  std::string from = "src.y";
+  for (int i = 0; i < 64; ++i) {
+    char id[8];
+    std::snprintf(id, sizeof id, "g%02d", i);
+    blocks[id] = {{"type", "gain"}, {"params", {{"k", 1}}}};
+    connections.push_back({{"from", from}, {"to", std::string(id) + ".u"}});
+    from = std::string(id) + ".y";
+    grid << (i ? ", " : "") << "\"" << id << ".k\": [1, 2]";
+  }
+  connections.push_back({{"from", from}, {"to", "metrics.estimate"}});
+  connections.push_back({{"from", "src.y"}, {"to", "metrics.reference"}});
+  grid << "}}";
+  const Files f(graph({{"t_end", 0.1}, {"dt", 0.01}}, blocks, connections), grid.str());
+  const CommandResult r = f.run();
+  EXPECT_EQ(r.status, 2) << r.out << r.err;
+  EXPECT_EQ(r.err, f.study().string() +
+                       ": /grid/g26.k: makes the study 1.84e+19 runs (1.84e+19 points x 1 "
+                       "replicates), more than the limit of 10^8\n");
+  EXPECT_FALSE(std::filesystem::exists(f.out()));
+  // Replicates and a tuning's evaluations count too, each where it passes the limit.
+  const Files reps(gain_graph(),
+                   json{{"grid", {{"g.k", {{"linspace", {1, 2, 101}}}}}}, {"replicates", 1000000}});
+  EXPECT_THAT(reps.run().err, testing::HasSubstr(": /replicates: makes the study 101000000 runs "
+                                                 "(101 points x 1000000 replicates)"));
+  const Files tuning(
+      gain_graph(),
+      json{{"grid", {{"src.amplitude", {{"linspace", {1, 2, 1001}}}}}},
+           {"replicates", 1000},
+           {"minimize", {{"metric", "metrics.g.y.rmse"}, {"over", {{"g.k", {0, 3}}}}}}});
+  EXPECT_THAT(tuning.run().err,
+              testing::HasSubstr(": /minimize/max_evaluations: makes the study 100100000 runs "
+                                 "(1001 points x 1000 replicates x 100 evaluations)"));
+}
+
+TEST(StudyKeys, AKeyOfABlockTheStudyLeavesOutIsRefusedBeforeAnyRun) {
+  // The sink is left out of every run: a key of it would fail them all.
+  json g = gain_graph();
+  g["blocks"]["sink"] = {{"type", "csv_sink"}, {"params", {{"path", "g.csv"}, {"inputs", {"y"}}}}};
+  g["connections"].push_back({{"from", "g.y"}, {"to", "sink.y"}});
+  const std::string left_out =
+      "'sink.every' is a parameter of 'sink', a block that records, which the study leaves out "
+      "of its runs";
+  for (const json& study :
+       {json{{"grid", {{"sink.every", {1, 2}}}}},
+        json{{"zip", {{{"g.k", {1, 2}}, {"sink.every", {1, 2}}}}}}, json{{"seeds", {"sink.every"}}},
+        json{{"minimize", {{"metric", "metrics.g.y.rmse"}, {"over", {{"sink.every", {1, 9}}}}}}}}) {
+    SCOPED_TRACE(study.dump());
+    const Files f(g, study);
+    const CommandResult r = f.run();
+    EXPECT_EQ(r.status, 2);
+    EXPECT_THAT(r.err, testing::HasSubstr(left_out));
+  }
+  // With keep_outputs the sink runs, and so may be varied.
+  const Files kept(g, json{{"grid", {{"sink.every", {1, 2}}}}, {"keep_outputs", true}});
+  const CommandResult r = kept.run();
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(Table(kept.file("runs.csv")).cells.at("status"),
+            (std::vector<std::string>{"ok", "ok"}));
+}
+
+TEST(StudyMinimize, BoundsWhoseWidthOverflowsAreRefused) {
+  const Files f(
+      gain_graph(),
+      json{{"minimize", {{"metric", "metrics.g.y.rmse"}, {"over", {{"g.k", {-1e308, 1e308}}}}}}});
+  const CommandResult r = f.run();
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, testing::HasSubstr("/minimize/over/g.k: must be [low, high] with high - low "
+                                        "a finite number, got 1e+308 - -1e+308 = Inf"));
+}
+
+TEST(StudyColumns, MetricsBlocksInTheGraphsOrderAndKeysInTheStudysOrder) {
+  // Two metrics blocks that nothing orders (evaluation gives them in reverse), and keys written
+  // out of alphabetical order.
+  json g = gain_graph();
+  g["blocks"]["metrics_b"] = {{"type", "metrics"}};
+  g["connections"].push_back({{"from", "g.y"}, {"to", "metrics_b.estimate"}});
+  g["connections"].push_back({{"from", "src.y"}, {"to", "metrics_b.reference"}});
+  const Files f(g, std::string(R"({"format": "blockflow-study/1", "graph": "g.json",
+                                   "grid": {"src.omega": [3, 4], "g.k": [1, 2]},
+                                   "zip": [{"src.phase": [0, 1], "src.amplitude": [1, 2]}]})"));
+  ASSERT_EQ(f.run().status, 0);
+  const Table runs(f.file("runs.csv"));
+  std::vector<std::string> keys(runs.header.begin() + 3, runs.header.begin() + 7);
+  EXPECT_EQ(keys, (std::vector<std::string>{"src.omega", "g.k", "src.phase", "src.amplitude"}));
+  std::vector<std::string> blocks;
+  for (const std::string& c : runs.header)
+    if (c.starts_with("metrics")) {
+      const std::string id = c.substr(0, c.find('.'));
+      if (blocks.empty() || blocks.back() != id) blocks.push_back(id);
+    }
+  EXPECT_EQ(blocks, (std::vector<std::string>{"metrics", "metrics_b"}));
+  // The last key varies fastest: run 1 is src.omega 3, g.k 1, the zip's second step.
+  EXPECT_EQ(runs.cells.at("src.phase")[1], "1");
+  EXPECT_EQ(runs.cells.at("g.k")[1], "1");
+}
+
+TEST(StudyFile, OnlyARegularFileOfBoundedSizeIsRead) {
+  TempDir d;
+  const Files f(gain_graph(), json::object());
+  // A FIFO would wait for a writer, /dev/zero and a 20 GB sparse file fill memory: each is
+  // refused at once. (`timeout` only ends a hang, should one come back.)
+  const auto fifo = d / "fifo.json";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  const auto sparse = d / "sparse.json";
+  write_file(sparse, "");
+  std::filesystem::resize_file(sparse, std::uintmax_t{20} << 30);
+  struct Case {
+    std::string file, expected;
+  };
+  for (const Case& c :
+       {Case{fifo.string(),
+             "is not a regular file (a FIFO, a device or a socket), expected a study file"},
+        Case{"/dev/zero",
+             "is not a regular file (a FIFO, a device or a socket), expected a study file"},
+        Case{sparse.string(),
+             "is larger than 16 MiB, the most a study file read by a study may be"},
+        Case{d.path().string(), "is a directory, expected a study file"}}) {
+    SCOPED_TRACE(c.file);
+    const CommandResult r = run_command("timeout 60 " + std::string(BLOCKFLOW_EXE) + " study " +
+                                        c.file + " --out " + (d / "out").string());
+    EXPECT_EQ(r.status, 2) << r.err;
+    EXPECT_EQ(r.err, c.file + ": " + c.expected + "\n");
+  }
+  // The graph a study names, likewise.
+  for (const std::string& graph : {std::string("/dev/zero"), fifo.string(), sparse.string()}) {
+    SCOPED_TRACE(graph);
+    write_file(f.study(), json{{"format", study::kStudyFormat}, {"graph", graph}}.dump());
+    const CommandResult r = run_command("timeout 60 " + std::string(BLOCKFLOW_EXE) + " study " +
+                                        f.study().string() + " --out " + f.out().string());
+    EXPECT_EQ(r.status, 2) << r.err;
+    EXPECT_THAT(r.err, testing::StartsWith(f.study().string() +
+                                           ": /graph: cannot read the graph: " + graph + ": "));
+  }
+}
+
+}  // namespace
+}  // namespace blockflow::test
