@@ -177,6 +177,12 @@ TEST(StudyColumns, MetricsBlocksInTheGraphsOrderAndKeysInTheStudysOrder) {
   // The last key varies fastest: run 1 is src.omega 3, g.k 1, the zip's second step.
   EXPECT_EQ(runs.cells.at("src.phase")[1], "1");
   EXPECT_EQ(runs.cells.at("g.k")[1], "1");
+  // `blockflow run` prints its tables in the graph's order too.
+  const CommandResult r = run_cli("run " + (f.dir / "g.json").string() + " --no-plots --out " +
+                                  (f.dir / "run").string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  ASSERT_NE(r.out.find("metrics 'metrics_b'"), std::string::npos) << r.out;
+  EXPECT_LT(r.out.find("metrics 'metrics'"), r.out.find("metrics 'metrics_b'")) << r.out;
 }
 
 TEST(StudyFile, OnlyARegularFileOfBoundedSizeIsRead) {

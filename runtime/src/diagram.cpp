@@ -3,6 +3,7 @@
 // again the outputs that the derivatives depend on at each stage time. Which calls each place
 // makes is the evaluation plan's (evaluation_plan.hpp); the loop here runs it. Nothing here
 // allocates or looks anything up by name.
+#include <algorithm>
 #include <cmath>
 
 #include "blockflow/diagram.hpp"
@@ -172,6 +173,10 @@ RunSummary Diagram::run(const RunOptions& options) {
       summary.output_files.push_back(f);
     if (json r = n.block->summary(); !r.is_null()) summary.reports.emplace_back(n.id, std::move(r));
   }
+  // In the graph's order, that of its "blocks" object (by id), not the evaluation order, which
+  // for blocks that nothing orders (two metrics blocks) is the reverse of it.
+  std::sort(summary.reports.begin(), summary.reports.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
   return summary;
 }
 

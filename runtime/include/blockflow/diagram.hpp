@@ -80,7 +80,8 @@ struct RunSummary {
   double t_final = 0;
   double wall_seconds = 0;
   std::vector<std::filesystem::path> output_files;
-  /// (block id, Block::summary()) of every block that reports one, in evaluation order.
+  /// (block id, Block::summary()) of every block that reports one, in the graph's order (that
+  /// of its "blocks" object, by id).
   std::vector<std::pair<std::string, json>> reports;
 };
 
