@@ -335,7 +335,8 @@ TEST(StudyMinimize, FindsTheArgminOfAKnownMetricOnBothScales) {
                 std::abs(result["argmin"].get<double>() - 1) / std::sqrt(2.0), 1e-4);
     EXPECT_LE(result["evaluations"].get<std::size_t>(), 100u);
     const std::string table = read_file(out / "minimize.csv");
-    EXPECT_THAT(table, testing::HasSubstr("g.k.argmin,metrics.g.y.rmse.minimum,evaluations\n"));
+    EXPECT_THAT(table,
+                testing::HasSubstr("g.k.argmin,metrics.g.y.rmse.minimum,evaluations,converged\n"));
     EXPECT_EQ(column(read_file(out / "runs.csv"), "status").size(),
               result["evaluations"].get<std::size_t>());
   }

@@ -143,6 +143,108 @@ TEST(StudyKeys, AKeyOfABlockTheStudyLeavesOutIsRefusedBeforeAnyRun) {
             (std::vector<std::string>{"ok", "ok"}));
 }
 
+/// The mean of the metric at each value of `key` that summary.csv lists.
+std::map<double, double> means(const std::string& summary, const std::string& key,
+                               const std::string& metric) {
+  const Table t(summary);
+  std::map<double, double> m;
+  const auto x = t.numbers(key), y = t.numbers(metric + ".mean");
+  for (std::size_t i = 0; i < x.size(); ++i)
+    m[x[i]] = y[i];
+  return m;
+}
+
+TEST(StudyMinimize, ReachingMaxEvaluationsGivesTheBestPointFoundMarkedNotConverged) {
+  // tol 1e-9 cannot be met in 4 evaluations: the search stops there with what it found.
+  const Files f(gain_graph(), json{{"minimize",
+                                    {{"metric", "metrics.g.y.rmse"},
+                                     {"over", {{"g.k", {0, 3}}}},
+                                     {"tol", 1e-9},
+                                     {"max_evaluations", 4}}}});
+  const CommandResult r = f.run();
+  ASSERT_EQ(r.status, 0) << r.err;
+  const Table m(f.file("minimize.csv"));
+  EXPECT_EQ(m.header, (std::vector<std::string>{"g.k.argmin", "metrics.g.y.rmse.minimum",
+                                                "evaluations", "converged"}));
+  EXPECT_EQ(m.cells.at("evaluations"), std::vector<std::string>{"4"});
+  EXPECT_EQ(m.cells.at("converged"), std::vector<std::string>{"false"});
+  // The best of the 4 values tried, whose mean summary.csv lists.
+  const auto tried = means(f.file("summary.csv"), "g.k", "metrics.g.y.rmse");
+  ASSERT_EQ(tried.size(), 4u);
+  const auto best = std::min_element(tried.begin(), tried.end(),
+                                     [](auto& a, auto& b) { return a.second < b.second; });
+  EXPECT_EQ(m.numbers("g.k.argmin")[0], best->first);
+  EXPECT_EQ(m.numbers("metrics.g.y.rmse.minimum")[0], best->second);
+  const json report = json::parse(f.file("study.json"))["minimize"];
+  EXPECT_EQ(report["not_converged"], 1);
+  EXPECT_EQ(report["points"][0]["converged"], false);
+  // A search that meets its tolerance says so.
+  const Files ok(gain_graph(),
+                 json{{"minimize", {{"metric", "metrics.g.y.rmse"}, {"over", {{"g.k", {0, 3}}}}}}});
+  ASSERT_EQ(ok.run().status, 0);
+  EXPECT_EQ(Table(ok.file("minimize.csv")).cells.at("converged"), std::vector<std::string>{"true"});
+}
+
+TEST(StudyMinimize, ALogScaleSearchTriesOnlyValuesWithinItsBounds) {
+  // log10(2000) and back is 2000 + 1 ulp: the values tried are clamped to the bounds.
+  const Files f(
+      gain_graph(),
+      json{{"minimize",
+            {{"metric", "metrics.g.y.rmse"}, {"over", {{"g.k", {1, 2000}}}}, {"scale", "log"}}}});
+  ASSERT_EQ(f.run().status, 0);
+  const auto k = Table(f.file("runs.csv")).numbers("g.k");
+  ASSERT_FALSE(k.empty());
+  for (const double v : k) {
+    EXPECT_GE(v, 1.0);
+    EXPECT_LE(v, 2000.0);
+  }
+  EXPECT_EQ(*std::max_element(k.begin(), k.end()), 2000.0) << "Boost's Brent starts at the top";
+}
+
+/// A ramp's Savitzky-Golay mean over its last `window` samples (degree 0) against the ramp
+/// delayed by c = 0.1815 s: the estimate is t - (window - 1) dt / 2, so the error is the
+/// constant c - (window - 1) dt / 2 and its RMSE |0.1815 - (window - 1) 0.005|, least over the
+/// integers at window = 37 (0.0015; 38 gives 0.0035).
+json window_graph() {
+  return graph({{"t_end", 5}, {"dt", 0.01}},
+               {{"ramp", {{"type", "ramp"}}},
+                {"late", {{"type", "ramp"}, {"params", {{"initial", -0.1815}}}}},
+                {"sg",
+                 {{"type", "savitzky_golay_differentiator"},
+                  {"params", {{"order", 1}, {"degree", 0}, {"window", 21}}}}},
+                {"metrics", {{"type", "metrics"}, {"params", {{"t_from", 4.5}}}}}},
+               json::array({{{"from", "ramp.y"}, {"to", "sg.u"}},
+                            {{"from", "sg.x"}, {"to", "metrics.estimate"}},
+                            {{"from", "late.y"}, {"to", "metrics.reference"}}}));
+}
+
+TEST(StudyMinimize, AnIntegerParameterIsSearchedOverTheIntegers) {
+  for (const char* scale : {"linear", "log"}) {
+    SCOPED_TRACE(scale);
+    const Files f(window_graph(), json{{"minimize",
+                                        {{"metric", "metrics.sg.x.rmse"},
+                                         {"over", {{"sg.window", {1, 400}}}},
+                                         {"scale", scale}}}});
+    const CommandResult r = f.run();
+    ASSERT_EQ(r.status, 0) << r.err;
+    const Table runs(f.file("runs.csv"));
+    for (std::size_t i = 0; i < runs.cells.at("status").size(); ++i) {
+      EXPECT_EQ(runs.cells.at("status")[i], "ok") << runs.cells.at("error")[i];
+      EXPECT_THAT(runs.cells.at("sg.window")[i], testing::MatchesRegex("[0-9]+"));
+    }
+    const Table m(f.file("minimize.csv"));
+    EXPECT_EQ(m.cells.at("sg.window.argmin"), std::vector<std::string>{"37"});
+    EXPECT_NEAR(m.numbers("metrics.sg.x.rmse.minimum")[0], 0.0015, 1e-9);
+    EXPECT_EQ(m.cells.at("converged"), std::vector<std::string>{"true"});
+    // Its neighbours were tried, each worse by 0.005 or 0.002 (the closed form).
+    const auto tried = means(f.file("summary.csv"), "sg.window", "metrics.sg.x.rmse");
+    ASSERT_TRUE(tried.contains(36) && tried.contains(38));
+    EXPECT_NEAR(tried.at(36), 0.0065, 1e-9);
+    EXPECT_NEAR(tried.at(38), 0.0035, 1e-9);
+    EXPECT_EQ(json::parse(f.file("study.json"))["minimize"]["points"][0]["argmin"], 37);
+  }
+}
+
 TEST(StudyMinimize, BoundsWhoseWidthOverflowsAreRefused) {
   const Files f(
       gain_graph(),
@@ -151,6 +253,44 @@ TEST(StudyMinimize, BoundsWhoseWidthOverflowsAreRefused) {
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, testing::HasSubstr("/minimize/over/g.k: must be [low, high] with high - low "
                                         "a finite number, got 1e+308 - -1e+308 = Inf"));
+}
+
+TEST(Statistics, ValuesNearTheLargestDoubleHaveAFiniteMeanAndSpread) {
+  // 40 values of 5.8e306: their sum, 2.3e308, is beyond the largest double; the mean is not.
+  const study::Statistics same = study::statistics(std::vector<double>(40, 5.8e306));
+  EXPECT_DOUBLE_EQ(same.mean, 5.8e306);
+  EXPECT_EQ(same.std, 0);
+  EXPECT_DOUBLE_EQ(same.ci95_low, 5.8e306);
+  // +-1.5e308 twice each: mean 0, s^2 = 4 (1.5e308)^2 / 3.
+  const study::Statistics spread = study::statistics({1.5e308, -1.5e308, 1.5e308, -1.5e308});
+  EXPECT_EQ(spread.mean, 0);
+  EXPECT_DOUBLE_EQ(spread.std, 1.5e308 * std::sqrt(4.0 / 3));
+  // Ordinary values: the plain sums, to the last bit (the scaling is by powers of two).
+  const std::vector<double> v = {0.1, 0.7, 1e-3, 250.5, 3.25};
+  double sum = 0, d1 = 0, d2 = 0;
+  for (const double x : v) {
+    sum += x;
+    d1 += x - v[0];
+    d2 += (x - v[0]) * (x - v[0]);
+  }
+  const study::Statistics plain = study::statistics(v);
+  EXPECT_EQ(plain.mean, sum / 5);
+  EXPECT_EQ(plain.std, std::sqrt((d2 - d1 * d1 / 5) / 4));
+}
+
+TEST(StudySummary, TheMeanOfValuesNearTheLargestDoubleIsThatValue) {
+  // Every run's max |error| is 5.8e306 exactly: 40 replicates' mean is too, not inf.
+  const Files f(graph({{"t_end", 0.05}, {"dt", 0.01}},
+                      {{"big", {{"type", "constant"}, {"params", {{"value", 5.8e306}}}}},
+                       {"zero", {{"type", "constant"}, {"params", {{"value", 0}}}}},
+                       {"metrics", {{"type", "metrics"}}}},
+                      json::array({{{"from", "big.y"}, {"to", "metrics.estimate"}},
+                                   {{"from", "zero.y"}, {"to", "metrics.reference"}}})),
+                json{{"replicates", 40}});
+  ASSERT_EQ(f.run().status, 0);
+  const Table s(f.file("summary.csv"));
+  EXPECT_DOUBLE_EQ(s.numbers("metrics.big.y.max_abs_error.mean")[0], 5.8e306);
+  EXPECT_EQ(s.numbers("metrics.big.y.max_abs_error.std")[0], 0);
 }
 
 TEST(StudyColumns, MetricsBlocksInTheGraphsOrderAndKeysInTheStudysOrder) {

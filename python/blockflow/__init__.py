@@ -238,8 +238,8 @@ class Study:
             status, steps, one field per metric (``metrics.diff.stage2[1].rmse``), error.
         summary: summary.csv: per point its keys, n, and for every metric ``<metric>.mean``,
             ``.std``, ``.ci95_low``, ``.ci95_high``.
-        minimize: minimize.csv for a tuning study (the argmin, minimum and evaluations per
-            point), else None.
+        minimize: minimize.csv for a tuning study (the argmin, minimum, evaluations and
+            converged, "true" or "false", per point), else None.
         info: study.json (what was run, seeds, timings).
         done, failed, seconds: runs done and failed, wall-clock time.
         resumed: runs kept from an earlier runs.csv.partial (resume=True).

@@ -408,11 +408,29 @@ class Runner {
 }  // namespace
 
 void Moments::add(double v) {
-  if (n == 0) shift = v;  // sums about the first value: no cancellation of large ones
+  // In units of a power of two near the largest |value|, no finite values overflow the sums
+  // (|v / scale| < 2); scaling by a power of two is exact, so where the plain sums are finite
+  // these are them to the last bit, scaled.
+  int e = 0;
+  std::frexp(v, &e);  // |v| < 2^e
+  const double need = v == 0 ? 0 : std::ldexp(1.0, std::max(e - 1, -1022));
+  if (n == 0) {
+    scale = need > 0 ? need : 1;
+    shift = lo = hi = v;  // sums about the first value: no cancellation of large ones
+  } else if (need > scale) {
+    const double r = scale / need;
+    sum *= r;
+    d1 *= r;
+    d2 = d2 * r * r;
+    scale = need;
+  }
   ++n;
-  sum += v;
-  d1 += v - shift;
-  d2 += (v - shift) * (v - shift);
+  lo = std::min(lo, v);
+  hi = std::max(hi, v);
+  const double x = v / scale, d = x - shift / scale;
+  sum += x;
+  d1 += d;
+  d2 += d * d;
 }
 
 Statistics Moments::statistics() const {
@@ -420,12 +438,14 @@ Statistics Moments::statistics() const {
   st.n = n;
   if (n == 0) return st;
   const auto count = static_cast<double>(n);
-  st.mean = sum / count;
+  // The mean lies between the smallest and the largest value (rounding could take a mean of
+  // values near the largest double one step past it).
+  st.mean = std::clamp(sum / count * scale, lo, hi);
   if (n < 2) {
     st.std = st.ci95_low = st.ci95_high = kNaN;
     return st;
   }
-  st.std = std::sqrt(std::max(0.0, d2 - d1 * d1 / count) / (count - 1));
+  st.std = std::sqrt(std::max(0.0, d2 - d1 * d1 / count) / (count - 1)) * scale;
   const boost::math::students_t t(count - 1);
   const double half =
       boost::math::quantile(boost::math::complement(t, 0.025)) * st.std / std::sqrt(count);
@@ -471,6 +491,106 @@ RunResult result_from_json(const json& j) {
     r.metrics.push_back(m.is_number() ? m.get<double>()
                                       : std::strtod(m.get<std::string>().c_str(), nullptr));
   return r;
+}
+
+/// What a search at one point found: the best value it tried, the metric's mean there, and
+/// whether it met its tolerance within max_evaluations.
+struct Found {
+  double argmin = 0, minimum = 0;
+  bool converged = true;
+};
+
+/// Brent's method (boost/math/tools/minima.hpp) over the key's interval, or that of its log10,
+/// at most max_evaluations values of `mean`, each within [lo, hi].
+Found brent_search(const Minimize& z, const std::function<double(double)>& mean) {
+  // The search runs on t in [0, 1] across the interval; its ends are the bounds exactly (10^x
+  // of log10(hi) may be hi + 1 ulp), every value clamped to them.
+  const double a = z.log ? std::log10(z.lo) : z.lo, b = z.log ? std::log10(z.hi) : z.hi;
+  auto value = [&](double t) {
+    if (t <= 0) return z.lo;
+    if (t >= 1) return z.hi;
+    const double u = a + t * (b - a);
+    return std::clamp(z.log ? std::pow(10.0, u) : u, z.lo, z.hi);
+  };
+  // Brent's tolerance is relative to the argument: on [1, 2] it is about tol of the interval.
+  const int bits = static_cast<int>(std::ceil(1 - std::log2(z.tol)));
+  // Boost evaluates once, then once an iteration, and leaves in `iterations` how many it made:
+  // fewer than the cap when it met its tolerance. A value past max_evaluations is not run (it
+  // counts as the worst), and then the search did not converge.
+  std::size_t calls = 0;
+  auto f = [&](double x) {
+    return calls++ < z.max_evaluations ? mean(value(x - 1)) : std::numeric_limits<double>::max();
+  };
+  std::uintmax_t iterations = z.max_evaluations;
+  const auto [t, fmin] = boost::math::tools::brent_find_minima(f, 1.0, 2.0, bits, iterations);
+  return {.argmin = value(t - 1), .minimum = fmin, .converged = iterations < z.max_evaluations};
+}
+
+/// The search over an integer key: golden-section search on the integers of [lo, hi] (on log10
+/// of them for "log"), each integer tried once, until the bracket holds four integers or is
+/// within tol of the interval, then a scan of the bracket's integers near the best one. At most
+/// max_evaluations values of `mean`.
+Found integer_search(const Minimize& z, const std::function<double(std::int64_t)>& mean) {
+  using Int = std::int64_t;
+  auto at = [&](Int n) {
+    return z.log ? std::log10(static_cast<double>(n)) : static_cast<double>(n);
+  };
+  auto from = [&](double u) {
+    return static_cast<Int>(std::llround(z.log ? std::pow(10.0, u) : u));
+  };
+  Int lo = static_cast<Int>(std::ceil(z.lo)), hi = static_cast<Int>(std::floor(z.hi));
+  const double width = at(hi) - at(lo);
+  std::map<Int, double> tried;
+  bool capped = false;
+  // f(n), once per n; +inf, and capped, once max_evaluations values are tried.
+  auto f = [&](Int n) {
+    if (const auto it = tried.find(n); it != tried.end()) return it->second;
+    if (tried.size() == z.max_evaluations) {
+      capped = true;
+      return std::numeric_limits<double>::infinity();
+    }
+    return tried[n] = mean(n);
+  };
+  constexpr double kGolden = 0.3819660112501051;  // (3 - sqrt 5) / 2
+  // The bracket [lo, hi] holds the minimum of a unimodal f; x inside it is the best value yet.
+  Int x = std::clamp(from(at(lo) + kGolden * width), lo + 1, std::max(lo + 1, hi - 1));
+  if (hi - lo >= 4) {
+    double fx = f(x);
+    while (!capped && hi - lo > 4 && at(hi) - at(lo) > z.tol * width) {
+      // The next value: in the larger part, at the golden section from x (an integer strictly
+      // inside that part).
+      const bool left = at(x) - at(lo) > at(hi) - at(x) ? x - lo >= 2 : hi - x < 2;
+      const Int y = left ? std::clamp(from(at(x) - kGolden * (at(x) - at(lo))), lo + 1, x - 1)
+                         : std::clamp(from(at(x) + kGolden * (at(hi) - at(x))), x + 1, hi - 1);
+      const double fy = f(y);
+      if (capped) break;
+      if (fy < fx) {
+        (y < x ? hi : lo) = x;
+        x = y;
+        fx = fy;
+      } else {
+        (y < x ? lo : hi) = y;
+      }
+    }
+  }
+  // The scan: the whole bracket when it is small, else outwards from the best value while the
+  // next integer is better.
+  if (!capped) {
+    if (hi - lo <= 4) {
+      for (Int n = lo; n <= hi && !capped; ++n)
+        f(n);
+    } else {
+      for (const Int step : {Int{-1}, Int{1}})
+        for (Int n = x + step; n >= lo && n <= hi && !capped && f(n) < f(n - step); n += step) {
+        }
+    }
+  }
+  // The best value tried (the smallest of equals); the search tries at least one.
+  auto best = tried.begin();
+  for (auto it = tried.begin(); it != tried.end(); ++it)
+    if (it->second < best->second) best = it;
+  return {
+      .argmin = static_cast<double>(best->first), .minimum = best->second, .converged = !capped};
 }
 
 /// One execution of a study, in this process: the tasks (a run of a grid study, a point of a
@@ -646,9 +766,10 @@ class Execution {
     if (m.contains("minimum")) {
       const json& z = m.at("minimum");
       minimum({.point = z.at("point"),
-               .argmin = z.at("argmin"),
-               .minimum = z.at("minimum"),
-               .evaluations = z.at("evaluations")});
+               .argmin = z.at("argmin").is_number() ? z.at("argmin").get<double>() : kNaN,
+               .minimum = z.at("minimum").is_number() ? z.at("minimum").get<double>() : kNaN,
+               .evaluations = z.at("evaluations"),
+               .converged = z.at("converged")});
       return {"{}", true};
     }
     // "finished": that rank's threads are done.
@@ -695,7 +816,8 @@ class Execution {
                                  {{"point", m.point},
                                   {"argmin", m.argmin},
                                   {"minimum", m.minimum},
-                                  {"evaluations", m.evaluations}}}}
+                                  {"evaluations", m.evaluations},
+                                  {"converged", m.converged}}}}
                                .dump());
     const std::lock_guard lock(mutex_);
     minima_[m.point] = m;
@@ -856,25 +978,18 @@ class Execution {
     }
     const Minimize& z = *s_.minimize;
     std::size_t evaluations = 0;
-    bool complete = true;
-    // The search runs on t in [0, 1] across the interval (of log10 of the key for log).
-    const double a = z.log ? std::log10(z.lo) : z.lo, b = z.log ? std::log10(z.hi) : z.hi;
-    auto value = [&](double t) {
-      const double u = t <= 0 ? a : t >= 1 ? b : a + t * (b - a);
-      return z.log ? std::pow(10.0, u) : u;
-    };
-    auto f = [&](double t) {
-      if (!complete || evaluations == z.max_evaluations) {
-        complete = false;
-        return std::numeric_limits<double>::max();
-      }
-      const std::size_t e = evaluations++;
+    bool complete = true;  // no run of the search was stopped
+    // The metric's mean over the replicates at `value`: the largest double where no run
+    // completed with a value, and without runs once the study stops.
+    auto mean = [&](const json& value) {
+      if (!complete) return std::numeric_limits<double>::max();
+      const std::size_t e = evaluations++;  // < max_evaluations: the searches stop there
       Batch batch{.results = std::vector<RunResult>(reps_)};
       for (std::size_t r = 0; r < reps_; ++r)
         batch.plans.push_back({.run = (i * z.max_evaluations + e) * reps_ + r,
                                .point = i,
                                .replicate = r,
-                               .over = value(t)});
+                               .over = value});
       run_batch(batch);
       complete = batch.complete;
       std::vector<const RunResult*> group;
@@ -884,18 +999,22 @@ class Execution {
       if (!complete || v.empty()) return std::numeric_limits<double>::max();
       return statistics(v).mean;
     };
-    // Brent's tolerance is relative to the argument: on [1, 2] it is about tol of the interval.
-    const int bits = static_cast<int>(std::ceil(1 - std::log2(z.tol)));
-    std::uintmax_t iterations = z.max_evaluations;
-    const auto [t, fmin] = boost::math::tools::brent_find_minima([&](double x) { return f(x - 1); },
-                                                                 1.0, 2.0, bits, iterations);
+    const Found found = z.integer ? integer_search(z, [&](std::int64_t n) { return mean(json(n)); })
+                                  : brent_search(z, [&](double x) { return mean(json(x)); });
     {
       const std::lock_guard lock(mutex_);
       --searches_;
     }
     batch_work_.notify_all();  // the threads that wait for batches: maybe none will come
     if (!complete) return;
-    minimum({.point = i, .argmin = value(t - 1), .minimum = fmin, .evaluations = evaluations});
+    // Reaching max_evaluations is a result, the best value found, marked not converged; where
+    // no value tried had a completed run there is none.
+    const bool none = found.minimum == std::numeric_limits<double>::max();
+    minimum({.point = i,
+             .argmin = none ? kNaN : found.argmin,
+             .minimum = none ? kNaN : found.minimum,
+             .evaluations = evaluations,
+             .converged = found.converged});
   }
 
   const StudySpec& s_;
@@ -952,11 +1071,18 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
     std::vector<std::string> h;
     for (const std::string& k : s.varied_keys())
       h.push_back(field(k));
-    h.insert(h.end(), {field(z.key + ".argmin"), field(z.metric + ".minimum"), "evaluations"});
+    h.insert(h.end(),
+             {field(z.key + ".argmin"), field(z.metric + ".minimum"), "evaluations", "converged"});
     std::string text = csv_line(h);
-    minimize = {{"metric", z.metric},     {"key", z.key},
-                {"bounds", {z.lo, z.hi}}, {"scale", z.log ? "log" : "linear"},
-                {"tol", z.tol},           {"points", json::array()}};
+    minimize = {{"metric", z.metric},
+                {"key", z.key},
+                {"bounds", {z.lo, z.hi}},
+                {"scale", z.log ? "log" : "linear"},
+                {"tol", z.tol},
+                {"integer", z.integer},
+                {"max_evaluations", z.max_evaluations},
+                {"not_converged", 0},
+                {"points", json::array()}};
     for (const MinimizeResult& m : result.minima) {
       std::vector<std::string> f;
       json keys = json::object();
@@ -964,13 +1090,19 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
         f.push_back(value_field(value));
         keys[key] = value;
       }
-      f.insert(f.end(), {number(m.argmin), number(m.minimum), std::to_string(m.evaluations)});
+      const json argmin = std::isnan(m.argmin) ? json(nullptr)
+                          : z.integer          ? json(static_cast<std::int64_t>(m.argmin))
+                                               : json(m.argmin);
+      f.insert(f.end(), {argmin.is_null() ? "" : value_field(argmin), number(m.minimum),
+                         std::to_string(m.evaluations), m.converged ? "true" : "false"});
       text += csv_line(f);
+      minimize["not_converged"] = minimize["not_converged"].get<std::size_t>() + !m.converged;
       minimize["points"].push_back({{"point", m.point},
                                     {"keys", keys},
-                                    {"argmin", m.argmin},
+                                    {"argmin", argmin},
                                     {"minimum", m.minimum},
-                                    {"evaluations", m.evaluations}});
+                                    {"evaluations", m.evaluations},
+                                    {"converged", m.converged}});
     }
     result.files.push_back(write_file(o.out_dir, "minimize.csv", text));
   }

@@ -139,9 +139,16 @@ struct Statistics {
 };
 /// The moments of values added one at a time, in constant memory: their sum, and the sums of
 /// their differences from the first one and of those squared (no cancellation of large sums).
+/// The sums are kept in units of `scale`, a power of two about the largest |value| added, so
+/// that no finite values overflow them (40 values of 5.8e306 have the mean 5.8e306); scaling by
+/// a power of two is exact, so they are the plain sums to the last bit where those are finite.
 struct Moments {
   std::size_t n = 0;
-  double sum = 0, shift = 0, d1 = 0, d2 = 0;
+  double scale = 1;                ///< a power of two, at least half the largest |value|
+  double shift = 0;                ///< the first value
+  double sum = 0, d1 = 0, d2 = 0;  ///< in units of scale (d2 of its square)
+  double lo = 0, hi = 0;           ///< the smallest and the largest value
+  /// @pre v is finite.
   void add(double v);
   /// Mean, sample standard deviation and the Student t 95% interval of the mean.
   Statistics statistics() const;
@@ -205,11 +212,13 @@ struct PlotLine {
   std::vector<std::array<double, 4>> points;
 };
 
-/// The result of the minimisation at one point.
+/// The result of the minimisation at one point: the best value tried. Not converged when the
+/// search used max_evaluations before it met its tolerance: the best point found then.
 struct MinimizeResult {
   std::size_t point = 0;
-  double argmin = 0, minimum = 0;
+  double argmin = 0, minimum = 0;  ///< minimum NaN when no value tried had a completed run
   std::size_t evaluations = 0;
+  bool converged = true;
 };
 
 /// One row of summary.csv: a point (with minimize, a value tried at a point) and the statistics
