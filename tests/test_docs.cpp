@@ -1,10 +1,12 @@
 // Docs that run: generated docs match the CLI, the plugin guide's code is the code the install
-// test builds, the format reference covers every key, and every graph shown in the docs is valid.
+// test builds, the format reference covers every key, and every graph and study shown in the
+// docs is valid.
 #include <regex>
 #include <set>
 #include <string>
 #include <vector>
 
+#include "blockflow/study.hpp"
 #include "support.hpp"
 
 namespace blockflow::test {
@@ -138,6 +140,43 @@ TEST(Docs, EveryGraphShownInTheDocsIsValid) {
     }
   }
   EXPECT_GE(graphs, 2u);
+}
+
+TEST(Docs, StudyFormatNamesEveryKeyAndItsStudiesLoadAndTheOrderExampleRuns) {
+  const std::string md = read_file(source_dir() / "docs/study-format.md");
+  const json schema =
+      json::parse(read_file(source_dir() / "docs/schema/blockflow-study-1.schema.json"));
+  for (const auto& [k, v] : schema["properties"].items())
+    EXPECT_THAT(md, testing::HasSubstr("| `" + k + "` |")) << "docs/study-format.md misses " << k;
+  // As if each were a file of graphs/studies/, where the shipped studies are.
+  const auto at = source_dir() / "graphs/studies/docs_example.json";
+  std::size_t studies = 0, ran = 0;
+  for (const CodeBlock& b : code_blocks(md)) {
+    if (b.info != "json" || b.text.find("blockflow-study/1") == std::string::npos) continue;
+    SCOPED_TRACE("docs/study-format.md line " + std::to_string(b.line));
+    ++studies;
+    const study::StudySpec s = study::parse_study(b.text, at.string(), with_plugins());
+    if (s.doc.contains("zip") && s.doc["zip"][0].contains("diff.order")) {
+      // The example that varies the order: every run completes, each with the columns of its
+      // order (an estimate of v'' only from order 3 on).
+      TempDir out;
+      const study::StudyResult r = study::run_study(s, with_plugins(), {.out_dir = out.path()});
+      EXPECT_EQ(r.failed, 0u);
+      EXPECT_EQ(r.done, s.runs());
+      ASSERT_EQ(r.points.size(), 3u);
+      const auto column =
+          static_cast<std::size_t>(std::find(s.metric_columns.begin(), s.metric_columns.end(),
+                                             "metrics.diff.stage2[2].rmse") -
+                                   s.metric_columns.begin());
+      ASSERT_LT(column, s.metric_columns.size());
+      EXPECT_EQ(r.points[0].metrics[column].n, 0u) << "order 2 estimates v and v' only";
+      EXPECT_EQ(r.points[1].metrics[column].n, 4u);
+      EXPECT_EQ(r.points[2].metrics[column].n, 4u);
+      ++ran;
+    }
+  }
+  EXPECT_GE(studies, 2u);
+  EXPECT_EQ(ran, 1u);
 }
 
 TEST(Docs, ReadmeFiguresExist) {
