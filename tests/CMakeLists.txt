@@ -58,7 +58,7 @@ foreach(t test_differentiators test_paper_graphs test_compensation test_step_sta
   target_link_libraries(${t} PRIVATE blockflow::differentiator_core)
 endforeach()
 
-option(BLOCKFLOW_FUZZ "Build the libFuzzer target for the graph loader (clang only)" OFF)
+option(BLOCKFLOW_FUZZ "Build the libFuzzer targets for the graph and study loaders (clang only)" OFF)
 if(BLOCKFLOW_FUZZ)
   add_subdirectory(fuzz)
 endif()
