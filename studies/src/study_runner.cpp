@@ -409,8 +409,8 @@ class Runner {
 
 void Moments::add(double v) {
   // In units of a power of two near the largest |value|, no finite values overflow the sums
-  // (|v / scale| < 2); scaling by a power of two is exact, so where the plain sums are finite
-  // these are them to the last bit, scaled.
+  // (|v / scale| < 2); scaling by a power of two is exact, so where the plain sums neither
+  // overflow nor underflow these are them to the last bit, scaled.
   int e = 0;
   std::frexp(v, &e);  // |v| < 2^e
   const double need = v == 0 ? 0 : std::ldexp(1.0, std::max(e - 1, -1022));

@@ -141,7 +141,8 @@ struct Statistics {
 /// their differences from the first one and of those squared (no cancellation of large sums).
 /// The sums are kept in units of `scale`, a power of two about the largest |value| added, so
 /// that no finite values overflow them (40 values of 5.8e306 have the mean 5.8e306); scaling by
-/// a power of two is exact, so they are the plain sums to the last bit where those are finite.
+/// a power of two is exact, so they are the plain sums to the last bit where those neither
+/// overflow nor fall below the smallest normal double.
 struct Moments {
   std::size_t n = 0;
   double scale = 1;                ///< a power of two, at least half the largest |value|
