@@ -1,8 +1,8 @@
 // What a study file may ask for, and nothing silently wrong in its numbers: run counts that
 // would overflow, keys of blocks a study leaves out, searches over integers and at the ends of
 // log intervals, a search that reaches max_evaluations, statistics of values near the largest
-// double, the order of columns, and study files that are not regular files. Real files and real
-// `blockflow` runs; the metrics are known in closed form.
+// double, the order of columns, and graphs named by a study that are not regular files. Real
+// files and real `blockflow` runs; the metrics are known in closed form.
 #include <sys/stat.h>
 
 #include <cmath>
@@ -325,34 +325,16 @@ TEST(StudyColumns, MetricsBlocksInTheGraphsOrderAndKeysInTheStudysOrder) {
   EXPECT_LT(r.out.find("metrics 'metrics'"), r.out.find("metrics 'metrics_b'")) << r.out;
 }
 
-TEST(StudyFile, OnlyARegularFileOfBoundedSizeIsRead) {
-  TempDir d;
+TEST(StudyFile, TheGraphItNamesIsReadOnlyIfARegularFileOfBoundedSize) {
+  // A FIFO would wait for a writer, /dev/zero and a sparse file past the limit fill memory: a
+  // study naming one is refused at once, as a study file of that kind is (read_document).
+  // (`timeout` only ends a hang, should one come back.)
   const Files f(gain_graph(), json::object());
-  // A FIFO would wait for a writer, /dev/zero and a 20 GB sparse file fill memory: each is
-  // refused at once. (`timeout` only ends a hang, should one come back.)
-  const auto fifo = d / "fifo.json";
+  const auto fifo = f.dir / "fifo.json";
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
-  const auto sparse = d / "sparse.json";
-  write_file(sparse, "");
-  std::filesystem::resize_file(sparse, std::uintmax_t{20} << 30);
-  struct Case {
-    std::string file, expected;
-  };
-  for (const Case& c :
-       {Case{fifo.string(),
-             "is not a regular file (a FIFO, a device or a socket), expected a study file"},
-        Case{"/dev/zero",
-             "is not a regular file (a FIFO, a device or a socket), expected a study file"},
-        Case{sparse.string(),
-             "is larger than 16 MiB, the most a study file read by a study may be"},
-        Case{d.path().string(), "is a directory, expected a study file"}}) {
-    SCOPED_TRACE(c.file);
-    const CommandResult r = run_command("timeout 60 " + std::string(BLOCKFLOW_EXE) + " study " +
-                                        c.file + " --out " + (d / "out").string());
-    EXPECT_EQ(r.status, 2) << r.err;
-    EXPECT_EQ(r.err, c.file + ": " + c.expected + "\n");
-  }
-  // The graph a study names, likewise.
+  const auto sparse = f.dir / "sparse.json";
+  write_file(sparse, " ");
+  std::filesystem::resize_file(sparse, kMaxDocumentBytes + 1);
   for (const std::string& graph : {std::string("/dev/zero"), fifo.string(), sparse.string()}) {
     SCOPED_TRACE(graph);
     write_file(f.study(), json{{"format", study::kStudyFormat}, {"graph", graph}}.dump());
@@ -361,6 +343,7 @@ TEST(StudyFile, OnlyARegularFileOfBoundedSizeIsRead) {
     EXPECT_EQ(r.status, 2) << r.err;
     EXPECT_THAT(r.err, testing::StartsWith(f.study().string() +
                                            ": /graph: cannot read the graph: " + graph + ": "));
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
   }
 }
 

@@ -1,16 +1,9 @@
 // Reading a study file (docs/study-format.md) and checking it against its graph before any run.
-#include <fcntl.h>
-#include <sys/stat.h>
-#include <unistd.h>
-
 #include <algorithm>
-#include <cerrno>
 #include <cmath>
 #include <cstdio>
-#include <cstring>
 #include <set>
 
-#include "blockflow/file_descriptor.hpp"
 #include "blockflow/study.hpp"
 
 namespace blockflow::study {
@@ -106,46 +99,6 @@ std::string count_text(double n, double log10_n) {
     std::snprintf(buf, sizeof buf, "%.3ge+%.0f", std::pow(10.0, log10_n - e), e);
   }
   return buf;
-}
-
-/// The text of the file at `path`, a regular file of at most kMaxStudyFileBytes (a FIFO is
-/// refused, not waited for; a device or a file that grows while it is read, not read on).
-/// @throws GraphError naming the file.
-std::string read_regular_file(const std::filesystem::path& path, const std::string& kind) {
-  if (path.empty()) throw GraphError("", "", "the " + kind + " file's name is empty");
-  const std::string name = path.string();
-  // O_NONBLOCK: opening a FIFO does not wait for a writer.
-  FileDescriptor fd(::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC));
-  if (!fd) throw GraphError(name, "", "cannot open the " + kind + " file: " + std::strerror(errno));
-  struct stat st {};
-  if (::fstat(fd.get(), &st) != 0)
-    throw GraphError(name, "", "cannot read the " + kind + " file: " + std::strerror(errno));
-  if (S_ISDIR(st.st_mode))
-    throw GraphError(name, "", "is a directory, expected a " + kind + " file");
-  if (!S_ISREG(st.st_mode))
-    throw GraphError(
-        name, "",
-        "is not a regular file (a FIFO, a device or a socket), expected a " + kind + " file");
-  const std::string too_big = "is larger than " + mebibytes(kMaxStudyFileBytes) + ", the most a " +
-                              kind + " file read by a study may be";
-  if (static_cast<std::uint64_t>(st.st_size) > kMaxStudyFileBytes)
-    throw GraphError(name, "", too_big);
-  std::string text(static_cast<std::size_t>(st.st_size), '\0');
-  std::size_t done = 0;
-  for (;;) {
-    if (done == text.size()) {  // at the size fstat gave: the file may have grown since
-      if (text.size() > kMaxStudyFileBytes) throw GraphError(name, "", too_big);
-      text.resize(std::min<std::size_t>(kMaxStudyFileBytes + 1, text.size() + 4096));
-    }
-    const ssize_t n = ::read(fd.get(), text.data() + done, text.size() - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0)
-      throw GraphError(name, "", "cannot read the " + kind + " file: " + std::strerror(errno));
-    if (n == 0) break;
-    done += static_cast<std::size_t>(n);
-  }
-  text.resize(done);
-  return text;
 }
 
 /// Applies key = value to `spec`, the errors at `pointer` of the study file.
@@ -307,7 +260,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
   s.graph_path = d["graph"].get<std::string>();
   const std::filesystem::path graph = path.parent_path() / s.graph_path;
   try {
-    s.graph = parse_graph(read_regular_file(graph, "graph"), graph.string());
+    s.graph = load_graph(graph);
   } catch (const GraphError& e) {
     r.fail("/graph", std::string("cannot read the graph: ") + e.what());
   }
@@ -639,7 +592,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
 }
 
 StudySpec load_study(const std::filesystem::path& path, const Registry& registry) {
-  return parse_study(read_regular_file(path, "study"), path.string(), registry);
+  return parse_study(read_document(path, "study"), path.string(), registry);
 }
 
 }  // namespace blockflow::study

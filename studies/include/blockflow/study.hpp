@@ -27,8 +27,6 @@
 namespace blockflow::study {
 
 inline constexpr const char* kStudyFormat = "blockflow-study/1";
-/// The most a study file, and the graph file it names, may hold (load_study).
-inline constexpr std::size_t kMaxStudyFileBytes = std::size_t{16} << 20;
 
 /// One varied dimension: a grid key (one key), or a zip group (keys whose values vary together).
 struct Axis {
@@ -107,7 +105,7 @@ struct StudySpec {
 
 /// Reads and checks a study file: its shape, and every key and value against the graph (each
 /// value of each axis is built into the graph once), before any run. The study file and its
-/// graph must be regular files of at most kMaxStudyFileBytes.
+/// graph are read by read_document: regular files of at most kMaxDocumentBytes.
 /// @throws GraphError naming the study file and the JSON pointer of what is wrong.
 StudySpec load_study(const std::filesystem::path& path, const Registry& registry);
 /// The same from the study's text; `file` names it and relative graph paths resolve against
