@@ -281,14 +281,17 @@ int main(int argc, char** argv) {
       ->check(kNonEmpty);
   study
       ->add_option("--jobs,-j", study_args.jobs,
-                   "runs at once, one thread each (default: the cores; under mpirun, per rank)")
-      ->check(CLI::PositiveNumber);
+                   "runs at once, one thread each, 1 to 65536 (default: the cores; under mpirun, "
+                   "per rank)")
+      ->check(CLI::Range(std::size_t{1}, std::size_t{65536}));
   study->add_option("--out", study_args.out, "output folder (default: out/<study name>)")
       ->check(kNonEmpty);
   study
       ->add_option("--max-buffer-mb", study_args.buffer_mb,
                    "the most each run's buffers may take (MiB)")
       ->check(CLI::PositiveNumber);
+  study->add_flag("--allow-outside-paths", study_args.allow_outside,
+                  "let the output folder and keep_outputs' sinks be outside the working folder");
   study->add_flag(
       "--resume", study_args.resume,
       "keep the finished runs of an interrupted study (runs.csv.partial), run the rest");
