@@ -46,9 +46,12 @@ struct Minimize {
   std::string metric;  ///< one of StudySpec::metric_columns
   std::size_t metric_index = 0;
   std::string key;        ///< the key minimised over
-  double lo = 0, hi = 0;  ///< its bounds
+  double lo = 0, hi = 0;  ///< its bounds, hi - lo finite
   bool log = false;       ///< search in log10 of the key
-  double tol = 0.01;      ///< the argument's tolerance, a fraction of the (log) interval
+  /// The key is an integer parameter (its block refuses a value with a fraction): the search
+  /// tries the integers of [lo, hi] only.
+  bool integer = false;
+  double tol = 0.01;  ///< the argument's tolerance, a fraction of the (log) interval
   std::size_t max_evaluations = 100;
 };
 
@@ -134,7 +137,8 @@ class CheckInterrupted : public std::runtime_error {
 /// value of each axis is built into the graph once, within options.max_buffer_bytes, writing
 /// nothing), before any run. With options.out_dir, also what the study would write there, by
 /// the checks of `blockflow run`'s output folder (check_outputs). options.stop, when given, is
-/// polled before each build of the check.
+/// polled before each build of the check. The study file and its graph are read by
+/// read_document: regular files of at most kMaxDocumentBytes.
 /// @throws GraphError naming the study file and the JSON pointer of what is wrong.
 /// @throws CheckInterrupted once `*options.stop` is true.
 StudySpec load_study(const std::filesystem::path& path, const Registry& registry,
@@ -191,9 +195,17 @@ struct Statistics {
 };
 /// The moments of values added one at a time, in constant memory: their sum, and the sums of
 /// their differences from the first one and of those squared (no cancellation of large sums).
+/// The sums are kept in units of `scale`, a power of two about the largest |value| added, so
+/// that no finite values overflow them (40 values of 5.8e306 have the mean 5.8e306); scaling by
+/// a power of two is exact, so they are the plain sums to the last bit where those neither
+/// overflow nor fall below the smallest normal double.
 struct Moments {
   std::size_t n = 0;
-  double sum = 0, shift = 0, d1 = 0, d2 = 0;
+  double scale = 1;                ///< a power of two, at least half the largest |value|
+  double shift = 0;                ///< the first value
+  double sum = 0, d1 = 0, d2 = 0;  ///< in units of scale (d2 of its square)
+  double lo = 0, hi = 0;           ///< the smallest and the largest value
+  /// @pre v is finite.
   void add(double v);
   /// Mean, sample standard deviation and the Student t 95% interval of the mean.
   Statistics statistics() const;
@@ -242,11 +254,13 @@ struct PlotLine {
   std::vector<std::array<double, 4>> points;
 };
 
-/// The result of the minimisation at one point.
+/// The result of the minimisation at one point: the best value tried. Not converged when the
+/// search used max_evaluations before it met its tolerance: the best point found then.
 struct MinimizeResult {
   std::size_t point = 0;
-  double argmin = 0, minimum = 0;
+  double argmin = 0, minimum = 0;  ///< minimum NaN when no value tried had a completed run
   std::size_t evaluations = 0;
+  bool converged = true;
 };
 
 /// One row of summary.csv: a point (with minimize, a value tried at a point) and the statistics
