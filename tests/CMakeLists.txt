@@ -1,6 +1,17 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# Broken and throwing plugin fixtures, and "hold" (tests/fixtures/hold.cpp: holds a run at a
+# simulated time until the test releases it), in their own folder (never on the default search
+# path). Every test knows the folder and has "hold" built.
+set(BLOCKFLOW_FIXTURE_PLUGIN_DIR ${CMAKE_CURRENT_BINARY_DIR}/plugin_fixtures)
+foreach(fixture wrong_abi no_symbols throwing register_throws abi_throws throws_non_std
+        forged_build no_build_info takes_a_builtin_name hold)
+  add_library(fixture_${fixture} MODULE fixtures/${fixture}.cpp)
+  set_target_properties(fixture_${fixture} PROPERTIES PREFIX "" OUTPUT_NAME ${fixture}
+                        LIBRARY_OUTPUT_DIRECTORY ${BLOCKFLOW_FIXTURE_PLUGIN_DIR})
+  target_link_libraries(fixture_${fixture} PRIVATE blockflow::sdk)
+endforeach()
 # One test executable per unit; all share tests/support.hpp.
 function(blockflow_add_test name)
   add_executable(${name} ${name}.cpp)
@@ -11,8 +22,9 @@ function(blockflow_add_test name)
     BLOCKFLOW_EXE="$<TARGET_FILE:blockflow>"
     BLOCKFLOW_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     BLOCKFLOW_BINARY_DIR="${PROJECT_BINARY_DIR}"
-    BLOCKFLOW_MPIEXEC="$<$<BOOL:${BLOCKFLOW_HAVE_MPI}>:${MPIEXEC_EXECUTABLE}>")
-  add_dependencies(${name} blockflow ${BLOCKFLOW_PLUGIN_TARGETS})
+    BLOCKFLOW_MPIEXEC="$<$<BOOL:${BLOCKFLOW_HAVE_MPI}>:${MPIEXEC_EXECUTABLE}>"
+    BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
+  add_dependencies(${name} blockflow ${BLOCKFLOW_PLUGIN_TARGETS} fixture_hold)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endfunction()
 
@@ -28,15 +40,6 @@ add_test(NAME install_and_external_plugin
                  $<$<BOOL:${BLOCKFLOW_HAVE_PYTHON}>:${BLOCKFLOW_PYTHON_EXECUTABLE}>)
 set_tests_properties(install_and_external_plugin PROPERTIES TIMEOUT 300)
 
-# Broken and throwing plugin fixtures, in their own folder (never on the default search path).
-set(BLOCKFLOW_FIXTURE_PLUGIN_DIR ${CMAKE_CURRENT_BINARY_DIR}/plugin_fixtures)
-foreach(fixture wrong_abi no_symbols throwing register_throws abi_throws throws_non_std
-        forged_build no_build_info takes_a_builtin_name)
-  add_library(fixture_${fixture} MODULE fixtures/${fixture}.cpp)
-  set_target_properties(fixture_${fixture} PROPERTIES PREFIX "" OUTPUT_NAME ${fixture}
-                        LIBRARY_OUTPUT_DIRECTORY ${BLOCKFLOW_FIXTURE_PLUGIN_DIR})
-  target_link_libraries(fixture_${fixture} PRIVATE blockflow::sdk)
-endforeach()
 # The plugin of docs/writing-a-plugin.md, from its very file: a block written the plain way.
 add_library(fixture_docs_leaky MODULE external_plugin/leaky_integrator.cpp)
 set_target_properties(fixture_docs_leaky PROPERTIES PREFIX "" OUTPUT_NAME leaky_integrator
@@ -44,14 +47,10 @@ set_target_properties(fixture_docs_leaky PROPERTIES PREFIX "" OUTPUT_NAME leaky_
                       LIBRARY_OUTPUT_DIRECTORY ${BLOCKFLOW_FIXTURE_PLUGIN_DIR})
 target_link_libraries(fixture_docs_leaky PRIVATE blockflow::sdk)
 add_dependencies(test_plugins fixture_docs_leaky)
-target_compile_definitions(test_plugins PRIVATE
-  BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
 target_include_directories(test_plugins PRIVATE ${PROJECT_SOURCE_DIR}/runtime/src)  # elf_check.hpp
 add_dependencies(test_plugins fixture_wrong_abi fixture_no_symbols fixture_throwing fixture_register_throws
                  fixture_abi_throws fixture_throws_non_std fixture_forged_build
                  fixture_no_build_info fixture_takes_a_builtin_name)
-target_compile_definitions(test_faults PRIVATE
-  BLOCKFLOW_FIXTURE_PLUGIN_DIR="${BLOCKFLOW_FIXTURE_PLUGIN_DIR}")
 add_dependencies(test_faults fixture_throws_non_std)
 foreach(t test_differentiators test_paper_graphs test_compensation test_step_stability
         test_taylor_shift)

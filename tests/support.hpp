@@ -1,11 +1,19 @@
 // Shared fixtures for the tests: building diagrams from JSON text, temporary folders, running the
 // real blockflow executable; and for the tests of single blocks, small graphs into a memory_sink,
 // catching the GraphError of a bad graph, reading recordings and CSV files back, and fitting the
-// phasor of a steady-state sine.
+// phasor of a steady-state sine; starting the executable without a shell, and holding a run
+// mid-way with the "hold" fixture plugin.
 #pragma once
 
+#include <fcntl.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
 #include <array>
 #include <charconv>
+#include <chrono>
 #include <complex>
 #include <cstdio>
 #include <filesystem>
@@ -14,6 +22,7 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -139,6 +148,100 @@ inline CommandResult run_command(const std::string& command) {
 inline CommandResult run_cli(const std::string& args, const std::string& env = "") {
   return run_command(env + " " + BLOCKFLOW_EXE + " " + args);
 }
+
+/// Starts the real blockflow executable with `args`, without a shell, its standard output and
+/// error into the files `out` and `err`; returns its pid (wait_for it).
+inline pid_t spawn_cli(const std::vector<std::string>& args,
+                       const std::filesystem::path& out = "/dev/null",
+                       const std::filesystem::path& err = "/dev/null") {
+  std::vector<std::string> argv_s = {BLOCKFLOW_EXE};
+  argv_s.insert(argv_s.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : argv_s)
+    argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
+  posix_spawn_file_actions_addopen(&fa, 1, out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_addopen(&fa, 2, err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  pid_t pid = -1;
+  EXPECT_EQ(posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ), 0);
+  posix_spawn_file_actions_destroy(&fa);
+  return pid;
+}
+
+/// Waits for the child `pid` to end: its exit status, or -1 (and a test failure) when a signal
+/// ended it.
+inline int wait_for(pid_t pid) {
+  int status = 0;
+  if (::waitpid(pid, &status, 0) != pid) {
+    ADD_FAILURE() << "waitpid(" << pid << ") failed";
+    return -1;
+  }
+  if (WIFEXITED(status)) return WEXITSTATUS(status);
+  ADD_FAILURE() << "pid " << pid << " was killed by signal " << WTERMSIG(status);
+  return -1;
+}
+
+/// Whether the child `pid` has ended (it is not reaped: wait_for still gives its status).
+inline bool has_ended(pid_t pid) {
+  siginfo_t info{};
+  return ::waitid(P_PID, static_cast<id_t>(pid), &info, WEXITED | WNOHANG | WNOWAIT) != 0 ||
+         info.si_pid == pid;
+}
+
+/// Runs held mid-way by the "hold" fixture plugin (tests/fixtures/hold.cpp), through two files
+/// in a folder of its own: put block(at) into the graph, load plugin_dir() (--plugin-path,
+/// plugin_path=, load_plugin), start the run, wait() until it holds at simulated time `at`, do
+/// what is being tested, release(). The destructor releases too, so that a test that fails
+/// half-way leaves no run waiting.
+class Hold {
+ public:
+  Hold() = default;
+  Hold(const Hold&) = delete;
+  Hold& operator=(const Hold&) = delete;
+  ~Hold() { release(); }
+
+  static std::filesystem::path plugin_dir() { return BLOCKFLOW_FIXTURE_PLUGIN_DIR; }
+  /// A "hold" block holding the run at the first major step with t >= at.
+  json block(double at) const {
+    return {{"type", "hold"},
+            {"params",
+             {{"at", at}, {"signal", signal().string()}, {"release", release_file().string()}}}};
+  }
+  /// The file each held run appends a line to, and the one whose existence releases them.
+  std::filesystem::path signal() const { return dir_ / "holding"; }
+  std::filesystem::path release_file() const { return dir_ / "release"; }
+  /// How many runs have held so far.
+  std::size_t held() const {
+    const std::string text = read_file(signal());
+    return static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n'));
+  }
+  /// Waits until `runs` runs hold: true then; false, with a test failure, when the process
+  /// `pid` (if given) ends first. The wait is for that event; its 5 minutes are a safety net
+  /// against a broken test, never what a test measures.
+  bool wait(std::size_t runs = 1, pid_t pid = 0) const {
+    const auto give_up = std::chrono::steady_clock::now() + std::chrono::minutes(5);
+    while (held() < runs) {
+      if (pid > 0 && has_ended(pid)) {
+        ADD_FAILURE() << "the process ended before " << runs << " run(s) held";
+        return false;
+      }
+      if (std::chrono::steady_clock::now() > give_up) {
+        ADD_FAILURE() << "no " << runs << " run(s) held in 5 minutes";
+        return false;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    return true;
+  }
+  /// Lets every held run go on, and any later one pass its hold at once.
+  void release() const { std::ofstream(release_file()).flush(); }
+
+ private:
+  TempDir dir_;
+};
 
 inline std::filesystem::path source_dir() {
   return BLOCKFLOW_SOURCE_DIR;

@@ -2,7 +2,6 @@
 // flat over long runs. All through the real CLI where the behaviour is the CLI's.
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -11,8 +10,6 @@
 #include <thread>
 
 #include "support.hpp"
-
-extern char** environ;
 
 namespace blockflow::test {
 namespace {
@@ -81,24 +78,6 @@ TEST(Faults, DivergenceExitsWithStatus1) {
   auto r = run_cli("run " + (dir / "g.json").string() + " --out " + (dir / "out").string());
   EXPECT_EQ(r.status, 1) << r.err;
   EXPECT_THAT(r.err, testing::HasSubstr("diverged at t = "));
-}
-
-/// Starts the CLI without a shell; returns its pid.
-pid_t spawn_cli(const std::vector<std::string>& args) {
-  std::vector<std::string> argv_s = {BLOCKFLOW_EXE};
-  argv_s.insert(argv_s.end(), args.begin(), args.end());
-  std::vector<char*> argv;
-  for (auto& a : argv_s)
-    argv.push_back(a.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
-  posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
-  pid_t pid = -1;
-  EXPECT_EQ(posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ), 0);
-  posix_spawn_file_actions_destroy(&fa);
-  return pid;
 }
 
 json long_sine_graph(double t_end, double dt, int every) {
