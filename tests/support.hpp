@@ -6,6 +6,7 @@
 #pragma once
 
 #include <fcntl.h>
+#include <signal.h>
 #include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -191,11 +192,36 @@ inline bool has_ended(pid_t pid) {
          info.si_pid == pid;
 }
 
+/// Sends `sig` to the child `pid` and waits until a thread of it has taken the signal (it is
+/// no longer pending in /proc/<pid>/status), so that the handler has run before the test goes
+/// on: a run released at once might otherwise finish before a thread of a study saw the stop.
+/// False, with a test failure, when it cannot be sent or is still pending after 5 minutes.
+inline bool send_signal(pid_t pid, int sig) {
+  if (::kill(pid, sig) != 0) {
+    ADD_FAILURE() << "kill(" << pid << ", " << sig << ") failed";
+    return false;
+  }
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::minutes(5);
+  const std::string status = "/proc/" + std::to_string(pid) + "/status";
+  for (;;) {
+    std::ifstream in(status);
+    unsigned long long pending = 0;
+    for (std::string line; std::getline(in, line);)
+      if (line.rfind("ShdPnd:", 0) == 0) pending = std::stoull(line.substr(7), nullptr, 16);
+    if (!in.eof() || !(pending >> (sig - 1) & 1)) return true;  // taken, or the process is gone
+    if (std::chrono::steady_clock::now() > give_up) {
+      ADD_FAILURE() << "signal " << sig << " still pending in pid " << pid << " after 5 minutes";
+      return false;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+}
+
 /// Runs held mid-way by the "hold" fixture plugin (tests/fixtures/hold.cpp), through two files
 /// in a folder of its own: put block(at) into the graph, load plugin_dir() (--plugin-path,
 /// plugin_path=, load_plugin), start the run, wait() until it holds at simulated time `at`, do
-/// what is being tested, release(). The destructor releases too, so that a test that fails
-/// half-way leaves no run waiting.
+/// what is being tested (send_signal, another process), release(). The destructor releases too, so
+/// that a test that fails half-way leaves no run waiting.
 class Hold {
  public:
   Hold() = default;

@@ -1,13 +1,7 @@
 // Faults while running: divergence, interrupts, a full disk, determinism, and memory that stays
 // flat over long runs. All through the real CLI where the behaviour is the CLI's.
-#include <fcntl.h>
 #include <signal.h>
 #include <sys/resource.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
-#include <chrono>
-#include <thread>
 
 #include "support.hpp"
 
@@ -101,17 +95,23 @@ json long_sine_graph(double t_end, double dt, int every) {
 class Interrupt : public testing::TestWithParam<int> {};
 
 TEST_P(Interrupt, FlushesRowsToAPartialFileAndExitsWith1) {
+  // Held at t = 100 (1e5 rows of some 50 bytes written, past the 2 MiB mark), signalled while
+  // it holds, then released: the run stops at the step it held at, whatever the machine's
+  // speed.
   TempDir dir;
-  write_file(dir / "g.json", long_sine_graph(1e5, 1e-3, 1).dump());  // 1e8 steps: minutes
+  const Hold hold;
+  json g = long_sine_graph(1e5, 1e-3, 1);  // 1e8 steps: minutes, were the signal lost
+  g["blocks"]["hold"] = hold.block(100);
+  g["connections"].push_back({{"from", "src.y"}, {"to", "hold.u"}});
+  write_file(dir / "g.json", g.dump());
   const auto out = dir / "out";
   write_file(out / "metrics.json", "{\"from\": \"an earlier run\"}\n");
-  pid_t pid = spawn_cli({"run", (dir / "g.json").string(), "--out", out.string()});
+  const pid_t pid = spawn_cli({"run", (dir / "g.json").string(), "--out", out.string(),
+                               "--plugin-path", Hold::plugin_dir().string()});
   const auto partial = out / "s.csv.partial";
-  for (int i = 0; i < 200 && !(std::filesystem::exists(partial) &&
-                               std::filesystem::file_size(partial) > (1 << 21));
-       ++i)
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  ASSERT_EQ(::kill(pid, GetParam()), 0);
+  ASSERT_TRUE(hold.wait(1, pid));
+  ASSERT_TRUE(send_signal(pid, GetParam()));
+  hold.release();
   int status = 0;
   ASSERT_EQ(::waitpid(pid, &status, 0), pid);
   ASSERT_TRUE(WIFEXITED(status)) << "killed by a signal instead of stopping cleanly";
@@ -122,6 +122,9 @@ TEST_P(Interrupt, FlushesRowsToAPartialFileAndExitsWith1) {
   ASSERT_GT(text.size(), 1u << 21);
   EXPECT_EQ(text.rfind("t,src.y,delay.y\n", 0), 0u);
   EXPECT_EQ(text.back(), '\n');  // whole rows only
+  EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 100002)
+      << "the header and the rows of t = 0, 0.001, ..., 100, where it held and stopped";
+  EXPECT_EQ(text.rfind("\n1E2,"), text.rfind('\n', text.size() - 2)) << "the last row is t = 100";
   // The metrics cover the rows written, and say so by their name; an earlier run's are gone.
   EXPECT_FALSE(std::filesystem::exists(out / "metrics.json"));
   const json metrics = json::parse(read_file(out / "metrics.json.partial"));
