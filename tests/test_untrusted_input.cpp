@@ -334,29 +334,30 @@ TEST(OutputLock, ASecondRunIntoALockedFolderIsRefusedNamingTheHolder) {
 }
 
 TEST(OutputLock, TwoRealRunsIntoOneFolder) {
-  // A long run holds the folder; a second one started meanwhile is refused and the first one's
-  // output is whole.
+  // A run held at t = 1 holds the folder; a second one started meanwhile is refused, naming it,
+  // and the first one's output is whole once it is released.
   TempDir dir;
+  const Hold hold;
   json g = small_graph();
-  g["simulation"] = {{"t_end", 200}, {"dt", 1e-4}};
+  g["simulation"] = {{"t_end", 2}, {"dt", 1e-3}};
+  g["blocks"]["hold"] = hold.block(1);
+  g["connections"].push_back({{"from", "src.y"}, {"to", "hold.u"}});
   write_file(dir / "g.json", g.dump());
   const auto out = dir / "out";
-  const std::string cmd = std::string(BLOCKFLOW_EXE) + " run " + quoted(dir / "g.json") +
-                          " --quiet --out " + quoted(out);
-  std::FILE* first = ::popen((cmd + " 2>&1; echo exit=$?").c_str(), "r");
-  ASSERT_NE(first, nullptr);
-  for (int i = 0; i < 500 && !std::filesystem::exists(out / "s.csv.partial"); ++i)
-    ::usleep(10000);
-  const auto r = run_cli("run " + quoted(dir / "g.json") + " --out " + quoted(out));
-  expect_one_line_refusal(r, "in use by another blockflow run (pid ");
-  std::string first_output;
-  char buf[256];
-  while (std::fgets(buf, sizeof buf, first))
-    first_output += buf;
-  ::pclose(first);
-  EXPECT_EQ(first_output, "exit=0\n");
+  const pid_t first = spawn_cli({"run", (dir / "g.json").string(), "--quiet", "--out", out.string(),
+                                 "--plugin-path", Hold::plugin_dir().string()},
+                                dir / "first.out", dir / "first.err");
+  ASSERT_TRUE(hold.wait(1, first));
+  const auto r = run_cli("run " + quoted(dir / "g.json") + " --out " + quoted(out) +
+                         " --plugin-path " + quoted(Hold::plugin_dir()));
+  expect_one_line_refusal(r, "in use by another blockflow run (pid " + std::to_string(first) + ")");
+  EXPECT_TRUE(std::filesystem::exists(out / "s.csv.partial")) << "the first run's file";
+  hold.release();
+  EXPECT_EQ(wait_for(first), 0) << read_file(dir / "first.err");
+  EXPECT_EQ(read_file(dir / "first.out") + read_file(dir / "first.err"), "");
   const std::string csv = read_file(out / "s.csv");
-  EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 2000002) << "header and every row";
+  EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 2002) << "header and every row";
+  EXPECT_EQ(hold.held(), 1u) << "the second run never ran";
 }
 
 // ---- The default output folder does not leave the tree through a link
