@@ -273,22 +273,34 @@ TEST(Study, ResumeKeepsTheFinishedRunsAndGivesTheSameFiles) {
 
 TEST(Study, AnInterruptedStudyKeepsItsRunsAndResumes) {
   // SIGINT while the study runs: exit 1, the finished runs in runs.csv.partial; --resume then
-  // gives the files of a study that was never interrupted.
-  const StudyDir d({{"grid", {{"diff.R", {10, 30}}}},
-                    {"replicates", 300},
-                    {"seeds", {"noise.seed"}},
-                    {"set", {{"simulation.t_end", 20}, {"simulation.dt", 0.001}}}});
+  // gives the files of a study that was never interrupted. Runs 0-3 (hold.at beyond t_end) run
+  // through; runs 4 and 5, one on each of the 2 threads, hold at t = 1 until the signal has
+  // come, so runs 0-3 are exactly the finished ones.
+  const Hold hold;
+  const StudyDir d(
+      {{"grid", {{"hold.at", {1000, 1}}}}, {"replicates", 4}, {"seeds", {"noise.seed"}}});
+  json g = small_graph();
+  g["blocks"]["hold"] = hold.block(1);
+  g["connections"].push_back({{"from", "src.y"}, {"to", "hold.u"}});
+  write_file(d.dir / "g.json", g.dump());
   const auto out = d.dir / "out", whole = d.dir / "whole";
-  const CommandResult killed = run_command(
-      "(" + std::string(BLOCKFLOW_EXE) + " study " + d.file().string() + " -q --jobs 2 --out " +
-      out.string() + " & pid=$!; sleep 0.3; kill -INT $pid; wait $pid)");
-  if (killed.status == 0) GTEST_SKIP() << "the study finished before the signal";
-  EXPECT_EQ(killed.status, 1) << killed.err;
-  EXPECT_THAT(killed.err, testing::HasSubstr("study interrupted after"));
+  const std::string study = "study " + d.file().string() + " -q --jobs 2 --plugin-path " +
+                            Hold::plugin_dir().string() + " --out ";
+  const pid_t pid = spawn_cli({"study", d.file().string(), "-q", "--jobs", "2", "--plugin-path",
+                               Hold::plugin_dir().string(), "--out", out.string()},
+                              "/dev/null", d.dir / "err");
+  ASSERT_TRUE(hold.wait(2, pid));
+  ASSERT_TRUE(send_signal(pid, SIGINT));
+  hold.release();
+  EXPECT_EQ(wait_for(pid), 1) << read_file(d.dir / "err");
+  EXPECT_THAT(read_file(d.dir / "err"), testing::HasSubstr("study interrupted after 4 runs"));
   ASSERT_TRUE(std::filesystem::exists(out / "runs.csv.partial"));
   EXPECT_FALSE(std::filesystem::exists(out / "runs.csv"));
-  ASSERT_EQ(run_cli("study " + d.file().string() + " -q --resume --out " + out.string()).status, 0);
-  ASSERT_EQ(run_cli("study " + d.file().string() + " -q --out " + whole.string()).status, 0);
+  const std::string kept = read_file(out / "runs.csv.partial");
+  EXPECT_EQ(std::count(kept.begin(), kept.end(), '\n'), 5) << "the header and runs 0-3:\n" << kept;
+  const CommandResult resumed = run_cli(study + out.string() + " --resume");
+  ASSERT_EQ(resumed.status, 0) << resumed.err;
+  ASSERT_EQ(run_cli(study + whole.string()).status, 0);
   EXPECT_EQ(read_file(out / "runs.csv"), read_file(whole / "runs.csv"));
   EXPECT_EQ(read_file(out / "summary.csv"), read_file(whole / "summary.csv"));
 }
