@@ -1,8 +1,7 @@
 // Untrusted input within bounds: the buffer limit (BuildOptions::max_buffer_bytes,
 // --max-buffer-mb) is the run's total, checked before anything is allocated, and `validate`
-// neither hangs nor takes long on any input.
-#include <chrono>
-
+// neither hangs nor reads or allocates what a refused input would need. What the tests measure
+// is memory and bytes read, never time.
 #include <fcntl.h>
 #include <sys/resource.h>
 #include <sys/socket.h>
@@ -16,24 +15,54 @@ namespace blockflow::test {
 namespace {
 
 const json kSim = {{"t_end", 1}, {"dt", 0.001}};
+/// More than `validate` reads of its own whatever the graph (its libraries' and plugins' ELF
+/// headers, the graph file): some tens of KiB.
+constexpr long kReadByValidate = 4 << 20;
 
-/// `blockflow validate` on `graph` with `args`, stopped after 20 s; its time in seconds and the
-/// largest resident set of the children so far in KiB (each test runs in a process of its own).
-struct Timed {
+/// A field of one of this process's /proc files ("rchar" of io, "VmHWM" of status), a number.
+long proc_field(const char* file, const std::string& field) {
+  std::ifstream in(std::string("/proc/self/") + file);
+  for (std::string key; in >> key;) {
+    if (key == field + ":") {
+      long value = -1;
+      in >> value;
+      return value;
+    }
+    in.ignore(std::numeric_limits<std::streamsize>::max(), '\n');
+  }
+  ADD_FAILURE() << "no " << field << " in /proc/self/" << file;
+  return -1;
+}
+
+/// What `blockflow validate` on `graph` with `args` did: its result, the largest resident set
+/// of the children so far in KiB (each test runs in a process of its own), and the bytes that
+/// it read (the kernel adds a reaped child's I/O counts to its parent's). A hang is killed after
+/// 5 minutes, status 124: a safety net, not a measure.
+struct Measured {
   CommandResult r;
-  double seconds = 0;
   long max_rss_kib = 0;
+  long read_bytes = 0;
 };
-Timed validate(const std::filesystem::path& graph, const std::string& args = "") {
-  const auto start = std::chrono::steady_clock::now();
-  Timed t;
-  t.r = run_command("timeout 20 " + std::string(BLOCKFLOW_EXE) + " validate " + graph.string() +
+Measured validate(const std::filesystem::path& graph, const std::string& args = "") {
+  Measured m;
+  const long read_before = proc_field("io", "rchar");
+  m.r = run_command("timeout 300 " + std::string(BLOCKFLOW_EXE) + " validate " + graph.string() +
                     " " + args);
-  t.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  m.read_bytes = proc_field("io", "rchar") - read_before;
   rusage u{};
   getrusage(RUSAGE_CHILDREN, &u);
-  t.max_rss_kib = u.ru_maxrss;
-  return t;
+  m.max_rss_kib = u.ru_maxrss;
+  return m;
+}
+
+/// How far this process's resident set rose while `f` ran, in KiB: the kernel's high-water
+/// mark, reset to the present size first (/proc/self/clear_refs), less that size.
+template <class F>
+long peak_rss_growth_kib(F&& f) {
+  std::ofstream("/proc/self/clear_refs") << "5";
+  const long before = proc_field("status", "VmRSS");
+  f();
+  return proc_field("status", "VmHWM") - before;
 }
 
 void write_graph(const std::filesystem::path& file, const json& doc) {
@@ -71,7 +100,7 @@ TEST(BufferLimit, IsTheTotalOfAllBlocks) {
   // The same through the CLI, in MiB.
   TempDir dir;
   write_graph(dir / "six.json", chain_of_delays(6));
-  const Timed t = validate(dir / "six.json", "--max-buffer-mb 3.5");
+  const Measured t = validate(dir / "six.json", "--max-buffer-mb 3.5");
   EXPECT_EQ(t.r.status, 2) << t.r.err;
   EXPECT_THAT(t.r.err, testing::HasSubstr("/blocks/d4/params/delay: needs a history buffer"));
   EXPECT_THAT(t.r.err, testing::HasSubstr("more than the 3.5 MiB limit"));
@@ -135,17 +164,16 @@ json wide_sink(int width, int inputs) {
 
 TEST(BufferLimit, AWideCsvSinkIsRefusedBeforeItsColumnNamesAreMade) {
   // 20 million columns (20 inputs of width 1 million) from a graph of 25 kB: their names alone
-  // took gigabytes and seconds before the sink was refused.
+  // took gigabytes before the sink was refused.
   TempDir dir;
   const json doc = wide_sink(10000, 20);
   write_graph(dir / "wide.json", doc);
   ASSERT_LT(doc.dump().size(), 30000u);
-  const Timed t = validate(dir / "wide.json", "--out " + (dir / "out").string());
+  const Measured t = validate(dir / "wide.json", "--out " + (dir / "out").string());
   EXPECT_EQ(t.r.status, 2) << t.r.err;
   EXPECT_THAT(t.r.err, testing::HasSubstr("/blocks/sink/params/inputs: its 20000001 columns' "
                                           "names and buffers need"));
   EXPECT_THAT(t.r.err, testing::HasSubstr("more than the 1024 MiB limit")) << t.r.err;
-  EXPECT_LT(t.seconds, 1.0);
   EXPECT_LT(t.max_rss_kib, 200 * 1024) << "the names were made";
   // Columns of a width-1000 signal ("mux.y[999]"): 24 bytes of text and a std::string each, and
   // 25 bytes of row buffer; a sink that fits is not refused.
@@ -160,10 +188,12 @@ TEST(BufferLimit, AnNpySinkAndAMemorySinkCountTheirNamesToo) {
     json doc = wide_sink(10000, 20);
     doc["blocks"]["sink"]["type"] = type;
     if (std::string(type) == "memory_sink") doc["blocks"]["sink"]["params"].erase("path");
-    const auto start = std::chrono::steady_clock::now();
-    const GraphError e = error_of(doc, builtins(), {.output_dir = "/nonexistent"});
-    EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 1.0);
+    GraphError e("", "", "");
+    const long grown =
+        peak_rss_growth_kib([&] { e = error_of(doc, builtins(), {.output_dir = "/nonexistent"}); });
     EXPECT_EQ(e.pointer(), "/blocks/sink/params/inputs") << type << ": " << e.what();
+    // 20 million names of about 20 characters would take well over a GiB.
+    EXPECT_LT(grown, 200 * 1024) << type << ": the names were made";
   }
 }
 
@@ -189,8 +219,9 @@ TEST(BufferLimit, APolynomialIsRefusedBeforeItsRowsArePadded) {
       {.max_buffer_bytes = 1 << 20}));
 }
 
-TEST(TransferFunction, AHugeOrderIsRefusedQuickly) {
-  // Thousands of coefficients were an O(n^3) eigenvalue solve: minutes.
+TEST(TransferFunction, AHugeOrderIsRefusedBeforeItIsRealised) {
+  // Thousands of coefficients were an O(n^3) eigenvalue solve of a dense n x n matrix: minutes,
+  // and for n = 5000 a matrix of 191 MiB.
   TempDir dir;
   const json doc =
       graph(kSim,
@@ -201,12 +232,12 @@ TEST(TransferFunction, AHugeOrderIsRefusedQuickly) {
              {"sink", {{"type", "memory_sink"}, {"params", {{"inputs", {"u"}}}}}}},
             {{{"from", "src.y"}, {"to", "tf.u"}}, {{"from", "tf.y"}, {"to", "sink.u"}}});
   write_graph(dir / "tf.json", doc);
-  const Timed t = validate(dir / "tf.json");
+  const Measured t = validate(dir / "tf.json");
   EXPECT_EQ(t.r.status, 2) << t.r.err;
   EXPECT_THAT(t.r.err, testing::HasSubstr("/blocks/tf/params/denominator: has 5000 coefficients: "
                                           "the order (its length minus 1) must be in [0, 64], "
                                           "got 4999"));
-  EXPECT_LT(t.seconds, 2.0);
+  EXPECT_LT(t.max_rss_kib, 100 * 1024) << "a 5000 x 5000 matrix was made";
   // Order 64 is taken, and its realisation is counted against the limit.
   json ok = doc;
   ok["blocks"]["tf"]["params"]["denominator"] = std::vector<double>(65, 1.0);
@@ -234,22 +265,21 @@ TEST(CsvSourceFile, AFifoIsRefusedInsteadOfWaitedFor) {
   TempDir dir;
   ASSERT_EQ(::mkfifo((dir / "data.csv").c_str(), 0600), 0);
   write_graph(dir / "g.json", csv_graph("data.csv"));
-  const Timed t = validate(dir / "g.json");  // a hang is killed after 20 s: status 124
+  const Measured t = validate(dir / "g.json");  // waiting would be a hang, killed: status 124
   EXPECT_EQ(t.r.status, 2) << t.r.err;
   EXPECT_EQ(t.r.err, (dir / "g.json").string() + ": /blocks/src/params/path: '" +
                          (dir / "data.csv").string() +
                          "' is a FIFO, expected a regular CSV file\n");
-  EXPECT_LT(t.seconds, 2.0);
 }
 
 TEST(CsvSourceFile, DevicesAndSocketsAreRefused) {
   TempDir dir;
   write_graph(dir / "g.json", csv_graph("/dev/zero"));
-  Timed t = validate(dir / "g.json", "--allow-outside-paths");
+  const Measured t = validate(dir / "g.json", "--allow-outside-paths");
   EXPECT_EQ(t.r.status, 2) << t.r.err;
   EXPECT_THAT(t.r.err, testing::HasSubstr("'/dev/zero' is a character device, expected a regular "
                                           "CSV file"));
-  EXPECT_LT(t.seconds, 2.0);
+  EXPECT_LT(t.read_bytes, kReadByValidate) << "read from the device";
   // A socket cannot even be opened.
   const int s = ::socket(AF_UNIX, SOCK_STREAM, 0);
   ASSERT_GE(s, 0);
@@ -275,12 +305,12 @@ TEST(CsvSourceFile, AnEndlessLineIsRefusedWithoutBeingRead) {
     ::close(fd);
   }
   write_graph(dir / "g.json", csv_graph("data.csv"));
-  const Timed t = validate(dir / "g.json", "--max-buffer-mb 1");
+  const Measured t = validate(dir / "g.json", "--max-buffer-mb 1");
   EXPECT_EQ(t.r.status, 2) << t.r.err;
   EXPECT_THAT(t.r.err, testing::HasSubstr("/blocks/src/params/path: " +
                                           (dir / "data.csv").string() + ":1: is longer than"));
   EXPECT_THAT(t.r.err, testing::HasSubstr("of the 1 MiB limit (--max-buffer-mb)"));
-  EXPECT_LT(t.seconds, 1.0);
+  EXPECT_LT(t.read_bytes, kReadByValidate + (2 << 20)) << "read past the 1 MiB limit";
   EXPECT_LT(t.max_rss_kib, 100 * 1024);
   // After a first line that fits, a later one is held to what the data before it leave.
   std::string text = "t,y\n0,1\n1,2\n" + std::string(600000, '1') + "\n";
