@@ -72,6 +72,4 @@ if(BLOCKFLOW_HAVE_PYTHON)
       ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;BLOCKFLOW_CLI=$<TARGET_FILE:blockflow>;BLOCKFLOW_FIXTURE_PLUGIN_DIR=${BLOCKFLOW_FIXTURE_PLUGIN_DIR};MPLBACKEND=Agg"
       TIMEOUT 300)
   endforeach()
-  # It times two runs on two threads against one: alone, so that no other test takes a core.
-  set_tests_properties(python.threads PROPERTIES RUN_SERIAL TRUE)
 endif()

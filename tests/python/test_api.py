@@ -1,15 +1,11 @@
 # blockflow.validate, blocks, dot, and errors as exceptions with their attributes (the CLI's
 # lines and exit statuses, as Python exceptions).
 import json
-import os
 
 import pytest
 
 import blockflow
-from conftest import PAPER, ROOT, run_cli
-
-FIXTURES = os.environ.get("BLOCKFLOW_FIXTURE_PLUGIN_DIR",
-                          str(ROOT / "build" / "tests" / "plugin_fixtures"))
+from conftest import FIXTURES, PAPER, run_cli
 
 
 def test_validate_reports_the_build():

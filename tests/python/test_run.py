@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import blockflow
-from conftest import PAPER, ROOT, read_csv, read_json, run_cli
+from conftest import FIXTURES, PAPER, integrator_graph, read_csv, read_json, run_cli
 
 
 def bits(a: np.ndarray) -> np.ndarray:
@@ -83,27 +83,6 @@ def test_solver_argument_is_simulation_solver():
                           bits(b.sinks["sink"]["diff.stage2[1]"]))
 
 
-def integrator_graph(omega: float, dt: float, solver: str = "rk4") -> dict:
-    """y = integral of sin(omega t) = (1 - cos(omega t)) / omega, recorded with its derivative."""
-    return {
-        "format": "blockflow-graph/1",
-        "simulation": {"t_start": 0, "t_end": 4, "dt": dt, "solver": solver},
-        "blocks": {
-            "src": {"type": "sine", "params": {"omega": omega}},
-            "int": {"type": "integrator"},
-            "twice": {"type": "gain", "params": {"k": 2}},
-            "rec": {"type": "memory_sink", "params": {"inputs": ["u", "y", "y2"]}},
-        },
-        "connections": [
-            {"from": "src.y", "to": "int.u"},
-            {"from": "int.y", "to": "twice.u"},
-            {"from": "src.y", "to": "rec.u"},
-            {"from": "int.y", "to": "rec.y"},
-            {"from": "twice.y", "to": "rec.y2"},
-        ],
-    }
-
-
 @pytest.mark.parametrize("omega", [0.5, 2.0, 7.0])
 def test_a_dict_graph_against_its_closed_form(omega):
     dt = 1e-3
@@ -162,10 +141,7 @@ def test_nothing_is_written_without_out(tmp_path, monkeypatch):
 
 
 def test_plugin_path_loads_a_real_plugin():
-    fixtures = ROOT / "build" / "tests" / "plugin_fixtures"
-    import os
-    fixtures = os.environ.get("BLOCKFLOW_FIXTURE_PLUGIN_DIR", str(fixtures))
-    names = {t["name"]: t for t in blockflow.blocks(plugin_path=fixtures)}
+    names = {t["name"]: t for t in blockflow.blocks(plugin_path=FIXTURES)}
     assert names["throws_in_step"]["origin"].endswith("throwing.so")
     assert "throws_in_step" not in {t["name"] for t in blockflow.blocks()}
 
