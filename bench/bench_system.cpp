@@ -74,6 +74,56 @@ void load_benchmarks() {
            .figure = Figure::kMs,
            .unit = "ms",
            .note = "both plugins, fresh registry"});
+
+  // The suggestion for a misspelt id among thousands of long ones (tests/test_untrusted_input.cpp
+  // checks the answer): the edit distance's band within its bound; the full tables took 14 s.
+  const int ids = options().smoke ? 50 : 5000;
+  std::vector<std::string> long_ids;
+  for (int k = 0; k < ids; ++k)
+    long_ids.push_back(std::string(2000, 'b') + std::to_string(k));
+  const std::string typo = std::string(2000, 'b') + "x" + std::to_string(ids - 1);
+  const std::string match =
+      "load/closest_match, " + std::to_string(ids) + " ids of 2000 characters";
+  register_benchmark(match, [long_ids, typo](benchmark::State& state) {
+    for (auto _ : state)
+      benchmark::DoNotOptimize(closest_match(typo, long_ids));
+  })->Unit(benchmark::kMillisecond);
+  add_row({.name = match,
+           .figure = Figure::kMs,
+           .unit = "ms",
+           .target = "< 1000 ms",
+           .met = [](double ms, double) { return ms < 1000; }});
+
+  // `blockflow dot` on chains of gains (tests/test_untrusted_input.cpp checks its output): a
+  // linear type lookup per block made it quadratic, over 20 s for 100 000 blocks; 4 times the
+  // blocks now take about 4 times as long.
+  const int small = options().smoke ? 250 : 5000;
+  std::string baseline;
+  for (const int blocks : {small, 4 * small}) {
+    const std::string name = "load/blockflow dot, a chain of " + std::to_string(blocks) + " blocks";
+    const auto file = scratch_dir() / ("dot" + std::to_string(blocks) + ".json");
+    std::ofstream(file) << gain_chain(blocks, 1, 0.1).dump();
+    benchmark::RegisterBenchmark(name.c_str(),
+                                 [file](benchmark::State& state) {
+                                   const std::string dot =
+                                       std::string(BLOCKFLOW_EXE) + " dot '" + file.string() +
+                                       "' --out '" + scratch_dir().string() + "/dot' >/dev/null";
+                                   for (auto _ : state)
+                                     run_child({"/bin/sh", "-c", dot});
+                                 })
+        ->Unit(benchmark::kMillisecond)
+        ->UseRealTime();
+    add_row({.name = name,
+             .baseline = baseline,
+             .clock = Clock::kWall,
+             .figure = Figure::kMs,
+             .unit = "ms",
+             .target = baseline.empty() ? "" : "ratio <= 8 (16 were it quadratic)",
+             .met = baseline.empty() ? nullptr
+                                     : std::function<bool(double, double)>(
+                                           [](double, double ratio) { return ratio <= 8; })});
+    baseline = name;
+  }
 }
 
 void output_benchmarks() {

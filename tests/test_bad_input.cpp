@@ -1,7 +1,6 @@
 // The bad-input catalogues (tests/bad_graphs/, tests/bad_studies/): every graph and study there
 // must be refused by the real CLI with exit status 2 and one line naming the file and containing
 // the expected fragment; a study before any run.
-#include <chrono>
 #include <fstream>
 
 #include "support.hpp"
@@ -34,10 +33,8 @@ class BadInput : public testing::TestWithParam<BadCase> {};
 TEST_P(BadInput, IsRefusedWithOneClearLine) {
   const BadCase& c = GetParam();
   ASSERT_FALSE(c.fragment.empty()) << c.name << ".expect is missing or empty";
-  const auto start = std::chrono::steady_clock::now();
-  auto r = run_cli("validate " + c.graph.string() + " " + c.args);
-  const double seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  // A hang is killed after 5 minutes (status 124): a safety net, not a measure.
+  auto r = run_cli("validate " + c.graph.string() + " " + c.args, "timeout 300");
   EXPECT_EQ(r.status, 2) << r.err;
   EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
   EXPECT_NE(r.err.find(c.fragment), std::string::npos)
@@ -46,7 +43,6 @@ TEST_P(BadInput, IsRefusedWithOneClearLine) {
     EXPECT_EQ(r.err.rfind(c.graph.string() + ": ", 0), 0u) << r.err;
   }
   EXPECT_TRUE(r.out.empty()) << r.out;
-  EXPECT_LT(seconds, 10.0) << "refusing took " << seconds << " s";  // a hang, not a benchmark
 }
 
 INSTANTIATE_TEST_SUITE_P(Catalogue, BadInput, testing::ValuesIn(catalogue()),

@@ -3,11 +3,8 @@
 // the block for a fault, nothing written outside --out, nothing lost). Real CLI runs throughout.
 #include <fcntl.h>
 #include <sys/file.h>
-#include <sys/resource.h>
 #include <unistd.h>
 
-#include <chrono>
-#include <ctime>
 #include <random>
 #include <string>
 #include <vector>
@@ -184,54 +181,36 @@ TEST(ClosestMatch, AgreesWithTheFullEditDistanceTable) {
   }
 }
 
-TEST(ClosestMatch, ThousandsOfLongIdsTakeAMomentNotSeconds) {
+TEST(ClosestMatch, ThousandsOfLongIds) {
   // 5000 ids of 2000 characters: the full tables took 14 s of CPU; the band within the bound
-  // takes well under one (the bound here leaves a margin of ten). CPU time, not wall time: the
-  // machine may be busy with other tests.
+  // gives the same answer. How long it takes is a benchmark's row (bench/bench_system.cpp,
+  // load/closest_match), not a test's.
   std::vector<std::string> ids;
   for (int k = 0; k < 5000; ++k)
     ids.push_back(std::string(2000, 'b') + std::to_string(k));
-  const std::clock_t c0 = std::clock();
   EXPECT_EQ(closest_match(std::string(2000, 'b') + "x4999", ids), std::string(2000, 'b') + "4999");
-  EXPECT_LT(static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC, 3.0);
 }
 
-/// CPU seconds that children of this process took to finish `command`.
-double child_cpu_seconds(const std::string& command, CommandResult& result) {
-  auto used = [] {
-    rusage ru{};
-    ::getrusage(RUSAGE_CHILDREN, &ru);
-    return static_cast<double>(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) +
-           1e-6 * static_cast<double>(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
-  };
-  const double before = used();
-  result = run_command(command);
-  return used() - before;
-}
-
-TEST(Dot, ChainsOfManyBlocksTakeTimeInProportion) {
-  // dot on a chain of 100 000 blocks took over 20 s (a linear type lookup per block): 4 times
-  // the blocks now take about 4 times the CPU time (16 times, were it quadratic).
+TEST(Dot, AChainOfManyBlocks) {
+  // dot on a chain of 100 000 blocks took over 20 s (a linear type lookup per block). How its
+  // time grows with the blocks is a benchmark's row (bench/bench_system.cpp, load/blockflow
+  // dot); here, that the whole chain comes out.
   TempDir dir;
-  double seconds[2] = {};
-  const int sizes[2] = {25000, 100000};
-  for (int i = 0; i < 2; ++i) {
-    json blocks = {{"b0", {{"type", "sine"}}}};
-    json conns = json::array();
-    for (int k = 1; k < sizes[i]; ++k) {
-      blocks["b" + std::to_string(k)] = {{"type", "gain"}};
-      conns.push_back(
-          {{"from", "b" + std::to_string(k - 1) + ".y"}, {"to", "b" + std::to_string(k) + ".u"}});
-    }
-    write_file(dir / "chain.json", graph({{"t_end", 1}, {"dt", 0.1}}, blocks, conns).dump());
-    CommandResult r;
-    seconds[i] = child_cpu_seconds(std::string(BLOCKFLOW_EXE) + " dot " +
-                                       quoted(dir / "chain.json") + " --out " + quoted(dir / "out"),
-                                   r);
-    ASSERT_EQ(r.status, 0) << r.err;
-    EXPECT_THAT(r.out, HasSubstr("b" + std::to_string(sizes[i] - 1)));
+  const int blocks = 100000;
+  json doc = {{"b0", {{"type", "sine"}}}};
+  json conns = json::array();
+  for (int k = 1; k < blocks; ++k) {
+    doc["b" + std::to_string(k)] = {{"type", "gain"}};
+    conns.push_back(
+        {{"from", "b" + std::to_string(k - 1) + ".y"}, {"to", "b" + std::to_string(k) + ".u"}});
   }
-  EXPECT_LT(seconds[1], 8 * seconds[0]) << seconds[0] << " s, then " << seconds[1] << " s";
+  write_file(dir / "chain.json", graph({{"t_end", 1}, {"dt", 0.1}}, doc, conns).dump());
+  const CommandResult r =
+      run_cli("dot " + quoted(dir / "chain.json") + " --out " + quoted(dir / "out"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  // A line for each block and each connection, three before them and one after.
+  EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 2 * blocks - 1 + 4);
+  EXPECT_THAT(r.out, HasSubstr("\nb99998->b99999  [label=\"y -> u [1]\", style=solid];\n"));
 }
 
 // ---- Usage errors are one line ------------------------------------------------------------------
