@@ -278,5 +278,36 @@ TEST(Faults, NonStandardExceptionFromABlockIsARunErrorNamingIt) {
   }
 }
 
+// The hold fixture that the tests above catch runs with: a released hold lets every run through,
+// once per run, saying so each time; one never released fails the run after its timeout, naming
+// the block, instead of hanging.
+TEST(Faults, AHoldIsPassedOnceReleasedAndFailsTheRunWithoutARelease) {
+  Registry r;
+  register_builtin_blocks(r);
+  load_plugin(r, Hold::plugin_dir() / "hold.so");
+  const Hold hold;
+  json g = graph(
+      {{"t_end", 2}, {"dt", 0.01}},
+      {{"src", {{"type", "sine"}}}, {"hold", hold.block(1)}, {"sink", memory_sink({"u", "y"})}},
+      json::array({{{"from", "src.y"}, {"to", "hold.u"}},
+                   {{"from", "src.y"}, {"to", "sink.u"}},
+                   {{"from", "hold.y"}, {"to", "sink.y"}}}));
+  json never = g;
+  never["blocks"]["hold"]["params"]["timeout"] = 0.01;
+  const auto stuck = build(never, {}, r);
+  EXPECT_THAT(run_error_of(*stuck),
+              testing::MatchesRegex("block 'hold' \\(hold, hold\\.so\\) failed at t = 1: held for "
+                                    "0\\.01 s and no release file '.*release' appeared"));
+  hold.release();
+  const auto d = build(g, {}, r);
+  d->run();
+  d->run();
+  EXPECT_EQ(read_file(hold.signal()), "holding at t = 1\nholding at t = 1\nholding at t = 1\n");
+  // y = u: the signal passes unchanged.
+  const Recording& rec = d->recording("sink");
+  EXPECT_EQ(rec.rows(), 201u);
+  EXPECT_EQ(column(rec, "hold.y"), column(rec, "src.y"));
+}
+
 }  // namespace
 }  // namespace blockflow::test
