@@ -19,6 +19,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <memory>
 #include <random>
 #include <sstream>
@@ -244,14 +245,14 @@ class Hold {
     const std::string text = read_file(signal());
     return static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n'));
   }
-  /// Waits until `runs` runs hold: true then; false, with a test failure, when the process
-  /// `pid` (if given) ends first. The wait is for that event; its 5 minutes are a safety net
-  /// against a broken test, never what a test measures.
-  bool wait(std::size_t runs = 1, pid_t pid = 0) const {
+  /// Waits until `runs` runs hold: true then; false, with a test failure, when `ended()` says
+  /// that what runs them has ended first. The wait is for that event; its 5 minutes are a safety
+  /// net against a broken test, never what a test measures.
+  bool wait(std::size_t runs, const std::function<bool()>& ended) const {
     const auto give_up = std::chrono::steady_clock::now() + std::chrono::minutes(5);
     while (held() < runs) {
-      if (pid > 0 && has_ended(pid)) {
-        ADD_FAILURE() << "the process ended before " << runs << " run(s) held";
+      if (ended && ended()) {
+        ADD_FAILURE() << "the run ended before " << runs << " run(s) held";
         return false;
       }
       if (std::chrono::steady_clock::now() > give_up) {
@@ -261,6 +262,10 @@ class Hold {
       std::this_thread::sleep_for(std::chrono::milliseconds(1));
     }
     return true;
+  }
+  /// The same for runs in the child process `pid` (if given).
+  bool wait(std::size_t runs = 1, pid_t pid = 0) const {
+    return wait(runs, [pid] { return pid > 0 && has_ended(pid); });
   }
   /// Lets every held run go on, and any later one pass its hold at once.
   void release() const { std::ofstream(release_file()).flush(); }

@@ -1,5 +1,7 @@
 // What `blockflow run` shows: a progress bar only on a terminal, and `--json` for scripts.
+#include <atomic>
 #include <string>
+#include <thread>
 
 #include "support.hpp"
 
@@ -10,50 +12,68 @@ std::string paper(const std::string& name) {
   return (source_dir() / "graphs/paper" / name).string();
 }
 
-/// Runs blockflow under a pseudo-terminal (util-linux `script`), returning what the terminal got.
-CommandResult run_on_terminal(const std::string& args) {
-  TempDir tmp;
-  const std::string inner = std::string(BLOCKFLOW_EXE) + " " + args;
-  const std::string cmd =
-      "script -qefc \"" + inner + "\" /dev/null >" + (tmp / "tty").string() + " 2>&1 </dev/null";
-  const int raw = std::system(cmd.c_str());
-  return {WIFEXITED(raw) ? WEXITSTATUS(raw) : -1, read_file(tmp / "tty"), ""};
-}
-
 bool have_script() {
   return std::system("command -v script >/dev/null 2>&1") == 0;
 }
 
-// 12 million steps, about 1.4 s on the machines the suite runs on: long enough for the bar to
-// appear (it waits 0.3 s) on a machine four times faster.
-const std::string kLongRun = " --no-plots --set simulation.t_end=1500 --set sink.every=40000";
+/// `blockflow run` of the paper's section 4.2 graph (160 000 steps) with `args`, its standard
+/// error a pseudo-terminal (util-linux `script`) or not; what the terminal got, or its standard
+/// output and error. The run holds at t = 1 until the bar's quiet time (0.3 s from its start,
+/// cli/progress.cpp) has surely passed, so that a bar is due at the next of its 1000 updates
+/// whatever the machine's speed.
+CommandResult run_held(const std::string& args, bool on_terminal) {
+  TempDir tmp;
+  const Hold hold;
+  json g = json::parse(read_file(paper("two_step_fig4-6.json")));
+  g["blocks"]["hold"] = hold.block(1);
+  g["connections"].push_back({{"from", "source.y"}, {"to", "hold.u"}});
+  write_file(tmp / "two_step.json", g.dump());
+  const std::string run = std::string(BLOCKFLOW_EXE) + " run " + (tmp / "two_step.json").string() +
+                          " --no-plots --plugin-path " + Hold::plugin_dir().string() + " " + args;
+  const std::string cmd =
+      on_terminal
+          ? "script -qefc \"" + run + "\" /dev/null >" + (tmp / "tty").string() + " 2>&1 </dev/null"
+          : run + " >" + (tmp / "out").string() + " 2>" + (tmp / "err").string() + " </dev/null";
+  std::atomic<bool> ended{false};
+  int raw = -1;
+  std::thread command([&] {
+    raw = std::system(cmd.c_str());
+    ended = true;
+  });
+  if (hold.wait(1, [&] { return ended.load(); })) {
+    // Waits out a rule of the bar's, which is in wall-clock time; no test measures it.
+    std::this_thread::sleep_for(std::chrono::milliseconds(400));
+  }
+  hold.release();
+  command.join();
+  const int status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
+  if (on_terminal) return {status, read_file(tmp / "tty"), ""};
+  return {status, read_file(tmp / "out"), read_file(tmp / "err")};
+}
 
 TEST(Progress, ShownOnATerminal) {
   if (!have_script()) GTEST_SKIP() << "util-linux script is not installed";
   TempDir out;
-  const auto r = run_on_terminal("run " + paper("two_step_fig4-6.json") + kLongRun + " --out " +
-                                 out.path().string());
+  const auto r = run_held("--out " + out.path().string(), true);
   ASSERT_EQ(r.status, 0) << r.out;
   EXPECT_THAT(r.out, testing::HasSubstr("steps/s"));
   EXPECT_THAT(r.out, testing::HasSubstr(" left"));
   EXPECT_THAT(r.out, testing::HasSubstr("t = "));
   EXPECT_THAT(r.out, testing::HasSubstr("\r\033[K")) << "the bar erases itself";
-  EXPECT_THAT(r.out, testing::HasSubstr("steps of rk4 to t = 1500")) << "then the summary";
+  EXPECT_THAT(r.out, testing::HasSubstr("steps of rk4 to t = 20")) << "then the summary";
 }
 
 TEST(Progress, QuietOnATerminalWithQuiet) {
   if (!have_script()) GTEST_SKIP() << "util-linux script is not installed";
   TempDir out;
-  const auto r = run_on_terminal("run " + paper("two_step_fig4-6.json") + kLongRun +
-                                 " --quiet --out " + out.path().string());
+  const auto r = run_held("--quiet --out " + out.path().string(), true);
   ASSERT_EQ(r.status, 0) << r.out;
   EXPECT_TRUE(r.out.empty()) << r.out;
 }
 
 TEST(Progress, NothingWhenNotATerminal) {
   TempDir out;
-  const auto r =
-      run_cli("run " + paper("two_step_fig4-6.json") + kLongRun + " --out " + out.path().string());
+  const auto r = run_held("--out " + out.path().string(), false);
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_TRUE(r.err.empty()) << r.err;
   EXPECT_EQ(r.out.find('\r'), std::string::npos);
