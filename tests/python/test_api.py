@@ -1,6 +1,7 @@
 # blockflow.validate, blocks, dot, and errors as exceptions with their attributes (the CLI's
 # lines and exit statuses, as Python exceptions).
 import json
+import os
 
 import pytest
 
