@@ -1,18 +1,9 @@
 // Faults while running: divergence, interrupts, a full disk, determinism, and memory that stays
 // flat over long runs. All through the real CLI where the behaviour is the CLI's.
-#include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/resource.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
-#include <chrono>
-#include <thread>
 
 #include "support.hpp"
-
-extern char** environ;
 
 namespace blockflow::test {
 namespace {
@@ -83,24 +74,6 @@ TEST(Faults, DivergenceExitsWithStatus1) {
   EXPECT_THAT(r.err, testing::HasSubstr("diverged at t = "));
 }
 
-/// Starts the CLI without a shell; returns its pid.
-pid_t spawn_cli(const std::vector<std::string>& args) {
-  std::vector<std::string> argv_s = {BLOCKFLOW_EXE};
-  argv_s.insert(argv_s.end(), args.begin(), args.end());
-  std::vector<char*> argv;
-  for (auto& a : argv_s)
-    argv.push_back(a.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
-  posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
-  pid_t pid = -1;
-  EXPECT_EQ(posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ), 0);
-  posix_spawn_file_actions_destroy(&fa);
-  return pid;
-}
-
 json long_sine_graph(double t_end, double dt, int every) {
   return graph(
       {{"t_end", t_end}, {"dt", dt}},
@@ -122,17 +95,23 @@ json long_sine_graph(double t_end, double dt, int every) {
 class Interrupt : public testing::TestWithParam<int> {};
 
 TEST_P(Interrupt, FlushesRowsToAPartialFileAndExitsWith1) {
+  // Held at t = 100 (1e5 rows of some 50 bytes written, past the 2 MiB mark), signalled while
+  // it holds, then released: the run stops at the step it held at, whatever the machine's
+  // speed.
   TempDir dir;
-  write_file(dir / "g.json", long_sine_graph(1e5, 1e-3, 1).dump());  // 1e8 steps: minutes
+  const Hold hold;
+  json g = long_sine_graph(1e5, 1e-3, 1);  // 1e8 steps: minutes, were the signal lost
+  g["blocks"]["hold"] = hold.block(100);
+  g["connections"].push_back({{"from", "src.y"}, {"to", "hold.u"}});
+  write_file(dir / "g.json", g.dump());
   const auto out = dir / "out";
   write_file(out / "metrics.json", "{\"from\": \"an earlier run\"}\n");
-  pid_t pid = spawn_cli({"run", (dir / "g.json").string(), "--out", out.string()});
+  const pid_t pid = spawn_cli({"run", (dir / "g.json").string(), "--out", out.string(),
+                               "--plugin-path", Hold::plugin_dir().string()});
   const auto partial = out / "s.csv.partial";
-  for (int i = 0; i < 200 && !(std::filesystem::exists(partial) &&
-                               std::filesystem::file_size(partial) > (1 << 21));
-       ++i)
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  ASSERT_EQ(::kill(pid, GetParam()), 0);
+  ASSERT_TRUE(hold.wait(1, pid));
+  ASSERT_TRUE(send_signal(pid, GetParam()));
+  hold.release();
   int status = 0;
   ASSERT_EQ(::waitpid(pid, &status, 0), pid);
   ASSERT_TRUE(WIFEXITED(status)) << "killed by a signal instead of stopping cleanly";
@@ -143,6 +122,9 @@ TEST_P(Interrupt, FlushesRowsToAPartialFileAndExitsWith1) {
   ASSERT_GT(text.size(), 1u << 21);
   EXPECT_EQ(text.rfind("t,src.y,delay.y\n", 0), 0u);
   EXPECT_EQ(text.back(), '\n');  // whole rows only
+  EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 100002)
+      << "the header and the rows of t = 0, 0.001, ..., 100, where it held and stopped";
+  EXPECT_EQ(text.rfind("\n1E2,"), text.rfind('\n', text.size() - 2)) << "the last row is t = 100";
   // The metrics cover the rows written, and say so by their name; an earlier run's are gone.
   EXPECT_FALSE(std::filesystem::exists(out / "metrics.json"));
   const json metrics = json::parse(read_file(out / "metrics.json.partial"));
@@ -294,6 +276,37 @@ TEST(Faults, NonStandardExceptionFromABlockIsARunErrorNamingIt) {
     EXPECT_EQ(cli.status, 1) << cli.err;
     EXPECT_THAT(cli.err, testing::MatchesRegex("blockflow: " + what + "\n"));
   }
+}
+
+// The hold fixture that the tests above catch runs with: a released hold lets every run through,
+// once per run, saying so each time; one never released fails the run after its timeout, naming
+// the block, instead of hanging.
+TEST(Faults, AHoldIsPassedOnceReleasedAndFailsTheRunWithoutARelease) {
+  Registry r;
+  register_builtin_blocks(r);
+  load_plugin(r, Hold::plugin_dir() / "hold.so");
+  const Hold hold;
+  json g = graph(
+      {{"t_end", 2}, {"dt", 0.01}},
+      {{"src", {{"type", "sine"}}}, {"hold", hold.block(1)}, {"sink", memory_sink({"u", "y"})}},
+      json::array({{{"from", "src.y"}, {"to", "hold.u"}},
+                   {{"from", "src.y"}, {"to", "sink.u"}},
+                   {{"from", "hold.y"}, {"to", "sink.y"}}}));
+  json never = g;
+  never["blocks"]["hold"]["params"]["timeout"] = 0.01;
+  const auto stuck = build(never, {}, r);
+  EXPECT_THAT(run_error_of(*stuck),
+              testing::MatchesRegex("block 'hold' \\(hold, hold\\.so\\) failed at t = 1: held for "
+                                    "0\\.01 s and no release file '.*release' appeared"));
+  hold.release();
+  const auto d = build(g, {}, r);
+  d->run();
+  d->run();
+  EXPECT_EQ(read_file(hold.signal()), "holding at t = 1\nholding at t = 1\nholding at t = 1\n");
+  // y = u: the signal passes unchanged.
+  const Recording& rec = d->recording("sink");
+  EXPECT_EQ(rec.rows(), 201u);
+  EXPECT_EQ(column(rec, "hold.y"), column(rec, "src.y"));
 }
 
 }  // namespace

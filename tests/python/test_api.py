@@ -6,10 +6,7 @@ import os
 import pytest
 
 import blockflow
-from conftest import PAPER, ROOT, run_cli
-
-FIXTURES = os.environ.get("BLOCKFLOW_FIXTURE_PLUGIN_DIR",
-                          str(ROOT / "build" / "tests" / "plugin_fixtures"))
+from conftest import FIXTURES, PAPER, run_cli
 
 
 def test_validate_reports_the_build():
