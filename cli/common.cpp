@@ -86,7 +86,7 @@ std::filesystem::path write_reports(const std::filesystem::path& out,
   std::filesystem::remove(path, ec);
   std::filesystem::remove(tmp, ec);
   if (reports.empty()) return {};
-  json all = json::object();
+  nlohmann::ordered_json all = nlohmann::ordered_json::object();  // in the reports' order
   for (const auto& [id, r] : reports)
     all[id] = r;
   {

@@ -325,6 +325,39 @@ TEST(StudyColumns, MetricsBlocksInTheGraphsOrderAndKeysInTheStudysOrder) {
   EXPECT_LT(r.out.find("metrics 'metrics'"), r.out.find("metrics 'metrics_b'")) << r.out;
 }
 
+TEST(StudyColumns, ReportsFollowTheOrderTheGraphFileWritesItsBlocks) {
+  // "zeta" written before "alpha": the file's order, not the ids' (a json object's), for the
+  // study's columns, the run's tables and metrics.json.
+  TempDir dir;
+  write_file(dir / "g.json", R"({"format": "blockflow-graph/1",
+    "simulation": {"t_end": 1, "dt": 0.01},
+    "blocks": {"src": {"type": "sine"},
+               "zeta": {"type": "metrics"},
+               "g": {"type": "gain", "params": {"k": 2}},
+               "alpha": {"type": "metrics"}},
+    "connections": [{"from": "src.y", "to": "g.u"},
+                    {"from": "g.y", "to": "zeta.estimate"}, {"from": "src.y", "to": "zeta.reference"},
+                    {"from": "g.y", "to": "alpha.estimate"}, {"from": "src.y", "to": "alpha.reference"}]})");
+  write_file(dir / "s.json",
+             R"({"format": "blockflow-study/1", "graph": "g.json", "grid": {"g.k": [1, 3]}})");
+  auto r = run_cli("study " + (dir / "s.json").string() + " -q --out " + (dir / "out").string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  const Table runs(read_file(dir / "out" / "runs.csv"));
+  std::vector<std::string> blocks;
+  for (const std::string& c : runs.header)
+    if (c.starts_with("zeta.") || c.starts_with("alpha.")) {
+      const std::string id = c.substr(0, c.find('.'));
+      if (blocks.empty() || blocks.back() != id) blocks.push_back(id);
+    }
+  EXPECT_EQ(blocks, (std::vector<std::string>{"zeta", "alpha"}));
+  r = run_cli("run " + (dir / "g.json").string() + " --out " + (dir / "run").string());
+  ASSERT_EQ(r.status, 0) << r.err;
+  ASSERT_NE(r.out.find("metrics 'alpha'"), std::string::npos) << r.out;
+  EXPECT_LT(r.out.find("metrics 'zeta'"), r.out.find("metrics 'alpha'")) << r.out;
+  const std::string m = read_file(dir / "run" / "metrics.json");
+  EXPECT_LT(m.find("\"zeta\""), m.find("\"alpha\"")) << m;
+}
+
 TEST(StudyFile, TheGraphItNamesIsReadOnlyIfARegularFileOfBoundedSize) {
   // A FIFO would wait for a writer, /dev/zero and a sparse file past the limit fill memory: a
   // study naming one is refused at once, as a study file of that kind is (read_document).

@@ -1,6 +1,8 @@
 // Diagram::build: the single point where a graph document becomes a runnable diagram. Every
 // check on user input happens here, once; the stepping loop then trusts its data. The checks are
 // the collaborators' (assembly.hpp lists them); DiagramAssembler runs them in order.
+#include <algorithm>
+
 #include "assembly.hpp"
 #include "block_arena.hpp"
 #include "block_configuration.hpp"
@@ -12,6 +14,27 @@
 #include "width_propagation.hpp"
 
 namespace blockflow {
+
+/// The nodes in the order the graph writes its blocks: those of `written` first, then any other
+/// (a document not parsed from text has no order of its own) by id.
+template <class Nodes, class Index>
+std::vector<std::size_t> graph_order(const std::vector<std::string>& written, const Nodes& nodes,
+                                     const Index& index) {
+  std::vector<std::size_t> order;
+  std::vector<bool> placed(nodes.size(), false);
+  for (const std::string& id : written)
+    if (const auto it = index.find(id); it != index.end() && !placed[it->second]) {
+      order.push_back(it->second);
+      placed[it->second] = true;
+    }
+  std::vector<std::size_t> rest;
+  for (std::size_t i = 0; i < nodes.size(); ++i)
+    if (!placed[i]) rest.push_back(i);
+  std::sort(rest.begin(), rest.end(),
+            [&](std::size_t a, std::size_t b) { return nodes[a].id < nodes[b].id; });
+  order.insert(order.end(), rest.begin(), rest.end());
+  return order;
+}
 
 std::unique_ptr<Diagram> DiagramAssembler::build() {
   using namespace assembly;
@@ -51,6 +74,7 @@ std::unique_ptr<Diagram> DiagramAssembler::build() {
   d_->x_ = std::move(layout.x);
   d_->nodes_ = std::move(layout.nodes);
   d_->node_index_ = std::move(layout.node_index);
+  d_->graph_order_ = graph_order(spec_.block_order, d_->nodes_, d_->node_index_);
   d_->plan();
   return std::move(d_);
 }

@@ -168,15 +168,12 @@ RunSummary Diagram::run(const RunOptions& options) {
   summary.t_final = info.t_start + static_cast<double>(k) * info.dt;
   summary.wall_seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-  for (const Node& n : nodes_) {
+  for (const std::size_t i : graph_order_) {
+    const Node& n = nodes_[i];
     for (auto& f : n.block->output_files())
       summary.output_files.push_back(f);
     if (json r = n.block->summary(); !r.is_null()) summary.reports.emplace_back(n.id, std::move(r));
   }
-  // In the graph's order, that of its "blocks" object (by id), not the evaluation order, which
-  // for blocks that nothing orders (two metrics blocks) is the reverse of it.
-  std::sort(summary.reports.begin(), summary.reports.end(),
-            [](const auto& a, const auto& b) { return a.first < b.first; });
   return summary;
 }
 

@@ -62,6 +62,7 @@ class GraphSax {
   std::string error;           ///< nlohmann's message, empty when parsing succeeded
   int error_id = 0;            ///< nlohmann's exception id (406: a number out of range)
   std::string too_deep;        ///< the pointer of the first container nested beyond kMaxJsonDepth
+  std::vector<std::string> block_order;  ///< the keys of the top-level "blocks", as written
 
   bool null() {
     put(nullptr);
@@ -106,6 +107,7 @@ class GraphSax {
     }
     key_ = &it->first;
     slot_ = &it->second;
+    if (inserted && stack_.size() == 2 && stack_[1].token == "blocks") block_order.push_back(*key_);
     return true;
   }
   /// `byte` is one past the offending character; `token` is what was read of the value it ends.
@@ -206,6 +208,7 @@ GraphSpec parse_graph(const std::string& text, const std::string& file) {
     throw GraphError(
         file, "", "the key " + sax.duplicate + " (block ids and parameter names must be unique)");
   spec.doc = std::move(sax.root);
+  spec.block_order = std::move(sax.block_order);
   if (!spec.doc.is_object())
     throw GraphError(file, "/",
                      "a graph must be a JSON object, got " + std::string(spec.doc.type_name()));

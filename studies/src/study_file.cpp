@@ -460,10 +460,10 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
     throw GraphError(file, d.contains("set") ? set_pointer(d["set"], e.pointer()) : "/graph",
                      std::string("the graph does not build: ") + e.what());
   }
-  // The graph's blocks in its order (that of its "blocks" object).
-  std::vector<std::string> ids;
+  // The graph's blocks in its order (the order its file writes its "blocks" object in).
+  std::vector<std::string> ids = s.graph.block_order;
   for (const auto& [id, b] : s.graph.doc["blocks"].items())
-    ids.push_back(id);
+    if (std::find(ids.begin(), ids.end(), id) == ids.end()) ids.push_back(id);
   // The sinks, left out of the runs, and the metric columns, in the graph's order; a metrics
   // block that an axis configures differently adds its columns where it first has them.
   for (const std::string& id : ids)

@@ -31,6 +31,9 @@ inline constexpr const char* kGraphFormat = "blockflow-graph/1";
 struct GraphSpec {
   json doc;
   std::string file;
+  /// The block ids in the order the document writes them (json objects keep theirs sorted):
+  /// the order of the run's reports. Empty for a document not parsed from text: ids sorted.
+  std::vector<std::string> block_order;
 };
 
 /// Parses a graph file. @throws GraphError (with line and column for malformed JSON).
@@ -81,7 +84,7 @@ struct RunSummary {
   double wall_seconds = 0;
   std::vector<std::filesystem::path> output_files;
   /// (block id, Block::summary()) of every block that reports one, in the graph's order (that
-  /// of its "blocks" object, by id).
+  /// in which its "blocks" object is written, GraphSpec::block_order).
   std::vector<std::pair<std::string, json>> reports;
 };
 
@@ -171,6 +174,7 @@ class Diagram {
   std::vector<double> signals_;                              // every output port, contiguous
   std::vector<double> x_;                                    // every continuous state, contiguous
   std::unordered_map<std::string, std::size_t> node_index_;  // id -> its place in nodes_
+  std::vector<std::size_t> graph_order_;  // nodes_ in the graph's order (GraphSpec::block_order)
   /// Which calls the stepping loop makes where (runtime/src/evaluation_plan.hpp).
   std::unique_ptr<EvaluationPlan> plan_;
 };
