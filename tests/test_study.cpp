@@ -739,34 +739,55 @@ TEST(StudyResume, AKeptRowMustBeItsRunsPointReplicateAndSeeds) {
 }
 
 TEST(StudyResume, AResumeThatIsKilledKeepsTheRowsItWasGiven) {
-  // 383 runs; the partial file holds runs 300-382. The resume makes runs 0, 1, ... and is
-  // killed (SIGKILL) once it has finished one: every row it was given must still be there.
-  json doc = {{"grid", {{"diff.R", {10}}}},
-              {"replicates", 383},
-              {"seeds", {"noise.seed"}},
-              {"set", {{"simulation.t_end", 5}, {"simulation.dt", 0.0001}}}};
-  std::vector<std::size_t> kept;
-  for (std::size_t i = 301; i <= 383; ++i)
-    kept.push_back(i);
-  const CutStudy c(doc, kept);
-  const std::string partial = (c.cut / "runs.csv.partial").string();
-  const CommandResult killed = run_command(
-      "(" + std::string(BLOCKFLOW_EXE) + " study " + c.d.file().string() +
-      " -q --jobs 1 --resume --out " + c.cut.string() + " & pid=$!; until grep -q '^0,' " +
-      partial + " || ! kill -0 $pid 2>/dev/null; do sleep 0.01; done; kill -KILL $pid; wait $pid)");
-  ASSERT_FALSE(std::filesystem::exists(c.cut / "runs.csv")) << "the study ended before the kill";
-  EXPECT_NE(killed.status, 0);
-  const std::string left = read_file(c.cut / "runs.csv.partial");
-  for (const std::size_t i : kept)
-    EXPECT_THAT(left, testing::HasSubstr(c.lines[i])) << "run " << i - 1 << " was lost";
-  EXPECT_THAT(left, testing::HasSubstr(c.lines[1])) << "run 0, made by the resume";
+  // 384 runs; the partial file holds runs 300-383. The resume (one thread) makes runs 0-191,
+  // whose hold.at is beyond t_end, and holds in run 192 (hold.at 1): killed (SIGKILL) there,
+  // it must leave every row it was given and every row it made.
+  const Hold hold;
+  const StudyDir d({{"grid", {{"hold.at", {1000, 1}}}},
+                    {"replicates", 192},
+                    {"seeds", {"noise.seed"}},
+                    {"set", {{"simulation.t_end", 2}, {"simulation.dt", 0.01}}}});
+  json g = small_graph();
+  g["blocks"]["hold"] = hold.block(1);
+  g["connections"].push_back({{"from", "src.y"}, {"to", "hold.u"}});
+  write_file(d.dir / "g.json", g.dump());
+  const std::string plugins = " --plugin-path " + Hold::plugin_dir().string();
+  const auto whole = d.dir / "whole", cut = d.dir / "cut";
+  hold.release();  // the study never interrupted runs through
+  ASSERT_EQ(
+      run_cli("study " + d.file().string() + " -q" + plugins + " --out " + whole.string()).status,
+      0);
+  const std::vector<std::string> lines = lines_of(read_file(whole / "runs.csv"));
+  ASSERT_EQ(lines.size(), 385u);
+  std::string rows = lines[0];
+  for (std::size_t i = 301; i <= 384; ++i)
+    rows += lines[i];
+  write_partial(cut, whole, rows);
+  std::filesystem::remove(hold.release_file());
+  std::filesystem::remove(hold.signal());
+  const pid_t pid =
+      spawn_cli({"study", d.file().string(), "-q", "--jobs", "1", "--resume", "--plugin-path",
+                 Hold::plugin_dir().string(), "--out", cut.string()});
+  ASSERT_TRUE(hold.wait(1, pid));
+  ASSERT_EQ(::kill(pid, SIGKILL), 0);
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  EXPECT_TRUE(WIFSIGNALED(status));
+  const std::string left = read_file(cut / "runs.csv.partial");
+  for (std::size_t i = 1; i <= 192; ++i)
+    EXPECT_THAT(left, testing::HasSubstr(lines[i])) << "run " << i - 1 << ", made by the resume";
+  for (std::size_t i = 301; i <= 384; ++i)
+    EXPECT_THAT(left, testing::HasSubstr(lines[i])) << "run " << i - 1 << " was lost";
+  EXPECT_EQ(std::count(left.begin(), left.end(), '\n'), 1 + 192 + 84) << "whole rows only";
   // And the next resume gives the files of the study never interrupted.
-  const CommandResult r = c.resume(" -q --jobs 2");
+  hold.release();
+  const CommandResult r = run_cli("study " + d.file().string() + " -q --jobs 2 --resume" + plugins +
+                                  " --out " + cut.string());
   ASSERT_EQ(r.status, 0) << r.err;
-  EXPECT_EQ(read_file(c.cut / "runs.csv"), read_file(c.whole / "runs.csv"));
-  EXPECT_EQ(read_file(c.cut / "summary.csv"), read_file(c.whole / "summary.csv"));
-  EXPECT_FALSE(std::filesystem::exists(c.cut / "runs.csv.partial"));
-  EXPECT_FALSE(std::filesystem::exists(c.cut / "runs.csv.partial.json"));
+  EXPECT_EQ(read_file(cut / "runs.csv"), read_file(whole / "runs.csv"));
+  EXPECT_EQ(read_file(cut / "summary.csv"), read_file(whole / "summary.csv"));
+  EXPECT_FALSE(std::filesystem::exists(cut / "runs.csv.partial"));
+  EXPECT_FALSE(std::filesystem::exists(cut / "runs.csv.partial.json"));
 }
 
 TEST(StudyResume, ACompleteStudyIsNotMadeAgain) {
