@@ -5,28 +5,16 @@
 #include <cstdint>
 #include <string>
 
-#include "blockflow/blocks/builtin.hpp"
 #include "blockflow/diagram.hpp"
-#include "blockflow/plugins.hpp"
-
-namespace {
-const blockflow::Registry& registry() {
-  static const blockflow::Registry r = [] {
-    blockflow::Registry reg;
-    blockflow::register_builtin_blocks(reg);
-    blockflow::load_plugins(reg);
-    return reg;
-  }();
-  return r;
-}
-}  // namespace
+#include "fuzz_registry.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string text(reinterpret_cast<const char*>(data), size);
   try {
     blockflow::GraphSpec spec = blockflow::parse_graph(text, "fuzz.json");
-    auto d = blockflow::Diagram::build(
-        spec, registry(), {.output_dir = "/nonexistent", .max_buffer_bytes = 64u << 20});
+    auto d =
+        blockflow::Diagram::build(spec, blockflow::fuzz::registry(),
+                                  {.output_dir = "/nonexistent", .max_buffer_bytes = 64u << 20});
   } catch (const blockflow::GraphError&) {
   }
   return 0;

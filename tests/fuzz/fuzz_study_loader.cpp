@@ -7,27 +7,14 @@
 #include <cstdint>
 #include <string>
 
-#include "blockflow/blocks/builtin.hpp"
-#include "blockflow/plugins.hpp"
 #include "blockflow/study.hpp"
-
-namespace {
-const blockflow::Registry& registry() {
-  static const blockflow::Registry r = [] {
-    blockflow::Registry reg;
-    blockflow::register_builtin_blocks(reg);
-    blockflow::load_plugins(reg);
-    return reg;
-  }();
-  return r;
-}
-}  // namespace
+#include "fuzz_registry.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string text(reinterpret_cast<const char*>(data), size);
   try {
     blockflow::study::parse_study(text, BLOCKFLOW_SOURCE_DIR "/tests/bad_studies/fuzz.json",
-                                  registry());
+                                  blockflow::fuzz::registry());
   } catch (const blockflow::GraphError&) {
   }
   return 0;
