@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import blockflow
-from conftest import PAPER, ROOT, run_cli
+from conftest import FIXTURES, PAPER, ROOT, Hold, run_cli
 
 NOISE = ROOT / "graphs" / "paper" / "two_step_noise_fig7-10.json"
 
@@ -176,29 +176,31 @@ except blockflow.GraphError as e:
 
 
 def test_ctrl_c_keeps_the_finished_runs_of_a_study_without_out(tmp_path):
-    # SIGINT once the first run is logged: the temporary folder, which holds the finished runs,
-    # stays, the KeyboardInterrupt's note names it, and resume=True there runs the rest.
+    # SIGINT while run 3 of 6 is held (hold.at 1 at the second point, beyond t_end at the
+    # first): the temporary folder, which holds runs 0-2, stays, the KeyboardInterrupt's note
+    # names it, and resume=True there runs the rest.
     temp = tmp_path / "temp"
     temp.mkdir()
+    hold = Hold(tmp_path)
+    graph = tmp_path / "g.json"
+    graph.write_text(json.dumps(hold.add_to(json.loads(NOISE.read_text()), 1, "delay.y")))
     s = small_study(tmp_path)
-    s["grid"] = {"noise.sigma": {"linspace": [0, 1e-3, 1000]}}
+    s["graph"] = str(graph)
+    s["grid"] = {"hold.at": [1000, 1]}
     script = f"""
-import json, os, signal, sys, threading
+import json, os, pathlib, signal, sys, threading
 import blockflow
 study = json.loads({json.dumps(json.dumps(s))})
 
 def interrupt():
-    while True:  # until a run is logged in the study's temporary folder
-        for d in os.listdir({str(temp)!r}):
-            log = os.path.join({str(temp)!r}, d, "runs.csv.partial")
-            if os.path.exists(log) and len(open(log).read().splitlines()) > 1:
-                os.kill(os.getpid(), signal.SIGINT)
-                return
+    while not os.path.exists({str(hold.signal)!r}):  # until run 3 holds
         threading.Event().wait(0.001)
+    os.kill(os.getpid(), signal.SIGINT)  # taken by this thread before kill returns
+    pathlib.Path({str(hold.release_file)!r}).touch()
 
 threading.Thread(target=interrupt, daemon=True).start()
 try:
-    blockflow.study(study, jobs=1)
+    blockflow.study(study, jobs=1, plugin_path={str(FIXTURES)!r})
     print(json.dumps(["returned"]))
 except KeyboardInterrupt as e:
     print(json.dumps(["KeyboardInterrupt"] + getattr(e, "__notes__", [])))
@@ -211,6 +213,8 @@ except KeyboardInterrupt as e:
     folder = temp / kept
     assert outcome[1:] == [f"the study's files so far are kept in {folder} "
                            f"(study(..., out={str(folder)!r}, resume=True) runs the rest)"]
-    st = blockflow.study(s, jobs=2, out=folder, resume=True)
-    assert st.status == "completed" and st.resumed >= 1 and st.done == 3000
-    assert st.runs["run"].tolist() == list(range(3000))
+    log = (folder / "runs.csv.partial").read_text().splitlines()
+    assert [row.split(",")[0] for row in log[1:]] == ["0", "1", "2"]
+    st = blockflow.study(s, jobs=2, out=folder, resume=True, plugin_path=FIXTURES)
+    assert st.status == "completed" and st.resumed == 3 and st.done == 6
+    assert st.runs["run"].tolist() == list(range(6))
