@@ -41,7 +41,7 @@ class TwoStepDifferentiator : public Block {
     parse_delta_g(p.raw("delta_g"));
     stage1_ = ShiftedGains(cfg_.k, 0.0);  // eq. (3) / (17)
     if (mode_ == Mode::kNumber) set_delta_g(delta_g_, "delta_g");
-    g_.assign(2 * n_, 0.0);
+    g_.assign(integrate_ ? 2 * n_ : n_, 0.0);
     set_output_width(0, cfg_.order);  // stage1
     set_output_width(1, cfg_.order);  // stage2
     declare_states(integrate_ ? 2 * n_ : n_);
@@ -93,9 +93,9 @@ class TwoStepDifferentiator : public Block {
   /// exact solution from rest (shift).
   template <class Size>
   void stage_outputs(ConstVec x, Outputs y, Size n) const {
-    std::copy_n(x.data(), n_, y[0].data());
+    std::copy_n(x.data(), n, y[0].data());
     if (integrate_)
-      std::copy_n(x.data() + n_, n_, y[1].data());
+      std::copy_n(x.data() + n, n, y[1].data());
     else
       taylor_shift(shift_.data(), x.data(), y[1].data(), n);
   }
@@ -115,7 +115,7 @@ class TwoStepDifferentiator : public Block {
   [[gnu::noinline]] void ramp_step(double t, const double* x, double u, double* dx, Size n) {
     if (const double R = cfg_.R(t); R != R_) {
       stage1_.evaluate(R, g_.data(), n);
-      stage2_.evaluate(R, g_.data() + n, n);
+      if (integrate_) stage2_.evaluate(R, g_.data() + n, n);  // the shift needs no gains
       R_ = R;
     }
     stages(x, u, dx, n);
@@ -278,7 +278,7 @@ class TwoStepDifferentiator : public Block {
   bool integrate_ = false;                 // stage 2 as eq. (4)'s own states, not exp(D A) x_{.,1}
   std::array<double, kMaxOrder> shift_{};  // D^m / m!: exp(D A)
   ShiftedGains stage1_, stage2_;
-  std::vector<double> g_;  // stage-1 gains, then stage-2 gains
+  std::vector<double> g_;  // stage-1 gains, then (integrate) stage-2 gains
   double R_ = std::nan("");
 };
 
