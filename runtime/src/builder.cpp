@@ -23,7 +23,7 @@ std::vector<std::size_t> graph_order(const std::vector<std::string>& written, co
   std::vector<std::size_t> order;
   std::vector<bool> placed(nodes.size(), false);
   for (const std::string& id : written)
-    if (const auto it = index.find(id); it != index.end() && !placed[it->second]) {
+    if (const auto it = index.find(id); it != index.end()) {  // ids are unique (parse_graph)
       order.push_back(it->second);
       placed[it->second] = true;
     }

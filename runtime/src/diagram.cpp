@@ -3,7 +3,6 @@
 // again the outputs that the derivatives depend on at each stage time. Which calls each place
 // makes is the evaluation plan's (evaluation_plan.hpp); the loop here runs it. Nothing here
 // allocates or looks anything up by name.
-#include <algorithm>
 #include <cmath>
 
 #include "blockflow/diagram.hpp"

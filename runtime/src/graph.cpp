@@ -6,10 +6,9 @@
 #include <algorithm>
 #include <cerrno>
 #include <cstring>
-#include <fstream>
-#include <sstream>
 
 #include "blockflow/diagram.hpp"
+#include "blockflow/file_descriptor.hpp"
 
 namespace blockflow {
 
@@ -220,17 +219,13 @@ std::string read_document(const std::filesystem::path& path, const std::string& 
   const std::string file = path.string();
   // Non-blocking, so that a FIFO is refused, not waited for; the type and size from the open
   // file itself, so that nothing can be swapped in between the check and the read.
-  const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
-  if (fd < 0) {
+  const FileDescriptor fd(::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC));
+  if (!fd) {
     const int err = errno;
     throw GraphError(file, "", "cannot open the " + kind + " file: " + std::strerror(err));
   }
-  struct Closer {
-    int fd;
-    ~Closer() { ::close(fd); }
-  } closer{fd};
   struct stat st {};
-  if (::fstat(fd, &st) != 0) {
+  if (::fstat(fd.get(), &st) != 0) {
     const int err = errno;
     throw GraphError(file, "", "cannot read the " + kind + " file: " + std::strerror(err));
   }
@@ -257,7 +252,7 @@ std::string read_document(const std::filesystem::path& path, const std::string& 
       text.resize(std::min<std::size_t>(std::max<std::size_t>(2 * text.size(), 4096),
                                         kMaxDocumentBytes + 1));
     }
-    const ssize_t n = ::read(fd, text.data() + got, text.size() - got);
+    const ssize_t n = ::read(fd.get(), text.data() + got, text.size() - got);
     if (n < 0) {
       if (errno == EINTR) continue;
       const int err = errno;
