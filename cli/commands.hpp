@@ -45,6 +45,9 @@ const std::vector<std::pair<std::string, std::string>>& run_reserved_outputs();
 /// The output folder of a run of `graph` without --out: out/<stem>, unless the stem would name
 /// a folder that is not below out/ ("..." -> "..").
 std::filesystem::path default_output_dir(const std::string& graph);
+/// --max-buffer-mb as bytes: any limit from 2^64 bytes on is no limit (and would not convert to
+/// size_t).
+std::size_t max_buffer_bytes(double mb);
 
 /// The flag that SIGINT and SIGTERM set from now on, for RunOptions::stop and StudyOptions::stop.
 std::atomic<bool>& stop_on_signals();

@@ -36,6 +36,11 @@ const std::vector<std::pair<std::string, std::string>>& run_reserved_outputs() {
   return outputs;
 }
 
+std::size_t max_buffer_bytes(double mb) {
+  const double bytes = mb * 1048576.0;
+  return bytes < 0x1p64 ? static_cast<std::size_t>(bytes) : SIZE_MAX;
+}
+
 std::filesystem::path default_output_dir(const std::string& graph) {
   const std::filesystem::path file = std::filesystem::path(graph).filename();
   std::string name = file.stem().string();

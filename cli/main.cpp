@@ -78,10 +78,8 @@ void add_build_options(CLI::App* cmd, BuildFlags& b) {
 /// The build options of `b` for `graph`; fills in the default output folder.
 bf::BuildOptions build_options(BuildFlags& b, const std::string& graph) {
   if (b.out_dir.empty()) b.out_dir = bf::cli::default_output_dir(graph).string();
-  // Any limit from 2^64 bytes on is no limit (and would not convert to size_t).
-  const double bytes = b.max_buffer_mb * 1048576.0;
   return {.output_dir = b.out_dir,
-          .max_buffer_bytes = bytes < 0x1p64 ? static_cast<std::size_t>(bytes) : SIZE_MAX,
+          .max_buffer_bytes = bf::cli::max_buffer_bytes(b.max_buffer_mb),
           .allow_outside_paths = b.allow_outside,
           .reserved_outputs = bf::cli::run_reserved_outputs()};
 }

@@ -16,12 +16,8 @@ namespace {
 constexpr int kRunFailed = 1;
 constexpr int kBadInput = 2;
 
-/// A number as JSON: null for NaN or an infinity, which JSON has no number for.
-json number_or_null(double v) {
-  return std::isfinite(v) ? json(v) : json(nullptr);
-}
-
-/// The summary of a completed study for --json: summary.csv's rows (and minimize.csv's).
+/// The summary of a completed study for --json: summary.csv's rows (and minimize.csv's). NaN
+/// and infinities are written as null (nlohmann's dump), JSON having no number for them.
 json summary_json(const study::StudySpec& spec, const study::StudyResult& r) {
   auto keys = [&](std::size_t point) {
     json k = json::object();
@@ -35,10 +31,10 @@ json summary_json(const study::StudySpec& spec, const study::StudyResult& r) {
     for (std::size_t m = 0; m < p.metrics.size(); ++m) {
       const study::Statistics& st = p.metrics[m];
       metrics[spec.metric_columns[m]] = {{"n", st.n},
-                                         {"mean", st.n ? number_or_null(st.mean) : json()},
-                                         {"std", number_or_null(st.std)},
-                                         {"ci95_low", number_or_null(st.ci95_low)},
-                                         {"ci95_high", number_or_null(st.ci95_high)}};
+                                         {"mean", st.n ? json(st.mean) : json()},
+                                         {"std", st.std},
+                                         {"ci95_low", st.ci95_low},
+                                         {"ci95_high", st.ci95_high}};
     }
     json row = {{"point", p.point}, {"keys", keys(p.point)}, {"n", p.n}, {"metrics", metrics}};
     if (spec.minimize) row[spec.minimize->key] = p.over;
@@ -49,7 +45,7 @@ json summary_json(const study::StudySpec& spec, const study::StudyResult& r) {
     minima.push_back({{"point", m.point},
                       {"keys", keys(m.point)},
                       {"argmin", m.argmin},
-                      {"minimum", number_or_null(m.minimum)},
+                      {"minimum", m.minimum},
                       {"evaluations", m.evaluations}});
   json out = {{"points", points}};
   if (spec.minimize) out["minimize"] = minima;
@@ -63,9 +59,7 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
   std::optional<study::StudySpec> read;
   const std::filesystem::path out =
       a.out.empty() ? default_output_dir(a.file) : std::filesystem::path(a.out);
-  const double bytes = a.buffer_mb * 1048576.0;
-  // Any limit from 2^64 bytes on is no limit (and would not convert to size_t), as for `run`.
-  const std::size_t max_buffer = bytes < 0x1p64 ? static_cast<std::size_t>(bytes) : SIZE_MAX;
+  const std::size_t max_buffer = max_buffer_bytes(a.buffer_mb);
   std::optional<OutputLock> lock;
   std::exception_ptr error;
   std::string identity;
