@@ -790,6 +790,25 @@ TEST(StudyResume, AResumeThatIsKilledKeepsTheRowsItWasGiven) {
   EXPECT_FALSE(std::filesystem::exists(cut / "runs.csv.partial.json"));
 }
 
+TEST(StudyResume, TheSameKeysWrittenInAnotherOrderAreAnotherStudy) {
+  // The axes' order maps run indices to points: {"diff.R", "noise.sigma"} makes run 1 R 10,
+  // sigma 0.02; written the other way round, R 30, sigma 0.01. Their json documents are equal
+  // (sorted keys); the record keeps the order, and the resume is refused.
+  const CutStudy c({{"grid", {{"diff.R", {10, 30}}, {"noise.sigma", {0.01, 0.02}}}},
+                    {"replicates", 2},
+                    {"seeds", {"noise.seed"}}});
+  const std::string text = read_file(c.d.file());
+  const auto r_at = text.find("\"diff.R\""), sigma_at = text.find("\"noise.sigma\"");
+  ASSERT_LT(r_at, sigma_at);
+  write_file(c.d.file(),
+             R"({"format": "blockflow-study/1", "graph": "g.json", "replicates": 2,
+                 "seeds": ["noise.seed"],
+                 "grid": {"noise.sigma": [0.01, 0.02], "diff.R": [10, 30]}})");
+  const CommandResult r = c.resume(" -q");
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_THAT(r.err, testing::HasSubstr("its keys are written in another order"));
+}
+
 TEST(StudyResume, ACompleteStudyIsNotMadeAgain) {
   const StudyDir d(resume_study());
   const auto out = d.dir / "out";

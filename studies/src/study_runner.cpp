@@ -635,10 +635,16 @@ json study_identity(const StudySpec& s, const Registry& registry) {
     bytes << in.rdbuf();
     plugins[type] = in ? sha1_hex(bytes.str()) : "unreadable";
   }
+  // The keys in the order written, which s.doc (sorted) has lost: the order of the axes maps a
+  // run index to its point, the order of the blocks gives runs.csv its columns.
+  json axes = json::array();
+  for (const Axis& a : s.axes)
+    axes.push_back(a.keys);
   return {{"format", kIdentityFormat},
           {"blockflow", BLOCKFLOW_VERSION},
           {"study", study},
-          {"graph", sha1_hex(s.graph.doc.dump())},
+          {"axes", axes},
+          {"graph", sha1_hex(s.graph.doc.dump() + json(s.graph.block_order).dump())},
           {"plugins", plugins}};
 }
 
@@ -661,6 +667,10 @@ void check_same_study(const StudySpec& s, const json& was, const json& now,
                      "is " + value(now["study"]) + ", but " + other + " has " +
                          value(was.value("study", json::object())) + ": " + fix);
   }
+  if (was.value("axes", json()) != now["axes"])
+    throw GraphError(s.file, "",
+                     "its keys are written in another order than in " + other +
+                         " (the order sets which run is which point): " + fix);
   if (was.value("graph", "") != now["graph"])
     throw GraphError(s.file, "/graph",
                      "'" + s.graph_path + "' differs from the graph of " + other + ": " + fix);
