@@ -39,7 +39,7 @@ namespace {
 
 /// A value as JSON text, for the engine to parse as it parses a graph file or a --set value (its
 /// errors are then the CLI's: a number beyond a double, too deep a nesting). The package has
-/// checked the value (python/blockflow/__init__.py: _check_json).
+/// checked the value (python/blockflow/__init__.py: _json).
 std::string json_text(const py::handle& value) {
   // allow_nan=False: a NaN is no JSON value, and the graph format has none.
   return py::module_::import("json")

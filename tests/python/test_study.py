@@ -169,10 +169,13 @@ except KeyboardInterrupt:
 except blockflow.GraphError as e:
     print("GraphError", e.pointer)
 """
+    temp = tmp_path / "temp"  # where study() makes its temporary folder
+    temp.mkdir()
     p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                       timeout=600, cwd=tmp_path)
+                       timeout=600, cwd=tmp_path, env=dict(os.environ, TMPDIR=str(temp)))
     assert p.stdout.strip() == "KeyboardInterrupt", p.stdout + p.stderr
-    assert not os.listdir(tmp_path)  # no run started: nothing written, no folder left
+    # No run started: nothing written, no folder left.
+    assert os.listdir(tmp_path) == ["temp"] and not os.listdir(temp)
 
 
 def test_ctrl_c_keeps_the_finished_runs_of_a_study_without_out(tmp_path):
