@@ -172,7 +172,8 @@ bool integer_parameter(const GraphSpec& first, const Minimize& z, const Registry
                        const BuildOptions& build) {
   // A block that takes integers took the bounds: they are integers, and not so large that
   // every double near them is one.
-  if (z.lo != std::floor(z.lo) || !(std::abs(z.lo) < 0x1p52)) return false;
+  if (z.lo != std::floor(z.lo) || !(std::abs(z.lo) < 0x1p52) || !(std::abs(z.hi) < 0x1p52))
+    return false;  // (and the integer search casts the bounds to integers)
   const double probe = z.lo + std::min(0.5, (z.hi - z.lo) / 2);
   GraphSpec g = first;
   try {
