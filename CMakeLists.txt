@@ -29,6 +29,8 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(CLI11 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(dragonbox 1.1 REQUIRED)  # csv_sink's number formatting
+# The bdf solver: CVODE, with the serial vector and the dense matrix and linear solver.
+find_package(SUNDIALS 6 REQUIRED COMPONENTS cvode nvecserial sunmatrixdense sunlinsoldense)
 
 add_library(blockflow_warnings INTERFACE)
 target_compile_options(blockflow_warnings INTERFACE -Wall -Wextra -Wpedantic

@@ -463,11 +463,13 @@ int main(int argc, char** argv) {
       record.status = "plot_failed";
       record.error = plot_error;
     }
+    if (!s.accuracy_warning.empty()) std::cerr << "blockflow: " << s.accuracy_warning << "\n";
     if (json_out) {
       std::cout << bf::cli::dump_for_output(bf::cli::run_record_json(record)) << "\n";
     } else if (!quiet) {
       std::cout << run_g.graph << ": " << s.steps << " steps of " << d->solver_name()
                 << " to t = " << bf::Params::show(s.t_final) << " in " << s.wall_seconds << " s\n";
+      std::cout << "accuracy: " << bf::accuracy_line(s.accuracy) << "\n";
       if (s.status == bf::RunStatus::kInterrupted && !s.reports.empty())
         std::cout << "interrupted: the metrics below cover t <= " << bf::Params::show(s.t_final)
                   << " only\n";

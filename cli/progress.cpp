@@ -94,6 +94,13 @@ json run_record_json(const RunRecord& r) {
     j["solver"] = r.diagram->solver_name();
     j["simulation"] = {
         {"t_start", b.t_start}, {"t_end", b.t_end}, {"dt", b.dt}, {"steps", b.steps}};
+    if (b.variable_step) {
+      const SolverSettings& o = r.diagram->solver_settings();
+      j["simulation"].erase("steps");
+      j["simulation"]["rtol"] = o.rtol;
+      j["simulation"]["atol"] = o.atol;
+      if (std::isfinite(o.max_step)) j["simulation"]["max_step"] = o.max_step;
+    }
     j["blocks"] = r.diagram->num_blocks();
     j["states"] = r.diagram->num_states();
   }
@@ -102,6 +109,8 @@ json run_record_json(const RunRecord& r) {
     const RunSummary& s = *r.summary;
     j["steps"] = s.steps;
     j["t_final"] = s.t_final;
+    j["accuracy"] = accuracy_json(s.accuracy);
+    if (!s.accuracy_warning.empty()) j["warnings"] = json::array({s.accuracy_warning});
     timings["run_seconds"] = r.run_seconds;
     timings["simulate_seconds"] = s.wall_seconds;
     timings["steps_per_second"] =

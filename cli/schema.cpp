@@ -46,14 +46,17 @@ constexpr const char* kShape = R"json({
   "definitions": {
     "simulation": {
       "type": "object",
-      "description": "the time grid: t_end - t_start must be a whole number of steps dt",
-      "required": ["t_end", "dt"],
+      "description": "the time and the solver: a fixed step dt (t_end - t_start a whole number of steps of dt), or a variable-step solver with its tolerances",
+      "required": ["t_end"],
       "additionalProperties": false,
       "properties": {
         "t_start": {"type": "number", "default": 0, "description": "start time, s"},
         "t_end": {"type": "number", "description": "end time, s (> t_start)"},
-        "dt": {"type": "number", "exclusiveMinimum": 0, "description": "fixed major step, s"},
-        "solver": {"type": "string", "default": "rk4", "description": "fixed-step integrator"}
+        "dt": {"type": "number", "exclusiveMinimum": 0, "description": "fixed major step, s (required by rk4 and euler); the first step of rk45 and bdf, which also sizes delay histories (default (t_end - t_start) / 1000)"},
+        "solver": {"type": "string", "default": "rk4", "description": "rk4, euler: fixed step dt; rk45: Dormand-Prince 5(4), error-controlled, dense output; bdf: CVODE's BDF for stiff diagrams"},
+        "rtol": {"type": "number", "exclusiveMinimum": 0, "default": 1e-6, "description": "rk45, bdf: relative tolerance of every state"},
+        "atol": {"type": "number", "exclusiveMinimum": 0, "default": 1e-9, "description": "rk45, bdf: absolute tolerance, in units of each state's scale"},
+        "max_step": {"type": "number", "exclusiveMinimum": 0, "description": "rk45, bdf: the longest step, s (default: none beyond the blocks' own limits)"}
       }
     },
     "endpoint": {

@@ -3,7 +3,9 @@ add_library(blockflow_runtime SHARED
   src/block_arena.cpp
   src/block_configuration.cpp
   src/builder.cpp
+  src/cvode.cpp
   src/diagram.cpp
+  src/dopri5.cpp
   src/elf_check.cpp
   src/evaluation_plan.cpp
   src/graph.cpp
@@ -25,7 +27,9 @@ target_include_directories(blockflow_runtime PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(blockflow_runtime
   PUBLIC nlohmann_json::nlohmann_json Boost::headers
-  PRIVATE blockflow_warnings Eigen3::Eigen ${CMAKE_DL_LIBS})
+  PRIVATE blockflow_warnings Eigen3::Eigen ${CMAKE_DL_LIBS}
+          SUNDIALS::cvode_shared SUNDIALS::nvecserial_shared SUNDIALS::sunmatrixdense_shared
+          SUNDIALS::sunlinsoldense_shared)
 target_compile_definitions(blockflow_runtime PUBLIC BOOST_DLL_USE_STD_FS)
 set_target_properties(blockflow_runtime PROPERTIES
   VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}

@@ -230,7 +230,7 @@ TEST(Cli, UnknownSetKeys) {
             "--set delay.dela=1: block 'delay' (transport_delay) has no parameter 'dela'"},
            {"simulation.tend=1",
             "--set simulation.tend=1: no simulation key 'tend' (known: t_start, t_end, dt, "
-            "solver) (did you mean 't_end'?)"},
+            "solver, rtol, atol, max_step) (did you mean 't_end'?)"},
            {"delay.delay", "--set delay.delay: expected KEY=VALUE"},
            {"delay.delay=-1", example() + ": /blocks/delay/params/delay: must be > 0, got -1"},
            // parsed as a graph file is: no number beyond a double, no repeated key

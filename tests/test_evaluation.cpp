@@ -143,7 +143,7 @@ double run_last(const json& blocks, const json& connections) {
   b["sink"] = {{"type", "memory_sink"}};
   auto d =
       build(graph({{"t_end", kDt * kSteps}, {"dt", kDt}}, b, connections), {}, probe_registry());
-  d->run();
+  d->run({.estimate_error = false});
   const Recording& r = d->recording("sink");
   return r.at(r.rows() - 1, 1);
 }
@@ -206,7 +206,7 @@ TEST(Evaluation, AfterADiscreteUpdateTheFirstStageSeesTheNewValue) {
                                 {"noise.y", "sink.w"},
                                 {"int.y", "sink.x"}})),
                  {}, probe_registry());
-  d->run();
+  d->run({.estimate_error = false});
   const Recording& r = d->recording("sink");
   ASSERT_EQ(r.rows(), static_cast<std::size_t>(kSteps + 1));
   double x = 0, change = 0;
@@ -261,7 +261,7 @@ std::pair<std::vector<double>, std::int64_t> rows_and_calls(json blocks, const j
   auto d =
       build(graph({{"t_end", kDt * kSteps}, {"dt", kDt}, {"solver", solver}}, blocks, connections),
             {}, probe_registry());
-  d->run();
+  d->run({.estimate_error = false});
   return {d->recording("sink").data, Probe::calls};
 }
 
@@ -326,9 +326,9 @@ TEST(OutputStates, ARerunReadsTheStatesWhereTheFirstRunLeftTheStageViews) {
       graph({{"t_end", kDt * kSteps}, {"dt", kDt}}, blocks,
             connect({{"one.y", "sum.u0"}, {"p.y", "sum.u1"}, {"sum.y", "p.u"}, {"p.y", "sink.u"}})),
       {}, probe_registry());
-  d->run();
+  d->run({.estimate_error = false});
   const std::vector<double> first = d->recording("sink").data;
-  d->run();
+  d->run({.estimate_error = false});
   EXPECT_EQ(d->recording("sink").data, first);
   EXPECT_NEAR(first.back(), 1 - std::exp(-kDt * kSteps), 1e-9);
 }
@@ -367,7 +367,7 @@ TEST(OutputStates, AChainOfLowpassesMatchesItsClosedForm) {
                  {"sink", {{"type", "memory_sink"}}}};
   auto d = build(graph({{"t_end", 2}, {"dt", 1e-3}}, blocks,
                        connect({{"u.y", "l1.u"}, {"l1.y", "l2.u"}, {"l2.y", "sink.u"}})));
-  d->run();
+  d->run({.estimate_error = false});
   const Recording& r = d->recording("sink");
   ASSERT_EQ(r.rows(), 2001u);
   for (std::size_t j = 0; j < r.rows(); j += 100) {
@@ -386,7 +386,7 @@ TEST(OutputStates, ADivergingStateReadInPlaceIsReportedBeforeASinkRecordsIt) {
                  {}, probe_registry());
   std::string error;
   try {
-    d->run();
+    d->run({.estimate_error = false});
   } catch (const RunError& e) {
     error = e.what();
   }
@@ -413,7 +413,7 @@ TEST(OutputStates, ADivergingSignalBesideAStateReadInPlaceIsReported) {
             connect({{"one.y", "i.u"}, {"i.y", "i2.u"}, {"i.y", "big.u"}, {"big.y", "sink.u"}})));
   std::string error;
   try {
-    d->run();
+    d->run({.estimate_error = false});
   } catch (const RunError& e) {
     error = e.what();
   }
@@ -451,7 +451,7 @@ TEST(Evaluation, EulerEvaluatesAtEveryMajorStep) {
   auto d = build(graph({{"t_end", kDt * kSteps}, {"dt", kDt}, {"solver", "euler"}}, b,
                        connect({{"src.y", "p.u"}, {"p.y", "int.u"}, {"int.y", "sink.u"}})),
                  {}, probe_registry());
-  d->run();
+  d->run({.estimate_error = false});
   // Euler: x_{k+1} = x_k + dt 2 sin(t_k), summed exactly.
   double x = 0;
   for (std::int64_t k = 0; k < kSteps; ++k)
@@ -479,7 +479,7 @@ TEST(Batches, AChainOfFirstOrderLowpassesIsTheHigherOrderLowpassBitForBit) {
                                 {"c.y", "sink.chain"},
                                 {"f3.y", "sink.one"}})),
                  {}, probe_registry());
-  d->run();
+  d->run({.estimate_error = false});
   // The chain's derivatives in each of the three stage programs (its outputs are states, read
   // in place, so never called).
   EXPECT_GE(d->num_batches(), 3u);
@@ -519,7 +519,7 @@ TEST(Batches, EachCallOfABatchReadsItsOwnBlocksParameters) {
     }
   }
   auto d = build(graph({{"t_end", 2}, {"dt", 1e-3}}, blocks, conns), {}, probe_registry());
-  d->run();
+  d->run({.estimate_error = false});
   // The gains and the scales at the major step and at a major step after a stage at its t, the
   // lowpasses' derivatives in the three stage programs.
   EXPECT_EQ(d->num_batches(), 7u);

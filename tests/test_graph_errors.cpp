@@ -222,7 +222,7 @@ TEST(GraphErrors, UnknownSimulationKey) {
   json doc = valid();
   doc["simulation"]["tend"] = 3;
   expect_error(error_of(doc), "test.json", "/simulation/tend",
-               "unknown key 'tend' \\(expected: t_start, t_end, dt, solver\\) \\(did you mean "
+               "unknown key 'tend' \\(expected: t_start, t_end, dt, solver, rtol, atol, max_step\\) \\(did you mean "
                "'t_end'\\?\\)");
 }
 
@@ -272,7 +272,7 @@ TEST(GraphErrors, UnknownSolver) {
   json doc = valid();
   doc["simulation"]["solver"] = "rk5";
   expect_error(error_of(doc), "test.json", "/simulation/solver",
-               "^unknown solver 'rk5' \\(known: euler, rk4\\) \\(did you mean 'rk4'\\?\\)$");
+               "^unknown solver 'rk5' \\(known: bdf, euler, rk4, rk45\\) \\(did you mean 'rk4'\\?\\)$");
   doc["simulation"]["solver"] = 4;
   expect_error(error_of(doc), "test.json", "/simulation/solver", "must be a string");
 }
@@ -684,7 +684,7 @@ TEST(Overrides, SimulationKeys) {
   GraphSpec spec = spec_of(valid());
   expect_error(graph_error_of([&] { apply_override(spec, "simulation.tend=3", &builtins()); }), "",
                "--set simulation.tend=3",
-               "^no simulation key 'tend' \\(known: t_start, t_end, dt, solver\\) \\(did you "
+               "^no simulation key 'tend' \\(known: t_start, t_end, dt, solver, rtol, atol, max_step\\) \\(did you "
                "mean 't_end'\\?\\)$");
   apply_override(spec, "simulation.t_end=2", &builtins());
   apply_override(spec, "simulation.solver=euler", &builtins());  // a bare word is a string

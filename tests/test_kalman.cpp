@@ -306,7 +306,7 @@ TEST(Kalman, BadParametersAreOneLineNamingThem) {
   expect_error(error({{"r", 0}}), "/blocks/kf/params/r", "must be > 0");
   expect_error(error({{"order", 9}}), "/blocks/kf/params/order", "");
   expect_error(error({{"period", 0.015}}), "/blocks/kf/params/period",
-               "must be a whole multiple of dt (0.01)");
+               "is not a whole number of steps of dt (0.01)");
   // Coefficients that overflow a double: the run would be NaN from its first sample.
   expect_error(error({{"q", 1e300}, {"period", 1e4}, {"steady_state", false}}),
                "/blocks/kf/params/q", "gives a process noise covariance that overflows a double");

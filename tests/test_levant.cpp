@@ -84,7 +84,7 @@ TEST(Levant, BadParametersAreOneLineNamingThem) {
   expect_error(error({{"method", "continuous"}, {"period", 0.02}}), "/blocks/lv/params/period",
                "applies to method \"discrete\" only");
   expect_error(error({{"period", 0.015}}), "/blocks/lv/params/period",
-               "must be a whole multiple of dt (0.01)");
+               "is not a whole number of steps of dt (0.01)");
   // Gains that overflow a double: the run would be NaN from its first correction.
   expect_error(error({{"order", 8}, {"lambda", std::vector<double>(8, 1e300)}}),
                "/blocks/lv/params/lambda", "overflows a double");

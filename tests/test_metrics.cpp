@@ -175,7 +175,7 @@ TEST(MetricsLag, ParameterErrors) {
   expect_error(error_of(lag_graph(0, 0, {{"max_lag", "x"}})), at + "max_lag", "must be a number");
   expect_error(error_of(lag_graph(0, 0, {{"lag_step", 0.01}})), at + "lag_step", "needs max_lag");
   expect_error(error_of(lag_graph(0, 0, {{"max_lag", 1}, {"lag_step", 0.0015}})), at + "lag_step",
-               "must be a whole multiple of dt");
+               "must be a whole multiple of the sample period (0.001)");
   expect_error(error_of(lag_graph(0, 0, {{"max_lag", 0.01}, {"lag_step", 0.02}})), at + "max_lag",
                "must be >= lag_step (0.02)");
   // a step beyond any whole number of dt, and a window beyond any buffer, in plain numbers
@@ -183,7 +183,7 @@ TEST(MetricsLag, ParameterErrors) {
                "must be >= lag_step (1e+30), got 1");
   // (two rings of 1e303 samples of 9 bytes each at the least)
   expect_error(error_of(lag_graph(0, 0, {{"max_lag", 1e300}})), at + "max_lag",
-               "needs lag buffers of 1.72e+298 MiB (max_lag/dt = 1e+303 samples x width 1)");
+               "needs lag buffers of 1.72e+298 MiB (max_lag/period = 1e+303 samples x width 1)");
   expect_error(error_of(lag_graph(0, 0, {{"max_lag", 1}, {"lag_step", -1}})), at + "lag_step",
                "must be > 0");
 }

@@ -304,7 +304,10 @@ TEST(Noise, PeriodMustBeAWholeMultipleOfDt) {
     ADD_FAILURE() << "expected a GraphError";
   } catch (const GraphError& e) {
     EXPECT_EQ(e.pointer(), "/blocks/n/params/period");
-    EXPECT_EQ(e.message().rfind("must be a whole multiple of dt (0.1), got 0.25", 0), 0u)
+    EXPECT_EQ(e.message().rfind("samples with period 0.25 s, which is not a whole number of steps "
+                                "of dt (0.1)",
+                                0),
+              0u)
         << e.what();
   }
   c.period = -1;
@@ -425,7 +428,7 @@ TEST(UniformNoise, ParameterErrors) {
   expect_error(error_of(g({{"a", {1, 2, 3}}})), at + "a",
                "has 3 elements but the signal has width 2");
   expect_error(error_of(g({{"seed", -1}})), at + "seed", "must be in [0,");
-  expect_error(error_of(g({{"period", 0.015}})), at + "period", "must be a whole multiple of dt");
+  expect_error(error_of(g({{"period", 0.015}})), at + "period", "is not a whole number of steps of dt");
   expect_error(error_of(g({{"sigma", 1}})), at + "sigma", "unknown");
 }
 

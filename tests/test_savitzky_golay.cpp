@@ -205,8 +205,8 @@ std::pair<long, int> peak_memory_of_cli(const std::vector<std::string>& args) {
 }
 
 TEST(SavitzkyGolay, ItsWeightsAreMadeInTheMemoryItIsCharged) {
-  // window 2^20, degree 16, order 1: its samples (2^21 doubles, 16 MiB), weights (8 MiB) and the
-  // two columns that make them (16 MiB) are charged, 40 MiB: refused under 25 MiB, and under a
+  // window 2^20, degree 16, order 1: its samples (2^20 doubles, 8 MiB), weights (8 MiB) and the
+  // two columns that make them (16 MiB) are charged, 32 MiB: refused under 25 MiB, and under a
   // larger budget `validate` (which makes the weights) takes no more than that beyond what it
   // takes for a window of 21.
   const TempDir dir;
@@ -226,7 +226,7 @@ TEST(SavitzkyGolay, ItsWeightsAreMadeInTheMemoryItIsCharged) {
   const std::string large = graph_file(std::size_t{1} << 20), small = graph_file(21);
   const CommandResult refused = run_cli("validate " + large + " --max-buffer-mb 25");
   EXPECT_EQ(refused.status, 2) << refused.err;
-  EXPECT_TRUE(contains(refused.err, large + ": /blocks/sg/params/window: needs 40 MiB"))
+  EXPECT_TRUE(contains(refused.err, large + ": /blocks/sg/params/window: needs 32 MiB"))
       << refused.err;
   const auto [base, base_status] = peak_memory_of_cli({"validate", small});
   const auto [peak, status] = peak_memory_of_cli({"validate", large, "--max-buffer-mb", "64"});
@@ -253,7 +253,7 @@ TEST(SavitzkyGolay, BadParametersAreOneLineNamingThem) {
   expect_error(error({{"degree", 4}, {"window", 4}}), "/blocks/sg/params/window",
                "must hold at least degree + 1 = 5 samples");
   expect_error(error({{"period", 0.025}}), "/blocks/sg/params/period",
-               "must be a whole multiple of dt (0.01)");
+               "is not a whole number of steps of dt (0.01)");
   expect_error(error({{"window", 100000}}, 1 << 20), "/blocks/sg/params/window",
                "needs 4.81 MiB for its samples, its weights and the columns that make them");
   // Derivative weights grow as 1 / period^r: at a period of 1e-50 that of v^(7) overflows.

@@ -120,7 +120,7 @@ TEST(Schema, CatchesWhatEditorsShouldFlag) {
       {"bad_plot", "/plots/0/out", "does not match",
        [](json& g) { g["plots"][0]["out"] = "fig.pdf"; }},
       {"bad_solver", "/simulation/solver", "is not one of",
-       [](json& g) { g["simulation"]["solver"] = "rk45"; }},
+       [](json& g) { g["simulation"]["solver"] = "rk5"; }},
       {"bad_format", "/format", "was expected", [](json& g) { g["format"] = "blockflow-graph/2"; }},
   };
   for (const Case& c : cases) {

@@ -162,7 +162,10 @@ struct Exponential final : OdeSystem {
 };
 
 TEST(Solver, MakeSolverStepsAndOrders) {
-  EXPECT_EQ(solver_names(), (std::vector<std::string>{"euler", "rk4"}));
+  EXPECT_EQ(solver_names(), (std::vector<std::string>{"bdf", "euler", "rk4", "rk45"}));
+  EXPECT_TRUE(is_variable_step("rk45"));
+  EXPECT_TRUE(is_variable_step("bdf"));
+  EXPECT_FALSE(is_variable_step("rk4"));
   auto rk4 = make_solver("rk4");
   auto euler = make_solver("euler");
   EXPECT_EQ(rk4->order(), 4);
@@ -243,7 +246,7 @@ TEST(Solver, UnknownNameSuggests) {
     make_solver("eular");
     ADD_FAILURE() << "expected an Error";
   } catch (const Error& e) {
-    EXPECT_STREQ(e.what(), "unknown solver 'eular' (known: euler, rk4) (did you mean 'euler'?)");
+    EXPECT_STREQ(e.what(), "unknown fixed-step solver 'eular' (known: euler, rk4) (did you mean 'euler'?)");
   }
 }
 

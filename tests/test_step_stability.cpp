@@ -32,7 +32,7 @@ class Mode final : public OdeSystem {
 };
 
 TEST(StepStability, TheAmplificationIsWhatOneStepDoes) {
-  for (const std::string& name : solver_names()) {
+  for (const char* name : {"euler", "rk4"}) {  // the fixed-step ones
     auto solver = make_solver(name);
     for (const cplx lambda : {cplx(-1, 0), cplx(-3, 4), cplx(0.5, -2), cplx(0, 10)})
       for (const double dt : {0.01, 0.1, 0.5}) {

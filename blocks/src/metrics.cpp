@@ -7,12 +7,13 @@
 //
 // so lag > 0 means the estimate runs late. The mean is taken over the estimate's samples at
 // t in [max(t_from, t_start + max_lag), min(t_to, t_end - max_lag)] (the same samples for every
-// shift, whose partners then all exist), at shifts tau_j = j*h, h = lag_step (a multiple of dt),
+// shift, whose partners then all exist), at shifts tau_j = j*h, h = lag_step (a multiple of the
+// sample period: `period`, or dt when the metric samples every major step),
 // accumulated from two ring buffers holding the last max_lag of both inputs: at major step n,
-// shifts tau >= 0 pair estimate_n with reference_{n - tau/dt}, shifts tau < 0 pair
-// estimate_{n - |tau|/dt} with reference_n. The grid minimum is refined to sub-step resolution
+// shifts tau >= 0 pair estimate_n with reference_{n - tau/period}, shifts tau < 0 pair
+// estimate_{n - |tau|/period} with reference_n. The grid minimum is refined to sub-step resolution
 // by the vertex of the parabola through it and its neighbours.
-// Memory: 2 * max_lag/dt samples plus (2 max_lag/h + 1) sums per element, whatever the window.
+// Memory: 2 * max_lag/period samples plus (2 max_lag/h + 1) sums per element, whatever the window.
 #include <bit>
 #include <cmath>
 #include <limits>
@@ -71,7 +72,8 @@ class Metrics : public Block {
   explicit Metrics(const Params& p)
       : params_(p),
         t_to_(p.has("t_to") ? p.number("t_to") : std::numeric_limits<double>::infinity()),
-        max_lag_(p.has("max_lag") ? p.positive("max_lag") : 0.0) {
+        max_lag_(p.has("max_lag") ? p.positive("max_lag") : 0.0),
+        period_(p.non_negative("period")) {
     if (p.has("lag_step")) {
       if (!p.has("max_lag")) p.fail("lag_step", "needs max_lag");
       lag_step_ = p.positive("lag_step");
@@ -118,9 +120,17 @@ class Metrics : public Block {
     if (t_from_ > c.build->t_end)
       params_.fail("t_from",
                    "is after the end of the run (t_end = " + Params::show(c.build->t_end) + ")");
-    // 1e-9 dt, or a few of the doubles' spacing where the run's times are large.
+    // Samples at every major step, or at t_start + j period on the runtime's clock.
+    if (period_ > 0) {
+      declare_periodic_update({.period = period_, .offset = 0, .samples_only = true});
+    } else if (c.build->variable_step) {
+      require_fixed_step("without `period` it samples at every major step: give `period`, the "
+                         "time between its samples in s");
+    }
+    h_sample_ = period_ > 0 ? period_ : c.build->dt;
+    // 1e-9 of a sample period, or a few of the doubles' spacing where the run's times are large.
     const double t_far = std::max(std::abs(c.build->t_start), std::abs(c.build->t_end));
-    tolerance_ = std::max(1e-9 * c.build->dt, 4 * (std::nextafter(t_far, HUGE_VAL) - t_far));
+    tolerance_ = std::max(1e-9 * h_sample_, 4 * (std::nextafter(t_far, HUGE_VAL) - t_far));
     w_ = static_cast<std::size_t>(c.input_widths[0]);
     sources_.assign(c.input_sources.begin(), c.input_sources.end());
     if (max_lag_ > 0) configure_lag(*c.build);
@@ -156,31 +166,31 @@ class Metrics : public Block {
   void configure_lag(const BuildInfo& b) {
     const auto need = [&](double bytes) {
       return "needs lag buffers of " + mebibytes(bytes) +
-             " (max_lag/dt = " + Params::show(max_lag_ / b.dt) + " samples x width " +
+             " (max_lag/period = " + Params::show(max_lag_ / h_sample_) + " samples x width " +
              std::to_string(w_) + ")";
     };
-    // Two rings of max_lag/dt samples at the least: refused before the counts below become
+    // Two rings of max_lag/period samples at the least: refused before the counts below become
     // integers, which a huge max_lag or lag_step would overflow.
-    const double least = 2 * (max_lag_ / b.dt) * (8.0 * static_cast<double>(w_) + 1);
+    const double least = 2 * (max_lag_ / h_sample_) * (8.0 * static_cast<double>(w_) + 1);
     if (const std::string why = b.buffer_refusal(least); !why.empty())
       params_.fail("max_lag", need(least) + ", " + why);
-    std::int64_t stride;  // h / dt
+    std::int64_t stride;  // h / the sample period
     if (lag_step_ > 0) {
       if (lag_step_ > max_lag_)
         params_.fail("max_lag", "must be >= lag_step (" + Params::show(lag_step_) + "), got " +
                                     Params::show(max_lag_));
-      const double ratio = lag_step_ / b.dt;
+      const double ratio = lag_step_ / h_sample_;
       if (std::abs(ratio - std::round(ratio)) > 1e-9 * ratio || ratio < 0.5)
-        params_.fail("lag_step", "must be a whole multiple of dt (" + Params::show(b.dt) +
+        params_.fail("lag_step", "must be a whole multiple of the sample period (" + Params::show(h_sample_) +
                                      "), got " + Params::show(lag_step_));
       stride = static_cast<std::int64_t>(std::round(ratio));
     } else {  // about 50 shifts on each side
-      stride = std::max<std::int64_t>(1, std::llround(max_lag_ / b.dt / 50));
+      stride = std::max<std::int64_t>(1, std::llround(max_lag_ / h_sample_ / 50));
     }
-    const double k = std::floor(max_lag_ / (static_cast<double>(stride) * b.dt) + 1e-9);
+    const double k = std::floor(max_lag_ / (static_cast<double>(stride) * h_sample_) + 1e-9);
     if (k < 1)
       params_.fail("max_lag", "must be >= lag_step (" +
-                                  Params::show(static_cast<double>(stride) * b.dt) + "), got " +
+                                  Params::show(static_cast<double>(stride) * h_sample_) + "), got " +
                                   Params::show(max_lag_));
     const double span = k * static_cast<double>(stride) + 1;  // samples per ring
     const double bytes = 2 * static_cast<double>(std::bit_ceil(static_cast<std::uint64_t>(span))) *
@@ -188,7 +198,7 @@ class Metrics : public Block {
                          (2 * k + 1) * 8.0 * static_cast<double>(w_ + 1);
     charge_buffer(params_, "max_lag", b, bytes, need(bytes));
     // Shifts reach max_lag on both sides: keep the estimate's samples whose partners exist.
-    const double margin = k * static_cast<double>(stride) * b.dt * (1 - 1e-12);
+    const double margin = k * static_cast<double>(stride) * h_sample_ * (1 - 1e-12);
     lag_from_ = std::max(t_from_, b.t_start + margin);
     lag_to_ = std::min(t_to_, b.t_end - margin);
     if (!(lag_to_ >= lag_from_))
@@ -198,7 +208,7 @@ class Metrics : public Block {
                        Params::show(lag_from_) + ", " + Params::show(lag_to_) + "]");
     K_ = static_cast<std::size_t>(k);
     stride_ = static_cast<std::size_t>(stride);
-    h_ = static_cast<double>(stride) * b.dt;
+    h_ = static_cast<double>(stride) * h_sample_;
     ring_ = std::bit_ceil(static_cast<std::uint64_t>(span));
     est_ring_.assign(ring_ * w_, 0.0);
     ref_ring_.assign(ring_ * w_, 0.0);
@@ -272,8 +282,10 @@ class Metrics : public Block {
   double tolerance_ = 0;      // of the window's ends
   double max_lag_ = 0, lag_step_ = 0;
   double lag_from_ = 0, lag_to_ = 0;  // the estimate's times used for the lag
-  std::size_t K_ = 0, stride_ = 1;    // shifts j in [-K, K], tau_j = j*h, h = stride*dt
+  std::size_t K_ = 0, stride_ = 1;  // shifts j in [-K, K], tau_j = j*h, h = stride*sample period
   double h_ = 0;
+  double period_;         // the parameter: 0, every major step
+  double h_sample_ = 0;   // the time between samples: period, or dt
   std::uint64_t ring_ = 0, step_ = 0;
   std::vector<double> est_ring_, ref_ring_;
   std::vector<SquareSum> lag_sum_;
@@ -303,7 +315,12 @@ void register_metrics(Registry& r) {
                      "between grid points by a parabola; and rmse_at_lag",
                      true},
                     {"lag_step", nullptr,
-                     "grid of tau, s: a multiple of dt (default: about max_lag/50)", true}},
+                     "grid of tau, s: a multiple of the sample period (default: about "
+                     "max_lag/50)",
+                     true},
+                    {"period", 0.0,
+                     "time between samples, s, from t_start on (0: every major step, under a "
+                     "fixed step only)"}},
          .inputs = {{"estimate", "inherited", "the estimate", false},
                     {"reference", "as estimate", "the truth it is compared with", false}},
          .outputs = {},

@@ -69,26 +69,28 @@ class SampledNoise : public Block {
   void do_configure(const Configuration& c) override {
     scale_ = fit_width(params_, scale_key_, scale_, static_cast<std::size_t>(c.output_widths[0]));
     w_.assign(scale_.size(), 0.0);
-    const BuildInfo& b = *c.build;
+    // Draw j holds on (t_start + j period, t_start + (j+1) period]: draw 0 is made at the
+    // start, draw j at the hit t_start + j period, after the outputs there.
     if (period_ > 0) {
-      const double ratio = period_ / b.dt;
-      if (std::abs(ratio - std::round(ratio)) > 1e-9 * ratio || ratio < 0.5)
-        params_.fail("period", "must be a whole multiple of dt (" + Params::show(b.dt) + "), got " +
-                                   Params::show(period_));
-      // A period beyond 2^62 steps is never reached, and would not convert.
-      steps_per_draw_ = static_cast<std::int64_t>(std::min(std::round(ratio), 0x1p62));
+      declare_periodic_update({.period = period_, .offset = period_});
+    } else if (c.build->variable_step) {
+      require_fixed_step("with period 0 it draws at every step: give `period`, the time each "
+                         "draw holds in s");
     }
   }
   void do_initialize(double, Vec) override {
     reseed(seed_);
-    step_ = 0;
+    first_ = true;
     draw();
   }
-  // At major step k the value for the coming step (t_k, t_k+1] is chosen: draw j holds on
-  // (t_start + j*period, t_start + (j+1)*period], draw 0 also at t_start.
+  // With a period the runtime calls at its hits only; without, at every major step, where the
+  // value for the coming step (t_k, t_k+1] is drawn (draw 0 also holds at t_start).
   void do_update(double, ConstVec, Inputs) override {
-    const std::int64_t k = step_++;
-    if (k > 0 && k % steps_per_draw_ == 0) draw();
+    if (period_ == 0 && first_) {
+      first_ = false;
+      return;
+    }
+    draw();
   }
   void do_outputs(double, ConstVec, Inputs u, Outputs y) override {
     const double* in = u[0].data();
@@ -111,7 +113,7 @@ class SampledNoise : public Block {
   std::vector<double> scale_;
   std::uint64_t seed_;
   double period_;
-  std::int64_t steps_per_draw_ = 1, step_ = 0;
+  bool first_ = true;  // period 0: the update at t_start, which keeps draw 0
   std::vector<double> w_;
 };
 
@@ -145,7 +147,7 @@ class UniformNoise : public SampledNoise {
 
 const ParamSpec kSeedParam = {"seed", 1, "seed of the mt19937_64 stream (integer >= 0)"};
 const ParamSpec kPeriodParam = {"period", 0.0,
-                                "sample period of the draws, s: a multiple of dt (0: every step)"};
+                                "sample period of the draws, s (0: every step, under a fixed step only)"};
 
 }  // namespace
 

@@ -31,7 +31,12 @@ namespace {
 class RecordingSink : public Block {
  public:
   explicit RecordingSink(const Params& p)
-      : params_(p), every_(p.integer("every", 1, std::int64_t{1} << 40)) {
+      : params_(p),
+        every_(p.has("every") ? p.integer("every", 1, std::int64_t{1} << 40) : 1),
+        period_(p.non_negative("period")) {
+    if (period_ > 0 && p.has("every"))
+      p.fail("period", "and `every` both say when to record: give one (period, in s, under any "
+                       "solver; every, in steps, under a fixed step)");
     const auto names = p.strings("inputs");
     if (names.empty()) p.fail("inputs", "must name at least one input port");
     for (std::size_t i = 0; i < names.size(); ++i) {
@@ -73,29 +78,44 @@ class RecordingSink : public Block {
           columns_.push_back(c.input_sources[p] + "[" + std::to_string(i) + "]");
       }
     }
-    rows_expected_ = static_cast<std::size_t>(c.build->steps / every_ + 1);
+    const BuildInfo& build = *c.build;
+    if (period_ > 0) {  // rows at t_start + j period, on the runtime's clock
+      declare_periodic_update({.period = period_, .offset = 0, .samples_only = true});
+      rows_expected_ = static_cast<std::size_t>(
+          std::min((build.t_end - build.t_start) / period_ + 1, 0x1p52));
+    } else if (build.variable_step) {
+      require_fixed_step(
+          params_.has("every")
+              ? "`every` counts fixed steps: give `period`, the time between rows in s, instead "
+                "(every x dt = " + Params::show(static_cast<double>(every_) * build.dt) + " here)"
+              : "without `period` it records at every major step: give `period`, the time "
+                "between rows in s");
+    } else {
+      rows_expected_ = static_cast<std::size_t>(build.steps / every_ + 1);
+    }
     configure_sink(c);  // a file sink checks its path even when it writes no file
     if (!in_memory_) return;
     const BuildInfo& b = *c.build;
     const double kept = static_cast<double>(rows_expected_) * columns_.size() * 8.0;
     if (const std::string why = b.buffer_refusal(kept); !why.empty())
-      params_.fail("every",
+      params_.fail(period_ > 0 ? "period" : "every",
                    "recording would need " + mebibytes(kept) + ", " + why + ": record less often");
     b.charge_buffer(kept);
     rec_.columns = columns_;
   }
   void do_initialize(double, Vec) override {
-    step_ = 0;
     until_row_ = 0;
     if (!in_memory_) return start_sink();
     rec_.data.clear();
     rec_.data.reserve(rows_expected_ * columns_.size());
   }
   void do_update(double t, ConstVec, Inputs u) override {
-    // Rows at steps 0, every, 2*every, ...: a countdown instead of a division per step.
-    ++step_;
-    if (until_row_-- != 0) return;
-    until_row_ = every_ - 1;
+    // With a period, the runtime calls at the rows' times only; otherwise rows at steps 0,
+    // every, 2*every, ...: a countdown instead of a division per step.
+    if (period_ == 0) {
+      if (until_row_-- != 0) return;
+      until_row_ = every_ - 1;
+    }
     if (!in_memory_) return write_row(t, u);
     rec_.data.push_back(t);
     for (std::size_t k = 0; k < u.size(); ++k)
@@ -123,7 +143,7 @@ class RecordingSink : public Block {
 
   Params params_;
   std::int64_t every_;
-  std::int64_t step_ = 0;
+  double period_;
   std::int64_t until_row_ = 0;  // major steps left before the next recorded row
   std::vector<std::string> columns_;
   std::size_t rows_expected_ = 0;
@@ -501,7 +521,10 @@ class MemorySink : public RecordingSink {
 };
 
 const std::vector<ParamSpec> recording_params = {
-    {"every", 1, "record every N-th major step (1 = every step)"},
+    {"every", nullptr,
+     "record every N-th major step (default 1: every step; fixed-step solvers only)", true},
+    {"period", 0.0,
+     "record at t_start + j period, s (0: by `every`); what variable-step solvers need"},
     {"inputs", json::array({"u"}), "names of the input ports, one column group each"}};
 
 std::vector<ParamSpec> with(std::vector<ParamSpec> extra) {

@@ -133,7 +133,6 @@ class KalmanDifferentiator : public Block {
         steady_(p.boolean("steady_state")),
         p0_(p.positive("p0")) {
     set_output_width(0, static_cast<int>(n_));
-    declare_update();
   }
 
   /// The steady-state filter, for the run's summary: its gain K and prior covariance P.
@@ -148,13 +147,16 @@ class KalmanDifferentiator : public Block {
     }
     return {{"type", "kalman_differentiator"},
             {"period", clock_.period()},
+            {"measurements", measurements_},  // one per sample: the runtime's clock
             {"gain", std::vector<double>(K_.data(), K_.data() + K_.size())},
             {"prior_covariance", P}};
   }
 
  protected:
   void do_configure(const Configuration& c) override {
-    clock_.configure(params_, period_, *c.build);
+    std::string fixed_only;
+    declare_periodic_update(clock_.configure(period_, *c.build, fixed_only));
+    if (!fixed_only.empty()) require_fixed_step(fixed_only);
     const double h = clock_.period();
     const auto n = static_cast<Eigen::Index>(n_);
     A_ = transition(n_, h);
@@ -185,28 +187,30 @@ class KalmanDifferentiator : public Block {
     const auto n = static_cast<Eigen::Index>(n_);
     x_.setZero();
     clock_.restart();
+    measurements_ = 0;
     if (!steady_) {
       P_ = p0_ * Mat::Identity(n, n);  // the prior covariance of the first sample
       set_gain();
     }
   }
 
-  void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
+  // At a sample the runtime has made the update (the measurement) just before: the estimate
+  // there is x_. Between samples: the model's prediction from the last one, exp((t - t_k) J) x_k.
+  void do_outputs(double t, ConstVec, Inputs, Outputs y) override {
     double* out = y[0].data();
-    if (clock_.due(t)) {  // this sample's measurement update, from the input (feedthrough)
-      measure(u[0][0]);
-      std::copy(y_.data(), y_.data() + n_, out);
+    if (clock_.at_last(t)) {
+      std::copy(x_.data(), x_.data() + n_, out);
       return;
     }
-    // Between samples: the model's prediction from the last one, exp((t - t_k) J) x_k.
     differentiator::taylor_predict(clock_.since_last(t), x_.data(), out, n_);
   }
 
-  void do_update(double t, ConstVec, Inputs u) override {
-    if (!clock_.due(t)) return;
+  // The measurement update of the sample at t, once per sample (the runtime's clock).
+  void do_update(double, ConstVec, Inputs u) override {
     measure(u[0][0]);
     x_ = y_;
     clock_.advance();
+    ++measurements_;
     if (!steady_) {  // the covariance after this measurement, then the next sample's prior
       const auto n = static_cast<Eigen::Index>(n_);
       const Mat after = (Mat::Identity(n, n) - K_ * Col::Unit(n, 0).transpose()) * P_;
@@ -228,6 +232,7 @@ class KalmanDifferentiator : public Block {
   std::size_t n_;
   double q_, r_, period_;
   bool steady_;
+  std::int64_t measurements_ = 0;  // measurement updates in this run
   double p0_;
   differentiator::SampleClock clock_;
   Mat A_, Q_, P_;  // the transition, the noise, the prior covariance of the next sample

@@ -73,9 +73,7 @@ class Levant : public Block {
                       "/" + std::to_string(n_) +
                       ") that overflows a double at L = " + Params::show(L) + ": take a smaller L");
     set_output_width(0, static_cast<int>(n_));
-    if (discrete_) {
-      declare_update();
-    } else {
+    if (!discrete_) {
       declare_states(n_);
       declare_output_states(0, 0);
     }
@@ -84,7 +82,9 @@ class Levant : public Block {
  protected:
   void do_configure(const Configuration& c) override {
     if (!discrete_) return;
-    clock_.configure(params_, period_, *c.build);
+    std::string fixed_only;
+    declare_periodic_update(clock_.configure(period_, *c.build, fixed_only));
+    if (!fixed_only.empty()) require_fixed_step(fixed_only);
     const double tau = clock_.period();
     taylor_ = differentiator::taylor_coefficients(tau, n_);
     std::array<double, kMax> step{};  // the corrections' largest factors, tau lambda~ L^(..)
@@ -110,10 +110,11 @@ class Levant : public Block {
       std::copy(x.begin(), x.end(), out);
       return;
     }
-    // At a sample's time, before its update: z(t_j), which the update at t_{j-1} computed
-    // (zeros before the first). Between samples, the Taylor prediction from the last one.
-    if (clock_.due(t)) {
-      std::copy(next_z_.begin(), next_z_.begin() + static_cast<std::ptrdiff_t>(n_), out);
+    // At a sample's time the runtime has made its update just before: z(t_j), which the
+    // update at t_{j-1} computed (zeros at the first). Between samples, the Taylor prediction
+    // from the last one.
+    if (clock_.at_last(t)) {
+      std::copy(z_.begin(), z_.begin() + static_cast<std::ptrdiff_t>(n_), out);
       return;
     }
     differentiator::taylor_predict(clock_.since_last(t), z_.data(), out, n_);
@@ -127,8 +128,8 @@ class Levant : public Block {
     dx[n_ - 1] = -c[n_ - 1];
   }
 
-  void do_update(double t, ConstVec, Inputs u) override {
-    if (!clock_.due(t)) return;           // between samples
+  // The sample at t (the runtime's clock): z(t_j), computed at t_{j-1}, and z(t_{j+1}) from it.
+  void do_update(double, ConstVec, Inputs u) override {
     if (clock_.next() > 0) z_ = next_z_;  // z(t_j), computed at t_{j-1}
     std::array<double, kMax> c;
     corrections(z_[0] - u[0][0], c.data());

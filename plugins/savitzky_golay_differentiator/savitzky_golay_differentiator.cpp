@@ -5,10 +5,9 @@
 //
 // Each estimate is a fixed weighted sum of the window, sum_i K_ri u_i (u_0 the newest sample),
 // with the weights K computed once from the window's discrete orthonormal (Gram) polynomials
-// (differentiator/savitzky_golay.hpp), in O(window) memory beside K. The samples are the
-// runtime's record of the input (InputHistory); at the major step that takes a sample, its newest
-// one is the input itself (direct feedthrough), and between samples the estimates of the last one
-// hold. Exact for a polynomial of degree <= `degree` once the window is full; on white noise of
+// (differentiator/savitzky_golay.hpp), in O(window) memory beside K. The runtime's clock calls
+// the update at each sample, before the outputs there: it keeps the sample (the input itself,
+// direct feedthrough) and computes the estimates, which hold until the next sample. Exact for a polynomial of degree <= `degree` once the window is full; on white noise of
 // variance sigma^2 estimate r has variance sigma^2 sum_i K_ri^2.
 #include <bit>
 #include <cmath>
@@ -44,41 +43,35 @@ class SavitzkyGolay : public Block {
  protected:
   void do_configure(const Configuration& c) override {
     const BuildInfo& b = *c.build;
-    clock_.configure(params_, period_, b);
-    const std::size_t stride = clock_.stride();
-    // The samples a window spans, the weights and the columns that computing them takes:
-    // charged to the run's budget first. (A stage or a major step between samples reads up to
-    // stride - 1 samples behind the newest.)
-    const double span = static_cast<double>((window_ - 1) * stride + stride + 2);
-    const double bytes = 8.0 * (std::bit_ceil(static_cast<std::uint64_t>(span)) +
-                                static_cast<double>(order_ * window_)) +
+    std::string fixed_only;
+    declare_periodic_update(clock_.configure(period_, b, fixed_only));
+    if (!fixed_only.empty()) require_fixed_step(fixed_only);
+    // The window's samples, the weights and the columns that computing them takes: charged to
+    // the run's budget first.
+    const auto ring = std::bit_ceil(static_cast<std::uint64_t>(window_));
+    const double bytes = 8.0 * (static_cast<double>(ring) + static_cast<double>(order_ * window_)) +
                          differentiator::savitzky_golay_workspace_bytes(window_);
     if (const std::string why = b.buffer_refusal(bytes); !why.empty())
       params_.fail("window", "needs " + mebibytes(bytes) +
                                  " for its samples, its weights and the columns that make them, " +
                                  why);
     b.charge_buffer(bytes);
-    history_.assign(std::bit_ceil(static_cast<std::uint64_t>(span)), 1);
-    record_input(0, history_);
+    samples_.assign(ring, 0.0);
     weights();
   }
 
-  void do_initialize(double, Vec) override { held_ = -1; }
+  void do_initialize(double, Vec) override {
+    taken_ = 0;
+    std::fill(held_y_.begin(), held_y_.end(), 0.0);
+  }
 
-  void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
-    // The sample time at or before t (up to rounding), and its sample's index.
-    const std::size_t stride = clock_.stride();
-    const auto s = clock_.last_at(t) * static_cast<std::int64_t>(stride);
-    const auto count = static_cast<std::int64_t>(history_.count());
-    double* out = y[0].data();
-    if (s < count && s == held_) {  // between samples: the estimates of the last one hold
-      std::copy(held_y_.begin(), held_y_.end(), out);
-      return;
-    }
-    // The newest sample is the input itself at the major step that takes it.
-    const double newest = s >= count ? u[0][0] : *history_.sample(s);
-    const auto back = static_cast<std::int64_t>((window_ - 1) * stride);
-    if (s < back) {  // the window is not full yet: the newest sample, no derivatives
+  // A sample (the runtime's clock), and the estimates at it.
+  void do_update(double, ConstVec, Inputs u) override {
+    const std::uint64_t mask = samples_.size() - 1;
+    const double newest = u[0][0];
+    samples_[taken_ & mask] = newest;
+    double* out = held_y_.data();
+    if (taken_ + 1 < window_) {  // the window is not full yet: the newest sample, no derivatives
       std::fill(out, out + order_, 0.0);
       out[0] = newest;
     } else {
@@ -86,14 +79,15 @@ class SavitzkyGolay : public Block {
         const double* k = &k_[r * window_];
         double sum = k[0] * newest;
         for (std::size_t i = 1; i < window_; ++i)
-          sum += k[i] * *history_.sample(s - static_cast<std::int64_t>(i * stride));
+          sum += k[i] * samples_[(taken_ - i) & mask];
         out[r] = sum;
       }
     }
-    if (s < count) {
-      held_ = s;
-      std::copy(out, out + order_, held_y_.begin());
-    }
+    ++taken_;
+  }
+
+  void do_outputs(double, ConstVec, Inputs, Outputs y) override {
+    std::copy(held_y_.begin(), held_y_.end(), y[0].data());
   }
 
  private:
@@ -114,10 +108,10 @@ class SavitzkyGolay : public Block {
   std::size_t order_, degree_, window_;
   double period_;
   differentiator::SampleClock clock_;
-  InputHistory history_;    // v at every major step
-  std::vector<double> k_;   // the weights
-  std::int64_t held_ = -1;  // the sample whose estimates held_y_ are
-  std::vector<double> held_y_;
+  std::vector<double> samples_;  // the last window's samples: sample j at j mod its size
+  std::vector<double> k_;        // the weights
+  std::uint64_t taken_ = 0;      // samples taken in this run
+  std::vector<double> held_y_;   // the estimates at the last sample
 };
 
 void register_blocks(Registry& r) {

@@ -21,6 +21,7 @@ import re
 import shutil
 import tempfile
 import threading
+import warnings
 import weakref
 from collections.abc import Iterable, Mapping
 from typing import Any, Iterator, Optional, Sequence, Union
@@ -28,10 +29,11 @@ from typing import Any, Iterator, Optional, Sequence, Union
 import numpy as np
 
 from . import _core
-from .errors import Error, GraphError, RunError
+from .errors import AccuracyWarning, Error, GraphError, RunError
 
 __version__: str = _core.__version__
 __all__ = [
+    "AccuracyWarning",
     "Error",
     "GraphError",
     "Run",
@@ -291,6 +293,12 @@ class Run:
         files: the files written (with ``out``), metrics.json among them.
         out: the output folder, or None when nothing was written.
         solver: the solver that ran.
+        accuracy: what the solver did and how accurate it says the run is, as ``blockflow run
+            --json`` reports it: steps, rejected_steps, evaluations, jacobians, error_estimate
+            (the achieved tolerance of rk45 and bdf; the estimated global error relative to the
+            state's scale of rk4 and euler), worst_block and worst_state.
+        warning: the line that says a fixed-step run may be inaccurate, or None (also issued
+            as a ``blockflow.AccuracyWarning``).
     """
 
     def __init__(self, r: dict):
@@ -305,6 +313,10 @@ class Run:
         self.files: list[str] = r["files"]
         self.out: Optional[str] = r["out"]
         self.solver: str = r["solver"]
+        self.accuracy: dict = r["accuracy"]
+        self.warning: Optional[str] = r["warning"]
+        if self.warning is not None:
+            warnings.warn(self.warning, AccuracyWarning, stacklevel=3)
 
     def __repr__(self) -> str:
         return (f"<blockflow.Run {self.status}: {self.steps} steps of {self.solver} to "

@@ -43,3 +43,8 @@ class RunError(Error, RuntimeError):
         super().__init__(text)
         self.block = block
         self.time = None if time is None or math.isnan(time) else time
+
+
+class AccuracyWarning(UserWarning):
+    """A fixed-step run whose estimated error is over the threshold (``Run.warning``): the
+    message names the block, the state, and a step or a solver that would do."""

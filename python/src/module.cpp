@@ -325,7 +325,9 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
                "build_seconds"_a = build_seconds, "metrics"_a = metrics, "sinks"_a = sinks,
                "sink_data"_a = sink_data, "sink_types"_a = sink_types, "files"_a = written,
                "out"_a = files ? py::object(path_text(options.output_dir)) : py::none(),
-               "solver"_a = d->solver_name());
+               "solver"_a = d->solver_name(), "accuracy"_a = from_json(accuracy_json(s.accuracy)),
+               "warning"_a = s.accuracy_warning.empty() ? py::object(py::none())
+                                                        : py::object(py::str(s.accuracy_warning)));
     hand_interrupt_to_python();
     return r;
   });

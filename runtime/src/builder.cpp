@@ -46,9 +46,9 @@ std::unique_ptr<Diagram> DiagramAssembler::build() {
   Wiring w;  // its nodes go before d_, which owns their arena
 
   reader.read_document();
-  auto [solver, solver_name] = reader.read_simulation(d_->info_);
+  auto [solver, settings] = reader.read_simulation(d_->info_);
   d_->solver_ = std::move(solver);
-  d_->solver_name_ = std::move(solver_name);
+  d_->settings_ = std::move(settings);
   d_->budget_ = MemoryBudget(options_.max_buffer_bytes);  // blocks charge it as they are made
   d_->info_.budget = &d_->budget_;
   reader.read_blocks(w, *d_->arena_, d_->info_);
@@ -60,7 +60,11 @@ std::unique_ptr<Diagram> DiagramAssembler::build() {
   const Widths widths = propagate_widths(file, w);
   charge_signals(file, widths, d_->budget_);
   configure_blocks(file, w, widths, d_->info_, claims);
-  check_step_stability(file, *d_->solver_, d_->solver_name_, d_->info_.dt, w.nodes);
+  if (d_->solver_) {
+    check_step_stability(file, *d_->solver_, d_->settings_.name, d_->info_.dt, w.nodes);
+  } else {
+    check_variable_step(file, d_->settings_.name, w.nodes);
+  }
   claims.check_inputs_are_not_written();
   // In memory nothing is written: the files are claimed (two sinks of one file, a plot of no
   // sink's file are still faults of the graph), but where they would go need not be writable.
@@ -75,7 +79,7 @@ std::unique_ptr<Diagram> DiagramAssembler::build() {
   d_->nodes_ = std::move(layout.nodes);
   d_->node_index_ = std::move(layout.node_index);
   d_->graph_order_ = graph_order(spec_.block_order, d_->nodes_, d_->node_index_);
-  d_->plan();
+  d_->plan(file);
   return std::move(d_);
 }
 

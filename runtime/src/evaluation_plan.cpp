@@ -178,7 +178,7 @@ void plan_check(std::span<const double> x, std::span<const double> signals,
 /// first call's `fn` to the batch function: runs of two or more consecutive calls of one kind
 /// to blocks of one type (make_block). The first `outputs` calls are outputs() calls, the rest
 /// derivatives() calls.
-void mark_batches(EvaluationPlan::CallList& calls, std::size_t outputs) {
+void mark_batches(std::span<BlockCall> calls, std::size_t outputs) {
   // One batch function: one block type (each has its own functions, so two plugins' classes
   // of one name never batch together), and one kind of call.
   auto batch_function = [&](std::size_t i) {
@@ -294,12 +294,36 @@ EvaluationPlan::EvaluationPlan(std::span<const PlanNode> nodes, std::span<double
     }
   }
   for (std::size_t k = 0; k < n; ++k) {
-    if (nodes[k].block->has_update()) updates_.push_back(calls[k]);
-    for (const Block::RecordedInput& r : nodes[k].block->recorded_inputs())
-      recorders_.push_back({r.history, calls[k].in + r.port});
+    const Block& b = *nodes[k].block;
+    if (const auto& p = b.periodic_update()) {
+      Periodic periodic{calls[k], *p, 0};
+      if (p->before_outputs) {  // a segment of major_ starts at the block's call
+        std::size_t at = 0;
+        while (at < major_.size() && major_[at].node != k)
+          ++at;
+        if (at < major_.size()) {
+          periodic.cut = major_cuts_.size();
+          major_cuts_.push_back(at);
+        } else {
+          periodic.update.before_outputs = false;  // no outputs call: the same as after them
+        }
+      }
+      periodic_.push_back(periodic);
+    } else if (b.has_update()) {
+      updates_.push_back(calls[k]);
+    }
+    for (const Block::RecordedInput& r : b.recorded_inputs())
+      recorders_.push_back({r.history, calls[k].in + r.port, k});
   }
   if (recorders_.empty()) first_stage_reread_.clear();  // never chosen
-  mark_batches(major_, major_.size());
+  // Batches do not span a cut: the update between two segments is made between their calls.
+  std::vector<std::size_t> bounds = {0};
+  bounds.insert(bounds.end(), major_cuts_.begin(), major_cuts_.end());
+  bounds.push_back(major_.size());
+  for (std::size_t i = 0; i + 1 < bounds.size(); ++i)
+    mark_batches(std::span(major_).subspan(bounds[i], bounds[i + 1] - bounds[i]),
+                 bounds[i + 1] - bounds[i]);
+  major_cuts_.push_back(major_.size());
   mark_batches(major_after_stage_, major_after_stage_.size());
   mark_batches(stage_, outputs_in[0]);
   mark_batches(first_stage_, outputs_in[1]);
@@ -328,8 +352,48 @@ void EvaluationPlan::restart() {
     r.history->clear();
 }
 
-bool EvaluationPlan::major_step(double t) {
-  run(fresh_valid_ && t == fresh_t_ ? major_after_stage_ : major_, t, x_, nullptr);
+void EvaluationPlan::update(const Periodic& p, double t) {
+  const BlockCall& c = p.call;
+  try {
+    c.block->update(t, c.x(x_), c.inputs());
+  } catch (...) {
+    current_ = c.node;
+    throw;
+  }
+}
+
+bool EvaluationPlan::major_step(double t, std::span<const std::uint32_t> due) {
+  bool before = false;
+  for (const std::uint32_t i : due)
+    before |= periodic_[i].update.before_outputs;
+  if (!before) [[likely]] {
+    run(fresh_valid_ && t == fresh_t_ ? major_after_stage_ : major_, t, x_, nullptr);
+  } else {
+    // Segment by segment, each update due before its block's outputs between two: the
+    // outputs that follow see its result. The whole list: an update changes outputs that a
+    // stage left in the buffer.
+    const std::uint32_t* next = due.data();
+    const std::uint32_t* const end = due.data() + due.size();
+    std::size_t from = 0;
+    for (std::size_t segment = 0; segment < major_cuts_.size(); ++segment) {
+      const BlockCall* c = major_.data() + from;
+      try {
+        for (const BlockCall* const stop = major_.data() + major_cuts_[segment]; c != stop;
+             c += c->run)
+          c->fn(c, t, x_, nullptr, current_);
+      } catch (...) {
+        if (c->run == 1) current_ = c->node;
+        throw;
+      }
+      from = major_cuts_[segment];
+      while (next != end && !periodic_[*next].update.before_outputs)
+        ++next;
+      if (next != end && periodic_[*next].cut == segment) {
+        update(periodic_[*next], t);
+        ++next;
+      }
+    }
+  }
   if (!all_finite(check_pairs_, check_singles_)) [[unlikely]]
     return false;
   const BlockCall* c = updates_.data();
@@ -340,17 +404,36 @@ bool EvaluationPlan::major_step(double t) {
     current_ = c->node;
     throw;
   }
+  for (const std::uint32_t i : due)
+    if (!periodic_[i].update.before_outputs) update(periodic_[i], t);
   // The new samples of the recorded inputs, after every output at t and every update.
   bool reread = false;
-  for (const Recorder& r : recorders_) {
-    reread |= r.history->take_read_newest();
-    r.history->push(*r.in);
+  const Recorder* r = recorders_.data();
+  try {
+    for (const Recorder* const end = r + recorders_.size(); r != end; ++r) {
+      reread |= r->history->take_read_newest();
+      r->history->push(t, *r->in);
+    }
+  } catch (...) {
+    current_ = r->node;
+    throw;
   }
   reread_ = reread;
+  bool updated = !updates_.empty();
+  for (const std::uint32_t i : due)
+    updated |= !periodic_[i].update.samples_only;
+  major_changed_ = reread || updated;
   major_t_ = t;
   major_fresh_ = true;
   fresh_valid_ = false;  // the updates may have changed what the outputs would be
   return true;
+}
+
+void EvaluationPlan::sample(double t, std::span<const std::uint32_t> due) {
+  run(major_, t, x_, nullptr);
+  for (const std::uint32_t i : due)
+    update(periodic_[i], t);
+  major_fresh_ = fresh_valid_ = false;
 }
 
 }  // namespace blockflow

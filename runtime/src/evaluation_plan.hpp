@@ -14,7 +14,11 @@
 //   first_stage_reread  ... when a read of a recorded input (Block::record_input) depends on
 //                     the sample the major step added
 //   same_time_stage   ... at the time of the stage before it
-//   updates           the discrete updates, at the end of a major step
+//   updates           the discrete updates of every major step, at its end
+//   periodic          the blocks' periodic updates (Block::periodic_update), made at the major
+//                     steps the caller says are their hits (Timetable): before the block's
+//                     outputs or after every output, as each declares; a block updated before
+//                     its outputs cuts `major` in segments, the update made between two
 //
 // Solvers see none of this: they step a StageSystem (an OdeSystem), and name the places of their
 // method's stages where they know them (StageAt), which only chooses the list. A new solver is
@@ -22,6 +26,7 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <span>
 #include <vector>
 
@@ -59,11 +64,29 @@ class EvaluationPlan {
   EvaluationPlan(const EvaluationPlan&) = delete;
   EvaluationPlan& operator=(const EvaluationPlan&) = delete;
 
+  /// One periodic update, in evaluation order (the index is what `due` lists name).
+  struct Periodic {
+    BlockCall call;
+    PeriodicUpdate update;
+    std::size_t cut = 0;  ///< before_outputs: the segment of `major` that the block's call starts
+  };
+  const std::vector<Periodic>& periodic() const { return periodic_; }
+
   /// At the start of a run: nothing is fresh, the recorded inputs' histories are empty.
   void restart();
   /// The major step at t: the outputs, then, when every value that the check reads is finite,
-  /// the discrete updates. Returns false, with no update made, when one is not.
-  bool major_step(double t);
+  /// the discrete updates: every major step's, and the periodic updates of `due` (indices into
+  /// periodic(), ascending), those that run before their block's outputs in place. Returns
+  /// false, with no update after the outputs made, when one is not.
+  bool major_step(double t, std::span<const std::uint32_t> due = {});
+  /// At a time t between major steps, with x() holding the state there (the solver's dense
+  /// output): every output, then the periodic updates of `due`, which only read the diagram
+  /// (PeriodicUpdate::samples_only). The next major step evaluates everything again.
+  void sample(double t, std::span<const std::uint32_t> due);
+  /// Whether the last major step changed what a stage at its (t, x) computes, from the outputs
+  /// of the last stage: an update ran, or a new sample of a recorded input is read. When not, a
+  /// solver whose last stage was at that (t, x) may keep its derivatives (first same as last).
+  bool major_changed() const { return major_changed_; }
   /// One solver stage: dx = f(x, t) of the diagram, `at` a place the caller knows or kUnknown.
   [[gnu::always_inline]] inline void stage(StageAt at, const double* x, double* dx, double t);
   /// A stage has run since the major step, the last one at `t` (a solver that names the places
@@ -98,11 +121,18 @@ class EvaluationPlan {
   std::vector<StageRead> stage_reads_;
   const double* stage_base_ = nullptr;
 
+  /// Makes the periodic update `p` (its block's update()).
+  void update(const Periodic& p, double t);
+
   CallList major_, major_after_stage_, stage_, first_stage_, first_stage_reread_, same_time_stage_,
       updates_;
+  std::vector<Periodic> periodic_;
+  std::vector<std::size_t> major_cuts_;  // where the segments of major_ start, then its size
+  bool major_changed_ = true;
   struct Recorder {
     InputHistory* history;
     const ConstVec* in;  // the recorded input's view, the major step's
+    std::size_t node;    // its block's
   };
   std::vector<Recorder> recorders_;  // the recorded inputs, pushed after the updates
   bool reread_ = false;  // a read of a recorded input depends on the major step's new sample
@@ -163,6 +193,10 @@ class StageSystem final : public OdeSystem {
     plan_.stage(at, x.data(), dxdt.data(), t);
   }
   [[gnu::always_inline]] void stages_done(double t) { plan_.stages_done(t); }
+  /// One stage at a state that is not a State (a library's vector): the plan finds out where.
+  void stage_at(const double* x, double* dxdt, double t) {
+    plan_.stage(StageAt::kUnknown, x, dxdt, t);
+  }
 
  private:
   EvaluationPlan& plan_;

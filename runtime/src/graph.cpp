@@ -304,7 +304,7 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
       value.is_string() && first != std::string::npos && (text[first] == '[' || text[first] == '{');
   std::string head = key.substr(0, dot), tail = key.substr(dot + 1);
   if (head == "simulation") {
-    static const std::vector<std::string> keys = {"t_start", "t_end", "dt", "solver"};
+    const std::vector<std::string>& keys = simulation_keys();
     if (std::find(keys.begin(), keys.end(), tail) == keys.end())
       throw GraphError("", where,
                        "no simulation key '" + tail + "' (known: " + join(keys) + ")" +

@@ -62,20 +62,58 @@ GraphReader::Simulation GraphReader::read_simulation(BuildInfo& info) const {
     fail("/simulation", "is required: {\"t_end\": ..., \"dt\": ...}");
   const json& sim = doc["simulation"];
   if (!sim.is_object()) fail("/simulation", "must be an object");
-  check_keys(file_, "/simulation", sim, {"t_start", "t_end", "dt", "solver"});
+  check_keys(file_, "/simulation", sim, simulation_keys());
+  Simulation chosen;
+  SolverSettings& s = chosen.settings;
+  if (sim.contains("solver")) {
+    if (!sim["solver"].is_string()) fail("/simulation/solver", "must be a string");
+    s.name = sim["solver"].get<std::string>();
+    const std::vector<std::string> names = solver_names();
+    if (std::find(names.begin(), names.end(), s.name) == names.end())
+      fail("/simulation/solver", "unknown solver '" + s.name + "' (known: " + join(names) + ")" +
+                                     did_you_mean(s.name, names));
+  }
+  const bool variable = is_variable_step(s.name);
+  info.variable_step = variable;
   info.t_start = sim_number(sim, "t_start", 0.0);
   info.t_end = sim_number(sim, "t_end", nullptr);
-  info.dt = sim_number(sim, "dt", nullptr);
   if (!(info.t_end > info.t_start))
     fail("/simulation/t_end",
          "must be > t_start (" + Params::show(info.t_start) + "), got " + Params::show(info.t_end));
   const double span = info.t_end - info.t_start;
+  // The tolerances belong to the variable-step solvers; a fixed step has none to meet.
+  for (const char* key : {"rtol", "atol", "max_step"})
+    if (sim.contains(key) && !variable)
+      fail(std::string("/simulation/") + key,
+           "is a tolerance of the variable-step solvers (rk45, bdf); " + s.name +
+               " takes fixed steps of dt");
+  if (variable) {
+    s.rtol = sim_number(sim, "rtol", s.rtol);
+    s.atol = sim_number(sim, "atol", s.atol);
+    if (!(s.rtol > 0)) fail("/simulation/rtol", "must be > 0, got " + Params::show(s.rtol));
+    if (!(s.rtol >= 1e-14))
+      fail("/simulation/rtol", "must be >= 1e-14 (near the precision of a double), got " +
+                                   Params::show(s.rtol));
+    if (!(s.atol > 0)) fail("/simulation/atol", "must be > 0, got " + Params::show(s.atol));
+    if (sim.contains("max_step")) {
+      s.max_step = sim_number(sim, "max_step", nullptr);
+      if (!(s.max_step > 0))
+        fail("/simulation/max_step", "must be > 0, got " + Params::show(s.max_step));
+    }
+  }
+  // dt: the fixed step, or a variable-step run's first step (and what sizes delay histories).
+  if (variable && !sim.contains("dt")) {
+    info.dt = std::min(span / 1000, s.max_step);
+  } else {
+    info.dt = sim_number(sim, "dt", nullptr);
+  }
   if (!(info.dt > 0)) fail("/simulation/dt", "must be > 0, got " + Params::show(info.dt));
   if (info.dt > span)
     fail("/simulation/dt",
          "must be <= t_end - t_start (" + Params::show(span) + "), got " + Params::show(info.dt));
   const double n = std::round(span / info.dt);
-  if (n > 1e12) fail("/simulation/dt", "would need " + Params::show(n) + " steps (limit 1e12)");
+  if (!variable && n > 1e12)
+    fail("/simulation/dt", "would need " + Params::show(n) + " steps (limit 1e12)");
   // t_k = t_start + k dt must move at every step, so dt must exceed the spacing of doubles
   // near the largest |t| by far: below 2^10 of those, a step's time would be off by more than
   // a thousandth of a step (and at 1, steps would repeat a time).
@@ -86,11 +124,11 @@ GraphReader::Simulation GraphReader::read_simulation(BuildInfo& info) const {
                                ": doubles there are " + Params::show(resolution) +
                                " apart, so the steps' times would not be exact; got " +
                                Params::show(info.dt));
-  if (std::abs(n * info.dt - span) > 1e-9 * span)
+  if (!variable && std::abs(n * info.dt - span) > 1e-9 * span)
     fail("/simulation/dt", "t_end - t_start (" + Params::show(span) +
                                ") must be a whole number of steps of dt (" + Params::show(info.dt) +
                                ")");
-  info.steps = static_cast<std::int64_t>(n);
+  info.steps = variable ? 0 : static_cast<std::int64_t>(n);
   info.output_dir = options_.output_dir;
   info.input_dir =
       options_.input_dir ? *options_.input_dir : std::filesystem::path(file_).parent_path();
@@ -98,18 +136,7 @@ GraphReader::Simulation GraphReader::read_simulation(BuildInfo& info) const {
   info.max_buffer_bytes = options_.max_buffer_bytes;
   info.allow_outside_paths = options_.allow_outside_paths;
   info.in_memory = options_.in_memory;
-  std::string solver = "rk4";
-  if (sim.contains("solver")) {
-    if (!sim["solver"].is_string()) fail("/simulation/solver", "must be a string");
-    solver = sim["solver"].get<std::string>();
-  }
-  Simulation chosen;
-  try {
-    chosen.solver = make_solver(solver);
-  } catch (const Error& e) {
-    fail("/simulation/solver", e.what());
-  }
-  chosen.solver_name = solver;
+  if (!variable) chosen.solver = make_solver(s.name);
   return chosen;
 }
 

@@ -28,8 +28,8 @@ class GraphReader {
   void read_document() const;
 
   struct Simulation {
-    std::unique_ptr<Solver> solver;
-    std::string solver_name;
+    std::unique_ptr<Solver> solver;  ///< fixed step; nullptr for a variable-step one
+    SolverSettings settings;
   };
   /// "simulation" into `info` (with the build options' folders and limits), and its solver.
   Simulation read_simulation(BuildInfo& info) const;

@@ -185,14 +185,19 @@ StageStepFunction stage_step_function(Solver& solver, std::size_t states) {
 }
 
 std::vector<std::string> solver_names() {
-  return {"euler", "rk4"};
+  return {"bdf", "euler", "rk4", "rk45"};
+}
+
+bool is_variable_step(const std::string& name) {
+  return name == "rk45" || name == "bdf";
 }
 
 std::unique_ptr<Solver> make_solver(const std::string& name) {
   if (name == "euler") return std::make_unique<Euler>();
   if (name == "rk4") return std::make_unique<Rk4>();
-  throw Error("unknown solver '" + name + "' (known: " + join(solver_names()) + ")" +
-              did_you_mean(name, solver_names()));
+  const std::vector<std::string> fixed = {"euler", "rk4"};
+  throw Error("unknown fixed-step solver '" + name + "' (known: " + join(fixed) + ")" +
+              did_you_mean(name, fixed));
 }
 
 }  // namespace blockflow

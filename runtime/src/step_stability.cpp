@@ -64,4 +64,20 @@ void check_step_stability(const std::string& file, const Solver& solver,
            "-fold a step instead of decay: the run would diverge. Take dt <= " + g3(stable) +
            ", or slower dynamics");
 }
+
+void check_variable_step(const std::string& file, const std::string& solver_name,
+                         const std::vector<DiagramAssembler::Node>& nodes) {
+  for (const auto& node : nodes) {
+    const Block& b = *node.block;
+    const std::string at = "/blocks/" + json_pointer_token(node.id);
+    const std::string needs = "needs a fixed-step solver (\"solver\": \"rk4\" or \"euler\" with a dt), "
+                              "not " + solver_name + ": ";
+    if (!b.fixed_step_only().empty()) fail(file, at, needs + b.fixed_step_only());
+    if (b.has_update() && !b.periodic_update())
+      fail(file, at,
+           needs + "its type (" + node.type +
+               ") updates at every major step, and a variable-step run has no grid of steps");
+  }
+}
+
 }  // namespace blockflow::assembly

@@ -328,6 +328,9 @@ class Runner {
       if (summary.status == RunStatus::kInterrupted) return false;
       r.status = "ok";
       r.steps = summary.steps;
+      r.rejected = summary.accuracy.rejected;
+      r.evaluations = summary.accuracy.evaluations;
+      r.error_estimate = summary.accuracy.error_estimate;
       for (const auto& [id, report] : summary.reports)
         for_each_metric(id, report, [&](const std::string& column, const json& v) {
           if (const auto at = metric_index_.find(column);
@@ -359,7 +362,7 @@ class Runner {
     if (s_.minimize) h.push_back(field(s_.minimize->key));
     for (const std::string& k : s_.seeds)
       h.push_back(field(k));
-    h.insert(h.end(), {"status", "steps"});
+    h.insert(h.end(), {"status", "steps", "rejected_steps", "evaluations", "error_estimate"});
     for (const std::string& m : s_.metric_columns)
       h.push_back(field(m));
     h.push_back("error");
@@ -374,7 +377,8 @@ class Runner {
     if (s_.minimize) f.push_back(value_field(r.over));
     for (std::size_t k = 0; k < s_.seeds.size(); ++k)
       f.push_back(std::to_string(seed({.point = r.point, .replicate = r.replicate}, k)));
-    f.insert(f.end(), {r.status, std::to_string(r.steps)});
+    f.insert(f.end(), {r.status, std::to_string(r.steps), std::to_string(r.rejected),
+                       std::to_string(r.evaluations), number(r.error_estimate)});
     for (const double m : r.metrics)
       f.push_back(number(m));
     f.push_back(field(r.error));
@@ -386,18 +390,22 @@ class Runner {
   std::optional<RunResult> parse_row(const std::string& line) const {
     const std::size_t metrics = s_.metric_columns.size();
     const std::vector<std::string> f = split_csv(line);
-    if (f.size() < metrics + 6) return std::nullopt;
+    if (f.size() < metrics + 9) return std::nullopt;
     RunResult r;
     char* end = nullptr;
     r.run = std::strtoull(f[0].c_str(), &end, 10);
     if (f[0].empty() || *end) return std::nullopt;
     r.point = std::strtoull(f[1].c_str(), nullptr, 10);
     r.replicate = std::strtoull(f[2].c_str(), nullptr, 10);
-    const std::size_t at = f.size() - metrics - 3;  // status, steps, metrics, error
+    // status, steps, rejected_steps, evaluations, error_estimate, metrics, error
+    const std::size_t at = f.size() - metrics - 6;
     r.status = f[at];
     r.steps = std::strtoll(f[at + 1].c_str(), nullptr, 10);
+    r.rejected = std::strtoll(f[at + 2].c_str(), nullptr, 10);
+    r.evaluations = std::strtoll(f[at + 3].c_str(), nullptr, 10);
+    r.error_estimate = f[at + 4].empty() ? kNaN : std::strtod(f[at + 4].c_str(), nullptr);
     for (std::size_t m = 0; m < metrics; ++m) {
-      const std::string& cell = f[at + 2 + m];
+      const std::string& cell = f[at + 5 + m];
       r.metrics.push_back(cell.empty() ? kNaN : std::strtod(cell.c_str(), nullptr));
     }
     r.error = f.back();
@@ -701,9 +709,18 @@ json result_json(const RunResult& r) {
                                        : json(std::isnan(m) ? "nan"
                                               : m > 0       ? "inf"
                                                             : "-inf"));
-  return {{"run", r.run},       {"point", r.point},   {"replicate", r.replicate},
-          {"over", r.over},     {"status", r.status}, {"steps", r.steps},
-          {"metrics", metrics}, {"error", r.error},   {"seconds", r.seconds}};
+  return {{"run", r.run},
+          {"point", r.point},
+          {"replicate", r.replicate},
+          {"over", r.over},
+          {"status", r.status},
+          {"steps", r.steps},
+          {"rejected_steps", r.rejected},
+          {"evaluations", r.evaluations},
+          {"error_estimate", std::isfinite(r.error_estimate) ? json(r.error_estimate) : json()},
+          {"metrics", metrics},
+          {"error", r.error},
+          {"seconds", r.seconds}};
 }
 
 RunResult result_from_json(const json& j) {
@@ -713,8 +730,12 @@ RunResult result_from_json(const json& j) {
               .over = j.at("over"),
               .status = j.at("status"),
               .steps = j.at("steps"),
+              .rejected = j.value("rejected_steps", std::int64_t{0}),
+              .evaluations = j.value("evaluations", std::int64_t{0}),
               .error = j.at("error"),
               .seconds = j.at("seconds")};
+  if (const auto e = j.find("error_estimate"); e != j.end() && e->is_number())
+    r.error_estimate = e->get<double>();
   for (const json& m : j.at("metrics"))
     r.metrics.push_back(m.is_number() ? m.get<double>()
                                       : std::strtod(m.get<std::string>().c_str(), nullptr));

@@ -8,8 +8,10 @@
 //
 //   outputs(t, x, u) -> y        at every major step and at every solver stage,
 //   derivatives(t, x, u) -> dx   at every solver stage (blocks with states only),
-//   update(t, x, u)              once at the end of each accepted step (discrete behaviour:
-//                                delay history, noise draws, sink recording).
+//   update(t, x, u)              discrete behaviour (noise draws, sink recording, a sampled
+//                                estimator's measurement): at every major step, or, for a block
+//                                that declares periodic work (declare_periodic_update), only at
+//                                its sample hits, whose clock the runtime keeps.
 //
 // Blocks never integrate their own states: the runtime owns one contiguous state vector for the
 // whole diagram. Public entry points are non-virtual and forward to protected do_* hooks.
@@ -18,6 +20,7 @@
 #include <algorithm>
 #include <array>
 #include <bit>
+#include <cmath>
 #include <complex>
 #include <cstddef>
 #include <cstdint>
@@ -95,8 +98,13 @@ class MemoryBudget {
 struct BuildInfo {
   double t_start = 0;
   double t_end = 0;
-  double dt = 0;                              ///< fixed major step, s
-  std::int64_t steps = 0;                     ///< number of major steps, (t_end - t_start) / dt
+  /// The fixed major step, s; under a variable-step solver the first step tried, which also
+  /// sizes the histories of the delays (4 samples per dt of their span).
+  double dt = 0;
+  std::int64_t steps = 0;  ///< number of major steps, (t_end - t_start) / dt (fixed step only)
+  /// The solver takes steps of its own choosing (rk45, bdf): there is no grid of dt, and a
+  /// block reads its inputs' past by time (InputHistory::interpolate_time).
+  bool variable_step = false;
   std::filesystem::path output_dir = ".";     ///< where sinks write
   std::filesystem::path input_dir = ".";      ///< where sources read (the graph file's folder)
   std::size_t max_buffer_bytes = 1ull << 30;  ///< the limit of `budget`, for messages
@@ -117,6 +125,26 @@ struct BuildInfo {
   void charge_buffer(double bytes) const {
     if (budget) budget->charge(bytes);
   }
+};
+
+/// A block's periodic discrete work, kept by the runtime's clock (Drake's periodic discrete
+/// update events, Simulink's sample times): update() runs at t_start + offset + j period, j = 0,
+/// 1, ..., and at no other time. A fixed-step run needs period and offset to be whole multiples
+/// of dt (the build refuses them otherwise, naming the block and `param`); a variable-step run
+/// ends a step at every hit.
+struct PeriodicUpdate {
+  double period = 0;  ///< s, > 0
+  double offset = 0;  ///< s, >= 0: the first hit's time after t_start
+  /// At a hit, update() runs just before the block's outputs at that time, which then see its
+  /// result (a sampled estimator measuring its input at the sample: its inputs must be direct
+  /// feedthrough); otherwise after every output at that time (a sink's row, a noise draw for
+  /// the coming period).
+  bool before_outputs = false;
+  /// The update only reads the diagram (a sink's row, a metric's sample) and changes nothing
+  /// that outputs or derivatives see: a variable-step run makes it between its steps, at the
+  /// state the solver's dense output gives there, instead of ending a step at every hit.
+  bool samples_only = false;
+  std::string param = "period";  ///< the parameter that sets the period, for messages
 };
 
 class Block;
@@ -258,7 +286,21 @@ class Block {
   /// Number of continuous states; valid after configure().
   std::size_t num_states() const { return num_states_; }
   /// True when update() does something (the runtime skips the call otherwise).
-  bool has_update() const { return has_update_; }
+  bool has_update() const { return has_update_ || periodic_.has_value(); }
+  /// The block's periodic work (declare_periodic_update), or nullopt: update() at every major
+  /// step when has_update(). Valid after configure().
+  const std::optional<PeriodicUpdate>& periodic_update() const { return periodic_; }
+  /// The longest step a variable-step solver may take for this block (a delay: its shortest
+  /// delay, so that a stage never reads a past not yet computed); infinity when any.
+  double max_step() const { return max_step_; }
+  /// Why the block needs a fixed-step solver ("" when it does not): the build refuses a
+  /// variable-step run with it, quoting this.
+  const std::string& fixed_step_only() const { return fixed_step_only_; }
+  /// The size that state i is measured against (error control, the accuracy estimate): 1
+  /// unless the block declared another (declare_state_scales).
+  double state_scale(std::size_t i) const {
+    return i < state_scales_.size() ? state_scales_[i] : 1.0;
+  }
   /// An input that the runtime records for the block (record_input()).
   struct RecordedInput {
     std::size_t port;
@@ -348,6 +390,18 @@ class Block {
     output_states_[port] = first;
   }
   void declare_update() { has_update_ = true; }
+  /// From configure(): update() runs only at the hits of `p` (PeriodicUpdate), whose clock the
+  /// runtime keeps; the block keeps no sample clock, counts no steps and checks no multiple of
+  /// dt itself.
+  void declare_periodic_update(PeriodicUpdate p) { periodic_ = std::move(p); }
+  /// From configure(): a variable-step solver takes steps of at most `h` s.
+  void declare_max_step(double h) { max_step_ = std::min(max_step_, h); }
+  /// From configure(): the block needs a fixed step, and `why` says so to the user ("`every`
+  /// counts steps: give `period` in seconds").
+  void require_fixed_step(std::string why) { fixed_step_only_ = std::move(why); }
+  /// From configure(): state i is of the size scales[i] (the high-gain differentiator's x_i
+  /// grows like R^(i-1)), so that one rtol and atol mean the same for every state.
+  void declare_state_scales(std::vector<double> scales) { state_scales_ = std::move(scales); }
   /// From configure(), once `history` is sized: the runtime keeps input `port` in `history`,
   /// emptied at the start of each run and given the input's value at every major step (after
   /// the updates), and outputs() read it (InputHistory::interpolate). The block needs no
@@ -396,6 +450,10 @@ class Block {
   std::size_t num_states_ = 0;
   std::vector<RecordedInput> recorded_;
   bool has_update_ = false;
+  std::optional<PeriodicUpdate> periodic_;
+  double max_step_ = HUGE_VAL;
+  std::string fixed_step_only_;
+  std::vector<double> state_scales_;
 };
 
 inline CallFunction Block::do_call_function(bool derivatives, bool batch) const {

@@ -22,10 +22,18 @@
 
 #include "blockflow/block.hpp"
 #include "blockflow/registry.hpp"
+#include "blockflow/solver.hpp"
 
 namespace blockflow {
 
 inline constexpr const char* kGraphFormat = "blockflow-graph/1";
+
+/// The keys a graph's "simulation" object may hold (docs/graph-format.md).
+inline const std::vector<std::string>& simulation_keys() {
+  static const std::vector<std::string> keys = {"t_start", "t_end", "dt",      "solver",
+                                                "rtol",    "atol",  "max_step"};
+  return keys;
+}
 
 /// A parsed graph document and the file it came from (for error messages).
 struct GraphSpec {
@@ -75,18 +83,36 @@ struct RunOptions {
   /// Called about every `progress_every` major steps with (t, fraction done).
   std::function<void(double, double)> progress;
   std::int64_t progress_every = 0;
+  /// Fixed step: estimate the run's error by step doubling (RunSummary::accuracy), some 200
+  /// steps of a run taken again as two halves: at most 3% more evaluations, 0.25% on a run of
+  /// 160 000 steps. Off, the
+  /// run makes exactly the calls of its evaluation plan (the tests of the plan count them).
+  bool estimate_error = true;
 };
 
 struct RunSummary {
   RunStatus status = RunStatus::kCompleted;
-  std::int64_t steps = 0;  ///< major steps taken
+  std::int64_t steps = 0;  ///< major steps taken (accepted solver steps)
   double t_final = 0;
   double wall_seconds = 0;
   std::vector<std::filesystem::path> output_files;
   /// (block id, Block::summary()) of every block that reports one, in the graph's order (that
   /// in which its "blocks" object is written, GraphSpec::block_order).
   std::vector<std::pair<std::string, json>> reports;
+  /// What the solver did and how accurate it says the run is.
+  SolverReport accuracy;
+  /// One line when the accuracy estimate of a fixed-step run is over kAccuracyWarning (naming
+  /// the block, the state and a step or solver that would do); empty otherwise.
+  std::string accuracy_warning;
 };
+
+/// The report as JSON: {"solver", "variable_step", "steps", "rejected_steps", "evaluations",
+/// "jacobians", "error_estimate", "error_kind", "worst_block", "worst_state", and "rtol",
+/// "atol" (variable step) or "suggested_dt" (a fixed step over the warning threshold)}.
+json accuracy_json(const SolverReport& r);
+/// One line for people: "rk45 (rtol 1e-08, atol 1e-10): 812 steps, 9 rejected, 5748
+/// evaluations; achieved 0.41 of the tolerance (worst: block 'diff' state 3)".
+std::string accuracy_line(const SolverReport& r);
 
 /// One entry of the graph's optional top-level "plots" array, as checked by the builder: a figure
 /// to render from a sink's CSV file after a completed run (by the CLI; the library draws nothing).
@@ -110,6 +136,9 @@ struct ConnectionInfo {
 class Solver;
 class BlockArena;
 class EvaluationPlan;
+class Timetable;
+class StageSystem;
+class VariableStepSolver;
 
 class Diagram {
  public:
@@ -125,7 +154,8 @@ class Diagram {
   RunSummary run(const RunOptions& options = {});
 
   const BuildInfo& info() const { return info_; }
-  const std::string& solver_name() const { return solver_name_; }
+  const std::string& solver_name() const { return settings_.name; }
+  const SolverSettings& solver_settings() const { return settings_; }
   /// Block ids in evaluation order.
   std::vector<std::string> schedule() const;
   std::size_t num_blocks() const { return nodes_.size(); }
@@ -158,8 +188,23 @@ class Diagram {
   Diagram();
 
   std::size_t index_of(const std::string& id) const;
-  /// Derives the evaluation plan from the nodes (the end of the build).
-  void plan();
+  /// Derives the evaluation plan and the clock of the periodic updates from the nodes (the
+  /// end of the build). @throws GraphError naming a block whose sample times a fixed-step run
+  /// cannot hit.
+  void plan(const std::string& file);
+  /// The steps of a fixed-step or a variable-step run, from the major step at t_start on;
+  /// `k` counts the steps taken, `t` is the time reached.
+  void run_fixed(const RunOptions& options, RunSummary& summary, std::int64_t& k, double& t,
+                 double& failing_t);
+  void run_variable(const RunOptions& options, RunSummary& summary, std::int64_t& k, double& t,
+                    double& failing_t);
+  /// Fixed step: the step from t just taken (from check_.before) again as two half steps, into
+  /// the estimate of the local errors.
+  void check_step(StageSystem& system, double t, double h);
+  /// The block and index in it of state i of the diagram.
+  std::pair<const Node*, std::size_t> state_owner(std::size_t i) const;
+  /// Fills summary.accuracy (and the warning) from the solver's counts and estimates.
+  void report_accuracy(RunSummary& summary) const;
   /// Throws RunError naming the first non-finite state or output (the slow path, out of line).
   [[noreturn, gnu::cold, gnu::noinline]] void report_non_finite(double t) const;
 
@@ -167,8 +212,17 @@ class Diagram {
   MemoryBudget budget_{0};  // the run's buffers, charged by the build; info_.budget points here
   std::vector<ConnectionInfo> connections_;  // described by the builder; never read by run()
   std::vector<PlotSpec> plots_;
-  std::string solver_name_;
-  std::unique_ptr<Solver> solver_;
+  SolverSettings settings_;
+  std::unique_ptr<Solver> solver_;                  // fixed step
+  std::unique_ptr<VariableStepSolver> variable_;    // variable step
+  std::unique_ptr<Timetable> timetable_;            // the periodic updates' clock
+  double max_step_ = HUGE_VAL;  // the settings' and the blocks' (Block::max_step) least
+  /// Fixed step: the step-doubling estimate of the local errors (diagram.cpp), per state.
+  struct ErrorCheck {
+    std::int64_t every = 0;  // steps between checks
+    std::vector<double> before, half, local, scale, memory;  // memory: per state, s
+    std::int64_t checks = 0;
+  } check_;
   std::unique_ptr<BlockArena> arena_;                        // the blocks' storage; outlives nodes_
   std::vector<Node> nodes_;                                  // in evaluation order
   std::vector<double> signals_;                              // every output port, contiguous

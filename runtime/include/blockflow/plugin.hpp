@@ -56,8 +56,10 @@ namespace blockflow {
 // virtual functions), Registry::refused_types, blockflow_plugin_build; 12: ports declared once
 // (Block::adopt_ports, set_output_width), Block::record_input and InputHistory in place of
 // update_keeps_outputs (Block's layout); 13: RunError's block and time, BuildInfo::in_memory,
-// Registry::untrusted_plugins (their layouts)
-inline constexpr int kPluginAbiVersion = 13;
+// Registry::untrusted_plugins (their layouts); 14: sample times, step limits and state scales
+// owned by the runtime (Block::declare_periodic_update and the rest: Block's and BuildInfo's
+// layouts), InputHistory by time
+inline constexpr int kPluginAbiVersion = 14;
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();

@@ -4,7 +4,9 @@
 // here without changing a block.
 #pragma once
 
+#include <cmath>
 #include <complex>
+#include <cstdint>
 #include <memory>
 #include <optional>
 #include <string>
@@ -35,8 +37,46 @@ class Solver {
   }
 };
 
-/// "euler" or "rk4". @throws Error for an unknown name.
+/// A fixed-step solver, "euler" or "rk4". @throws Error for another name.
 std::unique_ptr<Solver> make_solver(const std::string& name);
+/// Every solver a graph may name: the fixed-step ones and the variable-step ones.
 std::vector<std::string> solver_names();
+/// Whether `name` is a variable-step solver ("rk45", "bdf").
+bool is_variable_step(const std::string& name);
+
+/// The graph's "simulation" choice of solver and its tolerances.
+struct SolverSettings {
+  std::string name = "rk4";
+  double rtol = 1e-6;  ///< variable step: relative tolerance of every state
+  double atol = 1e-9;  ///< ... absolute tolerance, in units of each state's scale
+  double max_step = HUGE_VAL;  ///< variable step: the longest step, s
+};
+
+/// What the run's solver did and how accurate it says the run is (RunSummary::accuracy).
+///
+/// Error-controlled solvers (rk45, bdf) report the achieved tolerance: the largest weighted
+/// error norm of an accepted step (1 = exactly the tolerance; each state weighed by
+/// atol scale + rtol |x|). Fixed-step solvers report an estimate of the global error of each
+/// state relative to its scale, from step doubling (docs/graph-format.md, "Choosing a solver").
+struct SolverReport {
+  std::string solver;
+  bool variable_step = false;
+  std::int64_t steps = 0;        ///< accepted steps
+  std::int64_t rejected = 0;     ///< steps tried and refused by the error control
+  std::int64_t evaluations = 0;  ///< derivative evaluations of the whole diagram
+  std::int64_t jacobians = 0;    ///< Jacobian evaluations (bdf)
+  double rtol = 0, atol = 0;     ///< variable step: as asked
+  /// Variable step: the largest error norm of an accepted step (<= 1 within tolerance). Fixed
+  /// step: the largest estimated global error of a state relative to its scale.
+  double error_estimate = 0;
+  std::string worst_block;    ///< the block of the state of error_estimate ("" when none)
+  std::size_t worst_state = 0;  ///< ... and the state's index in its block
+  /// Fixed step: a step that would bring the worst estimate under the warning threshold, when
+  /// it is over (0 otherwise).
+  double suggested_dt = 0;
+};
+
+/// Fixed-step runs whose estimated error (SolverReport::error_estimate) passes this warn.
+inline constexpr double kAccuracyWarning = 1e-3;
 
 }  // namespace blockflow

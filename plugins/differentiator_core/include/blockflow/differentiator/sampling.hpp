@@ -1,6 +1,8 @@
-// The sample clock of the discrete estimators (savitzky_golay, kalman, levant "discrete"): a
-// `period` parameter (0: every major step), a whole multiple of the diagram's dt, and the
-// samples t_j = t_start + j period that the estimator takes as the run goes.
+// The sample times of the discrete estimators (savitzky_golay, kalman, levant "discrete"): a
+// `period` parameter (0: every major step of a fixed-step run). The runtime keeps the clock
+// (Block::declare_periodic_update) and calls the estimator's update() at each sample
+// t_j = t_start + j period, before its outputs there; SampleClock only counts the samples the
+// estimator has taken, for the time since the last one.
 #pragma once
 
 #include <cmath>
@@ -18,45 +20,43 @@ inline constexpr int kMaxEstimates = 8;
 
 /// The parameter's declaration, for the registration.
 inline ParamSpec period_param() {
-  return {"period", 0.0, "sample period, s, a whole multiple of dt (0: every dt)"};
+  return {"period", 0.0,
+          "sample period, s (0: every major step, under a fixed-step solver); a fixed step "
+          "must divide it"};
 }
 
 class SampleClock {
  public:
-  /// The period from parameter "period" (`period`, already read) and the build's dt.
-  /// @throws GraphError at "period" when it is not a whole multiple of dt.
-  void configure(const Params& p, double period, const BuildInfo& b) {
+  /// The period from parameter `period` (0: the build's dt). Returns the periodic update for
+  /// the block to declare: its samples, before its outputs at each. Under a variable-step
+  /// solver a period of 0 has no steps to follow: `fixed_only` is then why not.
+  PeriodicUpdate configure(double period, const BuildInfo& b, std::string& fixed_only) {
     t0_ = b.t_start;
     h_ = period > 0 ? period : b.dt;
-    const double ratio = h_ / b.dt;
-    if (!(std::abs(ratio - std::round(ratio)) <= 1e-9 * ratio) || ratio < 1 || ratio > 0x1p40)
-      p.fail("period", "must be a whole multiple of dt (" + Params::show(b.dt) + "), got " +
-                           Params::show(period));
-    stride_ = static_cast<std::size_t>(std::llround(ratio));
     next_ = 0;
+    fixed_only.clear();
+    if (period == 0 && b.variable_step)
+      fixed_only = "with period 0 it samples at every step: give `period`, the time between "
+                   "its samples in s";
+    return {.period = h_, .offset = 0, .before_outputs = true};
   }
   /// At the start of a run: no sample taken.
   void restart() { next_ = 0; }
 
   double period() const { return h_; }
-  /// Major steps per sample.
-  std::size_t stride() const { return stride_; }
   double time(std::int64_t j) const { return t0_ + static_cast<double>(j) * h_; }
-  /// The index of the last sample time at or before t (up to rounding).
-  std::int64_t last_at(double t) const {
-    return static_cast<std::int64_t>(std::floor((t - t0_) / h_ + 1e-9));
-  }
-  /// The next sample not taken yet, and whether t is its time (up to rounding).
+  /// The samples taken so far.
   std::int64_t next() const { return next_; }
-  bool due(double t) const { return t >= time(next_) - 1e-9 * h_; }
   /// The time from the last sample taken to t.
   double since_last(double t) const { return t - time(next_ - 1); }
-  /// The next sample is taken.
+  /// Whether t is the time of the last sample taken, up to the rounding of the two ways of
+  /// writing it (t_start + k dt and t_start + j period).
+  bool at_last(double t) const { return std::abs(since_last(t)) <= 1e-9 * h_; }
+  /// A sample is taken (the block's update at its time).
   void advance() { ++next_; }
 
  private:
   double t0_ = 0, h_ = 0;
-  std::size_t stride_ = 1;
   std::int64_t next_ = 0;
 };
 
