@@ -103,12 +103,12 @@ TEST(VariableStep, BdfSolvesAStiffChainWithFewEvaluations) {
   const double tau = 1e-4;
   const auto doc = [&](json simulation) {
     simulation["t_end"] = 2.0;
-    return graph(simulation,
-                 {{"src", {{"type", "sine"}, {"params", {{"omega", 1.0}}}}},
-                  {"lp", {{"type", "lowpass"}, {"params", {{"tau", tau}, {"order", 3}}}}},
-                  {"rec", {{"type", "memory_sink"},
-                           {"params", {{"inputs", {"y"}}, {"period", 0.1}}}}}},
-                 {{{"from", "src.y"}, {"to", "lp.u"}}, {{"from", "lp.y"}, {"to", "rec.y"}}});
+    return graph(
+        simulation,
+        {{"src", {{"type", "sine"}, {"params", {{"omega", 1.0}}}}},
+         {"lp", {{"type", "lowpass"}, {"params", {{"tau", tau}, {"order", 3}}}}},
+         {"rec", {{"type", "memory_sink"}, {"params", {{"inputs", {"y"}}, {"period", 0.1}}}}}},
+        {{{"from", "src.y"}, {"to", "lp.u"}}, {{"from", "lp.y"}, {"to", "rec.y"}}});
   };
   const std::complex<double> H = 1.0 / std::pow(std::complex<double>(1, tau), 3);
   auto check = [&](Diagram& d) {
@@ -166,17 +166,17 @@ TEST(VariableStep, NoiseHitsEndStepsAndMatchAFineFixedStep) {
 TEST(VariableStep, DelayedSineIsReadByTime) {
   // sin(t) through a transport delay of 0.5 under rk45: the history's samples are the steps'
   // ends, wherever they fall, read by cubic Lagrange on their own times.
-  json blocks = {{"src", {{"type", "sine"}, {"params", {{"omega", 1.0}}}}},
-                 {"del", {{"type", "transport_delay"}, {"params", {{"delay", 0.5}}}}},
-                 {"lp", {{"type", "lowpass"}, {"params", {{"tau", 0.5}}}}},
-                 {"rec", {{"type", "memory_sink"},
-                          {"params", {{"inputs", {"y", "f"}}, {"period", 0.25}}}}}};
-  auto d = build(graph({{"t_end", 10.0}, {"solver", "rk45"}, {"rtol", 1e-9}, {"atol", 1e-12}},
-                       blocks,
-                       {{{"from", "src.y"}, {"to", "del.u"}},
-                        {{"from", "del.y"}, {"to", "lp.u"}},
-                        {{"from", "del.y"}, {"to", "rec.y"}},
-                        {{"from", "lp.y"}, {"to", "rec.f"}}}));
+  json blocks = {
+      {"src", {{"type", "sine"}, {"params", {{"omega", 1.0}}}}},
+      {"del", {{"type", "transport_delay"}, {"params", {{"delay", 0.5}}}}},
+      {"lp", {{"type", "lowpass"}, {"params", {{"tau", 0.5}}}}},
+      {"rec", {{"type", "memory_sink"}, {"params", {{"inputs", {"y", "f"}}, {"period", 0.25}}}}}};
+  auto d =
+      build(graph({{"t_end", 10.0}, {"solver", "rk45"}, {"rtol", 1e-9}, {"atol", 1e-12}}, blocks,
+                  {{{"from", "src.y"}, {"to", "del.u"}},
+                   {{"from", "del.y"}, {"to", "lp.u"}},
+                   {{"from", "del.y"}, {"to", "rec.y"}},
+                   {{"from", "lp.y"}, {"to", "rec.f"}}}));
   d->run();
   const Recording& r = d->recording("rec");
   for (std::size_t i = 0; i < r.rows(); ++i) {
@@ -220,30 +220,29 @@ TEST(VariableStep, HistoryTooShortForItsStepsIsAnError) {
 }
 
 TEST(SampleTimes, FixedStepRefusesAPeriodOffTheGrid) {
-  const json doc = graph(
-      sim(1.0, 0.01),
-      {{"src", {{"type", "constant"}, {"params", {{"value", 0.0}}}}},
-       {"n", {{"type", "gaussian_noise"}, {"params", {{"period", 0.015}}}}},
-       {"rec", memory_sink({"y"})}},
-      {{{"from", "src.y"}, {"to", "n.u"}}, {{"from", "n.y"}, {"to", "rec.y"}}});
+  const json doc = graph(sim(1.0, 0.01),
+                         {{"src", {{"type", "constant"}, {"params", {{"value", 0.0}}}}},
+                          {"n", {{"type", "gaussian_noise"}, {"params", {{"period", 0.015}}}}},
+                          {"rec", memory_sink({"y"})}},
+                         {{{"from", "src.y"}, {"to", "n.u"}}, {{"from", "n.y"}, {"to", "rec.y"}}});
   expect_error(error_of(doc), "/blocks/n/params/period", "not a whole number of steps of dt");
 }
 
 TEST(SampleTimes, VariableStepRefusesWhatCountsSteps) {
-  const json blocks = {{"src", {{"type", "sine"}}},
-                       {"rec", {{"type", "memory_sink"},
-                                {"params", {{"inputs", {"y"}}, {"every", 10}}}}}};
+  const json blocks = {
+      {"src", {{"type", "sine"}}},
+      {"rec", {{"type", "memory_sink"}, {"params", {{"inputs", {"y"}}, {"every", 10}}}}}};
   const json conns = {{{"from", "src.y"}, {"to", "rec.y"}}};
   const json rk45 = {{"t_end", 1.0}, {"dt", 0.001}, {"solver", "rk45"}};
   expect_error(error_of(graph(rk45, blocks, conns)), "/blocks/rec", "(every x dt = 0.01 here)");
-  json noisy = {{"src", {{"type", "sine"}}},
-                {"n", {{"type", "gaussian_noise"}}},
-                {"rec", {{"type", "memory_sink"},
-                         {"params", {{"inputs", {"y"}}, {"period", 0.1}}}}}};
-  expect_error(error_of(graph(rk45, noisy,
-                              {{{"from", "src.y"}, {"to", "n.u"}},
-                               {{"from", "n.y"}, {"to", "rec.y"}}})),
-               "/blocks/n", "give `period`");
+  json noisy = {
+      {"src", {{"type", "sine"}}},
+      {"n", {{"type", "gaussian_noise"}}},
+      {"rec", {{"type", "memory_sink"}, {"params", {{"inputs", {"y"}}, {"period", 0.1}}}}}};
+  expect_error(
+      error_of(graph(rk45, noisy,
+                     {{{"from", "src.y"}, {"to", "n.u"}}, {{"from", "n.y"}, {"to", "rec.y"}}})),
+      "/blocks/n", "give `period`");
   json metric = {{"src", {{"type", "sine"}}}, {"m", {{"type", "metrics"}}}};
   expect_error(error_of(graph(rk45, metric,
                               {{{"from", "src.y"}, {"to", "m.estimate"}},
@@ -252,9 +251,9 @@ TEST(SampleTimes, VariableStepRefusesWhatCountsSteps) {
 }
 
 TEST(SampleTimes, SolverKeysAreChecked) {
-  const json blocks = {{"src", {{"type", "sine"}}},
-                       {"rec", {{"type", "memory_sink"},
-                                {"params", {{"inputs", {"y"}}, {"period", 0.1}}}}}};
+  const json blocks = {
+      {"src", {{"type", "sine"}}},
+      {"rec", {{"type", "memory_sink"}, {"params", {{"inputs", {"y"}}, {"period", 0.1}}}}}};
   const json conns = {{{"from", "src.y"}, {"to", "rec.y"}}};
   auto with = [&](json extra) {
     json s = {{"t_end", 1.0}, {"dt", 0.01}};
@@ -276,8 +275,9 @@ TEST(SampleTimes, KalmanMeasuresOncePerSample) {
   // The runtime calls the update at each sample, before the outputs there: one measurement a
   // sample, where the filter used to measure in both its outputs and its update.
   json blocks = {{"src", {{"type", "sine"}}},
-                 {"kf", {{"type", "kalman_differentiator"},
-                         {"params", {{"order", 3}, {"period", 0.01}, {"steady_state", true}}}}},
+                 {"kf",
+                  {{"type", "kalman_differentiator"},
+                   {"params", {{"order", 3}, {"period", 0.01}, {"steady_state", true}}}}},
                  {"rec", memory_sink({"x"})}};
   auto d = build(graph(sim(1.0, 0.001), blocks,
                        {{{"from", "src.y"}, {"to", "kf.u"}}, {{"from", "kf.x"}, {"to", "rec.x"}}}),

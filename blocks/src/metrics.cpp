@@ -124,8 +124,9 @@ class Metrics : public Block {
     if (period_ > 0) {
       declare_periodic_update({.period = period_, .offset = 0, .samples_only = true});
     } else if (c.build->variable_step) {
-      require_fixed_step("without `period` it samples at every major step: give `period`, the "
-                         "time between its samples in s");
+      require_fixed_step(
+          "without `period` it samples at every major step: give `period`, the "
+          "time between its samples in s");
     }
     h_sample_ = period_ > 0 ? period_ : c.build->dt;
     // 1e-9 of a sample period, or a few of the doubles' spacing where the run's times are large.
@@ -181,8 +182,8 @@ class Metrics : public Block {
                                     Params::show(max_lag_));
       const double ratio = lag_step_ / h_sample_;
       if (std::abs(ratio - std::round(ratio)) > 1e-9 * ratio || ratio < 0.5)
-        params_.fail("lag_step", "must be a whole multiple of the sample period (" + Params::show(h_sample_) +
-                                     "), got " + Params::show(lag_step_));
+        params_.fail("lag_step", "must be a whole multiple of the sample period (" +
+                                     Params::show(h_sample_) + "), got " + Params::show(lag_step_));
       stride = static_cast<std::int64_t>(std::round(ratio));
     } else {  // about 50 shifts on each side
       stride = std::max<std::int64_t>(1, std::llround(max_lag_ / h_sample_ / 50));
@@ -190,8 +191,8 @@ class Metrics : public Block {
     const double k = std::floor(max_lag_ / (static_cast<double>(stride) * h_sample_) + 1e-9);
     if (k < 1)
       params_.fail("max_lag", "must be >= lag_step (" +
-                                  Params::show(static_cast<double>(stride) * h_sample_) + "), got " +
-                                  Params::show(max_lag_));
+                                  Params::show(static_cast<double>(stride) * h_sample_) +
+                                  "), got " + Params::show(max_lag_));
     const double span = k * static_cast<double>(stride) + 1;  // samples per ring
     const double bytes = 2 * static_cast<double>(std::bit_ceil(static_cast<std::uint64_t>(span))) *
                              (8.0 * static_cast<double>(w_) + 1) +
@@ -282,10 +283,10 @@ class Metrics : public Block {
   double tolerance_ = 0;      // of the window's ends
   double max_lag_ = 0, lag_step_ = 0;
   double lag_from_ = 0, lag_to_ = 0;  // the estimate's times used for the lag
-  std::size_t K_ = 0, stride_ = 1;  // shifts j in [-K, K], tau_j = j*h, h = stride*sample period
+  std::size_t K_ = 0, stride_ = 1;    // shifts j in [-K, K], tau_j = j*h, h = stride*sample period
   double h_ = 0;
-  double period_;         // the parameter: 0, every major step
-  double h_sample_ = 0;   // the time between samples: period, or dt
+  double period_;        // the parameter: 0, every major step
+  double h_sample_ = 0;  // the time between samples: period, or dt
   std::uint64_t ring_ = 0, step_ = 0;
   std::vector<double> est_ring_, ref_ring_;
   std::vector<SquareSum> lag_sum_;

@@ -74,8 +74,9 @@ class SampledNoise : public Block {
     if (period_ > 0) {
       declare_periodic_update({.period = period_, .offset = period_});
     } else if (c.build->variable_step) {
-      require_fixed_step("with period 0 it draws at every step: give `period`, the time each "
-                         "draw holds in s");
+      require_fixed_step(
+          "with period 0 it draws at every step: give `period`, the time each "
+          "draw holds in s");
     }
   }
   void do_initialize(double, Vec) override {
@@ -146,8 +147,8 @@ class UniformNoise : public SampledNoise {
 };
 
 const ParamSpec kSeedParam = {"seed", 1, "seed of the mt19937_64 stream (integer >= 0)"};
-const ParamSpec kPeriodParam = {"period", 0.0,
-                                "sample period of the draws, s (0: every step, under a fixed step only)"};
+const ParamSpec kPeriodParam = {
+    "period", 0.0, "sample period of the draws, s (0: every step, under a fixed step only)"};
 
 }  // namespace
 

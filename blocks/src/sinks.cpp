@@ -35,8 +35,9 @@ class RecordingSink : public Block {
         every_(p.has("every") ? p.integer("every", 1, std::int64_t{1} << 40) : 1),
         period_(p.non_negative("period")) {
     if (period_ > 0 && p.has("every"))
-      p.fail("period", "and `every` both say when to record: give one (period, in s, under any "
-                       "solver; every, in steps, under a fixed step)");
+      p.fail("period",
+             "and `every` both say when to record: give one (period, in s, under any "
+             "solver; every, in steps, under a fixed step)");
     const auto names = p.strings("inputs");
     if (names.empty()) p.fail("inputs", "must name at least one input port");
     for (std::size_t i = 0; i < names.size(); ++i) {
@@ -81,13 +82,14 @@ class RecordingSink : public Block {
     const BuildInfo& build = *c.build;
     if (period_ > 0) {  // rows at t_start + j period, on the runtime's clock
       declare_periodic_update({.period = period_, .offset = 0, .samples_only = true});
-      rows_expected_ = static_cast<std::size_t>(
-          std::min((build.t_end - build.t_start) / period_ + 1, 0x1p52));
+      rows_expected_ =
+          static_cast<std::size_t>(std::min((build.t_end - build.t_start) / period_ + 1, 0x1p52));
     } else if (build.variable_step) {
       require_fixed_step(
           params_.has("every")
               ? "`every` counts fixed steps: give `period`, the time between rows in s, instead "
-                "(every x dt = " + Params::show(static_cast<double>(every_) * build.dt) + " here)"
+                "(every x dt = " +
+                    Params::show(static_cast<double>(every_) * build.dt) + " here)"
               : "without `period` it records at every major step: give `period`, the time "
                 "between rows in s");
     } else {

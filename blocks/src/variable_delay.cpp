@@ -54,13 +54,13 @@ class VariableDelay : public Block {
     const ConstVec d = u[1];
     if (timed_) [[unlikely]] {
       if (!per_element_) {
-        history_.interpolate_time(t - std::clamp(d[0], 0.0, max_delay_), cubic_,
-                                  initial_.data(), out);
+        history_.interpolate_time(t - std::clamp(d[0], 0.0, max_delay_), cubic_, initial_.data(),
+                                  out);
         return;
       }
       for (std::size_t e = 0; e < w_; ++e)
-        history_.interpolate_time(t - std::clamp(d[e], 0.0, max_delay_), cubic_,
-                                  initial_.data(), out, e);
+        history_.interpolate_time(t - std::clamp(d[e], 0.0, max_delay_), cubic_, initial_.data(),
+                                  out, e);
       return;
     }
     if (!per_element_) {  // one delay: one stencil for the whole sample

@@ -155,7 +155,8 @@ class KalmanDifferentiator : public Block {
  protected:
   void do_configure(const Configuration& c) override {
     std::string fixed_only;
-    declare_periodic_update(clock_.configure(period_, *c.build, fixed_only));
+    declare_periodic_update(
+        clock_.configure(period_, *c.build, fixed_only, /*before_outputs=*/true));
     if (!fixed_only.empty()) require_fixed_step(fixed_only);
     const double h = clock_.period();
     const auto n = static_cast<Eigen::Index>(n_);

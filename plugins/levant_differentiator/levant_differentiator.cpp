@@ -83,7 +83,8 @@ class Levant : public Block {
   void do_configure(const Configuration& c) override {
     if (!discrete_) return;
     std::string fixed_only;
-    declare_periodic_update(clock_.configure(period_, *c.build, fixed_only));
+    declare_periodic_update(
+        clock_.configure(period_, *c.build, fixed_only, /*before_outputs=*/false));
     if (!fixed_only.empty()) require_fixed_step(fixed_only);
     const double tau = clock_.period();
     taylor_ = differentiator::taylor_coefficients(tau, n_);
@@ -110,11 +111,11 @@ class Levant : public Block {
       std::copy(x.begin(), x.end(), out);
       return;
     }
-    // At a sample's time the runtime has made its update just before: z(t_j), which the
-    // update at t_{j-1} computed (zeros at the first). Between samples, the Taylor prediction
-    // from the last one.
-    if (clock_.at_last(t)) {
-      std::copy(z_.begin(), z_.begin() + static_cast<std::ptrdiff_t>(n_), out);
+    // At a sample's time, before its update (the runtime makes it after the outputs): z(t_j),
+    // which the update at t_{j-1} computed (zeros before the first). Between samples, the
+    // Taylor prediction from the last one.
+    if (clock_.due(t)) {
+      std::copy(next_z_.begin(), next_z_.begin() + static_cast<std::ptrdiff_t>(n_), out);
       return;
     }
     differentiator::taylor_predict(clock_.since_last(t), z_.data(), out, n_);

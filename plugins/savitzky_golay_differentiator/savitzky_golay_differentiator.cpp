@@ -7,8 +7,9 @@
 // with the weights K computed once from the window's discrete orthonormal (Gram) polynomials
 // (differentiator/savitzky_golay.hpp), in O(window) memory beside K. The runtime's clock calls
 // the update at each sample, before the outputs there: it keeps the sample (the input itself,
-// direct feedthrough) and computes the estimates, which hold until the next sample. Exact for a polynomial of degree <= `degree` once the window is full; on white noise of
-// variance sigma^2 estimate r has variance sigma^2 sum_i K_ri^2.
+// direct feedthrough) and computes the estimates, which hold until the next sample. Exact for a
+// polynomial of degree <= `degree` once the window is full; on white noise of variance sigma^2
+// estimate r has variance sigma^2 sum_i K_ri^2.
 #include <bit>
 #include <cmath>
 #include <vector>
@@ -44,7 +45,7 @@ class SavitzkyGolay : public Block {
   void do_configure(const Configuration& c) override {
     const BuildInfo& b = *c.build;
     std::string fixed_only;
-    declare_periodic_update(clock_.configure(period_, b, fixed_only));
+    declare_periodic_update(clock_.configure(period_, b, fixed_only, /*before_outputs=*/true));
     if (!fixed_only.empty()) require_fixed_step(fixed_only);
     // The window's samples, the weights and the columns that computing them takes: charged to
     // the run's budget first.

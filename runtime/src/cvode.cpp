@@ -94,9 +94,9 @@ class CvodeBdf final : public VariableStepSolver {
       CVodeGetErrWeights(mem_, ewt_);
       double tcur = t;
       CVodeGetCurrentTime(mem_, &tcur);
-      throw StepFailure{tcur, worst(), message_.empty() ? "CVODE failed (flag " +
-                                                              std::to_string(flag) + ")"
-                                                        : message_};
+      throw StepFailure{
+          tcur, worst(),
+          message_.empty() ? "CVODE failed (flag " + std::to_string(flag) + ")" : message_};
     }
     if (flag == CV_TSTOP_RETURN) t_new = t_limit;  // exactly: the hit's own time
     std::copy(N_VGetArrayPointer(y_), N_VGetArrayPointer(y_) + n_, x.begin());
@@ -154,8 +154,7 @@ class CvodeBdf final : public VariableStepSolver {
     std::size_t w = 0;
     double largest = -1;
     for (std::size_t i = 0; i < n_; ++i) {
-      const double q =
-          std::abs(N_VGetArrayPointer(ele_)[i] * N_VGetArrayPointer(ewt_)[i]);
+      const double q = std::abs(N_VGetArrayPointer(ele_)[i] * N_VGetArrayPointer(ewt_)[i]);
       if (!(q <= largest)) largest = q, w = i;
     }
     return w;
@@ -177,7 +176,8 @@ class CvodeBdf final : public VariableStepSolver {
     self->message_ = std::string(function) + ": " + msg;
   }
   static void check(int flag, const char* what) {
-    if (flag < 0) throw Error(std::string("bdf: ") + what + " failed (flag " + std::to_string(flag) + ")");
+    if (flag < 0)
+      throw Error(std::string("bdf: ") + what + " failed (flag " + std::to_string(flag) + ")");
   }
 
   std::size_t n_;

@@ -59,6 +59,16 @@ void Diagram::plan(const std::string& file) {
   nodes.reserve(nodes_.size());
   for (const Node& n : nodes_)
     nodes.push_back({n.block.get(), n.in, n.out, n.x_offset, n.nx});
+  // An update before the outputs reads the inputs at its time: only a direct-feedthrough input
+  // is sure to be computed by then (the schedule orders by those alone).
+  for (const Node& n : nodes_)
+    if (const auto& p = n.block->periodic_update(); p && p->before_outputs)
+      for (const PortSpec& port : n.block->input_ports())
+        if (!port.feedthrough)
+          throw Error("block type '" + n.type + "' (" + n.origin +
+                      ") updates before its outputs, which reads its inputs at the sample, but "
+                      "input '" +
+                      port.name + "' is not direct feedthrough");
   plan_ = std::make_unique<EvaluationPlan>(nodes, signals_, x_);
   timetable_ = std::make_unique<Timetable>(*plan_, info_.t_start, info_.t_end);
   if (solver_) {  // fixed step: every hit a step of the grid
@@ -168,9 +178,8 @@ void Diagram::run_fixed(const RunOptions& options, RunSummary& summary, std::int
   std::fill(check.local.begin(), check.local.end(), 0.0);
   check.checks = 0;
   // The first check halfway to the second, or halfway through a run shorter than that.
-  std::int64_t next_check = x_.empty() || !options.estimate_error
-                                ? -1
-                                : std::min(check.every / 2, info.steps / 2);
+  std::int64_t next_check =
+      x_.empty() || !options.estimate_error ? -1 : std::min(check.every / 2, info.steps / 2);
   for (k = 0; k < info.steps; ++k) {
     const double t = info.t_start + static_cast<double>(k) * info.dt;
     const double t_next = info.t_start + static_cast<double>(k + 1) * info.dt;
@@ -242,14 +251,13 @@ void Diagram::run_variable(const RunOptions& options, RunSummary& summary, std::
       } catch (const StepFailure& f) {
         const auto [node, state] = state_owner(f.state);
         failing_t = f.t;
-        throw SolverFailure(settings_.name + " could not meet its tolerance (rtol " +
-                                Params::show(settings_.rtol) + ", atol " +
-                                Params::show(settings_.atol) + ") at t = " + Params::show(f.t) +
-                                ": " + f.what + "; the worst state is block '" + node->id +
-                                "' (" + node->type + ") state " + std::to_string(state) +
-                                ". Loosen rtol/atol, or try " +
-                                (settings_.name == "rk45" ? "bdf (a stiff diagram?)" : "rk45"),
-                            node->id, f.t);
+        throw SolverFailure(
+            settings_.name + " could not meet its tolerance (rtol " + Params::show(settings_.rtol) +
+                ", atol " + Params::show(settings_.atol) + ") at t = " + Params::show(f.t) + ": " +
+                f.what + "; the worst state is block '" + node->id + "' (" + node->type +
+                ") state " + std::to_string(state) + ". Loosen rtol/atol, or try " +
+                (settings_.name == "rk45" ? "bdf (a stiff diagram?)" : "rk45"),
+            node->id, f.t);
       }
     } else if (std::isfinite(max_step_)) {
       t_new = std::min(t_limit, t + max_step_);

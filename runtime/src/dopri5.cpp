@@ -47,8 +47,20 @@ constexpr int kMaxRejections = 60;
 class Dopri5 final : public VariableStepSolver {
  public:
   Dopri5(std::size_t n, const Options& o)
-      : n_(n), o_(o), x0_(n), x1_(n), xs_(n), e_(n), k1_(n), k2_(n), k3_(n), k4_(n), k5_(n),
-        k6_(n), k7_(n), k1_old_(n) {
+      : n_(n),
+        o_(o),
+        x0_(n),
+        x1_(n),
+        xs_(n),
+        e_(n),
+        k1_(n),
+        k2_(n),
+        k3_(n),
+        k4_(n),
+        k5_(n),
+        k6_(n),
+        k7_(n),
+        k1_old_(n) {
     if (o_.scales.size() != n) o_.scales.assign(n, 1.0);
   }
 
@@ -78,13 +90,14 @@ class Dopri5 final : public VariableStepSolver {
       const double t_new = lands ? t_limit : t + h;
       const double least = 16 * std::numeric_limits<double>::epsilon() * std::max(1.0, std::abs(t));
       if (!(h >= least) && !lands)
-        throw StepFailure{t, worst_state_,
-                          "the step fell to " + Params::show(h) +
-                              " s, below what the time's precision allows"};
+        throw StepFailure{
+            t, worst_state_,
+            "the step fell to " + Params::show(h) + " s, below what the time's precision allows"};
       if (refused > kMaxRejections)
         throw StepFailure{t, worst_state_,
-                          std::to_string(kMaxRejections) + " steps in a row were refused, the "
-                                                            "last of " +
+                          std::to_string(kMaxRejections) +
+                              " steps in a row were refused, the "
+                              "last of " +
                               Params::show(h) + " s"};
       double* s = xs_.data();
       const double *K1 = k1_.data(), *K2 = k2_.data(), *K3 = k3_.data(), *K4 = k4_.data(),

@@ -113,7 +113,8 @@ class Timetable {
     std::int64_t next_step = 0;          // ... on the grid
   };
   double time(const Event& e) const {
-    if (e.periods_before >= 0) return t0_ + (static_cast<double>(e.j) + e.periods_before) * e.period;
+    if (e.periods_before >= 0)
+      return t0_ + (static_cast<double>(e.j) + e.periods_before) * e.period;
     return t0_ + e.offset + static_cast<double>(e.j) * e.period;
   }
   double next_time(bool samples) const {

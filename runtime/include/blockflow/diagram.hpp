@@ -213,13 +213,13 @@ class Diagram {
   std::vector<ConnectionInfo> connections_;  // described by the builder; never read by run()
   std::vector<PlotSpec> plots_;
   SolverSettings settings_;
-  std::unique_ptr<Solver> solver_;                  // fixed step
-  std::unique_ptr<VariableStepSolver> variable_;    // variable step
-  std::unique_ptr<Timetable> timetable_;            // the periodic updates' clock
+  std::unique_ptr<Solver> solver_;                // fixed step
+  std::unique_ptr<VariableStepSolver> variable_;  // variable step
+  std::unique_ptr<Timetable> timetable_;          // the periodic updates' clock
   double max_step_ = HUGE_VAL;  // the settings' and the blocks' (Block::max_step) least
   /// Fixed step: the step-doubling estimate of the local errors (diagram.cpp), per state.
   struct ErrorCheck {
-    std::int64_t every = 0;  // steps between checks
+    std::int64_t every = 0;                                  // steps between checks
     std::vector<double> before, half, local, scale, memory;  // memory: per state, s
     std::int64_t checks = 0;
   } check_;

@@ -61,8 +61,7 @@ class InputHistory {
       // Kept after this push: samples count_ + 1 - capacity on; the oldest two of them must be
       // at or before t - span for the reads of the window (a cubic stencil around its start).
       const std::uint64_t capacity = mask_ + 1;
-      if (count_ + 1 > capacity &&
-          times_[(count_ + 2 - capacity) & mask_] > t - span_) [[unlikely]]
+      if (count_ + 1 > capacity && times_[(count_ + 2 - capacity) & mask_] > t - span_) [[unlikely]]
         throw std::length_error(
             "its input's history holds " + std::to_string(capacity) +
             " samples, fewer than the solver's steps over the span it reads: give "
@@ -226,9 +225,8 @@ class InputHistory {
       return {Stencil::kNotANumber, 0};
     }
     const std::int64_t last = n - 1;
-    const std::int64_t first = n > static_cast<std::int64_t>(mask_ + 1)
-                                   ? n - static_cast<std::int64_t>(mask_ + 1)
-                                   : 0;
+    const std::int64_t first =
+        n > static_cast<std::int64_t>(mask_ + 1) ? n - static_cast<std::int64_t>(mask_ + 1) : 0;
     // Before sample 0 (t_start), up to rounding of the times.
     const double t0 = time(first);
     if (first == 0 && t < t0 - 1e-12 * (std::abs(t0) + span_)) return {Stencil::kInitial, 0};
@@ -253,8 +251,7 @@ class InputHistory {
   void fill_time(Stencil at, double t, const double* initial, double* out, std::size_t first,
                  std::size_t last) const {
     if (at.kind == Stencil::kCubic) {
-      const double x0 = time(at.j), x1 = time(at.j + 1), x2 = time(at.j + 2),
-                   x3 = time(at.j + 3);
+      const double x0 = time(at.j), x1 = time(at.j + 1), x2 = time(at.j + 2), x3 = time(at.j + 3);
       const double a = t - x0, b = t - x1, c = t - x2, d = t - x3;
       const Weights w{b * c * d / ((x0 - x1) * (x0 - x2) * (x0 - x3)),
                       a * c * d / ((x1 - x0) * (x1 - x2) * (x1 - x3)),
@@ -297,7 +294,7 @@ class InputHistory {
   std::vector<double> data_;
   std::vector<double> times_;  // timed histories: each sample's time, at its slot
   double span_ = 0;
-  mutable std::uint64_t hint_ = 0;  // timed: the sample the last read found
+  mutable std::uint64_t hint_ = 0;    // timed: the sample the last read found
   mutable bool read_newest_ = false;  // see take_read_newest()
 };
 

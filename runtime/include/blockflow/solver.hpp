@@ -47,8 +47,8 @@ bool is_variable_step(const std::string& name);
 /// The graph's "simulation" choice of solver and its tolerances.
 struct SolverSettings {
   std::string name = "rk4";
-  double rtol = 1e-6;  ///< variable step: relative tolerance of every state
-  double atol = 1e-9;  ///< ... absolute tolerance, in units of each state's scale
+  double rtol = 1e-6;          ///< variable step: relative tolerance of every state
+  double atol = 1e-9;          ///< ... absolute tolerance, in units of each state's scale
   double max_step = HUGE_VAL;  ///< variable step: the longest step, s
 };
 
@@ -69,7 +69,7 @@ struct SolverReport {
   /// Variable step: the largest error norm of an accepted step (<= 1 within tolerance). Fixed
   /// step: the largest estimated global error of a state relative to its scale.
   double error_estimate = 0;
-  std::string worst_block;    ///< the block of the state of error_estimate ("" when none)
+  std::string worst_block;      ///< the block of the state of error_estimate ("" when none)
   std::size_t worst_state = 0;  ///< ... and the state's index in its block
   /// Fixed step: a step that would bring the worst estimate under the warning threshold, when
   /// it is over (0 otherwise).

@@ -183,15 +183,15 @@ inline constexpr double kRunNaN = std::numeric_limits<double>::quiet_NaN();
 struct RunResult {
   std::size_t run = 0;
   std::size_t point = 0, replicate = 0;
-  json over;                    ///< with minimize: the value of the key minimised over
-  std::string status;           ///< "ok", "failed" or "diverged"
-  std::int64_t steps = 0;       ///< major steps taken
-  std::int64_t rejected = 0;    ///< steps the error control refused (variable step)
-  std::int64_t evaluations = 0; ///< derivative evaluations of the diagram
-  double error_estimate = kRunNaN; ///< SolverReport::error_estimate; NaN for a failed run
-  std::vector<double> metrics;  ///< one per StudySpec::metric_columns; NaN where none
-  std::string error;            ///< why, when not ok
-  double seconds = 0;           ///< build and run, wall clock (study.json only)
+  json over;                        ///< with minimize: the value of the key minimised over
+  std::string status;               ///< "ok", "failed" or "diverged"
+  std::int64_t steps = 0;           ///< major steps taken
+  std::int64_t rejected = 0;        ///< steps the error control refused (variable step)
+  std::int64_t evaluations = 0;     ///< derivative evaluations of the diagram
+  double error_estimate = kRunNaN;  ///< SolverReport::error_estimate; NaN for a failed run
+  std::vector<double> metrics;      ///< one per StudySpec::metric_columns; NaN where none
+  std::string error;                ///< why, when not ok
+  double seconds = 0;               ///< build and run, wall clock (study.json only)
 };
 
 /// The statistics of one metric at one point, over its replicates' finite values.
