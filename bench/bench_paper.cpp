@@ -114,7 +114,7 @@ class PaperSystem final : public OdeSystem {
   void major(double t, const State& x) {
     src_.outputs(t, {}, {}, Outputs(&src_out_, 1));
     stage(t, x);
-    delay_.recorded_inputs()[0].history->push(t, src_in_);  // as the runtime records the input
+    delay_.recorded_inputs()[0].history->push(src_in_);  // as the runtime records the input
   }
 
  private:

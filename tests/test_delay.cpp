@@ -222,7 +222,7 @@ TEST(Delay, ANewSampleChangesTheOutputsExactlyWhenTheHistoryNotesIt) {
             for (std::size_t e = 0; e < w; ++e)
               u[e] = std::sin(3 * t + static_cast<double>(e)) + 2;  // never 0: a new sample shows
             const bool note = history.take_read_newest();
-            history.push(t, u);
+            history.push(u);
             del.outputs(t, {}, Inputs(in, 1), Outputs(out, 1));
             history.take_read_newest();  // this read is not the runtime's
             noted += note;

@@ -8,7 +8,6 @@
 
 #include "support.hpp"
 
-#include "blockflow/input_history.hpp"
 #include "blockflow/solver.hpp"
 
 namespace blockflow::test {
@@ -164,8 +163,8 @@ TEST(VariableStep, NoiseHitsEndStepsAndMatchAFineFixedStep) {
 }
 
 TEST(VariableStep, DelayedSineIsReadByTime) {
-  // sin(t) through a transport delay of 0.5 under rk45: the history's samples are the steps'
-  // ends, wherever they fall, read by cubic Lagrange on their own times.
+  // sin(t) through a transport delay of 0.5 under rk45: the history is sampled every dt from
+  // the solver's dense output, whatever steps it takes (long ones before the input arrives).
   json blocks = {
       {"src", {{"type", "sine"}, {"params", {{"omega", 1.0}}}}},
       {"del", {{"type", "transport_delay"}, {"params", {{"delay", 0.5}}}}},
@@ -183,40 +182,6 @@ TEST(VariableStep, DelayedSineIsReadByTime) {
     const double t = r.at(i, 0);
     EXPECT_NEAR(r.at(i, 1), t < 0.5 ? 0.0 : std::sin(t - 0.5), 1e-6) << t;
   }
-}
-
-TEST(VariableStep, HistoryByTimeIsExactOnCubics) {
-  // Lagrange on 4 samples at unequal times reproduces a cubic exactly, between and at samples.
-  InputHistory h;
-  h.assign(64, 1, 10.0);
-  auto p = [](double t) { return 1 - 2 * t + 0.5 * t * t - 0.25 * t * t * t; };
-  double t = 0;
-  for (int k = 0; k < 40; ++k) {
-    const double u = p(t);
-    h.push(t, std::span<const double>(&u, 1));
-    t += 0.01 + 0.02 * ((k * 7) % 5);  // steps of 0.01 to 0.09, in no order
-  }
-  const double initial = -7;
-  for (double q = 0.05; q < t - 0.2; q += 0.0371) {
-    double out = 0;
-    h.interpolate_time(q, true, &initial, &out);
-    EXPECT_NEAR(out, p(q), 1e-12) << q;
-  }
-  double out = 0;
-  h.interpolate_time(-0.1, true, &initial, &out);
-  EXPECT_EQ(out, initial);
-}
-
-TEST(VariableStep, HistoryTooShortForItsStepsIsAnError) {
-  InputHistory h;
-  h.assign(8, 1, 1.0);  // 8 samples for a span of 1 s: steps of 0.01 overflow it
-  const double u = 0;
-  EXPECT_THROW(
-      {
-        for (int k = 0; k < 20; ++k)
-          h.push(0.01 * k, std::span<const double>(&u, 1));
-      },
-      std::length_error);
 }
 
 TEST(SampleTimes, FixedStepRefusesAPeriodOffTheGrid) {

@@ -1,5 +1,8 @@
 // transport_delay: y(t) = u(t - delay), from the input at the major steps, which the runtime
 // records (InputHistory), interpolated (linear or 4-point Lagrange cubic) at any stage time.
+// Under a variable-step solver the input is sampled every dt instead (a periodic update on the
+// runtime's clock, served from the solver's dense output between steps): the history is the same
+// grid of dt, however long the solver's steps.
 #include <cmath>
 
 #include "blockflow/block.hpp"
@@ -23,15 +26,22 @@ class TransportDelay : public Block {
     w_ = static_cast<std::size_t>(c.output_widths[0]);
     initial_ = fit_width(params_, "initial", initial_, w_);
     t0_ = b.t_start;
+    inv_dt_ = 1.0 / b.dt;
     if (b.variable_step) {
-      // Samples at the solver's steps, read by time; a stage inside a step reads no later than
-      // its start when steps are at most the delay.
-      timed_ = true;
-      declare_max_step(delay_);
-      history_.assign(history_capacity(params_, "delay", 4 * std::ceil(delay_ / b.dt) + 8,
-                                       4 * delay_ / b.dt, w_, b),
-                      w_, delay_);
-      record_input(0, history_);
+      // The input is sampled every dt, on the runtime's clock (from the solver's dense output
+      // between its steps), so the history is the same grid of dt as under a fixed step,
+      // whatever steps the solver takes. A step of at most delay - 2 dt keeps every stage's
+      // read behind the two newest samples: a new sample changes no read.
+      if (delay_ < 3 * b.dt * (1 - 1e-9))
+        params_.fail("delay", "must be >= 3 dt (" + Params::show(3 * b.dt) +
+                                  ") under a variable-step solver, whose dt is the resolution of "
+                                  "the delay's history; got " +
+                                  Params::show(delay_) + ": take a smaller simulation.dt");
+      declare_periodic_update({.period = b.dt, .samples_only = true, .param = ""});
+      declare_max_step(delay_ - 2 * b.dt);
+      history_.assign(history_capacity(params_, "delay", std::ceil(delay_ * inv_dt_) + 4,
+                                       delay_ * inv_dt_, w_, b),
+                      w_);
       return;
     }
     // A stage inside step [t_k, t_k+1] needs u(t - delay) with t up to t_k+1; only the samples up
@@ -40,7 +50,6 @@ class TransportDelay : public Block {
       params_.fail("delay", "must be >= dt (" + Params::show(b.dt) + "), got " +
                                 Params::show(delay_) +
                                 ": a shorter delay needs input values not yet computed");
-    inv_dt_ = 1.0 / b.dt;
     // Samples needed: the delay span plus the interpolation stencil.
     history_.assign(history_capacity(params_, "delay", std::ceil(delay_ * inv_dt_) + 4,
                                      delay_ * inv_dt_, w_, b),
@@ -48,11 +57,10 @@ class TransportDelay : public Block {
     record_input(0, history_);
   }
 
+  /// Variable step: the sample of the input at t_start + j dt.
+  void do_update(double, ConstVec, Inputs u) override { history_.push(u[0]); }
+
   void do_outputs(double t, ConstVec, Inputs, Outputs y) override {
-    if (timed_) [[unlikely]] {
-      history_.interpolate_time(t - delay_, cubic_, initial_.data(), y[0].data());
-      return;
-    }
     // Position in samples since t_start.
     history_.interpolate((t - delay_ - t0_) * inv_dt_, cubic_, initial_.data(), y[0].data());
   }
@@ -64,22 +72,22 @@ class TransportDelay : public Block {
   std::vector<double> initial_;
   std::size_t w_ = 0;
   double t0_ = 0, inv_dt_ = 0;
-  bool timed_ = false;    // a variable-step run: the history is read by time
   InputHistory history_;  // the input at the major steps, width w_
 };
 
 }  // namespace
 
 void register_delay(Registry& r) {
-  r.add({.name = "transport_delay",
-         .doc = "Transport delay: y(t) = u(t - delay), interpolated; `initial` until t_start + "
-                "delay.",
-         .params = {{"delay", nullptr, "the delay, s (> 0; >= dt under a fixed step)"},
-                    {"interpolation", "cubic", "\"cubic\" (4-point Lagrange) or \"linear\""},
-                    {"initial", 0.0, "output before t_start + delay: a number or one per element"}},
-         .inputs = {{"u", "inherited", "input (not direct feedthrough: breaks loops)", false}},
-         .outputs = {{"y", "as u", "the delayed input"}},
-         .factory = [](const Params& p) { return make_block<TransportDelay>(p); }});
+  r.add(
+      {.name = "transport_delay",
+       .doc = "Transport delay: y(t) = u(t - delay), interpolated; `initial` until t_start + "
+              "delay.",
+       .params = {{"delay", nullptr, "the delay, s (>= dt; >= 3 dt under a variable-step solver)"},
+                  {"interpolation", "cubic", "\"cubic\" (4-point Lagrange) or \"linear\""},
+                  {"initial", 0.0, "output before t_start + delay: a number or one per element"}},
+       .inputs = {{"u", "inherited", "input (not direct feedthrough: breaks loops)", false}},
+       .outputs = {{"y", "as u", "the delayed input"}},
+       .factory = [](const Params& p) { return make_block<TransportDelay>(p); }});
 }
 
 }  // namespace blockflow::builtin

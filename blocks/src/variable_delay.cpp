@@ -36,14 +36,16 @@ class VariableDelay : public Block {
     initial_ = fit_width(params_, "initial", initial_, w_);
     t0_ = b.t_start;
     inv_dt_ = 1.0 / b.dt;
-    // Samples needed: the largest delay span plus the interpolation stencil (a variable-step
-    // run's: 4 per dt of it, read by time). Checked before anything is allocated.
-    timed_ = b.variable_step;
-    const double per_dt = timed_ ? 4 : 1;
-    const double need = per_dt * std::ceil(max_delay_ * inv_dt_) + 4 * per_dt;
-    history_.assign(
-        history_capacity(params_, "max_delay", need, per_dt * max_delay_ * inv_dt_, w_, b), w_,
-        timed_ ? max_delay_ : 0);
+    // Samples needed: the largest delay span plus the interpolation stencil. Checked before
+    // anything is allocated.
+    const double need = std::ceil(max_delay_ * inv_dt_) + 4;
+    history_.assign(history_capacity(params_, "max_delay", need, max_delay_ * inv_dt_, w_, b), w_);
+    if (b.variable_step) {
+      // The input sampled every dt on the runtime's clock, a step ending at each sample: a
+      // delay shorter than a step reads the newest sample, which the next one changes.
+      declare_periodic_update({.period = b.dt, .param = ""});
+      return;
+    }
     record_input(0, history_);
   }
 
@@ -52,17 +54,6 @@ class VariableDelay : public Block {
   void do_outputs(double t, ConstVec, Inputs u, Outputs y) override {
     double* out = y[0].data();
     const ConstVec d = u[1];
-    if (timed_) [[unlikely]] {
-      if (!per_element_) {
-        history_.interpolate_time(t - std::clamp(d[0], 0.0, max_delay_), cubic_, initial_.data(),
-                                  out);
-        return;
-      }
-      for (std::size_t e = 0; e < w_; ++e)
-        history_.interpolate_time(t - std::clamp(d[e], 0.0, max_delay_), cubic_, initial_.data(),
-                                  out, e);
-      return;
-    }
     if (!per_element_) {  // one delay: one stencil for the whole sample
       history_.interpolate(position(t, d[0]), cubic_, initial_.data(), out);
       return;
@@ -70,6 +61,9 @@ class VariableDelay : public Block {
     for (std::size_t e = 0; e < w_; ++e)
       history_.interpolate(position(t, d[e]), cubic_, initial_.data(), out, e);
   }
+
+  /// Variable step: the sample of the input at t_start + j dt.
+  void do_update(double, ConstVec, Inputs u) override { history_.push(u[0]); }
 
  private:
   /// Position of u(t - d) in samples since t_start, d clamped to [0, max_delay].
@@ -83,7 +77,6 @@ class VariableDelay : public Block {
   std::vector<double> initial_;
   std::size_t w_ = 0;
   bool per_element_ = false;
-  bool timed_ = false;  // a variable-step run: the history is read by time
   double t0_ = 0, inv_dt_ = 0;
   InputHistory history_;  // the input at the major steps, width w_
 };

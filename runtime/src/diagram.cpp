@@ -243,7 +243,9 @@ void Diagram::run_variable(const RunOptions& options, RunSummary& summary, std::
   std::vector<double> at_end(x_.size());
   for (k = 0; t < info.t_end; ++k) {
     failing_t = t;
-    const double t_limit = std::min(info.t_end, clock.next_step_end());
+    // Without states there is no dense output: the samples end steps too.
+    const double t_limit =
+        std::min({info.t_end, clock.next_step_end(), variable_ ? HUGE_VAL : clock.next_sample()});
     double t_new = t_limit;
     if (variable_) {
       try {

@@ -412,7 +412,7 @@ bool EvaluationPlan::major_step(double t, std::span<const std::uint32_t> due) {
   try {
     for (const Recorder* const end = r + recorders_.size(); r != end; ++r) {
       reread |= r->history->take_read_newest();
-      r->history->push(t, *r->in);
+      r->history->push(*r->in);
     }
   } catch (...) {
     current_ = r->node;

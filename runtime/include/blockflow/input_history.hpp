@@ -9,11 +9,6 @@
 // that note to decide whether the step's first solver stage, at the time the sample was taken,
 // must evaluate the block again (evaluation_plan.cpp): nothing for the block to declare.
 //
-// A fixed-step run reads the history by position (samples since sample 0, which is t_start):
-// the samples are a grid of dt. A variable-step run's samples are at the ends of the solver's
-// steps, wherever they fall, so a history made `timed` keeps each sample's time too and is read
-// by time (interpolate_time), with the same rule on a grid of any spacing.
-//
 // Everything is inline: transport_delay's outputs are on the hot path, and bench/fused.hpp
 // repeats this arithmetic to compare with it bit for bit.
 #pragma once
@@ -24,7 +19,6 @@
 #include <cstdint>
 #include <limits>
 #include <span>
-#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -35,40 +29,19 @@ class InputHistory {
  public:
   /// Allocates `capacity` (a power of two) zero samples of width `width`, and empties. A block
   /// sizes its history in configure() and charges it to the run's budget (BuildInfo::budget).
-  /// With `span` > 0 the history is timed: it keeps each sample's time, is read by time, and
-  /// its readers look back at most `span` seconds from the newest time (push() checks that the
-  /// capacity holds them).
-  void assign(std::uint64_t capacity, std::size_t width, double span = 0) {
+  void assign(std::uint64_t capacity, std::size_t width) {
     w_ = width;
     mask_ = capacity - 1;
     data_.assign(capacity * width, 0.0);
-    times_.assign(span > 0 ? capacity : 0, 0.0);
-    span_ = span;
     clear();
   }
   /// Empties the history (the runtime, at the start of each run).
   void clear() {
     count_ = 0;
-    hint_ = 0;
     read_newest_ = false;
   }
-  bool timed() const { return !times_.empty(); }
-  /// Appends u (width w) as sample count(), taken at time t (the runtime, at each major step,
-  /// after the updates). @throws std::length_error when a timed history would drop a sample
-  /// that its readers may still need: more samples in `span` than its capacity.
-  void push(double t, std::span<const double> u) {
-    if (!times_.empty()) {
-      // Kept after this push: samples count_ + 1 - capacity on; the oldest two of them must be
-      // at or before t - span for the reads of the window (a cubic stencil around its start).
-      const std::uint64_t capacity = mask_ + 1;
-      if (count_ + 1 > capacity && times_[(count_ + 2 - capacity) & mask_] > t - span_) [[unlikely]]
-        throw std::length_error(
-            "its input's history holds " + std::to_string(capacity) +
-            " samples, fewer than the solver's steps over the span it reads: give "
-            "simulation.dt (which sizes the histories of variable-step runs, 4 samples per dt) "
-            "a smaller value, or raise --max-buffer-mb");
-      times_[count_ & mask_] = t;
-    }
+  /// Appends u (width w) as sample count() (the runtime, at each major step, after the updates).
+  void push(std::span<const double> u) {
     double* to = &data_[(count_ & mask_) * w_];
     if (w_ == 1) [[likely]] {
       *to = u[0];  // a scalar signal, the usual case: no call to copy one value
@@ -92,21 +65,6 @@ class InputHistory {
   /// Sample k (one of the newest `capacity`): w values.
   const double* sample(std::int64_t k) const {
     return &data_[(static_cast<std::uint64_t>(k) & mask_) * w_];
-  }
-  /// The time of sample k of a timed history.
-  double time(std::int64_t k) const { return times_[static_cast<std::uint64_t>(k) & mask_]; }
-
-  /// out = a timed history at time `t`, by the rule of interpolate() on the samples' own times:
-  /// `initial` before sample 0 (or while empty), the newest sample at or past it, else 4-point
-  /// Lagrange on the samples around t (at their unequal times) when `cubic` and there are 4, or
-  /// linear between the two neighbours.
-  void interpolate_time(double t, bool cubic, const double* initial, double* out) const {
-    fill_time(locate_time(t, cubic), t, initial, out, 0, w_);
-  }
-  /// Element e only of interpolate_time(t, cubic, initial, out): writes out[e].
-  void interpolate_time(double t, bool cubic, const double* initial, double* out,
-                        std::size_t e) const {
-    fill_time(locate_time(t, cubic), t, initial, out, e, e + 1);
   }
 
   /// out = the history at position s (in samples since sample 0), by the one rule of both
@@ -212,70 +170,6 @@ class InputHistory {
     return {Stencil::kLinear, i};
   }
 
-  /// The stencil of interpolate_time() for time t: what locate() finds for a position, with
-  /// the samples' times in place of their indices.
-  Stencil locate_time(double t, bool cubic) const {
-    const auto n = static_cast<std::int64_t>(count_);
-    if (n == 0) {
-      read_newest_ = true;
-      return {Stencil::kInitial, 0};
-    }
-    if (!(t == t)) {
-      read_newest_ = true;
-      return {Stencil::kNotANumber, 0};
-    }
-    const std::int64_t last = n - 1;
-    const std::int64_t first =
-        n > static_cast<std::int64_t>(mask_ + 1) ? n - static_cast<std::int64_t>(mask_ + 1) : 0;
-    // Before sample 0 (t_start), up to rounding of the times.
-    const double t0 = time(first);
-    if (first == 0 && t < t0 - 1e-12 * (std::abs(t0) + span_)) return {Stencil::kInitial, 0};
-    if (t >= time(last)) {
-      read_newest_ = true;
-      return {Stencil::kSample, last};
-    }
-    // j: the last sample at or before t. Reads move little between calls, so from the last one.
-    std::int64_t j = std::clamp<std::int64_t>(static_cast<std::int64_t>(hint_), first, last - 1);
-    while (j + 1 < last && time(j + 1) <= t)
-      ++j;
-    while (j > first && time(j) > t)
-      --j;
-    hint_ = static_cast<std::uint64_t>(j);
-    if (cubic && last - first >= 3) {
-      if (j + 2 > last) read_newest_ = true;
-      return {Stencil::kCubic, std::clamp<std::int64_t>(j - 1, first, last - 3)};
-    }
-    if (cubic) read_newest_ = true;  // linear until there are four samples
-    return {Stencil::kLinear, j};
-  }
-  void fill_time(Stencil at, double t, const double* initial, double* out, std::size_t first,
-                 std::size_t last) const {
-    if (at.kind == Stencil::kCubic) {
-      const double x0 = time(at.j), x1 = time(at.j + 1), x2 = time(at.j + 2), x3 = time(at.j + 3);
-      const double a = t - x0, b = t - x1, c = t - x2, d = t - x3;
-      const Weights w{b * c * d / ((x0 - x1) * (x0 - x2) * (x0 - x3)),
-                      a * c * d / ((x1 - x0) * (x1 - x2) * (x1 - x3)),
-                      a * b * d / ((x2 - x0) * (x2 - x1) * (x2 - x3)),
-                      a * b * c / ((x3 - x0) * (x3 - x1) * (x3 - x2))};
-      const double* h0 = sample(at.j);
-      const double* h1 = sample(at.j + 1);
-      const double* h2 = sample(at.j + 2);
-      const double* h3 = sample(at.j + 3);
-      for (std::size_t e = first; e < last; ++e)
-        out[e] = w(h0[e], h1[e], h2[e], h3[e]);
-      return;
-    }
-    if (at.kind == Stencil::kLinear) {
-      const double f = (t - time(at.j)) / (time(at.j + 1) - time(at.j));
-      const double* h0 = sample(at.j);
-      const double* h1 = sample(at.j + 1);
-      for (std::size_t e = first; e < last; ++e)
-        out[e] = h0[e] + f * (h1[e] - h0[e]);
-      return;
-    }
-    fill(at, 0, initial, out, first, last);  // a sample, the initial value or NaN
-  }
-
   struct Weights {
     double w0, w1, w2, w3;
     /// The cubic through the values of samples j0..j0+3.
@@ -292,9 +186,6 @@ class InputHistory {
   std::size_t w_ = 0;
   std::uint64_t mask_ = 0, count_ = 0;
   std::vector<double> data_;
-  std::vector<double> times_;  // timed histories: each sample's time, at its slot
-  double span_ = 0;
-  mutable std::uint64_t hint_ = 0;    // timed: the sample the last read found
   mutable bool read_newest_ = false;  // see take_read_newest()
 };
 

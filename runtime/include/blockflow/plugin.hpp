@@ -58,7 +58,7 @@ namespace blockflow {
 // update_keeps_outputs (Block's layout); 13: RunError's block and time, BuildInfo::in_memory,
 // Registry::untrusted_plugins (their layouts); 14: sample times, step limits and state scales
 // owned by the runtime (Block::declare_periodic_update and the rest: Block's and BuildInfo's
-// layouts), InputHistory by time
+// layouts)
 inline constexpr int kPluginAbiVersion = 14;
 
 using PluginRegisterFn = void(Registry&);
