@@ -1,9 +1,11 @@
 // The blockflow CLI's commands beyond run/validate/blocks, one file each:
 //   plot.cpp      `blockflow plot RUN.csv --out FIG.png|svg` and the graphs' "plots" (gnuplot)
 //   dot.cpp       `blockflow dot GRAPH`: the diagram as Graphviz DOT (Boost.Graph write_graphviz)
-//   schema.cpp    `blockflow blocks --schema`: the JSON Schema of graph format v1
+//   schema.cpp    `blockflow blocks --schema`: the JSON Schema of graph format v1; --json
 //   progress.cpp  the progress bar of `blockflow run` on a terminal, and the --json summary
 //   study.cpp     `blockflow study STUDY`, on threads and across MPI ranks
+//   serve.cpp     `blockflow serve`: the workbench, an HTTP server for the page under web/
+//   run.cpp       `blockflow run` and `blockflow validate`, for every front end
 //   common.cpp    what they share: the output folder's lock, the stop flag, metrics.json,
 //                 JSON for stdout
 #pragma once
@@ -13,7 +15,9 @@
 #include <cstdint>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <iosfwd>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -77,6 +81,42 @@ struct StudyArgs {
 /// MPI and spreads the runs over them; only rank 0 writes and prints.
 int study_command(const StudyArgs& args, const Registry& registry, int& argc, char**& argv);
 
+/// A study run on this machine as `blockflow study --json` runs it, for the other front ends
+/// (`blockflow serve`): the constructor reads and checks it and locks its output folder, run()
+/// runs it once.
+class StudyJob {
+ public:
+  /// @throws GraphError for a bad study, RunError when the folder cannot be locked.
+  StudyJob(StudyArgs args, const Registry& registry);
+  ~StudyJob();
+  const study::StudySpec& spec() const { return *spec_; }
+  const std::filesystem::path& out_dir() const { return out_; }
+  /// Runs it: the summary `blockflow study --json` prints, with "out" (the folder) and, when a
+  /// figure could not be drawn, status "plot_failed" and the error.
+  json run(const std::atomic<bool>* stop, std::function<void(const study::Progress&)> progress);
+
+ private:
+  StudyArgs args_;
+  const Registry& registry_;
+  std::filesystem::path out_;
+  std::unique_ptr<study::StudySpec> spec_;
+  std::unique_ptr<OutputLock> lock_;
+};
+
+// ---- serve.cpp --------------------------------------------------------------------------------
+
+struct ServeArgs {
+  int port = 0;       ///< 0: a free port
+  std::string root;   ///< "": the working folder
+  bool open = false;  ///< open the URL in a browser (xdg-open)
+  double max_buffer_mb = 1024;
+  std::filesystem::path web_dir;  ///< the page's files (index.html, assets/); "": none
+};
+
+/// `blockflow serve`: the workbench's HTTP server on 127.0.0.1 until SIGINT or SIGTERM, which
+/// stop its runs (their partial outputs stay); the exit status.
+int serve_command(const ServeArgs& args, const Registry& registry);
+
 // ---- plot.cpp ---------------------------------------------------------------------------------
 
 struct PlotRequest {
@@ -129,6 +169,10 @@ void write_dot(std::ostream& out, const Diagram& d, const GraphSpec& spec);
 /// The JSON Schema (draft-07) of graph format v1, with every registered type's parameters.
 json graph_schema(const Registry& registry);
 
+/// `blockflow blocks --json`: every block type (name, origin, doc, ports, parameters with their
+/// defaults) in name order, and the plugins that were not loaded with the reason.
+json blocks_json(const Registry& registry);
+
 // ---- progress.cpp -----------------------------------------------------------------------------
 
 /// True when stderr is a terminal.
@@ -171,5 +215,62 @@ struct RunRecord {
   double build_seconds = 0, run_seconds = 0, plot_seconds = 0;
 };
 json run_record_json(const RunRecord& r);
+
+// ---- run.cpp ----------------------------------------------------------------------------------
+
+/// Where and how much a build may write and allocate: `run` and `validate` take the same, so
+/// validate builds the graph as run would.
+struct BuildFlags {
+  std::string out_dir;  ///< "": out/<graph name> (default_output_dir)
+  bool allow_outside = false;
+  double max_buffer_mb = 1024;
+};
+
+/// The build options of `b` for the graph file `graph`; fills in the default output folder.
+BuildOptions build_options(BuildFlags& b, const std::string& graph);
+
+/// `spec` with every `--set KEY=JSON` of `sets` applied. @throws GraphError.
+void apply_sets(GraphSpec& spec, const std::vector<std::string>& sets, const Registry& registry);
+
+/// `blockflow validate`: builds the graph as `run` with these flags would, and checks its
+/// plots. @throws GraphError.
+std::unique_ptr<Diagram> validate_graph(const GraphSpec& spec, const Registry& registry,
+                                        BuildFlags& flags, const std::string& graph);
+/// The line `blockflow validate` prints for a graph that is accepted, without its newline.
+std::string validate_line(const std::string& graph, const Diagram& d);
+
+/// One `blockflow run`: made ready by the constructor (built, its plots checked, its output
+/// folder made and locked), then run() once. Every front end (the CLI, `blockflow serve`) runs
+/// graphs through it.
+class GraphRun {
+ public:
+  /// `started`: when the front end began on this run (the record's build_seconds count from
+  /// it). `plots`: draw the graph's "plots" after a completed run.
+  /// @throws GraphError for bad input, RunError when the output folder cannot be made or locked.
+  GraphRun(GraphSpec spec, const Registry& registry, BuildFlags flags, std::string graph,
+           bool plots,
+           std::chrono::steady_clock::time_point started = std::chrono::steady_clock::now());
+  ~GraphRun();
+
+  const Diagram& diagram() const { return *diagram_; }
+  const GraphSpec& spec() const { return spec_; }
+  const std::filesystem::path& out_dir() const { return record_.out_dir; }
+
+  /// Runs the diagram, writes metrics.json and draws the plots. A failed plot does not throw:
+  /// the record says "plot_failed" and plot_status() gives the exit status (2 or 1).
+  /// @throws RunError when the run fails (the reports are then cleared).
+  const RunRecord& run(const RunOptions& options);
+  const RunRecord& record() const { return record_; }
+  int plot_status() const { return plot_status_; }
+
+ private:
+  GraphSpec spec_;
+  std::unique_ptr<Diagram> diagram_;
+  std::unique_ptr<OutputLock> lock_;
+  RunSummary summary_;
+  RunRecord record_;
+  bool draw_ = false;
+  int plot_status_ = 0;
+};
 
 }  // namespace blockflow::cli

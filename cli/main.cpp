@@ -46,14 +46,7 @@ void add_graph_options(CLI::App* cmd, GraphOptions& g) {
       ->allow_extra_args(false);  // one value each, so `run --set k=v g.json` leaves the graph
 }
 
-/// Where and how much a build may write and allocate: `run` and `validate` take the same, so
-/// validate builds the graph as run would (run alone then checks for gnuplot where the graph
-/// has plots, and the output folder).
-struct BuildFlags {
-  std::string out_dir;
-  bool allow_outside = false;
-  double max_buffer_mb = 1024;
-};
+using bf::cli::BuildFlags;
 
 void add_build_options(CLI::App* cmd, BuildFlags& b) {
   cmd->add_option("--out", b.out_dir, "output folder (default: out/<graph name>)")
@@ -75,19 +68,9 @@ void add_build_options(CLI::App* cmd, BuildFlags& b) {
           "MIB", "positive number"));
 }
 
-/// The build options of `b` for `graph`; fills in the default output folder.
-bf::BuildOptions build_options(BuildFlags& b, const std::string& graph) {
-  if (b.out_dir.empty()) b.out_dir = bf::cli::default_output_dir(graph).string();
-  return {.output_dir = b.out_dir,
-          .max_buffer_bytes = bf::cli::max_buffer_bytes(b.max_buffer_mb),
-          .allow_outside_paths = b.allow_outside,
-          .reserved_outputs = bf::cli::run_reserved_outputs()};
-}
-
 bf::GraphSpec load(const GraphOptions& g, const bf::Registry& registry) {
   bf::GraphSpec spec = bf::load_graph(g.graph);
-  for (const auto& s : g.sets)
-    bf::apply_override(spec, s, &registry);
+  bf::cli::apply_sets(spec, g.sets, registry);
   return spec;
 }
 
@@ -242,7 +225,7 @@ int main(int argc, char** argv) {
   add_graph_options(validate, validate_g);
   add_build_options(validate, validate_b);
 
-  bool markdown = false, schema = false;
+  bool markdown = false, schema = false, list_json = false;
   CLI::App* blocks = app.add_subcommand("blocks", "list every block type: ports, parameters, docs");
   blocks->add_flag("--markdown", markdown, "print the list as Markdown (docs/blocks.md)");
   blocks
@@ -250,6 +233,10 @@ int main(int argc, char** argv) {
                  "print the JSON Schema of the graph format with every type's parameters "
                  "(docs/schema/blockflow-graph-1.schema.json)")
       ->excludes("--markdown");
+  blocks
+      ->add_flag("--json", list_json,
+                 "print the list as JSON: every type's ports, parameters, defaults and docs")
+      ->excludes("--markdown", "--schema");
 
   GraphOptions dot_g;
   CLI::App* dot = app.add_subcommand(
@@ -297,8 +284,23 @@ int main(int argc, char** argv) {
   study->add_flag("--json", study_args.json, "print the study's summary as JSON on stdout")
       ->excludes("--quiet");
 
+  bf::cli::ServeArgs serve_args;
+  CLI::App* serve = app.add_subcommand(
+      "serve", "the workbench: see, edit, run and compare diagrams in a browser (127.0.0.1 only)");
+  serve->add_option("--port", serve_args.port, "the port (default: a free one)")
+      ->check(CLI::Range(0, 65535));
+  serve
+      ->add_option("--root", serve_args.root,
+                   "the folder whose files the page opens, saves and runs (default: this one)")
+      ->check(kNonEmpty);
+  serve->add_flag("--open", serve_args.open, "open the page in the browser (xdg-open)");
+  serve
+      ->add_option("--max-buffer-mb", serve_args.max_buffer_mb,
+                   "the most each run's buffers may take (MiB)")
+      ->check(CLI::PositiveNumber);
+
   std::vector<std::string> plugin_dirs;
-  for (CLI::App* cmd : {run, validate, blocks, dot, study})
+  for (CLI::App* cmd : {run, validate, blocks, dot, study, serve})
     cmd->add_option("--plugin-path", plugin_dirs,
                     "also load plugins from DIR (repeatable; before BLOCKFLOW_PLUGIN_PATH and "
                     "the installed plugins)")
@@ -365,6 +367,8 @@ int main(int argc, char** argv) {
     if (*blocks) {
       if (schema)
         std::cout << bf::cli::graph_schema(registry).dump(2) << "\n";
+      else if (list_json)
+        std::cout << bf::cli::dump_for_output(bf::cli::blocks_json(registry)) << "\n";
       else
         print_blocks(registry, markdown);
       return 0;
@@ -379,94 +383,42 @@ int main(int argc, char** argv) {
     }
     if (*dot) {
       bf::GraphSpec spec = load(dot_g, registry);
-      auto d = bf::Diagram::build(spec, registry, build_options(dot_b, dot_g.graph));
+      auto d = bf::Diagram::build(spec, registry, bf::cli::build_options(dot_b, dot_g.graph));
       bf::cli::write_dot(std::cout, *d, spec);
       return 0;
     }
     if (*study) return bf::cli::study_command(study_args, registry, argc, argv);
+    if (*serve) {
+      // The page's files, where the build and the install put them beside bin/.
+      std::error_code ec;
+      const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+      if (!ec) serve_args.web_dir = exe.parent_path().parent_path() / BLOCKFLOW_WEB_SUBDIR;
+      return bf::cli::serve_command(serve_args, registry);
+    }
     if (*validate) {
       bf::GraphSpec spec = load(validate_g, registry);
-      auto d = bf::Diagram::build(spec, registry, build_options(validate_b, validate_g.graph));
-      bf::cli::check_graph_plots(*d, spec.file, validate_b.out_dir);
-      std::cout << validate_g.graph << ": ok (" << d->num_blocks() << " blocks, " << d->num_states()
-                << " states, " << d->info().steps << " steps of " << d->solver_name() << ")\n";
+      const auto d = bf::cli::validate_graph(spec, registry, validate_b, validate_g.graph);
+      std::cout << bf::cli::validate_line(validate_g.graph, *d) << "\n";
       return 0;
     }
     // run
     const auto t0 = std::chrono::steady_clock::now();
-    auto since = [](std::chrono::steady_clock::time_point a) {
-      return std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
-    };
-    bf::GraphSpec spec = load(run_g, registry);
-    const bf::BuildOptions build = build_options(run_b, run_g.graph);
-    const std::string& out_dir = run_b.out_dir;
-    auto d = bf::Diagram::build(spec, registry, build);
-    bf::cli::RunRecord record{.graph = run_g.graph, .diagram = d.get(), .out_dir = out_dir};
-    record.build_seconds = since(t0);
-    const bool draw = !d->plots().empty() && !no_plots;
-    if (draw) bf::cli::check_graph_plots(*d, spec.file, out_dir);
-    if (draw && bf::cli::find_gnuplot().empty())
-      throw bf::RunError("the graph declares " + std::to_string(d->plots().size()) +
-                         " plots, but " + bf::cli::why_no_gnuplot() +
-                         "; --no-plots runs without them");
-    std::error_code ec;
-    std::filesystem::create_directories(out_dir, ec);
-    if (ec) {
-      std::cerr << "blockflow: cannot create output folder '" << out_dir << "': " << ec.message()
-                << "\n";
-      if (json_out) print_json_failure(run_g.graph, "failed", "cannot create output folder");
-      return kExitRunFailed;
-    }
-    const bf::cli::OutputLock lock(out_dir);  // before anything in the folder is removed or written
+    bf::cli::GraphRun job(load(run_g, registry), registry, run_b, run_g.graph, !no_plots, t0);
+    const bf::Diagram& d = job.diagram();
     bf::RunOptions run_options{.stop = &bf::cli::stop_on_signals()};
     std::optional<bf::cli::ProgressBar> bar;
     if (!quiet && bf::cli::stderr_is_terminal()) {
-      bar.emplace(stderr, d->info());
+      bar.emplace(stderr, d.info());
       run_options.progress = [&bar](double t, double f) { bar->update(t, f); };
-      run_options.progress_every = bf::cli::ProgressBar::every(d->info());
+      run_options.progress_every = bf::cli::ProgressBar::every(d.info());
     }
-    const auto t_run = std::chrono::steady_clock::now();
-    bf::RunSummary s;
-    try {
-      s = d->run(run_options);
-    } catch (const bf::RunError&) {
-      bf::cli::write_reports(out_dir, {},
-                             /*completed=*/false);  // no earlier run's metrics beside .partial
-      throw;
-    }
-    record.run_seconds = since(t_run);
+    const bf::cli::RunRecord& record = job.run(run_options);
     bar.reset();
-    record.summary = &s;
-    if (s.status != bf::RunStatus::kFailed)
-      if (auto m =
-              bf::cli::write_reports(out_dir, s.reports, s.status == bf::RunStatus::kCompleted);
-          !m.empty())
-        s.output_files.push_back(m);
-    // The graph's figures; a failure is reported after the run's own summary.
-    std::string plot_error;
-    int plot_status = 0;
-    if (draw && s.status == bf::RunStatus::kCompleted) {
-      const auto t_plot = std::chrono::steady_clock::now();
-      try {
-        record.plots = bf::cli::render_graph_plots(*d, spec.file, out_dir);
-      } catch (const bf::GraphError& e) {
-        plot_error = e.what();
-        plot_status = kExitBadInput;
-      } catch (const std::exception& e) {
-        plot_error = "blockflow: " + bf::printable_line(e.what());
-        plot_status = kExitRunFailed;
-      }
-      record.plot_seconds = since(t_plot);
-    }
-    if (s.status == bf::RunStatus::kInterrupted) record.status = "interrupted";
-    if (plot_status) {
-      record.status = "plot_failed";
-      record.error = plot_error;
-    }
+    const bf::RunSummary& s = *record.summary;
     if (json_out) {
       std::cout << bf::cli::dump_for_output(bf::cli::run_record_json(record)) << "\n";
     } else if (!quiet) {
-      std::cout << run_g.graph << ": " << s.steps << " steps of " << d->solver_name()
+      std::cout << run_g.graph << ": " << s.steps << " steps of " << d.solver_name()
                 << " to t = " << bf::Params::show(s.t_final) << " in " << s.wall_seconds << " s\n";
       if (s.status == bf::RunStatus::kInterrupted && !s.reports.empty())
         std::cout << "interrupted: the metrics below cover t <= " << bf::Params::show(s.t_final)
@@ -477,9 +429,9 @@ int main(int argc, char** argv) {
       for (const auto& f : record.plots)
         std::cout << "wrote " << f.string() << "\n";
     }
-    if (plot_status) {
-      std::cerr << plot_error << "\n";
-      return plot_status;
+    if (job.plot_status()) {
+      std::cerr << record.error << "\n";
+      return job.plot_status();
     }
     if (s.status == bf::RunStatus::kInterrupted) {
       std::cerr << "blockflow: interrupted at t = " << bf::Params::show(s.t_final)

@@ -41,6 +41,16 @@ constexpr const char* kShape = R"json({
       "type": "array",
       "description": "figures to draw with gnuplot after a completed run",
       "items": {"$ref": "#/definitions/plot"}
+    },
+    "layout": {
+      "type": "object",
+      "description": "where an editor (blockflow serve) draws each block: block id -> [x, y]; the run never reads it",
+      "additionalProperties": {
+        "type": "array",
+        "items": {"type": "number"},
+        "minItems": 2,
+        "maxItems": 2
+      }
     }
   },
   "definitions": {
@@ -136,6 +146,42 @@ json graph_schema(const Registry& registry) {
   block["properties"]["type"]["examples"] = std::move(names);
   block["allOf"] = std::move(cases);
   return schema;
+}
+
+json blocks_json(const Registry& registry) {
+  json types = json::array();
+  auto ports = [](const std::vector<PortDecl>& decls, bool inputs) {
+    json out = json::array();
+    for (const PortDecl& p : decls) {
+      json port = {{"name", p.name}, {"width", p.width}, {"doc", p.doc}};
+      if (inputs) port["feedthrough"] = p.feedthrough;
+      out.push_back(std::move(port));
+    }
+    return out;
+  };
+  for (const auto& [name, t] : registry.types()) {
+    json params = json::array();
+    for (const ParamSpec& p : t.params) {
+      json param = {{"name", p.name}, {"doc", p.doc}};
+      if (!p.default_value.is_null())
+        param["default"] = p.default_value;
+      else
+        param[p.optional ? "optional" : "required"] = true;
+      params.push_back(std::move(param));
+    }
+    json type = {{"name", name},
+                 {"origin", t.origin},
+                 {"doc", t.doc},
+                 {"inputs", ports(t.inputs, true)},
+                 {"outputs", ports(t.outputs, false)},
+                 {"params", std::move(params)}};
+    if (!t.variable_ports.empty()) type["variable_ports"] = t.variable_ports;
+    types.push_back(std::move(type));
+  }
+  json failed = json::array();
+  for (const auto& [file, reason] : registry.failed_plugins())
+    failed.push_back({{"file", file}, {"reason", reason}});
+  return {{"types", std::move(types)}, {"not_loaded", std::move(failed)}};
 }
 
 }  // namespace blockflow::cli

@@ -52,6 +52,75 @@ json summary_json(const study::StudySpec& spec, const study::StudyResult& r) {
   return out;
 }
 
+/// The study of `a`, read and checked; `out` is the output folder that rank 0 checks as
+/// `blockflow run` checks its own ("" on the other ranks).
+study::StudySpec load_for(const StudyArgs& a, const Registry& registry,
+                          const std::filesystem::path& out) {
+  return study::load_study(a.file, registry,
+                           {.out_dir = out,
+                            .max_buffer_bytes = max_buffer_bytes(a.buffer_mb),
+                            .allow_outside_paths = a.allow_outside});
+}
+
+/// What rank 0 checks before the study runs: gnuplot for its figures, then the folder's lock.
+std::unique_ptr<OutputLock> ready(const study::StudySpec& spec, const std::filesystem::path& out) {
+  if (!spec.plots.empty() && find_gnuplot().empty())
+    throw RunError("the study draws " + std::to_string(spec.plots.size()) + " figures, but " +
+                   why_no_gnuplot());
+  return std::make_unique<OutputLock>(out);
+}
+
+study::StudyResult execute(const StudyArgs& a, const study::StudySpec& spec,
+                           const Registry& registry, const std::filesystem::path& out,
+                           const std::atomic<bool>* stop,
+                           std::function<void(const study::Progress&)> progress,
+                           study::Distribution* mpi) {
+  return study::run_study(spec, registry,
+                          {.jobs = a.jobs,
+                           .out_dir = out,
+                           .max_buffer_bytes = max_buffer_bytes(a.buffer_mb),
+                           .allow_outside_paths = a.allow_outside,
+                           .resume = a.resume,
+                           .stop = stop,
+                           .progress = std::move(progress),
+                           .distribution = mpi});
+}
+
+/// Draws a finished study's figures into `figures`; the error's text, "" when none.
+std::string draw(const study::StudySpec& spec, const study::StudyResult& r,
+                 const std::filesystem::path& out, std::vector<std::filesystem::path>& figures) {
+  if (r.interrupted || r.complete_before || spec.plots.empty()) return "";
+  try {
+    figures = render_study_plots(spec, r, out);
+  } catch (const std::exception& e) {
+    return printable_line(e.what());
+  }
+  return "";
+}
+
+json study_json(const std::string& file, const study::StudySpec& spec, const study::StudyResult& r,
+                const std::vector<std::filesystem::path>& figures) {
+  json files = json::array();
+  for (const auto& f : r.files)
+    files.push_back(f.string());
+  for (const auto& f : figures)
+    files.push_back(f.string());
+  return {{"study", file},
+          {"status", r.interrupted ? "interrupted"
+                     : r.failed    ? "failed"
+                                   : "completed"},
+          // A tuning study's runs are known once it is done.
+          {"runs", !spec.minimize  ? json(spec.runs())
+                   : r.interrupted ? json(nullptr)
+                                   : json(r.done)},
+          {"done", r.done},
+          {"resumed", r.resumed},
+          {"failed", r.failed},
+          {"seconds", r.seconds},
+          {"files", files},
+          {"summary", r.interrupted ? json(nullptr) : summary_json(spec, r)}};
+}
+
 int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) {
   const bool root = !mpi || mpi->rank() == 0;
   // Every rank reads the study, and rank 0 checks and readies the output folder. Where any of
@@ -59,16 +128,12 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
   std::optional<study::StudySpec> read;
   const std::filesystem::path out =
       a.out.empty() ? default_output_dir(a.file) : std::filesystem::path(a.out);
-  const std::size_t max_buffer = max_buffer_bytes(a.buffer_mb);
-  std::optional<OutputLock> lock;
+  std::unique_ptr<OutputLock> lock;
   std::exception_ptr error;
   std::string identity;
   try {
     // Rank 0 checks what the study writes as `blockflow run` checks its output folder.
-    read.emplace(study::load_study(a.file, registry,
-                                   {.out_dir = root ? out : std::filesystem::path(),
-                                    .max_buffer_bytes = max_buffer,
-                                    .allow_outside_paths = a.allow_outside}));
+    read.emplace(load_for(a, registry, root ? out : std::filesystem::path()));
     if (mpi) identity = study::study_identity(*read, registry).dump();
   } catch (...) {
     error = std::current_exception();
@@ -86,12 +151,7 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
       }
   }
   try {
-    if (!error && root) {  // the other ranks only run
-      if (!read->plots.empty() && find_gnuplot().empty())
-        throw RunError("the study draws " + std::to_string(read->plots.size()) + " figures, but " +
-                       why_no_gnuplot());
-      lock.emplace(out);
-    }
+    if (!error && root) lock = ready(*read, out);  // the other ranks only run
   } catch (...) {
     error = std::current_exception();
   }
@@ -102,17 +162,9 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
   const study::StudySpec& spec = *read;
   std::atomic<bool>& stop = stop_on_signals();
   const bool bar = root && !a.quiet && !a.json && stderr_is_terminal();
-  const study::StudyResult r = study::run_study(
-      spec, registry,
-      {.jobs = a.jobs,
-       .out_dir = out,
-       .max_buffer_bytes = max_buffer,
-       .allow_outside_paths = a.allow_outside,
-       .resume = a.resume,
-       .stop = &stop,
-       .progress =
-           bar ? std::function<void(const study::Progress&)>(print_study_progress) : nullptr,
-       .distribution = mpi});
+  const study::StudyResult r = execute(
+      a, spec, registry, out, &stop,
+      bar ? std::function<void(const study::Progress&)>(print_study_progress) : nullptr, mpi);
   if (!root) return 0;  // rank 0 reports
   if (bar) std::fputs("\r\033[K", stderr);
   if (r.complete_before) {
@@ -130,36 +182,9 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
     return 0;
   }
   std::vector<std::filesystem::path> figures;
-  std::string plot_error;
-  if (!r.interrupted && !spec.plots.empty()) {
-    try {
-      figures = render_study_plots(spec, r, out);
-    } catch (const std::exception& e) {
-      plot_error = printable_line(e.what());
-    }
-  }
+  const std::string plot_error = draw(spec, r, out, figures);
   if (a.json) {
-    json files = json::array();
-    for (const auto& f : r.files)
-      files.push_back(f.string());
-    for (const auto& f : figures)
-      files.push_back(f.string());
-    std::cout << dump_for_output(
-                     {{"study", a.file},
-                      {"status", r.interrupted ? "interrupted"
-                                 : r.failed    ? "failed"
-                                               : "completed"},
-                      // A tuning study's runs are known once it is done.
-                      {"runs", !spec.minimize  ? json(spec.runs())
-                               : r.interrupted ? json(nullptr)
-                                               : json(r.done)},
-                      {"done", r.done},
-                      {"resumed", r.resumed},
-                      {"failed", r.failed},
-                      {"seconds", r.seconds},
-                      {"files", files},
-                      {"summary", r.interrupted ? json(nullptr) : summary_json(spec, r)}})
-              << "\n";
+    std::cout << dump_for_output(study_json(a.file, spec, r, figures)) << "\n";
   } else if (!a.quiet) {
     if (spec.minimize)
       std::cout << a.file << ": minimised " << spec.minimize->metric << " over "
@@ -197,6 +222,30 @@ int run(const StudyArgs& a, const Registry& registry, study::Distribution* mpi) 
 }
 
 }  // namespace
+
+StudyJob::StudyJob(StudyArgs args, const Registry& registry)
+    : args_(std::move(args)),
+      registry_(registry),
+      out_(args_.out.empty() ? default_output_dir(args_.file) : std::filesystem::path(args_.out)),
+      spec_(std::make_unique<study::StudySpec>(load_for(args_, registry, out_))),
+      lock_(ready(*spec_, out_)) {}
+
+StudyJob::~StudyJob() = default;
+
+json StudyJob::run(const std::atomic<bool>* stop,
+                   std::function<void(const study::Progress&)> progress) {
+  const study::StudyResult r =
+      execute(args_, *spec_, registry_, out_, stop, std::move(progress), nullptr);
+  std::vector<std::filesystem::path> figures;
+  const std::string plot_error = draw(*spec_, r, out_, figures);
+  json j = study_json(args_.file, *spec_, r, figures);
+  j["out"] = out_.string();
+  if (!plot_error.empty()) {
+    j["status"] = "plot_failed";
+    j["error"] = plot_error;
+  }
+  return j;
+}
 
 int study_command(const StudyArgs& args, const Registry& registry, int& argc, char**& argv) {
   std::unique_ptr<study::Distribution> mpi;

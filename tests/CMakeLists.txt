@@ -73,3 +73,7 @@ if(BLOCKFLOW_HAVE_PYTHON)
       TIMEOUT 300)
   endforeach()
 endif()
+
+# `blockflow serve` is tested over HTTP with the same library it serves with.
+target_link_libraries(test_serve PRIVATE PkgConfig::HTTPLIB)
+

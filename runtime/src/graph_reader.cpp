@@ -33,13 +33,22 @@ void GraphReader::read_document() const {
   const json& doc = spec_.doc;
   if (!doc.is_object()) fail("", "a graph must be a JSON object");
   check_keys(file_, "", doc,
-             {"$schema", "format", "description", "simulation", "blocks", "connections", "plots"});
+             {"$schema", "format", "description", "simulation", "blocks", "connections", "plots",
+              "layout"});
   if (!doc.contains("format"))
     fail("/format", std::string("is required: \"format\": \"") + kGraphFormat + "\"");
   if (doc["format"] != kGraphFormat)
     fail("/format", std::string("must be \"") + kGraphFormat + "\", got " + doc["format"].dump());
   if (doc.contains("description") && !doc["description"].is_string())
     fail("/description", "must be a string");
+  // Where editors (`blockflow serve`) draw each block; the run never reads it.
+  if (doc.contains("layout")) {
+    const json& layout = doc["layout"];
+    if (!layout.is_object()) fail("/layout", "must be an object: block id -> [x, y]");
+    for (const auto& [id, xy] : layout.items())
+      if (!xy.is_array() || xy.size() != 2 || !xy[0].is_number() || !xy[1].is_number())
+        fail("/layout/" + json_pointer_token(id), "must be [x, y], two numbers");
+  }
 }
 
 double GraphReader::sim_number(const json& sim, const char* key, const json& fallback) const {
