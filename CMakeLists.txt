@@ -46,6 +46,7 @@ add_subdirectory(blocks)
 add_subdirectory(plugins)
 add_subdirectory(studies)
 add_subdirectory(cli)
+add_subdirectory(web)  # the workbench page of `blockflow serve`, when npm is there
 if(BLOCKFLOW_BUILD_PYTHON)
   add_subdirectory(python)
 endif()

@@ -262,6 +262,9 @@ class GraphRun {
   const RunRecord& run(const RunOptions& options);
   const RunRecord& record() const { return record_; }
   int plot_status() const { return plot_status_; }
+  /// Lets go of the output folder's lock (held from the constructor on): another run may then
+  /// write the folder.
+  void unlock() { lock_.reset(); }
 
  private:
   GraphSpec spec_;

@@ -393,6 +393,35 @@ json sinks_json(const Diagram& d, const GraphSpec& spec) {
   return sinks;
 }
 
+/// The rows that sink `id` of a finished run recorded: its memory, or its file (the .partial of
+/// a run that did not complete); null for a sink whose file blockflow cannot read.
+std::shared_ptr<const Table> load_table(const GraphRun& run, const Registry& registry,
+                                        const std::string& id) {
+  const Diagram& d = run.diagram();
+  const Block& b = d.block(id);
+  auto t = std::make_shared<Table>();
+  if (const Recording* rec = b.recording()) {
+    t->columns = rec->columns;
+    t->data = rec->data;
+    return t;
+  }
+  const std::string& type = d.block_type(id);
+  if (type != "csv_sink" && type != "npy_sink") return nullptr;
+  const json params = run.spec().doc["blocks"][id].value("params", json::object());
+  std::string file;
+  if (params.contains("path") && params["path"].is_string()) {
+    file = params["path"].get<std::string>();
+  } else if (const BlockType* bt = registry.find(type)) {
+    for (const ParamSpec& p : bt->params)
+      if (p.name == "path" && p.default_value.is_string()) file = p.default_value;
+  }
+  fs::path path = run.out_dir() / file;
+  if (!fs::exists(path)) path += ".partial";
+  if (!fs::exists(path)) return nullptr;
+  *t = type == "csv_sink" ? read_csv_table(path) : read_npy_table(path, b.recorded_columns());
+  return t;
+}
+
 class Workbench {
  public:
   Workbench(const ServeArgs& args, const Registry& registry, std::string token)
@@ -491,7 +520,7 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
                                         body.value("plots", false), t0);
   add(job);
   const BuildInfo info = job->run->diagram().info();
-  job->thread = std::thread([job, info] {
+  job->thread = std::thread([job, info, &registry = registry_] {
     const auto start = Clock::now();
     RunOptions options{.stop = &job->stop};
     options.progress = [&job, info, start](double t, double fraction) {
@@ -512,6 +541,11 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
       const RunRecord& record = job->run->run(options);
       result = run_record_json(record);
       result["sinks"] = sinks_json(job->run->diagram(), job->run->spec());
+      // The rows are read while the folder is still this run's: a later run may write it.
+      for (const json& sink : result["sinks"]) {
+        const std::string id = sink["id"];
+        if (auto t = load_table(*job->run, registry, id)) job->tables[id] = std::move(t);
+      }
     } catch (const RunError& e) {
       result = {{"graph", job->run->record().graph},
                 {"status", "failed"},
@@ -522,6 +556,7 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
                 {"status", "failed"},
                 {"error", "blockflow: " + printable_line(e.what())}};
     }
+    job->run->unlock();
     result["id"] = job->id;
     job->finish(std::move(result));
   });
@@ -621,32 +656,7 @@ void Workbench::sink(const std::shared_ptr<Job>& job, std::string name, const ht
     const std::lock_guard<std::mutex> lock(job->m);
     if (const auto it = job->tables.find(name); it != job->tables.end()) table = it->second;
   }
-  if (!table) {
-    auto t = std::make_shared<Table>();
-    const Block& b = d.block(name);
-    if (const Recording* rec = b.recording()) {
-      t->columns = rec->columns;
-      t->data = rec->data;
-    } else {
-      const std::string& type = d.block_type(name);
-      const json& params = spec.doc["blocks"][name].value("params", json::object());
-      std::string file;
-      if (params.contains("path") && params["path"].is_string()) {
-        file = params["path"].get<std::string>();
-      } else if (const BlockType* bt = registry_.find(type)) {
-        for (const ParamSpec& p : bt->params)
-          if (p.name == "path" && p.default_value.is_string()) file = p.default_value;
-      }
-      if (file.empty() || (type != "csv_sink" && type != "npy_sink"))
-        return send_error(res, 404, "sink '" + name + "' (" + type + ") keeps no rows to show");
-      fs::path path = job->run->out_dir() / file;
-      if (!fs::exists(path)) path += ".partial";
-      *t = type == "csv_sink" ? read_csv_table(path) : read_npy_table(path, b.recorded_columns());
-    }
-    table = t;
-    const std::lock_guard<std::mutex> lock(job->m);
-    job->tables[name] = table;
-  }
+  if (!table) return send_error(res, 404, "sink '" + name + "' keeps no rows to show");
   if (npy) {
     res.set_header("X-Blockflow-Columns", json(table->columns).dump());
     res.set_content(table_npy(*table), "application/octet-stream");

@@ -24,7 +24,7 @@ target_link_libraries(blockflow_python PRIVATE blockflow_cli_commands blockflow_
 target_compile_definitions(blockflow_python PRIVATE BLOCKFLOW_VERSION="${PROJECT_VERSION}")
 
 # The package's Python files beside the module, in the build tree as they will be installed.
-set(BLOCKFLOW_PYTHON_FILES __init__.py errors.py _core.pyi py.typed)
+set(BLOCKFLOW_PYTHON_FILES __init__.py errors.py _html.py _core.pyi py.typed)
 foreach(f ${BLOCKFLOW_PYTHON_FILES})
   configure_file(blockflow/${f} ${BLOCKFLOW_PYTHON_DIR}/${f} COPYONLY)
 endforeach()

@@ -64,7 +64,7 @@ endif()
 
 # The Python module's tests (pytest), on the module of this build tree and the CLI beside it.
 if(BLOCKFLOW_HAVE_PYTHON)
-  foreach(t run api study threads docs)
+  foreach(t run api study threads docs display)
     add_test(NAME python.${t}
              COMMAND ${BLOCKFLOW_PYTHON_EXECUTABLE} -m pytest -q -p no:cacheprovider
                      ${CMAKE_CURRENT_SOURCE_DIR}/python/test_${t}.py)
@@ -77,3 +77,16 @@ endif()
 # `blockflow serve` is tested over HTTP with the same library it serves with.
 target_link_libraries(test_serve PRIVATE PkgConfig::HTTPLIB)
 
+# The workbench page in headless Chromium (tests/browser/workbench.mjs, playwright-core from the
+# page's own node_modules); skipped, saying why, without Chromium or the page's bundle.
+if(BLOCKFLOW_HAVE_WEB)
+  add_test(NAME browser.workbench
+           COMMAND ${BLOCKFLOW_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/workbench.mjs)
+  set_tests_properties(browser.workbench PROPERTIES
+    ENVIRONMENT "BLOCKFLOW_EXE=$<TARGET_FILE:blockflow>;BLOCKFLOW_SOURCE_DIR=${PROJECT_SOURCE_DIR};BLOCKFLOW_WEB_MODULES=${BLOCKFLOW_WEB_MODULES};BLOCKFLOW_WEB_DIR=${BLOCKFLOW_WEB_DIR};BLOCKFLOW_FIXTURE_PLUGIN_DIR=${BLOCKFLOW_FIXTURE_PLUGIN_DIR};CHROMIUM=/usr/bin/chromium"
+    SKIP_RETURN_CODE 77 TIMEOUT 600 RUN_SERIAL ON)
+else()
+  add_test(NAME browser.workbench
+           COMMAND sh -c "echo 'SKIPPED: the workbench page was not built (no npm)'; exit 77")
+  set_tests_properties(browser.workbench PROPERTIES SKIP_RETURN_CODE 77)
+endif()

@@ -27,17 +27,19 @@ from typing import Any, Iterator, Optional, Sequence, Union
 
 import numpy as np
 
-from . import _core
+from . import _core, _html
 from .errors import Error, GraphError, RunError
 
 __version__: str = _core.__version__
 __all__ = [
     "Error",
     "GraphError",
+    "Diagram",
     "Run",
     "RunError",
     "Study",
     "blocks",
+    "diagram",
     "dot",
     "run",
     "study",
@@ -306,6 +308,10 @@ class Run:
         self.out: Optional[str] = r["out"]
         self.solver: str = r["solver"]
 
+    def _repr_html_(self) -> str:
+        """In Jupyter: the summary, the metrics tables and a small plot of the first sink."""
+        return _html.run_html(self)
+
     def __repr__(self) -> str:
         return (f"<blockflow.Run {self.status}: {self.steps} steps of {self.solver} to "
                 f"t = {self.t_final:g} in {self.seconds:.3g} s, sinks {list(self.sinks)}>")
@@ -357,6 +363,30 @@ def validate(graph: Graph, set: Overrides = None, plugin_path: PluginPath = None
 def dot(graph: Graph, set: Overrides = None, plugin_path: PluginPath = None) -> str:
     """The diagram as Graphviz DOT text, as ``blockflow dot`` prints it."""
     return _core.dot(_document_arg(graph, "graph"), _set_arg(set), _plugin_path_arg(plugin_path))
+
+
+class Diagram:
+    """A graph's diagram: ``dot`` is its Graphviz DOT text (``blockflow dot``); in Jupyter it
+    shows as the SVG picture that Graphviz's ``dot`` draws (the text where there is no dot)."""
+
+    def __init__(self, dot_text: str):
+        self.dot: str = dot_text
+
+    def svg(self) -> Optional[str]:
+        """The picture as SVG text; None without Graphviz's ``dot`` on PATH."""
+        return _html.diagram_svg(self.dot, shutil.which("dot"))
+
+    def _repr_svg_(self) -> Optional[str]:
+        return self.svg()
+
+    def __repr__(self) -> str:
+        return self.dot
+
+
+def diagram(graph: Graph, set: Overrides = None, plugin_path: PluginPath = None) -> Diagram:
+    """The graph's diagram (built and checked as ``blockflow dot`` builds it), which shows
+    itself in Jupyter as a picture."""
+    return Diagram(dot(graph, set, plugin_path))
 
 
 def blocks(plugin_path: PluginPath = None) -> list[dict]:
@@ -455,6 +485,11 @@ class Study:
         self.minimize = _read_table(m, keys) if os.path.exists(m) else None
         with open(os.path.join(d, "study.json"), encoding="utf-8") as f:
             self.info = json.load(f)
+
+    def _repr_html_(self) -> str:
+        """In Jupyter: the summary, its table (means with their 95% intervals) and a small plot
+        of the first metric against the first key."""
+        return _html.study_html(self)
 
     def __repr__(self) -> str:
         return (f"<blockflow.Study {self.status}: {self.done} runs, {self.failed} failed, "
