@@ -748,6 +748,10 @@ void Workbench::route(httplib::Server& svr) {
       send_error(res, 403, "no valid token: open the URL that blockflow serve printed");
       return httplib::Server::HandlerResponse::Handled;
     }
+    // Nothing is compressed: over the loopback it only costs time, and Debian's httplib picks
+    // brotli at its slowest setting (2 s for the page's 0.5 MB). The request object is the
+    // server's own, not const; the handler is only given it as const.
+    const_cast<httplib::Request&>(req).headers.erase("Accept-Encoding");
     return httplib::Server::HandlerResponse::Unhandled;
   });
   // The page keeps the token as a cookie of its own, for its files and its event streams.
@@ -936,6 +940,8 @@ int serve_command(const ServeArgs& args, const Registry& registry) {
   // Event streams hold a thread each while they are open.
   svr.new_task_queue = [] { return new httplib::ThreadPool(32); };
   svr.set_payload_max_length(kMaxDocumentBytes);
+  // An idle kept-alive connection holds a thread, which the server waits for when it stops.
+  svr.set_keep_alive_timeout(1);
   const std::string token = make_token();
   Workbench bench(args, registry, token);
   bench.route(svr);
@@ -956,15 +962,22 @@ int serve_command(const ServeArgs& args, const Registry& registry) {
             << " (Ctrl-C stops it, and its runs)" << std::endl;
   if (args.open) open_in_browser("http://127.0.0.1:" + std::to_string(port) + "/?token=" + token);
   // Ctrl-C (or SIGTERM) sets the flag; this thread sees it, stops the runs (their event streams
-  // then end with their summaries) and then the server.
+  // then end with their summaries) and then the server. Server::stop acts only on a server that
+  // is listening, which a signal right after the URL may find it not yet doing: it is called
+  // again until listen_after_bind has returned.
   std::size_t stopped = 0;
+  std::atomic<bool> listening_over{false};
   std::thread watcher([&] {
     while (!stop)
       std::this_thread::sleep_for(std::chrono::milliseconds(50));
     stopped = bench.stop_all();
-    svr.stop();
+    while (!listening_over) {
+      if (svr.is_running()) svr.stop();
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
   });
   const bool listened = svr.listen_after_bind();
+  listening_over = true;
   stop = true;
   watcher.join();
   std::cerr << "blockflow serve: stopped";

@@ -261,10 +261,10 @@ TEST(Cli, UsageErrors) {
   for (const auto& [args, message] :
        {std::pair{"frobnicate",
                   "blockflow: unknown command 'frobnicate' (commands: run, "
-                  "validate, blocks, dot, plot, study)\n"},
+                  "validate, blocks, dot, plot, study, serve)\n"},
         std::pair{"valdate x.json",
                   "blockflow: unknown command 'valdate' (commands: run, "
-                  "validate, blocks, dot, plot, study) (did you mean 'validate'?)\n"},
+                  "validate, blocks, dot, plot, study, serve) (did you mean 'validate'?)\n"},
         std::pair{"run ''", "graph: must not be empty"},
         std::pair{"run x.json --out ''", "--out: must not be empty"},
         std::pair{"run x.json --max-buffer-mb 0", "--max-buffer-mb: must be > 0 MiB, got 0"},

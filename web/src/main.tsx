@@ -18,6 +18,7 @@ import {
   type Node,
   type NodeChange,
   type NodeProps,
+  type Viewport,
   useReactFlow,
 } from "@xyflow/react";
 import { memo, useCallback, useEffect, useMemo, useRef, useState } from "react";
@@ -68,6 +69,8 @@ const BlockNode = memo(({ data, selected }: NodeProps<Node<BlockData>>) => (
   </div>
 ));
 const nodeTypes = { block: BlockNode };
+/// From this many blocks on a graph opens at its first block instead of fitting the view.
+const LARGE = 1000;
 
 // ---- parameters ------------------------------------------------------------------------------
 
@@ -501,6 +504,7 @@ function Workbench() {
   const [message, setMessage] = useState("");
   const [filter, setFilter] = useState("");
   const [nodes, setNodes] = useState<Node<BlockData>[]>([]);
+  const flowWrap = useRef<HTMLDivElement>(null);
 
   useEffect(() => {
     api.get<Catalogue>("/api/blocks").then(setCatalogue);
@@ -543,6 +547,39 @@ function Workbench() {
     [graph, types, widths, errorBlock, error?.message, errorConnection],
   );
   useEffect(() => setNodes(drawn.nodes), [drawn.nodes]);
+
+  // A large graph: React Flow gets the blocks in and around the view (and their neighbours, for
+  // the connections that leave it), found from the positions as the view moves.
+  const large = drawn.nodes.length > LARGE;
+  const start = useMemo(
+    () =>
+      large && drawn.nodes[0]
+        ? { x: 60 - drawn.nodes[0].position.x, y: 60 - drawn.nodes[0].position.y, zoom: 1 }
+        : { x: 0, y: 0, zoom: 1 },
+    [large, path],
+  );
+  const [view, setView] = useState<Viewport>(start);
+  useEffect(() => setView(start), [start]);
+  const shown = useMemo(() => {
+    if (!large) return { nodes, edges: drawn.edges };
+    const w = flowWrap.current?.clientWidth ?? 1600, h = flowWrap.current?.clientHeight ?? 1000;
+    const x0 = -view.x / view.zoom - w / view.zoom / 2, x1 = x0 + (2 * w) / view.zoom;
+    const y0 = -view.y / view.zoom - h / view.zoom / 2, y1 = y0 + (2 * h) / view.zoom;
+    const ids = new Set<string>();
+    for (const n of nodes)
+      if (n.position.x + NODE_WIDTH >= x0 && n.position.x <= x1 && n.position.y + 200 >= y0 && n.position.y <= y1)
+        ids.add(n.id);
+    const around = new Set(ids);
+    for (const e of drawn.edges)
+      if (ids.has(e.source) || ids.has(e.target)) {
+        around.add(e.source);
+        around.add(e.target);
+      }
+    return {
+      nodes: nodes.filter((n) => around.has(n.id)),
+      edges: drawn.edges.filter((e) => around.has(e.source) && around.has(e.target)),
+    };
+  }, [large, nodes, drawn.edges, view]);
 
   async function open(p: string) {
     try {
@@ -645,7 +682,6 @@ function Workbench() {
   const palette = (catalogue?.types ?? []).filter(
     (t) => !filter || t.name.includes(filter) || t.doc.toLowerCase().includes(filter.toLowerCase()),
   );
-  const flowWrap = useRef<HTMLDivElement>(null);
   const flow = useReactFlow();
 
   return (
@@ -707,10 +743,12 @@ function Workbench() {
                 if (t) addBlock(t, flow.screenToFlowPosition({ x: e.clientX, y: e.clientY }));
               }}
             >
-              {graph ? (
+              {graph && (nodes.length > 0 || drawn.nodes.length === 0) ? (
                 <ReactFlow
-                  nodes={nodes}
-                  edges={drawn.edges}
+                  key={path || "new"}
+                  nodes={shown.nodes}
+                  edges={shown.edges}
+                  onMove={large ? (_, vp) => setView(vp) : undefined}
                   nodeTypes={nodeTypes}
                   onNodesChange={onNodesChange}
                   onNodeDragStop={onNodeDragStop}
@@ -718,16 +756,19 @@ function Workbench() {
                   onNodesDelete={(ns) => removeBlocks(ns.map((n) => n.id))}
                   onEdgesDelete={removeEdges}
                   onPaneClick={() => setSelected(null)}
-                  onlyRenderVisibleElements={nodes.length > 200}
+                  onlyRenderVisibleElements={nodes.length > 200 && !large}
                   minZoom={0.02}
-                  fitView
+                  // A large graph opens at its first block, at full size: fitting it all would
+                  // draw every block at once.
+                  fitView={drawn.nodes.length <= LARGE}
+                  defaultViewport={large ? start : undefined}
                   deleteKeyCode={["Delete", "Backspace"]}
                 >
                   <Background />
                   <Controls />
                   {nodes.length <= 2000 && <MiniMap pannable zoomable />}
                 </ReactFlow>
-              ) : (
+              ) : graph ? null : (
                 <div className="error-text">the file is not a JSON object; fix it in the text below</div>
               )}
             </div>
