@@ -54,10 +54,10 @@ export function Plot({ sink, columns, runs }: Props) {
         const data = tables.length === 1 ? tables[0] : uPlot.join(tables);
         const series: uPlot.Series[] = [{ label: "t" }];
         all.forEach((c, r) =>
-          c.columns.slice(1).forEach((name, k) =>
+          c.columns.slice(1).forEach((name) =>
             series.push({
               label: shown.length > 1 ? `${name} (${shown[r].label})` : name,
-              stroke: COLORS[k % COLORS.length],
+              stroke: COLORS[(series.length - 1) % COLORS.length],
               dash: r > 0 ? [6, 4] : undefined,
               width: 1.2,
               spanGaps: true,

@@ -33,7 +33,15 @@ import {
   type Verdict,
 } from "./api";
 import { draw, NODE_WIDTH, type BlockData } from "./diagram";
-import { appendAt, newGraphText, parseGraph, pointerTokens, setAt, type Graph } from "./graphtext";
+import {
+  appendAt,
+  compact,
+  newGraphText,
+  parseGraph,
+  pointerTokens,
+  setAt,
+  type Graph,
+} from "./graphtext";
 import { Plot, StudyPlot } from "./Plot";
 
 // ---- the block as drawn ----------------------------------------------------------------------
@@ -82,7 +90,7 @@ function ParamField({ name, value, def, doc, error, onChange }: {
   error?: string;
   onChange: (v: unknown) => void;
 }) {
-  const shown = value === undefined ? "" : JSON.stringify(value);
+  const shown = value === undefined ? "" : compact(value);
   const [text, setText] = useState(shown);
   useEffect(() => setText(shown), [shown]);
   const commit = () => {
