@@ -120,8 +120,9 @@ std::vector<std::string> sets_of(const json& body) {
 
 /// The graph a request names: "graph" (the document, or its text), else "path" (a file under
 /// the root); "path" also names the graph for messages and its default output folder.
-/// Returns the spec and that name.
-std::pair<GraphSpec, std::string> graph_of(const json& body, const Registry& registry) {
+/// `raw_body` is the request's text. Returns the spec and that name.
+std::pair<GraphSpec, std::string> graph_of(const json& body, const std::string& raw_body,
+                                           const Registry& registry) {
   std::string name = "graph.json";
   if (body.contains("path")) {
     if (!body["path"].is_string()) throw GraphError("", "/path", "must be a string");
@@ -130,13 +131,12 @@ std::pair<GraphSpec, std::string> graph_of(const json& body, const Registry& reg
   GraphSpec spec;
   if (body.contains("graph")) {
     const json& g = body["graph"];
-    // Text keeps what the file says (key order, repeated keys); a document is dumped back to
-    // text in its order, so that both are parsed by the graph reader alike.
-    const std::string text = g.is_string() ? g.get<std::string>()
-                                           : nlohmann::ordered_json::parse(
-                                                 // re-read the request so that order survives
-                                                 g.dump())
-                                                 .dump();
+    // Text keeps what the file says (key order, repeated keys). A document is read again from
+    // the request in its own order (`body` has its keys sorted) and written back as text, so
+    // that both are parsed by the graph reader alike and the reports keep the blocks' order.
+    const std::string text = g.is_string()
+                                 ? g.get<std::string>()
+                                 : nlohmann::ordered_json::parse(raw_body).at("graph").dump();
     spec = parse_graph(text, name);
   } else if (body.contains("path")) {
     spec = load_graph(name);
@@ -508,7 +508,7 @@ std::size_t Workbench::stop_all() {
 void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
   const auto t0 = Clock::now();
   const json body = body_of(req);
-  auto [spec, name] = graph_of(body, registry_);
+  auto [spec, name] = graph_of(body, req.body, registry_);
   BuildFlags flags{.max_buffer_mb = args_.max_buffer_mb};
   if (body.contains("out")) {
     if (!body["out"].is_string()) throw GraphError("", "/out", "must be a string");
@@ -783,7 +783,7 @@ void Workbench::route(httplib::Server& svr) {
   svr.Post("/api/validate", [this](const httplib::Request& req, httplib::Response& res) {
     try {
       const json body = body_of(req);
-      auto [spec, name] = graph_of(body, registry_);
+      auto [spec, name] = graph_of(body, req.body, registry_);
       BuildFlags flags{.max_buffer_mb = args_.max_buffer_mb};
       const auto d = validate_graph(spec, registry_, flags, name);
       send_json(res,

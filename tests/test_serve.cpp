@@ -186,6 +186,18 @@ TEST(Serve, ValidateSaysWhatTheCliSays) {
     ++cases;
   }
   EXPECT_GT(cases, 50u);
+  // A document (not its text) is read in its own order, and gets the CLI's words too.
+  const std::string two =
+      R"({"format": "blockflow-graph/1", "simulation": {"t_end": 1, "dt": 0.1},
+          "blocks": {"zeta": {"type": "gain", "params": {"k": "x"}},
+                     "alpha": {"type": "gain", "params": {"k": "y"}}}})";
+  write_file(root / "two.json", two);
+  const auto cli_two =
+      run_command("cd " + root.path().string() + " && " + BLOCKFLOW_EXE + " validate two.json");
+  auto r = s.client().Post("/api/validate", R"({"path": "two.json", "graph": )" + two + "}",
+                           "application/json");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(json::parse(r->body)["error"]["line"].get<std::string>() + "\n", cli_two.err);
   // And a good graph, with a --set as "set".
   write_file(root / "good.json", example());
   const auto cli = run_command("cd " + root.path().string() + " && " + BLOCKFLOW_EXE +

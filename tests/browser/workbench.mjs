@@ -155,6 +155,8 @@ try {
   await page.keyboard.press("Delete");
   await page.waitForFunction(() => !document.querySelector('[data-block="gain1"]'));
   await page.waitForFunction(() => document.querySelectorAll(".react-flow__edge").length === 3);
+  // Added, connected and removed again: the text is the saved file's, byte for byte.
+  await page.waitForFunction(() => document.querySelector(".path")?.textContent === "sine.json");
 
   // Run it: the plots of its sink.
   await okVerdict.waitFor();

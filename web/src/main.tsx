@@ -636,26 +636,26 @@ function Workbench() {
     },
     [],
   );
-  const removeBlocks = (ids: string[]) =>
+  // One edit for what one Delete removes: the selected connections, the selected blocks and
+  // every connection of theirs (React Flow reports a removed block's connections as removed too).
+  const remove = ({ nodes: ns, edges: es }: { nodes: Node[]; edges: Edge[] }) =>
     edit((t) => {
       const g = parseGraph(t);
       const conns = g?.connections ?? [];
-      const gone = new Set(ids);
-      for (let i = conns.length - 1; i >= 0; --i) {
-        const from = String(conns[i].from ?? "").split(".")[0];
-        const to = String(conns[i].to ?? "").split(".")[0];
-        if (gone.has(from) || gone.has(to)) t = setAt(t, ["connections", i], undefined);
-      }
-      for (const id of ids) {
+      const gone = new Set(ns.map((n) => n.id));
+      const drop = new Set(es.map((e) => (e.data as { index: number }).index));
+      conns.forEach((c, i) => {
+        if (gone.has(String(c.from ?? "").split(".")[0]) || gone.has(String(c.to ?? "").split(".")[0]))
+          drop.add(i);
+      });
+      for (const i of [...drop].sort((a, b) => b - a)) t = setAt(t, ["connections", i], undefined);
+      for (const id of gone) {
         t = setAt(t, ["blocks", id], undefined);
         if (g?.layout?.[id]) t = setAt(t, ["layout", id], undefined);
       }
-      return t;
-    });
-  const removeEdges = (edges: Edge[]) =>
-    edit((t) => {
-      const idx = edges.map((e) => (e.data as { index: number }).index).sort((a, b) => b - a);
-      for (const i of idx) t = setAt(t, ["connections", i], undefined);
+      // A layout left empty goes, so that adding and removing a block leaves the file as it was.
+      const layout = parseGraph(t)?.layout;
+      if (layout && Object.keys(layout).length === 0) t = setAt(t, ["layout"], undefined);
       return t;
     });
   const addBlock = (type: string, at?: { x: number; y: number }) => {
@@ -761,8 +761,7 @@ function Workbench() {
                   onNodesChange={onNodesChange}
                   onNodeDragStop={onNodeDragStop}
                   onConnect={onConnect}
-                  onNodesDelete={(ns) => removeBlocks(ns.map((n) => n.id))}
-                  onEdgesDelete={removeEdges}
+                  onDelete={remove}
                   onPaneClick={() => setSelected(null)}
                   onlyRenderVisibleElements={nodes.length > 200 && !large}
                   minZoom={0.02}
