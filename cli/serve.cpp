@@ -353,16 +353,20 @@ struct Job {
   std::map<std::string, std::shared_ptr<const Table>> tables;  // sinks read so far
   std::thread thread;
 
+  /// Whether kPublishSeconds have passed since the progress was last made. `published` is the
+  /// job's thread's alone.
+  bool due() const {
+    return std::chrono::duration<double>(Clock::now() - published).count() >= kPublishSeconds;
+  }
   /// Makes `p` the progress, at most every kPublishSeconds unless `force`.
   void publish(json p, bool force) {
-    const auto now = Clock::now();
-    if (!force && std::chrono::duration<double>(now - published).count() < kPublishSeconds) return;
+    if (!force && !due()) return;
     {
       const std::lock_guard<std::mutex> lock(m);
-      published = now;
       progress = std::move(p);
       ++version;
     }
+    published = Clock::now();
     changed.notify_all();
   }
   void finish(json r) {
@@ -524,6 +528,7 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
     const auto start = Clock::now();
     RunOptions options{.stop = &job->stop};
     options.progress = [&job, info, start](double t, double fraction) {
+      if (!job->due()) return;  // a clock read; the progress is made only when it is sent
       const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
       const double steps = fraction * static_cast<double>(info.steps);
       job->publish({{"t", t},
