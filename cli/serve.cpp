@@ -433,12 +433,16 @@ class Workbench {
 
   /// Adds the routes to `svr`.
   void route(httplib::Server& svr);
+  /// The port it listens on, known once bound.
+  void set_port(int port) { port_ = port; }
   /// Stops every run and study and waits for them; their partial outputs stay.
   std::size_t stop_all();
   bool stopping() const { return stopping_; }
 
  private:
   bool authorised(const httplib::Request& req) const;
+  /// The page's cookie, one per port: a browser sends 127.0.0.1's cookies to every port.
+  std::string cookie_name() const { return "blockflow-token-" + std::to_string(port_); }
   std::shared_ptr<Job> find(const std::string& id);
   std::shared_ptr<Job> add(std::shared_ptr<Job> job);
   void start_run(const httplib::Request& req, httplib::Response& res);
@@ -455,6 +459,7 @@ class Workbench {
   std::map<std::string, std::shared_ptr<Job>> jobs_;
   std::size_t next_id_ = 1;
   std::atomic<bool> stopping_{false};
+  int port_ = 0;
 };
 
 bool Workbench::authorised(const httplib::Request& req) const {
@@ -463,7 +468,7 @@ bool Workbench::authorised(const httplib::Request& req) const {
   if (auth.starts_with("Bearer ") && same_secret(auth.substr(7), token_)) return true;
   // The page's own files and requests, after it was opened with the token: its cookie.
   const std::string cookie = req.get_header_value("Cookie");
-  const std::string name = "blockflow-token=";
+  const std::string name = cookie_name() + "=";
   for (std::size_t at = cookie.find(name); at != std::string::npos; at = cookie.find(name, at + 1))
     if (at == 0 || cookie[at - 1] == ' ' || cookie[at - 1] == ';') {
       const std::size_t start = at + name.size();
@@ -763,7 +768,7 @@ void Workbench::route(httplib::Server& svr) {
   svr.set_post_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
     if (req.has_param("token") && same_secret(req.get_param_value("token"), token_))
       res.set_header("Set-Cookie",
-                     "blockflow-token=" + token_ + "; Path=/; HttpOnly; SameSite=Strict");
+                     cookie_name() + "=" + token_ + "; Path=/; HttpOnly; SameSite=Strict");
     res.set_header("X-Content-Type-Options", "nosniff");
   });
   svr.set_exception_handler(
@@ -962,6 +967,7 @@ int serve_command(const ServeArgs& args, const Registry& registry) {
               << "\n";
     return 1;
   }
+  bench.set_port(port);
   std::cout << "http://127.0.0.1:" << port << "/?token=" << token << std::endl;
   std::cerr << "blockflow serve: the workbench of " << root.string()
             << " (Ctrl-C stops it, and its runs)" << std::endl;

@@ -158,6 +158,21 @@ try {
   // Added, connected and removed again: the text is the saved file's, byte for byte.
   await page.waitForFunction(() => document.querySelector(".path")?.textContent === "sine.json");
 
+  // A block moved: its position goes into the file's "layout", the rest stays as it was.
+  const delay = await page.locator('[data-block="delay"] .block-title').boundingBox();
+  await page.mouse.move(delay.x + 20, delay.y + 8);
+  await page.mouse.down();
+  await page.mouse.move(delay.x + 20, delay.y + 80, { steps: 8 });
+  await page.mouse.up();
+  await page.waitForFunction(() => document.querySelector(".path")?.textContent === "sine.json *");
+  await page.getByRole("button", { name: "save", exact: true }).click();
+  await page.waitForFunction(() => document.querySelector(".path")?.textContent === "sine.json");
+  const moved = readFileSync(join(root, "sine.json"), "utf8");
+  const edited = sine.replace('"delay": 0.5', '"delay": 0.3');
+  const xy = /"layout": \{"delay": \[(-?\d+), (-?\d+)\]\}/.exec(moved);
+  assert.ok(xy, moved);
+  assert.equal(moved, edited.replace(/\]\n\}\n$/, `],\n  "layout": {"delay": [${xy[1]}, ${xy[2]}]}\n}\n`));
+
   // Run it: the plots of its sink.
   await okVerdict.waitFor();
   await page.locator("button.run").click();
