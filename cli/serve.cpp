@@ -444,7 +444,9 @@ class Workbench {
   /// The page's cookie, one per port: a browser sends 127.0.0.1's cookies to every port.
   std::string cookie_name() const { return "blockflow-token-" + std::to_string(port_); }
   std::shared_ptr<Job> find(const std::string& id);
-  std::shared_ptr<Job> add(std::shared_ptr<Job> job);
+  /// Gives `job` its id and starts `body` on its thread; false, with nothing started, once the
+  /// server is stopping. Under the same lock as stop_all, so that every job started is joined.
+  bool add(const std::shared_ptr<Job>& job, std::function<void()> body);
   void start_run(const httplib::Request& req, httplib::Response& res);
   void start_study(const httplib::Request& req, httplib::Response& res);
   void events(const std::shared_ptr<Job>& job, httplib::Response& res);
@@ -483,18 +485,20 @@ std::shared_ptr<Job> Workbench::find(const std::string& id) {
   return it == jobs_.end() ? nullptr : it->second;
 }
 
-std::shared_ptr<Job> Workbench::add(std::shared_ptr<Job> job) {
+bool Workbench::add(const std::shared_ptr<Job>& job, std::function<void()> body) {
   const std::lock_guard<std::mutex> lock(jobs_m_);
+  if (stopping_) return false;
   job->id = std::to_string(next_id_++);
   jobs_[job->id] = job;
-  return job;
+  job->thread = std::thread(std::move(body));
+  return true;
 }
 
 std::size_t Workbench::stop_all() {
-  stopping_ = true;
   std::vector<std::shared_ptr<Job>> all;
   {
     const std::lock_guard<std::mutex> lock(jobs_m_);
+    stopping_ = true;
     for (auto& [id, job] : jobs_)
       all.push_back(job);
   }
@@ -527,9 +531,8 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
   job->kind = "run";
   job->run = std::make_unique<GraphRun>(std::move(spec), registry_, flags, name,
                                         body.value("plots", false), t0);
-  add(job);
   const BuildInfo info = job->run->diagram().info();
-  job->thread = std::thread([job, info, &registry = registry_] {
+  const bool started = add(job, [job, info, &registry = registry_] {
     const auto start = Clock::now();
     RunOptions options{.stop = &job->stop};
     options.progress = [&job, info, start](double t, double fraction) {
@@ -570,6 +573,7 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
     result["id"] = job->id;
     job->finish(std::move(result));
   });
+  if (!started) return send_error(res, 503, "the server is stopping");
   send_json(res, {{"id", job->id}, {"out_dir", job->run->out_dir().string()}}, 201);
 }
 
@@ -596,8 +600,7 @@ void Workbench::start_study(const httplib::Request& req, httplib::Response& res)
   auto job = std::make_shared<Job>();
   job->kind = "study";
   job->study = std::make_unique<StudyJob>(a, registry_);
-  add(job);
-  job->thread = std::thread([job] {
+  const bool started = add(job, [job] {
     json result;
     try {
       result = job->study->run(&job->stop, [&job](const study::Progress& p) {
@@ -616,6 +619,7 @@ void Workbench::start_study(const httplib::Request& req, httplib::Response& res)
     result["id"] = job->id;
     job->finish(std::move(result));
   });
+  if (!started) return send_error(res, 503, "the server is stopping");
   send_json(res, {{"id", job->id}, {"out_dir", job->study->out_dir().string()}}, 201);
 }
 
