@@ -463,5 +463,37 @@ TEST(Serve, AStudyRunsWithItsSummaryAndRunsTable) {
   EXPECT_EQ(runs["columns"][0], "run");
 }
 
+TEST(Serve, AHeldStudyIsStoppedByDeleteKeepingItsFinishedRuns) {
+  TempDir root;
+  const Hold hold;
+  write_file(root / "held.json", held_graph(hold));
+  write_file(root / "study.json", R"({"format": "blockflow-study/1", "graph": "held.json",
+                                      "grid": {"diff.delta": [0.5, 0.4, 0.3]}})");
+  const Server s(root.path(), {"--plugin-path", Hold::plugin_dir().string()});
+  int status = 0;
+  const json started = s.post("/api/studies", {{"path", "study.json"}, {"jobs", 1}}, &status);
+  ASSERT_EQ(status, 201) << started;
+  const std::string id = started["id"];
+  EXPECT_EQ(started["out_dir"], "out/study");
+  ASSERT_TRUE(hold.wait(1, s.pid()));
+  EXPECT_EQ(s.get("/api/studies/" + id)["status"], "running");
+  auto del = s.client().Delete("/api/studies/" + id);
+  ASSERT_TRUE(del);
+  EXPECT_EQ(del->status, 202);
+  hold.release();
+  const json done = s.wait_done("/api/studies/" + id);
+  EXPECT_EQ(done["status"], "interrupted") << done;
+  EXPECT_TRUE(done["summary"].is_null());
+  EXPECT_TRUE(std::filesystem::exists(root / "out/study/runs.csv.partial"));
+  auto summary = s.client().Get("/api/studies/" + id + "/summary");
+  ASSERT_TRUE(summary);
+  EXPECT_EQ(summary->body, "null");
+  // The runs table is the log of the finished runs: none, the first one having been stopped.
+  const json runs = s.get("/api/studies/" + id + "/runs");
+  EXPECT_EQ(runs["columns"][0], "run");
+  EXPECT_EQ(runs["columns"][3], "diff.delta");
+  EXPECT_EQ(runs["rows"], json::array()) << runs;
+}
+
 }  // namespace
 }  // namespace blockflow::test
