@@ -141,6 +141,8 @@ try {
   // Add a block from the palette, connect it by dragging, delete it.
   await page.locator('.palette .type[data-type="gain"]').dblclick();
   await page.locator('[data-block="gain1"]').waitFor();
+  // The engine's verdict on the new block has arrived (so nothing redraws during the drag).
+  await page.locator('.verdict[data-ok="false"]', { hasText: "'gain1.u' has no driver" }).waitFor();
   await page.getByRole("button", { name: "fit view" }).click();
   await settled(page);
   const from = await page.locator('[data-block="source"] .port.out .react-flow__handle').first().boundingBox();
