@@ -189,7 +189,11 @@ try {
   await page.locator("button.run").click();
   while (!existsSync(hold.signal)) await page.waitForTimeout(5);
   await page.locator(".progress").waitFor();
+  // Released once the server has taken the stop (its answer to the page's DELETE), so that the
+  // run stops at the step it holds at.
+  const stopped = page.waitForResponse((r) => r.request().method() === "DELETE");
   await page.locator("button.stop").click();
+  assert.equal((await stopped).status(), 202);
   writeFileSync(hold.release, "");
   await page.locator(".summary", { hasText: "interrupted" }).waitFor();
   rmSync(hold.release);
