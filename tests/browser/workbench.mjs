@@ -180,6 +180,28 @@ try {
   await page.locator("button.run").click();
   await page.locator('.plot[data-sink="sink"] canvas').waitFor();
   await page.locator(".summary", { hasText: "completed" }).waitFor();
+  const plotInfo = page.locator('.plot[data-sink="sink"] .plot-head .muted');
+  await page.waitForFunction(() =>
+    document.querySelector('.plot[data-sink="sink"] .plot-head .muted')?.textContent.includes("2001 rows"),
+  );
+  // Zoomed by dragging across the plot: the server sends that window's rows again.
+  const over = await page.locator('.plot[data-sink="sink"] .u-over').boundingBox();
+  await page.mouse.move(over.x + over.width * 0.2, over.y + over.height / 2);
+  await page.mouse.down();
+  await page.mouse.move(over.x + over.width * 0.4, over.y + over.height / 2, { steps: 5 });
+  await page.mouse.up();
+  const wholeRun = page.locator(".plot-head button", { hasText: "zoom out" });
+  await wholeRun.waitFor();
+  await page.waitForFunction(() => {
+    const t = document.querySelector('.plot[data-sink="sink"] .plot-head .muted')?.textContent ?? "";
+    return /: \d+ rows/.test(t) && !t.includes("2001 rows");
+  });
+  const zoomed = Number(/: (\d+) rows/.exec(await plotInfo.innerText())[1]);
+  assert.ok(zoomed > 0 && zoomed < 2001, `${zoomed} rows in the window`);
+  await wholeRun.click();
+  await page.waitForFunction(() =>
+    document.querySelector('.plot[data-sink="sink"] .plot-head .muted')?.textContent.includes("2001 rows"),
+  );
   if (shots) await page.screenshot({ path: join(shots, "workbench_run.png") });
 
   // The paper graph, held at t = 1: progress, then the stop button.
