@@ -2,6 +2,7 @@
 // and the peak RSS of `blockflow run` against the run length.
 
 #include <fstream>
+#include <tuple>
 
 #include "blockflow/blocks/builtin.hpp"
 #include "blockflow/plugins.hpp"
@@ -222,10 +223,52 @@ void memory_benchmarks() {
 
 }  // namespace
 
+/// The paper's section 4.2 diagram under each solver at the setting of docs/graph-format.md's
+/// table that comes nearest 1e-8 of stage 2's v (scripts/solver-table measures the errors):
+/// rk4 at the paper's dt (2.7e-9), rk45 at rtol 1e-10 (1.4e-8), bdf at rtol 1e-10 (7.1e-8, its
+/// best). The target is the issue's: the best variable-step solver at 1/3 of rk4's time or less.
+void solver_benchmarks() {
+  const double t_end = options().smoke ? 0.75 : 20;
+  auto doc = [t_end](const char* solver, double rtol) {
+    json sink = null_sink({"measured", "estimate"});
+    if (rtol > 0) sink["params"] = {{"period", t_end}, {"inputs", {"measured", "estimate"}}};
+    json g = paper_with_sink(t_end, sink);
+    g["simulation"]["solver"] = solver;
+    if (rtol > 0) g["simulation"]["rtol"] = g["simulation"]["atol"] = rtol;
+    return g;
+  };
+  const std::vector<std::tuple<std::string, const char*, double>> runs = {
+      {"solver/paper 4.2 rk4 dt=1.25e-4", "rk4", 0},
+      {"solver/paper 4.2 rk45 rtol=1e-10", "rk45", 1e-10},
+      {"solver/paper 4.2 bdf rtol=1e-10", "bdf", 1e-10}};
+  for (const auto& [name, solver, rtol] : runs) {
+    register_benchmark(name, [g = doc(solver, rtol)](benchmark::State& state) {
+      auto d = build(g);
+      std::int64_t evaluations = 0;
+      for (auto _ : state) {
+        const RunSummary s = d->run();
+        evaluations = s.accuracy.evaluations;
+      }
+      state.counters["evaluations"] = static_cast<double>(evaluations);
+    })->Unit(benchmark::kMillisecond);
+    const bool baseline = rtol == 0;
+    add_row(
+        {.name = name,
+         .baseline = baseline ? "" : "solver/paper 4.2 rk4 dt=1.25e-4",
+         .figure = Figure::kMs,
+         .unit = "ms",
+         .target = baseline ? "" : "ratio <= 0.33",
+         .met = baseline ? nullptr : std::function<bool(double, double)>([](double, double ratio) {
+           return ratio <= 0.33;
+         })});
+  }
+}
+
 void register_system_benchmarks() {
   load_benchmarks();
   output_benchmarks();
   memory_benchmarks();
+  solver_benchmarks();
 }
 
 }  // namespace blockflow::bench
