@@ -101,8 +101,8 @@ GraphReader::Simulation GraphReader::read_simulation(BuildInfo& info) const {
     s.atol = sim_number(sim, "atol", s.atol);
     if (!(s.rtol > 0)) fail("/simulation/rtol", "must be > 0, got " + Params::show(s.rtol));
     if (!(s.rtol >= 1e-14))
-      fail("/simulation/rtol", "must be >= 1e-14 (near the precision of a double), got " +
-                                   Params::show(s.rtol));
+      fail("/simulation/rtol",
+           "must be >= 1e-14 (near the precision of a double), got " + Params::show(s.rtol));
     if (!(s.atol > 0)) fail("/simulation/atol", "must be > 0, got " + Params::show(s.atol));
     if (sim.contains("max_step")) {
       s.max_step = sim_number(sim, "max_step", nullptr);
