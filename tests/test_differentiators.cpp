@@ -185,6 +185,39 @@ INSTANTIATE_TEST_SUITE_P(OrdersDelaysFrequencies, SteadyState, testing::ValuesIn
                                   std::to_string(static_cast<int>(c.omega * 10));
                          });
 
+/// A stiff chain: order 4 at a constant R = 1e4 (Jacobian entries up to R^4 = 1e16), delta 0.5,
+/// under bdf at rtol = atol = 1e-8. Its error-control weights (chain_state_scales) make that
+/// tolerance bound x_4's error too: stage 2's errors of v, v', v'' (the distance of its phasor
+/// from (j omega)^i, eq. (12)) within 1% of the closed form's, with 20 times fewer evaluations
+/// than rk4 would take at its largest stable step (|h lambda| < 2.78, lambda = -R four times).
+/// The sink samples at 0.01 s from the dense output.
+TEST(StiffChain, BdfGivesEquation12sErrorsAtAFractionOfRk4sEvaluations) {
+  const int n = 4;
+  const double R = 1e4, delta = 0.5, omega = 1, t_end = 20, t_from = 10;
+  const std::vector<double> k = differentiator::binomial_gains(n);
+  const std::vector<double> l = ShiftedGains(k, 0.0).evaluate(R);
+  const std::vector<double> c = ShiftedGains(k, delta).evaluate(R);
+  const cplx s(0, omega), lag = std::exp(-s * delta);
+  json g = sine_into("two_step_differentiator", {{"order", n}, {"R", R}, {"delta", delta}}, delta,
+                     omega, t_end, 1.25e-4);
+  g["simulation"].update({{"solver", "bdf"}, {"rtol", 1e-8}, {"atol", 1e-8}});
+  g["blocks"]["sink"]["params"]["period"] = 0.01;
+  auto d = build(g, {}, with_plugins());
+  const RunSummary summary = d->run();
+  const Recording& rec = d->recording("sink");
+  for (int i = 0; i < 3; ++i) {
+    const cplx want = chain_response(c, l, static_cast<std::size_t>(i), s) * lag;
+    const cplx got = fit_phasor(rec, static_cast<std::size_t>(i) + 1, omega, t_from);
+    const double error = std::abs(want - std::pow(s, i));  // eq. (12)'s steady-state error
+    EXPECT_GT(error, 1e-3);
+    EXPECT_LT(std::abs(std::abs(got - std::pow(s, i)) - error), 0.01 * error)
+        << "v^(" << i << "): error " << std::abs(got - std::pow(s, i)) << ", eq. (12) " << error;
+  }
+  const double rk4_evaluations = 4 * t_end / (2.78 / R);
+  EXPECT_LT(static_cast<double>(summary.accuracy.evaluations) * 20, rk4_evaluations)
+      << summary.accuracy.evaluations << " evaluations";
+}
+
 /// Order n, R = 10 omega, delta 0.1, to t_end >= t_long: the two-step stage 2's phasors over its
 /// last two periods against the closed form, to the tolerance of MatchesTheTransferFunctions.
 /// The exact relation x_2 = exp(D A) x_1 has an undamped difference (A nilpotent): integrated as

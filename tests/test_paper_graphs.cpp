@@ -107,6 +107,38 @@ std::map<long long, std::vector<double>> read_rows(const std::filesystem::path& 
   return rows;
 }
 
+/// Section 4.3's graph, its noise held for 0.01 s, under both variable-step solvers: each hit of
+/// the noise ends a step (its samples land on exactly k 0.01 s, since the input jumps there), and
+/// the metrics equal those of rk4 at dt = 1.25e-5 to 1e-6 relative.
+TEST(PaperGraphs, NoiseFig7to10UnderVariableStepsMatchesAFineRk4) {
+  const std::string sample =
+      "--set sink.every=null --set sink.period=0.01 --set metrics.period=0.001 ";
+  TempDir fine_out;
+  const json fine = run_metrics("two_step_noise_fig7-10.json", fine_out,
+                                sample + "--set simulation.dt=1.25e-5")["metrics"];
+  for (const char* solver : {"rk45", "bdf"}) {
+    TempDir out;
+    const json m = run_metrics("two_step_noise_fig7-10.json", out,
+                               sample + "--set simulation.solver=" + solver +
+                                   " --set simulation.rtol=1e-10 --set simulation.atol=1e-10");
+    const json& metrics = m["metrics"];
+    ASSERT_EQ(metrics["elements"].size(), 4u);
+    for (std::size_t i = 0; i < 4; ++i)
+      for (const char* key : {"max_abs_error", "rmse", "bias"}) {
+        const double want = fine["elements"][i][key].get<double>();
+        EXPECT_NEAR(metrics["elements"][i][key].get<double>(), want, 1e-6 * std::abs(want))
+            << solver << " element " << i << " " << key;
+      }
+    // Every sink row at its exact time, the noise's hits among them.
+    std::vector<std::string> header;
+    const auto rows = read_rows(out / "two_step_noise_fig7-10.csv", header);
+    ASSERT_EQ(rows.size(), 2001u) << solver;
+    long long j = 0;
+    for (const auto& [key, row] : rows)
+      EXPECT_EQ(row[0], static_cast<double>(j++) * 0.01) << solver;
+  }
+}
+
 class StepSize : public testing::TestWithParam<std::string> {};
 
 TEST_P(StepSize, HalvingDtChangesNoSteadyStateEstimateByMoreThan1e6) {

@@ -16,6 +16,7 @@ class HighGainDifferentiator : public Block {
     this->set_output_width(0, cfg_.order);
     this->declare_states(static_cast<std::size_t>(cfg_.order));
     this->declare_output_states(0, 0);
+    this->declare_state_scales(chain_state_scales(cfg_));
   }
 
   std::vector<std::complex<double>> eigenvalues() const override { return chain_eigenvalues(cfg_); }

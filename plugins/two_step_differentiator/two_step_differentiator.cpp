@@ -47,6 +47,7 @@ class TwoStepDifferentiator : public Block {
     declare_states(integrate_ ? 2 * n_ : n_);
     declare_output_states(0, 0);                   // stage1 = x_{.,1}
     if (integrate_) declare_output_states(1, n_);  // stage2 = x_{.,2}, eq. (4) integrated
+    declare_state_scales(chain_state_scales(cfg_, integrate_ ? 2 : 1));
   }
 
   std::vector<std::complex<double>> eigenvalues() const override { return chain_eigenvalues(cfg_); }

@@ -2,10 +2,10 @@
 // in CV_ONE_STEP mode per accepted step, stopped at the run's next hit (CVodeSetStopTime), Newton
 // iteration with a dense direct linear solver, and the Jacobian by CVODE's finite differences of
 // the plan's stages (every evaluation is one stage of the diagram, at a time and state of
-// CVODE's choosing: the plan finds out where it is). The per-state absolute tolerances are atol
-// times each state's scale (Block::state_scale). Dense output is CVODE's own interpolating
-// polynomial (CVodeGetDky); after a discrete change of the diagram (a hit that is not a mere
-// sample) CVODE restarts at order 1 from the state there (CVodeReInit).
+// CVODE's choosing: the plan finds out where it is). The per-state tolerances are those of rk45
+// (error_weight: the states' StateScale), through CVODE's error-weight function. Dense output is
+// CVODE's own interpolating polynomial (CVodeGetDky); after a discrete change of the diagram (a hit
+// that is not a mere sample) CVODE restarts at order 1 from the state there (CVodeReInit).
 #include <cmath>
 #include <exception>
 #include <string>
@@ -26,17 +26,15 @@ namespace {
 class CvodeBdf final : public VariableStepSolver {
  public:
   CvodeBdf(std::size_t n, const Options& o) : n_(n), o_(o) {
-    if (o_.scales.size() != n) o_.scales.assign(n, 1.0);
+    if (o_.weights.size() != n) o_.weights.assign(n, 1.0);
+    if (o_.floors.size() != n) o_.floors.assign(n, 0.0);
     check(SUNContext_Create(nullptr, &ctx_), "SUNContext_Create");
     const auto len = static_cast<sunindextype>(n);
     y_ = N_VNew_Serial(len, ctx_);
     dense_ = N_VNew_Serial(len, ctx_);
-    atol_ = N_VNew_Serial(len, ctx_);
     ele_ = N_VNew_Serial(len, ctx_);
     ewt_ = N_VNew_Serial(len, ctx_);
-    if (!y_ || !dense_ || !atol_ || !ele_ || !ewt_) throw Error("bdf: out of memory");
-    for (std::size_t i = 0; i < n; ++i)
-      N_VGetArrayPointer(atol_)[i] = o_.atol * o_.scales[i];
+    if (!y_ || !dense_ || !ele_ || !ewt_) throw Error("bdf: out of memory");
     A_ = SUNDenseMatrix(len, len, ctx_);
     ls_ = SUNLinSol_Dense(y_, A_, ctx_);
     mem_ = CVodeCreate(CV_BDF, ctx_);
@@ -46,7 +44,7 @@ class CvodeBdf final : public VariableStepSolver {
     CVodeFree(&mem_);
     SUNLinSolFree(ls_);
     SUNMatDestroy(A_);
-    for (N_Vector v : {y_, dense_, atol_, ele_, ewt_})
+    for (N_Vector v : {y_, dense_, ele_, ewt_})
       N_VDestroy(v);
     SUNContext_Free(&ctx_);
   }
@@ -59,7 +57,7 @@ class CvodeBdf final : public VariableStepSolver {
       check(CVodeSetLinearSolver(mem_, ls_, A_), "CVodeSetLinearSolver");
       check(CVodeSetUserData(mem_, this), "CVodeSetUserData");
       check(CVodeSetErrHandlerFn(mem_, &on_error, this), "CVodeSetErrHandlerFn");
-      check(CVodeSVtolerances(mem_, o_.rtol, atol_), "CVodeSVtolerances");
+      check(CVodeWFtolerances(mem_, &weights), "CVodeWFtolerances");
       if (std::isfinite(o_.max_step)) check(CVodeSetMaxStep(mem_, o_.max_step), "CVodeSetMaxStep");
       check(CVodeSetMaxNumSteps(mem_, 100000), "CVodeSetMaxNumSteps");
       initialised_ = true;
@@ -171,6 +169,15 @@ class CvodeBdf final : public VariableStepSolver {
       if (!std::isfinite(N_VGetArrayPointer(ydot)[i])) return 1;  // recoverable: a smaller step
     return 0;
   }
+  /// CVODE's error weights: the reciprocals of the same tolerances as rk45's (error_weight).
+  static int weights(N_Vector y, N_Vector ewt, void* self_) {
+    const auto* self = static_cast<const CvodeBdf*>(self_);
+    const double* x = N_VGetArrayPointer(y);
+    double* w = N_VGetArrayPointer(ewt);
+    for (std::size_t i = 0; i < self->n_; ++i)
+      w[i] = 1 / error_weight(self->o_, i, std::abs(x[i]));
+    return 0;
+  }
   static void on_error(int, const char*, const char* function, char* msg, void* self_) {
     auto* self = static_cast<CvodeBdf*>(self_);
     self->message_ = std::string(function) + ": " + msg;
@@ -183,7 +190,7 @@ class CvodeBdf final : public VariableStepSolver {
   std::size_t n_;
   Options o_;
   SUNContext ctx_ = nullptr;
-  N_Vector y_ = nullptr, dense_ = nullptr, atol_ = nullptr, ele_ = nullptr, ewt_ = nullptr;
+  N_Vector y_ = nullptr, dense_ = nullptr, ele_ = nullptr, ewt_ = nullptr;
   SUNMatrix A_ = nullptr;
   SUNLinearSolver ls_ = nullptr;
   void* mem_ = nullptr;

@@ -87,10 +87,11 @@ void Diagram::plan(const std::string& file) {
               "samples. Take a multiple of dt, or a variable-step solver (rk45, bdf)");
     }
   }
-  // The variable-step solver's step limit, and every state's scale and memory (the time over
-  // which its errors are forgotten: the slowest decay of its block's modes, else the run).
+  // The variable-step solver's step limit, and every state's rounding floor and memory (the time
+  // over which its errors are forgotten: the slowest decay of its block's modes, else the run).
   max_step_ = settings_.max_step;
   check_.scale.assign(x_.size(), 1.0);
+  check_.floor.assign(x_.size(), 0.0);
   check_.memory.assign(x_.size(), HUGE_VAL);
   for (const Node& n : nodes_) {
     max_step_ = std::min(max_step_, n.block->max_step());
@@ -98,7 +99,7 @@ void Diagram::plan(const std::string& file) {
     for (const auto lambda : n.block->eigenvalues())
       if (lambda.real() < 0 && (slowest == 0 || -lambda.real() < slowest)) slowest = -lambda.real();
     for (std::size_t i = 0; i < n.nx; ++i) {
-      check_.scale[n.x_offset + i] = n.block->state_scale(i);
+      check_.floor[n.x_offset + i] = kRoundingFloor * n.block->state_scale(i).rounding;
       if (slowest > 0) check_.memory[n.x_offset + i] = 1 / slowest;
     }
   }
@@ -108,7 +109,11 @@ void Diagram::plan(const std::string& file) {
     o.atol = settings_.atol;
     o.max_step = max_step_;
     o.first_step = std::min(info_.dt, max_step_);
-    o.scales = check_.scale;
+    o.floors = check_.floor;
+    o.weights.assign(x_.size(), 1.0);
+    for (const Node& n : nodes_)
+      for (std::size_t i = 0; i < n.nx; ++i)
+        o.weights[n.x_offset + i] = n.block->state_scale(i).weight;
     variable_ = make_variable_step_solver(settings_.name, x_.size(), o);
   }
   // Fixed step: about 200 checks of the local error a run, spread evenly, and no more than one
@@ -217,7 +222,8 @@ void Diagram::check_step(StageSystem& system, double t, double h) {
   solver_->step(system, check.half, t + h / 2, h / 2);
   const double gain = 1 / (1 - std::ldexp(1.0, -solver_->order()));
   for (std::size_t i = 0; i < x_.size(); ++i) {
-    const double e = std::abs(x_[i] - check.half[i]) * gain;
+    // What rounding alone makes of the two is not an error of the step.
+    const double e = std::max(std::abs(x_[i] - check.half[i]) - check.floor[i], 0.0) * gain;
     // The error a run keeps from its steps: local errors summed over the steps of the state's
     // memory (or of the whole run), from the largest seen.
     const double steps = std::min(static_cast<double>(info_.steps), check.memory[i] / h);
@@ -267,14 +273,19 @@ void Diagram::run_variable(const RunOptions& options, RunSummary& summary, std::
     // The samples inside the step, from the dense output; those at its end go with the major
     // step below.
     if (clock.next_sample() < t_new && variable_) {
-      std::copy(x_.begin(), x_.end(), at_end.begin());
+      bool moved = false;  // x_ holds a dense-output state, not the step's end
       for (double ts; (ts = clock.next_sample()) < t_new;) {
         if (ts < t) ts = t;  // a sample due at the step's start (rounding): there
-        variable_->dense(ts, x_.data());
+        const auto due = clock.due_at_time(ts, true);
+        if (plan.sample_reads_states(due)) {
+          if (!moved) std::copy(x_.begin(), x_.end(), at_end.begin());
+          moved = true;
+          variable_->dense(ts, x_.data());
+        }
         failing_t = ts;
-        plan.sample(ts, clock.due_at_time(ts, true));
+        plan.sample(ts, due);
       }
-      std::copy(at_end.begin(), at_end.end(), x_.begin());
+      if (moved) std::copy(at_end.begin(), at_end.end(), x_.begin());
     }
     failing_t = t_new;
     const auto due = clock.due_at_time(t_new, false, true);

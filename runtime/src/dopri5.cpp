@@ -61,7 +61,8 @@ class Dopri5 final : public VariableStepSolver {
         k6_(n),
         k7_(n),
         k1_old_(n) {
-    if (o_.scales.size() != n) o_.scales.assign(n, 1.0);
+    if (o_.weights.size() != n) o_.weights.assign(n, 1.0);
+    if (o_.floors.size() != n) o_.floors.assign(n, 0.0);
   }
 
   void start(StageSystem& f, State& x, double t0) override {
@@ -212,7 +213,7 @@ double error_norm(const double* e, const double* x, const double* y,
   if (n == 0) return 0;
   double sum = 0, largest = -1;
   for (std::size_t i = 0; i < n; ++i) {
-    const double w = o.atol * o.scales[i] + o.rtol * std::max(std::abs(x[i]), std::abs(y[i]));
+    const double w = error_weight(o, i, std::max(std::abs(x[i]), std::abs(y[i])));
     const double q = e[i] / w;
     sum += q * q;
     if (!(std::abs(q) <= largest)) largest = std::abs(q), worst = i;

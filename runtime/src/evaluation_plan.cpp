@@ -65,9 +65,11 @@ bool feedthrough(const PlanNode& node, std::size_t port) {
   return node.block->input_ports()[port].feedthrough;
 }
 
-/// The blocks whose outputs some derivative reads, directly or through feedthrough chains: a
-/// derivative reads every input of its block, an output its block's feedthrough inputs.
-Flags needed_at_stages(std::span<const PlanNode> nodes, const Drivers& drivers) {
+/// The blocks whose outputs some input of the nodes `readers` picks reads, directly or through
+/// feedthrough chains: such a reader reads every input of its block, an output its block's
+/// feedthrough inputs.
+template <class Reader>
+Flags read_by(std::span<const PlanNode> nodes, const Drivers& drivers, Reader readers) {
   Flags needed(nodes.size(), 0);
   std::vector<std::size_t> work;
   auto need = [&](const ConstVec& v) {
@@ -77,9 +79,9 @@ Flags needed_at_stages(std::span<const PlanNode> nodes, const Drivers& drivers) 
       work.push_back(j);
     }
   };
-  for (const PlanNode& node : nodes)
-    if (node.nx > 0)
-      for (const ConstVec& v : node.in)
+  for (std::size_t k = 0; k < nodes.size(); ++k)
+    if (readers(k))
+      for (const ConstVec& v : nodes[k].in)
         need(v);
   while (!work.empty()) {
     const std::size_t k = work.back();
@@ -88,6 +90,11 @@ Flags needed_at_stages(std::span<const PlanNode> nodes, const Drivers& drivers) 
       if (feedthrough(nodes[k], p)) need(nodes[k].in[p]);
   }
   return needed;
+}
+
+/// The blocks whose outputs some derivative reads (a derivative reads every input of its block).
+Flags needed_at_stages(std::span<const PlanNode> nodes, const Drivers& drivers) {
+  return read_by(nodes, drivers, [&](std::size_t k) { return nodes[k].nx > 0; });
 }
 
 /// The blocks for which `own` holds, or for a feedthrough driver. Nodes are in evaluation
@@ -308,7 +315,19 @@ EvaluationPlan::EvaluationPlan(std::span<const PlanNode> nodes, std::span<double
           periodic.update.before_outputs = false;  // no outputs call: the same as after them
         }
       }
-      periodic_.push_back(periodic);
+      if (p->samples_only) {
+        // What a sample between steps evaluates: the outputs its inputs read, and no states
+        // unless one of them depends on them (then the solver's dense output must be there).
+        const Flags read = read_by(nodes, drivers, [k](std::size_t j) { return j == k; });
+        for (std::size_t j = 0; j < n; ++j) {
+          if (!read[j]) continue;
+          periodic.sample_reads_states |= on_x[j] != 0;
+          if (!nodes[j].out.empty() && !states.all_states[j])
+            periodic.sample_calls.push_back(calls[j]);
+        }
+        mark_batches(periodic.sample_calls, periodic.sample_calls.size());
+      }
+      periodic_.push_back(std::move(periodic));
     } else if (b.has_update()) {
       updates_.push_back(calls[k]);
     }
@@ -429,8 +448,13 @@ bool EvaluationPlan::major_step(double t, std::span<const std::uint32_t> due) {
   return true;
 }
 
+bool EvaluationPlan::sample_reads_states(std::span<const std::uint32_t> due) const {
+  return due.size() != 1 || periodic_[due[0]].sample_reads_states;
+}
+
 void EvaluationPlan::sample(double t, std::span<const std::uint32_t> due) {
-  run(major_, t, x_, nullptr);
+  // One block's sample evaluates what it reads; samples of several at once, everything.
+  run(due.size() == 1 ? periodic_[due[0]].sample_calls : major_, t, x_, nullptr);
   for (const std::uint32_t i : due)
     update(periodic_[i], t);
   major_fresh_ = fresh_valid_ = false;

@@ -69,6 +69,10 @@ class EvaluationPlan {
     BlockCall call;
     PeriodicUpdate update;
     std::size_t cut = 0;  ///< before_outputs: the segment of `major` that the block's call starts
+    /// samples_only: the outputs its inputs read, in evaluation order, and whether they depend
+    /// on the states.
+    CallList sample_calls;
+    bool sample_reads_states = false;
   };
   const std::vector<Periodic>& periodic() const { return periodic_; }
 
@@ -80,9 +84,12 @@ class EvaluationPlan {
   /// false, with no update after the outputs made, when one is not.
   bool major_step(double t, std::span<const std::uint32_t> due = {});
   /// At a time t between major steps, with x() holding the state there (the solver's dense
-  /// output): every output, then the periodic updates of `due`, which only read the diagram
+  /// output) when sample_reads_states(due): the outputs that the updates of `due` read (of one
+  /// block; of several, every output), then those updates, which only read the diagram
   /// (PeriodicUpdate::samples_only). The next major step evaluates everything again.
   void sample(double t, std::span<const std::uint32_t> due);
+  /// Whether sample(t, due) reads the states (else x() may hold any state).
+  bool sample_reads_states(std::span<const std::uint32_t> due) const;
   /// Whether the last major step changed what a stage at its (t, x) computes, from the outputs
   /// of the last stage: an update ran, or a new sample of a recorded input is read. When not, a
   /// solver whose last stage was at that (t, x) may keep its derivatives (first same as last).

@@ -35,8 +35,10 @@ class VariableStepSolver {
   struct Options {
     double rtol = 1e-6, atol = 1e-9;
     double max_step = HUGE_VAL;
-    double first_step = 0;       ///< 0: the solver's own choice
-    std::vector<double> scales;  ///< per state (Block::state_scale): atol is in units of these
+    double first_step = 0;  ///< 0: the solver's own choice
+    /// Per state: what its tolerance is multiplied by (Block::state_weight), and the least
+    /// tolerance it may have, kRoundingFloor times its scale (Block::state_scale).
+    std::vector<double> weights, floors;
   };
   virtual ~VariableStepSolver() = default;
   /// A new run from (t0, x), just after the major step at t0.
@@ -61,8 +63,14 @@ class VariableStepSolver {
 std::unique_ptr<VariableStepSolver> make_variable_step_solver(
     const std::string& name, std::size_t n, const VariableStepSolver::Options& options);
 
-/// The weighted RMS norm of the solvers' error control: sqrt(mean((e_i / w_i)^2)),
-/// w_i = atol scale_i + rtol max(|x_i|, |y_i|); `worst` gets the largest term's index.
+/// The tolerance of state i, of size `size`, in both solvers' error control:
+/// max(weight_i (atol + rtol size), floor_i).
+inline double error_weight(const VariableStepSolver::Options& o, std::size_t i, double size) {
+  return std::max(o.weights[i] * (o.atol + o.rtol * size), o.floors[i]);
+}
+
+/// The weighted RMS norm of rk45's error control: sqrt(mean((e_i / w_i)^2)), w_i the
+/// error_weight of max(|x_i|, |y_i|); `worst` gets the largest term's index.
 double error_norm(const double* e, const double* x, const double* y,
                   const VariableStepSolver::Options& o, std::size_t n, std::size_t& worst);
 

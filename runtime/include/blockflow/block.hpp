@@ -27,6 +27,7 @@
 #include <cstring>
 #include <filesystem>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <new>
 #include <optional>
@@ -42,6 +43,23 @@
 #include "blockflow/input_history.hpp"
 
 namespace blockflow {
+
+/// The rounding of a double signal carried through a block's arithmetic, relative to the signal:
+/// a state whose StateScale::rounding is r is known to no better than kRoundingFloor r.
+inline constexpr double kRoundingFloor = 16 * std::numeric_limits<double>::epsilon();
+
+/// How one state of a block stands to the error control (Block::declare_state_scales). The
+/// default, {1, 1}, is a state whose errors count as they are.
+struct StateScale {
+  /// How much the block's gains amplify the rounding of its signal into this state: the state is
+  /// known to no better than kRoundingFloor * rounding, and no solver asks for more (the
+  /// high-gain chain's x_i: R^(i-1)).
+  double rounding = 1;
+  /// What this state's tolerance is multiplied by: a local error of `weight` here disturbs the
+  /// block's outputs as much as one of 1 in a state of weight 1 (the high-gain chain passes a
+  /// local error of x_j to x_n times R^(n-1-j), so x_j's weight is R^(j+1-n)).
+  double weight = 1;
+};
 
 using Vec = std::span<double>;
 using ConstVec = std::span<const double>;
@@ -296,10 +314,10 @@ class Block {
   /// Why the block needs a fixed-step solver ("" when it does not): the build refuses a
   /// variable-step run with it, quoting this.
   const std::string& fixed_step_only() const { return fixed_step_only_; }
-  /// The size that state i is measured against (error control, the accuracy estimate): 1
-  /// unless the block declared another (declare_state_scales).
-  double state_scale(std::size_t i) const {
-    return i < state_scales_.size() ? state_scales_[i] : 1.0;
+  /// State i's standing in the error control: {1, 1} unless the block declared another
+  /// (declare_state_scales).
+  StateScale state_scale(std::size_t i) const {
+    return i < state_scales_.size() ? state_scales_[i] : StateScale{};
   }
   /// An input that the runtime records for the block (record_input()).
   struct RecordedInput {
@@ -399,9 +417,13 @@ class Block {
   /// From configure(): the block needs a fixed step, and `why` says so to the user ("`every`
   /// counts steps: give `period` in seconds").
   void require_fixed_step(std::string why) { fixed_step_only_ = std::move(why); }
-  /// From configure(): state i is of the size scales[i] (the high-gain differentiator's x_i
-  /// grows like R^(i-1)), so that one rtol and atol mean the same for every state.
-  void declare_state_scales(std::vector<double> scales) { state_scales_ = std::move(scales); }
+  /// From the constructor or configure(): how much rounding state i carries and how its errors
+  /// reach the block's outputs (StateScale), for a block whose gains make its states differ in
+  /// size by orders of magnitude. The variable-step solvers' tolerance of state i is
+  /// max(weight (atol + rtol |x_i|), kRoundingFloor rounding), and the fixed-step accuracy
+  /// estimate counts no error below the rounding: one rtol and atol then mean the same for the
+  /// outputs of every block.
+  void declare_state_scales(std::vector<StateScale> scales) { state_scales_ = std::move(scales); }
   /// From configure(), once `history` is sized: the runtime keeps input `port` in `history`,
   /// emptied at the start of each run and given the input's value at every major step (after
   /// the updates), and outputs() read it (InputHistory::interpolate). The block needs no
@@ -453,7 +475,7 @@ class Block {
   std::optional<PeriodicUpdate> periodic_;
   double max_step_ = HUGE_VAL;
   std::string fixed_step_only_;
-  std::vector<double> state_scales_;
+  std::vector<StateScale> state_scales_;
 };
 
 inline CallFunction Block::do_call_function(bool derivatives, bool batch) const {

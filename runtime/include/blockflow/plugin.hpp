@@ -59,7 +59,7 @@ namespace blockflow {
 // Registry::untrusted_plugins (their layouts); 14: sample times, step limits and state scales
 // owned by the runtime (Block::declare_periodic_update and the rest: Block's and BuildInfo's
 // layouts)
-inline constexpr int kPluginAbiVersion = 14;
+inline constexpr int kPluginAbiVersion = 15;
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();

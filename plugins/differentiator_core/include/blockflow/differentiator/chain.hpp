@@ -273,6 +273,25 @@ inline std::vector<std::complex<double>> chain_eigenvalues(const ChainConfig& c)
   return roots;
 }
 
+/// The chain's states before the error control (Block::declare_state_scales), at the schedule's
+/// largest R. In the scaled errors eps_i = (x_i - v^(i-1)) / R^(i-1) the chain is
+/// eps' = R (A - k e_1') eps = R M eps, whose entries are all of order R. So a rounding of x_1
+/// reaches x_i times R^(i-1) (rounding R^(i-1)); and a local error tau_j in x_j, which the chain
+/// carries to the global error -J^-1 tau, reaches x_i times R^(i-j-1) (M^-1)_ij, most of all
+/// x_n: x_j's tolerance is R^(j+1-n) times the outputs' (weight), so that rtol and atol bound
+/// the error of every output, x_n's included, rather than of x_1 alone (the stiff case of
+/// docs/graph-format.md, "Choosing a solver": at rtol 1e-8, 2.1 times eq. (12)'s error without
+/// the weights, within 0.4% of it with them).
+inline std::vector<StateScale> chain_state_scales(const ChainConfig& c, std::size_t copies = 1) {
+  const double R = std::max(c.R.largest(), 1.0);
+  const int n = c.order;
+  std::vector<StateScale> s;
+  for (std::size_t copy = 0; copy < copies; ++copy)
+    for (int i = 0; i < n; ++i)
+      s.push_back({.rounding = std::pow(R, i), .weight = std::pow(R, i + 2 - n)});
+  return s;
+}
+
 inline std::vector<ParamSpec> chain_param_specs() {
   return {{"order", 4,
            "n, the number of estimated derivatives incl. the signal (1.." +
