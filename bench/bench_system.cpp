@@ -223,26 +223,31 @@ void memory_benchmarks() {
 
 }  // namespace
 
-/// The paper's section 4.2 diagram under each solver at the setting of docs/graph-format.md's
-/// table that comes nearest 1e-8 of stage 2's v (scripts/solver-table measures the errors):
-/// rk4 at the paper's dt (2.7e-9), rk45 at rtol 1e-10 (1.4e-8), bdf at rtol 1e-10 (7.1e-8, its
-/// best). The target is the issue's: the best variable-step solver at 1/3 of rk4's time or less.
+/// The paper's section 4.2 diagram under each solver at the cheapest setting of
+/// docs/graph-format.md's table that brings stage 2's v and v' within 1e-8 of the reference
+/// (scripts/solver-table measures the errors): rk4 at dt = 1e-4 (1.1e-9, 6.3e-9; the paper's
+/// 1.25e-4 gives 1.5e-8 in v'), rk45 at rtol 1e-9 (1.8e-9, 1.0e-8), bdf at rtol 1e-10 (9.1e-10,
+/// 5.2e-9; the same at dt = 1e-3). The target is the issue's: the best variable-step solver at 1/3
+/// of rk4's time or less (and 1/5 of its evaluations: the `evaluations` counter).
 void solver_benchmarks() {
   const double t_end = options().smoke ? 0.75 : 20;
-  auto doc = [t_end](const char* solver, double rtol) {
+  auto doc = [t_end](const char* solver, double rtol, double dt) {
     json sink = null_sink({"measured", "estimate"});
     if (rtol > 0) sink["params"] = {{"period", t_end}, {"inputs", {"measured", "estimate"}}};
     json g = paper_with_sink(t_end, sink);
     g["simulation"]["solver"] = solver;
+    g["simulation"]["dt"] = dt;
     if (rtol > 0) g["simulation"]["rtol"] = g["simulation"]["atol"] = rtol;
     return g;
   };
-  const std::vector<std::tuple<std::string, const char*, double>> runs = {
-      {"solver/paper 4.2 rk4 dt=1.25e-4", "rk4", 0},
-      {"solver/paper 4.2 rk45 rtol=1e-10", "rk45", 1e-10},
-      {"solver/paper 4.2 bdf rtol=1e-10", "bdf", 1e-10}};
-  for (const auto& [name, solver, rtol] : runs) {
-    register_benchmark(name, [g = doc(solver, rtol)](benchmark::State& state) {
+  // A variable-step run's dt is its delay history's resolution: 1e-3 keeps the delay's cubic
+  // interpolation of sin(t) within 1e-13, and bdf's errors as at 1.25e-4.
+  const std::vector<std::tuple<std::string, const char*, double, double>> runs = {
+      {"solver/paper 4.2 rk4 dt=1e-4", "rk4", 0, 1e-4},
+      {"solver/paper 4.2 rk45 rtol=1e-9", "rk45", 1e-9, kDt},
+      {"solver/paper 4.2 bdf rtol=1e-10 dt=1e-3", "bdf", 1e-10, 1e-3}};
+  for (const auto& [name, solver, rtol, dt] : runs) {
+    register_benchmark(name, [g = doc(solver, rtol, dt)](benchmark::State& state) {
       auto d = build(g);
       std::int64_t evaluations = 0;
       for (auto _ : state) {
@@ -254,7 +259,7 @@ void solver_benchmarks() {
     const bool baseline = rtol == 0;
     add_row(
         {.name = name,
-         .baseline = baseline ? "" : "solver/paper 4.2 rk4 dt=1.25e-4",
+         .baseline = baseline ? "" : "solver/paper 4.2 rk4 dt=1e-4",
          .figure = Figure::kMs,
          .unit = "ms",
          .target = baseline ? "" : "ratio <= 0.33",

@@ -184,6 +184,42 @@ TEST(VariableStep, DelayedSineIsReadByTime) {
   }
 }
 
+TEST(VariableStep, ASecondRunOfADiagramRepeatsTheFirst) {
+  // What a study does: the same built diagram run again, through the blocks that sample or
+  // hold between steps (the delays' histories, held noise), from a coarse dt.
+  for (const char* solver : {"bdf", "rk45"}) {
+    json blocks = {
+        {"src", {{"type", "sine"}, {"params", {{"omega", 1.0}}}}},
+        {"del", {{"type", "transport_delay"}, {"params", {{"delay", 0.5}}}}},
+        {"half", {{"type", "constant"}, {"params", {{"value", 0.25}}}}},
+        {"vd", {{"type", "variable_delay"}, {"params", {{"max_delay", 0.5}}}}},
+        {"n", {{"type", "gaussian_noise"}, {"params", {{"sigma", 0.1}, {"period", 0.05}}}}},
+        {"s", {{"type", "sum"}}},
+        {"lp", {{"type", "lowpass"}, {"params", {{"tau", 1e-3}, {"order", 2}}}}},
+        {"rec", {{"type", "memory_sink"}, {"params", {{"inputs", {"y"}}, {"period", 1.0}}}}}};
+    auto d = build(
+        graph({{"t_end", 4.0}, {"dt", 1e-3}, {"solver", solver}, {"rtol", 1e-10}, {"atol", 1e-10}},
+              blocks,
+              {{{"from", "src.y"}, {"to", "del.u"}},
+               {{"from", "src.y"}, {"to", "vd.u"}},
+               {{"from", "half.y"}, {"to", "vd.delay"}},
+               {{"from", "del.y"}, {"to", "n.u"}},
+               {{"from", "n.y"}, {"to", "s.u0"}},
+               {{"from", "vd.y"}, {"to", "s.u1"}},
+               {{"from", "s.y"}, {"to", "lp.u"}},
+               {{"from", "lp.y"}, {"to", "rec.y"}}}));
+    const RunSummary first = d->run();
+    const std::vector<double> rows(d->recording("rec").data.begin(),
+                                   d->recording("rec").data.end());
+    const RunSummary second = d->run();
+    EXPECT_EQ(first.accuracy.steps, second.accuracy.steps) << solver;
+    EXPECT_EQ(first.accuracy.evaluations, second.accuracy.evaluations) << solver;
+    EXPECT_EQ(rows,
+              std::vector<double>(d->recording("rec").data.begin(), d->recording("rec").data.end()))
+        << solver;
+  }
+}
+
 TEST(SampleTimes, FixedStepRefusesAPeriodOffTheGrid) {
   const json doc = graph(sim(1.0, 0.01),
                          {{"src", {{"type", "constant"}, {"params", {{"value", 0.0}}}}},

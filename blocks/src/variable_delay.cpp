@@ -64,6 +64,9 @@ class VariableDelay : public Block {
 
   /// Variable step: the sample of the input at t_start + j dt.
   void do_update(double, ConstVec, Inputs u) override { history_.push(u[0]); }
+  /// Variable step: each run samples its input afresh (under a fixed step the runtime empties
+  /// the recorded history).
+  void do_initialize(double, Vec) override { history_.clear(); }
 
  private:
   /// Position of u(t - d) in samples since t_start, d clamped to [0, max_delay].

@@ -37,8 +37,7 @@ class CvodeBdf final : public VariableStepSolver {
     if (!y_ || !dense_ || !ele_ || !ewt_) throw Error("bdf: out of memory");
     A_ = SUNDenseMatrix(len, len, ctx_);
     ls_ = SUNLinSol_Dense(y_, A_, ctx_);
-    mem_ = CVodeCreate(CV_BDF, ctx_);
-    if (!A_ || !ls_ || !mem_) throw Error("bdf: out of memory");
+    if (!A_ || !ls_) throw Error("bdf: out of memory");
   }
   ~CvodeBdf() override {
     CVodeFree(&mem_);
@@ -52,18 +51,18 @@ class CvodeBdf final : public VariableStepSolver {
   void start(StageSystem& f, State& x, double t0) override {
     f_ = &f;
     std::copy(x.begin(), x.end(), N_VGetArrayPointer(y_));
-    if (!initialised_) {
-      check(CVodeInit(mem_, &rhs, t0, y_), "CVodeInit");
-      check(CVodeSetLinearSolver(mem_, ls_, A_), "CVodeSetLinearSolver");
-      check(CVodeSetUserData(mem_, this), "CVodeSetUserData");
-      check(CVodeSetErrHandlerFn(mem_, &on_error, this), "CVodeSetErrHandlerFn");
-      check(CVodeWFtolerances(mem_, &weights), "CVodeWFtolerances");
-      if (std::isfinite(o_.max_step)) check(CVodeSetMaxStep(mem_, o_.max_step), "CVodeSetMaxStep");
-      check(CVodeSetMaxNumSteps(mem_, 100000), "CVodeSetMaxNumSteps");
-      initialised_ = true;
-    } else {
-      check(CVodeReInit(mem_, t0, y_), "CVodeReInit");
-    }
+    // A new CVODE for each run, so that nothing of the last one (its Jacobian, the linear
+    // solver's counts, which CVodeReInit keeps) makes this run differ from it.
+    CVodeFree(&mem_);
+    mem_ = CVodeCreate(CV_BDF, ctx_);
+    if (!mem_) throw Error("bdf: out of memory");
+    check(CVodeInit(mem_, &rhs, t0, y_), "CVodeInit");
+    check(CVodeSetLinearSolver(mem_, ls_, A_), "CVodeSetLinearSolver");
+    check(CVodeSetUserData(mem_, this), "CVodeSetUserData");
+    check(CVodeSetErrHandlerFn(mem_, &on_error, this), "CVodeSetErrHandlerFn");
+    check(CVodeWFtolerances(mem_, &weights), "CVodeWFtolerances");
+    if (std::isfinite(o_.max_step)) check(CVodeSetMaxStep(mem_, o_.max_step), "CVodeSetMaxStep");
+    check(CVodeSetMaxNumSteps(mem_, 100000), "CVodeSetMaxNumSteps");
     if (o_.first_step > 0) check(CVodeSetInitStep(mem_, o_.first_step), "CVodeSetInitStep");
     worst_norm_ = 0;
     worst_state_ = 0;
@@ -195,7 +194,7 @@ class CvodeBdf final : public VariableStepSolver {
   SUNLinearSolver ls_ = nullptr;
   void* mem_ = nullptr;
   StageSystem* f_ = nullptr;
-  bool initialised_ = false, restart_ = false;
+  bool restart_ = false;
   Counts base_;  // counts of CVODE's runs before its last reinitialisation
   std::exception_ptr failure_;
   std::string message_;
