@@ -184,6 +184,33 @@ TEST(VariableStep, DelayedSineIsReadByTime) {
   }
 }
 
+TEST(VariableStep, AMillionSamplesBetweenStepsStayOnTheirTimes) {
+  // 10^6 samples of a delay's input between the steps of bdf, to t = 1000: the clock counts
+  // hits (t_start + j period), so the last ones are as exact as the first, and the delayed sine
+  // through a lowpass still matches its closed form, y = Im(H e^{j(t - 0.5)}), H = 1/(1 + j tau).
+  const double tau = 0.5;
+  json blocks = {
+      {"src", {{"type", "sine"}, {"params", {{"omega", 1.0}}}}},
+      {"del", {{"type", "transport_delay"}, {"params", {{"delay", 0.5}}}}},
+      {"lp", {{"type", "lowpass"}, {"params", {{"tau", tau}}}}},
+      {"rec", {{"type", "memory_sink"}, {"params", {{"inputs", {"y"}}, {"period", 10.0}}}}}};
+  auto d = build(
+      graph({{"t_end", 1000.0}, {"dt", 1e-3}, {"solver", "bdf"}, {"rtol", 1e-10}, {"atol", 1e-12}},
+            blocks,
+            {{{"from", "src.y"}, {"to", "del.u"}},
+             {{"from", "del.y"}, {"to", "lp.u"}},
+             {{"from", "lp.y"}, {"to", "rec.y"}}}));
+  d->run();
+  const Recording& r = d->recording("rec");
+  ASSERT_EQ(r.rows(), 101u);
+  const std::complex<double> H = 1.0 / std::complex<double>(1, tau);
+  for (std::size_t i = 5; i < r.rows(); ++i) {  // after the transient, e^(-t/tau)
+    const double t = r.at(i, 0);
+    EXPECT_EQ(t, 10.0 * static_cast<double>(i));
+    EXPECT_NEAR(r.at(i, 1), std::imag(H * std::polar(1.0, t - 0.5)), 1e-7) << t;
+  }
+}
+
 TEST(VariableStep, ASecondRunOfADiagramRepeatsTheFirst) {
   // What a study does: the same built diagram run again, through the blocks that sample or
   // hold between steps (the delays' histories, held noise), from a coarse dt.
