@@ -351,6 +351,8 @@ struct Job {
   std::unique_ptr<GraphRun> run;
   std::unique_ptr<StudyJob> study;
   std::map<std::string, std::shared_ptr<const Table>> tables;  // sinks read so far
+  std::size_t kept_bytes = 0;                                  // what `tables` holds
+  bool let_go = false;  // its tables were dropped to keep the server in its budget
   std::thread thread;
 
   /// Whether kPublishSeconds have passed since the progress was last made. `published` is the
@@ -447,6 +449,9 @@ class Workbench {
   /// Gives `job` its id and starts `body` on its thread; false, with nothing started, once the
   /// server is stopping. Under the same lock as stop_all, so that every job started is joined.
   bool add(const std::shared_ptr<Job>& job, std::function<void()> body);
+  /// Drops the recordings of the oldest finished runs until those kept, `newest`'s included,
+  /// are within --max-buffer-mb (`newest`'s own are kept, whatever their size).
+  void keep_within_budget(const Job& newest);
   void start_run(const httplib::Request& req, httplib::Response& res);
   void start_study(const httplib::Request& req, httplib::Response& res);
   void events(const std::shared_ptr<Job>& job, httplib::Response& res);
@@ -483,6 +488,27 @@ std::shared_ptr<Job> Workbench::find(const std::string& id) {
   const std::lock_guard<std::mutex> lock(jobs_m_);
   const auto it = jobs_.find(id);
   return it == jobs_.end() ? nullptr : it->second;
+}
+
+void Workbench::keep_within_budget(const Job& newest) {
+  const auto budget = static_cast<std::size_t>(args_.max_buffer_mb * 1048576.0);
+  const std::lock_guard<std::mutex> lock(jobs_m_);
+  std::vector<std::pair<std::size_t, Job*>> kept;  // by age: the number of the id
+  std::size_t total = newest.kept_bytes;
+  for (auto& [id, job] : jobs_) {
+    if (job.get() == &newest || job->kept_bytes == 0) continue;
+    kept.emplace_back(std::stoull(id), job.get());
+    total += job->kept_bytes;
+  }
+  std::sort(kept.begin(), kept.end());
+  for (auto [number, job] : kept) {
+    if (total <= budget) break;
+    const std::lock_guard<std::mutex> job_lock(job->m);
+    job->tables.clear();
+    total -= job->kept_bytes;
+    job->kept_bytes = 0;
+    job->let_go = true;
+  }
 }
 
 bool Workbench::add(const std::shared_ptr<Job>& job, std::function<void()> body) {
@@ -532,7 +558,7 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
   job->run = std::make_unique<GraphRun>(std::move(spec), registry_, flags, name,
                                         body.value("plots", false), t0);
   const BuildInfo info = job->run->diagram().info();
-  const bool started = add(job, [job, info, &registry = registry_] {
+  const bool started = add(job, [this, job, info, &registry = registry_] {
     const auto start = Clock::now();
     RunOptions options{.stop = &job->stop};
     options.progress = [&job, info, start](double t, double fraction) {
@@ -557,8 +583,12 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
       // The rows are read while the folder is still this run's: a later run may write it.
       for (const json& sink : result["sinks"]) {
         const std::string id = sink["id"];
-        if (auto t = load_table(*job->run, registry, id)) job->tables[id] = std::move(t);
+        if (auto t = load_table(*job->run, registry, id)) {
+          job->kept_bytes += t->data.size() * sizeof(double);
+          job->tables[id] = std::move(t);
+        }
       }
+      keep_within_budget(*job);
     } catch (const RunError& e) {
       result = {{"graph", job->run->record().graph},
                 {"status", "failed"},
@@ -666,10 +696,18 @@ void Workbench::sink(const std::shared_ptr<Job>& job, std::string name, const ht
   if (!spec.doc["blocks"].contains(name) || d.block(name).recorded_columns().empty())
     return send_error(res, 404, "the graph has no sink '" + name + "'");
   std::shared_ptr<const Table> table;
+  bool let_go = false;
   {
     const std::lock_guard<std::mutex> lock(job->m);
     if (const auto it = job->tables.find(name); it != job->tables.end()) table = it->second;
+    let_go = job->let_go;
   }
+  if (!table && let_go)
+    return send_error(res, 410,
+                      "run " + job->id +
+                          "'s recordings were let go to keep the server within --max-buffer-mb "
+                          "(newer runs' took their place); its files are in " +
+                          job->run->out_dir().string());
   if (!table) return send_error(res, 404, "sink '" + name + "' keeps no rows to show");
   if (npy) {
     res.set_header("X-Blockflow-Columns", json(table->columns).dump());

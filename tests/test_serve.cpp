@@ -311,6 +311,28 @@ TEST(Serve, ASinksColumnsWholeAndDecimated) {
   EXPECT_EQ(missing->status, 404);
 }
 
+TEST(Serve, OldRunsRecordingsAreLetGoToStayWithinTheBufferBudget) {
+  // A run's sink keeps 2001 rows of 3 doubles (47 KiB): a budget of 0.07 MiB keeps one run's.
+  TempDir root;
+  write_file(root / "g.json", example());
+  const Server s(root.path(), {"--max-buffer-mb", "0.07"});
+  const std::string first = s.post("/api/runs", {{"path", "g.json"}, {"out", "a"}})["id"];
+  ASSERT_EQ(s.wait_done("/api/runs/" + first)["status"], "completed");
+  auto kept = s.client().Get("/api/runs/" + first + "/sinks/sink?points=10");
+  ASSERT_TRUE(kept);
+  EXPECT_EQ(kept->status, 200);
+  const std::string second = s.post("/api/runs", {{"path", "g.json"}, {"out", "b"}})["id"];
+  ASSERT_EQ(s.wait_done("/api/runs/" + second)["status"], "completed");
+  auto gone = s.client().Get("/api/runs/" + first + "/sinks/sink");
+  ASSERT_TRUE(gone);
+  EXPECT_EQ(gone->status, 410);
+  EXPECT_NE(gone->body.find("--max-buffer-mb"), std::string::npos) << gone->body;
+  EXPECT_EQ(s.get("/api/runs/" + first)["status"], "completed");  // its summary stays
+  auto newest = s.client().Get("/api/runs/" + second + "/sinks/sink?points=10");
+  ASSERT_TRUE(newest);
+  EXPECT_EQ(newest->status, 200);
+}
+
 TEST(Serve, FilesAreReadAndWrittenUnderTheRootOnly) {
   TempDir root, outside;
   write_file(outside / "secret.json", "{}");
