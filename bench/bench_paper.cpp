@@ -138,6 +138,7 @@ class OdeintRk4 final : public Solver {
     stepper_.do_step([&f](const State& xs, State& dxdt, double ts) { f(xs, dxdt, ts); }, x, t, dt);
   }
   int order() const override { return 4; }
+  int stages() const override { return 4; }
 
  private:
   boost::numeric::odeint::runge_kutta4<State> stepper_;
@@ -165,6 +166,7 @@ class HandRk4 final : public Solver {
       x[i] = x[i] + c1 * k1_[i] + c2 * k2_[i] + c2 * k3_[i] + c1 * k4_[i];
   }
   int order() const override { return 4; }
+  int stages() const override { return 4; }
 
  private:
   State k1_, k2_, k3_, k4_, xt_;

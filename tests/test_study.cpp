@@ -683,6 +683,9 @@ TEST(StudyResume, AChangedStudyIsRefusedNamingWhatChanged) {
            {[](json& s) { s["grid"]["diff.R"][1] = 29; }, "s.json: /grid/diff.R/1: is 29, but"},
            {[](json& s) { s["replicates"] = 2; }, "s.json: /replicates: is 2, but"},
            {[](json& s) { s["seed"] = 3; }, "s.json: /seed: is 3, but"},
+           // The solver's keys are keys like any other: another solver is another study.
+           {[](json& s) { s["set"]["simulation.solver"] = "euler"; },
+            "s.json: /set/simulation.solver: is "},
        }) {
     const CutStudy c0(resume_study());
     c0.change(c.change);

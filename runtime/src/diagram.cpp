@@ -324,9 +324,8 @@ void Diagram::report_accuracy(RunSummary& summary) const {
     return;
   }
   if (!solver_ || x_.empty()) return;  // no states: nothing to integrate
-  // Fixed step: stages per step (the method's order is its stage count for euler and rk4),
-  // and the checks' two half steps each.
-  const std::int64_t stages = solver_->order();
+  // Fixed step: stages per step, and the checks' two half steps each.
+  const std::int64_t stages = solver_->stages();
   r.evaluations = summary.steps * stages + check_.checks * 2 * stages;
   std::size_t worst = 0;
   double largest = 0;

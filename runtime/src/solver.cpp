@@ -88,6 +88,7 @@ class OdeintFixedStep final : public RuntimeSolver {
     any_size_.do_step([&f](const State& xs, State& dxdt, double ts) { f(xs, dxdt, ts); }, x, t, dt);
   }
   int order() const override { return Method::order; }
+  int stages() const override { return static_cast<int>(Method::stages.size()); }
   std::optional<std::complex<double>> amplification(std::complex<double> z) const override {
     return Method::amplification(z);
   }

@@ -30,6 +30,8 @@ class Solver {
   virtual void step(OdeSystem& f, State& x, double t, double dt) = 0;
   /// Convergence order of the method (1 for euler, 4 for rk4).
   virtual int order() const = 0;
+  /// Derivative evaluations a step makes (1 for euler, 4 for rk4).
+  virtual int stages() const = 0;
   /// The method's stability function: what one step multiplies the solution of x' = lambda x by,
   /// at z = lambda dt (1 + z for euler); nullopt when not known, which skips the step-size check.
   virtual std::optional<std::complex<double>> amplification(std::complex<double> /*z*/) const {
