@@ -85,6 +85,9 @@ if(BLOCKFLOW_HAVE_WEB)
   set_tests_properties(browser.workbench PROPERTIES
     ENVIRONMENT "BLOCKFLOW_EXE=$<TARGET_FILE:blockflow>;BLOCKFLOW_SOURCE_DIR=${PROJECT_SOURCE_DIR};BLOCKFLOW_WEB_MODULES=${BLOCKFLOW_WEB_MODULES};BLOCKFLOW_WEB_DIR=${BLOCKFLOW_WEB_DIR};BLOCKFLOW_FIXTURE_PLUGIN_DIR=${BLOCKFLOW_FIXTURE_PLUGIN_DIR};CHROMIUM=/usr/bin/chromium"
     SKIP_RETURN_CODE 77 TIMEOUT 600 RUN_SERIAL ON)
+  add_test(NAME web.typecheck
+           COMMAND ${BLOCKFLOW_WEB_MODULES}/.bin/tsc --noEmit -p ${BLOCKFLOW_WEB_TSCONFIG})
+  set_tests_properties(web.typecheck PROPERTIES TIMEOUT 300)
 else()
   add_test(NAME browser.workbench
            COMMAND sh -c "echo 'SKIPPED: the workbench page was not built (no npm)'; exit 77")

@@ -38,4 +38,19 @@ add_custom_command(OUTPUT ${out}/app.js ${out}/app.css ${out}/index.html
   COMMENT "Bundling the workbench page (esbuild)"
   VERBATIM)
 add_custom_target(blockflow_web ALL DEPENDS ${out}/app.js)
+
+# esbuild strips the types without checking them: `tsc --noEmit` does, as the CTest test
+# web.typecheck (tests/CMakeLists.txt), over the sources with the build tree's node_modules.
+set(BLOCKFLOW_WEB_TSCONFIG ${CMAKE_CURRENT_BINARY_DIR}/tsconfig.check.json PARENT_SCOPE)
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/tsconfig.check.json "{
+  \"extends\": \"${CMAKE_CURRENT_SOURCE_DIR}/tsconfig.json\",
+  \"compilerOptions\": {
+    \"baseUrl\": \".\",
+    \"paths\": {\"*\": [\"node_modules/@types/*\", \"node_modules/*\"]},
+    \"typeRoots\": [\"node_modules/@types\"],
+    \"types\": []
+  },
+  \"include\": [\"${CMAKE_CURRENT_SOURCE_DIR}/src\"]
+}
+")
 install(DIRECTORY ${out} DESTINATION ${CMAKE_INSTALL_DATADIR}/blockflow)
