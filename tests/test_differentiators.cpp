@@ -185,6 +185,30 @@ INSTANTIATE_TEST_SUITE_P(OrdersDelaysFrequencies, SteadyState, testing::ValuesIn
                                   std::to_string(static_cast<int>(c.omega * 10));
                          });
 
+/// rk4 at the paper's dt on a chain its steps cannot follow (order 6, R = 1000: the error of x_6
+/// grows as R^6 dt^4) says so, naming the block, the state and a step that would do; at the
+/// paper's own setting (order 4, R = 100) it says nothing.
+TEST(StiffChain, Rk4WarnsWhereItsStepIsTooLongAndOnlyThere) {
+  json bad = sine_into("two_step_differentiator", {{"order", 6}, {"R", 1000}, {"delta", 0.5}}, 0.5,
+                       1, 20, 1.25e-4);
+  bad["blocks"]["sink"]["params"]["every"] = 80;
+  const RunSummary warned = build(bad, {}, with_plugins())->run();
+  EXPECT_GT(warned.accuracy.error_estimate, 1e-3);
+  EXPECT_EQ(warned.accuracy.worst_block, "diff");
+  EXPECT_EQ(warned.accuracy.worst_state, 5u);
+  EXPECT_THAT(warned.accuracy_warning,
+              testing::HasSubstr("block 'diff' (two_step_differentiator) state 5"));
+  EXPECT_LT(warned.accuracy.suggested_dt, 1.25e-4);
+  json good =
+      sine_into("two_step_differentiator",
+                {{"order", 4}, {"R", {{"R0", 100}, {"p", 7}, {"t_max", 1}}}, {"delta", 0.5}}, 0.5,
+                1, 20, 1.25e-4);
+  good["blocks"]["sink"]["params"]["every"] = 80;
+  const RunSummary quiet = build(good, {}, with_plugins())->run();
+  EXPECT_LT(quiet.accuracy.error_estimate, 1e-6);
+  EXPECT_EQ(quiet.accuracy_warning, "");
+}
+
 /// A stiff chain: order 4 at a constant R = 1e4 (Jacobian entries up to R^4 = 1e16), delta 0.5,
 /// under bdf at rtol = atol = 1e-8. Its error-control weights (chain_state_scales) make that
 /// tolerance bound x_4's error too: stage 2's errors of v, v', v'' (the distance of its phasor
