@@ -180,6 +180,9 @@ try {
   await page.locator("button.run").click();
   await page.locator('.plot[data-sink="sink"] canvas').waitFor();
   await page.locator(".summary", { hasText: "completed" }).waitFor();
+  // The solver's accuracy figures, as the CLI's accuracy: line gives them (this graph has no
+  // states: no error to estimate).
+  assert.equal(await page.locator(".results .accuracy").innerText(), "accuracy: rk4: 20000 steps, 0 evaluations");
   const plotInfo = page.locator('.plot[data-sink="sink"] .plot-head .muted');
   await page.waitForFunction(() =>
     document.querySelector('.plot[data-sink="sink"] .plot-head .muted')?.textContent.includes("2001 rows"),

@@ -105,8 +105,28 @@ export interface RunSummary {
   sinks?: SinkInfo[];
   simulation?: { t_start: number; t_end: number; dt: number; steps: number };
   timings?: Record<string, number | null>;
+  /// What the solver did and how accurate it says the numbers are (docs/graph-format.md,
+  /// "Accuracy").
+  accuracy?: Accuracy;
+  warnings?: string[];
   progress?: RunProgress;
   [key: string]: unknown;
+}
+
+export interface Accuracy {
+  solver: string;
+  variable_step: boolean;
+  steps: number;
+  rejected_steps: number;
+  evaluations: number;
+  jacobians: number;
+  error_estimate: number;
+  error_kind: string;
+  worst_block: string | null;
+  worst_state: number | null;
+  rtol?: number;
+  atol?: number;
+  suggested_dt?: number;
 }
 
 export interface RunProgress {

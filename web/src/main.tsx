@@ -26,6 +26,7 @@ import { createRoot } from "react-dom/client";
 import {
   api,
   ApiError,
+  type Accuracy,
   type BlockTypeDoc,
   type Catalogue,
   type RunProgress,
@@ -310,6 +311,25 @@ function MetricsTable({ reports }: { reports: Record<string, any> }) {
   );
 }
 
+/// The run's accuracy figures, as the CLI's `accuracy:` line gives them.
+function AccuracyLine({ a }: { a: Accuracy }) {
+  const tolerance = a.variable_step ? ` (rtol ${a.rtol}, atol ${a.atol})` : "";
+  const error = a.variable_step
+    ? `achieved ${a.error_estimate.toPrecision(2)} of the tolerance`
+    : `estimated error ${a.error_estimate.toPrecision(2)} of the state's scale`;
+  return (
+    <div className="accuracy" title={a.error_kind}>
+      accuracy: {a.solver}
+      {tolerance}: {a.steps} steps
+      {a.variable_step ? `, ${a.rejected_steps} rejected` : ""}, {a.evaluations} evaluations
+      {a.jacobians > 0 ? `, ${a.jacobians} Jacobians` : ""}
+      {a.worst_block !== null
+        ? `; ${error} (worst: block '${a.worst_block}' state ${a.worst_state})`
+        : ""}
+    </div>
+  );
+}
+
 function Results({ runs, current }: { runs: RunEntry[]; current: RunEntry }) {
   const [compare, setCompare] = useState("");
   const s = current.summary;
@@ -346,6 +366,12 @@ function Results({ runs, current }: { runs: RunEntry[]; current: RunEntry }) {
           </label>
         )}
       </div>
+      {s.accuracy && <AccuracyLine a={s.accuracy} />}
+      {(s.warnings ?? []).map((w, i) => (
+        <div key={i} className="error-text warning">
+          {w}
+        </div>
+      ))}
       {s.reports && <MetricsTable reports={s.reports} />}
       {(s.sinks ?? []).map((k) => (
         <Plot
