@@ -22,9 +22,6 @@ class HighGainDifferentiator : public Block {
   std::vector<std::complex<double>> eigenvalues() const override { return chain_eigenvalues(cfg_); }
 
  protected:
-  void do_outputs(double, ConstVec x, Inputs, Outputs y) override {
-    std::copy(x.begin(), x.end(), y[0].begin());
-  }
   void do_derivatives(double t, ConstVec x, Inputs u, Vec dx) override {
     // Once R is R0 for good, its gains are in g_: the common case tests that and calls nothing
     // (so it saves no registers); the rest (pow, the gains) is out of line.
