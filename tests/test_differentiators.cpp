@@ -199,6 +199,16 @@ TEST(StiffChain, Rk4WarnsWhereItsStepIsTooLongAndOnlyThere) {
   EXPECT_THAT(warned.accuracy_warning,
               testing::HasSubstr("block 'diff' (two_step_differentiator) state 5"));
   EXPECT_LT(warned.accuracy.suggested_dt, 1.25e-4);
+  // Order 8 at R = 100: x_8 settles at an amplitude of 21 where it should be 1, after a peak of
+  // far more at the start; the estimate is relative to the state's size at each check, so that
+  // peak does not hide the error.
+  json high = sine_into("two_step_differentiator", {{"order", 8}, {"R", 100}, {"delta", 0.5}}, 0.5,
+                        1, 20, 1.25e-4);
+  high["blocks"]["sink"]["params"]["every"] = 80;
+  const RunSummary eight = build(high, {}, with_plugins())->run();
+  EXPECT_GT(eight.accuracy.error_estimate, 1e-3);
+  EXPECT_EQ(eight.accuracy.worst_state, 7u);
+  EXPECT_NE(eight.accuracy_warning, "");
   json good =
       sine_into("two_step_differentiator",
                 {{"order", 4}, {"R", {{"R0", 100}, {"p", 7}, {"t_max", 1}}}, {"delta", 0.5}}, 0.5,

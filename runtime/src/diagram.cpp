@@ -90,7 +90,6 @@ void Diagram::plan(const std::string& file) {
   // The variable-step solver's step limit, and every state's rounding floor and memory (the time
   // over which its errors are forgotten: the slowest decay of its block's modes, else the run).
   max_step_ = settings_.max_step;
-  check_.scale.assign(x_.size(), 1.0);
   check_.floor.assign(x_.size(), 0.0);
   check_.memory.assign(x_.size(), HUGE_VAL);
   for (const Node& n : nodes_) {
@@ -226,9 +225,11 @@ void Diagram::check_step(StageSystem& system, double t, double h) {
     const double e = std::max(std::abs(x_[i] - check.half[i]) - check.floor[i], 0.0) * gain;
     // The error a run keeps from its steps: local errors summed over the steps of the state's
     // memory (or of the whole run), from the largest seen.
+    // Relative to the state's size at this step (at least 1), not its largest: a state that
+    // peaked in a transient must not hide the errors it has once it has settled.
     const double steps = std::min(static_cast<double>(info_.steps), check.memory[i] / h);
-    check.local[i] = std::max(check.local[i], e * std::max(steps, 1.0));
-    check.scale[i] = std::max(check.scale[i], std::abs(x_[i]));
+    check.local[i] =
+        std::max(check.local[i], e * std::max(steps, 1.0) / std::max(1.0, std::abs(x_[i])));
   }
   ++check.checks;
 }
@@ -330,7 +331,7 @@ void Diagram::report_accuracy(RunSummary& summary) const {
   std::size_t worst = 0;
   double largest = 0;
   for (std::size_t i = 0; i < x_.size(); ++i) {
-    const double rel = check_.local[i] / check_.scale[i];
+    const double rel = check_.local[i];
     if (!(rel <= largest)) largest = rel, worst = i;
   }
   r.error_estimate = largest;

@@ -220,9 +220,10 @@ class Diagram {
   /// Fixed step: the step-doubling estimate of the local errors (diagram.cpp), per state.
   struct ErrorCheck {
     std::int64_t every = 0;  // steps between checks
-    // Per state: scale (the largest |x| seen, at least 1), floor (the rounding it is known to,
-    // kRoundingFloor times Block::state_scale), memory (s).
-    std::vector<double> before, half, local, scale, floor, memory;
+    // Per state: local (the largest estimate so far, relative to the state's size then, at
+    // least 1), floor (the rounding it is known to, kRoundingFloor times
+    // Block::state_scale().rounding), memory (s).
+    std::vector<double> before, half, local, floor, memory;
     std::int64_t checks = 0;
   } check_;
   std::unique_ptr<BlockArena> arena_;                        // the blocks' storage; outlives nodes_
