@@ -92,13 +92,16 @@ void Diagram::plan(const std::string& file) {
   max_step_ = settings_.max_step;
   check_.floor.assign(x_.size(), 0.0);
   check_.memory.assign(x_.size(), HUGE_VAL);
+  std::vector<double> weights(x_.size(), 1.0);  // the variable-step solvers' (StateScale)
   for (const Node& n : nodes_) {
     max_step_ = std::min(max_step_, n.block->max_step());
     double slowest = 0;
     for (const auto lambda : n.block->eigenvalues())
       if (lambda.real() < 0 && (slowest == 0 || -lambda.real() < slowest)) slowest = -lambda.real();
     for (std::size_t i = 0; i < n.nx; ++i) {
-      check_.floor[n.x_offset + i] = kRoundingFloor * n.block->state_scale(i).rounding;
+      const StateScale scale = n.block->state_scale(i);
+      check_.floor[n.x_offset + i] = kRoundingFloor * scale.rounding;
+      weights[n.x_offset + i] = scale.weight;
       if (slowest > 0) check_.memory[n.x_offset + i] = 1 / slowest;
     }
   }
@@ -109,10 +112,7 @@ void Diagram::plan(const std::string& file) {
     o.max_step = max_step_;
     o.first_step = std::min(info_.dt, max_step_);
     o.floors = check_.floor;
-    o.weights.assign(x_.size(), 1.0);
-    for (const Node& n : nodes_)
-      for (std::size_t i = 0; i < n.nx; ++i)
-        o.weights[n.x_offset + i] = n.block->state_scale(i).weight;
+    o.weights = std::move(weights);
     variable_ = make_variable_step_solver(settings_.name, x_.size(), o);
   }
   // Fixed step: about 200 checks of the local error a run, spread evenly, and no more than one
