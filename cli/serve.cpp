@@ -21,6 +21,7 @@
 #include <map>
 #include <mutex>
 #include <random>
+#include <ranges>
 #include <sstream>
 #include <thread>
 
@@ -351,8 +352,8 @@ struct Job {
   std::unique_ptr<GraphRun> run;
   std::unique_ptr<StudyJob> study;
   std::map<std::string, std::shared_ptr<const Table>> tables;  // sinks read so far
-  std::size_t kept_bytes = 0;                                  // what `tables` holds
-  bool let_go = false;  // its tables were dropped to keep the server in its budget
+  std::size_t kept_bytes = 0;  // what `tables` holds; written under the Workbench's jobs_m_
+  bool let_go = false;         // its tables were dropped to keep the server in its budget
   std::thread thread;
 
   /// Whether kPublishSeconds have passed since the progress was last made. `published` is the
@@ -449,9 +450,10 @@ class Workbench {
   /// Gives `job` its id and starts `body` on its thread; false, with nothing started, once the
   /// server is stopping. Under the same lock as stop_all, so that every job started is joined.
   bool add(const std::shared_ptr<Job>& job, std::function<void()> body);
-  /// Drops the recordings of the oldest finished runs until those kept, `newest`'s included,
-  /// are within --max-buffer-mb (`newest`'s own are kept, whatever their size).
-  void keep_within_budget(const Job& newest);
+  /// Records that `newest` keeps `bytes` of recordings, and drops those of the oldest runs
+  /// until all that are kept are within --max-buffer-mb (`newest`'s own are kept, whatever
+  /// their size).
+  void keep_within_budget(Job& newest, std::size_t bytes);
   void start_run(const httplib::Request& req, httplib::Response& res);
   void start_study(const httplib::Request& req, httplib::Response& res);
   void events(const std::shared_ptr<Job>& job, httplib::Response& res);
@@ -490,18 +492,19 @@ std::shared_ptr<Job> Workbench::find(const std::string& id) {
   return it == jobs_.end() ? nullptr : it->second;
 }
 
-void Workbench::keep_within_budget(const Job& newest) {
+void Workbench::keep_within_budget(Job& newest, std::size_t bytes) {
   const auto budget = static_cast<std::size_t>(args_.max_buffer_mb * 1048576.0);
-  const std::lock_guard<std::mutex> lock(jobs_m_);
+  const std::lock_guard<std::mutex> lock(jobs_m_);  // every job's kept_bytes is written under it
+  newest.kept_bytes = bytes;
   std::vector<std::pair<std::size_t, Job*>> kept;  // by age: the number of the id
-  std::size_t total = newest.kept_bytes;
+  std::size_t total = bytes;
   for (auto& [id, job] : jobs_) {
     if (job.get() == &newest || job->kept_bytes == 0) continue;
     kept.emplace_back(std::stoull(id), job.get());
     total += job->kept_bytes;
   }
   std::sort(kept.begin(), kept.end());
-  for (auto [number, job] : kept) {
+  for (Job* job : kept | std::views::values) {
     if (total <= budget) break;
     const std::lock_guard<std::mutex> job_lock(job->m);
     job->tables.clear();
@@ -581,14 +584,15 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
       result = run_record_json(record);
       result["sinks"] = sinks_json(job->run->diagram(), job->run->spec());
       // The rows are read while the folder is still this run's: a later run may write it.
+      std::size_t bytes = 0;
       for (const json& sink : result["sinks"]) {
         const std::string id = sink["id"];
         if (auto t = load_table(*job->run, registry, id)) {
-          job->kept_bytes += t->data.size() * sizeof(double);
+          bytes += t->data.size() * sizeof(double);
           job->tables[id] = std::move(t);
         }
       }
-      keep_within_budget(*job);
+      keep_within_budget(*job, bytes);
     } catch (const RunError& e) {
       result = {{"graph", job->run->record().graph},
                 {"status", "failed"},
