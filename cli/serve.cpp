@@ -21,7 +21,6 @@
 #include <map>
 #include <mutex>
 #include <random>
-#include <ranges>
 #include <sstream>
 #include <thread>
 
@@ -504,7 +503,7 @@ void Workbench::keep_within_budget(Job& newest, std::size_t bytes) {
     total += job->kept_bytes;
   }
   std::sort(kept.begin(), kept.end());
-  for (Job* job : kept | std::views::values) {
+  for (const auto& [age, job] : kept) {
     if (total <= budget) break;
     const std::lock_guard<std::mutex> job_lock(job->m);
     job->tables.clear();
