@@ -166,6 +166,12 @@ void write_dot(std::ostream& out, const Diagram& d, const GraphSpec& spec);
 
 // ---- schema.cpp -------------------------------------------------------------------------------
 
+/// A parameter's doc with its declared type and limits: "time constant, s; number > 0".
+std::string described(const ParamSpec& p);
+
+/// The JSON Schema of a declared parameter's value (empty for ParamType::kAny).
+json param_schema(const ParamSpec& p);
+
 /// The JSON Schema (draft-07) of graph format v1, with every registered type's parameters.
 json graph_schema(const Registry& registry);
 

@@ -130,7 +130,7 @@ void print_blocks(const bf::Registry& registry, bool markdown) {
         std::cout << "| param | " << md_code(p.name) << " | "
                   << (p.default_value.is_null() ? (p.optional ? "optional" : "required")
                                                 : md_code(p.default_value.dump()))
-                  << " | " << md_text(p.doc) << " |\n";
+                  << " | " << md_text(bf::cli::described(p)) << " |\n";
       std::cout << "\n";
       continue;
     }
@@ -143,7 +143,7 @@ void print_blocks(const bf::Registry& registry, bool markdown) {
       std::cout << "    param " << p.name << " = "
                 << (p.default_value.is_null() ? (p.optional ? "(optional)" : "(required)")
                                               : p.default_value.dump())
-                << ": " << p.doc << "\n";
+                << ": " << bf::cli::described(p) << "\n";
   }
   for (const auto& [file, reason] : registry.failed_plugins())
     std::cout << (markdown ? "- not loaded: " + md_code(file) + ": " + md_text(reason)

@@ -114,6 +114,43 @@ constexpr const char* kShape = R"json({
 
 }  // namespace
 
+/// A parameter's doc with its type and limits ("time constant, s; number > 0").
+std::string described(const ParamSpec& p) {
+  const std::string type = p.type_text();
+  return type.empty() ? p.doc : p.doc + "; " + type;
+}
+
+/// The JSON Schema of a declared parameter's value (ParamSpec::type, limits, choices): what an
+/// editor checks as it is typed; the build checks the same.
+json param_schema(const ParamSpec& p) {
+  json number = {{"type", "number"}};
+  if (p.limits.lo != -HUGE_VAL)
+    number[p.limits.lo_open ? "exclusiveMinimum" : "minimum"] = p.limits.lo;
+  if (p.limits.hi != HUGE_VAL)
+    number[p.limits.hi_open ? "exclusiveMaximum" : "maximum"] = p.limits.hi;
+  switch (p.type) {
+    case ParamType::kAny:
+      return json::object();
+    case ParamType::kNumber:
+      return number;
+    case ParamType::kNumbers:
+      return {{"anyOf",
+               json::array({number, {{"type", "array"}, {"minItems", 1}, {"items", number}}})}};
+    case ParamType::kInteger:
+      number["type"] = "integer";
+      return number;
+    case ParamType::kBoolean:
+      return {{"type", "boolean"}};
+    case ParamType::kString:
+      return {{"type", "string"}};
+    case ParamType::kStrings:
+      return {{"type", "array"}, {"items", {{"type", "string"}}}};
+    case ParamType::kChoice:
+      return {{"enum", p.choices}};
+  }
+  return json::object();
+}
+
 json graph_schema(const Registry& registry) {
   json schema = json::parse(kShape);
   json& defs = schema["definitions"];
@@ -128,7 +165,8 @@ json graph_schema(const Registry& registry) {
                    {"properties", json::object()}};
     json required = json::array();
     for (const ParamSpec& p : type.params) {
-      json prop = {{"description", p.doc}};
+      json prop = param_schema(p);
+      prop["description"] = described(p);
       if (!p.default_value.is_null())
         prop["default"] = p.default_value;
       else if (!p.optional)
@@ -166,6 +204,10 @@ json blocks_json(const Registry& registry) {
     json params = json::array();
     for (const ParamSpec& p : t.params) {
       json param = {{"name", p.name}, {"doc", p.doc}};
+      if (p.type != ParamType::kAny) {
+        param["type_text"] = p.type_text();
+        param["schema"] = param_schema(p);
+      }
       if (!p.default_value.is_null())
         param["default"] = p.default_value;
       else

@@ -11,26 +11,30 @@ class Configurable : public Block {
  public:
   explicit Configurable(const Params& p) {
     if (const auto w = p.integer("set_width", -2, 8); w != -1)
-      set_output_width(0, static_cast<int>(w));
+      set_output_width("y", static_cast<int>(w));
     if (const auto w = p.integer("set_second", -2, 8); w != -1)
-      set_output_width(1, static_cast<int>(w));
-    if (p.boolean("feedthrough_off")) set_feedthrough(1, false);
+      set_output_width(p.string("second_name"), static_cast<int>(w));
+    if (p.boolean("feedthrough_off")) set_feedthrough("b", false);
     if (p.boolean("declare_own_input")) declare_input("mine");
   }
 };
 
 BlockType configurable(std::string first_width) {
-  return {.name = "configurable",
-          .doc = "test block",
-          .params = {{"set_width", -1, "set_output_width(0, this) unless -1"},
-                     {"set_second", -1, "set_output_width(1, this) unless -1"},
-                     {"feedthrough_off", false, "set_feedthrough(1, false)"},
-                     {"declare_own_input", false, "declare_input(\"mine\")"}},
-          .inputs = {{"a", "2", "fixed width"},
-                     {.name = "b", .width = "inherited", .doc = "", .feedthrough = true},
-                     {.name = "c", .width = "as b", .doc = "", .feedthrough = false}},
-          .outputs = {{"y", std::move(first_width), ""}, {"z", "1", ""}},
-          .factory = [](const Params& p) { return make_block<Configurable>(p); }};
+  return {
+      .name = "configurable",
+      .doc = "test block",
+      .params = {{"set_width", -1, "set_output_width(\"y\", this) unless -1"},
+                 {"set_second", -1, "set_output_width(second_name, this) unless -1"},
+                 {"second_name", "z", "the port that set_second sets"},
+                 {"n", 3, "a width for the rule \"n\"", false, ParamType::kInteger, closed(0, 8)},
+                 {"list", json::array({1, 2}), "a width for the rule \"len(list)\""},
+                 {"feedthrough_off", false, "set_feedthrough(\"b\", false)"},
+                 {"declare_own_input", false, "declare_input(\"mine\")"}},
+      .inputs = {{"a", "2", "fixed width"},
+                 {.name = "b", .width = "inherited", .doc = "", .feedthrough = true},
+                 {.name = "c", .width = "as b", .doc = "", .feedthrough = false}},
+      .outputs = {{"y", std::move(first_width), ""}, {"z", "1", ""}},
+      .factory = [](const Params& p) { return make_block<Configurable>(p); }};
 }
 
 BlockPtr make(const BlockType& type, json params = json::object()) {
@@ -94,17 +98,26 @@ TEST(BlockPorts, AnInputTheBlockDeclaresItselfNeedsVariablePorts) {
   const BlockPtr b = make(variable, {{"declare_own_input", true}});
   ASSERT_EQ(b->input_ports().size(), 1u);
   EXPECT_EQ(b->input_ports()[0].name, "mine");
-  // A type with variable inputs cannot set one by its place in the declaration.
+  // A type with variable inputs cannot set one of its declaration's.
   EXPECT_THAT(error_of(variable, {{"feedthrough_off", true}}),
-              testing::HasSubstr("sets an input by its place, but its inputs come from parameter "
+              testing::HasSubstr("sets input 'b', but its inputs come from parameter "
                                  "'declare_own_input'"));
 }
 
-TEST(BlockPorts, AWidthSetBeyondTheDeclarationIsRefused) {
-  BlockType one_output = configurable("1");
-  one_output.outputs.pop_back();
-  EXPECT_THAT(error_of(one_output, {{"set_second", 2}}),
-              testing::HasSubstr("sets the width of output 1, but declares 1 outputs"));
+TEST(BlockPorts, APortSetByANameNotDeclaredIsRefused) {
+  EXPECT_THAT(error_of(configurable("1"), {{"set_second", 2}, {"second_name", "w"}}),
+              testing::HasSubstr("block type 'configurable' (built-in) sets output 'w', which it "
+                                 "does not declare (outputs: y, z)"));
+}
+
+TEST(BlockPorts, ARuleNamingAnIntegerParameterOrALengthIsAppliedByTheRuntime) {
+  EXPECT_EQ(make(configurable("n"))->output_ports()[0].width, 3);
+  EXPECT_EQ(make(configurable("n"), {{"n", 7}})->output_ports()[0].width, 7);
+  EXPECT_EQ(make(configurable("len(list)"))->output_ports()[0].width, 2);
+  EXPECT_EQ(make(configurable("len(list)"), {{"list", 5}})->output_ports()[0].width, 1);
+  // A parameter of another type is no width: the rule stays the block's.
+  EXPECT_THAT(error_of(configurable("second_name"), {}),
+              testing::HasSubstr("a rule for the block to apply"));
 }
 
 TEST(BlockPorts, ADisagreementIsAGraphErrorAtTheBlock) {
@@ -128,7 +141,7 @@ class Recorder : public Block {
  protected:
   void do_configure(const Configuration&) override {
     if (width_ > 0) history_.assign(8, static_cast<std::size_t>(width_));
-    record_input(0, history_);
+    record_input("u", history_);
   }
 
  private:
@@ -159,6 +172,77 @@ TEST(BlockRecordedInputs, AHistoryThatDoesNotFitTheInputIsRefused) {
                                                std::to_string(width)));
     }
   }
+}
+
+/// A type with one parameter of each kind, to see what the declarations check.
+BlockType typed() {
+  return {.name = "typed",
+          .doc = "test block",
+          .params = {param::number("tau", 1.0, "s", kPositive),
+                     param::numbers("k", 1.0, "gains", kNonNegative),
+                     param::integer("order", 2, "stages", 1, 8),
+                     param::choice("mode", "a", "mode", {"a", "b"}),
+                     param::boolean("on", true, "switch"),
+                     param::strings("names", json::array({"u"}), "names"),
+                     param::number("limit", param::kOptional, "largest |y|", closed(0, 1))},
+          .inputs = {},
+          .outputs = {},
+          .factory = [](const Params&) { return make_block<Block>(); }};
+}
+
+std::string param_error(json params) {
+  try {
+    make(typed(), std::move(params));
+  } catch (const GraphError& e) {
+    return e.pointer() + ": " + e.message();
+  }
+  return "no error";
+}
+
+TEST(ParamDeclarations, AreCheckedBeforeTheBlockIsMade) {
+  EXPECT_EQ(param_error(json::object()), "no error");
+  EXPECT_EQ(param_error({{"tau", -1}}), "/blocks/b/params/tau: must be > 0, got -1");
+  EXPECT_EQ(param_error({{"tau", "x"}}), "/blocks/b/params/tau: must be a number, got \"x\"");
+  EXPECT_EQ(param_error({{"k", {1, -2}}}), "/blocks/b/params/k/1: must be >= 0, got -2");
+  EXPECT_EQ(param_error({{"k", -2}}), "/blocks/b/params/k: must be >= 0, got -2");
+  EXPECT_EQ(param_error({{"order", 9}}), "/blocks/b/params/order: must be in [1, 8], got 9");
+  EXPECT_EQ(param_error({{"order", 1.5}}), "/blocks/b/params/order: must be an integer, got 1.5");
+  EXPECT_THAT(param_error({{"mode", "c"}}),
+              testing::StartsWith("/blocks/b/params/mode: must be one of a, b, got 'c'"));
+  EXPECT_EQ(param_error({{"on", 1}}), "/blocks/b/params/on: must be true or false, got 1");
+  EXPECT_EQ(param_error({{"names", {"u", 2}}}),
+            "/blocks/b/params/names/1: must be a string, got 2");
+  EXPECT_EQ(param_error({{"limit", 2}}), "/blocks/b/params/limit: must be in [0, 1], got 2");
+  EXPECT_EQ(param_error({{"limit", 0.5}}), "no error");
+}
+
+TEST(ParamDeclarations, SayTheirTypeAndLimits) {
+  std::vector<std::string> texts;
+  for (const ParamSpec& p : typed().params)
+    texts.push_back(p.type_text());
+  EXPECT_THAT(texts, testing::ElementsAre("number > 0", "number or array of numbers, each >= 0",
+                                          "integer in [1, 8]", "'a' or 'b'", "true or false",
+                                          "array of strings", "number in [0, 1]"));
+  EXPECT_TRUE(typed().params.back().optional);
+  EXPECT_EQ((Limits{.hi = 1, .hi_open = true}).text(), "< 1");
+  EXPECT_EQ((Limits{.lo = 0, .hi = 1, .lo_open = true}).text(), "in (0, 1]");
+}
+
+TEST(ParamDeclarations, EveryShippedParameterIsTypedOrItsBlockChecksItsShape) {
+  // The parameters that take more than one shape (a number or an object, a number or a string)
+  // are checked by their blocks; every other parameter of every shipped type declares its type.
+  const std::set<std::string> shaped = {"polynomial.coefficients",
+                                        "product.inputs",
+                                        "select.indices",
+                                        "high_gain_differentiator.R",
+                                        "two_step_differentiator.R",
+                                        "two_step_differentiator.delta_g",
+                                        "taylor_shift.delta"};
+  std::set<std::string> untyped;
+  for (const auto& [name, type] : with_plugins().types())
+    for (const ParamSpec& p : type.params)
+      if (p.type == ParamType::kAny) untyped.insert(name + "." + p.name);
+  EXPECT_EQ(untyped, shaped);
 }
 
 }  // namespace

@@ -27,11 +27,11 @@ struct Witness {
 class Probe final : public Block {
  public:
   explicit Probe(const Params& p) : stateful_(p.boolean("stateful")), extra_(p.boolean("extra")) {
-    set_feedthrough(0, !stateful_);
-    if (!extra_) set_output_width(1, kNoPort);
+    set_feedthrough("u", !stateful_);
+    if (!extra_) set_output_width("z", kNoPort);
     if (stateful_) declare_states(1);
     if (const auto first = p.integer("output_state", -1, 8); first >= 0)
-      declare_output_states(0, static_cast<std::size_t>(first));
+      declare_output_states("y", static_cast<std::size_t>(first));
     calls = 0;
   }
   static inline std::int64_t calls = 0;  // output evaluations of the last probe built
@@ -60,7 +60,7 @@ class Relay : public Block {
       : fail_at_(p.number("fail_at")),
         update_fails_at_(p.number("update_fails_at")),
         stateful_(p.boolean("stateful")) {
-    set_feedthrough(0, !stateful_);
+    set_feedthrough("u", !stateful_);
     if (stateful_) declare_states(1);
     if (update_fails_at_ < 1e300) declare_update();
   }

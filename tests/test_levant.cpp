@@ -79,7 +79,7 @@ TEST(Levant, BadParametersAreOneLineNamingThem) {
   expect_error(error({{"order", 3}, {"lambda", {1.1, 1.5}}}), "/blocks/lv/params/lambda",
                "must have order = 3 elements");
   expect_error(error({{"order", 2}, {"lambda", {1.1, -1}}}), "/blocks/lv/params/lambda/1",
-               "must be a positive number");
+               "must be > 0, got -1");
   expect_error(error({{"method", "rk4"}}), "/blocks/lv/params/method", "");
   expect_error(error({{"method", "continuous"}, {"period", 0.02}}), "/blocks/lv/params/period",
                "applies to method \"discrete\" only");

@@ -64,7 +64,26 @@ TEST(Schema, ListsEveryBlockTypeAndItsParameters) {
     EXPECT_EQ(params[name]["additionalProperties"], false);
     for (const ParamSpec& p : type.params) {
       ASSERT_TRUE(params[name]["properties"].contains(p.name)) << name << "." << p.name;
-      EXPECT_EQ(params[name]["properties"][p.name]["description"], p.doc);
+      const json& prop = params[name]["properties"][p.name];
+      EXPECT_EQ(prop["description"], p.type_text().empty() ? p.doc : p.doc + "; " + p.type_text());
+      // The declared type and limits are the schema's, as the build checks them.
+      if (p.type == ParamType::kNumber) {
+        EXPECT_EQ(prop["type"], "number") << name << "." << p.name;
+        if (p.limits.lo_open) {
+          EXPECT_EQ(prop["exclusiveMinimum"], p.limits.lo);
+        }
+      }
+      if (p.type == ParamType::kInteger) {
+        EXPECT_EQ(prop["type"], "integer") << name << "." << p.name;
+        EXPECT_EQ(prop["minimum"], p.limits.lo);
+        EXPECT_EQ(prop["maximum"], p.limits.hi);
+      }
+      if (p.type == ParamType::kChoice) {
+        EXPECT_EQ(prop["enum"], p.choices);
+      }
+      if (p.type == ParamType::kBoolean) {
+        EXPECT_EQ(prop["type"], "boolean");
+      }
       if (!p.default_value.is_null()) {
         EXPECT_EQ(params[name]["properties"][p.name]["default"], p.default_value);
       }

@@ -8,20 +8,26 @@
 
 #include "blockflow/block.hpp"
 #include "blockflow/params.hpp"
+#include "blockflow/registry.hpp"
 
 namespace blockflow::builtin {
 
 inline constexpr int kMaxDerivatives = 16;
 
+/// The parameter `derivatives` of every analytic source.
+inline ParamSpec derivatives_param() {
+  return param::integer("derivatives", 0, "m: also output the exact derivatives 1..m on dy", 0,
+                        kMaxDerivatives);
+}
+
 /// Reads `derivatives` and declares y (width w) and, when m > 0, dy (width m*w).
 class AnalyticSource : public Block {
  protected:
-  AnalyticSource(const Params& p)
-      : m_(static_cast<int>(p.integer("derivatives", 0, kMaxDerivatives))) {}
+  AnalyticSource(const Params& p) : m_(static_cast<int>(p.integer("derivatives"))) {}
   void declare_ports(std::size_t w) {
     w_ = w;
-    set_output_width(0, static_cast<int>(w));
-    set_output_width(1, m_ > 0 ? m_ * static_cast<int>(w) : kNoPort);
+    set_output_width("y", static_cast<int>(w));
+    set_output_width("dy", m_ > 0 ? m_ * static_cast<int>(w) : kNoPort);
   }
   /// Slot of d^d y_i / dt^d (d >= 1) in dy.
   double& dy(Outputs y, int d, std::size_t i) const {

@@ -12,7 +12,7 @@ class Integrator : public Block {
   explicit Integrator(const Params& p) : params_(p), x0_(p.numbers("x0")) {
     // An array x0 fixes the width (even [x] fixes width 1, which closes a source-free loop); a
     // number takes the width from u.
-    if (p.raw("x0").is_array()) set_output_width(0, static_cast<int>(x0_.size()));
+    if (p.raw("x0").is_array()) set_output_width("y", static_cast<int>(x0_.size()));
   }
 
  protected:
@@ -26,7 +26,7 @@ class Integrator : public Block {
                              std::to_string(c.input_widths[0]));
     x0_ = fit_width(params_, "x0", x0_, w);
     declare_states(w);
-    declare_output_states(0, 0);  // y = x
+    declare_output_states("y", 0);
   }
   void do_initialize(double, Vec x0) override { std::copy(x0_.begin(), x0_.end(), x0.begin()); }
   // A width-1 copy inline: std::copy of a span is a call to memmove.
@@ -53,7 +53,7 @@ class Integrator : public Block {
 void register_continuous(Registry& r) {
   r.add({.name = "integrator",
          .doc = "Integrator: dx/dt = u, y = x, x(t_start) = x0 (a continuous state per element).",
-         .params = {{"x0", 0.0, "initial state: a number, or one per element"}},
+         .params = {param::numbers("x0", 0.0, "initial state, one per element or one for all")},
          .inputs = {{"u", "inherited", "the derivative (not direct feedthrough)", false}},
          .outputs = {{"y", "as u (or len(x0))", "the integral"}},
          .factory = [](const Params& p) { return make_block<Integrator>(p); }});

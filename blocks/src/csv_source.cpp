@@ -82,9 +82,7 @@ class LineReader {
 class CsvSource : public Block {
  public:
   explicit CsvSource(const Params& p)
-      : params_(p),
-        cubic_(p.choice("interpolation", {"linear", "cubic"}) == "cubic"),
-        zero_outside_(p.choice("outside", {"hold", "zero"}) == "zero") {
+      : params_(p), cubic_(p.is("interpolation", "cubic")), zero_outside_(p.is("outside", "zero")) {
     // Relative paths are taken from the graph's folder (BuildInfo::input_dir); absolute ones and
     // ".." escapes only with --allow-outside-paths.
     const BuildInfo* b = p.build();
@@ -93,7 +91,7 @@ class CsvSource : public Block {
     // The whole file is read here, in one pass through the descriptor that open() checked: the
     // width comes from the first data line, and the data are charged to the run's buffers.
     read(b ? *b : BuildInfo{});
-    set_output_width(0, static_cast<int>(w_));
+    set_output_width("y", static_cast<int>(w_));
   }
 
  protected:
@@ -310,13 +308,15 @@ void register_csv_source(Registry& r) {
                 "value columns (optional header line; '#' lines skipped); time stamps may be "
                 "non-uniform but must increase strictly; values finite. Interpolated linearly or "
                 "by a natural cubic spline.",
-         .params = {{"path", nullptr,
-                     "the CSV file; a relative path is taken from the graph file's folder (the "
-                     "working directory for graphs without a folder)"},
-                    {"interpolation", "linear", "\"linear\" or \"cubic\" (natural spline)"},
-                    {"outside", "hold",
-                     "before the first / after the last time stamp: \"hold\" the end value or "
-                     "\"zero\""}},
+         .params = {param::string("path", nullptr,
+                                  "the CSV file; a relative path is taken from the graph file's "
+                                  "folder (the working directory for graphs without a folder)"),
+                    param::choice("interpolation", "linear", "linear or a natural cubic spline",
+                                  {"linear", "cubic"}),
+                    param::choice("outside", "hold",
+                                  "before the first / after the last time stamp: hold the end "
+                                  "value or zero",
+                                  {"hold", "zero"})},
          .inputs = {},
          .outputs = {{"y", "value columns in the file", "the interpolated values"}},
          .factory = [](const Params& p) { return make_block<CsvSource>(p); }});

@@ -16,8 +16,8 @@ class TransportDelay : public Block {
  public:
   explicit TransportDelay(const Params& p)
       : params_(p),
-        delay_(p.positive("delay")),
-        cubic_(p.choice("interpolation", {"cubic", "linear"}) == "cubic"),
+        delay_(p.number("delay")),
+        cubic_(p.is("interpolation", "cubic")),
         initial_(p.numbers("initial")) {}
 
  protected:
@@ -54,7 +54,7 @@ class TransportDelay : public Block {
     history_.assign(history_capacity(params_, "delay", std::ceil(delay_ * inv_dt_) + 4,
                                      delay_ * inv_dt_, w_, b),
                     w_);
-    record_input(0, history_);
+    record_input("u", history_);
   }
 
   /// Variable step: the sample of the input at t_start + j dt.
@@ -85,9 +85,13 @@ void register_delay(Registry& r) {
       {.name = "transport_delay",
        .doc = "Transport delay: y(t) = u(t - delay), interpolated; `initial` until t_start + "
               "delay.",
-       .params = {{"delay", nullptr, "the delay, s (>= dt; >= 3 dt under a variable-step solver)"},
-                  {"interpolation", "cubic", "\"cubic\" (4-point Lagrange) or \"linear\""},
-                  {"initial", 0.0, "output before t_start + delay: a number or one per element"}},
+       .params = {param::number("delay", nullptr,
+                                "the delay, s (at least dt; 3 dt under a variable-step solver)",
+                                kPositive),
+                  param::choice("interpolation", "cubic", "4-point Lagrange (cubic) or linear",
+                                {"cubic", "linear"}),
+                  param::numbers("initial", 0.0,
+                                 "output before t_start + delay, one per element or one for all")},
        .inputs = {{"u", "inherited", "input (not direct feedthrough: breaks loops)", false}},
        .outputs = {{"y", "as u", "the delayed input"}},
        .factory = [](const Params& p) { return make_block<TransportDelay>(p); }});

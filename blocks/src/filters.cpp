@@ -23,10 +23,7 @@ using cplx = std::complex<double>;
 class Lowpass : public Block {
  public:
   explicit Lowpass(const Params& p)
-      : params_(p),
-        tau_(p.positive("tau")),
-        m_(static_cast<std::size_t>(p.integer("order", 1, 64))),
-        initial_(p.numbers("initial")) {}
+      : params_(p), tau_(p.number("tau")), m_(p.count("order")), initial_(p.numbers("initial")) {}
   /// arg H(j omega) = -m atan(omega tau), so -d arg H/d omega = m tau / (1 + omega^2 tau^2),
   /// m tau at omega -> 0 (also the first moment of the impulse response).
   double group_delay() const override { return static_cast<double>(m_) * tau_; }
@@ -43,7 +40,7 @@ class Lowpass : public Block {
     inv_tau_ = 1 / tau_;
     scalar_ = w_ == 1 && m_ == 1;
     declare_states(w_ * m_);
-    if (m_ == 1) declare_output_states(0, 0);  // y = x; of order m, every m-th state
+    if (m_ == 1) declare_output_states("y", 0);  // y = x; of order m, every m-th state
   }
   void do_initialize(double, Vec x0) override {
     for (std::size_t i = 0; i < w_; ++i)
@@ -164,7 +161,7 @@ class TransferFunction : public Block {
     D_ = b[0];
     poles_ = polynomial_roots(std::span(a).subspan(1));
     feedthrough_ = num_.size() == den_.size();
-    set_feedthrough(0, feedthrough_);
+    set_feedthrough("u", feedthrough_);
     group_delay_ = phase_slope_at_zero(den_) - phase_slope_at_zero(num_);
   }
   /// -d arg H(j omega)/d omega at omega -> 0: d_{k+1}/d_k - n_{j+1}/n_j from the lowest
@@ -224,11 +221,11 @@ void register_filters(Registry& r) {
   r.add({.name = "lowpass",
          .doc = "Low-pass filter 1/(tau s + 1)^m per element (the high-order integral chain of "
                 "Remark 2); group delay m*tau, usable as Delta_g (eq. 18).",
-         .params = {{"tau", nullptr, "time constant tau of each stage, s (> 0)"},
-                    {"order", 1, "m, the number of stages (1..64)"},
-                    {"initial", 0.0,
-                     "initial output (every stage starts there): a number or one "
-                     "per element"}},
+         .params = {param::number("tau", nullptr, "time constant tau of each stage, s", kPositive),
+                    param::integer("order", 1, "m, the number of stages", 1, 64),
+                    param::numbers("initial", 0.0,
+                                   "initial output (every stage starts there), one per element "
+                                   "or one for all")},
          .inputs = {{"u", "inherited", "input (not direct feedthrough)", false}},
          .outputs = {{"y", "as u", "the filtered input"}},
          .factory = [](const Params& p) { return make_block<Lowpass>(p); }});
@@ -237,10 +234,10 @@ void register_filters(Registry& r) {
        .doc = "Linear filter H(s) = N(s)/D(s) per element, coefficients highest power first; "
               "must be proper (deg N <= deg D); direct feedthrough only when deg N = deg D. "
               "Group delay: -d arg H/d omega at omega -> 0, from the coefficients.",
-       .params = {{"numerator", nullptr, "coefficients of N(s), highest power first"},
-                  {"denominator", nullptr,
-                   "coefficients of D(s), highest power first (leading one non-zero); at most 65: "
-                   "order 64"}},
+       .params = {param::numbers("numerator", nullptr, "coefficients of N(s), highest power first"),
+                  param::numbers("denominator", nullptr,
+                                 "coefficients of D(s), highest power first (leading one "
+                                 "non-zero); at most 65: order 64")},
        .inputs = {{"u", "inherited",
                    "input (direct feedthrough when num and den have one length)"}},
        .outputs = {{"y", "as u", "the filtered input (zero initial state)"}},

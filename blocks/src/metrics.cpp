@@ -72,11 +72,11 @@ class Metrics : public Block {
   explicit Metrics(const Params& p)
       : params_(p),
         t_to_(p.has("t_to") ? p.number("t_to") : std::numeric_limits<double>::infinity()),
-        max_lag_(p.has("max_lag") ? p.positive("max_lag") : 0.0),
-        period_(p.non_negative("period")) {
+        max_lag_(p.has("max_lag") ? p.number("max_lag") : 0.0),
+        period_(p.number("period")) {
     if (p.has("lag_step")) {
       if (!p.has("max_lag")) p.fail("lag_step", "needs max_lag");
-      lag_step_ = p.positive("lag_step");
+      lag_step_ = p.number("lag_step");
     }
     declare_update();
   }
@@ -306,22 +306,25 @@ void register_metrics(Registry& r) {
          .doc = "Compares estimate with reference over [t_from, t_to]: per element max |error|, "
                 "RMSE and bias (mean error), error = estimate - reference; with max_lag also the "
                 "lag that best aligns them and the RMSE at that lag.",
-         .params = {{"t_from", nullptr, "start of the window, s (default: the start of the run)",
-                     true},
-                    {"t_to", nullptr, "end of the window, s (default: the end of the run)", true},
-                    {"max_lag", nullptr,
-                     "also report lag, argmin over tau in [-max_lag, max_lag] of the RMS of "
-                     "estimate(t) - reference(t - tau) over t in [max(t_from, t_start + max_lag), "
-                     "min(t_to, t_end - max_lag)] (> 0 s; lag > 0: the estimate is late), refined "
-                     "between grid points by a parabola; and rmse_at_lag",
-                     true},
-                    {"lag_step", nullptr,
-                     "grid of tau, s: a multiple of the sample period (default: about "
-                     "max_lag/50)",
-                     true},
-                    {"period", 0.0,
-                     "time between samples, s, from t_start on (0: every major step, under a "
-                     "fixed step only)"}},
+         .params = {param::number("t_from", param::kOptional,
+                                  "start of the window, s (default: the start of the run)"),
+                    param::number("t_to", param::kOptional,
+                                  "end of the window, s (default: the end of the run)"),
+                    param::number("max_lag", param::kOptional,
+                                  "also report lag, argmin over tau in [-max_lag, max_lag] of the "
+                                  "RMS of estimate(t) - reference(t - tau) over t in [max(t_from, "
+                                  "t_start + max_lag), min(t_to, t_end - max_lag)], s (lag > 0: "
+                                  "the estimate is late), refined between grid points by a "
+                                  "parabola; and rmse_at_lag",
+                                  kPositive),
+                    param::number("lag_step", param::kOptional,
+                                  "grid of tau, s: a multiple of the sample period (default: "
+                                  "about max_lag/50)",
+                                  kPositive),
+                    param::number("period", 0.0,
+                                  "time between samples, s, from t_start on (0: every major "
+                                  "step, under a fixed step only)",
+                                  kNonNegative)},
          .inputs = {{"estimate", "inherited", "the estimate", false},
                     {"reference", "as estimate", "the truth it is compared with", false}},
          .outputs = {},

@@ -57,11 +57,8 @@ class SampledNoise : public Block {
       : params_(p),
         scale_key_(scale_key),
         scale_(p.numbers(scale_key)),
-        seed_(static_cast<std::uint64_t>(p.integer("seed", 0, (std::int64_t{1} << 53)))),
-        period_(p.non_negative("period")) {
-    for (std::size_t i = 0; i < scale_.size(); ++i)
-      if (scale_[i] < 0)
-        p.fail_element(scale_key, i, "must be >= 0, got " + Params::show(scale_[i]));
+        seed_(static_cast<std::uint64_t>(p.integer("seed"))),
+        period_(p.number("period")) {
     declare_update();
   }
 
@@ -146,28 +143,33 @@ class UniformNoise : public SampledNoise {
   std::mt19937_64 engine_;
 };
 
-const ParamSpec kSeedParam = {"seed", 1, "seed of the mt19937_64 stream (integer >= 0)"};
-const ParamSpec kPeriodParam = {
-    "period", 0.0, "sample period of the draws, s (0: every step, under a fixed step only)"};
+const ParamSpec kSeedParam =
+    param::integer("seed", 1, "seed of the mt19937_64 stream", 0, 9007199254740992.0);
+const ParamSpec kPeriodParam =
+    param::number("period", 0.0,
+                  "sample period of the draws, s (0: every step, under a fixed "
+                  "step only)",
+                  kNonNegative);
 
 }  // namespace
 
 void register_noise(Registry& r) {
-  r.add({.name = "gaussian_noise",
-         .doc = "Additive Gaussian noise: y = u + sigma*w, w ~ N(0,1) drawn once per period and "
-                "held; reproducible from the seed.",
-         .params = {{"sigma", 1.0, "standard deviation: a number or one per element"},
-                    kSeedParam,
-                    kPeriodParam},
-         .inputs = {{"u", "inherited", "the clean signal"}},
-         .outputs = {{"y", "as u", "u plus noise"}},
-         .factory = [](const Params& p) { return make_block<GaussianNoise>(p); }});
+  r.add(
+      {.name = "gaussian_noise",
+       .doc = "Additive Gaussian noise: y = u + sigma*w, w ~ N(0,1) drawn once per period and "
+              "held; reproducible from the seed.",
+       .params = {param::numbers("sigma", 1.0, "standard deviation, one per element or one for all",
+                                 kNonNegative),
+                  kSeedParam, kPeriodParam},
+       .inputs = {{"u", "inherited", "the clean signal"}},
+       .outputs = {{"y", "as u", "u plus noise"}},
+       .factory = [](const Params& p) { return make_block<GaussianNoise>(p); }});
   r.add({.name = "uniform_noise",
          .doc = "Additive bounded noise: y = u + a*w, w uniform on [-1, 1) drawn once per period "
                 "and held (so |y - u| <= a); reproducible from the seed.",
-         .params = {{"a", 1.0, "bound a >= 0 of the noise: a number or one per element"},
-                    kSeedParam,
-                    kPeriodParam},
+         .params = {param::numbers("a", 1.0, "bound of the noise, one per element or one for all",
+                                   kNonNegative),
+                    kSeedParam, kPeriodParam},
          .inputs = {{"u", "inherited", "the clean signal"}},
          .outputs = {{"y", "as u", "u plus noise in [-a, a)"}},
          .factory = [](const Params& p) { return make_block<UniformNoise>(p); }});

@@ -159,9 +159,6 @@ class Chirp : public AnalyticSource {
     phase_ = fit_width(p, "phase", p.numbers("phase"), w);
     bias_ = fit_width(p, "bias", p.numbers("bias"), w);
     duration_ = fit_width(p, "duration", p.numbers("duration"), w);
-    for (std::size_t i = 0; i < w; ++i)
-      if (!(duration_[i] > 0))
-        p.fail_element("duration", i, "must be > 0, got " + Params::show(duration_[i]));
     const double scale = hz ? 2 * std::numbers::pi : 1.0;
     w0_ = fit_width(p, k0, p.numbers(k0), w);
     w1_ = fit_width(p, k1, p.numbers(k1), w);
@@ -169,7 +166,7 @@ class Chirp : public AnalyticSource {
       w0_[i] *= scale;
       w1_[i] *= scale;
     }
-    hold_ = p.choice("after", {"hold", "continue"}) == "hold";
+    hold_ = p.is("after", "hold");
     declare_ports(w);
   }
 
@@ -243,9 +240,6 @@ class SumOfSines : public AnalyticSource {
   double bias_ = 0;
 };
 
-const ParamSpec kDerivatives = {
-    "derivatives", 0,
-    "m: also output the exact derivatives 1..m on dy (0.." + std::to_string(kMaxDerivatives) + ")"};
 const PortDecl kDy = {"dy", "m*w", "exact derivatives, dy[(d-1)*w + i] = d^d y_i/dt^d (m > 0)"};
 
 }  // namespace
@@ -254,60 +248,61 @@ void register_signals(Registry& r) {
   r.add({.name = "step",
          .doc = "Step: y = before for t < time, after for t >= time (arrays give a vector); "
                 "derivatives are 0 (the impulse at the jump is not represented).",
-         .params = {{"time", 1.0, "step time, s"},
-                    {"before", 0.0, "output before the step"},
-                    {"after", 1.0, "output from the step time on"},
-                    kDerivatives},
+         .params = {param::numbers("time", 1.0, "step time, s"),
+                    param::numbers("before", 0.0, "output before the step"),
+                    param::numbers("after", 1.0, "output from the step time on"),
+                    derivatives_param()},
          .inputs = {},
          .outputs = {{"y", "longest parameter (w)", "the step"}, kDy},
          .factory = [](const Params& p) { return make_block<Step>(p); }});
   r.add({.name = "ramp",
          .doc = "Ramp: y = initial + slope*(t - start_time) for t >= start_time, initial before.",
-         .params = {{"slope", 1.0, "slope, units/s"},
-                    {"start_time", 0.0, "time the ramp starts, s"},
-                    {"initial", 0.0, "output up to the start time"},
-                    kDerivatives},
+         .params = {param::numbers("slope", 1.0, "slope, units/s"),
+                    param::numbers("start_time", 0.0, "time the ramp starts, s"),
+                    param::numbers("initial", 0.0, "output up to the start time"),
+                    derivatives_param()},
          .inputs = {},
          .outputs = {{"y", "longest parameter (w)", "the ramp"}, kDy},
          .factory = [](const Params& p) { return make_block<Ramp>(p); }});
   r.add({.name = "polynomial",
          .doc = "Polynomial of time: y = c_0 t^n + c_1 t^(n-1) + ... + c_n (highest power first, "
                 "as MATLAB's polyval).",
-         .params = {{"coefficients", nullptr,
-                     "c_0..c_n, highest power first; an array of arrays gives one polynomial per "
-                     "element"},
-                    kDerivatives},
+         .params = {param::any("coefficients", nullptr,
+                               "c_0..c_n, highest power first; an array of arrays gives one "
+                               "polynomial per element"),
+                    derivatives_param()},
          .inputs = {},
          .outputs = {{"y", "number of polynomials (w)", "p(t)"}, kDy},
          .factory = [](const Params& p) { return make_block<Polynomial>(p); }});
-  r.add({.name = "chirp",
-         .doc = "Linear chirp: y = amplitude*sin(phi(t)) + bias, instantaneous frequency "
-                "phi'(t) = omega0 + (omega1 - omega0) t/duration for 0 <= t <= duration (omega0 "
-                "before 0; after the sweep omega1, or the sweep continued with after = "
-                "\"continue\"); phi(0) = phase. Give f0, f1 in Hz or omega0, omega1 in rad/s.",
-         .params = {{"f0", nullptr, "start frequency, Hz (with f1)", true},
-                    {"f1", nullptr, "frequency at t = duration, Hz (with f0)", true},
-                    {"omega0", nullptr, "start angular frequency, rad/s (with omega1)", true},
-                    {"omega1", nullptr, "angular frequency at t = duration, rad/s (with omega0)",
-                     true},
-                    {"duration", 10.0, "length of the sweep, s (> 0)"},
-                    {"after", "hold",
-                     "after the sweep: \"hold\" (stay at omega1) or \"continue\" (keep sweeping)"},
-                    {"amplitude", 1.0, "peak amplitude"},
-                    {"phase", 0.0, "phase at t = 0, rad"},
-                    {"bias", 0.0, "offset added to the wave"},
-                    kDerivatives},
-         .inputs = {},
-         .outputs = {{"y", "longest parameter (w)", "the chirp"}, kDy},
-         .factory = [](const Params& p) { return make_block<Chirp>(p); }});
+  r.add(
+      {.name = "chirp",
+       .doc = "Linear chirp: y = amplitude*sin(phi(t)) + bias, instantaneous frequency "
+              "phi'(t) = omega0 + (omega1 - omega0) t/duration for 0 <= t <= duration (omega0 "
+              "before 0; after the sweep omega1, or the sweep continued with after = "
+              "\"continue\"); phi(0) = phase. Give f0, f1 in Hz or omega0, omega1 in rad/s.",
+       .params = {param::numbers("f0", param::kOptional, "start frequency, Hz (with f1)"),
+                  param::numbers("f1", param::kOptional, "frequency at t = duration, Hz (with f0)"),
+                  param::numbers("omega0", param::kOptional,
+                                 "start angular frequency, rad/s (with omega1)"),
+                  param::numbers("omega1", param::kOptional,
+                                 "angular frequency at t = duration, rad/s (with omega0)"),
+                  param::numbers("duration", 10.0, "length of the sweep, s", kPositive),
+                  param::choice("after", "hold",
+                                "after the sweep: stay at omega1 (hold) or keep sweeping",
+                                {"hold", "continue"}),
+                  param::numbers("amplitude", 1.0, "peak amplitude"),
+                  param::numbers("phase", 0.0, "phase at t = 0, rad"),
+                  param::numbers("bias", 0.0, "offset added to the wave"), derivatives_param()},
+       .inputs = {},
+       .outputs = {{"y", "longest parameter (w)", "the chirp"}, kDy},
+       .factory = [](const Params& p) { return make_block<Chirp>(p); }});
   r.add({.name = "sum_of_sines",
          .doc = "Sum of sines: y = bias + sum_k amplitudes_k*sin(omegas_k*t + phases_k), one "
                 "scalar signal.",
-         .params = {{"amplitudes", 1.0, "amplitude of each component"},
-                    {"omegas", 1.0, "angular frequency of each component, rad/s"},
-                    {"phases", 0.0, "phase of each component at t = 0, rad"},
-                    {"bias", 0.0, "offset added to the sum"},
-                    kDerivatives},
+         .params = {param::numbers("amplitudes", 1.0, "amplitude of each component"),
+                    param::numbers("omegas", 1.0, "angular frequency of each component, rad/s"),
+                    param::numbers("phases", 0.0, "phase of each component at t = 0, rad"),
+                    param::number("bias", 0.0, "offset added to the sum"), derivatives_param()},
          .inputs = {},
          .outputs = {{"y", "1", "the sum"}, {"dy", "m", "exact derivatives, dy[d-1] = d^d y/dt^d"}},
          .factory = [](const Params& p) { return make_block<SumOfSines>(p); }});

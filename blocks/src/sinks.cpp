@@ -31,9 +31,7 @@ namespace {
 class RecordingSink : public Block {
  public:
   explicit RecordingSink(const Params& p)
-      : params_(p),
-        every_(p.has("every") ? p.integer("every", 1, std::int64_t{1} << 40) : 1),
-        period_(p.non_negative("period")) {
+      : params_(p), every_(p.has("every") ? p.integer("every") : 1), period_(p.number("period")) {
     if (period_ > 0 && p.has("every"))
       p.fail("period",
              "and `every` both say when to record: give one (period, in s, under any "
@@ -523,11 +521,15 @@ class MemorySink : public RecordingSink {
 };
 
 const std::vector<ParamSpec> recording_params = {
-    {"every", nullptr,
-     "record every N-th major step (default 1: every step; fixed-step solvers only)", true},
-    {"period", 0.0,
-     "record at t_start + j period, s (0: by `every`); what variable-step solvers need"},
-    {"inputs", json::array({"u"}), "names of the input ports, one column group each"}};
+    param::integer("every", param::kOptional,
+                   "record every N-th major step (default 1: every step; fixed-step solvers only)",
+                   1, 1099511627776.0),
+    param::number("period", 0.0,
+                  "record at t_start + j period, s (0: by `every`); what variable-step solvers "
+                  "need",
+                  kNonNegative),
+    param::strings("inputs", json::array({"u"}),
+                   "names of the input ports, one column group each")};
 
 std::vector<ParamSpec> with(std::vector<ParamSpec> extra) {
   extra.insert(extra.end(), recording_params.begin(), recording_params.end());
@@ -554,7 +556,7 @@ void register_sinks(Registry& r) {
       "Writes t and its inputs to a CSV file (shortest round-trip numbers, as 1.25E-3), formatted "
       "as they are recorded; written as <path>.partial and renamed into place when the run "
       "completes.",
-      {{"path", "out.csv", "file, relative to the run's output folder"}}));
+      {param::string("path", "out.csv", "file, relative to the run's output folder")}));
   r.add(sink_type<NpySink>(
       "npy_sink",
       "Writes t and its inputs to a NumPy .npy file: an array of records with a float64 field per "
@@ -562,7 +564,7 @@ void register_sinks(Registry& r) {
       "themselves, so recording costs next to nothing (a header over 10 000 bytes, some 400 "
       "columns, needs numpy.load(path, max_header_size=...)); written as <path>.partial, whose "
       "header counts the rows written so far, and renamed into place when the run completes.",
-      {{"path", "out.npy", "file, relative to the run's output folder"}}));
+      {param::string("path", "out.npy", "file, relative to the run's output folder")}));
   r.add(sink_type<MemorySink>(
       "memory_sink", "Keeps t and its inputs in memory, for the C++ API (Diagram::recording).",
       {}));

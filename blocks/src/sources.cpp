@@ -11,9 +11,7 @@ namespace {
 
 class Constant : public Block {
  public:
-  explicit Constant(const Params& p) : value_(p.numbers("value")) {
-    set_output_width(0, static_cast<int>(value_.size()));
-  }
+  explicit Constant(const Params& p) : value_(p.numbers("value")) {}
 
  protected:
   void do_outputs(double, ConstVec, Inputs, Outputs y) override {
@@ -79,17 +77,17 @@ class Sine : public AnalyticSource {
 void register_sources(Registry& r) {
   r.add({.name = "constant",
          .doc = "Constant output: y = value (a number or an array).",
-         .params = {{"value", nullptr, "the output value; an array gives a vector signal"}},
+         .params = {param::numbers("value", nullptr,
+                                   "the output value; an array gives a vector signal")},
          .inputs = {},
          .outputs = {{"y", "len(value)", "the value"}},
          .factory = [](const Params& p) { return make_block<Constant>(p); }});
   r.add({.name = "sine",
          .doc = "Sine wave: y = amplitude*sin(omega*t + phase) + bias (arrays give a vector).",
-         .params = {{"amplitude", 1.0, "peak amplitude"},
-                    {"omega", 1.0, "angular frequency, rad/s"},
-                    {"phase", 0.0, "phase at t = 0, rad"},
-                    {"bias", 0.0, "offset added to the wave"},
-                    {"derivatives", 0, "m: also output the exact derivatives 1..m on dy"}},
+         .params = {param::numbers("amplitude", 1.0, "peak amplitude"),
+                    param::numbers("omega", 1.0, "angular frequency, rad/s"),
+                    param::numbers("phase", 0.0, "phase at t = 0, rad"),
+                    param::numbers("bias", 0.0, "offset added to the wave"), derivatives_param()},
          .inputs = {},
          .outputs = {{"y", "longest parameter (w)", "the wave"},
                      {"dy", "m*w", "exact derivatives, dy[(d-1)*w + i] = d^d y_i/dt^d (m > 0)"}},

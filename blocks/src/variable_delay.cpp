@@ -15,8 +15,8 @@ class VariableDelay : public Block {
  public:
   explicit VariableDelay(const Params& p)
       : params_(p),
-        max_delay_(p.positive("max_delay")),
-        cubic_(p.choice("interpolation", {"cubic", "linear"}) == "cubic"),
+        max_delay_(p.number("max_delay")),
+        cubic_(p.is("interpolation", "cubic")),
         initial_(p.numbers("initial")) {}
 
  protected:
@@ -46,7 +46,7 @@ class VariableDelay : public Block {
       declare_periodic_update({.period = b.dt, .param = ""});
       return;
     }
-    record_input(0, history_);
+    record_input("u", history_);
   }
 
   // Inside the newest step (d shorter than the time since the newest sample, e.g. d < dt) the
@@ -91,10 +91,14 @@ void register_variable_delay(Registry& r) {
          .doc = "Variable transport delay: y(t) = u(t - d(t)), d from input `delay` clamped to "
                 "[0, max_delay]; interpolated; `initial` before t_start + d. A delay shorter "
                 "than the time since the newest major step holds the newest sample.",
-         .params = {{"max_delay", nullptr,
-                     "largest delay, s (> 0): sizes the history buffer (max_delay/dt samples)"},
-                    {"interpolation", "cubic", "\"cubic\" (4-point Lagrange) or \"linear\""},
-                    {"initial", 0.0, "output before t_start + d: a number or one per element"}},
+         .params = {param::number("max_delay", nullptr,
+                                  "largest delay, s: sizes the history buffer (max_delay/dt "
+                                  "samples)",
+                                  kPositive),
+                    param::choice("interpolation", "cubic", "4-point Lagrange (cubic) or linear",
+                                  {"cubic", "linear"}),
+                    param::numbers("initial", 0.0,
+                                   "output before t_start + d, one per element or one for all")},
          .inputs = {{"u", "inherited", "input (not direct feedthrough)", false},
                     {"delay", "inherited: 1 or as u",
                      "the delay d(t), s (one for all elements or one each; y(t) depends on d(t) "

@@ -13,10 +13,9 @@ class HighGainDifferentiator : public Block {
  public:
   explicit HighGainDifferentiator(const Params& p) : cfg_(parse_chain(p)), gains_(cfg_.k, 0.0) {
     check_gains_finite(p, gains_, cfg_.R);
-    this->set_output_width(0, cfg_.order);
-    this->declare_states(static_cast<std::size_t>(cfg_.order));
-    this->declare_output_states(0, 0);
-    this->declare_state_scales(chain_state_scales(cfg_));
+    declare_states(static_cast<std::size_t>(cfg_.order));
+    declare_output_states("x", 0);
+    declare_state_scales(chain_state_scales(cfg_));
   }
 
   std::vector<std::complex<double>> eigenvalues() const override { return chain_eigenvalues(cfg_); }
@@ -50,8 +49,8 @@ void register_blocks(Registry& r) {
          .doc = "High-gain differentiator, eq. (1): x_i -> v^(i-1)(t - Delta), the derivatives "
                 "of the measurement at its own (delayed) time.",
          .params = chain_param_specs(),
-         .inputs = {{"u", "1", "the measured signal v(t - Delta)", false}},
-         .outputs = {{"x", "order", "estimates of v, v', ..., v^(n-1) at t - Delta"}},
+         .inputs = {measured_input(false)},
+         .outputs = {estimates_output(" at t - Delta")},
          .factory = [](const Params& p) {
            return with_order(chain_order(p), [&]<std::size_t N>() {
              return make_block<HighGainDifferentiator<N>>(p);

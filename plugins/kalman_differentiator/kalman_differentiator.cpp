@@ -126,14 +126,12 @@ class KalmanDifferentiator : public Block {
  public:
   explicit KalmanDifferentiator(const Params& p)
       : params_(p),
-        n_(static_cast<std::size_t>(p.integer("order", 1, kMax))),
-        q_(p.positive("q")),
-        r_(p.positive("r")),
-        period_(p.non_negative("period")),
+        n_(p.count("order")),
+        q_(p.number("q")),
+        r_(p.number("r")),
+        period_(p.number("period")),
         steady_(p.boolean("steady_state")),
-        p0_(p.positive("p0")) {
-    set_output_width(0, static_cast<int>(n_));
-  }
+        p0_(p.number("p0")) {}
 
   /// The steady-state filter, for the run's summary: its gain K and prior covariance P.
   json summary() const override {
@@ -246,16 +244,22 @@ void register_blocks(Registry& r) {
          .doc = "Kalman filter for v, v', ..., v^(order-1) as an integrator chain driven by white "
                 "noise of intensity q in the highest derivative, measured with variance r every "
                 "`period`; steady_state: the gain of the discrete Riccati equation.",
-         .params = {{"order", 3, "the number of states and estimates (1..8)"},
-                    {"q", 1.0,
-                     "intensity of the white noise in v^(order), (unit of v)^2 s^(1-2 order)"},
-                    {"r", 1e-6, "variance of the measurement noise, (unit of v)^2"},
+         .params = {differentiator::order_param(3, 1, kMax, "the number of states and estimates"),
+                    param::number("q", 1.0,
+                                  "intensity of the white noise in v^(order), (unit of v)^2 "
+                                  "s^(1-2 order)",
+                                  kPositive),
+                    param::number("r", 1e-6, "variance of the measurement noise, (unit of v)^2",
+                                  kPositive),
                     differentiator::period_param(),
-                    {"steady_state", true,
-                     "true: the constant gain of the DARE; false: the time-varying gain from p0"},
-                    {"p0", 1e6, "with steady_state false: the first prior covariance, p0 I"}},
-         .inputs = {{"u", "1", "the measured signal v (at t - Delta)"}},
-         .outputs = {{"x", "order", "estimates of v, v', ..., v^(order-1)"}},
+                    param::boolean("steady_state", true,
+                                   "true: the constant gain of the DARE; false: the time-varying "
+                                   "gain from p0"),
+                    param::number("p0", 1e6,
+                                  "with steady_state false: the first prior covariance, p0 I",
+                                  kPositive)},
+         .inputs = {differentiator::measured_input(true)},
+         .outputs = {differentiator::estimates_output("")},
          .factory = [](const Params& p) { return make_block<KalmanDifferentiator>(p); }});
 }
 

@@ -38,9 +38,9 @@ class Levant : public Block {
  public:
   explicit Levant(const Params& p)
       : params_(p),
-        n_(static_cast<std::size_t>(p.integer("order", 2, kMax))),
-        discrete_(p.choice("method", {"continuous", "discrete"}) == "discrete"),
-        period_(p.non_negative("period")) {
+        n_(p.count("order")),
+        discrete_(p.is("method", "discrete")),
+        period_(p.number("period")) {
     std::vector<double> lambda(kLambda.begin(), kLambda.begin() + static_cast<std::ptrdiff_t>(n_));
     if (p.has("lambda")) {
       lambda = p.numbers("lambda");
@@ -48,14 +48,10 @@ class Levant : public Block {
         p.fail("lambda", "must have order = " + std::to_string(n_) + " elements (lambda_0.." +
                              "lambda_" + std::to_string(n_ - 1) + "), got " +
                              std::to_string(lambda.size()));
-      for (std::size_t i = 0; i < n_; ++i)
-        if (!(lambda[i] > 0) || !std::isfinite(lambda[i]))
-          p.fail_at("lambda/" + std::to_string(i),
-                    "must be a positive number, got " + Params::show(lambda[i]));
     }
     if (!discrete_ && period_ > 0) p.fail("period", "applies to method \"discrete\" only");
     // The non-recursive gains, then each equation's constant c_i = lambda~_{k-i} L^((i+1)/n).
-    const double L = p.positive("L");
+    const double L = p.number("L");
     const std::size_t k = n_ - 1;
     std::vector<double> nr(n_);
     nr[k] = lambda[k];
@@ -72,10 +68,9 @@ class Levant : public Block {
       p.fail("L", "gives a gain lambda~_" + std::to_string(k - i) + " L^(" + std::to_string(i + 1) +
                       "/" + std::to_string(n_) +
                       ") that overflows a double at L = " + Params::show(L) + ": take a smaller L");
-    set_output_width(0, static_cast<int>(n_));
     if (!discrete_) {
       declare_states(n_);
-      declare_output_states(0, 0);
+      declare_output_states("x", 0);
     }
   }
 
@@ -167,18 +162,19 @@ void register_blocks(Registry& r) {
          .doc = "Levant's arbitrary-order robust exact differentiator (2003) for |v^(order)| <= "
                 "L: continuous (states of the diagram) or the discretisation with Taylor terms "
                 "of Livne and Levant (2014).",
-         .params = {{"order", 3, "the number of estimates, v .. v^(order-1) (2..8)"},
-                    {"L", 1.0, "the bound on |v^(order)|"},
-                    {"lambda", json(),
-                     "the recursive form's gains lambda_0..lambda_(order-1) (default 1.1, 1.5, 2, "
-                     "3, 5, 7, 10, 12, Levant and Yu 2018)",
-                     true},
-                    {"method", "discrete",
-                     "\"discrete\" (Livne and Levant 2014, updated every period) or "
-                     "\"continuous\" (integrated by the diagram's solver)"},
+         .params = {differentiator::order_param(3, 2, kMax),
+                    param::number("L", 1.0, "the bound on |v^(order)|", kPositive),
+                    param::numbers("lambda", param::kOptional,
+                                   "the recursive form's gains lambda_0..lambda_(order-1) "
+                                   "(default 1.1, 1.5, 2, 3, 5, 7, 10, 12, Levant and Yu 2018)",
+                                   kPositive),
+                    param::choice("method", "discrete",
+                                  "discrete (Livne and Levant 2014, updated every period) or "
+                                  "continuous (integrated by the diagram's solver)",
+                                  {"continuous", "discrete"}),
                     differentiator::period_param()},
-         .inputs = {{"u", "1", "the measured signal v (at t - Delta)", false}},
-         .outputs = {{"x", "order", "estimates of v, v', ..., v^(order-1)"}},
+         .inputs = {differentiator::measured_input(false)},
+         .outputs = {differentiator::estimates_output("")},
          .factory = [](const Params& p) { return make_block<Levant>(p); }});
 }
 

@@ -26,10 +26,10 @@ class SavitzkyGolay : public Block {
  public:
   explicit SavitzkyGolay(const Params& p)
       : params_(p),
-        order_(static_cast<std::size_t>(p.integer("order", 1, differentiator::kMaxEstimates))),
-        degree_(static_cast<std::size_t>(p.integer("degree", 0, 16))),
-        window_(static_cast<std::size_t>(p.integer("window", 1, 1 << 20))),
-        period_(p.non_negative("period")) {
+        order_(p.count("order")),
+        degree_(p.count("degree")),
+        window_(p.count("window")),
+        period_(p.number("period")) {
     if (degree_ + 1 < order_)
       p.fail("degree", "must be at least order - 1 = " + std::to_string(order_ - 1) +
                            " (the fit's derivatives above its degree are 0), got " +
@@ -38,7 +38,6 @@ class SavitzkyGolay : public Block {
       p.fail("window", "must hold at least degree + 1 = " + std::to_string(degree_ + 1) +
                            " samples for a fit of degree " + std::to_string(degree_) + ", got " +
                            std::to_string(window_));
-    set_output_width(0, static_cast<int>(order_));
   }
 
  protected:
@@ -120,12 +119,13 @@ void register_blocks(Registry& r) {
          .doc = "Savitzky-Golay differentiator: the derivatives, at the newest sample, of the "
                 "least-squares polynomial of `degree` through the last `window` samples taken "
                 "every `period`; exact on polynomials of that degree once the window is full.",
-         .params = {{"order", 3, "the number of estimates: v, v', ..., v^(order-1) (1..8)"},
-                    {"degree", 2, "the fitted polynomial's degree (>= order - 1)"},
-                    {"window", 21, "samples in the fit (>= degree + 1)"},
+         .params = {differentiator::order_param(3, 1, differentiator::kMaxEstimates),
+                    param::integer("degree", 2, "the fitted polynomial's degree (>= order - 1)", 0,
+                                   16),
+                    param::integer("window", 21, "samples in the fit (>= degree + 1)", 1, 1 << 20),
                     differentiator::period_param()},
-         .inputs = {{"u", "1", "the measured signal v (at t - Delta)"}},
-         .outputs = {{"x", "order", "estimates of v, v', ..., v^(order-1) at the newest sample"}},
+         .inputs = {differentiator::measured_input(true)},
+         .outputs = {differentiator::estimates_output(" at the newest sample")},
          .factory = [](const Params& p) { return make_block<SavitzkyGolay>(p); }});
 }
 

@@ -35,18 +35,16 @@ using cplx = std::complex<double>;
 class TwoStepDifferentiator : public Block {
  public:
   explicit TwoStepDifferentiator(const Params& p)
-      : params_(p), cfg_(parse_chain(p)), delta_(p.positive("delta")) {
+      : params_(p), cfg_(parse_chain(p)), delta_(p.number("delta")) {
     n_ = static_cast<std::size_t>(cfg_.order);
-    integrate_ = p.choice("stage2", {"shift", "integrate"}) == "integrate";
+    integrate_ = p.is("stage2", "integrate");
     parse_delta_g(p.raw("delta_g"));
     stage1_ = ShiftedGains(cfg_.k, 0.0);  // eq. (3) / (17)
     if (mode_ == Mode::kNumber) set_delta_g(delta_g_, "delta_g");
     g_.assign(integrate_ ? 2 * n_ : n_, 0.0);
-    set_output_width(0, cfg_.order);  // stage1
-    set_output_width(1, cfg_.order);  // stage2
     declare_states(integrate_ ? 2 * n_ : n_);
-    declare_output_states(0, 0);                   // stage1 = x_{.,1}
-    if (integrate_) declare_output_states(1, n_);  // stage2 = x_{.,2}, eq. (4) integrated
+    declare_output_states("stage1", 0);                   // x_{.,1}
+    if (integrate_) declare_output_states("stage2", n_);  // x_{.,2}, eq. (4) integrated
     declare_state_scales(chain_state_scales(cfg_, integrate_ ? 2 : 1));
   }
 
@@ -300,30 +298,31 @@ class TwoStepOfOrder : public TwoStepDifferentiator {
 
 void register_blocks(Registry& r) {
   std::vector<ParamSpec> params = chain_param_specs();
-  params.push_back({"delta", nullptr, "the measurement delay Delta, s (> 0)"});
-  params.push_back(
-      {"delta_g", 0.0,
-       "extra delay Delta_g of a following filter, s (eq. 18): a number; {\"group_delay_of\": "
-       "\"<id>\"} (or a list of ids) for the sum of those linear blocks' group delays; or "
-       "{\"tune\": {\"omega\": w, \"filter\": \"<id>\"}} for the Delta_g minimising, at the final "
-       "R (R0), the steady-state error |F(jw) X_{1,2}(jw)/V(jw) - 1| of the stage-2 estimate of "
-       "v (through the filter F, or unfiltered without one) against the present v = sin(w t), "
-       "from the transfer functions; optional \"element\": i compares x_{i+1,2} with v^(i) "
-       "(error |F X_{i+1,2}/V - (jw)^i|), \"range\": [lo, hi] the search interval (default "
-       "[-delta, delta + 4|tau_F| + 2pi/w]); the chosen value is reported in the run summary"});
-  params.push_back(
-      {"stage2", "shift",
-       "how stage 2 is computed: \"shift\" (default), x_2 = exp(D A) x_1 = sum_j D^(j-i)/(j-i)! "
-       "x_{j,1}, D = delta + delta_g: the exact solution of eq. (4) from rest, n states, free of "
-       "drift; \"integrate\", eq. (4) integrated as written, 2n states, whose difference from "
-       "the shift has no damping (A is nilpotent): the rounding of each step grows in it as "
-       "t^(n-1), visibly over long runs at high orders"});
+  params.push_back(param::number("delta", nullptr, "the measurement delay Delta, s", kPositive));
+  params.push_back(param::any(
+      "delta_g", 0.0,
+      "extra delay Delta_g of a following filter, s (eq. 18): a number; {\"group_delay_of\": "
+      "\"<id>\"} (or a list of ids) for the sum of those linear blocks' group delays; or "
+      "{\"tune\": {\"omega\": w, \"filter\": \"<id>\"}} for the Delta_g minimising, at the final "
+      "R (R0), the steady-state error |F(jw) X_{1,2}(jw)/V(jw) - 1| of the stage-2 estimate of "
+      "v (through the filter F, or unfiltered without one) against the present v = sin(w t), "
+      "from the transfer functions; optional \"element\": i compares x_{i+1,2} with v^(i) "
+      "(error |F X_{i+1,2}/V - (jw)^i|), \"range\": [lo, hi] the search interval (default "
+      "[-delta, delta + 4|tau_F| + 2pi/w]); the chosen value is reported in the run summary"));
+  params.push_back(param::choice(
+      "stage2", "shift",
+      "how stage 2 is computed: \"shift\" (default), x_2 = exp(D A) x_1 = sum_j D^(j-i)/(j-i)! "
+      "x_{j,1}, D = delta + delta_g: the exact solution of eq. (4) from rest, n states, free of "
+      "drift; \"integrate\", eq. (4) integrated as written, 2n states, whose difference from "
+      "the shift has no damping (A is nilpotent): the rounding of each step grows in it as "
+      "t^(n-1), visibly over long runs at high orders",
+      {"shift", "integrate"}));
   r.add({.name = "two_step_differentiator",
          .doc = "Two-step differentiator, eqs. (3)-(4) and (17)-(18): estimates the present "
                 "v, v', ... from the delayed measurement v(t - Delta); Delta_g compensates the "
                 "delay of a filter after it.",
          .params = std::move(params),
-         .inputs = {{"u", "1", "the measured signal v(t - Delta)", false}},
+         .inputs = {measured_input(false)},
          .outputs = {{"stage1", "order", "step 1: v, v', ... at t - Delta (high-gain)"},
                      {"stage2", "order",
                       "step 2: estimates of the present v(t), v'(t), ... (of v(t + Delta_g), "

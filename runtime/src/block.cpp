@@ -8,29 +8,89 @@
 namespace blockflow {
 namespace {
 
-/// The width that a declaration's rule gives by itself: the number, kInherit, or -1 when the
-/// rule is the block's to apply.
-int width_of_rule(const std::string& rule) {
+/// The width that a declaration's rule gives: the number; kInherit; the value of the integer
+/// parameter it names ("order"); the length of the parameter in "len(<param>)" (1 for a number);
+/// or -1 when the rule is the block's to apply.
+int width_of_rule(const std::string& rule, const BlockType& type, const Params& params) {
   if (!rule.empty() && rule.size() <= 9 &&
       std::all_of(rule.begin(), rule.end(), [](char c) { return c >= '0' && c <= '9'; }))
     return std::stoi(rule);
   if (rule.starts_with("inherited") || rule.starts_with("as ")) return kInherit;
+  auto declared = [&](std::string_view name, ParamType t) {
+    return std::any_of(type.params.begin(), type.params.end(), [&](const ParamSpec& s) {
+      return s.name == name && (t == ParamType::kAny || s.type == t);
+    });
+  };
+  if (declared(rule, ParamType::kInteger) && params.has(rule))
+    return static_cast<int>(std::clamp<std::int64_t>(params.integer(rule), -1, 1 << 30));
+  if (rule.starts_with("len(") && rule.ends_with(")")) {
+    const std::string name = rule.substr(4, rule.size() - 5);
+    if (declared(name, ParamType::kAny) && params.has(name)) {
+      const json& v = params.raw(name);
+      return v.is_array() ? static_cast<int>(std::min<std::size_t>(v.size(), 1 << 30)) : 1;
+    }
+  }
   return -1;
 }
 
 }  // namespace
 
-void Block::adopt_ports(const BlockType& type) {
+std::size_t Block::output_index(std::string_view port) const {
+  for (std::size_t i = 0; i < outputs_.size(); ++i)
+    if (outputs_[i].name == port) return i;
+  throw Error("declare_output_states: the block has no output '" + std::string(port) + "'");
+}
+
+std::size_t Block::input_index(std::string_view port) const {
+  for (std::size_t i = 0; i < inputs_.size(); ++i)
+    if (inputs_[i].name == port) return i;
+  throw Error("record_input: the block has no input '" + std::string(port) + "'");
+}
+
+void Block::declare_output_states(std::string_view port, std::size_t first) {
+  if (!adopted_) {
+    pending_.push_back(
+        {Pending::kOutputStates, std::string(port), static_cast<std::int64_t>(first)});
+    return;
+  }
+  const std::size_t i = output_index(port);
+  if (output_states_.size() <= i) output_states_.resize(i + 1, kNoStates);
+  output_states_[i] = first;
+}
+
+void Block::adopt_ports(const BlockType& type, const Params& params) {
   const std::string who = "block type '" + type.name + "' (" + type.origin + ")";
+  auto find = [&](const std::vector<PortDecl>& decls, const std::string& name, const char* kind) {
+    for (std::size_t i = 0; i < decls.size(); ++i)
+      if (decls[i].name == name) return i;
+    std::string known;
+    for (const PortDecl& d : decls)
+      known += (known.empty() ? "" : ", ") + d.name;
+    throw Error(who + " sets " + kind + " '" + name + "', which it does not declare (" + kind +
+                "s: " + (known.empty() ? "none" : known) + ")");
+  };
+  const bool variable_inputs = !type.variable_ports.empty();
+  std::vector<int> in_set(type.inputs.size(), kNotSet), out_set(type.outputs.size(), kNotSet);
+  std::vector<int> feedthrough(type.inputs.size(), kNotSet);
+  for (const Pending& s : pending_) {
+    if (variable_inputs && s.kind != Pending::kOutputWidth && s.kind != Pending::kOutputStates)
+      throw Error(who + " sets input '" + s.port + "', but its inputs come from parameter '" +
+                  type.variable_ports + "' (declare_input)");
+    if (s.kind == Pending::kInputWidth)
+      in_set[find(type.inputs, s.port, "input")] = static_cast<int>(s.value);
+    else if (s.kind == Pending::kFeedthrough)
+      feedthrough[find(type.inputs, s.port, "input")] = static_cast<int>(s.value);
+    else if (s.kind == Pending::kOutputWidth)
+      out_set[find(type.outputs, s.port, "output")] = static_cast<int>(s.value);
+    else
+      find(type.outputs, s.port, "output");
+  }
   auto make = [&](const std::vector<PortDecl>& decls, const std::vector<int>& set,
                   const char* kind) {
-    if (set.size() > decls.size())
-      throw Error(who + " sets the width of " + kind + " " + std::to_string(set.size() - 1) +
-                  ", but declares " + std::to_string(decls.size()) + " " + kind + "s");
     std::vector<PortSpec> ports;
     for (std::size_t i = 0; i < decls.size(); ++i) {
       const PortDecl& d = decls[i];
-      const int width = i < set.size() && set[i] != kNotSet ? set[i] : width_of_rule(d.width);
+      const int width = set[i] != kNotSet ? set[i] : width_of_rule(d.width, type, params);
       if (width == kNoPort) continue;
       if (ports.size() < i)
         throw Error(who + " leaves out " + kind + " '" + decls[ports.size()].name +
@@ -43,26 +103,22 @@ void Block::adopt_ports(const BlockType& type) {
     }
     return ports;
   };
-  if (type.variable_ports.empty()) {
+  if (!variable_inputs) {
     if (!inputs_.empty())
       throw Error(who + " declares input '" + inputs_.front().name +
                   "' itself: its inputs are those of its BlockType, unless variable_ports says "
                   "which parameter they come from");
-    inputs_ = make(type.inputs, in_widths_, "input");
-    if (in_feedthrough_.size() > inputs_.size())
-      throw Error(who + " sets the feedthrough of input " +
-                  std::to_string(in_feedthrough_.size() - 1) + ", but declares " +
-                  std::to_string(inputs_.size()) + " inputs");
-    for (std::size_t i = 0; i < in_feedthrough_.size(); ++i)
-      if (in_feedthrough_[i] != kNotSet) inputs_[i].feedthrough = in_feedthrough_[i] == 1;
-  } else if (!in_widths_.empty() || !in_feedthrough_.empty()) {
-    throw Error(who + " sets an input by its place, but its inputs come from parameter '" +
-                type.variable_ports + "' (declare_input)");
+    inputs_ = make(type.inputs, in_set, "input");
+    for (std::size_t i = 0; i < inputs_.size(); ++i)
+      if (feedthrough[i] != kNotSet) inputs_[i].feedthrough = feedthrough[i] == 1;
   }
-  outputs_ = make(type.outputs, out_widths_, "output");
-  in_widths_.clear();
-  out_widths_.clear();
-  in_feedthrough_.clear();
+  outputs_ = make(type.outputs, out_set, "output");
+  adopted_ = true;
+  for (const Pending& s : pending_)
+    if (s.kind == Pending::kOutputStates)
+      declare_output_states(s.port, static_cast<std::size_t>(s.value));
+  pending_.clear();
+  pending_.shrink_to_fit();
 }
 
 std::size_t Recording::column(const std::string& name) const {

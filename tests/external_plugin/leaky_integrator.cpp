@@ -6,9 +6,9 @@ namespace {
 
 class LeakyIntegrator : public blockflow::Block {
  public:
-  explicit LeakyIntegrator(const blockflow::Params& p) : a_(p.positive("a")) {
+  explicit LeakyIntegrator(const blockflow::Params& p) : a_(p.number("a")) {
     declare_states(1);
-    declare_output_states(0, 0);  // y = x: no outputs code to write
+    declare_output_states("y", 0);  // y = x: no outputs code to write
   }
 
  protected:
@@ -22,14 +22,13 @@ class LeakyIntegrator : public blockflow::Block {
 };
 
 void register_blocks(blockflow::Registry& r) {
+  using namespace blockflow;
   r.add({.name = "leaky_integrator",
          .doc = "Leaky integrator: dx/dt = -a x + u, y = x.",
-         .params = {{"a", 1.0, "leak rate, 1/s (> 0)"}},
+         .params = {param::number("a", 1.0, "leak rate, 1/s", kPositive)},
          .inputs = {{.name = "u", .width = "1", .doc = "input", .feedthrough = false}},
          .outputs = {{"y", "1", "the state"}},
-         .factory = [](const blockflow::Params& p) {
-           return blockflow::make_block<LeakyIntegrator>(p);
-         }});
+         .factory = [](const Params& p) { return make_block<LeakyIntegrator>(p); }});
 }
 
 }  // namespace

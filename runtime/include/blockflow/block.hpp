@@ -41,6 +41,7 @@
 
 #include "blockflow/error.hpp"
 #include "blockflow/input_history.hpp"
+#include "blockflow/params.hpp"
 
 namespace blockflow {
 
@@ -382,16 +383,28 @@ class Block {
   virtual std::vector<std::complex<double>> eigenvalues() const { return {}; }
 
  protected:
-  /// The width of input `port` (its place in the type's BlockType::inputs), where the
-  /// declaration's width rule depends on the parameters; kInherit: the driving signal's.
-  void set_input_width(std::size_t port, int width) { set(in_widths_, port, width); }
-  /// The same for output `port` (its place in BlockType::outputs).
-  void set_output_width(std::size_t port, int width) { set(out_widths_, port, width); }
-  /// Whether input `port` feeds through to the outputs, where that depends on the parameters
-  /// (the declaration's `feedthrough` otherwise).
-  void set_feedthrough(std::size_t port, bool feedthrough) {
-    set(in_feedthrough_, port, feedthrough ? 1 : 0);
+  /// From the constructor: the width of input `port` (its name in the type's BlockType::inputs),
+  /// where the declaration's width rule is the block's to apply; kInherit: the driving signal's.
+  void set_input_width(std::string_view port, int width) {
+    pending_.push_back({Pending::kInputWidth, std::string(port), width});
   }
+  /// From the constructor: the same for output `port`; kNoPort leaves it out (only the last
+  /// outputs may be left out).
+  void set_output_width(std::string_view port, int width) {
+    pending_.push_back({Pending::kOutputWidth, std::string(port), width});
+  }
+  /// From the constructor: whether input `port` feeds through to the outputs, where that
+  /// depends on the parameters (the declaration's `feedthrough` otherwise).
+  void set_feedthrough(std::string_view port, bool feedthrough) {
+    pending_.push_back({Pending::kFeedthrough, std::string(port), feedthrough ? 1 : 0});
+  }
+  // Ports are named: a place in the declaration (set_output_width(0, ...)) is refused at compile
+  // time, where a 0 would otherwise become an empty name.
+  void set_input_width(int, int) = delete;
+  void set_output_width(int, int) = delete;
+  void set_feedthrough(int, bool) = delete;
+  void declare_output_states(int, std::size_t) = delete;
+  void record_input(int, InputHistory&) = delete;
   /// For a type whose inputs come from a parameter (BlockType::variable_ports: csv_sink's
   /// `inputs`, sum's `signs`): declares the next input.
   std::size_t declare_input(std::string name, int width = kInherit, bool feedthrough = true) {
@@ -399,14 +412,11 @@ class Block {
     return inputs_.size() - 1;
   }
   void declare_states(std::size_t n) { num_states_ = n; }
-  /// Output port `port` is the states from `first` on (once the states are declared, in the
-  /// constructor or configure()). Such a port needs no outputs() code: the default do_outputs
-  /// writes every port declared so (for callers outside a diagram; inside one, its readers read
-  /// the states in place).
-  void declare_output_states(std::size_t port, std::size_t first) {
-    if (output_states_.size() <= port) output_states_.resize(port + 1, kNoStates);
-    output_states_[port] = first;
-  }
+  /// Output `port` (by name) is the states from `first` on, element for element (once the states
+  /// are declared, in the constructor or configure()). Such a port needs no outputs() code: the
+  /// default do_outputs writes every port declared so (for callers outside a diagram; inside
+  /// one, its readers read the states in place).
+  void declare_output_states(std::string_view port, std::size_t first);
   void declare_update() { has_update_ = true; }
   /// From configure(): update() runs only at the hits of `p` (PeriodicUpdate), whose clock the
   /// runtime keeps; the block keeps no sample clock, counts no steps and checks no multiple of
@@ -429,6 +439,11 @@ class Block {
   /// the updates), and outputs() read it (InputHistory::interpolate). The block needs no
   /// update() for that, and the runtime knows from the reads when a new sample changes the
   /// outputs at the time it was taken (input_history.hpp). `history` is the block's member.
+  void record_input(std::string_view port, InputHistory& history) {
+    record_input(input_index(port), history);
+  }
+
+ private:
   void record_input(std::size_t port, InputHistory& history) {
     for (RecordedInput& r : recorded_)
       if (r.port == port) {  // configured again
@@ -438,6 +453,7 @@ class Block {
     recorded_.push_back({port, &history});
   }
 
+ protected:
   virtual void do_propagate_widths(std::span<const int> in, std::span<int> out) const;
   virtual void do_configure(const Configuration&) {}
   virtual void do_initialize(double /*t0*/, Vec /*x0*/) {}
@@ -451,17 +467,21 @@ class Block {
   template <class B>
   friend class DirectCalls;
   friend struct BlockType;
-  /// Gives the block the ports that `type` declares, with what the constructor set
-  /// (BlockType::make). @throws Error when the block and its declaration do not agree.
-  void adopt_ports(const BlockType& type);
-  template <class T>
-  static void set(std::vector<T>& v, std::size_t port, int value) {
-    if (v.size() <= port) v.resize(port + 1, kNotSet);
-    v[port] = static_cast<T>(value);
-  }
+  /// Gives the block the ports that `type` declares, with the widths that their rules take from
+  /// `params` and what the constructor set (BlockType::make). @throws Error when the block and its
+  /// declaration do not agree.
+  void adopt_ports(const BlockType& type, const Params& params);
+  /// What the constructor set about a port by its name, applied by adopt_ports.
+  struct Pending {
+    enum Kind { kInputWidth, kOutputWidth, kFeedthrough, kOutputStates } kind;
+    std::string port;
+    std::int64_t value;
+  };
+  std::vector<Pending> pending_;
+  bool adopted_ = false;  // the ports are the type's: names resolve at once
   static constexpr int kNotSet = -1;
-  std::vector<int> in_widths_, out_widths_;  // what the constructor set, per port, or kNotSet
-  std::vector<signed char> in_feedthrough_;  // ... 0 or 1
+  std::size_t output_index(std::string_view port) const;
+  std::size_t input_index(std::string_view port) const;
   /// Calls through the virtual hooks, one block at a time; make_block<B> replaces them with
   /// direct calls of B's hooks and loops over runs of B.
   virtual CallFunction do_call_function(bool derivatives, bool batch) const;

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <limits>
 #include <string>
+#include <string_view>
 #include <system_error>
 #include <vector>
 
@@ -67,6 +68,14 @@ class Params {
            "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " + j.dump());
     return static_cast<std::int64_t>(v);
   }
+  /// An integer, where its declaration (ParamSpec) gave its limits and the build checked them.
+  std::int64_t integer(const std::string& key) const {
+    return integer(key, -(std::int64_t{1} << 53), std::int64_t{1} << 53);
+  }
+  /// A count (an integer >= 0 by its declaration), as a size.
+  std::size_t count(const std::string& key) const {
+    return static_cast<std::size_t>(integer(key, 0, std::int64_t{1} << 53));
+  }
   /// A number or an array of numbers (a vector parameter; a number is a vector of length 1).
   std::vector<double> numbers(const std::string& key) const {
     const json& j = raw(key);
@@ -85,6 +94,8 @@ class Params {
     if (!j.is_string()) fail(key, "must be a string, got " + j.dump());
     return j.get<std::string>();
   }
+  /// Whether string parameter `key` is `value` (a choice that the declaration checked).
+  bool is(const std::string& key, std::string_view value) const { return string(key) == value; }
   /// One of `choices`.
   std::string choice(const std::string& key, const std::vector<std::string>& choices) const {
     std::string s = string(key);

@@ -48,18 +48,8 @@
 
 namespace blockflow {
 
-// 2: batch hooks; 3: claim_output; 4: call functions; 5: output states (Block's layout);
-// 6: update_keeps_outputs (Block's layout); 7: Configuration::reads_file; 8: call constants
-// (BlockCall's layout, Block's virtual functions); 9: Block::eigenvalues, recorded_columns;
-// 10: BuildInfo::budget, the run's one memory budget (BuildInfo's layout); 11: make_block's
-// direct calls for every type, Batched and call constants gone (BlockCall's layout, Block's
-// virtual functions), Registry::refused_types, blockflow_plugin_build; 12: ports declared once
-// (Block::adopt_ports, set_output_width), Block::record_input and InputHistory in place of
-// update_keeps_outputs (Block's layout); 13: RunError's block and time, BuildInfo::in_memory,
-// Registry::untrusted_plugins (their layouts); 14: sample times, step limits and state scales
-// owned by the runtime (Block::declare_periodic_update and the rest: Block's and BuildInfo's
-// layouts)
-inline constexpr int kPluginAbiVersion = 15;
+// What each version changed: docs/plugin-abi.md.
+inline constexpr int kPluginAbiVersion = 16;
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();

@@ -21,6 +21,7 @@
 
 #include <boost/multiprecision/cpp_int.hpp>
 
+#include "blockflow/differentiator/declarations.hpp"
 #include "blockflow/linear.hpp"
 #include "blockflow/params.hpp"
 #include "blockflow/registry.hpp"
@@ -293,16 +294,13 @@ inline std::vector<StateScale> chain_state_scales(const ChainConfig& c, std::siz
 }
 
 inline std::vector<ParamSpec> chain_param_specs() {
-  return {{"order", 4,
-           "n, the number of estimated derivatives incl. the signal (1.." +
-               std::to_string(kMaxOrder) + ")"},
-          {"k", json(),
-           "gains k_1..k_n; s^n + k_1 s^(n-1) + ... + k_n must be Hurwitz "
-           "(default: binomial coefficients of (s+1)^n)",
-           true},
-          {"R", 100.0,
-           "R = 1/eps: a number, or the schedule of eq. (16) "
-           "{\"R0\": 100, \"p\": 7, \"t_max\": 1}"}};
+  return {order_param(4, 1, kMaxOrder, "n, the number of estimated derivatives incl. the signal"),
+          param::numbers("k", param::kOptional,
+                         "gains k_1..k_n; s^n + k_1 s^(n-1) + ... + k_n must be Hurwitz "
+                         "(default: binomial coefficients of (s+1)^n)"),
+          param::any("R", 100.0,
+                     "R = 1/eps: a number > 0, or the schedule of eq. (16) "
+                     "{\"R0\": 100, \"p\": 7, \"t_max\": 1}")};
 }
 
 inline std::string format_root(std::complex<double> r) {
@@ -311,9 +309,9 @@ inline std::string format_root(std::complex<double> r) {
   return buf;
 }
 
-/// The order parameter, checked (1..kMaxOrder). @throws GraphError.
+/// The order parameter (declared 1..kMaxOrder by chain_param_specs).
 inline std::size_t chain_order(const Params& p) {
-  return static_cast<std::size_t>(p.integer("order", 1, kMaxOrder));
+  return p.count("order");
 }
 
 /// Reads and checks order, k and R. @throws GraphError at the offending parameter.

@@ -22,9 +22,10 @@ inline constexpr int kMaxEstimates = 8;
 
 /// The parameter's declaration, for the registration.
 inline ParamSpec period_param() {
-  return {"period", 0.0,
-          "sample period, s (0: every major step, under a fixed-step solver); a fixed step "
-          "must divide it"};
+  return param::number("period", 0.0,
+                       "sample period, s (0: every major step, under a fixed-step solver); a "
+                       "fixed step must divide it",
+                       kNonNegative);
 }
 
 class SampleClock {
