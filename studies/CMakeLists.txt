@@ -1,9 +1,18 @@
 # Studies: sweeps and Monte Carlo over one graph, on a pool of threads (blockflow/study.hpp).
 # A library above the runtime, for the CLI's `blockflow study` and for other front ends.
 add_library(blockflow_studies STATIC
-  src/study_file.cpp
-  src/study_runner.cpp
+  src/csv.cpp
+  src/graph_keys.cpp
   src/mpi_distribution.cpp
+  src/row_schema.cpp
+  src/run_index.cpp
+  src/run_maker.cpp
+  src/statistics.cpp
+  src/study_file.cpp
+  src/study_files.cpp
+  src/study_identity.cpp
+  src/study_outputs.cpp
+  src/study_runner.cpp
 )
 add_library(blockflow::studies ALIAS blockflow_studies)
 set_target_properties(blockflow_studies PROPERTIES POSITION_INDEPENDENT_CODE ON)

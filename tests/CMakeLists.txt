@@ -48,6 +48,7 @@ set_target_properties(fixture_docs_leaky PROPERTIES PREFIX "" OUTPUT_NAME leaky_
 target_link_libraries(fixture_docs_leaky PRIVATE blockflow::sdk)
 add_dependencies(test_plugins fixture_docs_leaky)
 target_include_directories(test_plugins PRIVATE ${PROJECT_SOURCE_DIR}/runtime/src)  # elf_check.hpp
+target_include_directories(test_study_units PRIVATE ${PROJECT_SOURCE_DIR}/studies/src)  # its units
 add_dependencies(test_plugins fixture_wrong_abi fixture_no_symbols fixture_throwing fixture_register_throws
                  fixture_abi_throws fixture_throws_non_std fixture_forged_build
                  fixture_no_build_info fixture_takes_a_builtin_name)

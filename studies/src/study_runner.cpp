@@ -11,156 +11,29 @@
 #include <condition_variable>
 #include <cstring>
 #include <deque>
-#include <fstream>
 #include <limits>
 #include <map>
 #include <mutex>
 #include <optional>
-#include <sstream>
 #include <system_error>
 #include <thread>
 #include <unordered_map>
 
-#include <dragonbox/dragonbox_to_chars.h>
-#include <boost/math/distributions/students_t.hpp>
 #include <boost/math/tools/minima.hpp>
-#include <boost/uuid/detail/sha1.hpp>
 
 #include "blockflow/file_descriptor.hpp"
 #include "blockflow/study.hpp"
+#include "csv.hpp"
+#include "row_schema.hpp"
+#include "run_index.hpp"
+#include "run_maker.hpp"
+#include "study_files.hpp"
 
 namespace blockflow::study {
 namespace {
 
 namespace fs = std::filesystem;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-/// A number as csv_sink writes it: the shortest digits that read back to the same double.
-std::string number(double v) {
-  if (!std::isfinite(v)) return std::isnan(v) ? "" : v > 0 ? "inf" : "-inf";
-  char buf[jkj::dragonbox::max_output_string_length<jkj::dragonbox::ieee754_binary64> + 1];
-  return std::string(buf, jkj::dragonbox::to_chars_n(v, buf));
-}
-
-/// A CSV field: quoted (RFC 4180) when it holds a comma, a quote or a line break.
-std::string field(const std::string& s) {
-  if (s.find_first_of(",\"\r\n") == std::string::npos) return s;
-  std::string out = "\"";
-  for (const char c : s)
-    out += c == '"' ? std::string("\"\"") : std::string(1, c);
-  return out + "\"";
-}
-
-/// A key's value in a CSV cell: numbers as numbers, strings as themselves, the rest as JSON.
-std::string value_field(const json& v) {
-  if (v.is_number_integer()) return v.dump();
-  if (v.is_number()) return number(v.get<double>());
-  if (v.is_string()) return field(v.get<std::string>());
-  return field(v.dump());
-}
-
-std::string csv_line(const std::vector<std::string>& fields) {
-  std::string line;
-  for (std::size_t i = 0; i < fields.size(); ++i) {
-    if (i) line += ',';
-    line += fields[i];
-  }
-  return line + "\n";
-}
-
-/// The fields of one CSV line (RFC 4180 quoting; `line` without its line break).
-std::vector<std::string> split_csv(const std::string& line) {
-  std::vector<std::string> out(1);
-  bool quoted = false;
-  for (std::size_t i = 0; i < line.size(); ++i) {
-    const char c = line[i];
-    if (quoted) {
-      if (c == '"' && i + 1 < line.size() && line[i + 1] == '"') {
-        out.back() += '"';
-        ++i;
-      } else if (c == '"') {
-        quoted = false;
-      } else {
-        out.back() += c;
-      }
-    } else if (c == '"') {
-      quoted = true;
-    } else if (c == ',') {
-      out.emplace_back();
-    } else {
-      out.back() += c;
-    }
-  }
-  return out;
-}
-
-/// Writes `text` to `<dir>/<name>.partial` and renames it to `<dir>/<name>`.
-fs::path write_file(const fs::path& dir, const std::string& name, const std::string& text) {
-  const fs::path file = dir / name, tmp = dir / (name + ".partial");
-  fs::remove(tmp);
-  FileDescriptor fd(
-      ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0644));
-  if (!fd) throw RunError("cannot write '" + tmp.string() + "': " + std::strerror(errno));
-  for (std::size_t done = 0; done < text.size();) {
-    const ssize_t n = ::write(fd.get(), text.data() + done, text.size() - done);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      throw RunError("cannot write '" + tmp.string() + "': " + std::strerror(errno));
-    }
-    done += static_cast<std::size_t>(n);
-  }
-  fd = FileDescriptor();
-  fs::rename(tmp, file);
-  return file;
-}
-
-/// A file of rows: runs.csv.partial, a row appended as each run finishes, whole rows at a time;
-/// or (buffered) runs.csv and summary.csv as they grow, written 64 KiB at a time, since only a
-/// complete study renames them into place.
-class RowLog {
- public:
-  /// A new file that starts with `first`: the header.
-  RowLog(const fs::path& file, const std::string& first, bool buffered = false)
-      : file_(file), buffered_(buffered) {
-    fs::remove(file);
-    fd_ = FileDescriptor(::open(
-        file.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_NOFOLLOW | O_CLOEXEC, 0644));
-    if (!fd_) throw RunError("cannot write '" + file.string() + "': " + std::strerror(errno));
-    append(first);
-  }
-  /// `fd`, open for appending (O_APPEND), whose rows go on after those it holds.
-  RowLog(const fs::path& file, FileDescriptor fd)
-      : file_(file), fd_(std::move(fd)), buffered_(false) {}
-  void append(const std::string& row) {
-    if (!buffered_) return write(row);
-    buffer_ += row;
-    if (buffer_.size() >= kBufferBytes) close();
-  }
-  /// Writes what the buffer holds. @throws RunError.
-  void close() {
-    write(buffer_);
-    buffer_.clear();
-  }
-
- private:
-  static constexpr std::size_t kBufferBytes = std::size_t{1} << 16;
-  void write(const std::string& text) {
-    // One write of whole rows: O_APPEND places them after every earlier row, never inside one.
-    if (::write(fd_.get(), text.data(), text.size()) != static_cast<ssize_t>(text.size()))
-      throw RunError("cannot write '" + file_.string() + "': " + std::strerror(errno));
-  }
-
-  fs::path file_;
-  FileDescriptor fd_;
-  bool buffered_;
-  std::string buffer_;
-};
-
-/// What one run is: its index, its point and replicate, and with minimize the value tried.
-struct Plan {
-  std::size_t run = 0, point = 0, replicate = 0;
-  json over;
-};
 
 /// The rows of an earlier runs.csv.partial that --resume may keep, by run index. On rank 0 (or
 /// alone) an index of the file, whose rows are read again when their run comes: 16 bytes a row
@@ -288,416 +161,27 @@ class EarlierRows {
   std::multimap<std::size_t, std::string> rows_;
 };
 
-class Runner {
- public:
-  Runner(const StudySpec& s, const Registry& registry, const StudyOptions& o)
-      : s_(s), registry_(registry), o_(o), graph_(s.run_graph()) {
-    for (std::size_t m = 0; m < s.metric_columns.size(); ++m)
-      metric_index_.emplace(s.metric_columns[m], m);
+/// Adds replicate `r` to `p`, the summary of its point (with minimize, of one value tried at a
+/// point) as it grows: its moments per metric, over the runs that completed with a finite value.
+void add_replicate(PointSummary& p, std::vector<Moments>& moments, const RunResult& r,
+                   std::size_t metrics) {
+  if (moments.empty()) {
+    p = PointSummary{.point = r.point, .over = r.over};
+    moments.assign(metrics, Moments{});
   }
-
-  /// Runs `plan`; false when the study was stopped while it ran (then it is not a result).
-  bool run(const Plan& plan, RunResult& r) const {
-    const auto t0 = std::chrono::steady_clock::now();
-    r = RunResult{.run = plan.run,
-                  .point = plan.point,
-                  .replicate = plan.replicate,
-                  .over = plan.over,
-                  .metrics = std::vector<double>(s_.metric_columns.size(), kNaN)};
-    try {
-      GraphSpec g = graph_;
-      for (const auto& [key, value] : s_.point(plan.point))
-        apply_override(g, key + "=" + value.dump(), &registry_);
-      if (s_.minimize) apply_override(g, s_.minimize->key + "=" + plan.over.dump(), &registry_);
-      for (std::size_t k = 0; k < s_.seeds.size(); ++k)
-        apply_override(g, s_.seeds[k] + "=" + std::to_string(seed(plan, k)), &registry_);
-      BuildOptions build{.output_dir = o_.out_dir,
-                         .max_buffer_bytes = o_.max_buffer_bytes,
-                         .allow_outside_paths = o_.allow_outside_paths};
-      if (s_.keep_outputs) {
-        build.output_dir = o_.out_dir / "runs" / std::to_string(plan.run);
-        fs::create_directories(build.output_dir);
-        // The sinks' paths are checked inside their folder; the folder itself must be where it
-        // is spelled (check_outputs saw runs/ itself).
-        if (fs::is_symlink(build.output_dir))
-          throw RunError("'" + build.output_dir.string() +
-                         "' is a symbolic link: the run's files would go elsewhere");
-      }
-      const auto d = Diagram::build(g, registry_, build);
-      const RunSummary summary = d->run({.stop = o_.stop});
-      if (summary.status == RunStatus::kInterrupted) return false;
-      r.status = "ok";
-      r.steps = summary.steps;
-      r.rejected = summary.accuracy.rejected;
-      r.evaluations = summary.accuracy.evaluations;
-      r.error_estimate = summary.accuracy.error_estimate;
-      for (const auto& [id, report] : summary.reports)
-        for_each_metric(id, report, [&](const std::string& column, const json& v) {
-          if (const auto at = metric_index_.find(column);
-              at != metric_index_.end() && v.is_number())
-            r.metrics[at->second] = v.get<double>();
-        });
-    } catch (const RunError& e) {
-      if (o_.stop && o_.stop->load()) return false;
-      r.status = std::string_view(e.what()).starts_with("diverged") ? "diverged" : "failed";
-      r.error = e.what();
-    } catch (const std::exception& e) {  // a combination of values the graph refuses
-      r.status = "failed";
-      r.error = e.what();
-    }
-    r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    return true;
-  }
-
-  /// Seed key k of a run: the same for every value a minimisation tries at its point and
-  /// replicate (common random numbers: the values are compared on the same noise).
-  std::uint64_t seed(const Plan& plan, std::size_t k) const {
-    return s_.run_seed(plan.point * static_cast<std::size_t>(s_.replicates) + plan.replicate, k);
-  }
-
-  std::vector<std::string> header() const {
-    std::vector<std::string> h = {"run", "point", "replicate"};
-    for (const std::string& k : s_.varied_keys())
-      h.push_back(field(k));
-    if (s_.minimize) h.push_back(field(s_.minimize->key));
-    for (const std::string& k : s_.seeds)
-      h.push_back(field(k));
-    h.insert(h.end(), {"status", "steps", "rejected_steps", "evaluations", "error_estimate"});
-    for (const std::string& m : s_.metric_columns)
-      h.push_back(field(m));
-    h.push_back("error");
-    return h;
-  }
-
-  std::string row(const RunResult& r) const {
-    std::vector<std::string> f = {std::to_string(r.run), std::to_string(r.point),
-                                  std::to_string(r.replicate)};
-    for (const auto& [key, value] : s_.point(r.point))
-      f.push_back(value_field(value));
-    if (s_.minimize) f.push_back(value_field(r.over));
-    for (std::size_t k = 0; k < s_.seeds.size(); ++k)
-      f.push_back(std::to_string(seed({.point = r.point, .replicate = r.replicate}, k)));
-    f.insert(f.end(), {r.status, std::to_string(r.steps), std::to_string(r.rejected),
-                       std::to_string(r.evaluations), number(r.error_estimate)});
-    for (const double m : r.metrics)
-      f.push_back(number(m));
-    f.push_back(field(r.error));
-    return csv_line(f);
-  }
-
-  /// The result that a row of runs.csv (without its line break) records, or nullopt for a row
-  /// that is not one (runs are run again when their row does not read back the same).
-  std::optional<RunResult> parse_row(const std::string& line) const {
-    const std::size_t metrics = s_.metric_columns.size();
-    const std::vector<std::string> f = split_csv(line);
-    if (f.size() < metrics + 9) return std::nullopt;
-    RunResult r;
-    char* end = nullptr;
-    r.run = std::strtoull(f[0].c_str(), &end, 10);
-    if (f[0].empty() || *end) return std::nullopt;
-    r.point = std::strtoull(f[1].c_str(), nullptr, 10);
-    r.replicate = std::strtoull(f[2].c_str(), nullptr, 10);
-    // status, steps, rejected_steps, evaluations, error_estimate, metrics, error
-    const std::size_t at = f.size() - metrics - 6;
-    r.status = f[at];
-    r.steps = std::strtoll(f[at + 1].c_str(), nullptr, 10);
-    r.rejected = std::strtoll(f[at + 2].c_str(), nullptr, 10);
-    r.evaluations = std::strtoll(f[at + 3].c_str(), nullptr, 10);
-    r.error_estimate = f[at + 4].empty() ? kNaN : std::strtod(f[at + 4].c_str(), nullptr);
-    for (std::size_t m = 0; m < metrics; ++m) {
-      const std::string& cell = f[at + 5 + m];
-      r.metrics.push_back(cell.empty() ? kNaN : std::strtod(cell.c_str(), nullptr));
-    }
-    r.error = f.back();
-    return r;
-  }
-
-  /// summary.csv's header.
-  std::string summary_header() const {
-    std::vector<std::string> h;
-    for (const std::string& k : s_.varied_keys())
-      h.push_back(field(k));
-    if (s_.minimize) h.push_back(field(s_.minimize->key));
-    h.push_back("n");
-    for (const std::string& m : s_.metric_columns)
-      for (const char* stat : {".mean", ".std", ".ci95_low", ".ci95_high"})
-        h.push_back(field(m + stat));
-    return csv_line(h);
-  }
-
-  /// Adds replicate `r` to `p`, the summary of its point (with minimize, of one value tried at
-  /// a point) as it grows: its moments per metric, over the runs that completed with a finite
-  /// value.
-  void add(PointSummary& p, std::vector<Moments>& moments, const RunResult& r) const {
-    if (moments.empty()) {
-      p = PointSummary{.point = r.point, .over = r.over};
-      moments.assign(s_.metric_columns.size(), Moments{});
-    }
-    if (r.status != "ok") return;
-    ++p.n;
-    for (std::size_t m = 0; m < moments.size(); ++m)
-      if (std::isfinite(r.metrics[m])) moments[m].add(r.metrics[m]);
-  }
-
-  /// summary.csv's row of a point.
-  std::string summary_row(const PointSummary& p) const {
-    std::vector<std::string> f;
-    for (const auto& [key, value] : s_.point(p.point))
-      f.push_back(value_field(value));
-    if (s_.minimize) f.push_back(value_field(p.over));
-    f.push_back(std::to_string(p.n));
-    for (const Statistics& st : p.metrics) {
-      const bool spread = st.n >= 2;
-      f.push_back(st.n ? number(st.mean) : "");
-      f.push_back(spread ? number(st.std) : "");
-      f.push_back(spread ? number(st.ci95_low) : "");
-      f.push_back(spread ? number(st.ci95_high) : "");
-    }
-    return csv_line(f);
-  }
-
-  /// Metric m of the runs of `group` that completed with a finite value.
-  static std::vector<double> values(const std::vector<const RunResult*>& group, std::size_t m) {
-    std::vector<double> v;
-    for (const RunResult* r : group)
-      if (r->status == "ok" && std::isfinite(r->metrics[m])) v.push_back(r->metrics[m]);
-    return v;
-  }
-
- private:
-  const StudySpec& s_;
-  const Registry& registry_;
-  const StudyOptions& o_;
-  GraphSpec graph_;
-  std::unordered_map<std::string, std::size_t> metric_index_;  // metric column -> its place
-};
-
-}  // namespace
-
-void Moments::add(double v) {
-  // In units of a power of two near the largest |value|, no finite values overflow the sums
-  // (|v / scale| < 2); scaling by a power of two is exact, so where the plain sums neither
-  // overflow nor underflow these are them to the last bit, scaled.
-  int e = 0;
-  std::frexp(v, &e);  // |v| < 2^e
-  const double need = v == 0 ? 0 : std::ldexp(1.0, std::max(e - 1, -1022));
-  if (n == 0) {
-    scale = need > 0 ? need : 1;
-    shift = lo = hi = v;  // sums about the first value: no cancellation of large ones
-  } else if (need > scale) {
-    const double r = scale / need;
-    sum *= r;
-    d1 *= r;
-    d2 = d2 * r * r;
-    scale = need;
-  }
-  ++n;
-  lo = std::min(lo, v);
-  hi = std::max(hi, v);
-  const double x = v / scale, d = x - shift / scale;
-  sum += x;
-  d1 += d;
-  d2 += d * d;
+  if (r.status != "ok") return;
+  ++p.n;
+  for (std::size_t m = 0; m < moments.size(); ++m)
+    if (std::isfinite(r.metrics[m])) moments[m].add(r.metrics[m]);
 }
 
-Statistics Moments::statistics() const {
-  Statistics st;
-  st.n = n;
-  if (n == 0) return st;
-  const auto count = static_cast<double>(n);
-  // The mean lies between the smallest and the largest value (rounding could take a mean of
-  // values near the largest double one step past it).
-  st.mean = std::clamp(sum / count * scale, lo, hi);
-  if (n < 2) {
-    st.std = st.ci95_low = st.ci95_high = kNaN;
-    return st;
-  }
-  st.std = std::sqrt(std::max(0.0, d2 - d1 * d1 / count) / (count - 1)) * scale;
-  const boost::math::students_t t(count - 1);
-  const double half =
-      boost::math::quantile(boost::math::complement(t, 0.025)) * st.std / std::sqrt(count);
-  st.ci95_low = st.mean - half;
-  st.ci95_high = st.mean + half;
-  return st;
+/// Metric m of the runs of `group` that completed with a finite value.
+std::vector<double> completed_values(const std::vector<RunResult>& group, std::size_t m) {
+  std::vector<double> v;
+  for (const RunResult& r : group)
+    if (r.status == "ok" && std::isfinite(r.metrics[m])) v.push_back(r.metrics[m]);
+  return v;
 }
-
-Statistics statistics(const std::vector<double>& values) {
-  Moments m;
-  for (const double v : values)
-    m.add(v);
-  return m.statistics();
-}
-
-namespace {
-
-/// The SHA-1 of `bytes`, in hex.
-std::string sha1_hex(const std::string& bytes) {
-  boost::uuids::detail::sha1 h;
-  h.process_bytes(bytes.data(), bytes.size());
-  boost::uuids::detail::sha1::digest_type digest;
-  h.get_digest(digest);
-  std::string out;
-  for (const auto word : digest)  // five 32-bit words (Boost 1.74), or 20 bytes (later ones)
-    for (int b = static_cast<int>(sizeof word) - 1; b >= 0; --b) {
-      const unsigned byte = (static_cast<unsigned>(word) >> (8 * b)) & 0xffu;
-      out += "0123456789abcdef"[byte >> 4];
-      out += "0123456789abcdef"[byte & 0xfu];
-    }
-  return out;
-}
-
-constexpr const char* kIdentityFormat = "blockflow-study-identity/1";
-constexpr const char* kPartial = "runs.csv.partial";
-constexpr const char* kPartialRecord = "runs.csv.partial.json";
-
-/// The JSON of `file` when it is a regular file of JSON (not followed through a link, never
-/// waited for as a FIFO would be, at most 256 MiB), else null.
-json read_record(const fs::path& file) {
-  const FileDescriptor fd(::open(file.c_str(), O_RDONLY | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC));
-  struct stat st {};
-  if (!fd || ::fstat(fd.get(), &st) != 0 || !S_ISREG(st.st_mode) || st.st_size > (1 << 28))
-    return nullptr;
-  std::string text(static_cast<std::size_t>(st.st_size), '\0');
-  std::size_t done = 0;
-  while (done < text.size()) {
-    const ssize_t n =
-        ::pread(fd.get(), text.data() + done, text.size() - done, static_cast<off_t>(done));
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) break;
-    done += static_cast<std::size_t>(n);
-  }
-  text.resize(done);
-  return json::parse(text, nullptr, false);  // discarded (not an object) when it is not JSON
-}
-
-/// A value in a message: its JSON, shortened.
-std::string shown(const json& v) {
-  const std::string text = v.dump(-1, ' ', false, json::error_handler_t::replace);
-  return text.size() > 60 ? text.substr(0, 57) + "..." : text;
-}
-
-}  // namespace
-
-const std::vector<std::pair<std::string, std::string>>& study_outputs() {
-  static const std::vector<std::pair<std::string, std::string>> outputs = [] {
-    std::vector<std::pair<std::string, std::string>> o;
-    for (const char* name : {"runs.csv", "summary.csv", "minimize.csv", "study.json"}) {
-      o.emplace_back(name, std::string("the study's ") + name);
-      o.emplace_back(std::string(name) + ".partial", std::string("the study's ") + name);
-    }
-    o.emplace_back("runs.csv.sorted.partial", "the study's runs.csv");
-    o.emplace_back(kPartialRecord, "the study's record of runs.csv.partial");
-    o.emplace_back(".blockflow.lock", "the study's lock on its output folder");
-    return o;
-  }();
-  return outputs;
-}
-
-void check_outputs(const StudySpec& s, const Registry& registry, const StudyOptions& o) {
-  std::vector<std::pair<std::string, std::string>> reserved = study_outputs();
-  for (const StudyPlot& p : s.plots) {
-    reserved.emplace_back(p.out, "the study's figure " + p.pointer);
-    reserved.emplace_back(p.out + ".partial", "the study's figure " + p.pointer);
-  }
-  // The study file is one of the study's inputs, as the graph is (which the build checks).
-  for (const auto& [name, who] : reserved)
-    if (std::error_code ec; fs::equivalent(s.file, o.out_dir / name, ec))
-      throw GraphError(
-          s.file, "",
-          "is the study's own file, and " + who + " would replace it: choose another --out");
-  // `blockflow run`'s checks of its output folder, for the study's own files: the build claims
-  // them, as run's claims metrics.json, and refuses what would make writing them fail.
-  BuildOptions build{.output_dir = o.out_dir,
-                     .max_buffer_bytes = o.max_buffer_bytes,
-                     .allow_outside_paths = o.allow_outside_paths,
-                     .reserved_outputs = reserved};
-  Diagram::build(s.graph_without_sinks(), registry, build);
-  if (!s.keep_outputs) return;
-  // Each run's sinks write in runs/<run>/, which must be inside the output folder: runs/ a
-  // folder of its own, not a link to another one.
-  const fs::path runs = o.out_dir / "runs";
-  std::error_code ec;
-  if (fs::is_symlink(runs, ec) || (fs::exists(runs, ec) && !fs::is_directory(runs, ec)))
-    throw GraphError(s.file, "/keep_outputs",
-                     "'" + runs.string() +
-                         "' must be a folder of the output folder (it is a link or a file): "
-                         "remove it, or choose another --out");
-  build.output_dir = runs / "0";
-  build.reserved_outputs.clear();
-  Diagram::build(s.run_graph(), registry, build);
-}
-
-json study_identity(const StudySpec& s, const Registry& registry) {
-  json study = s.doc;
-  for (const char* key : {"$schema", "description", "graph", "plots"})
-    study.erase(key);
-  json plugins = json::object();
-  const json blocks = s.graph.doc.value("blocks", json::object());
-  for (const auto& [id, block] : blocks.items()) {
-    if (!block.is_object() || !block.contains("type") || !block["type"].is_string()) continue;
-    const std::string type = block["type"].get<std::string>();
-    const BlockType* t = registry.find(type);
-    if (!t || t->origin == "built-in" || plugins.contains(type)) continue;
-    std::ifstream in(t->origin, std::ios::binary);
-    std::ostringstream bytes;
-    bytes << in.rdbuf();
-    plugins[type] = in ? sha1_hex(bytes.str()) : "unreadable";
-  }
-  // The keys in the order written, which s.doc (sorted) has lost: the order of the axes maps a
-  // run index to its point, the order of the blocks gives runs.csv its columns.
-  json axes = json::array();
-  for (const Axis& a : s.axes)
-    axes.push_back(a.keys);
-  return {{"format", kIdentityFormat},
-          {"blockflow", BLOCKFLOW_VERSION},
-          {"study", study},
-          {"axes", axes},
-          {"graph", sha1_hex(s.graph.doc.dump() + json(s.graph.block_order).dump())},
-          {"plugins", plugins}};
-}
-
-void check_same_study(const StudySpec& s, const json& was, const json& now,
-                      const std::string& other, const std::string& fix) {
-  if (!was.is_object() || was.value("format", "") != kIdentityFormat)
-    throw GraphError(s.file, "", other + " recorded no identity: " + fix);
-  if (was.value("study", json()) != now["study"]) {
-    const json patch = json::diff(was.value("study", json::object()), now["study"]);
-    std::string at = patch.empty() ? "" : patch[0].value("path", "");
-    if (at.ends_with("/-")) at.resize(at.size() - 2);  // an element added to a list: the list
-    auto value = [&](const json& doc) {
-      try {
-        return shown(doc.at(json::json_pointer(at)));
-      } catch (const json::exception&) {
-        return std::string("none");
-      }
-    };
-    throw GraphError(s.file, at,
-                     "is " + value(now["study"]) + ", but " + other + " has " +
-                         value(was.value("study", json::object())) + ": " + fix);
-  }
-  if (was.value("axes", json()) != now["axes"])
-    throw GraphError(s.file, "",
-                     "its keys are written in another order than in " + other +
-                         " (the order sets which run is which point): " + fix);
-  if (was.value("graph", "") != now["graph"])
-    throw GraphError(s.file, "/graph",
-                     "'" + s.graph_path + "' differs from the graph of " + other + ": " + fix);
-  const json plugins_was = was.value("plugins", json::object()),
-             plugins_now = now.value("plugins", json::object());
-  for (const json* one : {&plugins_now, &plugins_was})
-    for (const auto& [type, hash] : one->items())
-      if (plugins_was.value(type, json()) != plugins_now.value(type, json()))
-        throw GraphError(s.file, "/graph",
-                         "the plugin of block type '" + type + "' differs from the one of " +
-                             other + ": " + fix);
-  if (was.value("blockflow", "") != now["blockflow"])
-    throw GraphError(s.file, "",
-                     "blockflow " + now["blockflow"].get<std::string>() + " differs from " +
-                         was.value("blockflow", std::string("?")) + ", which made " + other + ": " +
-                         fix);
-}
-
-namespace {
 
 /// A result as the messages between ranks carry it: what a row of runs.csv holds, exactly (the
 /// numbers as JSON numbers, which read back to the same doubles; those that JSON has no number
@@ -851,12 +335,14 @@ class Execution {
   Execution(const StudySpec& s, const Registry& registry, const StudyOptions& o)
       : s_(s),
         o_(o),
-        runner_(s, registry, o),
-        reps_(static_cast<std::size_t>(s.replicates)),
-        tasks_(s.minimize ? s.points() : s.runs()),
+        index_(s),
+        maker_(s, registry, o),
+        rows_(s),
+        reps_(index_.replicates()),
+        tasks_(index_.tasks()),
         worker_(o.distribution && o.distribution->rank() != 0),
         minima_(s.minimize ? s.points() : 0),
-        progress_{.total = s.minimize ? s.points() * reps_ : s.runs()},
+        progress_{.total = s.minimize ? index_.progress_total() : index_.runs()},
         runs_by_rank_(o.distribution ? static_cast<std::size_t>(o.distribution->ranks()) : 1) {}
 
   /// Runs the study; `identity` (on rank 0, or alone) is what runs.csv.partial's record holds.
@@ -955,7 +441,6 @@ class Execution {
   const json& failures() const { return failures_; }
 
   std::size_t jobs() const { return jobs_; }
-  const Runner& runner() const { return runner_; }
 
  private:
   /// A thread of the pool waits here until the files are open; false when the study ended
@@ -969,7 +454,7 @@ class Execution {
   /// runs.csv.partial (new, or with --resume the earlier one, appended to in place, so that its
   /// rows are never lost whatever ends this study), and runs.csv and summary.csv as they grow.
   void open_files(const json& identity) {
-    const std::string header = csv_line(runner_.header());
+    const std::string header = rows_.header();
     const fs::path partial = o_.out_dir / kPartial;
     if (!(o_.resume && resume_log(partial, header, identity))) {
       // An earlier study's rows go first, then the record of what the new rows are of, then
@@ -981,7 +466,7 @@ class Execution {
     // runs.csv and summary.csv grow in run order as the runs before each are done, so that
     // what is held in memory does not grow with the number of runs.
     sorted_.emplace(o_.out_dir / "runs.csv.sorted.partial", header, true);
-    summary_.emplace(o_.out_dir / "summary.csv.partial", runner_.summary_header(), true);
+    summary_.emplace(o_.out_dir / "summary.csv.partial", rows_.summary_header(), true);
   }
 
   /// --resume: indexes the rows of runs.csv.partial, to keep, and appends the new ones to it;
@@ -1076,9 +561,7 @@ class Execution {
 
   /// The runs of task i: [first, last) of run indices.
   std::pair<std::size_t, std::size_t> runs_of(std::size_t task) const {
-    if (!s_.minimize) return {task, task + 1};
-    const std::size_t per = s_.minimize->max_evaluations * reps_;
-    return {task * per, (task + 1) * per};
+    return index_.runs_of(task);
   }
 
   /// Rank 0's answer to a message of another rank.
@@ -1126,7 +609,7 @@ class Execution {
       if (!reply.at("go").get<bool>()) stopped_ = true;
       return !stopped_;
     }
-    const std::string row = reused ? std::string() : runner_.row(r);
+    const std::string row = reused ? std::string() : rows_.row(r);
     const std::lock_guard lock(mutex_);
     try {
       if (!reused) log_->append(row);  // a kept row is in the file already
@@ -1162,9 +645,7 @@ class Execution {
     if (!worker_) flush();
   }
 
-  std::size_t task_of(std::size_t run) const {
-    return s_.minimize ? run / (s_.minimize->max_evaluations * reps_) : run;
-  }
+  std::size_t task_of(std::size_t run) const { return index_.task_of(run); }
 
   /// Writes the rows of the tasks that are done, in order, up to the first that is not (under
   /// the lock, on rank 0): their runs in runs.csv, a row in summary.csv for each group of
@@ -1178,15 +659,15 @@ class Execution {
         std::sort(runs.begin(), runs.end(),
                   [](const RunResult& a, const RunResult& b) { return a.run < b.run; });
         for (RunResult& r : runs) {
-          sorted_->append(runner_.row(r));
+          sorted_->append(rows_.row(r));
           seconds_.push_back(r.seconds);
           if (r.status != "ok")
             failures_.push_back({{"run", r.run}, {"status", r.status}, {"error", r.error}});
-          runner_.add(point_, moments_, r);
+          add_replicate(point_, moments_, r, s_.metric_columns.size());
           if (++in_point_ == reps_) {  // a point's replicates (or a value tried) complete
             for (const Moments& m : moments_)
               point_.metrics.push_back(m.statistics());
-            summary_->append(runner_.summary_row(point_));
+            summary_->append(rows_.summary_row(point_));
             points_.push_back(std::move(point_));
             moments_.clear();
             in_point_ = 0;
@@ -1213,16 +694,16 @@ class Execution {
     // values and seeds) and this study writes exactly the same row for it: any other, or one
     // cut short by a kill, runs again.
     for (const std::string& row : rows)
-      if (std::optional<RunResult> kept = runner_.parse_row(row.substr(0, row.size() - 1))) {
+      if (std::optional<RunResult> kept = rows_.parse_row(row.substr(0, row.size() - 1))) {
         kept->over = plan.over;
         if (kept->run == plan.run && kept->point == plan.point &&
-            kept->replicate == plan.replicate && runner_.row(*kept) == row) {
+            kept->replicate == plan.replicate && rows_.row(*kept) == row) {
           r = std::move(*kept);
           reused = true;
           break;
         }
       }
-    if (!reused && (stopped_ || (o_.stop && o_.stop->load()) || !runner_.run(plan, r))) {
+    if (!reused && (stopped_ || (o_.stop && o_.stop->load()) || !maker_.make(plan, r))) {
       const std::lock_guard lock(mutex_);
       stopped_ = true;
       room_.notify_all();  // the threads that wait for room: nothing comes
@@ -1314,7 +795,8 @@ class Execution {
   void perform(std::size_t i) {
     if (!s_.minimize) {
       RunResult r;
-      one({.run = i, .point = i / reps_, .replicate = i % reps_}, r);
+      const RunIndex::Place at = index_.place(i);
+      one({.run = i, .point = at.point, .replicate = at.replicate}, r);
       return;
     }
     const Minimize& z = *s_.minimize;
@@ -1327,16 +809,13 @@ class Execution {
       const std::size_t e = evaluations++;  // < max_evaluations: the searches stop there
       Batch batch{.results = std::vector<RunResult>(reps_)};
       for (std::size_t r = 0; r < reps_; ++r)
-        batch.plans.push_back({.run = (i * z.max_evaluations + e) * reps_ + r,
+        batch.plans.push_back({.run = index_.run({.point = i, .evaluation = e, .replicate = r}),
                                .point = i,
                                .replicate = r,
                                .over = value});
       run_batch(batch);
       complete = batch.complete;
-      std::vector<const RunResult*> group;
-      for (const RunResult& r : batch.results)
-        group.push_back(&r);
-      const std::vector<double> v = Runner::values(group, z.metric_index);
+      const std::vector<double> v = completed_values(batch.results, z.metric_index);
       if (!complete || v.empty()) return std::numeric_limits<double>::max();
       return statistics(v).mean;
     };
@@ -1360,7 +839,9 @@ class Execution {
 
   const StudySpec& s_;
   const StudyOptions& o_;
-  const Runner runner_;
+  const RunIndex index_;
+  const RunMaker maker_;
+  const RowSchema rows_;
   const std::size_t reps_, tasks_;
   const bool worker_;
   std::chrono::steady_clock::time_point t0_;
@@ -1442,10 +923,10 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
     const Minimize& z = *s.minimize;
     std::vector<std::string> h;
     for (const std::string& k : s.varied_keys())
-      h.push_back(field(k));
-    h.insert(h.end(),
-             {field(z.key + ".argmin"), field(z.metric + ".minimum"), "evaluations", "converged"});
-    std::string text = csv_line(h);
+      h.push_back(csv::field(k));
+    h.insert(h.end(), {csv::field(z.key + ".argmin"), csv::field(z.metric + ".minimum"),
+                       "evaluations", "converged"});
+    std::string text = csv::line(h);
     minimize = {{"metric", z.metric},
                 {"key", z.key},
                 {"bounds", {z.lo, z.hi}},
@@ -1459,15 +940,15 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
       std::vector<std::string> f;
       json keys = json::object();
       for (const auto& [key, value] : s.point(m.point)) {
-        f.push_back(value_field(value));
+        f.push_back(csv::value_field(value));
         keys[key] = value;
       }
       const json argmin = std::isnan(m.argmin) ? json(nullptr)
                           : z.integer          ? json(static_cast<std::int64_t>(m.argmin))
                                                : json(m.argmin);
-      f.insert(f.end(), {argmin.is_null() ? "" : value_field(argmin), number(m.minimum),
+      f.insert(f.end(), {argmin.is_null() ? "" : csv::value_field(argmin), csv::number(m.minimum),
                          std::to_string(m.evaluations), m.converged ? "true" : "false"});
-      text += csv_line(f);
+      text += csv::line(f);
       minimize["not_converged"] = minimize["not_converged"].get<std::size_t>() + !m.converged;
       minimize["points"].push_back({{"point", m.point},
                                     {"keys", keys},
@@ -1515,7 +996,7 @@ StudyResult run_study(const StudySpec& s, const Registry& registry, const StudyO
   {
     RowLog out(tmp, text.substr(0, text.size() - 2) + ",\n  \"run_seconds\": [", /*buffered=*/true);
     for (std::size_t i = 0; i < seconds.size(); ++i)
-      out.append((i ? ",\n    " : "\n    ") + number(seconds[i]));
+      out.append((i ? ",\n    " : "\n    ") + csv::number(seconds[i]));
     out.append(seconds.empty() ? "]\n}\n" : "\n  ]\n}\n");
     out.close();
   }

@@ -93,10 +93,7 @@ struct StudySpec {
   /// The runs of a grid study; with `minimize`, the most it may take (every point using
   /// max_evaluations): run (p max_evaluations + e) replicates + r is replicate r of
   /// evaluation e at point p.
-  std::size_t runs() const {
-    return points() * static_cast<std::size_t>(replicates) *
-           (minimize ? minimize->max_evaluations : 1);
-  }
+  std::size_t runs() const;
   /// The varied keys, in the order of runs.csv's columns.
   std::vector<std::string> varied_keys() const;
   /// The overrides of point `p` (0 <= p < points()), one per varied key; the last axis varies
