@@ -4,6 +4,8 @@ add_library(blockflow_studies STATIC
   src/csv.cpp
   src/graph_keys.cpp
   src/mpi_distribution.cpp
+  src/rank_messages.cpp
+  src/resume.cpp
   src/row_schema.cpp
   src/run_index.cpp
   src/run_maker.cpp
@@ -12,7 +14,9 @@ add_library(blockflow_studies STATIC
   src/study_files.cpp
   src/study_identity.cpp
   src/study_outputs.cpp
+  src/study_report.cpp
   src/study_runner.cpp
+  src/tuning.cpp
 )
 add_library(blockflow::studies ALIAS blockflow_studies)
 set_target_properties(blockflow_studies PROPERTIES POSITION_INDEPENDENT_CODE ON)
