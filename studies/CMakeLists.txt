@@ -4,7 +4,9 @@ add_library(blockflow_studies STATIC
   src/csv.cpp
   src/graph_keys.cpp
   src/mpi_distribution.cpp
+  src/ordered_results.cpp
   src/rank_messages.cpp
+  src/replicate_pool.cpp
   src/resume.cpp
   src/row_schema.cpp
   src/run_index.cpp
@@ -14,8 +16,10 @@ add_library(blockflow_studies STATIC
   src/study_files.cpp
   src/study_identity.cpp
   src/study_outputs.cpp
+  src/study_process.cpp
   src/study_report.cpp
   src/study_runner.cpp
+  src/task_source.cpp
   src/tuning.cpp
 )
 add_library(blockflow::studies ALIAS blockflow_studies)

@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <map>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
@@ -18,7 +19,8 @@ namespace blockflow::study {
 
 /// The rows of an earlier runs.csv.partial that --resume may keep, by run index. On rank 0 (or
 /// alone) an index of the file, whose rows are read again when their run comes: 16 bytes a row
-/// in memory, not the row. On another rank, the few rows that rank 0 sent with its tasks.
+/// in memory, not the row. On another rank, the few rows that rank 0 sent with its tasks. Safe
+/// from several threads once open.
 class EarlierRows {
  public:
   /// Indexes the rows of `fd` (runs.csv.partial, `file` in messages), a regular file open for
@@ -30,11 +32,13 @@ class EarlierRows {
   bool header_missing() const { return header_missing_; }
   /// A row that rank 0 sent (its line break included).
   void add(std::string row) {
+    const std::lock_guard lock(mutex_);
     if (const auto run = run_of(row)) rows_.emplace(*run, std::move(row));
   }
   /// The rows of `run` (each with its line break), handed out once: none when there is none,
   /// or when they were handed out before.
   std::vector<std::string> hand_out(std::size_t run) {
+    const std::lock_guard lock(mutex_);
     std::vector<std::string> rows;
     for (auto [it, end] = rows_.equal_range(run); it != end; it = rows_.erase(it))
       rows.push_back(std::move(it->second));
@@ -45,6 +49,7 @@ class EarlierRows {
   /// The rows of the file of runs [first, last), each handed out once: those that go to another
   /// rank with the task of those runs.
   std::vector<std::string> hand_out(std::size_t first, std::size_t last) {
+    const std::lock_guard lock(mutex_);
     std::vector<std::string> rows;
     for (auto it = first_of(first); it != index_.end() && it->run < last; ++it)
       if (it->offset != kHandedOut) rows.push_back(read_at(*it));
@@ -77,6 +82,7 @@ class EarlierRows {
   bool header_missing_ = false;
   std::vector<At> index_;
   std::multimap<std::size_t, std::string> rows_;
+  std::mutex mutex_;  // add() and hand_out() come from several threads
 };
 
 /// runs.csv.partial, the log of the runs as they finish: with --resume the earlier one, its rows
