@@ -1,11 +1,15 @@
 // The units the study runner is made of (studies/src/): the run index, which maps a run number
 // to its point, evaluation and replicate and back; the keys set in a run's graph by JSON
-// pointer, the same graph as apply_override's text gives; and the CSV text of the rows.
+// pointer, the same graph as apply_override's text gives; the pool that runs a search's
+// replicates; and the CSV text of the rows.
+#include <atomic>
 #include <cstdlib>
 #include <limits>
+#include <thread>
 
 #include "csv.hpp"
 #include "graph_keys.hpp"
+#include "replicate_pool.hpp"
 #include "run_index.hpp"
 #include "support.hpp"
 
@@ -102,6 +106,47 @@ TEST(Csv, FieldsAreQuotedWhereTheyMustBeAndReadBack) {
   EXPECT_EQ(study::csv::number(-std::numeric_limits<double>::infinity()), "-inf");
   EXPECT_EQ(study::csv::number(study::kRunNaN), "");
   EXPECT_EQ(study::csv::value_field(json("x,y")), "\"x,y\"");
+}
+
+TEST(ReplicatePool, ABatchIsRunByTheFreeThreadsAndItsResultsComeInItsOrder) {
+  std::atomic<bool> stopped{false};
+  std::atomic<int> stop_at{-1};  // the run the study stops at, or none
+  study::ReplicatePool pool(
+      [&](const study::Plan& plan, study::RunResult& r) {
+        r.run = plan.run;
+        r.replicate = plan.replicate;
+        return static_cast<int>(plan.run) != stop_at;
+      },
+      stopped);
+  pool.begin_search();
+  // Threads without a task of their own help until no search is under way.
+  std::vector<std::thread> helpers;
+  std::atomic<int> helped{0};
+  for (int t = 0; t < 2; ++t)
+    helpers.emplace_back([&] {
+      for (;;) {
+        if (pool.help_once()) {
+          ++helped;
+          continue;
+        }
+        if (!pool.wait_for_batch()) return;
+      }
+    });
+  for (int batch = 0; batch < 20; ++batch) {
+    std::vector<study::Plan> plans;
+    for (std::size_t r = 0; r < 8; ++r)
+      plans.push_back({.run = 100 * static_cast<std::size_t>(batch) + r, .replicate = r});
+    if (batch == 19) stop_at = 1903;
+    const auto [results, complete] = pool.run_batch(plans);
+    ASSERT_EQ(results.size(), 8u);
+    for (std::size_t r = 0; r < 8; ++r)
+      EXPECT_EQ(results[r].run, plans[r].run);
+    EXPECT_EQ(complete, batch != 19);
+  }
+  pool.end_search();
+  for (std::thread& t : helpers)
+    t.join();
+  EXPECT_LE(helped, 20 * 8);
 }
 
 }  // namespace

@@ -26,7 +26,7 @@ void add_replicate(PointSummary& p, std::vector<Moments>& moments, const RunResu
 }  // namespace
 
 OrderedResults::OrderedResults(const StudySpec& s, const RowSchema& rows)
-    : s_(s), rows_(rows), index_(s), minima_(s.minimize ? s.points() : 0) {}
+    : study_(s), rows_(rows), index_(s), minima_(s.minimize ? s.points() : 0) {}
 
 void OrderedResults::open(const fs::path& out_dir) {
   sorted_.emplace(out_dir / "runs.csv.sorted.partial", rows_.header(), true);
@@ -43,7 +43,7 @@ void OrderedResults::add_minimum(const MinimizeResult& m) {
 
 void OrderedResults::write_done() {
   while (!pending_.empty() && pending_.begin()->first == next_ &&
-         (!s_.minimize || minima_[next_])) {
+         (!study_.minimize || minima_[next_])) {
     std::vector<RunResult> runs = std::move(pending_.begin()->second);
     pending_.erase(pending_.begin());
     std::sort(runs.begin(), runs.end(),
@@ -53,7 +53,7 @@ void OrderedResults::write_done() {
       seconds_.push_back(r.seconds);
       if (r.status != "ok")
         failures_.push_back({{"run", r.run}, {"status", r.status}, {"error", r.error}});
-      add_replicate(point_, moments_, r, s_.metric_columns.size());
+      add_replicate(point_, moments_, r, study_.metric_columns.size());
       if (++in_point_ == index_.replicates()) {  // a point's replicates (or a value tried)
         for (const Moments& m : moments_)
           point_.metrics.push_back(m.statistics());

@@ -47,7 +47,7 @@ class OrderedResults {
   std::vector<MinimizeResult> minima() const;
 
  private:
-  const StudySpec& s_;
+  const StudySpec& study_;
   const RowSchema& rows_;
   const RunIndex index_;
   std::optional<RowLog> sorted_, summary_;                 // runs.csv and summary.csv as they grow

@@ -9,13 +9,13 @@ namespace blockflow::study {
 
 std::string RowSchema::header() const {
   std::vector<std::string> h = {"run", "point", "replicate"};
-  for (const std::string& k : s_.varied_keys())
+  for (const std::string& k : study_.varied_keys())
     h.push_back(csv::field(k));
-  if (s_.minimize) h.push_back(csv::field(s_.minimize->key));
-  for (const std::string& k : s_.seeds)
+  if (study_.minimize) h.push_back(csv::field(study_.minimize->key));
+  for (const std::string& k : study_.seeds)
     h.push_back(csv::field(k));
   h.insert(h.end(), {"status", "steps", "rejected_steps", "evaluations", "error_estimate"});
-  for (const std::string& m : s_.metric_columns)
+  for (const std::string& m : study_.metric_columns)
     h.push_back(csv::field(m));
   h.push_back("error");
   return csv::line(h);
@@ -24,12 +24,12 @@ std::string RowSchema::header() const {
 std::string RowSchema::row(const RunResult& r) const {
   std::vector<std::string> f = {std::to_string(r.run), std::to_string(r.point),
                                 std::to_string(r.replicate)};
-  for (const auto& [key, value] : s_.point(r.point))
+  for (const auto& [key, value] : study_.point(r.point))
     f.push_back(csv::value_field(value));
-  if (s_.minimize) f.push_back(csv::value_field(r.over));
+  if (study_.minimize) f.push_back(csv::value_field(r.over));
   const std::size_t seed_run = index_.seed_run(r.point, r.replicate);
-  for (std::size_t k = 0; k < s_.seeds.size(); ++k)
-    f.push_back(std::to_string(s_.run_seed(seed_run, k)));
+  for (std::size_t k = 0; k < study_.seeds.size(); ++k)
+    f.push_back(std::to_string(study_.run_seed(seed_run, k)));
   f.insert(f.end(), {r.status, std::to_string(r.steps), std::to_string(r.rejected),
                      std::to_string(r.evaluations), csv::number(r.error_estimate)});
   for (const double m : r.metrics)
@@ -39,7 +39,7 @@ std::string RowSchema::row(const RunResult& r) const {
 }
 
 std::optional<RunResult> RowSchema::parse_row(const std::string& line) const {
-  const std::size_t metrics = s_.metric_columns.size();
+  const std::size_t metrics = study_.metric_columns.size();
   const std::vector<std::string> f = csv::split(line);
   if (f.size() < metrics + 9) return std::nullopt;
   RunResult r;
@@ -65,11 +65,11 @@ std::optional<RunResult> RowSchema::parse_row(const std::string& line) const {
 
 std::string RowSchema::summary_header() const {
   std::vector<std::string> h;
-  for (const std::string& k : s_.varied_keys())
+  for (const std::string& k : study_.varied_keys())
     h.push_back(csv::field(k));
-  if (s_.minimize) h.push_back(csv::field(s_.minimize->key));
+  if (study_.minimize) h.push_back(csv::field(study_.minimize->key));
   h.push_back("n");
-  for (const std::string& m : s_.metric_columns)
+  for (const std::string& m : study_.metric_columns)
     for (const char* stat : {".mean", ".std", ".ci95_low", ".ci95_high"})
       h.push_back(csv::field(m + stat));
   return csv::line(h);
@@ -77,9 +77,9 @@ std::string RowSchema::summary_header() const {
 
 std::string RowSchema::summary_row(const PointSummary& p) const {
   std::vector<std::string> f;
-  for (const auto& [key, value] : s_.point(p.point))
+  for (const auto& [key, value] : study_.point(p.point))
     f.push_back(csv::value_field(value));
-  if (s_.minimize) f.push_back(csv::value_field(p.over));
+  if (study_.minimize) f.push_back(csv::value_field(p.over));
   f.push_back(std::to_string(p.n));
   for (const Statistics& st : p.metrics) {
     const bool spread = st.n >= 2;

@@ -13,7 +13,7 @@ namespace blockflow::study {
 
 class RowSchema {
  public:
-  explicit RowSchema(const StudySpec& study) : s_(study), index_(study) {}
+  explicit RowSchema(const StudySpec& study) : study_(study), index_(study) {}
 
   /// runs.csv's header: run, point, replicate, the varied keys, the key minimised over, the
   /// seed keys, status, steps, rejected_steps, evaluations, error_estimate, the metrics, error.
@@ -31,7 +31,7 @@ class RowSchema {
   std::string summary_row(const PointSummary& p) const;
 
  private:
-  const StudySpec& s_;
+  const StudySpec& study_;
   const RunIndex index_;
 };
 

@@ -21,9 +21,9 @@ std::vector<std::string> run_keys(const StudySpec& s) {
 }  // namespace
 
 RunMaker::RunMaker(const StudySpec& s, const Registry& registry, const StudyOptions& o)
-    : s_(s),
+    : study_(s),
       registry_(registry),
-      o_(o),
+      options_(o),
       index_(s),
       graph_(s.run_graph()),
       keys_(graph_, run_keys(s), registry) {
@@ -37,21 +37,21 @@ bool RunMaker::make(const Plan& plan, RunResult& r) const {
                 .point = plan.point,
                 .replicate = plan.replicate,
                 .over = plan.over,
-                .metrics = std::vector<double>(s_.metric_columns.size(), kRunNaN)};
+                .metrics = std::vector<double>(study_.metric_columns.size(), kRunNaN)};
   try {
     GraphSpec g = graph_;
     std::size_t k = 0;
-    for (const auto& [key, value] : s_.point(plan.point))
+    for (const auto& [key, value] : study_.point(plan.point))
       keys_.set(g, k++, value);
-    if (s_.minimize) keys_.set(g, k++, plan.over);
+    if (study_.minimize) keys_.set(g, k++, plan.over);
     const std::size_t seed_run = index_.seed_run(plan.point, plan.replicate);
-    for (std::size_t seed = 0; seed < s_.seeds.size(); ++seed)
-      keys_.set(g, k++, json(s_.run_seed(seed_run, seed)));
-    BuildOptions build{.output_dir = o_.out_dir,
-                       .max_buffer_bytes = o_.max_buffer_bytes,
-                       .allow_outside_paths = o_.allow_outside_paths};
-    if (s_.keep_outputs) {
-      build.output_dir = o_.out_dir / "runs" / std::to_string(plan.run);
+    for (std::size_t seed = 0; seed < study_.seeds.size(); ++seed)
+      keys_.set(g, k++, json(study_.run_seed(seed_run, seed)));
+    BuildOptions build{.output_dir = options_.out_dir,
+                       .max_buffer_bytes = options_.max_buffer_bytes,
+                       .allow_outside_paths = options_.allow_outside_paths};
+    if (study_.keep_outputs) {
+      build.output_dir = options_.out_dir / "runs" / std::to_string(plan.run);
       fs::create_directories(build.output_dir);
       // The sinks' paths are checked inside their folder; the folder itself must be where it
       // is spelled (check_outputs saw runs/ itself).
@@ -60,7 +60,7 @@ bool RunMaker::make(const Plan& plan, RunResult& r) const {
                        "' is a symbolic link: the run's files would go elsewhere");
     }
     const auto d = Diagram::build(g, registry_, build);
-    const RunSummary summary = d->run({.stop = o_.stop});
+    const RunSummary summary = d->run({.stop = options_.stop});
     if (summary.status == RunStatus::kInterrupted) return false;
     r.status = "ok";
     r.steps = summary.steps;
@@ -73,7 +73,7 @@ bool RunMaker::make(const Plan& plan, RunResult& r) const {
           r.metrics[at->second] = v.get<double>();
       });
   } catch (const RunError& e) {
-    if (o_.stop && o_.stop->load()) return false;
+    if (options_.stop && options_.stop->load()) return false;
     r.status = std::string_view(e.what()).starts_with("diverged") ? "diverged" : "failed";
     r.error = e.what();
   } catch (const std::exception& e) {  // a combination of values the graph refuses

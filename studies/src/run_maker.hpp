@@ -27,9 +27,9 @@ class RunMaker {
   bool make(const Plan& plan, RunResult& r) const;
 
  private:
-  const StudySpec& s_;
+  const StudySpec& study_;
   const Registry& registry_;
-  const StudyOptions& o_;
+  const StudyOptions& options_;
   const RunIndex index_;
   GraphSpec graph_;  // the run graph, every key's place in it made (GraphKeys)
   // The varied keys in the order of StudySpec::point, then the key minimised over, then the

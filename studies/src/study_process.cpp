@@ -24,8 +24,8 @@ std::vector<double> completed_values(const std::vector<RunResult>& group, std::s
 }  // namespace
 
 StudyProcess::StudyProcess(const StudySpec& s, const Registry& registry, const StudyOptions& o)
-    : s_(s),
-      o_(o),
+    : study_(s),
+      options_(o),
       index_(s),
       maker_(s, registry, o),
       rows_(s),
@@ -38,22 +38,22 @@ StudyProcess::StudyProcess(const StudySpec& s, const Registry& registry, const S
 
 StudyResult StudyProcess::run(std::chrono::steady_clock::time_point t0, const json& identity) {
   t0_ = t0;
-  const std::size_t cores = o_.jobs ? o_.jobs : std::thread::hardware_concurrency();
+  const std::size_t cores = options_.jobs ? options_.jobs : std::thread::hardware_concurrency();
   // A tuning point's replicates run on several threads: up to one thread a run.
   const std::size_t tasks = index_.tasks();
   jobs_ = std::max<std::size_t>(
-      1, std::min<std::size_t>(cores, s_.minimize ? tasks * index_.replicates() : tasks));
+      1, std::min<std::size_t>(cores, study_.minimize ? tasks * index_.replicates() : tasks));
   const std::size_t ranks =
-      o_.distribution ? static_cast<std::size_t>(o_.distribution->ranks()) : 1;
+      options_.distribution ? static_cast<std::size_t>(options_.distribution->ranks()) : 1;
   if (worker_) {
-    tasks_ = &remote_.emplace(*o_.distribution, earlier_, stopped_);
+    tasks_ = &remote_.emplace(*options_.distribution, earlier_, stopped_);
   } else {
-    tasks_ = &local_.emplace(tasks, 256 + 64 * jobs_ * ranks, stopped_, o_.stop);
+    tasks_ = &local_.emplace(tasks, 256 + 64 * jobs_ * ranks, stopped_, options_.stop);
   }
   std::vector<std::thread> threads;
   // Rank 0 of a distribution serves the other ranks from this thread; otherwise this thread
   // works too.
-  const bool serving = o_.distribution && !worker_ && o_.distribution->ranks() > 1;
+  const bool serving = options_.distribution && !worker_ && options_.distribution->ranks() > 1;
   // The threads wait until the files are open: a thread that cannot be started, or a file that
   // cannot be opened, ends the study before any run, and no file is left behind.
   auto stop_threads = [&] {
@@ -82,8 +82,8 @@ StudyResult StudyProcess::run(std::chrono::steady_clock::time_point t0, const js
     if (!worker_) {
       // runs.csv.partial (new, or with --resume the earlier one), and runs.csv and summary.csv
       // as they grow.
-      log_.emplace(open_runs_log(s_, o_, rows_.header(), identity, earlier_));
-      results_.open(o_.out_dir);
+      log_.emplace(open_runs_log(study_, options_, rows_.header(), identity, earlier_));
+      results_.open(options_.out_dir);
     }
   } catch (...) {
     stop_threads();
@@ -95,7 +95,7 @@ StudyResult StudyProcess::run(std::chrono::steady_clock::time_point t0, const js
   }
   go_cv_.notify_all();
   if (serving) {
-    o_.distribution->serve(
+    options_.distribution->serve(
         [this](int from, const std::string& message) { return answer(from, message); });
   } else {
     work();
@@ -114,7 +114,7 @@ StudyResult StudyProcess::run(std::chrono::steady_clock::time_point t0, const js
   result.runs_by_rank = runs_by_rank_;
   result.interrupted = results_.written() != tasks;
   if (worker_) return result;
-  result.files = results_.finish(o_.out_dir, !result.interrupted);
+  result.files = results_.finish(options_.out_dir, !result.interrupted);
   if (result.interrupted) return result;
   result.points = std::move(results_.points());
   result.minima = results_.minima();
@@ -132,27 +132,27 @@ void StudyProcess::work() {
   while (!stopped_) {
     if (replicates_.help_once()) continue;
     if (tasks_left) {
-      if (s_.minimize) replicates_.begin_search();
+      if (study_.minimize) replicates_.begin_search();
       if (const std::optional<std::size_t> task = tasks_->next()) {
         do_task(*task);
         continue;
       }
-      if (s_.minimize) replicates_.end_search();
+      if (study_.minimize) replicates_.end_search();
       tasks_left = false;
     }
-    if (!s_.minimize || !replicates_.wait_for_batch()) return;
+    if (!study_.minimize || !replicates_.wait_for_batch()) return;
   }
 }
 
 void StudyProcess::do_task(std::size_t task) {
-  if (s_.minimize) return search_point(task);
+  if (study_.minimize) return search_point(task);
   const RunIndex::Place at = index_.place(task);
   RunResult r;
   make_or_keep({.run = task, .point = at.point, .replicate = at.replicate}, r);
 }
 
 void StudyProcess::search_point(std::size_t point) {
-  const Minimize& z = *s_.minimize;
+  const Minimize& z = *study_.minimize;
   std::size_t evaluations = 0;
   bool complete = true;  // no run of the search was stopped
   // The metric's mean over the replicates at `value`: the largest double where no run
@@ -190,7 +190,7 @@ bool StudyProcess::make_or_keep(const Plan& plan, RunResult& r) {
   std::optional<RunResult> kept = kept_result(earlier_.hand_out(plan.run), plan, rows_);
   const bool reused = kept.has_value();
   if (kept) r = std::move(*kept);
-  if (!reused && (stopped_ || (o_.stop && o_.stop->load()) || !maker_.make(plan, r))) {
+  if (!reused && (stopped_ || (options_.stop && options_.stop->load()) || !maker_.make(plan, r))) {
     stopped_ = true;
     if (local_) local_->wake();  // the threads that wait for room: nothing comes
     return false;
@@ -221,14 +221,14 @@ bool StudyProcess::record(RunResult r, bool reused, int rank) {
   progress_.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
   if (r.status != "ok" && (!first_failure_ || r.run < first_failure_->run)) first_failure_ = r;
   results_.add(std::move(r));
-  if (o_.progress) o_.progress(progress_);
+  if (options_.progress) options_.progress(progress_);
   try {
     results_.write_done();
   } catch (...) {
     fail(std::current_exception());
   }
   local_->written_up_to(results_.written());
-  if (o_.stop && o_.stop->load()) stopped_ = true;
+  if (options_.stop && options_.stop->load()) stopped_ = true;
   return !stopped_;
 }
 
@@ -266,7 +266,7 @@ std::pair<std::string, bool> StudyProcess::answer(int from, const std::string& m
     return {"{}", true};
   }
   // "finished": that rank's threads are done.
-  return {"{}", ++finished_ < o_.distribution->ranks() - 1};
+  return {"{}", ++finished_ < options_.distribution->ranks() - 1};
 }
 
 void StudyProcess::fail(std::exception_ptr e) {

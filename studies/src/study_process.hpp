@@ -67,8 +67,8 @@ class StudyProcess {
   /// Under the lock: a failure that stops the study (the first one is what run() throws).
   void fail(std::exception_ptr e);
 
-  const StudySpec& s_;
-  const StudyOptions& o_;
+  const StudySpec& study_;
+  const StudyOptions& options_;
   const RunIndex index_;
   const RunMaker maker_;
   const RowSchema rows_;

@@ -45,7 +45,7 @@ void LocalTasks::wake() {
 std::optional<std::size_t> RankTasks::next() {
   json reply;
   for (;;) {  // rank 0's window of unwritten tasks may be full: ask again shortly
-    reply = json::parse(d_.ask(json{{"want", true}}.dump()));
+    reply = json::parse(distribution_.ask(json{{"want", true}}.dump()));
     if (!reply.value("retry", false) || stopped_) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(2));
   }
@@ -57,22 +57,22 @@ std::optional<std::size_t> RankTasks::next() {
 
 bool RankTasks::send_result(const RunResult& r, bool reused) {
   const json reply =
-      json::parse(d_.ask(json{{"result", result_json(r)}, {"reused", reused}}.dump()));
+      json::parse(distribution_.ask(json{{"result", result_json(r)}, {"reused", reused}}.dump()));
   return reply.at("go").get<bool>();
 }
 
 void RankTasks::send_minimum(const MinimizeResult& m) {
-  d_.ask(json{{"minimum",
-               {{"point", m.point},
-                {"argmin", m.argmin},
-                {"minimum", m.minimum},
-                {"evaluations", m.evaluations},
-                {"converged", m.converged}}}}
-             .dump());
+  distribution_.ask(json{{"minimum",
+                          {{"point", m.point},
+                           {"argmin", m.argmin},
+                           {"minimum", m.minimum},
+                           {"evaluations", m.evaluations},
+                           {"converged", m.converged}}}}
+                        .dump());
 }
 
 void RankTasks::send_finished() {
-  d_.ask(json{{"finished", true}}.dump());
+  distribution_.ask(json{{"finished", true}}.dump());
 }
 
 MinimizeResult minimum_from_json(const json& z) {

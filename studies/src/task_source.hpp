@@ -60,7 +60,7 @@ class LocalTasks final : public TaskSource {
 class RankTasks final : public TaskSource {
  public:
   RankTasks(Distribution& distribution, EarlierRows& earlier, const std::atomic<bool>& stopped)
-      : d_(distribution), earlier_(earlier), stopped_(stopped) {}
+      : distribution_(distribution), earlier_(earlier), stopped_(stopped) {}
 
   /// Asks rank 0, again shortly while its window is full.
   std::optional<std::size_t> next() override;
@@ -72,7 +72,7 @@ class RankTasks final : public TaskSource {
   void send_finished();
 
  private:
-  Distribution& d_;
+  Distribution& distribution_;
   EarlierRows& earlier_;
   const std::atomic<bool>& stopped_;
 };
