@@ -2,6 +2,7 @@
 // appends to, and a study found complete before.
 #pragma once
 
+#include <algorithm>
 #include <filesystem>
 #include <map>
 #include <mutex>
