@@ -22,6 +22,7 @@
 #include <unistd.h>
 
 #include "blockflow/blocks/csv.hpp"
+#include "blockflow/capabilities.hpp"
 #include "blockflow/file_descriptor.hpp"
 #include "commands.hpp"
 
@@ -406,7 +407,7 @@ void check_graph_plots(const Diagram& d, const std::string& graph,
                        const std::filesystem::path& out_dir) {
   for (const PlotSpec& p : d.plots()) {
     const PlotRequest r{out_dir / p.csv, out_dir / p.out, p.columns, p.title, graph, p.pointer};
-    panels_of(r, choose_columns(r, d.block(p.sink).recorded_columns()));
+    panels_of(r, choose_columns(r, recorded_columns_of(d.block(p.sink))));
   }
 }
 

@@ -26,6 +26,7 @@
 
 #include <httplib.h>
 
+#include "blockflow/capabilities.hpp"
 #include "blockflow/params.hpp"
 #include "commands.hpp"
 
@@ -392,7 +393,7 @@ json sinks_json(const Diagram& d, const GraphSpec& spec) {
   json sinks = json::array();
   for (const auto& [id, block] : spec.doc["blocks"].items()) {
     (void)block;
-    const std::vector<std::string> columns = d.block(id).recorded_columns();
+    const std::vector<std::string> columns = recorded_columns_of(d.block(id));
     if (columns.empty()) continue;
     sinks.push_back({{"id", id}, {"type", d.block_type(id)}, {"columns", columns}});
   }
@@ -406,7 +407,7 @@ std::shared_ptr<const Table> load_table(const GraphRun& run, const Registry& reg
   const Diagram& d = run.diagram();
   const Block& b = d.block(id);
   auto t = std::make_shared<Table>();
-  if (const Recording* rec = b.recording()) {
+  if (const Recording* rec = recording_of(b)) {
     t->columns = rec->columns;
     t->data = rec->data;
     return t;
@@ -424,7 +425,7 @@ std::shared_ptr<const Table> load_table(const GraphRun& run, const Registry& reg
   fs::path path = run.out_dir() / file;
   if (!fs::exists(path)) path += ".partial";
   if (!fs::exists(path)) return nullptr;
-  *t = type == "csv_sink" ? read_csv_table(path) : read_npy_table(path, b.recorded_columns());
+  *t = type == "csv_sink" ? read_csv_table(path) : read_npy_table(path, recorded_columns_of(b));
   return t;
 }
 
@@ -696,7 +697,7 @@ void Workbench::sink(const std::shared_ptr<Job>& job, std::string name, const ht
   if (npy) name.resize(name.size() - 4);
   const Diagram& d = job->run->diagram();
   const GraphSpec& spec = job->run->spec();
-  if (!spec.doc["blocks"].contains(name) || d.block(name).recorded_columns().empty())
+  if (!spec.doc["blocks"].contains(name) || recorded_columns_of(d.block(name)).empty())
     return send_error(res, 404, "the graph has no sink '" + name + "'");
   std::shared_ptr<const Table> table;
   bool let_go = false;

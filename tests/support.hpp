@@ -34,6 +34,7 @@
 #include <Eigen/Dense>
 
 #include "blockflow/blocks/builtin.hpp"
+#include "blockflow/capabilities.hpp"
 #include "blockflow/diagram.hpp"
 #include "blockflow/plugins.hpp"
 

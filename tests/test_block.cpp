@@ -245,5 +245,38 @@ TEST(ParamDeclarations, EveryShippedParameterIsTypedOrItsBlockChecksItsShape) {
   EXPECT_EQ(untyped, shaped);
 }
 
+TEST(BlockCapabilities, AreInterfacesOfTheirOwnFoundInBuiltinsAndPlugins) {
+  // A built-in filter, a plugin's differentiator and reporter, a sink and a block with none.
+  auto d = build(graph({{"t_end", 0.01}, {"dt", 0.01}},
+                       {{"src", {{"type", "sine"}}},
+                        {"f", {{"type", "lowpass"}, {"params", {{"tau", 0.1}}}}},
+                        {"g", {{"type", "gain"}}},
+                        {"diff",
+                         {{"type", "two_step_differentiator"},
+                          {"params", {{"delta", 0.1}, {"delta_g", {{"group_delay_of", "f"}}}}}}},
+                        {"sink", {{"type", "memory_sink"}}}},
+                       {{{"from", "src.y"}, {"to", "diff.u"}},
+                        {{"from", "diff.stage2"}, {"to", "g.u"}},
+                        {{"from", "g.y"}, {"to", "f.u"}},
+                        {{"from", "f.y"}, {"to", "sink.u"}}}),
+                 {}, with_plugins());
+  EXPECT_NE(capability<LinearFilter>(d->block("f")), nullptr);
+  EXPECT_NE(capability<KnownModes>(d->block("f")), nullptr);
+  EXPECT_EQ(capability<Sink>(d->block("f")), nullptr);
+  EXPECT_NE(capability<KnownModes>(d->block("diff")), nullptr);
+  EXPECT_NE(capability<Reporter>(d->block("diff")), nullptr);
+  EXPECT_EQ(capability<LinearFilter>(d->block("diff")), nullptr);
+  EXPECT_NE(capability<Sink>(d->block("sink")), nullptr);
+  for (const char* none : {"g", "src"}) {
+    EXPECT_EQ(capability<Sink>(d->block(none)), nullptr) << none;
+    EXPECT_EQ(capability<Reporter>(d->block(none)), nullptr) << none;
+    EXPECT_EQ(capability<LinearFilter>(d->block(none)), nullptr) << none;
+    EXPECT_TRUE(eigenvalues_of(d->block(none)).empty()) << none;
+  }
+  // The plugin read the built-in filter's group delay through its capability: 1 tau.
+  EXPECT_DOUBLE_EQ(report_of(d->block("diff"))["delta_g"].get<double>(), 0.1);
+  EXPECT_EQ(recorded_columns_of(d->block("sink")).front(), "t");
+}
+
 }  // namespace
 }  // namespace blockflow::test

@@ -10,6 +10,13 @@
 namespace blockflow::test {
 namespace {
 
+/// The block as the linear filter it is (fails the test when it is not one).
+const LinearFilter& linear(const Block& b) {
+  const auto* f = capability<LinearFilter>(b);
+  EXPECT_NE(f, nullptr) << "not a LinearFilter";
+  return *f;
+}
+
 using cplx = std::complex<double>;
 
 /// sine(omega) -> filter "f" with `params`; returns the diagram, recording f.y.
@@ -39,8 +46,8 @@ TEST(Lowpass, SteadyStateGainAndPhaseOfASine) {
       const cplx got = fit_phasor(d->recording("sink"), col, omega, 8);
       EXPECT_LT(std::abs(got - want), 1e-6) << "m = " << m << ": got " << got << ", want " << want;
     }
-    EXPECT_DOUBLE_EQ(d->block("f").group_delay(), m * tau);
-    EXPECT_LT(std::abs(*d->block("f").frequency_response(omega) - want), 1e-15);
+    EXPECT_DOUBLE_EQ(linear(d->block("f")).group_delay(), m * tau);
+    EXPECT_LT(std::abs(linear(d->block("f")).frequency_response(omega) - want), 1e-15);
   }
 }
 
@@ -67,10 +74,10 @@ TEST(TransferFunction, SteadyStateMatchesHOfJOmega) {
     const cplx s(0, omega), want = (s + 2.0) / (s * s + 1.5 * s + 4.0);
     const cplx got = fit_phasor(d->recording("sink"), 1, omega, 24);
     EXPECT_LT(std::abs(got - want), 1e-6) << got << " vs " << want;
-    EXPECT_LT(std::abs(*d->block("f").frequency_response(omega) - want), 1e-14);
+    EXPECT_LT(std::abs(linear(d->block("f")).frequency_response(omega) - want), 1e-14);
     EXPECT_FALSE(d->block("f").input_ports()[0].feedthrough);
     // -d arg H/d omega at 0: D'(0)/D(0) - N'(0)/N(0) = 1.5/4 - 1/2.
-    EXPECT_NEAR(d->block("f").group_delay(), 1.5 / 4 - 0.5, 1e-15);
+    EXPECT_NEAR(linear(d->block("f")).group_delay(), 1.5 / 4 - 0.5, 1e-15);
   }
 }
 
@@ -81,10 +88,10 @@ TEST(TransferFunction, GroupDelayIsTheLowFrequencyPhaseSlope) {
                                                                    {{2, 1}, {1, 0.5, 0}},
                                                                    {{1, 3, 2}, {1, 4, 6, 4}}}) {
     auto d = build(one("transfer_function", {{"numerator", num}, {"denominator", den}}));
-    const Block& b = d->block("f");
+    const LinearFilter& b = linear(d->block("f"));
     const double h = 1e-6;
     const double slope =
-        -(std::arg(*b.frequency_response(2 * h)) - std::arg(*b.frequency_response(h))) / h;
+        -(std::arg(b.frequency_response(2 * h)) - std::arg(b.frequency_response(h))) / h;
     EXPECT_NEAR(b.group_delay(), slope, 1e-5) << num << " / " << den;
   }
 }

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "blockflow/block.hpp"
+#include "blockflow/capabilities.hpp"
 #include "blockflow/linear.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
@@ -20,7 +21,7 @@ using cplx = std::complex<double>;
 /// y = u / (tau s + 1)^m per element: a cascade of m first-order lags,
 ///   dx_1/dt = (u - x_1)/tau,  dx_k/dt = (x_{k-1} - x_k)/tau,  y = x_m,
 /// every state starting at `initial` (the steady state for a constant input = initial).
-class Lowpass : public Block {
+class Lowpass : public Block, public LinearFilter, public KnownModes {
  public:
   explicit Lowpass(const Params& p)
       : params_(p), tau_(p.number("tau")), m_(p.count("order")), initial_(p.numbers("initial")) {}
@@ -29,7 +30,7 @@ class Lowpass : public Block {
   double group_delay() const override { return static_cast<double>(m_) * tau_; }
   /// -1/tau, m-fold.
   std::vector<cplx> eigenvalues() const override { return {cplx(-1 / tau_)}; }
-  std::optional<cplx> frequency_response(double omega) const override {
+  cplx frequency_response(double omega) const override {
     return std::pow(cplx(1, omega * tau_), -static_cast<int>(m_));
   }
 
@@ -110,7 +111,7 @@ double phase_slope_at_zero(const std::vector<double>& c) {
 ///   D(s) = s^n + a_1 s^(n-1) + ... + a_n (normalised), N(s) = b_0 s^n + ... + b_n,
 ///   A = [-a_1 ... -a_n; I 0], B = e_1, C_i = b_i - a_i b_0, D = b_0,
 /// zero initial state.
-class TransferFunction : public Block {
+class TransferFunction : public Block, public LinearFilter, public KnownModes {
  public:
   /// The largest order (degree of D): the poles come from an n x n eigenvalue problem,
   /// O(n^3), and roots of polynomials of higher degree are lost to rounding anyway.
@@ -170,7 +171,7 @@ class TransferFunction : public Block {
   double group_delay() const override { return group_delay_; }
   /// The poles: the roots of the denominator.
   std::vector<cplx> eigenvalues() const override { return poles_; }
-  std::optional<cplx> frequency_response(double omega) const override {
+  cplx frequency_response(double omega) const override {
     const cplx s(0, omega);
     return polyval(num_, s) / polyval(den_, s);
   }

@@ -19,6 +19,7 @@
 #include <limits>
 
 #include "blockflow/block.hpp"
+#include "blockflow/capabilities.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
 
@@ -67,7 +68,7 @@ struct ErrorSums {
   double rms(double n) const { return squares.rms(n); }
 };
 
-class Metrics : public Block {
+class Metrics : public Block, public Reporter {
  public:
   explicit Metrics(const Params& p)
       : params_(p),

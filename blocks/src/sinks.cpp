@@ -20,6 +20,7 @@
 #include <dragonbox/dragonbox_to_chars.h>
 
 #include "blockflow/block.hpp"
+#include "blockflow/capabilities.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
 
@@ -28,7 +29,7 @@ namespace {
 
 /// What every sink shares: the input ports, the column names, the decimation, and the rows kept
 /// in memory (memory_sink, or any sink in a diagram built in_memory).
-class RecordingSink : public Block {
+class RecordingSink : public Block, public Sink {
  public:
   explicit RecordingSink(const Params& p)
       : params_(p), every_(p.has("every") ? p.integer("every") : 1), period_(p.number("period")) {

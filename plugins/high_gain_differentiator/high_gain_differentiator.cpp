@@ -9,7 +9,7 @@ namespace blockflow::differentiator {
 namespace {
 
 template <std::size_t N>
-class HighGainDifferentiator : public Block {
+class HighGainDifferentiator : public Block, public KnownModes {
  public:
   explicit HighGainDifferentiator(const Params& p) : cfg_(parse_chain(p)), gains_(cfg_.k, 0.0) {
     check_gains_finite(p, gains_, cfg_.R);

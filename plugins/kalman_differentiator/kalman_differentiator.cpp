@@ -122,7 +122,7 @@ std::optional<SteadyState> steady_state(std::size_t n, double q, double r, doubl
   return s;
 }
 
-class KalmanDifferentiator : public Block {
+class KalmanDifferentiator : public Block, public Reporter {
  public:
   explicit KalmanDifferentiator(const Params& p)
       : params_(p),

@@ -22,7 +22,7 @@ void shift_of_width(const double* c, const double* u, double* y) {
   taylor_shift(c, u, y, Order<N>{});
 }
 
-class TaylorShift : public Block {
+class TaylorShift : public Block, public Reporter {
  public:
   explicit TaylorShift(const Params& p) : params_(p) {
     if (!delta_.parse(p, "delta"))

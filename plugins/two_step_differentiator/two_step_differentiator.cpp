@@ -32,7 +32,7 @@ namespace {
 
 using cplx = std::complex<double>;
 
-class TwoStepDifferentiator : public Block {
+class TwoStepDifferentiator : public Block, public KnownModes, public Reporter {
  public:
   explicit TwoStepDifferentiator(const Params& p)
       : params_(p), cfg_(parse_chain(p)), delta_(p.number("delta")) {
@@ -76,9 +76,9 @@ class TwoStepDifferentiator : public Block {
       filter_ = 1.0;
       filter_delay_ = 0;
       for (std::size_t i = 0; i < ids_.size(); ++i) {
-        const Block* b = linear_block(c, ids_[i], ids_at(i), omega_);
-        filter_ *= *b->frequency_response(omega_);
-        filter_delay_ += b->group_delay();
+        const LinearFilter* f = linear_block(c, ids_[i], ids_at(i));
+        filter_ *= f->frequency_response(omega_);
+        filter_delay_ += f->group_delay();
       }
       const double dg = tune_delta_g();
       if (!std::isfinite(tune_error(dg)))
@@ -175,16 +175,17 @@ class TwoStepDifferentiator : public Block {
     return list_ ? "delta_g/tune/filter/" + std::to_string(i) : "delta_g/tune/filter";
   }
 
-  /// The tune filter `id`, checked to be a linear filter with a frequency response at omega.
-  const Block* linear_block(const Configuration& c, const std::string& id, const std::string& at,
-                            double omega) const {
+  /// The tune filter `id`, checked to be a linear filter.
+  const LinearFilter* linear_block(const Configuration& c, const std::string& id,
+                                   const std::string& at) const {
     const Block* b = c.find_block ? c.find_block(id) : nullptr;
     if (!b) params_.fail_at(at, "no block '" + id + "' in the graph");
     if (b == this) params_.fail_at(at, "'" + id + "' is this differentiator itself");
-    if (!b->frequency_response(omega))
+    const auto* filter = capability<LinearFilter>(*b);
+    if (!filter)
       params_.fail_at(
           at, "block '" + id + "' is not a linear filter: it reports no frequency response");
-    return b;
+    return filter;
   }
 
   void set_delta_g(double dg, const std::string& at) {

@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "blockflow/blocks/builtin.hpp"
+#include "blockflow/capabilities.hpp"
 #include "blockflow/diagram.hpp"
 #include "blockflow/plugin.hpp"
 #include "blockflow/plugins.hpp"
@@ -264,9 +265,9 @@ py::dict open_sink_files(const Diagram& d) {
   py::dict out;
   const py::object open = py::module_::import("io").attr("open");
   for (const std::string& id : d.schedule()) {
-    const Block& b = d.block(id);
-    if (b.recorded_columns().empty() || b.recording()) continue;
-    for (const fs::path& f : b.output_files()) {
+    const auto* sink = capability<Sink>(d.block(id));
+    if (!sink || sink->recording()) continue;
+    for (const fs::path& f : sink->output_files()) {
       try {
         out[py::str(id)] = open(py::bytes(f.native()), "rb");
       } catch (py::error_already_set& e) {
@@ -312,10 +313,10 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
     for (const auto& [id, report] : s.reports)
       metrics[py::str(id)] = from_json(report);
     for (const std::string& id : d->schedule()) {
-      const Block& b = d->block(id);
-      if (b.recorded_columns().empty()) continue;
+      const auto* sink = capability<Sink>(d->block(id));
+      if (!sink) continue;
       sink_types[py::str(id)] = d->block_type(id);
-      if (const Recording* rec = b.recording()) sinks[py::str(id)] = recording_array(*rec, d);
+      if (const Recording* rec = sink->recording()) sinks[py::str(id)] = recording_array(*rec, d);
     }
     py::list written;
     for (const fs::path& f : s.output_files)

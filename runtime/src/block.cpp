@@ -3,6 +3,7 @@
 
 #include <algorithm>
 
+#include "blockflow/capabilities.hpp"
 #include "blockflow/registry.hpp"
 
 namespace blockflow {
@@ -120,6 +121,13 @@ void Block::adopt_ports(const BlockType& type, const Params& params) {
   pending_.clear();
   pending_.shrink_to_fit();
 }
+
+// The capabilities' key functions: their type information lives in the runtime library, one for
+// every plugin, so that capability<C>() finds them in plugins' blocks and plugins in the runtime's.
+Sink::~Sink() = default;
+Reporter::~Reporter() = default;
+LinearFilter::~LinearFilter() = default;
+KnownModes::~KnownModes() = default;
 
 std::size_t Recording::column(const std::string& name) const {
   for (std::size_t i = 0; i < columns.size(); ++i)

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "blockflow/capabilities.hpp"
 #include "blockflow/diagram.hpp"
 
 #include "block_arena.hpp"
@@ -49,7 +50,7 @@ const std::string& Diagram::block_type(const std::string& id) const {
 
 const Recording& Diagram::recording(const std::string& id) const {
   const Node& n = nodes_[index_of(id)];
-  const Recording* r = n.block->recording();
+  const Recording* r = recording_of(*n.block);
   if (!r) throw Error("block '" + id + "' (" + n.type + ") keeps no recording in memory");
   return *r;
 }
@@ -96,7 +97,7 @@ void Diagram::plan(const std::string& file) {
   for (const Node& n : nodes_) {
     max_step_ = std::min(max_step_, n.block->max_step());
     double slowest = 0;
-    for (const auto lambda : n.block->eigenvalues())
+    for (const auto lambda : eigenvalues_of(*n.block))
       if (lambda.real() < 0 && (slowest == 0 || -lambda.real() < slowest)) slowest = -lambda.real();
     for (std::size_t i = 0; i < n.nx; ++i) {
       const StateScale scale = n.block->state_scale(i);
@@ -468,9 +469,12 @@ RunSummary Diagram::run(const RunOptions& options) {
   report_accuracy(summary);
   for (const std::size_t i : graph_order_) {
     const Node& n = nodes_[i];
-    for (auto& f : n.block->output_files())
-      summary.output_files.push_back(f);
-    if (json r = n.block->summary(); !r.is_null()) summary.reports.emplace_back(n.id, std::move(r));
+    if (const auto* sink = capability<Sink>(*n.block))
+      for (auto& f : sink->output_files())
+        summary.output_files.push_back(f);
+    if (const auto* reporter = capability<Reporter>(*n.block))
+      if (json r = reporter->summary(); !r.is_null())
+        summary.reports.emplace_back(n.id, std::move(r));
   }
   return summary;
 }

@@ -1,5 +1,7 @@
 #include "step_stability.hpp"
 
+#include "blockflow/capabilities.hpp"
+
 #include <cmath>
 #include <complex>
 #include <cstdio>
@@ -18,7 +20,7 @@ void check_step_stability(const std::string& file, const Solver& solver,
     double stable = 0;  // the largest stable step for lambda
   } worst;
   for (const auto& node : nodes)
-    for (const auto lambda : node.block->eigenvalues()) {
+    for (const auto lambda : eigenvalues_of(*node.block)) {
       if (!std::isfinite(std::abs(lambda)))
         fail(file, "/blocks/" + json_pointer_token(node.id),
              "has a mode whose eigenvalue is not a finite number (" + Params::show(lambda.real()) +
@@ -70,8 +72,10 @@ void check_variable_step(const std::string& file, const std::string& solver_name
   for (const auto& node : nodes) {
     const Block& b = *node.block;
     const std::string at = "/blocks/" + json_pointer_token(node.id);
-    const std::string needs = "needs a fixed-step solver (\"solver\": \"rk4\" or \"euler\" with a dt), "
-                              "not " + solver_name + ": ";
+    const std::string needs =
+        "needs a fixed-step solver (\"solver\": \"rk4\" or \"euler\" with a dt), "
+        "not " +
+        solver_name + ": ";
     if (!b.fixed_step_only().empty()) fail(file, at, needs + b.fixed_step_only());
     if (b.has_update() && !b.periodic_update())
       fail(file, at,

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <set>
 
+#include "blockflow/capabilities.hpp"
 #include "blockflow/study.hpp"
 
 namespace blockflow::study {
@@ -468,10 +469,10 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
   // The sinks, left out of the runs, and the metric columns, in the graph's order; a metrics
   // block that an axis configures differently adds its columns where it first has them.
   for (const std::string& id : ids)
-    if (!base->block(id).recorded_columns().empty()) s.sinks.push_back(id);
+    if (capability<Sink>(base->block(id))) s.sinks.push_back(id);
   auto add_columns = [&](const Diagram& dg) {
     for (const std::string& id : ids)
-      for_each_metric(id, dg.block(id).summary(), [&](const std::string& column, const json&) {
+      for_each_metric(id, report_of(dg.block(id)), [&](const std::string& column, const json&) {
         if (std::find(s.metric_columns.begin(), s.metric_columns.end(), column) ==
             s.metric_columns.end())
           s.metric_columns.push_back(column);

@@ -361,27 +361,6 @@ class Block {
   /// End of a run; sinks close their files (renamed into place only when completed).
   void finish(RunStatus status) { do_finish(status); }
 
-  /// Rows recorded in memory, or nullptr when the block records nothing.
-  virtual const Recording* recording() const { return nullptr; }
-  /// A result to report after the run (metrics), as a JSON object; null for most blocks.
-  virtual nlohmann::json summary() const { return nullptr; }
-  /// The columns a sink records, "t" first (after configure); empty for other blocks.
-  virtual std::vector<std::string> recorded_columns() const { return {}; }
-  /// Files this block wrote in the last run (sinks), for the run summary.
-  virtual std::vector<std::filesystem::path> output_files() const { return {}; }
-  /// Low-frequency group delay of a linear block in seconds, or a negative value if not linear.
-  virtual double group_delay() const { return -1; }
-  /// Steady-state response y/u at s = j*omega (rad/s) of a linear single-input block, applied
-  /// elementwise; nullopt for blocks that are not linear time-invariant filters.
-  virtual std::optional<std::complex<double>> frequency_response(double /*omega*/) const {
-    return std::nullopt;
-  }
-  /// Eigenvalues (1/s) of the block's own linear dynamics, for dynamics that change over the run
-  /// (a gain schedule) the fastest ones; empty when the block has none or does not know them.
-  /// Valid after configure. The builder refuses a step at which the solver would make a decaying
-  /// mode grow: the run would diverge, or stay finite and wrong until it did.
-  virtual std::vector<std::complex<double>> eigenvalues() const { return {}; }
-
  protected:
   /// From the constructor: the width of input `port` (its name in the type's BlockType::inputs),
   /// where the declaration's width rule is the block's to apply; kInherit: the driving signal's.

@@ -21,6 +21,7 @@
 
 #include <boost/multiprecision/cpp_int.hpp>
 
+#include "blockflow/capabilities.hpp"
 #include "blockflow/differentiator/declarations.hpp"
 #include "blockflow/linear.hpp"
 #include "blockflow/params.hpp"

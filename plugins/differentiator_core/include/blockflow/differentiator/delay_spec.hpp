@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "blockflow/block.hpp"
+#include "blockflow/capabilities.hpp"
 #include "blockflow/params.hpp"
 
 namespace blockflow::differentiator {
@@ -65,12 +66,12 @@ class DelaySpec {
       const Block* b = c.find_block ? c.find_block(ids_[i]) : nullptr;
       if (!b) p.fail_at(at(i), "no block '" + ids_[i] + "' in the graph");
       if (b == self) p.fail_at(at(i), "'" + ids_[i] + "' is this " + self_name + " itself");
-      // A linear filter reports its frequency response; its group delay may be negative (a
-      // phase lead), a block that is not linear reports a negative one and no response.
-      if (b->group_delay() < 0 && !b->frequency_response(0.0))
+      // A linear filter's group delay may be negative (a phase lead).
+      const auto* filter = capability<LinearFilter>(*b);
+      if (!filter)
         p.fail_at(at(i),
                   "block '" + ids_[i] + "' is not a linear filter: it reports no group delay");
-      sum += b->group_delay();
+      sum += filter->group_delay();
     }
     value_ = sum;
     return sum;
