@@ -51,12 +51,12 @@ class Integrator : public Block {
 }  // namespace
 
 void register_continuous(Registry& r) {
-  r.add({.name = "integrator",
-         .doc = "Integrator: dx/dt = u, y = x, x(t_start) = x0 (a continuous state per element).",
-         .params = {param::numbers("x0", 0.0, "initial state, one per element or one for all")},
-         .inputs = {{"u", "inherited", "the derivative (not direct feedthrough)", false}},
-         .outputs = {{"y", "as u (or len(x0))", "the integral"}},
-         .factory = [](const Params& p) { return make_block<Integrator>(p); }});
+  r.add<Integrator>(
+      {.name = "integrator",
+       .doc = "Integrator: dx/dt = u, y = x, x(t_start) = x0 (a continuous state per element).",
+       .params = {param::numbers("x0", 0.0, "initial state, one per element or one for all")},
+       .inputs = {{"u", "inherited", "the derivative (not direct feedthrough)", false}},
+       .outputs = {{"y", "as u (or len(x0))", "the integral"}}});
 }
 
 }  // namespace blockflow::builtin

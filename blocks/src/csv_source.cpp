@@ -303,23 +303,23 @@ class CsvSource : public Block {
 }  // namespace
 
 void register_csv_source(Registry& r) {
-  r.add({.name = "csv_source",
-         .doc = "Plays back a recorded signal from a CSV file: a time column then one or more "
-                "value columns (optional header line; '#' lines skipped); time stamps may be "
-                "non-uniform but must increase strictly; values finite. Interpolated linearly or "
-                "by a natural cubic spline.",
-         .params = {param::string("path", nullptr,
-                                  "the CSV file; a relative path is taken from the graph file's "
-                                  "folder (the working directory for graphs without a folder)"),
-                    param::choice("interpolation", "linear", "linear or a natural cubic spline",
-                                  {"linear", "cubic"}),
-                    param::choice("outside", "hold",
-                                  "before the first / after the last time stamp: hold the end "
-                                  "value or zero",
-                                  {"hold", "zero"})},
-         .inputs = {},
-         .outputs = {{"y", "value columns in the file", "the interpolated values"}},
-         .factory = [](const Params& p) { return make_block<CsvSource>(p); }});
+  r.add<CsvSource>(
+      {.name = "csv_source",
+       .doc = "Plays back a recorded signal from a CSV file: a time column then one or more "
+              "value columns (optional header line; '#' lines skipped); time stamps may be "
+              "non-uniform but must increase strictly; values finite. Interpolated linearly or "
+              "by a natural cubic spline.",
+       .params = {param::string("path", nullptr,
+                                "the CSV file; a relative path is taken from the graph file's "
+                                "folder (the working directory for graphs without a folder)"),
+                  param::choice("interpolation", "linear", "linear or a natural cubic spline",
+                                {"linear", "cubic"}),
+                  param::choice("outside", "hold",
+                                "before the first / after the last time stamp: hold the end "
+                                "value or zero",
+                                {"hold", "zero"})},
+       .inputs = {},
+       .outputs = {{"y", "value columns in the file", "the interpolated values"}}});
 }
 
 }  // namespace blockflow::builtin

@@ -81,7 +81,7 @@ class TransportDelay : public Block {
 }  // namespace
 
 void register_delay(Registry& r) {
-  r.add(
+  r.add<TransportDelay>(
       {.name = "transport_delay",
        .doc = "Transport delay: y(t) = u(t - delay), interpolated; `initial` until t_start + "
               "delay.",
@@ -93,8 +93,7 @@ void register_delay(Registry& r) {
                   param::numbers("initial", 0.0,
                                  "output before t_start + delay, one per element or one for all")},
        .inputs = {{"u", "inherited", "input (not direct feedthrough: breaks loops)", false}},
-       .outputs = {{"y", "as u", "the delayed input"}},
-       .factory = [](const Params& p) { return make_block<TransportDelay>(p); }});
+       .outputs = {{"y", "as u", "the delayed input"}}});
 }
 
 }  // namespace blockflow::builtin

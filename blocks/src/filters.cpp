@@ -219,18 +219,18 @@ class TransferFunction : public Block, public LinearFilter, public KnownModes {
 }  // namespace
 
 void register_filters(Registry& r) {
-  r.add({.name = "lowpass",
-         .doc = "Low-pass filter 1/(tau s + 1)^m per element (the high-order integral chain of "
-                "Remark 2); group delay m*tau, usable as Delta_g (eq. 18).",
-         .params = {param::number("tau", nullptr, "time constant tau of each stage, s", kPositive),
-                    param::integer("order", 1, "m, the number of stages", 1, 64),
-                    param::numbers("initial", 0.0,
-                                   "initial output (every stage starts there), one per element "
-                                   "or one for all")},
-         .inputs = {{"u", "inherited", "input (not direct feedthrough)", false}},
-         .outputs = {{"y", "as u", "the filtered input"}},
-         .factory = [](const Params& p) { return make_block<Lowpass>(p); }});
-  r.add(
+  r.add<Lowpass>(
+      {.name = "lowpass",
+       .doc = "Low-pass filter 1/(tau s + 1)^m per element (the high-order integral chain of "
+              "Remark 2); group delay m*tau, usable as Delta_g (eq. 18).",
+       .params = {param::number("tau", nullptr, "time constant tau of each stage, s", kPositive),
+                  param::integer("order", 1, "m, the number of stages", 1, 64),
+                  param::numbers("initial", 0.0,
+                                 "initial output (every stage starts there), one per element "
+                                 "or one for all")},
+       .inputs = {{"u", "inherited", "input (not direct feedthrough)", false}},
+       .outputs = {{"y", "as u", "the filtered input"}}});
+  r.add<TransferFunction>(
       {.name = "transfer_function",
        .doc = "Linear filter H(s) = N(s)/D(s) per element, coefficients highest power first; "
               "must be proper (deg N <= deg D); direct feedthrough only when deg N = deg D. "
@@ -241,8 +241,7 @@ void register_filters(Registry& r) {
                                  "non-zero); at most 65: order 64")},
        .inputs = {{"u", "inherited",
                    "input (direct feedthrough when num and den have one length)"}},
-       .outputs = {{"y", "as u", "the filtered input (zero initial state)"}},
-       .factory = [](const Params& p) { return make_block<TransferFunction>(p); }});
+       .outputs = {{"y", "as u", "the filtered input (zero initial state)"}}});
 }
 
 }  // namespace blockflow::builtin

@@ -238,51 +238,48 @@ class Select : public Block {
 }  // namespace
 
 void register_math(Registry& r) {
-  r.add({.name = "gain",
-         .doc = "Elementwise gain: y = k .* u.",
-         .params = {param::numbers("k", 1.0, "factor, one per element or one for all")},
-         .inputs = {{"u", "inherited", "input"}},
-         .outputs = {{"y", "as u", "k .* u"}},
-         .factory = [](const Params& p) { return make_block<Gain>(p); }});
-  r.add({.name = "sum",
-         .doc = "Sum of inputs with signs: y = (+-)u0 (+-)u1 ...",
-         .params = {param::string("signs", "++", "one '+' or '-' per input u0, u1, ...")},
-         .inputs = {{"u0, u1, ...", "inherited, all equal", "one input per sign"}},
-         .outputs = {{"y", "as the inputs", "the signed sum"}},
-         .factory = [](const Params& p) { return make_block<Sum>(p); },
-         .variable_ports = "signs"});
-  r.add({.name = "mux",
-         .doc = "Stacks its inputs into one vector: y = [u0; u1; ...].",
-         .params = {param::integer("inputs", 2, "number of inputs u0, u1, ...", 1, 1024)},
-         .inputs = {{"u0, u1, ...", "inherited", "the parts, in order"}},
-         .outputs = {{"y", "inherited: the sum of the inputs' widths", "the stacked vector"}},
-         .factory = [](const Params& p) { return make_block<Mux>(p); },
-         .variable_ports = "inputs"});
-  r.add({.name = "product",
-         .doc = "Elementwise product: y = u0 .* u1 .* ...; with `inputs` a string such as "
-                "\"*/\" an input marked '/' divides. Width-1 inputs multiply every element.",
-         .params = {param::any("inputs", 2,
-                               "number of inputs u0, u1, ... (1 to 1024), or a string of one "
-                               "'*' or '/' per input")},
-         .inputs = {{"u0, u1, ...", "inherited: 1 or w", "the factors"}},
-         .outputs = {{"y", "inherited: w, the widest input", "the product"}},
-         .factory = [](const Params& p) { return make_block<Product>(p); },
-         .variable_ports = "inputs"});
-  r.add({.name = "saturation",
-         .doc = "Saturation: y = min(max(u, lower), upper) elementwise.",
-         .params = {param::numbers("lower", -1.0, "lower limit, one per element or one for all"),
-                    param::numbers("upper", 1.0,
-                                   "upper limit (>= lower), one per element or one for all")},
-         .inputs = {{"u", "inherited", "input"}},
-         .outputs = {{"y", "as u", "u clamped to [lower, upper]"}},
-         .factory = [](const Params& p) { return make_block<Saturation>(p); }});
-  r.add({.name = "select",
-         .doc = "Selects elements of a vector: y = [u[i_0], u[i_1], ...], 0-based indices.",
-         .params = {param::any("indices", nullptr,
-                               "0-based index or list of indices into u (repeats allowed)")},
-         .inputs = {{"u", "inherited", "the vector"}},
-         .outputs = {{"y", "len(indices)", "the selected elements"}},
-         .factory = [](const Params& p) { return make_block<Select>(p); }});
+  r.add<Gain>({.name = "gain",
+               .doc = "Elementwise gain: y = k .* u.",
+               .params = {param::numbers("k", 1.0, "factor, one per element or one for all")},
+               .inputs = {{"u", "inherited", "input"}},
+               .outputs = {{"y", "as u", "k .* u"}}});
+  r.add<Sum>({.name = "sum",
+              .doc = "Sum of inputs with signs: y = (+-)u0 (+-)u1 ...",
+              .params = {param::string("signs", "++", "one '+' or '-' per input u0, u1, ...")},
+              .inputs = {{"u0, u1, ...", "inherited, all equal", "one input per sign"}},
+              .outputs = {{"y", "as the inputs", "the signed sum"}},
+              .variable_ports = "signs"});
+  r.add<Mux>({.name = "mux",
+              .doc = "Stacks its inputs into one vector: y = [u0; u1; ...].",
+              .params = {param::integer("inputs", 2, "number of inputs u0, u1, ...", 1, 1024)},
+              .inputs = {{"u0, u1, ...", "inherited", "the parts, in order"}},
+              .outputs = {{"y", "inherited: the sum of the inputs' widths", "the stacked vector"}},
+              .variable_ports = "inputs"});
+  r.add<Product>(
+      {.name = "product",
+       .doc = "Elementwise product: y = u0 .* u1 .* ...; with `inputs` a string such as "
+              "\"*/\" an input marked '/' divides. Width-1 inputs multiply every element.",
+       .params = {param::any("inputs", 2,
+                             "number of inputs u0, u1, ... (1 to 1024), or a string of one "
+                             "'*' or '/' per input")},
+       .inputs = {{"u0, u1, ...", "inherited: 1 or w", "the factors"}},
+       .outputs = {{"y", "inherited: w, the widest input", "the product"}},
+       .variable_ports = "inputs"});
+  r.add<Saturation>(
+      {.name = "saturation",
+       .doc = "Saturation: y = min(max(u, lower), upper) elementwise.",
+       .params = {param::numbers("lower", -1.0, "lower limit, one per element or one for all"),
+                  param::numbers("upper", 1.0,
+                                 "upper limit (>= lower), one per element or one for all")},
+       .inputs = {{"u", "inherited", "input"}},
+       .outputs = {{"y", "as u", "u clamped to [lower, upper]"}}});
+  r.add<Select>(
+      {.name = "select",
+       .doc = "Selects elements of a vector: y = [u[i_0], u[i_1], ...], 0-based indices.",
+       .params = {param::any("indices", nullptr,
+                             "0-based index or list of indices into u (repeats allowed)")},
+       .inputs = {{"u", "inherited", "the vector"}},
+       .outputs = {{"y", "len(indices)", "the selected elements"}}});
 }
 
 }  // namespace blockflow::builtin

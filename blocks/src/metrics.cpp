@@ -303,33 +303,33 @@ class Metrics : public Block, public Reporter {
 }  // namespace
 
 void register_metrics(Registry& r) {
-  r.add({.name = "metrics",
-         .doc = "Compares estimate with reference over [t_from, t_to]: per element max |error|, "
-                "RMSE and bias (mean error), error = estimate - reference; with max_lag also the "
-                "lag that best aligns them and the RMSE at that lag.",
-         .params = {param::number("t_from", param::kOptional,
-                                  "start of the window, s (default: the start of the run)"),
-                    param::number("t_to", param::kOptional,
-                                  "end of the window, s (default: the end of the run)"),
-                    param::number("max_lag", param::kOptional,
-                                  "also report lag, argmin over tau in [-max_lag, max_lag] of the "
-                                  "RMS of estimate(t) - reference(t - tau) over t in [max(t_from, "
-                                  "t_start + max_lag), min(t_to, t_end - max_lag)], s (lag > 0: "
-                                  "the estimate is late), refined between grid points by a "
-                                  "parabola; and rmse_at_lag",
-                                  kPositive),
-                    param::number("lag_step", param::kOptional,
-                                  "grid of tau, s: a multiple of the sample period (default: "
-                                  "about max_lag/50)",
-                                  kPositive),
-                    param::number("period", 0.0,
-                                  "time between samples, s, from t_start on (0: every major "
-                                  "step, under a fixed step only)",
-                                  kNonNegative)},
-         .inputs = {{"estimate", "inherited", "the estimate", false},
-                    {"reference", "as estimate", "the truth it is compared with", false}},
-         .outputs = {},
-         .factory = [](const Params& p) { return make_block<Metrics>(p); }});
+  r.add<Metrics>(
+      {.name = "metrics",
+       .doc = "Compares estimate with reference over [t_from, t_to]: per element max |error|, "
+              "RMSE and bias (mean error), error = estimate - reference; with max_lag also the "
+              "lag that best aligns them and the RMSE at that lag.",
+       .params = {param::number("t_from", param::kOptional,
+                                "start of the window, s (default: the start of the run)"),
+                  param::number("t_to", param::kOptional,
+                                "end of the window, s (default: the end of the run)"),
+                  param::number("max_lag", param::kOptional,
+                                "also report lag, argmin over tau in [-max_lag, max_lag] of the "
+                                "RMS of estimate(t) - reference(t - tau) over t in [max(t_from, "
+                                "t_start + max_lag), min(t_to, t_end - max_lag)], s (lag > 0: "
+                                "the estimate is late), refined between grid points by a "
+                                "parabola; and rmse_at_lag",
+                                kPositive),
+                  param::number("lag_step", param::kOptional,
+                                "grid of tau, s: a multiple of the sample period (default: "
+                                "about max_lag/50)",
+                                kPositive),
+                  param::number("period", 0.0,
+                                "time between samples, s, from t_start on (0: every major "
+                                "step, under a fixed step only)",
+                                kNonNegative)},
+       .inputs = {{"estimate", "inherited", "the estimate", false},
+                  {"reference", "as estimate", "the truth it is compared with", false}},
+       .outputs = {}});
 }
 
 }  // namespace blockflow::builtin

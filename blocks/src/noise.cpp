@@ -154,7 +154,7 @@ const ParamSpec kPeriodParam =
 }  // namespace
 
 void register_noise(Registry& r) {
-  r.add(
+  r.add<GaussianNoise>(
       {.name = "gaussian_noise",
        .doc = "Additive Gaussian noise: y = u + sigma*w, w ~ N(0,1) drawn once per period and "
               "held; reproducible from the seed.",
@@ -162,17 +162,16 @@ void register_noise(Registry& r) {
                                  kNonNegative),
                   kSeedParam, kPeriodParam},
        .inputs = {{"u", "inherited", "the clean signal"}},
-       .outputs = {{"y", "as u", "u plus noise"}},
-       .factory = [](const Params& p) { return make_block<GaussianNoise>(p); }});
-  r.add({.name = "uniform_noise",
-         .doc = "Additive bounded noise: y = u + a*w, w uniform on [-1, 1) drawn once per period "
-                "and held (so |y - u| <= a); reproducible from the seed.",
-         .params = {param::numbers("a", 1.0, "bound of the noise, one per element or one for all",
-                                   kNonNegative),
-                    kSeedParam, kPeriodParam},
-         .inputs = {{"u", "inherited", "the clean signal"}},
-         .outputs = {{"y", "as u", "u plus noise in [-a, a)"}},
-         .factory = [](const Params& p) { return make_block<UniformNoise>(p); }});
+       .outputs = {{"y", "as u", "u plus noise"}}});
+  r.add<UniformNoise>(
+      {.name = "uniform_noise",
+       .doc = "Additive bounded noise: y = u + a*w, w uniform on [-1, 1) drawn once per period "
+              "and held (so |y - u| <= a); reproducible from the seed.",
+       .params = {param::numbers("a", 1.0, "bound of the noise, one per element or one for all",
+                                 kNonNegative),
+                  kSeedParam, kPeriodParam},
+       .inputs = {{"u", "inherited", "the clean signal"}},
+       .outputs = {{"y", "as u", "u plus noise in [-a, a)"}}});
 }
 
 }  // namespace blockflow::builtin

@@ -245,36 +245,35 @@ const PortDecl kDy = {"dy", "m*w", "exact derivatives, dy[(d-1)*w + i] = d^d y_i
 }  // namespace
 
 void register_signals(Registry& r) {
-  r.add({.name = "step",
-         .doc = "Step: y = before for t < time, after for t >= time (arrays give a vector); "
-                "derivatives are 0 (the impulse at the jump is not represented).",
-         .params = {param::numbers("time", 1.0, "step time, s"),
-                    param::numbers("before", 0.0, "output before the step"),
-                    param::numbers("after", 1.0, "output from the step time on"),
-                    derivatives_param()},
-         .inputs = {},
-         .outputs = {{"y", "longest parameter (w)", "the step"}, kDy},
-         .factory = [](const Params& p) { return make_block<Step>(p); }});
-  r.add({.name = "ramp",
-         .doc = "Ramp: y = initial + slope*(t - start_time) for t >= start_time, initial before.",
-         .params = {param::numbers("slope", 1.0, "slope, units/s"),
-                    param::numbers("start_time", 0.0, "time the ramp starts, s"),
-                    param::numbers("initial", 0.0, "output up to the start time"),
-                    derivatives_param()},
-         .inputs = {},
-         .outputs = {{"y", "longest parameter (w)", "the ramp"}, kDy},
-         .factory = [](const Params& p) { return make_block<Ramp>(p); }});
-  r.add({.name = "polynomial",
-         .doc = "Polynomial of time: y = c_0 t^n + c_1 t^(n-1) + ... + c_n (highest power first, "
-                "as MATLAB's polyval).",
-         .params = {param::any("coefficients", nullptr,
-                               "c_0..c_n, highest power first; an array of arrays gives one "
-                               "polynomial per element"),
-                    derivatives_param()},
-         .inputs = {},
-         .outputs = {{"y", "number of polynomials (w)", "p(t)"}, kDy},
-         .factory = [](const Params& p) { return make_block<Polynomial>(p); }});
-  r.add(
+  r.add<Step>({.name = "step",
+               .doc = "Step: y = before for t < time, after for t >= time (arrays give a vector); "
+                      "derivatives are 0 (the impulse at the jump is not represented).",
+               .params = {param::numbers("time", 1.0, "step time, s"),
+                          param::numbers("before", 0.0, "output before the step"),
+                          param::numbers("after", 1.0, "output from the step time on"),
+                          derivatives_param()},
+               .inputs = {},
+               .outputs = {{"y", "longest parameter (w)", "the step"}, kDy}});
+  r.add<Ramp>(
+      {.name = "ramp",
+       .doc = "Ramp: y = initial + slope*(t - start_time) for t >= start_time, initial before.",
+       .params = {param::numbers("slope", 1.0, "slope, units/s"),
+                  param::numbers("start_time", 0.0, "time the ramp starts, s"),
+                  param::numbers("initial", 0.0, "output up to the start time"),
+                  derivatives_param()},
+       .inputs = {},
+       .outputs = {{"y", "longest parameter (w)", "the ramp"}, kDy}});
+  r.add<Polynomial>(
+      {.name = "polynomial",
+       .doc = "Polynomial of time: y = c_0 t^n + c_1 t^(n-1) + ... + c_n (highest power first, "
+              "as MATLAB's polyval).",
+       .params = {param::any("coefficients", nullptr,
+                             "c_0..c_n, highest power first; an array of arrays gives one "
+                             "polynomial per element"),
+                  derivatives_param()},
+       .inputs = {},
+       .outputs = {{"y", "number of polynomials (w)", "p(t)"}, kDy}});
+  r.add<Chirp>(
       {.name = "chirp",
        .doc = "Linear chirp: y = amplitude*sin(phi(t)) + bias, instantaneous frequency "
               "phi'(t) = omega0 + (omega1 - omega0) t/duration for 0 <= t <= duration (omega0 "
@@ -294,18 +293,17 @@ void register_signals(Registry& r) {
                   param::numbers("phase", 0.0, "phase at t = 0, rad"),
                   param::numbers("bias", 0.0, "offset added to the wave"), derivatives_param()},
        .inputs = {},
-       .outputs = {{"y", "longest parameter (w)", "the chirp"}, kDy},
-       .factory = [](const Params& p) { return make_block<Chirp>(p); }});
-  r.add({.name = "sum_of_sines",
-         .doc = "Sum of sines: y = bias + sum_k amplitudes_k*sin(omegas_k*t + phases_k), one "
-                "scalar signal.",
-         .params = {param::numbers("amplitudes", 1.0, "amplitude of each component"),
-                    param::numbers("omegas", 1.0, "angular frequency of each component, rad/s"),
-                    param::numbers("phases", 0.0, "phase of each component at t = 0, rad"),
-                    param::number("bias", 0.0, "offset added to the sum"), derivatives_param()},
-         .inputs = {},
-         .outputs = {{"y", "1", "the sum"}, {"dy", "m", "exact derivatives, dy[d-1] = d^d y/dt^d"}},
-         .factory = [](const Params& p) { return make_block<SumOfSines>(p); }});
+       .outputs = {{"y", "longest parameter (w)", "the chirp"}, kDy}});
+  r.add<SumOfSines>(
+      {.name = "sum_of_sines",
+       .doc = "Sum of sines: y = bias + sum_k amplitudes_k*sin(omegas_k*t + phases_k), one "
+              "scalar signal.",
+       .params = {param::numbers("amplitudes", 1.0, "amplitude of each component"),
+                  param::numbers("omegas", 1.0, "angular frequency of each component, rad/s"),
+                  param::numbers("phases", 0.0, "phase of each component at t = 0, rad"),
+                  param::number("bias", 0.0, "offset added to the sum"), derivatives_param()},
+       .inputs = {},
+       .outputs = {{"y", "1", "the sum"}, {"dy", "m", "exact derivatives, dy[d-1] = d^d y/dt^d"}}});
 }
 
 }  // namespace blockflow::builtin

@@ -538,14 +538,14 @@ std::vector<ParamSpec> with(std::vector<ParamSpec> extra) {
 }
 
 /// A sink's type: its ports are named by its "inputs" parameter.
-template <class Sink>
+template <class SinkBlock>
 BlockType sink_type(std::string name, std::string doc, std::vector<ParamSpec> params) {
   return {.name = std::move(name),
           .doc = std::move(doc),
           .params = with(std::move(params)),
           .inputs = {{"<inputs>", "inherited", "one port per name in `inputs`"}},
           .outputs = {},
-          .factory = [](const Params& p) { return make_block<Sink>(p); },
+          .factory = [](const Params& p) { return make_block<SinkBlock>(p); },
           .variable_ports = "inputs"};
 }
 

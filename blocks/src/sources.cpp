@@ -75,23 +75,22 @@ class Sine : public AnalyticSource {
 }  // namespace
 
 void register_sources(Registry& r) {
-  r.add({.name = "constant",
-         .doc = "Constant output: y = value (a number or an array).",
-         .params = {param::numbers("value", nullptr,
-                                   "the output value; an array gives a vector signal")},
-         .inputs = {},
-         .outputs = {{"y", "len(value)", "the value"}},
-         .factory = [](const Params& p) { return make_block<Constant>(p); }});
-  r.add({.name = "sine",
-         .doc = "Sine wave: y = amplitude*sin(omega*t + phase) + bias (arrays give a vector).",
-         .params = {param::numbers("amplitude", 1.0, "peak amplitude"),
-                    param::numbers("omega", 1.0, "angular frequency, rad/s"),
-                    param::numbers("phase", 0.0, "phase at t = 0, rad"),
-                    param::numbers("bias", 0.0, "offset added to the wave"), derivatives_param()},
-         .inputs = {},
-         .outputs = {{"y", "longest parameter (w)", "the wave"},
-                     {"dy", "m*w", "exact derivatives, dy[(d-1)*w + i] = d^d y_i/dt^d (m > 0)"}},
-         .factory = [](const Params& p) { return make_block<Sine>(p); }});
+  r.add<Constant>({.name = "constant",
+                   .doc = "Constant output: y = value (a number or an array).",
+                   .params = {param::numbers("value", nullptr,
+                                             "the output value; an array gives a vector signal")},
+                   .inputs = {},
+                   .outputs = {{"y", "len(value)", "the value"}}});
+  r.add<Sine>(
+      {.name = "sine",
+       .doc = "Sine wave: y = amplitude*sin(omega*t + phase) + bias (arrays give a vector).",
+       .params = {param::numbers("amplitude", 1.0, "peak amplitude"),
+                  param::numbers("omega", 1.0, "angular frequency, rad/s"),
+                  param::numbers("phase", 0.0, "phase at t = 0, rad"),
+                  param::numbers("bias", 0.0, "offset added to the wave"), derivatives_param()},
+       .inputs = {},
+       .outputs = {{"y", "longest parameter (w)", "the wave"},
+                   {"dy", "m*w", "exact derivatives, dy[(d-1)*w + i] = d^d y_i/dt^d (m > 0)"}}});
 }
 
 }  // namespace blockflow::builtin

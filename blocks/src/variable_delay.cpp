@@ -87,24 +87,24 @@ class VariableDelay : public Block {
 }  // namespace
 
 void register_variable_delay(Registry& r) {
-  r.add({.name = "variable_delay",
-         .doc = "Variable transport delay: y(t) = u(t - d(t)), d from input `delay` clamped to "
-                "[0, max_delay]; interpolated; `initial` before t_start + d. A delay shorter "
-                "than the time since the newest major step holds the newest sample.",
-         .params = {param::number("max_delay", nullptr,
-                                  "largest delay, s: sizes the history buffer (max_delay/dt "
-                                  "samples)",
-                                  kPositive),
-                    param::choice("interpolation", "cubic", "4-point Lagrange (cubic) or linear",
-                                  {"cubic", "linear"}),
-                    param::numbers("initial", 0.0,
-                                   "output before t_start + d, one per element or one for all")},
-         .inputs = {{"u", "inherited", "input (not direct feedthrough)", false},
-                    {"delay", "inherited: 1 or as u",
-                     "the delay d(t), s (one for all elements or one each; y(t) depends on d(t) "
-                     "at the same instant: direct feedthrough)"}},
-         .outputs = {{"y", "as u", "the delayed input"}},
-         .factory = [](const Params& p) { return make_block<VariableDelay>(p); }});
+  r.add<VariableDelay>(
+      {.name = "variable_delay",
+       .doc = "Variable transport delay: y(t) = u(t - d(t)), d from input `delay` clamped to "
+              "[0, max_delay]; interpolated; `initial` before t_start + d. A delay shorter "
+              "than the time since the newest major step holds the newest sample.",
+       .params = {param::number("max_delay", nullptr,
+                                "largest delay, s: sizes the history buffer (max_delay/dt "
+                                "samples)",
+                                kPositive),
+                  param::choice("interpolation", "cubic", "4-point Lagrange (cubic) or linear",
+                                {"cubic", "linear"}),
+                  param::numbers("initial", 0.0,
+                                 "output before t_start + d, one per element or one for all")},
+       .inputs = {{"u", "inherited", "input (not direct feedthrough)", false},
+                  {"delay", "inherited: 1 or as u",
+                   "the delay d(t), s (one for all elements or one each; y(t) depends on d(t) "
+                   "at the same instant: direct feedthrough)"}},
+       .outputs = {{"y", "as u", "the delayed input"}}});
 }
 
 }  // namespace blockflow::builtin

@@ -240,27 +240,27 @@ class KalmanDifferentiator : public Block, public Reporter {
 };
 
 void register_blocks(Registry& r) {
-  r.add({.name = "kalman_differentiator",
-         .doc = "Kalman filter for v, v', ..., v^(order-1) as an integrator chain driven by white "
-                "noise of intensity q in the highest derivative, measured with variance r every "
-                "`period`; steady_state: the gain of the discrete Riccati equation.",
-         .params = {differentiator::order_param(3, 1, kMax, "the number of states and estimates"),
-                    param::number("q", 1.0,
-                                  "intensity of the white noise in v^(order), (unit of v)^2 "
-                                  "s^(1-2 order)",
-                                  kPositive),
-                    param::number("r", 1e-6, "variance of the measurement noise, (unit of v)^2",
-                                  kPositive),
-                    differentiator::period_param(),
-                    param::boolean("steady_state", true,
-                                   "true: the constant gain of the DARE; false: the time-varying "
-                                   "gain from p0"),
-                    param::number("p0", 1e6,
-                                  "with steady_state false: the first prior covariance, p0 I",
-                                  kPositive)},
-         .inputs = {differentiator::measured_input(true)},
-         .outputs = {differentiator::estimates_output("")},
-         .factory = [](const Params& p) { return make_block<KalmanDifferentiator>(p); }});
+  r.add<KalmanDifferentiator>(
+      {.name = "kalman_differentiator",
+       .doc = "Kalman filter for v, v', ..., v^(order-1) as an integrator chain driven by white "
+              "noise of intensity q in the highest derivative, measured with variance r every "
+              "`period`; steady_state: the gain of the discrete Riccati equation.",
+       .params = {differentiator::order_param(3, 1, kMax, "the number of states and estimates"),
+                  param::number("q", 1.0,
+                                "intensity of the white noise in v^(order), (unit of v)^2 "
+                                "s^(1-2 order)",
+                                kPositive),
+                  param::number("r", 1e-6, "variance of the measurement noise, (unit of v)^2",
+                                kPositive),
+                  differentiator::period_param(),
+                  param::boolean("steady_state", true,
+                                 "true: the constant gain of the DARE; false: the time-varying "
+                                 "gain from p0"),
+                  param::number("p0", 1e6,
+                                "with steady_state false: the first prior covariance, p0 I",
+                                kPositive)},
+       .inputs = {differentiator::measured_input(true)},
+       .outputs = {differentiator::estimates_output("")}});
 }
 
 }  // namespace

@@ -158,24 +158,24 @@ class Levant : public Block {
 };
 
 void register_blocks(Registry& r) {
-  r.add({.name = "levant_differentiator",
-         .doc = "Levant's arbitrary-order robust exact differentiator (2003) for |v^(order)| <= "
-                "L: continuous (states of the diagram) or the discretisation with Taylor terms "
-                "of Livne and Levant (2014).",
-         .params = {differentiator::order_param(3, 2, kMax),
-                    param::number("L", 1.0, "the bound on |v^(order)|", kPositive),
-                    param::numbers("lambda", param::kOptional,
-                                   "the recursive form's gains lambda_0..lambda_(order-1) "
-                                   "(default 1.1, 1.5, 2, 3, 5, 7, 10, 12, Levant and Yu 2018)",
-                                   kPositive),
-                    param::choice("method", "discrete",
-                                  "discrete (Livne and Levant 2014, updated every period) or "
-                                  "continuous (integrated by the diagram's solver)",
-                                  {"continuous", "discrete"}),
-                    differentiator::period_param()},
-         .inputs = {differentiator::measured_input(false)},
-         .outputs = {differentiator::estimates_output("")},
-         .factory = [](const Params& p) { return make_block<Levant>(p); }});
+  r.add<Levant>(
+      {.name = "levant_differentiator",
+       .doc = "Levant's arbitrary-order robust exact differentiator (2003) for |v^(order)| <= "
+              "L: continuous (states of the diagram) or the discretisation with Taylor terms "
+              "of Livne and Levant (2014).",
+       .params = {differentiator::order_param(3, 2, kMax),
+                  param::number("L", 1.0, "the bound on |v^(order)|", kPositive),
+                  param::numbers("lambda", param::kOptional,
+                                 "the recursive form's gains lambda_0..lambda_(order-1) "
+                                 "(default 1.1, 1.5, 2, 3, 5, 7, 10, 12, Levant and Yu 2018)",
+                                 kPositive),
+                  param::choice("method", "discrete",
+                                "discrete (Livne and Levant 2014, updated every period) or "
+                                "continuous (integrated by the diagram's solver)",
+                                {"continuous", "discrete"}),
+                  differentiator::period_param()},
+       .inputs = {differentiator::measured_input(false)},
+       .outputs = {differentiator::estimates_output("")}});
 }
 
 }  // namespace

@@ -115,18 +115,18 @@ class SavitzkyGolay : public Block {
 };
 
 void register_blocks(Registry& r) {
-  r.add({.name = "savitzky_golay_differentiator",
-         .doc = "Savitzky-Golay differentiator: the derivatives, at the newest sample, of the "
-                "least-squares polynomial of `degree` through the last `window` samples taken "
-                "every `period`; exact on polynomials of that degree once the window is full.",
-         .params = {differentiator::order_param(3, 1, differentiator::kMaxEstimates),
-                    param::integer("degree", 2, "the fitted polynomial's degree (>= order - 1)", 0,
-                                   16),
-                    param::integer("window", 21, "samples in the fit (>= degree + 1)", 1, 1 << 20),
-                    differentiator::period_param()},
-         .inputs = {differentiator::measured_input(true)},
-         .outputs = {differentiator::estimates_output(" at the newest sample")},
-         .factory = [](const Params& p) { return make_block<SavitzkyGolay>(p); }});
+  r.add<SavitzkyGolay>(
+      {.name = "savitzky_golay_differentiator",
+       .doc = "Savitzky-Golay differentiator: the derivatives, at the newest sample, of the "
+              "least-squares polynomial of `degree` through the last `window` samples taken "
+              "every `period`; exact on polynomials of that degree once the window is full.",
+       .params = {differentiator::order_param(3, 1, differentiator::kMaxEstimates),
+                  param::integer("degree", 2, "the fitted polynomial's degree (>= order - 1)", 0,
+                                 16),
+                  param::integer("window", 21, "samples in the fit (>= degree + 1)", 1, 1 << 20),
+                  differentiator::period_param()},
+       .inputs = {differentiator::measured_input(true)},
+       .outputs = {differentiator::estimates_output(" at the newest sample")}});
 }
 
 }  // namespace

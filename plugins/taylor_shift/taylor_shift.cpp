@@ -71,18 +71,18 @@ class TaylorShift : public Block, public Reporter {
 };
 
 void register_blocks(Registry& r) {
-  r.add({.name = "taylor_shift",
-         .doc = "Taylor shift by delta: y_i = sum_{j>=i} delta^(j-i)/(j-i)! u_j, the estimates "
-                "v, v', ... at t - delta (u) carried to t; high_gain_differentiator -> "
-                "taylor_shift is the two-step differentiator's stage 2.",
-         .params = {param::any("delta", nullptr,
-                               "the shift, s: a number (the measurement delay Delta, plus a "
-                               "following filter's Delta_g), or {\"group_delay_of\": \"<id>\"} "
-                               "(or a list of ids) for the sum of those linear blocks' group "
-                               "delays")},
-         .inputs = {{"u", "inherited", "estimates of v, v', ..., v^(n-1) at t - delta"}},
-         .outputs = {{"y", "as u", "the same at t"}},
-         .factory = [](const Params& p) { return make_block<TaylorShift>(p); }});
+  r.add<TaylorShift>(
+      {.name = "taylor_shift",
+       .doc = "Taylor shift by delta: y_i = sum_{j>=i} delta^(j-i)/(j-i)! u_j, the estimates "
+              "v, v', ... at t - delta (u) carried to t; high_gain_differentiator -> "
+              "taylor_shift is the two-step differentiator's stage 2.",
+       .params = {param::any("delta", nullptr,
+                             "the shift, s: a number (the measurement delay Delta, plus a "
+                             "following filter's Delta_g), or {\"group_delay_of\": \"<id>\"} "
+                             "(or a list of ids) for the sum of those linear blocks' group "
+                             "delays")},
+       .inputs = {{"u", "inherited", "estimates of v, v', ..., v^(n-1) at t - delta"}},
+       .outputs = {{"y", "as u", "the same at t"}}});
 }
 
 }  // namespace

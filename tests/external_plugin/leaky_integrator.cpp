@@ -23,12 +23,12 @@ class LeakyIntegrator : public blockflow::Block {
 
 void register_blocks(blockflow::Registry& r) {
   using namespace blockflow;
-  r.add({.name = "leaky_integrator",
-         .doc = "Leaky integrator: dx/dt = -a x + u, y = x.",
-         .params = {param::number("a", 1.0, "leak rate, 1/s", kPositive)},
-         .inputs = {{.name = "u", .width = "1", .doc = "input", .feedthrough = false}},
-         .outputs = {{"y", "1", "the state"}},
-         .factory = [](const Params& p) { return make_block<LeakyIntegrator>(p); }});
+  r.add<LeakyIntegrator>(
+      {.name = "leaky_integrator",
+       .doc = "Leaky integrator: dx/dt = -a x + u, y = x.",
+       .params = {param::number("a", 1.0, "leak rate, 1/s", kPositive)},
+       .inputs = {{.name = "u", .width = "1", .doc = "input", .feedthrough = false}},
+       .outputs = {{"y", "1", "the state"}}});
 }
 
 }  // namespace

@@ -155,6 +155,13 @@ class Registry {
  public:
   /// Adds a type. @throws Error when the name is taken.
   void add(BlockType type);
+  /// Adds a type whose blocks are B(params), made by make_block<B> (so fast with nothing more to
+  /// write), unless `type` gives a factory of its own (one that picks a class by a parameter).
+  template <class B>
+  void add(BlockType type) {
+    if (!type.factory) type.factory = [](const Params& p) { return make_block<B>(p); };
+    add(std::move(type));
+  }
   /// nullptr when unknown.
   const BlockType* find(const std::string& name) const;
   std::vector<std::string> names() const;
