@@ -166,6 +166,10 @@ void write_dot(std::ostream& out, const Diagram& d, const GraphSpec& spec);
 
 // ---- schema.cpp -------------------------------------------------------------------------------
 
+/// A message of the lower layers with the options they name (text.hpp's k...Option) given as
+/// this program's flags: "(`max_buffer_bytes`)" -> "(--max-buffer-mb)".
+std::string cli_text(std::string text);
+
 /// A parameter's doc with its declared type and limits: "time constant, s; number > 0".
 std::string described(const ParamSpec& p);
 

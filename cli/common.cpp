@@ -104,4 +104,17 @@ std::filesystem::path write_reports(const std::filesystem::path& out,
   return path;
 }
 
+std::string cli_text(std::string text) {
+  static constexpr std::pair<std::string_view, std::string_view> kFlags[] = {
+      {kBufferLimitOption, "--max-buffer-mb"},
+      {kOutsidePathsOption, "--allow-outside-paths"},
+      {kPluginPathOption,
+       "--plugin-path DIR; `blockflow blocks --plugin-path DIR` lists what loads"},
+      {kSetOption, "--set"},
+      {kResumeOption, "--resume"},
+      {kOutDirOption, "--out"},
+      {kJobsOption, "--jobs"}};
+  return rename_options(std::move(text), kFlags);
+}
+
 }  // namespace blockflow::cli

@@ -47,6 +47,7 @@ void add_graph_options(CLI::App* cmd, GraphOptions& g) {
 }
 
 using bf::cli::BuildFlags;
+using bf::cli::cli_text;
 
 void add_build_options(CLI::App* cmd, BuildFlags& b) {
   cmd->add_option("--out", b.out_dir, "output folder (default: out/<graph name>)")
@@ -332,7 +333,7 @@ int main(int argc, char** argv) {
     std::string command = "blockflow";
     for (const CLI::App* sub : app.get_subcommands())
       command += " " + sub->get_name();
-    std::cerr << "blockflow: " << bf::printable_line(e.what()) << " (see `" << command
+    std::cerr << "blockflow: " << bf::printable_line(cli_text(e.what())) << " (see `" << command
               << " --help`)\n";
     return kExitBadInput;
   }
@@ -442,16 +443,16 @@ int main(int argc, char** argv) {
     }
     return 0;
   } catch (const bf::GraphError& e) {
-    std::cerr << e.what() << "\n";
-    if (json_out) print_json_failure(run_g.graph, "invalid", e.what());
+    std::cerr << cli_text(e.what()) << "\n";
+    if (json_out) print_json_failure(run_g.graph, "invalid", cli_text(e.what()));
     return kExitBadInput;
   } catch (const bf::RunError& e) {
-    std::cerr << "blockflow: " << e.what() << "\n";
-    if (json_out) print_json_failure(run_g.graph, "failed", e.what());
+    std::cerr << "blockflow: " << cli_text(e.what()) << "\n";
+    if (json_out) print_json_failure(run_g.graph, "failed", cli_text(e.what()));
     return kExitRunFailed;
   } catch (const std::exception& e) {  // not blockflow's own: its text is not checked
-    std::cerr << "blockflow: " << bf::printable_line(e.what()) << "\n";
-    if (json_out) print_json_failure(run_g.graph, "failed", bf::printable_line(e.what()));
+    std::cerr << "blockflow: " << bf::printable_line(cli_text(e.what())) << "\n";
+    if (json_out) print_json_failure(run_g.graph, "failed", bf::printable_line(cli_text(e.what())));
     return kExitRunFailed;
   }
 }

@@ -83,10 +83,10 @@ const RunRecord& GraphRun::run(const RunOptions& options) {
     try {
       record_.plots = render_graph_plots(*diagram_, spec_.file, record_.out_dir);
     } catch (const GraphError& e) {
-      plot_error = e.what();
+      plot_error = cli_text(e.what());
       plot_status_ = 2;
     } catch (const std::exception& e) {
-      plot_error = "blockflow: " + printable_line(e.what());
+      plot_error = "blockflow: " + printable_line(cli_text(e.what()));
       plot_status_ = 1;
     }
     record_.plot_seconds = seconds_since(t_plot);

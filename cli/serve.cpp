@@ -71,8 +71,10 @@ void send_json(httplib::Response& res, const json& j, int status = 200) {
 }
 
 json error_json(const GraphError& e) {
-  return {
-      {"file", e.file()}, {"pointer", e.pointer()}, {"message", e.message()}, {"line", e.what()}};
+  return {{"file", e.file()},
+          {"pointer", cli_text(e.pointer())},
+          {"message", cli_text(e.message())},
+          {"line", cli_text(e.what())}};
 }
 
 void send_error(httplib::Response& res, int status, const std::string& message) {
@@ -596,12 +598,12 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
     } catch (const RunError& e) {
       result = {{"graph", job->run->record().graph},
                 {"status", "failed"},
-                {"error", std::string("blockflow: ") + e.what()},
+                {"error", std::string("blockflow: ") + cli_text(e.what())},
                 {"out_dir", job->run->out_dir().string()}};
     } catch (const std::exception& e) {
       result = {{"graph", job->run->record().graph},
                 {"status", "failed"},
-                {"error", "blockflow: " + printable_line(e.what())}};
+                {"error", "blockflow: " + printable_line(cli_text(e.what()))}};
     }
     job->run->unlock();
     result["id"] = job->id;
@@ -646,9 +648,10 @@ void Workbench::start_study(const httplib::Request& req, httplib::Response& res)
                      p.done == p.total);
       });
     } catch (const GraphError& e) {
-      result = {{"status", "invalid"}, {"error", e.what()}};
+      result = {{"status", "invalid"}, {"error", cli_text(e.what())}};
     } catch (const std::exception& e) {
-      result = {{"status", "failed"}, {"error", "blockflow: " + printable_line(e.what())}};
+      result = {{"status", "failed"},
+                {"error", "blockflow: " + printable_line(cli_text(e.what()))}};
     }
     result["id"] = job->id;
     job->finish(std::move(result));
@@ -824,9 +827,9 @@ void Workbench::route(httplib::Server& svr) {
         } catch (const GraphError& e) {
           send_json(res, {{"error", error_json(e)}}, 400);
         } catch (const RunError& e) {
-          send_error(res, 500, std::string("blockflow: ") + e.what());
+          send_error(res, 500, std::string("blockflow: ") + cli_text(e.what()));
         } catch (const std::exception& e) {
-          send_error(res, 500, "blockflow: " + printable_line(e.what()));
+          send_error(res, 500, "blockflow: " + printable_line(cli_text(e.what())));
         }
       });
 

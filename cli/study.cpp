@@ -93,7 +93,7 @@ std::string draw(const study::StudySpec& spec, const study::StudyResult& r,
   try {
     figures = render_study_plots(spec, r, out);
   } catch (const std::exception& e) {
-    return printable_line(e.what());
+    return printable_line(cli_text(e.what()));
   }
   return "";
 }
@@ -264,11 +264,11 @@ int study_command(const StudyArgs& args, const Registry& registry, int& argc, ch
     if (study::launched_by_mpi()) mpi = study::mpi_distribution(&argc, &argv);
     return run(args, registry, mpi.get());
   } catch (const GraphError& e) {
-    return fail(e.what(), kBadInput);
+    return fail(cli_text(e.what()), kBadInput);
   } catch (const RunError& e) {
-    return fail(std::string("blockflow: ") + e.what(), kRunFailed);
+    return fail(std::string("blockflow: ") + cli_text(e.what()), kRunFailed);
   } catch (const std::exception& e) {  // not blockflow's own: its text is not checked
-    return fail("blockflow: " + printable_line(e.what()), kRunFailed);
+    return fail("blockflow: " + printable_line(cli_text(e.what())), kRunFailed);
   }
 }
 

@@ -222,7 +222,8 @@ TEST(GraphErrors, UnknownSimulationKey) {
   json doc = valid();
   doc["simulation"]["tend"] = 3;
   expect_error(error_of(doc), "test.json", "/simulation/tend",
-               "unknown key 'tend' \\(expected: t_start, t_end, dt, solver, rtol, atol, max_step\\) \\(did you mean "
+               "unknown key 'tend' \\(expected: t_start, t_end, dt, solver, rtol, atol, "
+               "max_step\\) \\(did you mean "
                "'t_end'\\?\\)");
 }
 
@@ -271,8 +272,9 @@ TEST(GraphErrors, DtMustDivideTheSpan) {
 TEST(GraphErrors, UnknownSolver) {
   json doc = valid();
   doc["simulation"]["solver"] = "rk5";
-  expect_error(error_of(doc), "test.json", "/simulation/solver",
-               "^unknown solver 'rk5' \\(known: bdf, euler, rk4, rk45\\) \\(did you mean 'rk4'\\?\\)$");
+  expect_error(
+      error_of(doc), "test.json", "/simulation/solver",
+      "^unknown solver 'rk5' \\(known: bdf, euler, rk4, rk45\\) \\(did you mean 'rk4'\\?\\)$");
   doc["simulation"]["solver"] = 4;
   expect_error(error_of(doc), "test.json", "/simulation/solver", "must be a string");
 }
@@ -663,7 +665,7 @@ TEST(Overrides, UnknownBlock) {
   GraphSpec spec = spec_of(valid());
   const GraphError e =
       graph_error_of([&] { apply_override(spec, "dealy.delay=0.3", &builtins()); });
-  expect_error(e, "", "--set dealy.delay=0.3",
+  expect_error(e, "", "`set` dealy.delay=0.3",
                "^no block 'dealy' in g\\.json \\(blocks: delay, rec, source\\) \\(did you mean "
                "'delay'\\?\\)$");
 }
@@ -671,7 +673,7 @@ TEST(Overrides, UnknownBlock) {
 TEST(Overrides, UnknownParameterWithTheRegistry) {
   GraphSpec spec = spec_of(valid());
   const GraphError e = graph_error_of([&] { apply_override(spec, "delay.dela=0.3", &builtins()); });
-  expect_error(e, "", "--set delay.dela=0.3",
+  expect_error(e, "", "`set` delay.dela=0.3",
                "^block 'delay' \\(transport_delay\\) has no parameter 'dela' \\(parameters: delay, "
                "interpolation, initial\\) \\(did you mean 'delay'\\?\\)$");
   // Without a registry the override is taken, and the build refuses it.
@@ -683,8 +685,9 @@ TEST(Overrides, UnknownParameterWithTheRegistry) {
 TEST(Overrides, SimulationKeys) {
   GraphSpec spec = spec_of(valid());
   expect_error(graph_error_of([&] { apply_override(spec, "simulation.tend=3", &builtins()); }), "",
-               "--set simulation.tend=3",
-               "^no simulation key 'tend' \\(known: t_start, t_end, dt, solver, rtol, atol, max_step\\) \\(did you "
+               "`set` simulation.tend=3",
+               "^no simulation key 'tend' \\(known: t_start, t_end, dt, solver, rtol, atol, "
+               "max_step\\) \\(did you "
                "mean 't_end'\\?\\)$");
   apply_override(spec, "simulation.t_end=2", &builtins());
   apply_override(spec, "simulation.solver=euler", &builtins());  // a bare word is a string
@@ -701,10 +704,10 @@ TEST(Overrides, MalformedAssignments) {
   GraphSpec spec = spec_of(valid());
   for (const char* bad : {"delay.delay", "=3"})
     expect_error(graph_error_of([&] { apply_override(spec, bad, &builtins()); }), "",
-                 std::string("--set ") + bad, "^expected KEY=VALUE");
+                 std::string("`set` ") + bad, "^expected KEY=VALUE");
   for (const char* bad : {"delay=3", ".delay=3", "delay.=3"})
     expect_error(graph_error_of([&] { apply_override(spec, bad, &builtins()); }), "",
-                 std::string("--set ") + bad,
+                 std::string("`set` ") + bad,
                  "^KEY must be <block id>\\.<param> or simulation\\.<key>");
 }
 

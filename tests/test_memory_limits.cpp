@@ -96,7 +96,7 @@ TEST(BufferLimit, IsTheTotalOfAllBlocks) {
   EXPECT_THAT(e.message(), testing::HasSubstr("needs a history buffer of 1 MiB"));
   EXPECT_THAT(e.message(), testing::HasSubstr("the signals and the blocks before it already take "
                                               "3 MiB: 4 MiB in all, more than the 3.5 MiB limit "
-                                              "(--max-buffer-mb)"));
+                                              "(`max_buffer_bytes`)"));
   // The same through the CLI, in MiB.
   TempDir dir;
   write_graph(dir / "six.json", chain_of_delays(6));

@@ -148,8 +148,10 @@ TEST(Plugins, TypeOfAPluginRefusedForATakenNameSaysWhy) {
       if (type == "not_offered_by_anyone") {
         EXPECT_THAT(cli.err, testing::HasSubstr("/blocks/p/type: unknown block type"));
         EXPECT_THAT(cli.err,
-                    testing::HasSubstr("; if it comes from a plugin, the plugin may be missing: "
-                                       "`blockflow blocks --plugin-path DIR` lists what loads"));
+                    testing::HasSubstr("; if it comes from a plugin, the plugin may be missing "
+                                       "from the plugin path (--plugin-path DIR; `blockflow blocks "
+                                       "--plugin-path DIR` lists "
+                                       "what loads)"));
       } else {
         EXPECT_THAT(cli.err, testing::HasSubstr(
                                  "/blocks/p/type: block type 'only_in_takes_a_builtin_name' is "

@@ -250,8 +250,8 @@ class CsvSource : public Block {
       case LineReader::Result::kTooLong:
         p.fail("path", where(lineno) + "is longer than " + mebibytes(longest) +
                            ", the most a line may take with its fields of the " + mebibytes(left) +
-                           " left of the " + mebibytes(b.max_buffer_bytes) +
-                           " limit (--max-buffer-mb)" +
+                           " left of the " + mebibytes(b.max_buffer_bytes) + " limit (" +
+                           std::string(kBufferLimitOption) + ")" +
                            (data > 0 ? " after the data before it (" + mebibytes(data) + ")" : ""));
       case LineReader::Result::kError:
         break;

@@ -75,19 +75,26 @@ py::str path_text(const fs::path& p) {
   throw py::error_already_set();
 }
 
+/// A lower layer's message with the options it names as this module's keywords (text.hpp).
+std::string py_text(std::string message) {
+  static constexpr std::pair<std::string_view, std::string_view> kKeywords[] = {
+      {kPluginPathOption, "plugin_path="}, {kSetOption, "set"}};
+  return rename_options(std::move(message), kKeywords);
+}
+
 /// Calls f() and turns blockflow's exceptions into the package's.
 template <class F>
 auto translating(F&& f) -> decltype(f()) {
   try {
     return f();
   } catch (const GraphError& e) {
-    raise("GraphError",
-          py::make_tuple(text(e.what()), text(e.file()), text(e.pointer()), text(e.message())));
+    raise("GraphError", py::make_tuple(text(py_text(e.what())), text(e.file()),
+                                       text(py_text(e.pointer())), text(py_text(e.message()))));
   } catch (const RunError& e) {
     const py::object block = e.block().empty() ? py::object(py::none()) : text(e.block());
-    raise("RunError", py::make_tuple(text(e.what()), block, e.time()));
+    raise("RunError", py::make_tuple(text(py_text(e.what())), block, e.time()));
   } catch (const Error& e) {
-    raise("Error", py::make_tuple(text(e.what())));
+    raise("Error", py::make_tuple(text(py_text(e.what()))));
   } catch (const std::filesystem::filesystem_error& e) {  // a file of the outputs
     raise("RunError", py::make_tuple(text(e.what()), py::none(), py::none()));
   }

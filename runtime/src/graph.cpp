@@ -270,7 +270,7 @@ GraphSpec load_graph(const std::filesystem::path& path) {
 }
 
 void apply_override(GraphSpec& spec, const std::string& assignment, const Registry* registry) {
-  const std::string where = "--set " + assignment;
+  const std::string where = std::string(kSetOption) + " " + assignment;
   auto eq = assignment.find('=');
   if (eq == std::string::npos || eq == 0)
     throw GraphError("", where, "expected KEY=VALUE, e.g. delay.delay=0.3");

@@ -207,8 +207,9 @@ void GraphReader::read_blocks(Wiring& w, BlockArena& arena, const BuildInfo& inf
       std::string msg = "unknown block type '" + type_name + "'" +
                         did_you_mean(type_name, registry_.names()) +
                         "; known: " + join(registry_.names()) +
-                        "; if it comes from a plugin, the plugin may be missing: `blockflow "
-                        "blocks --plugin-path DIR` lists what loads";
+                        "; if it comes from a plugin, the plugin may be missing from the plugin "
+                        "path (" +
+                        std::string(kPluginPathOption) + ")";
       if (!registry_.failed_plugins().empty())
         msg +=
             "; plugins that failed to load: " + std::to_string(registry_.failed_plugins().size()) +

@@ -55,7 +55,8 @@ void OutputClaims::check_outputs_can_be_written() const {
       throw GraphError("", "",
                        "the output folder '" + out.string() +
                            "' leads through a symbolic link to '" + real.string() +
-                           "', outside the working folder (--allow-outside-paths permits it)");
+                           "', outside the working folder (" + std::string(kOutsidePathsOption) +
+                           " permits it)");
   }
   for (const auto& [file, writer] : outputs_) {
     const std::string where = writer.block ? "/blocks/" + json_pointer_token(writer.id)

@@ -144,6 +144,15 @@ std::string json_pointer_token(std::string_view token) {
   return out;
 }
 
+std::string rename_options(std::string text,
+                           std::span<const std::pair<std::string_view, std::string_view>> names) {
+  for (const auto& [from, to] : names)
+    for (std::size_t at = text.find(from); at != std::string::npos;
+         at = text.find(from, at + to.size()))
+      text.replace(at, from.size(), to);
+  return text;
+}
+
 std::string join(const std::vector<std::string>& items, std::string_view sep) {
   std::string s;
   for (std::size_t i = 0; i < items.size(); ++i) {

@@ -26,7 +26,7 @@ std::optional<RowLog> resume_log(const StudySpec& s, const StudyOptions& o, cons
     if (errno == ENOENT) return std::nullopt;
     throw RunError("cannot read '" + partial.string() + "': " + std::strerror(errno));
   }
-  const std::string fix = "remove it, or run without --resume";
+  const std::string fix = "remove it, or run without " + std::string(kResumeOption);
   auto refuse_kind = [&](mode_t mode) {
     if (S_ISREG(mode)) return;
     const char* kind = S_ISDIR(mode)    ? "a folder"
@@ -163,7 +163,7 @@ std::optional<StudyResult> completed_before(const StudySpec& s, const StudyOptio
   const json report = read_record(o.out_dir / "study.json");
   const json was = report.is_object() ? report.value("identity", json()) : json();
   check_same_study(s, was, identity, "the study of '" + runs.string() + "'",
-                   "run without --resume to make it again");
+                   "run without " + std::string(kResumeOption) + " to make it again");
   StudyResult done{.complete_before = true};
   done.done = done.resumed = report.value("runs", std::size_t{0});
   done.failed = report.value("failed", std::size_t{0});

@@ -33,9 +33,9 @@ void check_outputs(const StudySpec& s, const Registry& registry, const StudyOpti
   // The study file is one of the study's inputs, as the graph is (which the build checks).
   for (const auto& [name, who] : reserved)
     if (std::error_code ec; fs::equivalent(s.file, o.out_dir / name, ec))
-      throw GraphError(
-          s.file, "",
-          "is the study's own file, and " + who + " would replace it: choose another --out");
+      throw GraphError(s.file, "",
+                       "is the study's own file, and " + who +
+                           " would replace it: choose another " + std::string(kOutDirOption));
   // `blockflow run`'s checks of its output folder, for the study's own files: the build claims
   // them, as run's claims metrics.json, and refuses what would make writing them fail.
   BuildOptions build{.output_dir = o.out_dir,
@@ -52,7 +52,8 @@ void check_outputs(const StudySpec& s, const Registry& registry, const StudyOpti
     throw GraphError(s.file, "/keep_outputs",
                      "'" + runs.string() +
                          "' must be a folder of the output folder (it is a link or a file): "
-                         "remove it, or choose another --out");
+                         "remove it, or choose another " +
+                         std::string(kOutDirOption));
   build.output_dir = runs / "0";
   build.reserved_outputs.clear();
   Diagram::build(s.run_graph(), registry, build);

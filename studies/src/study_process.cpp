@@ -75,8 +75,8 @@ StudyResult StudyProcess::run(std::chrono::steady_clock::time_point t0, const js
     const std::size_t started = threads.size() + (serving ? 0 : 1);
     stop_threads();
     throw RunError("cannot start the study's " + std::to_string(jobs_) + " threads (" +
-                   std::to_string(started) + " could be): " + e.what() +
-                   "; ask for fewer with --jobs");
+                   std::to_string(started) + " could be): " + e.what() + "; ask for fewer with " +
+                   std::string(kJobsOption));
   }
   try {
     if (!worker_) {

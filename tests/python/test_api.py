@@ -28,7 +28,8 @@ def test_graph_errors_carry_the_clis_line(cli, sets, pointer):
     with pytest.raises(blockflow.GraphError) as e:
         blockflow.validate(PAPER, set=sets)
     assert isinstance(e.value, ValueError)
-    assert str(e.value) == p.stderr.strip()
+    # The same line, with the override named as each front end names its option.
+    assert str(e.value) == p.stderr.strip().replace("--set ", "set ")
     if pointer:
         assert e.value.pointer == pointer
         assert e.value.file == str(PAPER)
@@ -245,7 +246,7 @@ def test_a_number_beyond_a_double_is_the_clis_graph_error(cli):
     assert p.returncode == 2
     with pytest.raises(blockflow.GraphError) as e:
         blockflow.validate(PAPER, set={"diff.delta": big})
-    assert str(e.value) == p.stderr.strip()
+    assert str(e.value) == p.stderr.strip().replace("--set ", "set ")
     g = json.loads(PAPER.read_text())
     g["blocks"]["diff"]["params"]["delta"] = big
     with pytest.raises(blockflow.GraphError, match="<dict>: .*number overflow"):

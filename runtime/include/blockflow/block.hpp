@@ -97,7 +97,8 @@ class MemoryBudget {
   std::string refusal(double bytes,
                       std::string_view others = "the signals and the blocks before it") const {
     if (fits(bytes)) return {};
-    const std::string limit = "more than the " + mebibytes(limit_) + " limit (--max-buffer-mb)";
+    const std::string limit =
+        "more than the " + mebibytes(limit_) + " limit (" + std::string(kBufferLimitOption) + ")";
     if (used_ == 0) return limit;
     return "and " + std::string(others) + " already take " + mebibytes(used_) + ": " +
            mebibytes(static_cast<double>(used_) + bytes) + " in all, " + limit;

@@ -160,7 +160,7 @@ class Params {
     if (fs::is_directory(file, ec))
       fail(key, "'" + file.string() + "' is a folder, expected a file");
     if (allow_outside) return file;
-    const std::string permit = "' (--allow-outside-paths permits it)";
+    const std::string permit = "' (" + std::string(kOutsidePathsOption) + " permits it)";
     if (rel.is_absolute()) fail(key, "must be relative to " + base_name + ", got '" + s + permit);
     for (const auto& part : rel)
       if (part == "..") fail(key, "must stay inside " + base_name + ", got '" + s + permit);

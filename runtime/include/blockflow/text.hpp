@@ -4,8 +4,10 @@
 #pragma once
 
 #include <cstdint>
+#include <span>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 namespace blockflow {
@@ -42,6 +44,21 @@ std::string closest_match(std::string_view word, const std::vector<std::string>&
 std::string json_pointer_token(std::string_view token);
 
 /// "a, b, c" for error messages.
+/// How a lower layer (runtime, blocks, studies) names a build option in a message: the
+/// BuildOptions member, in backticks. Each front end gives the options its own names
+/// (rename_options): the CLI its flags, the Python module its keywords.
+inline constexpr std::string_view kBufferLimitOption = "`max_buffer_bytes`";
+inline constexpr std::string_view kOutsidePathsOption = "`allow_outside_paths`";
+inline constexpr std::string_view kPluginPathOption = "`plugin_path`";
+inline constexpr std::string_view kSetOption = "`set`";        // a KEY=VALUE override of the graph
+inline constexpr std::string_view kResumeOption = "`resume`";  // StudyOptions::resume
+inline constexpr std::string_view kOutDirOption = "`out_dir`";
+inline constexpr std::string_view kJobsOption = "`jobs`";
+
+/// `text` with each option named as `names` maps it ({kBufferLimitOption, "--max-buffer-mb"}).
+std::string rename_options(std::string text,
+                           std::span<const std::pair<std::string_view, std::string_view>> names);
+
 std::string join(const std::vector<std::string>& items, std::string_view sep = ", ");
 
 /// " (did you mean 'x'?)" or "".
