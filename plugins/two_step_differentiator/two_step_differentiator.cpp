@@ -14,7 +14,7 @@
 //
 // delta_g is one of
 //   a number                                  Delta_g itself, s;
-//   {"group_delay_of": "<id>" | ["<id>", ...]} the sum of those blocks' Block::group_delay()
+//   {"group_delay_of": "<id>" | ["<id>", ...]} the sum of those blocks' LinearFilter::group_delay()
 //                                             (linear filters such as lowpass: m*tau);
 //   {"tune": {"omega": w, "filter": ..., ...}} chosen at build time, see tune_delta_g().
 #include <algorithm>

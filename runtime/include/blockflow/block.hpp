@@ -129,7 +129,7 @@ struct BuildInfo {
   std::filesystem::path input_dir = ".";      ///< where sources read (the graph file's folder)
   std::size_t max_buffer_bytes = 1ull << 30;  ///< the limit of `budget`, for messages
   bool allow_outside_paths = false;  ///< let sinks and sources leave output_dir / input_dir
-  /// Sinks keep their rows in memory (Block::recording()) instead of writing files: a run for
+  /// Sinks keep their rows in memory (Sink::recording()) instead of writing files: a run for
   /// an API that hands the recordings over (the Python module), which writes nothing.
   bool in_memory = false;
   /// What is left of max_buffer_bytes for the whole run, charged by every block that allocates

@@ -96,7 +96,7 @@ struct RunSummary {
   double t_final = 0;
   double wall_seconds = 0;
   std::vector<std::filesystem::path> output_files;
-  /// (block id, Block::summary()) of every block that reports one, in the graph's order (that
+  /// (block id, Reporter::summary()) of every block that reports one, in the graph's order (that
   /// in which its "blocks" object is written, GraphSpec::block_order).
   std::vector<std::pair<std::string, json>> reports;
   /// What the solver did and how accurate it says the run is.

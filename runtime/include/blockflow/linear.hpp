@@ -1,5 +1,5 @@
 // What the runtime knows of linear dynamics: the roots of a polynomial, for blocks that report
-// their eigenvalues (Block::eigenvalues), which the builder checks against the solver's step.
+// their eigenvalues (KnownModes::eigenvalues), which the builder checks against the solver's step.
 #pragma once
 
 #include <complex>

@@ -168,7 +168,7 @@ json study_identity(const StudySpec& study, const Registry& registry);
 void check_same_study(const StudySpec& study, const json& was, const json& now,
                       const std::string& other, const std::string& fix);
 
-/// Calls f(column, value) for every statistic of a metrics block's report (Block::summary(),
+/// Calls f(column, value) for every statistic of a metrics block's report (Reporter::summary(),
 /// a RunSummary report): column "<id>.<estimate column>.<statistic>", as runs.csv names it.
 /// Reports of other blocks have none.
 void for_each_metric(const std::string& id, const json& report,
