@@ -1,8 +1,7 @@
 // A delay parameter that the delay-compensating blocks share: two_step_differentiator's delta_g
 // (eq. 18) and taylor_shift's delta. It is
 //   a number                                    the delay itself, s;
-//   {"group_delay_of": "<id>" | ["<id>", ...]}  the sum of those blocks'
-//   LinearFilter::group_delay()
+//   {"group_delay_of": "<id>" | ["<id>", ...]}  the sum of their group delays (LinearFilter)
 //                                               (linear filters such as lowpass: m tau),
 // found when the diagram is configured.
 #pragma once
