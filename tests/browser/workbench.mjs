@@ -124,6 +124,12 @@ try {
   // A bad parameter: the CLI's message, on the block and on the field.
   await page.locator('[data-block="delay"]').click();
   const field = page.locator('.param[data-param="delay"] input');
+  // The fields are typed by the block type's declaration: a number > 0, a choice.
+  assert.equal(await field.getAttribute("type"), "number");
+  assert.equal(await field.getAttribute("min"), "0");
+  const choice = page.locator('.param[data-param="interpolation"] select option');
+  assert.deepEqual(await choice.allInnerTexts(), ["cubic", "linear"]);
+  assert.match(await page.locator('.param[data-param="delay"] .doc').innerText(), /number > 0/);
   await field.fill("-1");
   await field.press("Enter");
   await badVerdict.waitFor();

@@ -83,11 +83,15 @@ const LARGE = 1000;
 
 // ---- parameters ------------------------------------------------------------------------------
 
-function ParamField({ name, value, def, doc, error, onChange }: {
+/// A parameter's field, typed by its JSON Schema (the block type's declaration): a checkbox for
+/// a boolean, a list for a choice, a number field with the declared limits for a number or an
+/// integer, and JSON text for anything else (an array, an object, a value of several shapes).
+function ParamField({ name, value, def, doc, schema, error, onChange }: {
   name: string;
   value: unknown;
   def: unknown;
   doc: string;
+  schema?: any;
   error?: string;
   onChange: (v: unknown) => void;
 }) {
@@ -102,7 +106,9 @@ function ParamField({ name, value, def, doc, error, onChange }: {
       onChange(text); // a bare word is a string, as with --set
     }
   };
-  const kind = typeof (value ?? def);
+  const kind = schema?.type ?? typeof (value ?? def);
+  const choices: string[] | undefined = Array.isArray(schema?.enum) ? schema.enum : undefined;
+  const numeric = kind === "number" || kind === "integer";
   return (
     <div className={`param${error ? " bad" : ""}`} data-param={name}>
       <label>
@@ -113,8 +119,24 @@ function ParamField({ name, value, def, doc, error, onChange }: {
             checked={Boolean(value ?? def)}
             onChange={(e) => onChange(e.target.checked)}
           />
+        ) : choices ? (
+          <select
+            value={String(value ?? def ?? "")}
+            onChange={(e) => onChange(e.target.value)}
+          >
+            {def === undefined && <option value="">(required)</option>}
+            {choices.map((c) => (
+              <option key={c} value={c}>
+                {c}
+              </option>
+            ))}
+          </select>
         ) : (
           <input
+            type={numeric ? "number" : "text"}
+            step={kind === "integer" ? 1 : numeric ? "any" : undefined}
+            min={numeric ? (schema?.minimum ?? schema?.exclusiveMinimum) : undefined}
+            max={numeric ? (schema?.maximum ?? schema?.exclusiveMaximum) : undefined}
             value={text}
             placeholder={def === undefined ? "(required)" : JSON.stringify(def)}
             onChange={(e) => setText(e.target.value)}
@@ -162,6 +184,7 @@ function Inspector({ id, graph, type, schema, error, onParam }: {
           value={block.params?.[n]}
           def={props[n]?.default}
           doc={props[n]?.description ?? ""}
+          schema={props[n]}
           error={paramError(n)}
           onChange={(v) => onParam(n, v)}
         />
