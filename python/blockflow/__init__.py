@@ -404,7 +404,8 @@ def diagram(graph: Graph, set: Overrides = None, plugin_path: PluginPath = None)
 def blocks(plugin_path: PluginPath = None) -> list[dict]:
     """Every block type, as ``blockflow blocks`` lists them: dicts with ``name``, ``origin``
     ("built-in" or the plugin file), ``doc``, ``inputs`` and ``outputs`` (``name``, ``width``,
-    ``doc``, ``feedthrough``) and ``params`` (``name``, ``default``, ``required``, ``doc``)."""
+    ``doc``, ``feedthrough``) and ``params`` (``name``, ``default``, ``required``, ``doc``, and ``type``: the declared type and
+    limits, as "number > 0" or "integer in [1, 64]", "" for a value the block checks itself)."""
     return _core.blocks(_plugin_path_arg(plugin_path))
 
 

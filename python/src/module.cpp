@@ -387,7 +387,7 @@ py::list blocks(const py::object& plugin_path) {
       for (const ParamSpec& p : t.params)
         params.append(py::dict("name"_a = p.name, "default"_a = from_json(p.default_value),
                                "required"_a = p.default_value.is_null() && !p.optional,
-                               "doc"_a = p.doc));
+                               "doc"_a = p.doc, "type"_a = p.type_text()));
       types.append(py::dict("name"_a = name, "origin"_a = t.origin, "doc"_a = t.doc,
                             "inputs"_a = ports(t.inputs), "outputs"_a = ports(t.outputs),
                             "params"_a = params));

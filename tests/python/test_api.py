@@ -117,6 +117,9 @@ def test_blocks_is_the_catalogue(cli):
     assert diff["origin"] != "built-in"
     params = {p["name"]: p for p in diff["params"]}
     assert params["order"]["default"] is not None or params["order"]["required"]
+    assert params["order"]["type"] == "integer in [1, 12]"
+    assert params["delta"]["type"] == "number > 0"
+    assert params["delta_g"]["type"] == ""  # a number or an object: the block checks it
     assert [p["name"] for p in diff["inputs"]] == ["u"]
     assert "stage2" in [p["name"] for p in diff["outputs"]]
 
