@@ -115,6 +115,9 @@ TEST(BlockPorts, ARuleNamingAnIntegerParameterOrALengthIsAppliedByTheRuntime) {
   EXPECT_EQ(make(configurable("n"), {{"n", 7}})->output_ports()[0].width, 7);
   EXPECT_EQ(make(configurable("len(list)"))->output_ports()[0].width, 2);
   EXPECT_EQ(make(configurable("len(list)"), {{"list", 5}})->output_ports()[0].width, 1);
+  // A count of 0 is no width (0 would read as "inherited"): the rule stays the block's.
+  EXPECT_THAT(error_of(configurable("n"), {{"n", 0}}),
+              testing::HasSubstr("a rule for the block to apply"));
   // A parameter of another type is no width: the rule stays the block's.
   EXPECT_THAT(error_of(configurable("second_name"), {}),
               testing::HasSubstr("a rule for the block to apply"));

@@ -10,8 +10,9 @@ namespace blockflow {
 namespace {
 
 /// The width that a declaration's rule gives: the number; kInherit; the value of the integer
-/// parameter it names ("order"); the length of the parameter in "len(<param>)" (1 for a number);
-/// or -1 when the rule is the block's to apply.
+/// parameter it names ("order"), when that is a width (>= 1: a 0 would read as kInherit); the
+/// length of the parameter in "len(<param>)" (1 for a number); or -1 when the rule is the
+/// block's to apply.
 int width_of_rule(const std::string& rule, const BlockType& type, const Params& params) {
   if (!rule.empty() && rule.size() <= 9 &&
       std::all_of(rule.begin(), rule.end(), [](char c) { return c >= '0' && c <= '9'; }))
@@ -23,7 +24,8 @@ int width_of_rule(const std::string& rule, const BlockType& type, const Params& 
     });
   };
   if (declared(rule, ParamType::kInteger) && params.has(rule))
-    return static_cast<int>(std::clamp<std::int64_t>(params.integer(rule), -1, 1 << 30));
+    if (const std::int64_t w = params.integer(rule); w >= 1 && w <= (1 << 30))
+      return static_cast<int>(w);
   if (rule.starts_with("len(") && rule.ends_with(")")) {
     const std::string name = rule.substr(4, rule.size() - 5);
     if (declared(name, ParamType::kAny) && params.has(name)) {

@@ -31,7 +31,6 @@ struct Limits {
   bool admits(double v) const {
     return (lo_open ? v > lo : v >= lo) && (hi_open ? v < hi : v <= hi);
   }
-  bool none() const { return lo == -HUGE_VAL && hi == HUGE_VAL; }
   /// "> 0", ">= 0", "<= 1", "in [1, 64]", "in (0, 1]"; "" when there are none.
   std::string text() const;
 };
