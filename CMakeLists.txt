@@ -47,6 +47,7 @@ add_subdirectory(runtime)
 add_subdirectory(blocks)
 add_subdirectory(plugins)
 add_subdirectory(studies)
+add_subdirectory(app)  # what the front ends share
 add_subdirectory(cli)
 add_subdirectory(web)  # the workbench page of `blockflow serve`, when npm is there
 if(BLOCKFLOW_BUILD_PYTHON)

@@ -85,58 +85,6 @@ void ProgressBar::clear() {
   drawn_ = false;
 }
 
-json run_record_json(const RunRecord& r) {
-  json j = {{"graph", r.graph}, {"status", r.status}};
-  if (!r.error.empty()) j["error"] = r.error;
-  if (!r.out_dir.empty()) j["out_dir"] = r.out_dir.string();
-  if (r.diagram) {
-    const BuildInfo& b = r.diagram->info();
-    j["solver"] = r.diagram->solver_name();
-    j["simulation"] = {
-        {"t_start", b.t_start}, {"t_end", b.t_end}, {"dt", b.dt}, {"steps", b.steps}};
-    if (b.variable_step) {
-      const SolverSettings& o = r.diagram->solver_settings();
-      j["simulation"].erase("steps");
-      j["simulation"]["rtol"] = o.rtol;
-      j["simulation"]["atol"] = o.atol;
-      if (std::isfinite(o.max_step)) j["simulation"]["max_step"] = o.max_step;
-    }
-    j["blocks"] = r.diagram->num_blocks();
-    j["states"] = r.diagram->num_states();
-  }
-  json timings = {{"build_seconds", r.build_seconds}};
-  if (r.summary) {
-    const RunSummary& s = *r.summary;
-    j["steps"] = s.steps;
-    j["t_final"] = s.t_final;
-    j["accuracy"] = accuracy_json(s.accuracy);
-    if (!s.accuracy_warning.empty()) j["warnings"] = json::array({s.accuracy_warning});
-    timings["run_seconds"] = r.run_seconds;
-    timings["simulate_seconds"] = s.wall_seconds;
-    timings["steps_per_second"] =
-        s.wall_seconds > 0 ? json(static_cast<double>(s.steps) / s.wall_seconds) : json(nullptr);
-    json files = json::array();
-    for (const auto& f : s.output_files)
-      files.push_back(f.string());
-    for (const auto& f : r.plots)
-      files.push_back(f.string());
-    j["output_files"] = std::move(files);
-    json reports = json::object();
-    for (const auto& [id, rep] : s.reports)
-      reports[id] = rep;
-    j["reports"] = std::move(reports);
-  }
-  if (!r.plots.empty() || r.plot_seconds > 0) {
-    json plots = json::array();
-    for (const auto& f : r.plots)
-      plots.push_back(f.string());
-    j["plots"] = std::move(plots);
-    timings["plot_seconds"] = r.plot_seconds;
-  }
-  j["timings"] = std::move(timings);
-  return j;
-}
-
 void print_study_progress(const study::Progress& p) {
   // At most 5 redraws a second: a study of short runs finishes hundreds a second.
   static double last = -1;

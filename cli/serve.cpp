@@ -1,9 +1,10 @@
 // `blockflow serve`: the workbench, a local HTTP server (cpp-httplib) for the page under web/ and
 // for scripts. It binds to 127.0.0.1 only and, as Jupyter does, prints a URL with a random token
 // and refuses every request without it or with a Host header other than 127.0.0.1 or localhost
-// (DNS rebinding). Every graph, run and study goes through the CLI's own functions (GraphRun,
-// validate_graph, StudyJob, blocks_json, graph_schema), in the --root folder, which becomes the
-// working folder: the output folders, the lock and the limits are those of `blockflow run`.
+// (DNS rebinding). Every graph, run and study goes through the application layer as the CLI's
+// own commands do (GraphRun, validate_graph, StudyJob, blocks_json, graph_schema), in the --root
+// folder, which becomes the working folder: the output folders, the lock and the limits are
+// those of `blockflow run`.
 // docs/workbench.md describes the API.
 #include <fcntl.h>
 #include <spawn.h>
@@ -26,6 +27,7 @@
 
 #include <httplib.h>
 
+#include "blockflow/app/block_docs.hpp"
 #include "blockflow/capabilities.hpp"
 #include "blockflow/params.hpp"
 #include "commands.hpp"
@@ -35,6 +37,11 @@ namespace {
 
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
+using app::apply_sets;
+using app::BuildFlags;
+using app::dump_for_output;
+using app::GraphRun;
+using app::StudyJob;
 
 constexpr double kPublishSeconds = 0.05;  // progress reaches the page at most 20 times a second
 
@@ -582,8 +589,8 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
     options.progress_every = std::clamp<std::int64_t>(info.steps / 10000, 1, 100);
     json result;
     try {
-      const RunRecord& record = job->run->run(options);
-      result = run_record_json(record);
+      const app::RunRecord& record = job->run->run(options);
+      result = record_json(record);
       result["sinks"] = sinks_json(job->run->diagram(), job->run->spec());
       // The rows are read while the folder is still this run's: a later run may write it.
       std::size_t bytes = 0;
@@ -617,8 +624,8 @@ void Workbench::start_study(const httplib::Request& req, httplib::Response& res)
   const json body = body_of(req);
   if (!body.contains("path") || !body["path"].is_string())
     throw GraphError("", "/path", "is required: the study file, under the root");
-  StudyArgs a{.file = under_root(body["path"].get<std::string>()).string(),
-              .buffer_mb = args_.max_buffer_mb};
+  app::StudyRequest a{.file = under_root(body["path"].get<std::string>()).string(),
+                      .buffer_mb = args_.max_buffer_mb};
   if (body.contains("out")) {
     if (!body["out"].is_string()) throw GraphError("", "/out", "must be a string");
     a.out = under_root(body["out"].get<std::string>()).string();
@@ -635,11 +642,12 @@ void Workbench::start_study(const httplib::Request& req, httplib::Response& res)
   }
   auto job = std::make_shared<Job>();
   job->kind = "study";
+  a.stop = &job->stop;
   job->study = std::make_unique<StudyJob>(a, registry_);
   const bool started = add(job, [job] {
     json result;
     try {
-      result = job->study->run(&job->stop, [&job](const study::Progress& p) {
+      const app::StudyOutcome outcome = job->study->run([&job](const study::Progress& p) {
         job->publish({{"done", p.done},
                       {"failed", p.failed},
                       {"total", p.total},
@@ -647,6 +655,9 @@ void Workbench::start_study(const httplib::Request& req, httplib::Response& res)
                       {"seconds", p.seconds}},
                      p.done == p.total);
       });
+      result = job->study->outcome_json(outcome);
+      result["out"] = job->study->out_dir().string();
+      if (result.contains("error")) result["error"] = cli_text(result["error"]);
     } catch (const GraphError& e) {
       result = {{"status", "invalid"}, {"error", cli_text(e.what())}};
     } catch (const std::exception& e) {
@@ -834,20 +845,20 @@ void Workbench::route(httplib::Server& svr) {
       });
 
   svr.Get("/api/blocks", [this](const httplib::Request&, httplib::Response& res) {
-    send_json(res, blocks_json(registry_));
+    send_json(res, app::blocks_json(registry_));
   });
   svr.Get("/api/schema", [this](const httplib::Request&, httplib::Response& res) {
-    send_json(res, graph_schema(registry_));
+    send_json(res, app::graph_schema(registry_));
   });
   svr.Post("/api/validate", [this](const httplib::Request& req, httplib::Response& res) {
     try {
       const json body = body_of(req);
       auto [spec, name] = graph_of(body, req.body, registry_);
       BuildFlags flags{.max_buffer_mb = args_.max_buffer_mb};
-      const auto d = validate_graph(spec, registry_, flags, name);
+      const auto d = app::validate_graph(spec, registry_, flags, name);
       send_json(res,
                 {{"ok", true},
-                 {"line", validate_line(name, *d)},
+                 {"line", app::validate_line(name, *d)},
                  {"blocks", d->num_blocks()},
                  {"states", d->num_states()},
                  {"steps", d->info().steps},

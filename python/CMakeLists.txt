@@ -20,7 +20,7 @@ pybind11_add_module(blockflow_python MODULE src/module.cpp)
 set_target_properties(blockflow_python PROPERTIES
   OUTPUT_NAME _core
   LIBRARY_OUTPUT_DIRECTORY ${BLOCKFLOW_PYTHON_DIR})
-target_link_libraries(blockflow_python PRIVATE blockflow_cli_commands blockflow_warnings)
+target_link_libraries(blockflow_python PRIVATE blockflow::app blockflow_warnings)
 target_compile_definitions(blockflow_python PRIVATE BLOCKFLOW_VERSION="${PROJECT_VERSION}")
 
 # The package's Python files beside the module, in the build tree as they will be installed.

@@ -21,13 +21,14 @@
 #include <string>
 #include <vector>
 
-#include "blockflow/blocks/builtin.hpp"
+#include "blockflow/app/dot.hpp"
+#include "blockflow/app/graph_run.hpp"
+#include "blockflow/app/registry_setup.hpp"
+#include "blockflow/app/study_job.hpp"
 #include "blockflow/capabilities.hpp"
 #include "blockflow/diagram.hpp"
 #include "blockflow/plugin.hpp"
-#include "blockflow/plugins.hpp"
 #include "blockflow/study.hpp"
-#include "commands.hpp"
 
 namespace py = pybind11;
 namespace fs = std::filesystem;
@@ -78,7 +79,11 @@ py::str path_text(const fs::path& p) {
 /// A lower layer's message with the options it names as this module's keywords (text.hpp).
 std::string py_text(std::string message) {
   static constexpr std::pair<std::string_view, std::string_view> kKeywords[] = {
-      {kPluginPathOption, "plugin_path="}, {kSetOption, "set"}};
+      {kPluginPathOption, "plugin_path="},
+      {kSetOption, "set"},
+      {kOutDirOption, "out="},
+      {kResumeOption, "resume="},
+      {kJobsOption, "jobs="}};
   return rename_options(std::move(message), kKeywords);
 }
 
@@ -178,10 +183,8 @@ std::vector<fs::path> plugin_dirs(const py::object& plugin_path) {
   if (plugin_path.is_none()) return dirs;
   for (const py::handle p : plugin_path.cast<py::list>()) {
     const fs::path dir = to_path(p);
-    if (std::error_code ec; !fs::is_directory(dir, ec))
-      throw GraphError("", "",
-                       "plugin_path " + dir.string() + ": " +
-                           (fs::exists(dir, ec) ? "not a folder" : "no such folder"));
+    if (const std::string why = app::folder_problem(dir); !why.empty())
+      throw GraphError("", "", "plugin_path " + dir.string() + ": " + why);
     dirs.push_back(dir);
   }
   return dirs;
@@ -192,11 +195,7 @@ const Registry& registry(const std::vector<fs::path>& dirs) {
   static std::map<std::vector<fs::path>, std::unique_ptr<Registry>> loaded;
   const std::lock_guard lock(mutex);
   auto& r = loaded[dirs];
-  if (!r) {
-    r = std::make_unique<Registry>();
-    register_builtin_blocks(*r);
-    load_plugins(*r, dirs);
-  }
+  if (!r) r = app::load_registry(dirs);
   return *r;
 }
 
@@ -219,9 +218,9 @@ GraphSpec graph_spec(const py::object& graph, const py::object& set, const py::o
   return spec;
 }
 
-/// The CLI's default output folder for the graph; out/graph for a dict.
-fs::path default_out(const GraphSpec& spec) {
-  return cli::default_output_dir(spec.file == "<dict>" ? "graph" : spec.file);
+/// The name a graph goes by for its default output folder: its file's, "graph" for a dict.
+std::string graph_name(const GraphSpec& spec) {
+  return spec.file == "<dict>" ? "graph" : spec.file;
 }
 
 // ---- Recordings as NumPy structured arrays, without a copy ------------------------------------
@@ -251,11 +250,9 @@ py::array recording_array(const Recording& rec, const std::shared_ptr<Diagram>& 
 /// How a call builds. With `out`, as `blockflow run --out DIR`. Without, a run writes nothing:
 /// its sinks keep their rows in memory, and no file is claimed (`in_memory`); validate and dot
 /// build as `blockflow validate` does, for out/<graph name>.
-BuildOptions build_options(const GraphSpec& spec, const std::optional<fs::path>& out,
-                           bool in_memory) {
-  if (out) return {.output_dir = *out, .reserved_outputs = cli::run_reserved_outputs()};
-  if (in_memory) return {.output_dir = default_out(spec), .in_memory = true};
-  return {.output_dir = default_out(spec), .reserved_outputs = cli::run_reserved_outputs()};
+app::BuildFlags build_flags(const std::optional<fs::path>& out, bool in_memory) {
+  if (out) return {.out_dir = out->string()};
+  return {.in_memory = in_memory};
 }
 
 /// A path argument, or nullopt for None.
@@ -290,32 +287,22 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
   return translating([&] {
     const auto t0 = std::chrono::steady_clock::now();
     const Registry& reg = registry(plugin_dirs(plugin_path));
-    const GraphSpec spec = graph_spec(graph, set, solver, reg);
-    const BuildOptions options = build_options(spec, path_arg(out), /*in_memory=*/true);
-    const bool files = !options.in_memory;
-    std::shared_ptr<Diagram> d;
-    std::optional<cli::OutputLock> lock;  // until the sinks' files are open
-    RunSummary s;
-    bool interrupted = false;
-    double build_seconds = 0;
+    GraphSpec spec = graph_spec(graph, set, solver, reg);
+    const std::string name = graph_name(spec);
+    const app::BuildFlags flags = build_flags(path_arg(out), /*in_memory=*/true);
+    std::optional<app::GraphRun> job;  // holds the output folder until the sinks' files are open
+    const app::RunRecord* record = nullptr;
     {
       const InterruptScope signals;
       const py::gil_scoped_release unlocked;
-      d = Diagram::build(spec, reg, options);
-      build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      if (files) lock.emplace(options.output_dir);
-      try {
-        s = d->run({.stop = signals.stop()});
-      } catch (const RunError&) {
-        if (files) cli::write_reports(options.output_dir, {}, false);
-        throw;
-      }
-      interrupted = s.status == RunStatus::kInterrupted;
-      if (files)
-        if (auto m = cli::write_reports(options.output_dir, s.reports, !interrupted); !m.empty())
-          s.output_files.push_back(m);
+      // As `blockflow run --no-plots` runs it (the figures are the CLI's).
+      job.emplace(std::move(spec), reg, flags, name, /*plots=*/false, t0);
+      record = &job->run({.stop = signals.stop()});
     }
-    const py::dict sink_data = files ? open_sink_files(*d) : py::dict();
+    const std::shared_ptr<Diagram>& d = job->shared_diagram();
+    const RunSummary& s = *record->summary;
+    const bool interrupted = s.status == RunStatus::kInterrupted;
+    const py::dict sink_data = job->in_memory() ? py::dict() : open_sink_files(*d);
     py::dict metrics, sinks, sink_types;
     for (const auto& [id, report] : s.reports)
       metrics[py::str(id)] = from_json(report);
@@ -330,9 +317,9 @@ py::dict run(const py::object& graph, const py::object& set, const py::object& o
       written.append(path_text(f));
     py::dict r("status"_a = interrupted ? "interrupted" : "completed", "steps"_a = s.steps,
                "t_final"_a = s.t_final, "seconds"_a = s.wall_seconds,
-               "build_seconds"_a = build_seconds, "metrics"_a = metrics, "sinks"_a = sinks,
+               "build_seconds"_a = record->build_seconds, "metrics"_a = metrics, "sinks"_a = sinks,
                "sink_data"_a = sink_data, "sink_types"_a = sink_types, "files"_a = written,
-               "out"_a = files ? py::object(path_text(options.output_dir)) : py::none(),
+               "out"_a = job->in_memory() ? py::none() : py::object(path_text(job->out_dir())),
                "solver"_a = d->solver_name(), "accuracy"_a = from_json(accuracy_json(s.accuracy)),
                "warning"_a = s.accuracy_warning.empty() ? py::object(py::none())
                                                         : py::object(py::str(s.accuracy_warning)));
@@ -346,11 +333,11 @@ py::dict validate(const py::object& graph, const py::object& set, const py::obje
   return translating([&] {
     const Registry& reg = registry(plugin_dirs(plugin_path));
     const GraphSpec spec = graph_spec(graph, set, solver, reg);
-    const BuildOptions options = build_options(spec, std::nullopt, /*in_memory=*/false);
+    app::BuildFlags flags = build_flags(std::nullopt, /*in_memory=*/false);
     std::unique_ptr<Diagram> d;
     {
       const py::gil_scoped_release unlocked;
-      d = Diagram::build(spec, reg, options);
+      d = app::validate_graph(spec, reg, flags, graph_name(spec));
     }
     return py::dict("blocks"_a = d->num_blocks(), "states"_a = d->num_states(),
                     "steps"_a = d->info().steps, "solver"_a = d->solver_name(),
@@ -362,11 +349,11 @@ std::string dot(const py::object& graph, const py::object& set, const py::object
   return translating([&] {
     const Registry& reg = registry(plugin_dirs(plugin_path));
     const GraphSpec spec = graph_spec(graph, set, py::none(), reg);
-    const BuildOptions options = build_options(spec, std::nullopt, /*in_memory=*/false);
+    app::BuildFlags flags = build_flags(std::nullopt, /*in_memory=*/false);
     const py::gil_scoped_release unlocked;
-    const auto d = Diagram::build(spec, reg, options);
+    const auto d = Diagram::build(spec, reg, app::build_options(flags, graph_name(spec)));
     std::ostringstream dot_text;
-    cli::write_dot(dot_text, *d, spec);
+    app::write_dot(dot_text, *d, spec);
     return dot_text.str();
   });
 }
@@ -410,39 +397,38 @@ py::dict study(const py::object& study_file, const py::object& jobs, const py::o
   return translating([&] {
     const Registry& reg = registry(plugin_dirs(plugin_path));
     const bool given = py::isinstance<py::dict>(study_file);
-    const std::string text = given ? json_text(study_file) : std::string();
-    const fs::path file = given ? fs::path() : *path_arg(study_file);
-    const fs::path dir = *path_arg(out);
-    const std::size_t threads = jobs.is_none() ? 0 : jobs.cast<std::size_t>();
-    std::optional<study::StudySpec> spec;
-    study::StudyResult r;
+    // As `blockflow study` runs it, without its figures (the CLI's).
+    app::StudyRequest request{.file = given ? "<dict>" : path_arg(study_file)->string(),
+                              .text = given ? json_text(study_file) : std::string(),
+                              .out = path_arg(out)->string(),
+                              .jobs = jobs.is_none() ? 0 : jobs.cast<std::size_t>(),
+                              .resume = resume,
+                              .plots = false};
+    const fs::path dir = request.out;
+    std::optional<app::StudyJob> job;
+    std::optional<app::StudyOutcome> outcome;
     {
       const InterruptScope signals;
+      request.stop = signals.stop();
       const py::gil_scoped_release unlocked;  // reading the study builds its graphs
       try {
-        // What the study writes in `out` is checked as `blockflow study` checks it.
-        const study::StudyOptions checks{.out_dir = dir, .stop = signals.stop()};
-        spec.emplace(given ? study::parse_study(text, "<dict>", reg, checks)
-                           : study::load_study(file, reg, checks));
+        job.emplace(request, reg);
       } catch (const study::CheckInterrupted&) {
-        r.interrupted = true;  // before any run: no file written
+        // before any run: no file written
       }
-      if (spec) {
-        const cli::OutputLock lock(dir);
-        r = study::run_study(
-            *spec, reg,
-            {.jobs = threads, .out_dir = dir, .resume = resume, .stop = signals.stop()});
-      }
+      if (job) outcome = job->run();
     }
-    if (!spec) {
+    if (!job) {
       hand_interrupt_to_python();  // KeyboardInterrupt in the main thread
       return py::dict("status"_a = "interrupted", "checked"_a = false, "done"_a = 0, "failed"_a = 0,
                       "resumed"_a = 0, "seconds"_a = 0.0, "files"_a = py::list(),
                       "out"_a = path_text(dir), "text_keys"_a = py::list());
     }
+    const study::StudySpec& spec = job->spec();
+    const study::StudyResult& r = outcome->result;
     // The varied keys that take a value other than a number: their columns are text.
     py::list text_keys;
-    for (const study::Axis& a : spec->axes)
+    for (const study::Axis& a : spec.axes)
       for (std::size_t k = 0; k < a.keys.size(); ++k)
         if (std::any_of(a.values.begin(), a.values.end(),
                         [k](const std::vector<json>& v) { return !v[k].is_number(); }))
@@ -454,9 +440,9 @@ py::dict study(const py::object& study_file, const py::object& jobs, const py::o
         "status"_a = r.interrupted ? "interrupted"
                      : r.failed    ? "failed"
                                    : "completed",
-        "name"_a = spec->name, "runs"_a = spec->runs(), "points"_a = spec->points(),
-        "done"_a = r.done, "failed"_a = r.failed, "resumed"_a = r.resumed, "seconds"_a = r.seconds,
-        "files"_a = files, "out"_a = path_text(dir), "checked"_a = true, "text_keys"_a = text_keys,
+        "name"_a = spec.name, "runs"_a = spec.runs(), "points"_a = spec.points(), "done"_a = r.done,
+        "failed"_a = r.failed, "resumed"_a = r.resumed, "seconds"_a = r.seconds, "files"_a = files,
+        "out"_a = path_text(dir), "checked"_a = true, "text_keys"_a = text_keys,
         "first_failure"_a =
             r.first_failure
                 ? py::object(py::str("run " + std::to_string(r.first_failure->run) + " " +

@@ -54,6 +54,7 @@ inline constexpr std::string_view kSetOption = "`set`";        // a KEY=VALUE ov
 inline constexpr std::string_view kResumeOption = "`resume`";  // StudyOptions::resume
 inline constexpr std::string_view kOutDirOption = "`out_dir`";
 inline constexpr std::string_view kJobsOption = "`jobs`";
+inline constexpr std::string_view kNoPlotsOption = "`plots = false`";  // a run without figures
 
 /// `text` with each option named as `names` maps it ({kBufferLimitOption, "--max-buffer-mb"}).
 std::string rename_options(std::string text,

@@ -1,32 +1,18 @@
-// What the CLI's commands share: the lock on an output folder, the stop flag that SIGINT and
-// SIGTERM set, a run's metrics.json, and JSON for stdout.
+// A run's output folder: its lock, its default name and the metrics.json beside the sinks.
+#include "blockflow/app/output_folder.hpp"
+
 #include <fcntl.h>
 #include <sys/file.h>
 #include <unistd.h>
 
 #include <algorithm>
-#include <csignal>
 #include <cstring>
 #include <fstream>
 
-#include "blockflow/file_descriptor.hpp"
-#include "commands.hpp"
+#include "blockflow/error.hpp"
+#include "blockflow/text.hpp"
 
-namespace blockflow::cli {
-namespace {
-
-std::atomic<bool> g_stop{false};
-extern "C" void on_signal(int) {
-  g_stop.store(true);
-}
-
-}  // namespace
-
-std::atomic<bool>& stop_on_signals() {
-  std::signal(SIGINT, on_signal);
-  std::signal(SIGTERM, on_signal);
-  return g_stop;
-}
+namespace blockflow::app {
 
 const std::vector<std::pair<std::string, std::string>>& run_reserved_outputs() {
   static const std::vector<std::pair<std::string, std::string>> outputs = {
@@ -68,7 +54,7 @@ OutputLock::OutputLock(const std::filesystem::path& dir) {
                        "the output folder '" + dir.string() +
                            "' is in use by another blockflow run" +
                            (pid.empty() ? std::string() : " (pid " + pid + ")") +
-                           "; wait for it or choose another --out");
+                           "; wait for it or choose another " + std::string(kOutDirOption));
     throw RunError("cannot lock the output folder '" + dir.string() + "': " + std::strerror(err));
   }
   const std::string pid = std::to_string(::getpid()) + "\n";
@@ -104,17 +90,4 @@ std::filesystem::path write_reports(const std::filesystem::path& out,
   return path;
 }
 
-std::string cli_text(std::string text) {
-  static constexpr std::pair<std::string_view, std::string_view> kFlags[] = {
-      {kBufferLimitOption, "--max-buffer-mb"},
-      {kOutsidePathsOption, "--allow-outside-paths"},
-      {kPluginPathOption,
-       "--plugin-path DIR; `blockflow blocks --plugin-path DIR` lists what loads"},
-      {kSetOption, "--set"},
-      {kResumeOption, "--resume"},
-      {kOutDirOption, "--out"},
-      {kJobsOption, "--jobs"}};
-  return rename_options(std::move(text), kFlags);
-}
-
-}  // namespace blockflow::cli
+}  // namespace blockflow::app

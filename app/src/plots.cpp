@@ -4,6 +4,8 @@
 // width-1 signal and "diff.stage2[0]", "diff.stage2[1]", ... for wider ones. A figure has one
 // panel per index i (for the differentiators' outputs and the muxed truths, the derivative order):
 // panel i shows every column with index i; width-1 columns go to panel 0.
+#include "blockflow/app/plots.hpp"
+
 #include <algorithm>
 #include <cctype>
 #include <cerrno>
@@ -24,9 +26,8 @@
 #include "blockflow/blocks/csv.hpp"
 #include "blockflow/capabilities.hpp"
 #include "blockflow/file_descriptor.hpp"
-#include "commands.hpp"
 
-namespace blockflow::cli {
+namespace blockflow::app {
 
 namespace {
 
@@ -428,4 +429,4 @@ std::vector<std::filesystem::path> render_graph_plots(const Diagram& d, const st
   return written;
 }
 
-}  // namespace blockflow::cli
+}  // namespace blockflow::app

@@ -1,5 +1,7 @@
 // `blockflow dot GRAPH`: the built diagram as Graphviz DOT, written by Boost.Graph's
 // write_graphviz_dp. Render it with `blockflow dot g.json | dot -Tsvg -o g.svg`.
+#include "blockflow/app/dot.hpp"
+
 #include <map>
 #include <ostream>
 #include <string>
@@ -14,9 +16,7 @@
 #include <boost/graph/graphviz.hpp>
 #include <boost/property_map/dynamic_property_map.hpp>
 
-#include "commands.hpp"
-
-namespace blockflow::cli {
+namespace blockflow::app {
 
 namespace {
 
@@ -118,4 +118,4 @@ void write_dot(std::ostream& out, const Diagram& d, const GraphSpec& spec) {
   boost::write_graphviz_dp(out, g, dp);
 }
 
-}  // namespace blockflow::cli
+}  // namespace blockflow::app
