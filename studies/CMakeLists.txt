@@ -13,6 +13,8 @@ add_library(blockflow_studies STATIC
   src/run_maker.cpp
   src/statistics.cpp
   src/study_file.cpp
+  src/study_minimize.cpp
+  src/study_plots.cpp
   src/study_files.cpp
   src/study_identity.cpp
   src/study_outputs.cpp

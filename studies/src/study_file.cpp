@@ -6,86 +6,13 @@
 
 #include "blockflow/capabilities.hpp"
 #include "blockflow/study.hpp"
+#include "study_reader.hpp"
 
 namespace blockflow::study {
 namespace {
 
-/// JSON pointer escaping of one reference token (RFC 6901): "~" -> "~0", "/" -> "~1".
-std::string token(const std::string& key) {
-  std::string out;
-  for (const char c : key)
-    out += c == '~' ? std::string("~0") : c == '/' ? std::string("~1") : std::string(1, c);
-  return out;
-}
-
 /// The most runs a study may make (with minimize, the most it may take).
 constexpr std::uint64_t kMaxRuns = 100000000;
-
-/// A list of values as written: a JSON array, {"linspace": [a, b, n]} or {"logspace": [a, b, n]}
-/// (exponents of 10, as numpy's), its shape checked and its values not made yet.
-struct List {
-  const json* items = nullptr;  ///< the array; nullptr for a linspace or logspace
-  double lo = 0, hi = 0;
-  std::size_t n = 0;  ///< how many values
-  bool log = false;
-  std::string at;  ///< the linspace's or logspace's pointer
-};
-
-class Reader {
- public:
-  Reader(const std::string& file) : file_(file) {}
-  [[noreturn]] void fail(const std::string& pointer, const std::string& message) const {
-    throw GraphError(file_, pointer, message);
-  }
-
-  /// The shape of a list of values at `pointer`: how many there are, without making them.
-  List list(const json& v, const std::string& pointer) const {
-    if (v.is_array()) {
-      if (v.empty()) fail(pointer, "must list at least one value");
-      return {.items = &v, .n = v.size()};
-    }
-    if (v.is_object() && v.size() == 1 && (v.contains("linspace") || v.contains("logspace"))) {
-      const bool log = v.contains("logspace");
-      const std::string form = log ? "logspace" : "linspace";
-      const json& a = v[form];
-      const std::string at = pointer + "/" + form;
-      if (!a.is_array() || a.size() != 3 || !a[0].is_number() || !a[1].is_number() ||
-          !a[2].is_number_integer())
-        fail(at, "must be [start, stop, count]: two numbers and a whole count");
-      const std::int64_t n = a[2].get<std::int64_t>();
-      if (n < 1 || n > 1000000) fail(at + "/2", "must be a count from 1 to 1000000");
-      return {.lo = a[0].get<double>(),
-              .hi = a[1].get<double>(),
-              .n = static_cast<std::size_t>(n),
-              .log = log,
-              .at = at};
-    }
-    fail(pointer,
-         "must be a list of values, {\"linspace\": [a, b, n]} or {\"logspace\": [a, b, n]}");
-  }
-
-  /// The values of `l`.
-  std::vector<json> values(const List& l) const {
-    if (l.items) return {l.items->begin(), l.items->end()};
-    std::vector<json> out;
-    out.reserve(l.n);
-    for (std::size_t i = 0; i < l.n; ++i) {
-      // numpy's: start + i * step, the last exactly stop.
-      const double x = l.n == 1       ? l.lo
-                       : i == l.n - 1 ? l.hi
-                                      : l.lo + static_cast<double>(i) *
-                                                   ((l.hi - l.lo) / static_cast<double>(l.n - 1));
-      const double value = l.log ? std::pow(10.0, x) : x;
-      if (!std::isfinite(value))
-        fail(l.at, "gives " + Params::show(value) + " at index " + std::to_string(i));
-      out.emplace_back(value);
-    }
-    return out;
-  }
-
- private:
-  std::string file_;
-};
 
 /// A product of counts for messages, from the product `n` and the sum of the counts' log10s
 /// (for a product past the largest double): exact up to 2^53, then to three digits
@@ -363,54 +290,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
     if (!d["keep_outputs"].is_boolean()) r.fail("/keep_outputs", "must be true or false");
     s.keep_outputs = d["keep_outputs"].get<bool>();
   }
-  if (d.contains("minimize")) {
-    const json& m = d["minimize"];
-    if (!m.is_object()) r.fail("/minimize", "must be an object: metric, over, scale, tol");
-    static const std::vector<std::string> keys = {"metric", "over", "scale", "tol",
-                                                  "max_evaluations"};
-    for (const auto& [key, v] : m.items())
-      if (std::find(keys.begin(), keys.end(), key) == keys.end())
-        r.fail("/minimize/" + token(key),
-               "unknown key '" + key + "' (known: " + join(keys) + ")" + did_you_mean(key, keys));
-    Minimize z;
-    if (!m.contains("metric") || !m["metric"].is_string())
-      r.fail("/minimize/metric", "is required: a metric column, e.g. \"metrics.diff.x[1].rmse\"");
-    z.metric = m["metric"].get<std::string>();
-    if (!m.contains("over") || !m["over"].is_object() || m["over"].size() != 1)
-      r.fail("/minimize/over", "must name one key and its bounds, e.g. {\"diff.R\": [1, 1000]}");
-    const auto over = m["over"].items().begin();
-    z.key = over.key();
-    const json& bounds = over.value();
-    const std::string at = "/minimize/over/" + token(z.key);
-    claim(z.key, at);
-    if (!bounds.is_array() || bounds.size() != 2 || !bounds[0].is_number() ||
-        !bounds[1].is_number() || !(bounds[0].get<double>() < bounds[1].get<double>()))
-      r.fail(at, "must be [low, high], two numbers with low < high");
-    z.lo = bounds[0].get<double>();
-    z.hi = bounds[1].get<double>();
-    // The search steps across the interval: its width must be a number too.
-    if (!std::isfinite(z.hi - z.lo))
-      r.fail(at, "must be [low, high] with high - low a finite number, got " + Params::show(z.hi) +
-                     " - " + Params::show(z.lo) + " = " + Params::show(z.hi - z.lo));
-    const json scale = m.value("scale", json("linear"));
-    if (scale != "linear" && scale != "log")
-      r.fail("/minimize/scale", "must be \"linear\" or \"log\"");
-    z.log = scale == "log";
-    if (z.log && !(z.lo > 0)) r.fail(at + "/0", "must be > 0 for \"scale\": \"log\"");
-    if (m.contains("tol")) {
-      if (!m["tol"].is_number() || !(m["tol"].get<double>() >= 1e-12) ||
-          !(m["tol"].get<double>() <= 0.5))
-        r.fail("/minimize/tol", "must be a number from 1e-12 to 0.5 (a fraction of the interval)");
-      z.tol = m["tol"].get<double>();
-    }
-    if (m.contains("max_evaluations")) {
-      const json& v = m["max_evaluations"];
-      if (!v.is_number_integer() || v.get<std::int64_t>() < 3 || v.get<std::int64_t>() > 1000)
-        r.fail("/minimize/max_evaluations", "must be a whole number from 3 to 1000");
-      z.max_evaluations = v.get<std::size_t>();
-    }
-    s.minimize = z;
-  }
+  if (d.contains("minimize")) s.minimize = read_minimize(r, d["minimize"], claim);
   // The runs, counted from the axes' sizes before any value is made: a product that would pass
   // the limit is refused where it passes it (64 keys of 2 values are 2^64 points, which a
   // 64-bit count would wrap to 0).
@@ -534,80 +414,7 @@ StudySpec parse_study(const std::string& text, const std::string& file, const Re
                                      did_you_mean(z.metric, s.metric_columns));
     z.metric_index = static_cast<std::size_t>(it - s.metric_columns.begin());
   }
-  if (d.contains("plots")) {
-    const json& plots = d["plots"];
-    if (!plots.is_array()) r.fail("/plots", "must be a list of figures");
-    if (s.minimize && !plots.empty())
-      r.fail("/plots", "a tuning study draws no figures (minimize.csv holds its results)");
-    const std::vector<std::string> varied = s.varied_keys();
-    // The axis of a varied key: its zip partners vary with it.
-    auto axis_of = [&](const std::string& key) {
-      for (std::size_t i = 0; i < s.axes.size(); ++i)
-        if (std::find(s.axes[i].keys.begin(), s.axes[i].keys.end(), key) != s.axes[i].keys.end())
-          return i;
-      return s.axes.size();
-    };
-    for (std::size_t i = 0; i < plots.size(); ++i) {
-      const json& p = plots[i];
-      const std::string at = "/plots/" + std::to_string(i);
-      if (!p.is_object()) r.fail(at, "must be an object: x, y, series, log, out, title");
-      static const std::vector<std::string> keys = {"x", "y", "series", "log", "out", "title"};
-      for (const auto& [key, v] : p.items()) {
-        if (std::find(keys.begin(), keys.end(), key) == keys.end())
-          r.fail(at + "/" + token(key),
-                 "unknown key '" + key + "' (known: " + join(keys) + ")" + did_you_mean(key, keys));
-        if (!v.is_string()) r.fail(at + "/" + token(key), "must be a string");
-      }
-      StudyPlot plot{.x = p.value("x", ""),
-                     .y = p.value("y", ""),
-                     .series = p.value("series", ""),
-                     .out = p.value("out", ""),
-                     .title = p.value("title", ""),
-                     .pointer = at};
-      const std::size_t x_axis = axis_of(plot.x);
-      if (x_axis == s.axes.size())
-        r.fail(at + "/x", "must be a key the study varies (" + join(varied) + ")" +
-                              did_you_mean(plot.x, varied));
-      for (const auto& step : s.axes[x_axis].values) {
-        const auto k = static_cast<std::size_t>(
-            std::find(s.axes[x_axis].keys.begin(), s.axes[x_axis].keys.end(), plot.x) -
-            s.axes[x_axis].keys.begin());
-        if (!step[k].is_number())
-          r.fail(at + "/x", "'" + plot.x + "' must take numbers to be an axis");
-      }
-      std::size_t series_axis = s.axes.size();
-      if (!plot.series.empty()) {
-        series_axis = axis_of(plot.series);
-        if (series_axis == s.axes.size())
-          r.fail(at + "/series", "must be a key the study varies (" + join(varied) + ")" +
-                                     did_you_mean(plot.series, varied));
-        if (series_axis == x_axis)
-          r.fail(at + "/series", "varies with x ('" + plot.x + "'): choose another key");
-      }
-      for (std::size_t a = 0; a < s.axes.size(); ++a)
-        if (a != x_axis && a != series_axis && s.axes[a].size() > 1)
-          r.fail(at, "the study also varies '" + s.axes[a].keys.front() +
-                         "': name it as \"series\", or give it one value");
-      if (std::find(s.metric_columns.begin(), s.metric_columns.end(), plot.y) ==
-          s.metric_columns.end())
-        r.fail(at + "/y", "no metric '" + plot.y + "' (metrics: " + join(s.metric_columns) + ")" +
-                              did_you_mean(plot.y, s.metric_columns));
-      const std::string log = p.value("log", "");
-      if (log != "" && log != "x" && log != "y" && log != "xy")
-        r.fail(at + "/log", "must be \"x\", \"y\" or \"xy\"");
-      plot.log_x = log.find('x') != std::string::npos;
-      plot.log_y = log.find('y') != std::string::npos;
-      const std::filesystem::path out(plot.out);
-      if (plot.out.empty() || out.has_parent_path() || plot.out == "." || plot.out == ".." ||
-          (out.extension() != ".png" && out.extension() != ".svg"))
-        r.fail(at + "/out", "must be a file name ending in .png or .svg (in the output folder)");
-      for (const char* name : {"runs.csv", "summary.csv", "study.json", "minimize.csv"})
-        if (plot.out == name) r.fail(at + "/out", std::string("is the study's own ") + name);
-      for (const StudyPlot& other : s.plots)
-        if (other.out == plot.out) r.fail(at + "/out", "is drawn by " + other.pointer + " too");
-      s.plots.push_back(std::move(plot));
-    }
-  }
+  if (d.contains("plots")) s.plots = read_plots(r, d["plots"], s);
   for (std::size_t k = 0; k < s.seeds.size(); ++k) {
     poll();
     GraphSpec g = s.graph;
