@@ -269,15 +269,81 @@ GraphSpec load_graph(const std::filesystem::path& path) {
   return parse_graph(read_document(path, "graph"), path.string());
 }
 
+namespace {
+
+/// Where `key` ("<block>.<param>" or "simulation.<key>") goes in `spec`'s document, checked
+/// against the document and the registry; the parameter's declaration when the registry knows
+/// the block's type. `where` names the override in messages.
+json::json_pointer resolve_key(const GraphSpec& spec, const std::string& key,
+                               const std::string& where, const Registry* registry,
+                               const ParamSpec** param) {
+  const auto dot = key.find('.');
+  if (dot == std::string::npos || dot == 0 || dot + 1 == key.size())
+    throw GraphError("", where,
+                     "KEY must be <block id>.<param> or simulation.<key>, got '" + key + "'");
+  const std::string head = key.substr(0, dot), tail = key.substr(dot + 1);
+  if (head == "simulation") {
+    const std::vector<std::string>& keys = simulation_keys();
+    if (std::find(keys.begin(), keys.end(), tail) == keys.end())
+      throw GraphError("", where,
+                       "no simulation key '" + tail + "' (known: " + join(keys) + ")" +
+                           did_you_mean(tail, keys));
+    if (spec.doc.contains("simulation") && !spec.doc["simulation"].is_null() &&
+        !spec.doc["simulation"].is_object())
+      throw GraphError(spec.file, "/simulation", "must be an object");
+    return json::json_pointer("/simulation") / tail;
+  }
+  if (!spec.doc.contains("blocks") || !spec.doc["blocks"].is_object())
+    throw GraphError(spec.file, "/blocks",
+                     spec.doc.contains("blocks") ? "must be an object of block id -> block"
+                                                 : "is required: an object of block id -> block");
+  const json& blocks = spec.doc["blocks"];
+  if (!blocks.contains(head)) {
+    std::vector<std::string> ids;
+    for (const auto& [id, b] : blocks.items())
+      ids.push_back(id);
+    throw GraphError("", where,
+                     "no block '" + head + "' in " + spec.file + " (blocks: " + join(ids) + ")" +
+                         did_you_mean(head, ids));
+  }
+  const json& block = blocks[head];
+  // The builder's own messages for what cannot take a parameter, here before the assignment.
+  const std::string at = "/blocks/" + json_pointer_token(head);
+  if (!block.is_object())
+    throw GraphError(spec.file, at, "must be an object {\"type\": ..., \"params\": ...}");
+  if (block.contains("params") && !block["params"].is_object())
+    throw GraphError(spec.file, at + "/params", "must be an object");
+  if (registry && block.contains("type") && block["type"].is_string())
+    if (const BlockType* type = registry->find(block["type"].get<std::string>())) {
+      std::vector<std::string> names;
+      for (const auto& p : type->params)
+        names.push_back(p.name);
+      const auto it = std::find(names.begin(), names.end(), tail);
+      if (it == names.end())
+        throw GraphError("", where,
+                         "block '" + head + "' (" + type->name + ") has no parameter '" + tail +
+                             "' (parameters: " + join(names) + ")" + did_you_mean(tail, names));
+      *param = &type->params[static_cast<std::size_t>(it - names.begin())];
+    }
+  return json::json_pointer("/blocks") / head / "params" / tail;
+}
+
+}  // namespace
+
+json::json_pointer override_pointer(const GraphSpec& spec, const std::string& key,
+                                    const Registry* registry) {
+  const ParamSpec* param = nullptr;
+  return resolve_key(spec, key, std::string(kSetOption) + " " + key, registry, &param);
+}
+
 void apply_override(GraphSpec& spec, const std::string& assignment, const Registry* registry) {
   const std::string where = std::string(kSetOption) + " " + assignment;
   auto eq = assignment.find('=');
   if (eq == std::string::npos || eq == 0)
     throw GraphError("", where, "expected KEY=VALUE, e.g. delay.delay=0.3");
-  std::string key = assignment.substr(0, eq);
-  std::string text = assignment.substr(eq + 1);
-  auto dot = key.find('.');
-  if (dot == std::string::npos || dot == 0 || dot + 1 == key.size())
+  const std::string key = assignment.substr(0, eq);
+  const std::string text = assignment.substr(eq + 1);
+  if (const auto dot = key.find('.'); dot == std::string::npos || dot == 0 || dot + 1 == key.size())
     throw GraphError("", where,
                      "KEY must be <block id>.<param> or simulation.<key>, got '" + key + "'");
   // Parsed as graph files are: a repeated key or a number beyond a double is refused. Text that
@@ -297,62 +363,16 @@ void apply_override(GraphSpec& spec, const std::string& assignment, const Regist
   } else {
     value = text;
   }
+  const ParamSpec* param = nullptr;
+  const json::json_pointer target = resolve_key(spec, key, where, registry, &param);
   // Text that opens an array or an object but is not JSON was meant as one, unless the
-  // parameter takes a string ("[run1].csv"): said below, where the parameter is known.
+  // parameter takes a string ("[run1].csv").
   const auto first = text.find_first_not_of(" \t");
   const bool broken_json =
       value.is_string() && first != std::string::npos && (text[first] == '[' || text[first] == '{');
-  std::string head = key.substr(0, dot), tail = key.substr(dot + 1);
-  if (head == "simulation") {
-    const std::vector<std::string>& keys = simulation_keys();
-    if (std::find(keys.begin(), keys.end(), tail) == keys.end())
-      throw GraphError("", where,
-                       "no simulation key '" + tail + "' (known: " + join(keys) + ")" +
-                           did_you_mean(tail, keys));
-    json& sim = spec.doc["simulation"];
-    if (!sim.is_null() && !sim.is_object())
-      throw GraphError(spec.file, "/simulation", "must be an object");
-    sim[tail] = value;
-    return;
-  }
-  if (!spec.doc.contains("blocks") || !spec.doc["blocks"].is_object())
-    throw GraphError(spec.file, "/blocks",
-                     spec.doc.contains("blocks") ? "must be an object of block id -> block"
-                                                 : "is required: an object of block id -> block");
-  json& blocks = spec.doc["blocks"];
-  if (!blocks.contains(head)) {
-    std::vector<std::string> ids;
-    for (const auto& [id, b] : blocks.items())
-      ids.push_back(id);
-    throw GraphError("", where,
-                     "no block '" + head + "' in " + spec.file + " (blocks: " + join(ids) + ")" +
-                         did_you_mean(head, ids));
-  }
-  json& block = blocks[head];
-  // The builder's own messages for what cannot take a parameter, here before the assignment.
-  const std::string at = "/blocks/" + json_pointer_token(head);
-  if (!block.is_object())
-    throw GraphError(spec.file, at, "must be an object {\"type\": ..., \"params\": ...}");
-  if (block.contains("params") && !block["params"].is_object())
-    throw GraphError(spec.file, at + "/params", "must be an object");
-  if (registry && block.is_object() && block.contains("type") && block["type"].is_string()) {
-    if (const BlockType* type = registry->find(block["type"].get<std::string>())) {
-      std::vector<std::string> names;
-      for (const auto& p : type->params)
-        names.push_back(p.name);
-      const auto it = std::find(names.begin(), names.end(), tail);
-      if (it == names.end())
-        throw GraphError("", where,
-                         "block '" + head + "' (" + type->name + ") has no parameter '" + tail +
-                             "' (parameters: " + join(names) + ")" + did_you_mean(tail, names));
-      const json& default_value =
-          type->params[static_cast<std::size_t>(it - names.begin())].default_value;
-      if (broken_json && !default_value.is_null() && !default_value.is_string()) {
-        throw GraphError("", where, "the value is not valid JSON: " + parse_reason(sax.error));
-      }
-    }
-  }
-  block["params"][tail] = value;
+  if (broken_json && param && !param->default_value.is_null() && !param->default_value.is_string())
+    throw GraphError("", where, "the value is not valid JSON: " + parse_reason(sax.error));
+  spec.doc[target] = std::move(value);
 }
 
 }  // namespace blockflow

@@ -18,18 +18,14 @@ json as_read(const json& value) {
 
 }  // namespace
 
-GraphKeys::GraphKeys(GraphSpec& graph, const std::vector<std::string>& keys,
+GraphKeys::GraphKeys(const GraphSpec& graph, const std::vector<std::string>& keys,
                      const Registry& registry)
     : registry_(registry) {
   for (const std::string& key : keys) {
     Key k{.name = key};
     try {
-      apply_override(graph, key + "=null", &registry);
-      const std::size_t dot = key.find('.');
-      const std::string head = key.substr(0, dot), tail = key.substr(dot + 1);
-      k.at = head == "simulation" ? json::json_pointer("/simulation") / tail
-                                  : json::json_pointer("/blocks") / head / "params" / tail;
-    } catch (const std::exception&) {
+      k.at = override_pointer(graph, key, &registry);
+    } catch (const GraphError&) {
       // Left to apply_override at each run, which fails the run with its own message.
     }
     keys_.push_back(std::move(k));

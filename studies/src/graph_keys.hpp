@@ -13,10 +13,10 @@ namespace blockflow::study {
 
 class GraphKeys {
  public:
-  /// Resolves each of `keys` in `graph` once, by apply_override (so by its rules and with its
-  /// checks against `registry`), which leaves the key's parent objects made in `graph`: every
-  /// run then sets every key, so the graphs built are those apply_override would give.
-  GraphKeys(GraphSpec& graph, const std::vector<std::string>& keys, const Registry& registry);
+  /// Resolves each of `keys` in `graph` once, as apply_override resolves it (by its rules and
+  /// with its checks against `registry`), writing nothing: each run then sets the value where
+  /// apply_override would have put it.
+  GraphKeys(const GraphSpec& graph, const std::vector<std::string>& keys, const Registry& registry);
 
   /// Sets key `k` (an index into the keys given) to `value` in `graph`, a copy of the graph
   /// given to the constructor. @throws GraphError as apply_override would for a key that does

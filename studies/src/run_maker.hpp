@@ -31,7 +31,7 @@ class RunMaker {
   const Registry& registry_;
   const StudyOptions& options_;
   const RunIndex index_;
-  GraphSpec graph_;  // the run graph, every key's place in it made (GraphKeys)
+  GraphSpec graph_;  // the run graph, before the run's keys are set
   // The varied keys in the order of StudySpec::point, then the key minimised over, then the
   // seed keys.
   GraphKeys keys_;

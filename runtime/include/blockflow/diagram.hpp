@@ -60,6 +60,10 @@ GraphSpec parse_graph(const std::string& text, const std::string& file);
 /// @throws GraphError.
 void apply_override(GraphSpec& spec, const std::string& assignment,
                     const Registry* registry = nullptr);
+/// Where apply_override puts `key`'s value in the graph document ("/blocks/<id>/params/<p>",
+/// "/simulation/<key>"), with the same checks, writing nothing. @throws GraphError.
+json::json_pointer override_pointer(const GraphSpec& spec, const std::string& key,
+                                    const Registry* registry = nullptr);
 
 struct BuildOptions {
   std::filesystem::path output_dir = ".";
