@@ -28,7 +28,7 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(CLI11 REQUIRED)
 find_package(Threads REQUIRED)
-find_package(dragonbox 1.1 REQUIRED)  # csv_sink's number formatting
+find_package(dragonbox 1.1 REQUIRED)  # the CSV dialect's numbers (runtime/src/csv.cpp)
 # The bdf solver: CVODE, with the serial vector and the dense matrix and linear solver.
 find_package(SUNDIALS 6 REQUIRED COMPONENTS cvode nvecserial sunmatrixdense sunlinsoldense)
 

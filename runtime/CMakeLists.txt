@@ -3,6 +3,7 @@ add_library(blockflow_runtime SHARED
   src/block_arena.cpp
   src/block_configuration.cpp
   src/builder.cpp
+  src/csv.cpp
   src/cvode.cpp
   src/diagram.cpp
   src/dopri5.cpp
@@ -13,6 +14,7 @@ add_library(blockflow_runtime SHARED
   src/layout.cpp
   src/linear.cpp
   src/output_claims.cpp
+  src/output_file.cpp
   src/plugins.cpp
   src/registry.cpp
   src/schedule.cpp
@@ -27,7 +29,7 @@ target_include_directories(blockflow_runtime PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(blockflow_runtime
   PUBLIC nlohmann_json::nlohmann_json Boost::headers
-  PRIVATE blockflow_warnings Eigen3::Eigen ${CMAKE_DL_LIBS}
+  PRIVATE blockflow_warnings Eigen3::Eigen dragonbox::dragonbox_to_chars ${CMAKE_DL_LIBS}
           SUNDIALS::cvode_shared SUNDIALS::nvecserial_shared SUNDIALS::sunmatrixdense_shared
           SUNDIALS::sunlinsoldense_shared)
 target_compile_definitions(blockflow_runtime PUBLIC BOOST_DLL_USE_STD_FS)
