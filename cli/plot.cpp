@@ -21,9 +21,10 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include "blockflow/blocks/csv.hpp"
 #include "blockflow/capabilities.hpp"
+#include "blockflow/csv.hpp"
 #include "blockflow/file_descriptor.hpp"
+#include "blockflow/output_file.hpp"
 #include "commands.hpp"
 
 namespace blockflow::cli {
@@ -85,18 +86,6 @@ std::string gp_file(const PlotRequest& r, const std::filesystem::path& file) {
   if (name.find_first_of("\n\r") != std::string::npos)
     bad(r, "/csv", "cannot draw a file whose name holds a line break: '" + file.string() + "'");
   return gp_quote(name);
-}
-
-/// A new file at `path` for writing, never through what was there: whatever is at `path` (an
-/// earlier run's file, a symbolic or hard link left there) is removed first, and the file is made
-/// with O_EXCL | O_NOFOLLOW, so a link planted in between makes this fail instead of being
-/// followed.
-int create_fresh(const std::filesystem::path& path) {
-  std::error_code ec;
-  std::filesystem::remove(path, ec);
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0644);
-  if (fd < 0) throw RunError("cannot create '" + path.string() + "': " + std::strerror(errno));
-  return fd;
 }
 
 /// Runs gnuplot on `script` with its standard output (where it draws, as no `set output` names
@@ -240,29 +229,34 @@ std::string why_no_gnuplot() {
 void render_plot(const PlotRequest& r) {
   std::ifstream in(r.csv);
   if (!in) bad(r, "/csv", "cannot read '" + r.csv.string() + "': " + std::strerror(errno));
-  // The header is the first line that is neither blank nor a comment, as for csv_source and
-  // gnuplot.
-  std::string header;
-  std::size_t lineno = 0;
-  bool found = false;
-  while (!found && std::getline(in, header)) {
-    if (++lineno == 1) csv::drop_byte_order_mark(header);
-    found = !csv::blank_or_comment(header);
-  }
-  if (!found) bad(r, "/csv", "'" + r.csv.string() + "' has no header line \"t,...\"");
+  // The records as csv_source reads them: blank and comment lines skipped, a quoted field's line
+  // breaks inside its record. The header is the first.
+  std::size_t lineno = 0, record_line = 0;
+  std::string record;
   std::vector<std::string_view> fields;
-  csv::split_fields(header, fields);
+  const auto next_record = [&] {
+    do {
+      if (!std::getline(in, record)) return false;
+      if (++lineno == 1) csv::drop_byte_order_mark(record);
+    } while (csv::blank_or_comment(record));
+    record_line = lineno;
+    for (std::string more; !csv::record_complete(record) && std::getline(in, more); ++lineno)
+      record += '\n' + more;
+    if (const std::string_view wrong = csv::split_fields(record, fields); !wrong.empty())
+      bad(r, "/csv",
+          "'" + r.csv.string() + "' line " + std::to_string(record_line) + ": " +
+              std::string(wrong));
+    return true;
+  };
+  if (!next_record()) bad(r, "/csv", "'" + r.csv.string() + "' has no header line \"t,...\"");
   const std::vector<std::string> names(fields.begin(), fields.end());
   if (names.size() < 2)
     bad(r, "/csv", "'" + r.csv.string() + "' has no signal columns besides '" + names[0] + "'");
   // Every row is read as csv_source reads it: gnuplot would draw through a cell that is not a
   // number, or a short row, without a word.
   std::size_t rows = 0;
-  for (std::string line; std::getline(in, line);) {
-    ++lineno;
-    if (csv::blank_or_comment(line)) continue;
-    const std::string where = "'" + r.csv.string() + "' line " + std::to_string(lineno);
-    csv::split_fields(line, fields);
+  while (next_record()) {
+    const std::string where = "'" + r.csv.string() + "' line " + std::to_string(record_line);
     if (fields.size() != names.size())
       bad(r, "/csv",
           where + " has " + std::to_string(fields.size()) + " columns, the header " +
@@ -342,27 +336,22 @@ void draw_figure(const std::filesystem::path& out, const std::string& body, int 
     gp << "set terminal svg size " << width << "," << height
        << " noenhanced font 'sans,10' linewidth 1.5 background '#ffffff'\n";
   gp << body;
-  auto partial = out;
-  partial += ".partial";
 
   // The figure is drawn into a .partial that blockflow made itself (never through a link left
   // at its name), then renamed into place: a link at the figure's own name is replaced, not
   // followed.
-  FileDescriptor image{create_fresh(partial)};
-  const auto [status, log] = run_gnuplot(gnuplot, gp.str(), image.get());
+  OutputFile image(out);
+  const auto [status, log] = run_gnuplot(gnuplot, gp.str(), image.fd());
   struct stat written {};
   const bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0 &&
-                  ::fstat(image.get(), &written) == 0 && written.st_size > 0 &&
-                  ::fsync(image.get()) == 0;
-  image.close();
-  std::error_code ec;
+                  ::fstat(image.fd(), &written) == 0 && written.st_size > 0 &&
+                  ::fsync(image.fd()) == 0;
   if (!ok) {
-    std::filesystem::remove(partial, ec);
+    image.discard();
     throw RunError("gnuplot failed to draw '" + out.string() + "'" +
                    (log.empty() ? std::string() : ": " + log));
   }
-  std::filesystem::rename(partial, out, ec);
-  if (ec) throw RunError("cannot write '" + out.string() + "': " + ec.message());
+  image.commit();
 }
 
 std::vector<std::filesystem::path> render_study_plots(const study::StudySpec& spec,
