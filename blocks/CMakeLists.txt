@@ -16,4 +16,4 @@ add_library(blockflow::blocks ALIAS blockflow_blocks)
 set_target_properties(blockflow_blocks PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_include_directories(blockflow_blocks PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(blockflow_blocks PUBLIC blockflow::runtime PRIVATE Eigen3::Eigen Threads::Threads
-                      dragonbox::dragonbox_to_chars blockflow_warnings)
+                      blockflow_warnings)

@@ -204,4 +204,19 @@ TEST(Csv, NumbersAreTheShortestThatReadBack) {
   EXPECT_EQ(csv::value_field(json::array({1, 2})), "\"[1,2]\"");
 }
 
+TEST(Csv, ReadersNameTheFileAndLineOfBadQuoting) {
+  TempDir dir;
+  write_file(dir / "in.csv", "t,\"v\nalue\"\n0,1\n1,\"2\n");
+  const json doc =
+      graph(sim(1, 0.1),
+            {{"src", {{"type", "csv_source"}, {"params", {{"path", (dir / "in.csv").string()}}}}},
+             {"sink", memory_sink({"u"})}},
+            json::array({{{"from", "src.y"}, {"to", "sink.u"}}}));
+  BuildOptions o;
+  o.allow_outside_paths = true;
+  const GraphError e = error_of(doc, builtins(), o);
+  EXPECT_THAT(e.what(),
+              testing::HasSubstr((dir / "in.csv").string() + ":4: a quoted field is not closed"));
+}
+
 }  // namespace

@@ -14,7 +14,7 @@
 #include <unistd.h>
 
 #include "blockflow/block.hpp"
-#include "blockflow/blocks/csv.hpp"
+#include "blockflow/csv.hpp"
 #include "blockflow/file_descriptor.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
@@ -24,7 +24,6 @@ namespace {
 
 using csv::blank_or_comment;
 using csv::parse_number;
-using csv::split_fields;
 
 /// What a file that is not a regular one is, for messages.
 std::string file_kind(mode_t mode) {
@@ -153,21 +152,28 @@ class CsvSource : public Block {
     while (read_line(in, line, lineno + 1, room, data_bytes(t_.size()), b)) {
       if (++lineno == 1) csv::drop_byte_order_mark(line);
       if (blank_or_comment(line)) continue;
-      split_fields(line, fields);
+      // A quoted field may hold line breaks: the record goes on over the lines that follow.
+      const std::size_t record_line = lineno;
+      for (std::string more; !csv::record_complete(line); line += '\n' + more)
+        if (!read_line(in, more, ++lineno, room - std::min(room, line.size() * 17),
+                       data_bytes(t_.size()), b))
+          break;  // split_fields says that the quote is not closed
+      if (const std::string_view wrong = csv::split_fields(line, fields); !wrong.empty())
+        fail_line(record_line, std::string(wrong));
       double v;
       if (columns_ == 0) {                                   // before the first data line
         if (!parse_number(fields[0], v) && !header_seen_) {  // a header line
           header_seen_ = true;
-          header_line = lineno;
+          header_line = record_line;
           header_columns = fields.size();
           continue;
         }
         columns_ = fields.size();
         // A header names the columns: one that disagrees with the rows is a mislabelled file.
         if (header_seen_ && header_columns != columns_)
-          fail_line(lineno, "has " + std::to_string(columns_) + " columns, the header (line " +
-                                std::to_string(header_line) + ") " +
-                                std::to_string(header_columns));
+          fail_line(record_line, "has " + std::to_string(columns_) + " columns, the header (line " +
+                                     std::to_string(header_line) + ") " +
+                                     std::to_string(header_columns));
         if (columns_ < 2)
           params_.fail("path", where(0) +
                                    "needs a time column and at least one value column, "
@@ -176,29 +182,30 @@ class CsvSource : public Block {
         per_row = 8.0 * (1 + static_cast<double>(w_) * (cubic_ ? 2 : 1)) + (cubic_ ? 16.0 : 0.0);
       }
       if (fields.size() != columns_)
-        fail_line(lineno, "has " + std::to_string(fields.size()) + " columns, expected " +
-                              std::to_string(columns_) + " (time and " + std::to_string(w_) +
-                              " values)");
+        fail_line(record_line, "has " + std::to_string(fields.size()) + " columns, expected " +
+                                   std::to_string(columns_) + " (time and " + std::to_string(w_) +
+                                   " values)");
       const double need = data_bytes(t_.size() + 1);
       if (const std::string why = b.buffer_refusal(need); !why.empty())
-        fail_line(lineno, "the data up to this line need " + mebibytes(need) + ", " + why);
+        fail_line(record_line, "the data up to this line need " + mebibytes(need) + ", " + why);
       for (std::size_t k = 0; k < columns_; ++k) {
         const auto col = [k] { return "column " + std::to_string(k + 1); };  // for errors only
         if (!parse_number(fields[k], v))
-          fail_line(lineno, col() + ": " + csv::quoted(fields[k]) + " is not a number");
+          fail_line(record_line, col() + ": " + csv::quoted(fields[k]) + " is not a number");
         if (!std::isfinite(v))
-          fail_line(lineno, col() + ": non-finite value " + csv::quoted(fields[k]));
+          fail_line(record_line, col() + ": non-finite value " + csv::quoted(fields[k]));
         if (k == 0) {
           if (!t_.empty() && !(v > t_.back()))
-            fail_line(lineno, "time " + Params::show(v) + " is not after the previous time " +
-                                  Params::show(t_.back()) + " (line " + std::to_string(prev_line) +
-                                  "): time stamps must increase strictly");
+            fail_line(record_line, "time " + Params::show(v) + " is not after the previous time " +
+                                       Params::show(t_.back()) + " (line " +
+                                       std::to_string(prev_line) +
+                                       "): time stamps must increase strictly");
           t_.push_back(v);
         } else {
           v_.push_back(v);
         }
       }
-      prev_line = lineno;
+      prev_line = record_line;
     }
     if (columns_ == 0) params_.fail("path", where(0) + "has no data rows");
     if (t_.size() < 2)

@@ -17,10 +17,10 @@
 
 #include <unistd.h>
 
-#include <dragonbox/dragonbox_to_chars.h>
-
 #include "blockflow/block.hpp"
 #include "blockflow/capabilities.hpp"
+#include "blockflow/csv.hpp"
+#include "blockflow/output_file.hpp"
 #include "blockflow/registry.hpp"
 #include "util.hpp"
 
@@ -158,8 +158,6 @@ class RecordingSink : public Block, public Sink {
 /// run that is killed or fails to write leaves the rows of its last whole write.
 class FileSink : public RecordingSink {
  public:
-  ~FileSink() override { close(); }
-
   std::vector<std::filesystem::path> output_files() const override {
     if (written_.empty()) return {};  // in memory
     return {written_};
@@ -212,24 +210,17 @@ class FileSink : public RecordingSink {
   }
 
   void start_sink() override {
-    close();
+    file_ = OutputFile();  // an earlier run's, closed
     std::error_code ec;
     // Before the first step, not after the last: the file could never be moved into place.
     if (std::filesystem::is_directory(target_, ec))
       throw RunError("cannot write '" + target_.string() + "': it is a folder");
+    if (target_.has_parent_path()) std::filesystem::create_directories(target_.parent_path(), ec);
     // An earlier run's file goes now rather than when this run's is renamed over it: while the
     // run goes only its .partial is there, as after a run that stops, and the rename replaces
     // nothing (ext4 writes a file renamed over another out at once: about 0.2 ms per 2 MB here).
-    std::filesystem::remove(target_, ec);
-    if (target_.has_parent_path()) std::filesystem::create_directories(target_.parent_path(), ec);
-    // A new file, never through what is there: a symbolic link left at the .partial's name
-    // would have the run truncate and write whatever it points to ("x": O_EXCL, which also
-    // refuses to follow a link).
-    std::filesystem::remove(partial_, ec);
-    file_ = std::fopen(partial_.c_str(), "wbx");
-    if (!file_) throw write_error(errno);
-    // Unbuffered: buffer_ is the buffer, and stdio would only copy it.
-    std::setvbuf(file_, nullptr, _IONBF, 0);
+    // Unbuffered: buffer_ is the buffer, and the file's would only copy it.
+    file_ = OutputFile(target_, {.partial = partial_, .remove_earlier = true, .buffer_bytes = 0});
     written_ = partial_;
     rows_in_file_ = 0;
     rows_in_buffer_ = 0;
@@ -244,9 +235,8 @@ class FileSink : public RecordingSink {
     // its column names, a .npy file of no rows), even after a run that is killed.
     const std::string header = file_header();
     header_size_ = header.size();
-    errno = 0;
-    if (std::fwrite(header.data(), 1, header.size(), file_) != header.size())
-      throw write_error(error_ = errno != 0 ? errno : EIO);
+    if (const OutputFile::Written w = file_.write_now(header); w.error != 0)
+      throw write_error(error_ = w.error);
   }
 
   /// Where the next row goes: room for row_bytes_ from there on. The row ends with end_row().
@@ -264,29 +254,24 @@ class FileSink : public RecordingSink {
     if (!file_) return;
     // The rows so far reach the file whatever the status: a run that stops keeps them in the
     // .partial file.
-    int error = flush();
-    // Some file systems report a failed write only when the file is closed.
-    if (const int closing = close(); error == 0) error = closing;
-    std::error_code ec;
-    if (status == RunStatus::kCompleted && error == 0) {
-      std::filesystem::rename(partial_, target_, ec);
-      if (ec) throw RunError("cannot move '" + partial_.string() + "' into place: " + ec.message());
-      written_ = target_;
-      return;
+    if (const int error = flush(); error != 0) {
+      file_ = OutputFile();  // closed, the rows of its last whole write in the .partial
+      throw write_error(error);
     }
-    // The rows so far stay in the .partial file only: start_sink() removed any earlier file, so
-    // nothing stale looks complete.
-    if (error != 0) throw write_error(error);
+    // The rows so far stay in the .partial file only when the run did not complete:
+    // start_sink() removed any earlier file, so nothing stale looks complete. The close may
+    // fail too: some file systems report a failed write only then.
+    if (status == RunStatus::kCompleted)
+      written_ = file_.commit();
+    else
+      file_.keep_partial();
   }
 
  private:
   // 64 KiB, about 550 CSV rows of 6 numbers or 1365 binary ones, a write() each.
   static constexpr std::size_t kBufferBytes = std::size_t{1} << 16;
 
-  RunError write_error(int err) const {
-    return RunError("cannot write '" + partial_.string() +
-                    "': " + std::generic_category().message(err));
-  }
+  RunError write_error(int err) const { return RunError(file_.write_error(err)); }
   /// Writes the rows so far, then the header's row count if it has one, so that after every
   /// flush the file holds whole rows and says how many. Once a write has failed nothing more
   /// goes to the file: the errno of that failure, or 0.
@@ -296,20 +281,18 @@ class FileSink : public RecordingSink {
     p_ = buffer_.data();
     const std::int64_t rows = rows_in_buffer_;
     rows_in_buffer_ = 0;
-    errno = 0;
-    if (std::fwrite(buffer_.data(), 1, n, file_) == n) {
+    const OutputFile::Written w = file_.write_now({buffer_.data(), n});
+    if (w.error == 0) {
       rows_in_file_ += rows;
       bytes_in_file_ += n;
       error_ = write_row_count();
       return error_;
     }
-    error_ = errno != 0 ? errno : EIO;
+    error_ = w.error;
     // Some of the rows may have reached the file, the last of them perhaps in part: the file is
     // cut back to its last whole row, and a count says how many whole ones there are.
-    const long at = std::ftell(file_);
-    const std::size_t on_disk = at > 0 ? static_cast<std::size_t>(at) : 0;
     const std::size_t before = header_size_ + bytes_in_file_;
-    const std::size_t reached = on_disk > before ? std::min(on_disk - before, n) : 0;
+    const std::size_t reached = w.bytes;
     std::size_t whole = 0;
     std::int64_t whole_rows = 0;
     if (counts_rows_) {  // rows of exactly row_bytes_
@@ -323,7 +306,7 @@ class FileSink : public RecordingSink {
         }
     }
     if (whole < reached) {
-      const int cut = ::ftruncate(::fileno(file_), static_cast<off_t>(before + whole));
+      const int cut = ::ftruncate(file_.fd(), static_cast<off_t>(before + whole));
       (void)cut;  // if even that fails, the count (when there is one) still says how many rows
     }
     bytes_in_file_ += whole;
@@ -337,21 +320,13 @@ class FileSink : public RecordingSink {
     const CountText c = row_count(rows_in_file_, text);
     if (c.size == 0) return 0;
     errno = 0;
-    const auto written =
-        ::pwrite(::fileno(file_), text.data(), c.size, static_cast<off_t>(c.offset));
+    const auto written = ::pwrite(file_.fd(), text.data(), c.size, static_cast<off_t>(c.offset));
     return written == static_cast<ssize_t>(c.size) ? 0 : errno != 0 ? errno : EIO;
-  }
-  /// Closes the file; the errno of a failed close, or 0.
-  int close() noexcept {
-    int error = 0;
-    if (file_ && std::fclose(file_) != 0) error = errno != 0 ? errno : EIO;
-    file_ = nullptr;
-    return error;
   }
 
   std::size_t column_bytes_;
   std::filesystem::path target_, partial_, written_;
-  std::FILE* file_ = nullptr;
+  OutputFile file_;           // the .partial being written
   std::vector<char> buffer_;  // rows made and not yet written: [buffer_.data(), p_)
   char* p_ = nullptr;
   std::size_t row_bytes_ = 0;  // room a row may take
@@ -367,20 +342,26 @@ class CsvSink : public FileSink {
  public:
   /// A column takes at most 25 bytes: the longest shortest double is 24 characters
   /// (-2.2250738585072014E-308), then ',' or '\n'.
-  explicit CsvSink(const Params& p) : FileSink(p, 25) {}
+  explicit CsvSink(const Params& p) : FileSink(p, csv::kNumberChars + 1) {}
 
  protected:
-  std::string file_header() const override { return join(columns_, ",") + "\n"; }
+  /// The columns' names as CSV fields (quoted when a name holds a comma, say).
+  std::string file_header() const override {
+    std::string header;
+    for (const std::string& name : columns_)
+      (header += header.empty() ? "" : ",") += csv::field(name);
+    return header + "\n";
+  }
 
   /// Shortest round-trip digits in Dragonbox's own layout (1.25E-3, -3.5E0, 0E0), which every
   /// CSV reader takes: 20 ns a number, against 40 for std::to_chars and 30 for Dragonbox's
   /// digits laid out as std::to_chars lays them out (fixed where shorter).
   void write_row(double t, Inputs u) override {
-    char* p = jkj::dragonbox::to_chars_n(t, row_start());
+    char* p = csv::write_number(t, row_start());
     for (std::size_t k = 0; k < u.size(); ++k)
       for (double v : u[k]) {
         *p++ = ',';
-        p = jkj::dragonbox::to_chars_n(v, p);
+        p = csv::write_number(v, p);
       }
     *p++ = '\n';
     end_row(p);
