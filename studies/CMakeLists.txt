@@ -1,7 +1,6 @@
 # Studies: sweeps and Monte Carlo over one graph, on a pool of threads (blockflow/study.hpp).
 # A library above the runtime, for the CLI's `blockflow study` and for other front ends.
 add_library(blockflow_studies STATIC
-  src/csv.cpp
   src/graph_keys.cpp
   src/mpi_distribution.cpp
   src/ordered_results.cpp
@@ -26,7 +25,7 @@ add_library(blockflow::studies ALIAS blockflow_studies)
 set_target_properties(blockflow_studies PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_include_directories(blockflow_studies PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(blockflow_studies PUBLIC blockflow::runtime
-                      PRIVATE Threads::Threads dragonbox::dragonbox_to_chars blockflow_warnings)
+                      PRIVATE Threads::Threads blockflow_warnings)
 target_compile_definitions(blockflow_studies PRIVATE BLOCKFLOW_VERSION="${PROJECT_VERSION}")
 
 # Across ranks and machines (mpirun -n N blockflow study ...): with MPI when CMake finds it.

@@ -29,8 +29,11 @@ OrderedResults::OrderedResults(const StudySpec& s, const RowSchema& rows)
     : study_(s), rows_(rows), index_(s), minima_(s.minimize ? s.points() : 0) {}
 
 void OrderedResults::open(const fs::path& out_dir) {
-  sorted_.emplace(out_dir / "runs.csv.sorted.partial", rows_.header(), true);
-  summary_.emplace(out_dir / "summary.csv.partial", rows_.summary_header(), true);
+  // Not runs.csv.partial: that is the log of the runs as they finished (RowLog).
+  sorted_ = OutputFile(out_dir / "runs.csv", {.partial = out_dir / "runs.csv.sorted.partial"});
+  sorted_.write(rows_.header());
+  summary_ = OutputFile(out_dir / "summary.csv");
+  summary_.write(rows_.summary_header());
 }
 
 void OrderedResults::add(RunResult r) {
@@ -49,7 +52,7 @@ void OrderedResults::write_done() {
     std::sort(runs.begin(), runs.end(),
               [](const RunResult& a, const RunResult& b) { return a.run < b.run; });
     for (RunResult& r : runs) {
-      sorted_->append(rows_.row(r));
+      sorted_.write(rows_.row(r));
       seconds_.push_back(r.seconds);
       if (r.status != "ok")
         failures_.push_back({{"run", r.run}, {"status", r.status}, {"error", r.error}});
@@ -57,7 +60,7 @@ void OrderedResults::write_done() {
       if (++in_point_ == index_.replicates()) {  // a point's replicates (or a value tried)
         for (const Moments& m : moments_)
           point_.metrics.push_back(m.statistics());
-        summary_->append(rows_.summary_row(point_));
+        summary_.write(rows_.summary_row(point_));
         points_.push_back(std::move(point_));
         moments_.clear();
         in_point_ = 0;
@@ -67,23 +70,15 @@ void OrderedResults::write_done() {
   }
 }
 
-std::vector<fs::path> OrderedResults::finish(const fs::path& out_dir, bool complete) {
-  if (complete) {
-    sorted_->close();
-    summary_->close();
-  }
-  sorted_.reset();
-  summary_.reset();
+std::vector<fs::path> OrderedResults::finish(bool complete) {
   if (!complete) {  // runs.csv.partial keeps every finished run; these go
-    fs::remove(out_dir / "runs.csv.sorted.partial");
-    fs::remove(out_dir / "summary.csv.partial");
+    sorted_.discard();
+    summary_.discard();
     return {};
   }
   // runs.csv goes beside the log of the runs as they finished, which stays until study.json
   // is written too (run_study).
-  fs::rename(out_dir / "runs.csv.sorted.partial", out_dir / "runs.csv");
-  fs::rename(out_dir / "summary.csv.partial", out_dir / "summary.csv");
-  return {out_dir / "runs.csv", out_dir / "summary.csv"};
+  return {sorted_.commit(), summary_.commit()};
 }
 
 std::vector<MinimizeResult> OrderedResults::minima() const {

@@ -10,6 +10,7 @@
 #include <optional>
 #include <vector>
 
+#include "blockflow/output_file.hpp"
 #include "blockflow/study.hpp"
 #include "row_schema.hpp"
 #include "run_index.hpp"
@@ -35,9 +36,9 @@ class OrderedResults {
 
   /// The first task whose results are not written.
   std::size_t written() const { return next_; }
-  /// Every task's results written: renames runs.csv and summary.csv into place in `out_dir`.
+  /// Every task's results written: renames runs.csv and summary.csv into place.
   /// Otherwise (the study stopped) removes them. @throws RunError.
-  std::vector<std::filesystem::path> finish(const std::filesystem::path& out_dir, bool complete);
+  std::vector<std::filesystem::path> finish(bool complete);
 
   /// summary.csv's rows, study.json's seconds of each run and its failed runs, in run order;
   /// what each search found.
@@ -50,7 +51,7 @@ class OrderedResults {
   const StudySpec& study_;
   const RowSchema& rows_;
   const RunIndex index_;
-  std::optional<RowLog> sorted_, summary_;                 // runs.csv and summary.csv as they grow
+  OutputFile sorted_, summary_;                            // runs.csv and summary.csv as they grow
   std::map<std::size_t, std::vector<RunResult>> pending_;  // the runs of tasks not written, by task
   std::size_t next_ = 0;                                   // the first task not written
   std::vector<std::optional<MinimizeResult>> minima_;      // by point, with tuning

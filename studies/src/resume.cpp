@@ -11,6 +11,8 @@
 #include <cstring>
 #include <system_error>
 
+#include "blockflow/csv.hpp"
+
 namespace blockflow::study {
 namespace {
 
@@ -64,6 +66,7 @@ void EarlierRows::open(FileDescriptor fd, const fs::path& file, const std::strin
   std::uint64_t at = 0, line_start = 0, whole = 0;  // whole: the end of the last whole line
   std::string line;
   bool first = true, too_long = false;
+  csv::QuoteState quotes;  // a line break in a quoted field (an error's text) is in the row
   char buf[1 << 16];
   for (;;) {
     const ssize_t n = ::pread(fd_.get(), buf, sizeof buf, static_cast<off_t>(at));
@@ -72,7 +75,8 @@ void EarlierRows::open(FileDescriptor fd, const fs::path& file, const std::strin
     if (n == 0) break;
     for (ssize_t i = 0; i < n; ++i) {
       const char c = buf[i];
-      if (c != '\n') {
+      if (c != '\n' || quotes.inside_quotes()) {
+        quotes.add(c);
         // A row longer than any this study writes is none of its rows; only its length counts.
         if (line.size() < kLongestRow)
           line += c;
@@ -88,6 +92,7 @@ void EarlierRows::open(FileDescriptor fd, const fs::path& file, const std::strin
         index_.push_back({*run, line_start});
       }
       line.clear();
+      quotes.reset();
       too_long = false;
       line_start = whole = next;
     }
@@ -106,15 +111,18 @@ void EarlierRows::open(FileDescriptor fd, const fs::path& file, const std::strin
 
 std::string EarlierRows::read_at(At& at) {
   std::string line;
+  csv::QuoteState quotes;
   char buf[4096];
   for (std::uint64_t pos = at.offset;;) {
     const ssize_t n = ::pread(fd_.get(), buf, sizeof buf, static_cast<off_t>(pos));
     if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) break;  // cannot be: the index holds whole lines only
+    if (n <= 0) break;  // cannot be: the index holds whole rows only
     const auto end = static_cast<std::size_t>(n);
-    const char* nl = static_cast<const char*>(std::memchr(buf, '\n', end));
-    line.append(buf, nl ? static_cast<std::size_t>(nl - buf) : end);
-    if (nl) break;
+    std::size_t i = 0;
+    for (; i < end && (buf[i] != '\n' || quotes.inside_quotes()); ++i)
+      quotes.add(buf[i]);
+    line.append(buf, i);
+    if (i < end) break;  // the row's own line break
     pos += end;
   }
   at.offset = kHandedOut;

@@ -3,7 +3,7 @@
 
 #include <cstdlib>
 
-#include "csv.hpp"
+#include "blockflow/csv.hpp"
 
 namespace blockflow::study {
 
@@ -40,7 +40,10 @@ std::string RowSchema::row(const RunResult& r) const {
 
 std::optional<RunResult> RowSchema::parse_row(const std::string& line) const {
   const std::size_t metrics = study_.metric_columns.size();
-  const std::vector<std::string> f = csv::split(line);
+  std::string record = line;
+  std::vector<std::string_view> fields;
+  if (!csv::split_fields(record, fields).empty()) return std::nullopt;
+  const std::vector<std::string> f(fields.begin(), fields.end());
   if (f.size() < metrics + 9) return std::nullopt;
   RunResult r;
   char* end = nullptr;

@@ -114,7 +114,7 @@ StudyResult StudyProcess::run(std::chrono::steady_clock::time_point t0, const js
   result.runs_by_rank = runs_by_rank_;
   result.interrupted = results_.written() != tasks;
   if (worker_) return result;
-  result.files = results_.finish(options_.out_dir, !result.interrupted);
+  result.files = results_.finish(!result.interrupted);
   if (result.interrupted) return result;
   result.points = std::move(results_.points());
   result.minima = results_.minima();

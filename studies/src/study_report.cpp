@@ -4,8 +4,8 @@
 #include <algorithm>
 #include <map>
 
-#include "csv.hpp"
-#include "study_files.hpp"
+#include "blockflow/csv.hpp"
+#include "blockflow/output_file.hpp"
 
 namespace blockflow::study {
 
@@ -44,16 +44,15 @@ fs::path write_report(const StudySpec& s, const StudyOptions& o, const StudyResu
   // Each run's seconds, one number a line, go to the file as they are formatted: as JSON values,
   // or in one text, they would take several times their 8 bytes a run. They are the last key.
   const std::string text = report.dump(2);  // "{\n  ...\n}"
-  const fs::path file = o.out_dir / "study.json", tmp = o.out_dir / "study.json.partial";
-  {
-    RowLog out(tmp, text.substr(0, text.size() - 2) + ",\n  \"run_seconds\": [", /*buffered=*/true);
-    for (std::size_t i = 0; i < seconds.size(); ++i)
-      out.append((i ? ",\n    " : "\n    ") + csv::number(seconds[i]));
-    out.append(seconds.empty() ? "]\n}\n" : "\n  ]\n}\n");
-    out.close();
+  OutputFile out(o.out_dir / "study.json");
+  out.write(std::string_view(text).substr(0, text.size() - 2));
+  out.write(",\n  \"run_seconds\": [");
+  for (std::size_t i = 0; i < seconds.size(); ++i) {
+    out.write(i ? ",\n    " : "\n    ");
+    out.write(csv::number(seconds[i]));
   }
-  fs::rename(tmp, file);
-  return file;
+  out.write(seconds.empty() ? "]\n}\n" : "\n  ]\n}\n");
+  return out.commit();
 }
 
 std::vector<PlotLine> plot_lines(const StudySpec& s, const StudyResult& result,

@@ -8,7 +8,7 @@
 
 #include <boost/math/tools/minima.hpp>
 
-#include "csv.hpp"
+#include "blockflow/csv.hpp"
 #include "study_files.hpp"
 
 namespace blockflow::study {
