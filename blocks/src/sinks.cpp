@@ -343,6 +343,7 @@ class CsvSink : public FileSink {
   /// A column takes at most 25 bytes: the longest shortest double is 24 characters
   /// (-2.2250738585072014E-308), then ',' or '\n'.
   explicit CsvSink(const Params& p) : FileSink(p, csv::kNumberChars + 1) {}
+  FileFormat file_format() const override { return FileFormat::kCsv; }
 
  protected:
   /// The columns' names as CSV fields (quoted when a name holds a comma, say).
@@ -376,6 +377,7 @@ class CsvSink : public FileSink {
 class NpySink : public FileSink {
  public:
   explicit NpySink(const Params& p) : FileSink(p, sizeof(double)) {}
+  FileFormat file_format() const override { return FileFormat::kNpy; }
 
  protected:
   /// Besides the file's header and row buffer, the header's text twice (the fields, and the

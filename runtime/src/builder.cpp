@@ -69,7 +69,9 @@ std::unique_ptr<Diagram> DiagramAssembler::build() {
   // In memory nothing is written: the files are claimed (two sinks of one file, a plot of no
   // sink's file are still faults of the graph), but where they would go need not be writable.
   if (!options_.in_memory) claims.check_outputs_can_be_written();
-  claims.check_plot_sources(d_->plots_);
+  claims.check_plot_sources(d_->plots_, [&](const std::string& id) {
+    return file_format_of(*w.nodes[w.index.at(id)].block);
+  });
   const std::vector<std::size_t> order = schedule(file, w);
   d_->connections_ = describe_connections(w, widths);
 

@@ -345,7 +345,7 @@ std::vector<PlotSpec> GraphReader::read_plots(OutputClaims& claims) const {
     check_keys(file_, where, p, {"csv", "out", "columns", "title"});
     PlotSpec plot;
     plot.pointer = where;
-    if (!p.contains("csv")) fail(where, "\"csv\" is required: the file a csv_sink writes");
+    if (!p.contains("csv")) fail(where, "\"csv\" is required: the CSV file a sink writes");
     plot.csv = relative_file(p, "csv", where);
     if (!p.contains("out"))
       fail(where, "\"out\" is required: the figure, <name>.png or <name>.svg");

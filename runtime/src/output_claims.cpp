@@ -75,10 +75,15 @@ void OutputClaims::check_outputs_can_be_written() const {
   }
 }
 
-void OutputClaims::check_plot_sources(std::vector<PlotSpec>& plots) const {
+void OutputClaims::check_plot_sources(
+    std::vector<PlotSpec>& plots,
+    const std::function<FileFormat(const std::string&)>& format_of) const {
   for (PlotSpec& plot : plots) {
     const auto it = outputs_.find(file_identity(options_.output_dir / plot.csv));
     if (it != outputs_.end() && it->second.block) {
+      if (format_of(it->second.id) != FileFormat::kCsv)
+        fail(plot.pointer + "/csv", "'" + plot.csv + "' is written by " + it->second.who +
+                                        ", which does not write CSV: a plot draws a CSV file");
       plot.sink = it->second.id;
       continue;
     }

@@ -4,11 +4,13 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <optional>
 #include <string>
 #include <vector>
 
+#include "blockflow/capabilities.hpp"
 #include "blockflow/diagram.hpp"
 
 namespace blockflow::assembly {
@@ -36,9 +38,11 @@ class OutputClaims {
   /// a link takes out of the working folder, a folder where a file is to go, a file where a
   /// folder is to be made. Nothing, when nothing claims an output.
   void check_outputs_can_be_written() const;
-  /// A plot draws a file that a sink of this graph writes: any other would be found missing only
-  /// after the run, or be an earlier run's file. Sets each plot's sink.
-  void check_plot_sources(std::vector<PlotSpec>& plots) const;
+  /// A plot draws a CSV file that a sink of this graph writes: any other would be found missing
+  /// only after the run, or be an earlier run's file; the sink says what its file holds
+  /// (`format_of` its id: Sink::file_format). Sets each plot's sink.
+  void check_plot_sources(std::vector<PlotSpec>& plots,
+                          const std::function<FileFormat(const std::string&)>& format_of) const;
 
   /// One name for every spelling of a file: absolute, with ".", ".." and the symbolic links of
   /// its existing folders resolved (out/a.csv, ./out/a.csv and /abs/out/a.csv are one file).

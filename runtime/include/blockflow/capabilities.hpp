@@ -17,6 +17,13 @@
 
 namespace blockflow {
 
+/// What a sink's file holds, for the tools that read it back (plots, the workbench).
+enum class FileFormat {
+  kNone,  ///< it writes no file
+  kCsv,   ///< blockflow/csv.hpp's dialect: a header of the column names, then rows of numbers
+  kNpy,   ///< NumPy .npy (version 1.0 or 2.0): a record of float64 fields per row
+};
+
 /// A block that records rows of t and its inputs (the sinks).
 class Sink {
  public:
@@ -25,8 +32,11 @@ class Sink {
   virtual std::vector<std::string> recorded_columns() const = 0;
   /// Rows recorded in memory (a diagram built in_memory, a memory_sink), or nullptr.
   virtual const Recording* recording() const { return nullptr; }
-  /// Files it wrote in the last run, for the run summary.
+  /// Files it wrote in the last run, for the run summary: the complete file, or the .partial of
+  /// a run that did not complete.
   virtual std::vector<std::filesystem::path> output_files() const { return {}; }
+  /// What its files hold (those of output_files(), and the one it claims at configure).
+  virtual FileFormat file_format() const { return FileFormat::kNone; }
 };
 
 /// A block with a result to report after the run (metrics, an estimator's chosen gains).
@@ -79,6 +89,12 @@ inline nlohmann::json report_of(const Block& block) {
 inline const Recording* recording_of(const Block& block) {
   const auto* sink = capability<Sink>(block);
   return sink ? sink->recording() : nullptr;
+}
+
+/// What the files of a sink hold; kNone for a block that writes none.
+inline FileFormat file_format_of(const Block& block) {
+  const auto* sink = capability<Sink>(block);
+  return sink ? sink->file_format() : FileFormat::kNone;
 }
 
 /// The columns a sink records, or none for a block that is not a sink.
