@@ -27,6 +27,7 @@
 #include <httplib.h>
 
 #include "blockflow/capabilities.hpp"
+#include "blockflow/csv.hpp"
 #include "blockflow/params.hpp"
 #include "commands.hpp"
 
@@ -159,41 +160,43 @@ struct Table {
   std::size_t rows() const { return columns.empty() ? 0 : data.size() / columns.size(); }
 };
 
-/// A CSV file that csv_sink wrote: a header of names, then rows of numbers.
+/// A CSV file that a sink wrote (FileFormat::kCsv): a header of names, then rows of numbers.
 Table read_csv_table(const fs::path& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw RunError("cannot open '" + path.string() + "'");
   Table t;
   std::string line;
+  std::vector<std::string_view> fields;
+  // The header may quote a name (one with a comma, say), over more than one line.
   std::getline(in, line);
-  for (std::size_t start = 0;;) {
-    const std::size_t comma = line.find(',', start);
-    t.columns.push_back(line.substr(start, comma - start));
-    if (comma == std::string::npos) break;
-    start = comma + 1;
-  }
+  for (std::string more; !csv::record_complete(line) && std::getline(in, more);)
+    line += '\n' + more;
+  csv::split_fields(line, fields);
+  t.columns.assign(fields.begin(), fields.end());
   while (std::getline(in, line)) {
     if (line.empty()) continue;
-    const char* p = line.data();
-    const char* end = p + line.size();
-    std::size_t n = 0;
-    while (p < end) {
+    csv::split_fields(line, fields);
+    // A row cut short by a run that was killed mid-write is the last, and is left out.
+    if (fields.size() != t.columns.size()) break;
+    const std::size_t before = t.data.size();
+    for (const std::string_view f : fields) {
       double v = 0;
-      const auto r = std::from_chars(p, end, v);
-      if (r.ec != std::errc()) throw RunError("'" + path.string() + "': a field is not a number");
+      if (!csv::parse_number(f, v)) {
+        if (in.peek() == std::char_traits<char>::eof()) break;
+        throw RunError("'" + path.string() + "': a field is not a number");
+      }
       t.data.push_back(v);
-      ++n;
-      p = r.ptr + (r.ptr < end ? 1 : 0);
     }
-    if (n != t.columns.size()) {  // a row cut short by a run that was killed mid-write
-      t.data.resize(t.data.size() - n);
+    if (t.data.size() - before != t.columns.size()) {
+      t.data.resize(before);
       break;
     }
   }
   return t;
 }
 
-/// A .npy file that npy_sink wrote: a record of float64 fields per row; `columns` names them.
+/// A .npy file that a sink wrote (FileFormat::kNpy): a record of float64 fields per row;
+/// `columns` names them.
 Table read_npy_table(const fs::path& path, std::vector<std::string> columns) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw RunError("cannot open '" + path.string() + "'");
@@ -404,8 +407,7 @@ json sinks_json(const Diagram& d, const GraphSpec& spec) {
 
 /// The rows that sink `id` of a finished run recorded: its memory, or its file (the .partial of
 /// a run that did not complete); null for a sink whose file blockflow cannot read.
-std::shared_ptr<const Table> load_table(const GraphRun& run, const Registry& registry,
-                                        const std::string& id) {
+std::shared_ptr<const Table> load_table(const GraphRun& run, const std::string& id) {
   const Diagram& d = run.diagram();
   const Block& b = d.block(id);
   auto t = std::make_shared<Table>();
@@ -414,21 +416,22 @@ std::shared_ptr<const Table> load_table(const GraphRun& run, const Registry& reg
     t->data = rec->data;
     return t;
   }
-  const std::string& type = d.block_type(id);
-  if (type != "csv_sink" && type != "npy_sink") return nullptr;
-  const json params = run.spec().doc["blocks"][id].value("params", json::object());
-  std::string file;
-  if (params.contains("path") && params["path"].is_string()) {
-    file = params["path"].get<std::string>();
-  } else if (const BlockType* bt = registry.find(type)) {
-    for (const ParamSpec& p : bt->params)
-      if (p.name == "path" && p.default_value.is_string()) file = p.default_value;
+  // The sink says which file it wrote in the run (the .partial of one that did not complete)
+  // and what it holds.
+  const auto* sink = capability<Sink>(b);
+  const std::vector<fs::path> files = sink ? sink->output_files() : std::vector<fs::path>{};
+  if (files.empty() || !fs::exists(files.front())) return nullptr;
+  switch (sink->file_format()) {
+    case FileFormat::kCsv:
+      *t = read_csv_table(files.front());
+      return t;
+    case FileFormat::kNpy:
+      *t = read_npy_table(files.front(), recorded_columns_of(b));
+      return t;
+    case FileFormat::kNone:
+      break;
   }
-  fs::path path = run.out_dir() / file;
-  if (!fs::exists(path)) path += ".partial";
-  if (!fs::exists(path)) return nullptr;
-  *t = type == "csv_sink" ? read_csv_table(path) : read_npy_table(path, recorded_columns_of(b));
-  return t;
+  return nullptr;
 }
 
 class Workbench {
@@ -563,7 +566,7 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
   job->run = std::make_unique<GraphRun>(std::move(spec), registry_, flags, name,
                                         body.value("plots", false), t0);
   const BuildInfo info = job->run->diagram().info();
-  const bool started = add(job, [this, job, info, &registry = registry_] {
+  const bool started = add(job, [this, job, info] {
     const auto start = Clock::now();
     RunOptions options{.stop = &job->stop};
     options.progress = [&job, info, start](double t, double fraction) {
@@ -589,7 +592,7 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
       std::size_t bytes = 0;
       for (const json& sink : result["sinks"]) {
         const std::string id = sink["id"];
-        if (auto t = load_table(*job->run, registry, id)) {
+        if (auto t = load_table(*job->run, id)) {
           bytes += t->data.size() * sizeof(double);
           job->tables[id] = std::move(t);
         }
