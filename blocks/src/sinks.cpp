@@ -255,8 +255,9 @@ class FileSink : public RecordingSink {
     // The rows so far reach the file whatever the status: a run that stops keeps them in the
     // .partial file.
     if (const int error = flush(); error != 0) {
+      const RunError failed = write_error(error);
       file_ = OutputFile();  // closed, the rows of its last whole write in the .partial
-      throw write_error(error);
+      throw failed;
     }
     // The rows so far stay in the .partial file only when the run did not complete:
     // start_sink() removed any earlier file, so nothing stale looks complete. The close may
