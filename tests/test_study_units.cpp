@@ -7,7 +7,7 @@
 #include <limits>
 #include <thread>
 
-#include "csv.hpp"
+#include "blockflow/csv.hpp"
 #include "graph_keys.hpp"
 #include "replicate_pool.hpp"
 #include "run_index.hpp"
@@ -98,14 +98,17 @@ TEST(Csv, FieldsAreQuotedWhereTheyMustBeAndReadBack) {
   const std::vector<std::string> fields = {"a", "b,c", "say \"x\"", "line\nbreak", ""};
   std::vector<std::string> quoted;
   for (const std::string& f : fields)
-    quoted.push_back(study::csv::field(f));
-  const std::string line = study::csv::line(quoted);
+    quoted.push_back(csv::field(f));
+  const std::string line = csv::line(quoted);
   EXPECT_EQ(line, "a,\"b,c\",\"say \"\"x\"\"\",\"line\nbreak\",\n");
-  EXPECT_EQ(study::csv::split(line.substr(0, line.size() - 1)), fields);
-  EXPECT_EQ(std::strtod(study::csv::number(0.1).c_str(), nullptr), 0.1);  // the shortest digits
-  EXPECT_EQ(study::csv::number(-std::numeric_limits<double>::infinity()), "-inf");
-  EXPECT_EQ(study::csv::number(study::kRunNaN), "");
-  EXPECT_EQ(study::csv::value_field(json("x,y")), "\"x,y\"");
+  std::string record = line.substr(0, line.size() - 1);
+  std::vector<std::string_view> split;
+  EXPECT_EQ(csv::split_fields(record, split), "");
+  EXPECT_EQ(std::vector<std::string>(split.begin(), split.end()), fields);
+  EXPECT_EQ(std::strtod(csv::number(0.1).c_str(), nullptr), 0.1);  // the shortest digits
+  EXPECT_EQ(csv::number(-std::numeric_limits<double>::infinity()), "-inf");
+  EXPECT_EQ(csv::number(study::kRunNaN), "");
+  EXPECT_EQ(csv::value_field(json("x,y")), "\"x,y\"");
 }
 
 TEST(ReplicatePool, ABatchIsRunByTheFreeThreadsAndItsResultsComeInItsOrder) {
