@@ -278,6 +278,31 @@ TEST(GraphPlots, ACsvNoSinkWritesIsRefusedBeforeTheRun) {
   EXPECT_FALSE(std::filesystem::exists(dir / "out/b.png"));
 }
 
+// A plot draws CSV: a sink whose file is another format (Sink::file_format) is refused before
+// the run, whatever the file is named.
+TEST(GraphPlots, AFileThatIsNotCsvIsRefusedBeforeTheRun) {
+  TempDir dir;
+  json g = plotted_graph(json::array({{{"csv", "sig.csv"}, {"out", "a.png"}}}));
+  g["blocks"]["sink"]["type"] = "npy_sink";
+  write_file(dir / "g.json", g.dump());
+  const auto r =
+      run_cli("validate " + (dir / "g.json").string() + " --out " + (dir / "out").string());
+  EXPECT_EQ(r.status, 2);
+  EXPECT_EQ(r.err, (dir / "g.json").string() +
+                       ": /plots/0/csv: 'sig.csv' is written by block 'sink', which does not "
+                       "write CSV: a plot draws a CSV file\n");
+}
+
+// Column names with commas and quotes are CSV fields in the sink's header, and read back whole.
+TEST(Plot, ReadsQuotedColumnNames) {
+  TempDir dir;
+  write_file(dir / "q.csv", "t,\"a,b\",\"say \"\"hi\"\"\"\n0,1,2\n1,2,3\n");
+  const auto r = run_cli("plot " + (dir / "q.csv").string() + " --out " + (dir / "q.png").string() +
+                         " --columns a,b");
+  EXPECT_NE(r.err.find("no column 'a'"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("(columns: a,b, say \"hi\")"), std::string::npos) << r.err;
+}
+
 TEST(GraphPlots, MissingGnuplotStopsBeforeRunning) {
   TempDir dir;
   write_file(dir / "g.json",
