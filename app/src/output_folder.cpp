@@ -7,9 +7,9 @@
 
 #include <algorithm>
 #include <cstring>
-#include <fstream>
 
 #include "blockflow/error.hpp"
+#include "blockflow/output_file.hpp"
 #include "blockflow/text.hpp"
 
 namespace blockflow::app {
@@ -80,14 +80,13 @@ std::filesystem::path write_reports(const std::filesystem::path& out,
   nlohmann::ordered_json all = nlohmann::ordered_json::object();  // in the reports' order
   for (const auto& [id, r] : reports)
     all[id] = r;
-  {
-    std::ofstream f(tmp);
-    f << all.dump(2) << "\n";
-    if (!f.flush()) throw RunError("cannot write '" + tmp.string() + "'");
+  OutputFile file(path);  // metrics.json.partial until it is complete
+  file.write(all.dump(2) + "\n");
+  if (!completed) {
+    file.keep_partial();
+    return file.partial();
   }
-  if (!completed) return tmp;
-  std::filesystem::rename(tmp, path);
-  return path;
+  return file.commit();
 }
 
 }  // namespace blockflow::app
