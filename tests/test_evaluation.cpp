@@ -592,8 +592,9 @@ TEST(Batches, TheCallFunctionsOfAnyBlockMakeEachCallInOrder) {
   // one call at a time, through the virtual hooks) and one that is (relay: make_block's direct
   // calls, and its loop over a run). The calls are in series, u -> first -> a -> second -> b, so a
   // call made out of order reads a stale a, and a call skipped leaves its output or derivative slot
-  // at 0. Each block notes the `current` it sees: in a batch, its own call's node, set before
-  // the call.
+  // at 0. Each block notes the `current` it sees: one call at a time, its own call's node, which
+  // the loop sets before the call; in a batch, which stores nothing per call (it names only a
+  // call that throws), what `current` was before the batch.
   json blocks = {{"src", {{"type", "sine"}}}};
   json conns = json::array();
   for (const char* type : {"probe", "relay"})
@@ -657,7 +658,9 @@ TEST(Batches, TheCallFunctionsOfAnyBlockMakeEachCallInOrder) {
     make(outputs, false);
     EXPECT_EQ(a, factor * u);
     EXPECT_EQ(b, factor * factor * u);  // 0 if the second call came first
-    EXPECT_EQ(Witness::seen, (std::vector<std::size_t>{10, 11}));
+    const std::vector<std::size_t> seen =
+        batched ? std::vector<std::size_t>{0, 0} : std::vector<std::size_t>{10, 11};
+    EXPECT_EQ(Witness::seen, seen);
 
     auto derivatives = calls(t + "_stateful1", t + "_stateful2");
     a = 0.75;
@@ -667,7 +670,7 @@ TEST(Batches, TheCallFunctionsOfAnyBlockMakeEachCallInOrder) {
     make(derivatives, true);
     EXPECT_EQ(dx[0], u);  // x' = u of each call, into its own slot
     EXPECT_EQ(dx[1], a);
-    EXPECT_EQ(Witness::seen, (std::vector<std::size_t>{10, 11}));
+    EXPECT_EQ(Witness::seen, seen);
   }
 }
 

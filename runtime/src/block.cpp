@@ -39,26 +39,26 @@ int width_of_rule(const std::string& rule, const BlockType& type, const Params& 
 }  // namespace
 
 std::size_t Block::output_index(std::string_view port) const {
-  for (std::size_t i = 0; i < outputs_.size(); ++i)
-    if (outputs_[i].name == port) return i;
+  for (std::size_t i = 0; i < structure_->outputs.size(); ++i)
+    if (structure_->outputs[i].name == port) return i;
   throw Error("declare_output_states: the block has no output '" + std::string(port) + "'");
 }
 
 std::size_t Block::input_index(std::string_view port) const {
-  for (std::size_t i = 0; i < inputs_.size(); ++i)
-    if (inputs_[i].name == port) return i;
+  for (std::size_t i = 0; i < structure_->inputs.size(); ++i)
+    if (structure_->inputs[i].name == port) return i;
   throw Error("record_input: the block has no input '" + std::string(port) + "'");
 }
 
 void Block::declare_output_states(std::string_view port, std::size_t first) {
-  if (!adopted_) {
-    pending_.push_back(
+  if (!structure_->adopted) {
+    structure_->pending.push_back(
         {Pending::kOutputStates, std::string(port), static_cast<std::int64_t>(first)});
     return;
   }
   const std::size_t i = output_index(port);
-  if (output_states_.size() <= i) output_states_.resize(i + 1, kNoStates);
-  output_states_[i] = first;
+  if (structure_->output_states.size() <= i) structure_->output_states.resize(i + 1, kNoStates);
+  structure_->output_states[i] = first;
 }
 
 void Block::adopt_ports(const BlockType& type, const Params& params) {
@@ -75,7 +75,7 @@ void Block::adopt_ports(const BlockType& type, const Params& params) {
   const bool variable_inputs = !type.variable_ports.empty();
   std::vector<int> in_set(type.inputs.size(), kNotSet), out_set(type.outputs.size(), kNotSet);
   std::vector<int> feedthrough(type.inputs.size(), kNotSet);
-  for (const Pending& s : pending_) {
+  for (const Pending& s : structure_->pending) {
     if (variable_inputs && s.kind != Pending::kOutputWidth && s.kind != Pending::kOutputStates)
       throw Error(who + " sets input '" + s.port + "', but its inputs come from parameter '" +
                   type.variable_ports + "' (declare_input)");
@@ -107,21 +107,21 @@ void Block::adopt_ports(const BlockType& type, const Params& params) {
     return ports;
   };
   if (!variable_inputs) {
-    if (!inputs_.empty())
-      throw Error(who + " declares input '" + inputs_.front().name +
+    if (!structure_->inputs.empty())
+      throw Error(who + " declares input '" + structure_->inputs.front().name +
                   "' itself: its inputs are those of its BlockType, unless variable_ports says "
                   "which parameter they come from");
-    inputs_ = make(type.inputs, in_set, "input");
-    for (std::size_t i = 0; i < inputs_.size(); ++i)
-      if (feedthrough[i] != kNotSet) inputs_[i].feedthrough = feedthrough[i] == 1;
+    structure_->inputs = make(type.inputs, in_set, "input");
+    for (std::size_t i = 0; i < structure_->inputs.size(); ++i)
+      if (feedthrough[i] != kNotSet) structure_->inputs[i].feedthrough = feedthrough[i] == 1;
   }
-  outputs_ = make(type.outputs, out_set, "output");
-  adopted_ = true;
-  for (const Pending& s : pending_)
+  structure_->outputs = make(type.outputs, out_set, "output");
+  structure_->adopted = true;
+  for (const Pending& s : structure_->pending)
     if (s.kind == Pending::kOutputStates)
       declare_output_states(s.port, static_cast<std::size_t>(s.value));
-  pending_.clear();
-  pending_.shrink_to_fit();
+  structure_->pending.clear();
+  structure_->pending.shrink_to_fit();
 }
 
 // The capabilities' key functions: their type information lives in the runtime library, one for

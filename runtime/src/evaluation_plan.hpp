@@ -162,7 +162,7 @@ inline void EvaluationPlan::run(const CallList& list, double t, const double* x,
     for (; c != end; c += c->run)
       c->fn(c, t, x, dx, current_);
   } catch (...) {
-    if (c->run == 1) current_ = c->node;  // a batch sets `current_` to each of its calls
+    if (c->run == 1) current_ = c->node;  // a batch sets `current_` to the call that threw
     throw;
   }
 }

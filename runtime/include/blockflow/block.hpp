@@ -241,8 +241,8 @@ enum class RunStatus { kCompleted, kFailed, kInterrupted };
 struct BlockCall;
 
 /// Makes the call `*c` of the stepping loop, or the batch of c->run calls that starts at it:
-/// outputs, or derivatives into dx. Sets `current` to each call's node before making it when
-/// there are several. Block::call_function gives the runtime one for each block and kind.
+/// outputs, or derivatives into dx. When there are several, sets `current` to the node of the
+/// call that throws. Block::call_function gives the runtime one for each block and kind.
 using CallFunction = void (*)(const BlockCall* c, double t, const double* x, double* dx,
                               std::size_t& current);
 
@@ -301,25 +301,25 @@ class Block {
   static void operator delete(void* p, std::align_val_t align) noexcept;
 
   // ---- structure, read by the builder -------------------------------------------------------
-  const std::vector<PortSpec>& input_ports() const { return inputs_; }
-  const std::vector<PortSpec>& output_ports() const { return outputs_; }
+  const std::vector<PortSpec>& input_ports() const { return structure_->inputs; }
+  const std::vector<PortSpec>& output_ports() const { return structure_->outputs; }
   /// Number of continuous states; valid after configure().
-  std::size_t num_states() const { return num_states_; }
+  std::size_t num_states() const { return structure_->num_states; }
   /// True when update() does something (the runtime skips the call otherwise).
-  bool has_update() const { return has_update_ || periodic_.has_value(); }
+  bool has_update() const { return structure_->has_update || structure_->periodic.has_value(); }
   /// The block's periodic work (declare_periodic_update), or nullopt: update() at every major
   /// step when has_update(). Valid after configure().
-  const std::optional<PeriodicUpdate>& periodic_update() const { return periodic_; }
+  const std::optional<PeriodicUpdate>& periodic_update() const { return structure_->periodic; }
   /// The longest step a variable-step solver may take for this block (a delay: its shortest
   /// delay, so that a stage never reads a past not yet computed); infinity when any.
-  double max_step() const { return max_step_; }
+  double max_step() const { return structure_->max_step; }
   /// Why the block needs a fixed-step solver ("" when it does not): the build refuses a
   /// variable-step run with it, quoting this.
-  const std::string& fixed_step_only() const { return fixed_step_only_; }
+  const std::string& fixed_step_only() const { return structure_->fixed_step_only; }
   /// State i's standing in the error control: {1, 1} unless the block declared another
   /// (declare_state_scales).
   StateScale state_scale(std::size_t i) const {
-    return i < state_scales_.size() ? state_scales_[i] : StateScale{};
+    return i < structure_->state_scales.size() ? structure_->state_scales[i] : StateScale{};
   }
   /// An input that the runtime records for the block (record_input()).
   struct RecordedInput {
@@ -327,14 +327,15 @@ class Block {
     InputHistory* history;
   };
   /// The inputs the runtime records, in the order the block asked.
-  std::span<const RecordedInput> recorded_inputs() const { return recorded_; }
+  std::span<const RecordedInput> recorded_inputs() const { return structure_->recorded; }
   /// The first of this block's states that output port `port` is, element for element
   /// (outputs() writes x[s], x[s + 1], ... there), or nullopt. Valid after configure(). The
   /// runtime has the readers of such outputs read the states themselves (the major step's, or
   /// the solver stage's), and does not call outputs() of a block all of whose outputs are states.
   std::optional<std::size_t> output_states(std::size_t port) const {
-    if (port >= output_states_.size() || output_states_[port] == kNoStates) return std::nullopt;
-    return output_states_[port];
+    if (port >= structure_->output_states.size() || structure_->output_states[port] == kNoStates)
+      return std::nullopt;
+    return structure_->output_states[port];
   }
 
   /// Fills unknown (0) output widths from known ones. Called repeatedly until nothing changes.
@@ -366,17 +367,17 @@ class Block {
   /// From the constructor: the width of input `port` (its name in the type's BlockType::inputs),
   /// where the declaration's width rule is the block's to apply; kInherit: the driving signal's.
   void set_input_width(std::string_view port, int width) {
-    pending_.push_back({Pending::kInputWidth, std::string(port), width});
+    structure_->pending.push_back({Pending::kInputWidth, std::string(port), width});
   }
   /// From the constructor: the same for output `port`; kNoPort leaves it out (only the last
   /// outputs may be left out).
   void set_output_width(std::string_view port, int width) {
-    pending_.push_back({Pending::kOutputWidth, std::string(port), width});
+    structure_->pending.push_back({Pending::kOutputWidth, std::string(port), width});
   }
   /// From the constructor: whether input `port` feeds through to the outputs, where that
   /// depends on the parameters (the declaration's `feedthrough` otherwise).
   void set_feedthrough(std::string_view port, bool feedthrough) {
-    pending_.push_back({Pending::kFeedthrough, std::string(port), feedthrough ? 1 : 0});
+    structure_->pending.push_back({Pending::kFeedthrough, std::string(port), feedthrough ? 1 : 0});
   }
   // Ports are named: a place in the declaration (set_output_width(0, ...)) is refused at compile
   // time, where a 0 would otherwise become an empty name.
@@ -388,32 +389,34 @@ class Block {
   /// For a type whose inputs come from a parameter (BlockType::variable_ports: csv_sink's
   /// `inputs`, sum's `signs`): declares the next input.
   std::size_t declare_input(std::string name, int width = kInherit, bool feedthrough = true) {
-    inputs_.push_back({std::move(name), width, feedthrough});
-    return inputs_.size() - 1;
+    structure_->inputs.push_back({std::move(name), width, feedthrough});
+    return structure_->inputs.size() - 1;
   }
-  void declare_states(std::size_t n) { num_states_ = n; }
+  void declare_states(std::size_t n) { structure_->num_states = n; }
   /// Output `port` (by name) is the states from `first` on, element for element (once the states
   /// are declared, in the constructor or configure()). Such a port needs no outputs() code: the
   /// default do_outputs writes every port declared so (for callers outside a diagram; inside
   /// one, its readers read the states in place).
   void declare_output_states(std::string_view port, std::size_t first);
-  void declare_update() { has_update_ = true; }
+  void declare_update() { structure_->has_update = true; }
   /// From configure(): update() runs only at the hits of `p` (PeriodicUpdate), whose clock the
   /// runtime keeps; the block keeps no sample clock, counts no steps and checks no multiple of
   /// dt itself.
-  void declare_periodic_update(PeriodicUpdate p) { periodic_ = std::move(p); }
+  void declare_periodic_update(PeriodicUpdate p) { structure_->periodic = std::move(p); }
   /// From configure(): a variable-step solver takes steps of at most `h` s.
-  void declare_max_step(double h) { max_step_ = std::min(max_step_, h); }
+  void declare_max_step(double h) { structure_->max_step = std::min(structure_->max_step, h); }
   /// From configure(): the block needs a fixed step, and `why` says so to the user ("`every`
   /// counts steps: give `period` in seconds").
-  void require_fixed_step(std::string why) { fixed_step_only_ = std::move(why); }
+  void require_fixed_step(std::string why) { structure_->fixed_step_only = std::move(why); }
   /// From the constructor or configure(): how much rounding state i carries and how its errors
   /// reach the block's outputs (StateScale), for a block whose gains make its states differ in
   /// size by orders of magnitude. The variable-step solvers' tolerance of state i is
   /// max(weight (atol + rtol |x_i|), kRoundingFloor rounding), and the fixed-step accuracy
   /// estimate counts no error below the rounding: one rtol and atol then mean the same for the
   /// outputs of every block.
-  void declare_state_scales(std::vector<StateScale> scales) { state_scales_ = std::move(scales); }
+  void declare_state_scales(std::vector<StateScale> scales) {
+    structure_->state_scales = std::move(scales);
+  }
   /// From configure(), once `history` is sized: the runtime keeps input `port` in `history`,
   /// emptied at the start of each run and given the input's value at every major step (after
   /// the updates), and outputs() read it (InputHistory::interpolate). The block needs no
@@ -425,12 +428,12 @@ class Block {
 
  private:
   void record_input(std::size_t port, InputHistory& history) {
-    for (RecordedInput& r : recorded_)
+    for (RecordedInput& r : structure_->recorded)
       if (r.port == port) {  // configured again
         r.history = &history;
         return;
       }
-    recorded_.push_back({port, &history});
+    structure_->recorded.push_back({port, &history});
   }
 
  protected:
@@ -457,8 +460,6 @@ class Block {
     std::string port;
     std::int64_t value;
   };
-  std::vector<Pending> pending_;
-  bool adopted_ = false;  // the ports are the type's: names resolve at once
   static constexpr int kNotSet = -1;
   std::size_t output_index(std::string_view port) const;
   std::size_t input_index(std::string_view port) const;
@@ -467,15 +468,26 @@ class Block {
   virtual CallFunction do_call_function(bool derivatives, bool batch) const;
 
   static constexpr std::size_t kNoStates = static_cast<std::size_t>(-1);
-  std::vector<PortSpec> inputs_, outputs_;
-  std::vector<std::size_t> output_states_;  // per output port: its first state, or kNoStates
-  std::size_t num_states_ = 0;
-  std::vector<RecordedInput> recorded_;
-  bool has_update_ = false;
-  std::optional<PeriodicUpdate> periodic_;
-  double max_step_ = HUGE_VAL;
-  std::string fixed_step_only_;
-  std::vector<StateScale> state_scales_;
+  /// What the builder reads of the block and the stepping loop does not: ports, states,
+  /// updates, limits. Kept out of the block's object, so that the object holds little besides
+  /// its type's own members, right after the vtable and this pointer: the blocks of a diagram lie
+  /// one after another in its storage (block_arena.cpp), and a run of calls, which reads only
+  /// those members, then walks them as a dense array (on a chain of 10 000 first-order
+  /// lowpasses, 200 bytes a block instead of 464).
+  struct Structure {
+    std::vector<Pending> pending;
+    bool adopted = false;  // the ports are the type's: names resolve at once
+    std::vector<PortSpec> inputs, outputs;
+    std::vector<std::size_t> output_states;  // per output port: its first state, or kNoStates
+    std::size_t num_states = 0;
+    std::vector<RecordedInput> recorded;
+    bool has_update = false;
+    std::optional<PeriodicUpdate> periodic;
+    double max_step = HUGE_VAL;
+    std::string fixed_step_only;
+    std::vector<StateScale> state_scales;
+  };
+  std::unique_ptr<Structure> structure_ = std::make_unique<Structure>();
 };
 
 inline CallFunction Block::do_call_function(bool derivatives, bool batch) const {
@@ -490,18 +502,18 @@ inline CallFunction Block::do_call_function(bool derivatives, bool batch) const 
 }
 
 inline void Block::do_outputs(double, ConstVec x, Inputs, Outputs y) {
-  for (std::size_t p = 0; p < y.size() && p < output_states_.size(); ++p)
-    if (output_states_[p] != kNoStates)
-      std::copy_n(x.data() + output_states_[p], y[p].size(), y[p].data());
+  for (std::size_t p = 0; p < y.size() && p < structure_->output_states.size(); ++p)
+    if (structure_->output_states[p] != kNoStates)
+      std::copy_n(x.data() + structure_->output_states[p], y[p].size(), y[p].data());
 }
 
 inline void Block::do_propagate_widths(std::span<const int> in, std::span<int> out) const {
   int w = 0;
   for (std::size_t i = 0; i < in.size() && w == 0; ++i)
-    if (inputs_[i].width == kInherit) w = in[i];
+    if (structure_->inputs[i].width == kInherit) w = in[i];
   if (w == 0) return;
   for (std::size_t j = 0; j < out.size(); ++j)
-    if (out[j] == 0 && outputs_[j].width == kInherit) out[j] = w;
+    if (out[j] == 0 && structure_->outputs[j].width == kInherit) out[j] = w;
 }
 
 /// Owns a block and keeps alive whatever its code lives in (a plugin's shared library): the
@@ -542,18 +554,27 @@ class DirectCalls final : public B {
                               std::size_t&) {
     derivatives_of(c, t, x, dx);
   }
+  // A run stores no node per call: a call that throws names its node here.
   static void outputs_run(const BlockCall* c, double t, const double* x, double*,
                           std::size_t& current) {
-    for (const BlockCall* const end = c + c->run; c != end; ++c) {
+    const BlockCall* const end = c + c->run;
+    try {
+      for (; c != end; ++c)
+        outputs_of(c, t, x);
+    } catch (...) {
       current = c->node;
-      outputs_of(c, t, x);
+      throw;
     }
   }
   static void derivatives_run(const BlockCall* c, double t, const double* x, double* dx,
                               std::size_t& current) {
-    for (const BlockCall* const end = c + c->run; c != end; ++c) {
+    const BlockCall* const end = c + c->run;
+    try {
+      for (; c != end; ++c)
+        derivatives_of(c, t, x, dx);
+    } catch (...) {
       current = c->node;
-      derivatives_of(c, t, x, dx);
+      throw;
     }
   }
 };

@@ -49,7 +49,7 @@
 namespace blockflow {
 
 // What each version changed: docs/plugin-abi.md.
-inline constexpr int kPluginAbiVersion = 16;
+inline constexpr int kPluginAbiVersion = 17;
 
 using PluginRegisterFn = void(Registry&);
 using PluginAbiFn = int();
