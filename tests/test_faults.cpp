@@ -38,9 +38,10 @@ TEST(Faults, DivergenceIsFoundAtEveryPlaceOfTheStatesAndSignals) {
   // its states and so is not checked again) -> sink. At t = 0 the gain's element j is Inf. The
   // check reads in pairs and a last single element: the signals here are one range of 2w (the
   // constant's and the gain's outputs), read in pairs at both halves of a pair; the states, w
-  // of them, also end in a single element for odd w. With the gain's overflow out of reach
-  // (k = 1), the integrator's state j passes 1.8e308 at t = 2 instead.
-  for (int w = 1; w <= 5; ++w)
+  // of them, also end in a single element for odd w. Runs of 16 values or more are read as
+  // ranges of pairs: widths 16 and 17 take that path, for both. With the gain's overflow out of
+  // reach (k = 1), the integrator's state j passes 1.8e308 at t = 2 instead.
+  for (const int w : {1, 2, 3, 4, 5, 16, 17})
     for (int j = 0; j < w; ++j)
       for (const bool in_state : {false, true}) {
         SCOPED_TRACE("width " + std::to_string(w) + ", element " + std::to_string(j) +

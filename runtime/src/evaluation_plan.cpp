@@ -152,14 +152,20 @@ struct StateOutputs {
 };
 
 /// What the check for divergence reads: the states, then the runs of signals that are not
-/// copies of states, as pairs of adjacent values. A run's odd one out is paired with its
-/// neighbour in the same vector, which is a state copy (finite when the states are: written
-/// from them at the major step, or never) or another checked value; only a vector of one value
-/// is read alone.
+/// copies of states, as pairs of adjacent values; a long run (kLongCheckRun values or more: a
+/// diagram of many states) as a range of pairs, which the check walks without a pointer a pair.
+/// A run's odd one out is paired with its neighbour in the same vector, which is a state copy
+/// (finite when the states are: written from them at the major step, or never) or another
+/// checked value; only a vector of one value is read alone.
 void plan_check(std::span<const double> x, std::span<const double> signals,
-                const StateOutputs& states, std::vector<const double*>& pairs,
-                std::vector<const double*>& singles) {
+                const StateOutputs& states, std::vector<CheckRange>& ranges,
+                std::vector<const double*>& pairs, std::vector<const double*>& singles) {
   auto add_run = [&](std::span<const double> v, std::size_t i, std::size_t j) {
+    if (j - i >= kLongCheckRun) {
+      const std::size_t n = (j - i) / 2;
+      ranges.push_back({v.data() + i, n});
+      i += 2 * n;
+    }
     for (; i + 1 < j; i += 2)
       pairs.push_back(v.data() + i);
     if (i == j) return;
@@ -207,15 +213,21 @@ void mark_batches(std::span<BlockCall> calls, std::size_t outputs) {
 /// Whether every value that the check reads is finite. A double is NaN or infinite exactly when
 /// its exponent bits are all ones; adding one to the masked exponent then carries into the sign
 /// bit. Integer operations only, two values at a time in one 128-bit word (GCC's and Clang's
-/// vector types), every pair folded into that word and tested once at the end. One flat list of
-/// pairs: the ranges are short (a few states, a few signals), where a loop per range spends more
-/// on its set-up and remainder than on the values.
-bool all_finite(const std::vector<const double*>& pairs,
+/// vector types), every pair folded into that word and tested once at the end. Short runs (a
+/// few states, a few signals) as one flat list of pairs, where a loop per run would spend more
+/// on its set-up and remainder than on the values; long ones as ranges.
+bool all_finite(const std::vector<CheckRange>& ranges, const std::vector<const double*>& pairs,
                 const std::vector<const double*>& singles) {
   using Pair = std::uint64_t __attribute__((vector_size(16)));
   constexpr std::uint64_t kExponent = 0x7ff0000000000000, kOne = 0x0010000000000000;
   constexpr Pair kExponents = {kExponent, kExponent}, kOnes = {kOne, kOne};
   Pair acc = {0, 0};
+  for (const CheckRange& r : ranges)
+    for (std::size_t k = 0; k < r.pairs; ++k) {
+      Pair w;
+      std::memcpy(&w, r.first + 2 * k, sizeof w);
+      acc |= (w & kExponents) + kOnes;
+    }
   for (const double* p : pairs) {
     Pair w;
     std::memcpy(&w, p, sizeof w);
@@ -238,7 +250,7 @@ EvaluationPlan::EvaluationPlan(std::span<const PlanNode> nodes, std::span<double
   const Flags changed_or_recorded = changed_by_updates(nodes, drivers, true);
   const Flags on_x = depend_on_states(nodes, drivers);
   const StateOutputs states(nodes, drivers, signals.size());
-  plan_check(x, signals, states, check_pairs_, check_singles_);
+  plan_check(x, signals, states, check_ranges_, check_pairs_, check_singles_);
 
   // Every node's calls, at the major step (reading states in x) and at the stages after the
   // first (reading states in the stage's vector).
@@ -413,7 +425,7 @@ bool EvaluationPlan::major_step(double t, std::span<const std::uint32_t> due) {
       }
     }
   }
-  if (!all_finite(check_pairs_, check_singles_)) [[unlikely]]
+  if (!all_finite(check_ranges_, check_pairs_, check_singles_)) [[unlikely]]
     return false;
   const BlockCall* c = updates_.data();
   try {

@@ -54,6 +54,14 @@ enum class StageAt : unsigned char {
   kSameTime,   ///< a stage state at the time of the stage before it
 };
 
+/// A run of values that the check for divergence reads as `pairs` pairs from `first` on.
+struct CheckRange {
+  const double* first;
+  std::size_t pairs;
+};
+/// The shortest run of values that the check reads as a range rather than pair by pair.
+inline constexpr std::size_t kLongCheckRun = 16;
+
 class EvaluationPlan {
  public:
   using CallList = std::vector<BlockCall>;
@@ -143,8 +151,9 @@ class EvaluationPlan {
   };
   std::vector<Recorder> recorders_;  // the recorded inputs, pushed after the updates
   bool reread_ = false;  // a read of a recorded input depends on the major step's new sample
-  std::vector<const double*> check_pairs_;    // what the check reads: two values at each
-  std::vector<const double*> check_singles_;  // ... and one at each
+  std::vector<CheckRange> check_ranges_;      // what the check reads: long runs of pairs,
+  std::vector<const double*> check_pairs_;    // ... two values at each of these
+  std::vector<const double*> check_singles_;  // ... and one at each of these
   std::size_t current_ = 0;                   // the node whose call failed
 
   // Freshness, kept here only. major_fresh_: no stage since the major step at major_t_.
