@@ -5,6 +5,7 @@
 #include <system_error>
 #include <vector>
 
+#include "blockflow/text.hpp"
 #include "support.hpp"
 
 namespace blockflow::test {
@@ -12,15 +13,6 @@ namespace {
 
 std::string example() {
   return (source_dir() / "graphs/examples/delayed_sine.json").string();
-}
-
-std::vector<std::string> split(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::size_t start = 0;
-  for (std::size_t p; (p = s.find(sep, start)) != std::string::npos; start = p + 1)
-    out.push_back(s.substr(start, p - start));
-  out.push_back(s.substr(start));
-  return out;
 }
 
 /// A CSV file written by csv_sink: its header and its rows, every field parsed in full.

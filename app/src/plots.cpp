@@ -27,6 +27,7 @@
 #include "blockflow/csv.hpp"
 #include "blockflow/file_descriptor.hpp"
 #include "blockflow/output_file.hpp"
+#include "blockflow/text.hpp"
 
 namespace blockflow::app {
 
@@ -51,15 +52,6 @@ Column parse_column(const std::string& name, std::size_t position) {
     }
   }
   return c;
-}
-
-std::vector<std::string> split(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::size_t start = 0;
-  for (std::size_t p; (p = s.find(sep, start)) != std::string::npos; start = p + 1)
-    out.push_back(s.substr(start, p - start));
-  out.push_back(s.substr(start));
-  return out;
 }
 
 /// A gnuplot double-quoted string (single-quoted ones with '' break inside `set multiplot`).

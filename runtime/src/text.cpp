@@ -162,4 +162,13 @@ std::string join(const std::vector<std::string>& items, std::string_view sep) {
   return s;
 }
 
+std::vector<std::string> split(std::string_view s, char sep) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  for (std::size_t p; (p = s.find(sep, start)) != std::string_view::npos; start = p + 1)
+    out.emplace_back(s.substr(start, p - start));
+  out.emplace_back(s.substr(start));
+  return out;
+}
+
 }  // namespace blockflow

@@ -61,6 +61,8 @@ std::string rename_options(std::string text,
                            std::span<const std::pair<std::string_view, std::string_view>> names);
 
 std::string join(const std::vector<std::string>& items, std::string_view sep = ", ");
+/// The pieces of `s` between the separators: "a,,b" -> {"a", "", "b"}; "" -> {""}.
+std::vector<std::string> split(std::string_view s, char sep);
 
 /// " (did you mean 'x'?)" or "".
 inline std::string did_you_mean(std::string_view word, const std::vector<std::string>& candidates) {
