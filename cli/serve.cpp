@@ -608,7 +608,7 @@ void Workbench::start_run(const httplib::Request& req, httplib::Response& res) {
     } catch (const RunError& e) {
       result = {{"graph", job->run->record().graph},
                 {"status", "failed"},
-                {"error", std::string("blockflow: ") + cli_text(e.what())},
+                {"error", error_line(e)},
                 {"out_dir", job->run->out_dir().string()}};
     } catch (const std::exception& e) {
       result = {{"graph", job->run->record().graph},
@@ -661,11 +661,9 @@ void Workbench::start_study(const httplib::Request& req, httplib::Response& res)
       result = job->study->outcome_json(outcome);
       result["out"] = job->study->out_dir().string();
       if (result.contains("error")) result["error"] = cli_text(result["error"]);
-    } catch (const GraphError& e) {
-      result = {{"status", "invalid"}, {"error", cli_text(e.what())}};
     } catch (const std::exception& e) {
-      result = {{"status", "failed"},
-                {"error", "blockflow: " + printable_line(cli_text(e.what()))}};
+      result = {{"status", exit_status(e) == kExitBadInput ? "invalid" : "failed"},
+                {"error", error_line(e)}};
     }
     result["id"] = job->id;
     job->finish(std::move(result));
@@ -840,10 +838,8 @@ void Workbench::route(httplib::Server& svr) {
           std::rethrow_exception(ep);
         } catch (const GraphError& e) {
           send_json(res, {{"error", error_json(e)}}, 400);
-        } catch (const RunError& e) {
-          send_error(res, 500, std::string("blockflow: ") + cli_text(e.what()));
         } catch (const std::exception& e) {
-          send_error(res, 500, "blockflow: " + printable_line(cli_text(e.what())));
+          send_error(res, 500, error_line(e));
         }
       });
 
